@@ -1,0 +1,60 @@
+cmake_minimum_required(VERSION 3.25)
+project(foresight VERSION 0.1.0 LANGUAGES CXX)
+
+# Release unless the caller chose otherwise (single-config generators only).
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(FORESIGHT_BUILD_TESTS "Build the unit tests" ON)
+option(FORESIGHT_BUILD_BENCHMARKS "Build the Google Benchmark programs in bench/" OFF)
+option(FORESIGHT_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(FORESIGHT_WERROR "Treat compiler warnings as errors" OFF)
+option(FORESIGHT_BUILD_SERVER "Build the gRPC API (proto/), foresight-server and the client's RPC commands" ON)
+
+add_compile_options(-Wall -Wextra)
+if(FORESIGHT_WERROR)
+  add_compile_options(-Werror)
+endif()
+if(FORESIGHT_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Threads REQUIRED)
+find_package(Eigen3 3.4 CONFIG REQUIRED)
+find_package(octomap CONFIG REQUIRED)
+find_package(fcl CONFIG REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+find_package(nlohmann_json CONFIG REQUIRED)
+
+if(FORESIGHT_BUILD_SERVER)
+  find_package(Protobuf REQUIRED)      # CMake's FindProtobuf module: Debian ships no protobuf-config.cmake
+  find_package(gRPC CONFIG REQUIRED)   # from libgrpc-dev; needs protobuf-compiler-grpc installed
+endif()
+
+add_subdirectory(core)
+if(FORESIGHT_BUILD_SERVER)
+  add_subdirectory(proto)
+endif()
+add_subdirectory(client)
+if(FORESIGHT_BUILD_SERVER)
+  add_subdirectory(server)
+endif()
+
+if(FORESIGHT_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest CONFIG REQUIRED)
+  include(GoogleTest)
+  add_subdirectory(tests)
+endif()
+
+if(FORESIGHT_BUILD_BENCHMARKS)
+  find_package(benchmark CONFIG REQUIRED)
+  add_subdirectory(bench)
+endif()

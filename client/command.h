@@ -1,0 +1,26 @@
+#pragma once
+
+#include <functional>
+#include <stdexcept>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+namespace foresight::client {
+
+// Exit codes shared by every subcommand.
+inline constexpr int kExitOk = 0;
+inline constexpr int kExitFailure = 1;  // bad input data or a failed operation (message on stderr)
+inline constexpr int kExitUsage = 2;    // bad command line (CLI11's own)
+
+// A subcommand adds itself to `app` and returns the function that runs it once parsed. The
+// function's exceptions become a one-line "error: ..." and kExitFailure.
+using CommandRunner = std::function<int()>;
+using CommandRegistrar = std::function<CommandRunner(CLI::App& app)>;
+
+// Registrars of the offline commands (train.cc, inspect.cc, synth.cc) and of later ones.
+CommandRunner RegisterTrain(CLI::App& app);
+CommandRunner RegisterInspect(CLI::App& app);
+CommandRunner RegisterSynth(CLI::App& app);
+
+}  // namespace foresight::client

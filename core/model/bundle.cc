@@ -1,0 +1,413 @@
+#include "core/model/bundle.h"
+
+#include <unistd.h>
+#include <zlib.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+#include <nlohmann/json.hpp>
+
+namespace foresight::model {
+namespace {
+
+using nlohmann::json;
+
+constexpr char kMagic[8] = {'F', 'S', 'B', 'U', 'N', 'D', 'L', 'E'};
+constexpr size_t kHeaderSize = 8 + 4 + 8 + 4;
+
+static_assert(sizeof(double) == 8, "bundle stores IEEE-754 doubles");
+
+void PutU32(std::string* out, uint32_t v) {
+  for (int i = 0; i < 4; ++i) out->push_back(static_cast<char>((v >> (8 * i)) & 0xff));
+}
+void PutU64(std::string* out, uint64_t v) {
+  for (int i = 0; i < 8; ++i) out->push_back(static_cast<char>((v >> (8 * i)) & 0xff));
+}
+uint64_t GetLE(const std::string& s, size_t pos, int bytes) {
+  uint64_t v = 0;
+  for (int i = 0; i < bytes; ++i) v |= uint64_t{static_cast<unsigned char>(s[pos + i])} << (8 * i);
+  return v;
+}
+
+uint32_t Crc32(const std::string& bytes, size_t offset) {
+  uLong crc = crc32(0L, Z_NULL, 0);
+  const auto* p = reinterpret_cast<const Bytef*>(bytes.data() + offset);
+  size_t left = bytes.size() - offset;
+  while (left > 0) {
+    const uInt chunk = static_cast<uInt>(std::min<size_t>(left, 1u << 30));
+    crc = crc32(crc, p, chunk);
+    p += chunk;
+    left -= chunk;
+  }
+  return static_cast<uint32_t>(crc);
+}
+
+// Matrices travel as {rows, cols, data: column-major little-endian doubles}.
+json MatrixToJson(const Eigen::MatrixXd& m) {
+  std::vector<uint8_t> bytes(static_cast<size_t>(m.size()) * sizeof(double));
+  if (!bytes.empty()) std::memcpy(bytes.data(), m.data(), bytes.size());
+  return json{{"rows", m.rows()}, {"cols", m.cols()}, {"data", json::binary(std::move(bytes))}};
+}
+
+// Field access with messages that name the path of the offending field.
+class Reader {
+ public:
+  Reader(const json& j, std::string path) : j_(j), path_(std::move(path)) {}
+
+  Reader At(const std::string& key) const {
+    if (!j_.is_object() || !j_.contains(key)) Fail("missing field '" + key + "'");
+    return Reader(j_.at(key), path_ + "." + key);
+  }
+  Reader At(size_t i) const {
+    if (!j_.is_array() || i >= j_.size()) Fail("missing element " + std::to_string(i));
+    return Reader(j_.at(i), path_ + "[" + std::to_string(i) + "]");
+  }
+  size_t ArraySize() const {
+    if (!j_.is_array()) Fail("expected an array");
+    return j_.size();
+  }
+  std::string String() const {
+    if (!j_.is_string()) Fail("expected a string");
+    return j_.get<std::string>();
+  }
+  bool Bool() const {
+    if (!j_.is_boolean()) Fail("expected a boolean");
+    return j_.get<bool>();
+  }
+  double Number() const {
+    if (!j_.is_number()) Fail("expected a number");
+    const double v = j_.get<double>();
+    if (!std::isfinite(v)) Fail("non-finite number");
+    return v;
+  }
+  int64_t Integer(int64_t lo, int64_t hi) const {
+    if (!j_.is_number_integer()) Fail("expected an integer");
+    const int64_t v = j_.get<int64_t>();
+    if (v < lo || v > hi) {
+      Fail("value " + std::to_string(v) + " outside [" + std::to_string(lo) + ", " +
+           std::to_string(hi) + "]");
+    }
+    return v;
+  }
+  uint64_t Unsigned() const {
+    if (!j_.is_number_unsigned() && !(j_.is_number_integer() && j_.get<int64_t>() >= 0)) {
+      Fail("expected a non-negative integer");
+    }
+    return j_.get<uint64_t>();
+  }
+  Eigen::MatrixXd Matrix(int64_t rows = -1, int64_t cols = -1) const {
+    const int64_t r = At("rows").Integer(0, 1 << 20);
+    const int64_t c = At("cols").Integer(0, 1 << 24);
+    if ((rows >= 0 && r != rows) || (cols >= 0 && c != cols)) {
+      Fail("matrix is " + std::to_string(r) + " x " + std::to_string(c) + ", expected " +
+           std::to_string(rows) + " x " + std::to_string(cols));
+    }
+    const Reader data = At("data");
+    if (!data.j_.is_binary()) data.Fail("expected binary data");
+    const auto& bytes = data.j_.get_binary();
+    if (bytes.size() != static_cast<size_t>(r * c) * sizeof(double)) {
+      data.Fail("holds " + std::to_string(bytes.size()) + " bytes for a " + std::to_string(r) +
+                " x " + std::to_string(c) + " matrix");
+    }
+    Eigen::MatrixXd m(r, c);
+    if (!bytes.empty()) std::memcpy(m.data(), bytes.data(), bytes.size());
+    if (!m.allFinite()) Fail("matrix holds non-finite values");
+    return m;
+  }
+  std::vector<int64_t> Indices() const {
+    if (!j_.is_binary()) Fail("expected binary index data");
+    const auto& bytes = j_.get_binary();
+    if (bytes.size() % 4 != 0) Fail("index data length not a multiple of 4");
+    std::vector<int64_t> out(bytes.size() / 4);
+    for (size_t i = 0; i < out.size(); ++i) {
+      uint32_t v = 0;
+      for (int b = 0; b < 4; ++b) v |= uint32_t{bytes[4 * i + b]} << (8 * b);
+      out[i] = v;
+    }
+    return out;
+  }
+  [[noreturn]] void Fail(const std::string& what) const {
+    throw std::invalid_argument("field " + path_ + ": " + what);
+  }
+
+ private:
+  const json& j_;
+  std::string path_;
+};
+
+json Vec3(const Eigen::Vector3d& v) { return json::array({v.x(), v.y(), v.z()}); }
+Eigen::Vector3d ReadVec3(const Reader& r) {
+  if (r.ArraySize() != 3) r.Fail("expected 3 numbers");
+  return Eigen::Vector3d(r.At(size_t{0}).Number(), r.At(1).Number(), r.At(2).Number());
+}
+
+json GridToJson(const occupancy::GridSpec& g) {
+  return json{{"origin", Vec3(g.origin)},
+              {"dims", json::array({g.dims.x(), g.dims.y(), g.dims.z()})},
+              {"voxel_size", g.voxel_size}};
+}
+occupancy::GridSpec ReadGrid(const Reader& r) {
+  occupancy::GridSpec g;
+  g.origin = ReadVec3(r.At("origin"));
+  const Reader dims = r.At("dims");
+  if (dims.ArraySize() != 3) dims.Fail("expected 3 integers");
+  for (int i = 0; i < 3; ++i) g.dims(i) = static_cast<int>(dims.At(i).Integer(1, 1 << 16));
+  g.voxel_size = r.At("voxel_size").Number();
+  try {
+    g.Validate();
+  } catch (const std::invalid_argument& e) {
+    r.Fail(e.what());
+  }
+  return g;
+}
+
+json HumanToJson(const motion::HumanModelParams& h) {
+  return json{{"p_PL", Vec3(h.p_PL)}, {"p_PS", Vec3(h.p_PS)},     {"p_PE", Vec3(h.p_PE)},
+              {"p_PW", Vec3(h.p_PW)}, {"hand_length", h.hand_length}, {"stretch_upper_arm", h.stretch_upper_arm}};
+}
+motion::HumanModelParams ReadHuman(const Reader& r) {
+  motion::HumanModelParams h;
+  h.p_PL = ReadVec3(r.At("p_PL"));
+  h.p_PS = ReadVec3(r.At("p_PS"));
+  h.p_PE = ReadVec3(r.At("p_PE"));
+  h.p_PW = ReadVec3(r.At("p_PW"));
+  h.hand_length = r.At("hand_length").Number();
+  h.stretch_upper_arm = r.At("stretch_upper_arm").Bool();
+  return h;
+}
+
+json GmmToJson(const prediction::Gmm& g) {
+  json covs = json::array();
+  for (const Eigen::MatrixXd& c : g.covariances()) covs.push_back(MatrixToJson(c));
+  return json{{"weights", MatrixToJson(g.weights())}, {"means", MatrixToJson(g.means())},
+              {"covariances", covs}};
+}
+std::shared_ptr<const prediction::Gmm> ReadGmm(const Reader& r) {
+  const Eigen::MatrixXd weights = r.At("weights").Matrix(-1, 1);
+  const int64_t k = weights.rows();
+  const Eigen::MatrixXd means = r.At("means").Matrix(-1, k);
+  const int64_t d = means.rows();
+  const Reader covs = r.At("covariances");
+  if (covs.ArraySize() != static_cast<size_t>(k)) {
+    covs.Fail("has " + std::to_string(covs.ArraySize()) + " covariances for " + std::to_string(k) +
+              " components");
+  }
+  std::vector<Eigen::MatrixXd> cov;
+  for (int64_t i = 0; i < k; ++i) cov.push_back(covs.At(static_cast<size_t>(i)).Matrix(d, d));
+  try {
+    return std::make_shared<const prediction::Gmm>(Eigen::VectorXd(weights.col(0)), means,
+                                                   std::move(cov));
+  } catch (const std::invalid_argument& e) {
+    r.Fail(e.what());
+  }
+}
+
+json StatsToJson(const ClassTrainingStats& s) {
+  return json{{"trajectories_used", s.trajectories_used},
+              {"trajectories_skipped", s.trajectories_skipped},
+              {"samples", s.samples},
+              {"unique_samples", s.unique_samples},
+              {"em_iterations", s.em_iterations},
+              {"converged", s.converged},
+              {"mean_log_likelihood", s.mean_log_likelihood},
+              {"fit_seconds", s.fit_seconds}};
+}
+ClassTrainingStats ReadStats(const Reader& r) {
+  ClassTrainingStats s;
+  s.trajectories_used = static_cast<int>(r.At("trajectories_used").Integer(0, 1 << 30));
+  s.trajectories_skipped = static_cast<int>(r.At("trajectories_skipped").Integer(0, 1 << 30));
+  s.samples = static_cast<int>(r.At("samples").Integer(0, 1 << 30));
+  s.unique_samples = static_cast<int>(r.At("unique_samples").Integer(0, 1 << 30));
+  s.em_iterations = static_cast<int>(r.At("em_iterations").Integer(0, 1 << 30));
+  s.converged = r.At("converged").Bool();
+  s.mean_log_likelihood = r.At("mean_log_likelihood").Number();
+  s.fit_seconds = r.At("fit_seconds").Number();
+  return s;
+}
+
+json ClassifierToJson(const ClassifierSettings& c) {
+  return json{{"chain_states", c.chain.states},
+              {"chain_covariance_floor", c.chain.covariance_floor},
+              {"chain_nominal_postures", c.chain.nominal_postures},
+              {"calibrated", c.calibration.calibrated},
+              {"log_scale", c.calibration.log_scale},
+              {"count_exponent", c.calibration.count_exponent},
+              {"fitted_nll", c.calibration.fitted_nll},
+              {"fitted_samples", c.calibration.fitted_samples}};
+}
+ClassifierSettings ReadClassifier(const Reader& r) {
+  ClassifierSettings c;
+  c.chain.states = static_cast<int>(r.At("chain_states").Integer(2, 100000));
+  c.chain.covariance_floor = r.At("chain_covariance_floor").Number();
+  if (!(c.chain.covariance_floor > 0.0)) r.At("chain_covariance_floor").Fail("must be positive");
+  c.chain.nominal_postures = r.At("chain_nominal_postures").Number();
+  if (!(c.chain.nominal_postures > 0.0)) r.At("chain_nominal_postures").Fail("must be positive");
+  c.calibration.calibrated = r.At("calibrated").Bool();
+  c.calibration.log_scale = r.At("log_scale").Number();
+  c.calibration.count_exponent = r.At("count_exponent").Number();
+  c.calibration.fitted_nll = r.At("fitted_nll").Number();
+  c.calibration.fitted_samples = static_cast<int>(r.At("fitted_samples").Integer(0, 1 << 30));
+  return c;
+}
+
+}  // namespace
+
+std::string SerializeBundle(const MotionModel& model) {
+  const ModelInfo& info = model.info();
+  json classes = json::array();
+  for (const ClassModel& c : model.classes()) {
+    std::vector<uint8_t> idx;
+    idx.reserve(c.swept_volume->indices().size() * 4);
+    for (const int64_t v : c.swept_volume->indices()) {
+      const auto u = static_cast<uint32_t>(v);
+      for (int b = 0; b < 4; ++b) idx.push_back(static_cast<uint8_t>((u >> (8 * b)) & 0xff));
+    }
+    classes.push_back(json{{"name", c.name},
+                           {"gmm", GmmToJson(*c.gmm)},
+                           {"regressed_q", MatrixToJson(c.regressed_q)},
+                           {"swept_voxels", json::binary(std::move(idx))},
+                           {"stats", StatsToJson(c.stats)}});
+  }
+  json doc{{"info",
+                  {{"library_path", info.library_path},
+                   {"synthetic", info.synthetic},
+                   {"seed", info.seed},
+                   {"components", info.components},
+                   {"covariance_floor", info.covariance_floor},
+                   {"samples_per_trajectory", info.samples_per_trajectory},
+                   {"time_scale", info.time_scale},
+                   {"surface_step", info.surface_step},
+                   {"created_utc", info.created_utc},
+                   {"training_seconds", info.training_seconds}}},
+                 {"human", HumanToJson(model.human_model().params())},
+                 {"grid", GridToJson(model.grid())},
+                 {"classes", classes}};
+  // Optional (a bundle without it reads as uncalibrated), so the format version stays 1.
+  if (info.classifier) doc["info"]["classifier"] = ClassifierToJson(*info.classifier);
+  const std::vector<uint8_t> payload = json::to_cbor(doc);
+
+  std::string out(kMagic, sizeof(kMagic));
+  PutU32(&out, kBundleFormatVersion);
+  PutU64(&out, payload.size());
+  out.append(4, '\0');  // CRC placeholder
+  out.append(reinterpret_cast<const char*>(payload.data()), payload.size());
+  const uint32_t crc = Crc32(out, kHeaderSize);
+  for (int i = 0; i < 4; ++i) out[20 + i] = static_cast<char>((crc >> (8 * i)) & 0xff);
+  return out;
+}
+
+std::shared_ptr<const MotionModel> ParseBundle(const std::string& bytes, const std::string& what) {
+  auto fail = [&](const std::string& why) -> void {
+    throw std::invalid_argument(what + ": " + why);
+  };
+  if (bytes.size() < sizeof(kMagic) || std::memcmp(bytes.data(), kMagic, sizeof(kMagic)) != 0) {
+    fail("not a Foresight model bundle (bad magic)");
+  }
+  if (bytes.size() < kHeaderSize) fail("truncated header (" + std::to_string(bytes.size()) + " bytes)");
+  const uint32_t version = static_cast<uint32_t>(GetLE(bytes, 8, 4));
+  if (version != kBundleFormatVersion) {
+    fail("bundle format version " + std::to_string(version) + " is not supported (this build reads " +
+         std::to_string(kBundleFormatVersion) + ")");
+  }
+  const uint64_t length = GetLE(bytes, 12, 8);
+  if (bytes.size() - kHeaderSize < length) {
+    fail("truncated: header announces " + std::to_string(length) + " payload bytes, file holds " +
+         std::to_string(bytes.size() - kHeaderSize));
+  }
+  if (bytes.size() - kHeaderSize > length) {
+    fail("trailing garbage: " + std::to_string(bytes.size() - kHeaderSize - length) +
+         " bytes after the payload");
+  }
+  const uint32_t stored_crc = static_cast<uint32_t>(GetLE(bytes, 20, 4));
+  if (Crc32(bytes, kHeaderSize) != stored_crc) fail("checksum mismatch: the file is corrupted");
+
+  json doc;
+  try {
+    doc = json::from_cbor(bytes.begin() + kHeaderSize, bytes.end());
+  } catch (const json::exception& e) {
+    fail(std::string("malformed payload: ") + e.what());
+  }
+
+  try {
+    const Reader root(doc, "bundle");
+    const Reader ri = root.At("info");
+    ModelInfo info;
+    info.library_path = ri.At("library_path").String();
+    info.synthetic = ri.At("synthetic").Bool();
+    info.seed = ri.At("seed").Unsigned();
+    info.components = static_cast<int>(ri.At("components").Integer(1, 10000));
+    info.covariance_floor = ri.At("covariance_floor").Number();
+    info.samples_per_trajectory = static_cast<int>(ri.At("samples_per_trajectory").Integer(2, 1 << 20));
+    info.time_scale = ri.At("time_scale").Number();
+    if (!(info.time_scale > 0.0)) ri.At("time_scale").Fail("must be positive");
+    info.surface_step = ri.At("surface_step").Number();
+    info.created_utc = ri.At("created_utc").String();
+    info.training_seconds = ri.At("training_seconds").Number();
+    if (doc.at("info").contains("classifier")) info.classifier = ReadClassifier(ri.At("classifier"));
+
+    const motion::HumanModelParams human = ReadHuman(root.At("human"));
+    const occupancy::GridSpec grid = ReadGrid(root.At("grid"));
+
+    const Reader rc = root.At("classes");
+    std::vector<ClassModel> classes;
+    for (size_t i = 0; i < rc.ArraySize(); ++i) {
+      const Reader c = rc.At(i);
+      ClassModel cm;
+      cm.name = c.At("name").String();
+      cm.gmm = ReadGmm(c.At("gmm"));
+      cm.regressed_q = c.At("regressed_q").Matrix(motion::kHumanDof, -1);
+      const Reader voxels = c.At("swept_voxels");
+      try {
+        cm.swept_volume = std::make_shared<const occupancy::SweptVolume>(grid, voxels.Indices());
+      } catch (const std::invalid_argument& e) {
+        voxels.Fail(e.what());
+      }
+      cm.stats = ReadStats(c.At("stats"));
+      classes.push_back(std::move(cm));
+    }
+    return std::make_shared<const MotionModel>(std::move(info), human, grid, std::move(classes));
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(what + ": " + e.what());
+  }
+}
+
+void WriteBundleFile(const MotionModel& model, const std::string& path) {
+  namespace fs = std::filesystem;
+  const std::string bytes = SerializeBundle(model);
+  const fs::path target(path);
+  const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
+  const fs::path tmp = dir / ("." + target.filename().string() + ".tmp." + std::to_string(getpid()));
+  FILE* f = std::fopen(tmp.c_str(), "wb");
+  if (!f) throw std::runtime_error(tmp.string() + ": cannot create: " + std::strerror(errno));
+  const bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size() &&
+                  std::fflush(f) == 0 && fsync(fileno(f)) == 0;
+  const int err = errno;
+  std::fclose(f);
+  if (!ok) {
+    std::remove(tmp.c_str());
+    throw std::runtime_error(tmp.string() + ": write failed: " + std::strerror(err));
+  }
+  std::error_code ec;
+  fs::rename(tmp, target, ec);
+  if (ec) {
+    std::remove(tmp.c_str());
+    throw std::runtime_error(path + ": cannot rename into place: " + ec.message());
+  }
+}
+
+std::shared_ptr<const MotionModel> ReadBundleFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::invalid_argument(path + ": cannot open file");
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  if (in.bad()) throw std::invalid_argument(path + ": read error");
+  return ParseBundle(ss.str(), path);
+}
+
+}  // namespace foresight::model

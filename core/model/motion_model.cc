@@ -1,0 +1,31 @@
+#include "core/model/motion_model.h"
+
+#include <stdexcept>
+
+namespace foresight::model {
+
+MotionModel::MotionModel(ModelInfo info, motion::HumanModelParams human, occupancy::GridSpec grid,
+                         std::vector<ClassModel> classes)
+    : info_(std::move(info)), human_(human), grid_(grid), classes_(std::move(classes)) {
+  grid_.Validate();
+  if (classes_.size() < 2) {
+    throw std::invalid_argument("a motion model needs at least 2 classes, got " +
+                                std::to_string(classes_.size()));
+  }
+  for (const ClassModel& c : classes_) {
+    if (!c.gmm || c.gmm->dim() != 1 + motion::kHumanDof) {
+      throw std::invalid_argument("class '" + c.name + "': GMM must be over [time, 12 DoF] (13 dims), got " +
+                                  std::to_string(c.gmm ? c.gmm->dim() : 0));
+    }
+    if (c.regressed_q.rows() != motion::kHumanDof || c.regressed_q.cols() < 2) {
+      throw std::invalid_argument("class '" + c.name + "': regressed motion must be 12 x >=2, got " +
+                                  std::to_string(c.regressed_q.rows()) + " x " +
+                                  std::to_string(c.regressed_q.cols()));
+    }
+    if (!c.swept_volume || !(c.swept_volume->grid() == grid_)) {
+      throw std::invalid_argument("class '" + c.name + "': swept volume is not on the model's grid");
+    }
+  }
+}
+
+}  // namespace foresight::model

@@ -1,0 +1,236 @@
+#include "core/model/training.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <ctime>
+#include <exception>
+#include <limits>
+#include <mutex>
+#include <stdexcept>
+#include <thread>
+
+#include "core/prediction/gmr.h"
+
+namespace foresight::model {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double Seconds(Clock::time_point since) {
+  return std::chrono::duration<double>(Clock::now() - since).count();
+}
+
+std::string UtcNow() {
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&now, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof(buf), "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+void ValidateParams(const TrainingParams& p) {
+  if (p.samples_per_trajectory < 2) {
+    throw std::invalid_argument("samples_per_trajectory must be >= 2, got " +
+                                std::to_string(p.samples_per_trajectory));
+  }
+  if (p.regression_samples < 2) {
+    throw std::invalid_argument("regression_samples must be >= 2, got " +
+                                std::to_string(p.regression_samples));
+  }
+  if (!(p.time_scale >= 0.0) || !std::isfinite(p.time_scale)) {
+    throw std::invalid_argument("time_scale must be >= 0 (0 = automatic), got " +
+                                std::to_string(p.time_scale));
+  }
+  if (p.threads < 0) throw std::invalid_argument("threads must be >= 0, got " + std::to_string(p.threads));
+  p.grid.Validate();
+}
+
+// Fits one class: GMM over [time feature; q], GMR of q from time, swept volume of that motion.
+ClassModel TrainClass(const motion::MotionClass& c, int skipped, const TrainingParams& params,
+                      double time_scale, const motion::HumanModel& human) {
+  ClassModel out;
+  out.name = c.name;
+  const int spt = params.samples_per_trajectory;
+  const Eigen::MatrixXd data = ClassTrainingData(c, spt, time_scale);
+  const prediction::UniqueColumns unique = prediction::DeduplicateColumns(data);
+  if (unique.data.cols() < params.gmm.components) {
+    throw std::invalid_argument("class '" + c.name + "' has " + std::to_string(unique.data.cols()) +
+                                " distinct postures, fewer than the " +
+                                std::to_string(params.gmm.components) + " components asked for");
+  }
+
+  const Clock::time_point start = Clock::now();
+  prediction::GmmFitResult fit = prediction::FitGmm(unique.data, unique.counts, params.gmm);
+  out.stats.fit_seconds = Seconds(start);
+  out.stats.trajectories_used = static_cast<int>(c.trajectories.size());
+  out.stats.trajectories_skipped = skipped;
+  out.stats.samples = static_cast<int>(data.cols());
+  out.stats.unique_samples = static_cast<int>(unique.data.cols());
+  out.stats.em_iterations = fit.iterations;
+  out.stats.converged = fit.status == prediction::GmmFitStatus::kConverged;
+  // The density of the scaled time feature is 1/time_scale that of the sample index.
+  out.stats.mean_log_likelihood = fit.mean_log_likelihood + std::log(time_scale);
+  out.gmm = std::make_shared<const prediction::Gmm>(std::move(fit.gmm));
+
+  Eigen::MatrixXd inputs(1, params.regression_samples);
+  for (int i = 0; i < params.regression_samples; ++i) {
+    inputs(0, i) = time_scale * (spt - 1) * static_cast<double>(i) / (params.regression_samples - 1);
+  }
+  out.regressed_q = prediction::Gmr(*out.gmm, {0}).PredictMean(inputs);
+
+  out.swept_volume = std::make_shared<const occupancy::SweptVolume>(
+      occupancy::ComputeSweptVolume(human, out.regressed_q, params.grid, params.swept));
+  return out;
+}
+
+}  // namespace
+
+Eigen::MatrixXd ClassTrainingData(const motion::MotionClass& motion_class, int samples_per_trajectory,
+                                  double time_scale) {
+  const int spt = samples_per_trajectory;
+  Eigen::MatrixXd data(1 + motion::kHumanDof, spt * static_cast<Eigen::Index>(motion_class.trajectories.size()));
+  Eigen::Index col = 0;
+  for (const motion::Trajectory& t : motion_class.trajectories) {
+    const bool as_is = !t.timed && t.size() == spt;
+    const motion::Trajectory r = as_is ? t : motion::ResampleUniform(t, spt);
+    for (int i = 0; i < spt; ++i, ++col) {
+      data(0, col) = time_scale * i;
+      data.block(1, col, motion::kHumanDof, 1) = r.q.col(i);
+    }
+  }
+  return data;
+}
+
+occupancy::GridSpec AutomaticGrid(const motion::MotionLibrary& library, const motion::HumanModel& human,
+                                  double voxel_size, double margin) {
+  if (!(voxel_size > 0.0) || !(margin >= 0.0)) {
+    throw std::invalid_argument("AutomaticGrid: voxel size must be > 0 and margin >= 0");
+  }
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector3d hi = -lo;
+  for (const motion::MotionClass& c : library.classes) {
+    for (const motion::Trajectory& t : c.trajectories) {
+      // Every 5th posture and the last: consecutive postures move the body by centimetres.
+      auto extend = [&](int col) {
+        const Eigen::Matrix3Xd p = human.SurfacePoints(t.q.col(col), 0.05);
+        lo = lo.cwiseMin(p.rowwise().minCoeff());
+        hi = hi.cwiseMax(p.rowwise().maxCoeff());
+      };
+      for (int i = 0; i < t.size(); i += 5) extend(i);
+      if (t.size() > 0) extend(t.size() - 1);
+    }
+  }
+  if (!lo.allFinite()) throw std::invalid_argument("AutomaticGrid: library holds no posture");
+  occupancy::GridSpec g;
+  g.voxel_size = voxel_size;
+  for (int a = 0; a < 3; ++a) {
+    const double l = std::floor((lo(a) - margin) / voxel_size) * voxel_size;
+    const double h = std::ceil((hi(a) + margin) / voxel_size) * voxel_size;
+    g.origin(a) = l;
+    g.dims(a) = std::max(1, static_cast<int>(std::lround((h - l) / voxel_size)));
+  }
+  g.Validate();
+  return g;
+}
+
+double AutomaticTimeScale(const motion::MotionLibrary& library, int samples_per_trajectory) {
+  // Pooled per-DoF standard deviation over all postures, averaged over the DoFs, against the
+  // standard deviation of a uniform sample index 0..S-1.
+  Eigen::VectorXd sum = Eigen::VectorXd::Zero(motion::kHumanDof);
+  Eigen::VectorXd sum_sq = Eigen::VectorXd::Zero(motion::kHumanDof);
+  double n = 0.0;
+  for (const motion::MotionClass& c : library.classes) {
+    for (const motion::Trajectory& t : c.trajectories) {
+      sum += t.q.rowwise().sum();
+      sum_sq += t.q.array().square().rowwise().sum().matrix();
+      n += t.size();
+    }
+  }
+  if (n < 2) throw std::invalid_argument("library holds fewer than 2 postures");
+  const Eigen::VectorXd mean = sum / n;
+  const Eigen::VectorXd var = (sum_sq / n - mean.array().square().matrix()).cwiseMax(0.0);
+  const double mean_std = var.cwiseSqrt().mean();
+  const double s = samples_per_trajectory;
+  const double index_std = std::sqrt((s * s - 1.0) / 12.0);
+  if (!(mean_std > 0.0)) return 1.0 / index_std;
+  return mean_std / index_std;
+}
+
+std::shared_ptr<const MotionModel> TrainMotionModel(const motion::MotionLibrary& library,
+                                                    const TrainingParams& params,
+                                                    const TrainingProgress& progress) {
+  ValidateParams(params);
+  if (library.classes.size() < 2) {
+    throw std::invalid_argument("training needs at least 2 classes, library has " +
+                                std::to_string(library.classes.size()));
+  }
+  const Clock::time_point start = Clock::now();
+  const double time_scale = params.time_scale > 0.0
+                                ? params.time_scale
+                                : AutomaticTimeScale(library, params.samples_per_trajectory);
+  const motion::HumanModel human(params.human);
+  TrainingParams resolved = params;
+  if (params.auto_grid) {
+    resolved.grid = AutomaticGrid(library, human, params.grid.voxel_size, params.auto_grid_margin);
+  }
+
+  // Corrupt trajectories the loader skipped, per class (files are named compound_<k>.csv).
+  std::vector<int> skipped(library.classes.size(), 0);
+  for (const motion::SkippedTrajectory& s : library.skipped) {
+    for (size_t k = 0; k < library.classes.size(); ++k) {
+      const std::string suffix = "compound_" + std::to_string(k) + ".csv";
+      if (s.file.size() >= suffix.size() &&
+          s.file.compare(s.file.size() - suffix.size(), suffix.size(), suffix) == 0) {
+        ++skipped[k];
+      }
+    }
+  }
+
+  const int total = static_cast<int>(library.classes.size());
+  std::vector<ClassModel> classes(library.classes.size());
+  std::vector<std::exception_ptr> errors(library.classes.size());
+  std::atomic<int> next{0};
+  std::atomic<int> done{0};
+  std::mutex progress_mutex;
+  auto worker = [&]() {
+    for (int k = next++; k < total; k = next++) {
+      try {
+        classes[k] = TrainClass(library.classes[k], skipped[k], resolved, time_scale, human);
+      } catch (...) {
+        errors[k] = std::current_exception();
+      }
+      const int finished = ++done;
+      if (progress) {
+        std::lock_guard<std::mutex> lock(progress_mutex);
+        progress(finished, total, library.classes[k].name);
+      }
+    }
+  };
+  const int hw = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  const int threads = std::min(total, params.threads > 0 ? params.threads : hw);
+  std::vector<std::thread> pool;
+  for (int i = 1; i < threads; ++i) pool.emplace_back(worker);
+  worker();
+  for (std::thread& t : pool) t.join();
+  for (const std::exception_ptr& e : errors) {
+    if (e) std::rethrow_exception(e);
+  }
+
+  ModelInfo info;
+  info.library_path = library.path;
+  info.synthetic = library.synthetic;
+  info.seed = params.gmm.seed;
+  info.components = params.gmm.components;
+  info.covariance_floor = params.gmm.covariance_floor;
+  info.samples_per_trajectory = params.samples_per_trajectory;
+  info.time_scale = time_scale;
+  info.surface_step = params.swept.surface_step;
+  info.created_utc = UtcNow();
+  info.training_seconds = Seconds(start);
+  return std::make_shared<const MotionModel>(std::move(info), params.human, resolved.grid, std::move(classes));
+}
+
+}  // namespace foresight::model

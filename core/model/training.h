@@ -1,0 +1,67 @@
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "core/model/motion_model.h"
+#include "core/motion/library.h"
+#include "core/occupancy/grid_spec.h"
+#include "core/occupancy/swept_volume.h"
+#include "core/prediction/gmm.h"
+
+namespace foresight::model {
+
+// Settings of the offline training pipeline (paper sections III-A, IV-A..D).
+struct TrainingParams {
+  // EM settings per class (components = 20, the paper's value; seed; floor; tolerance).
+  prediction::GmmFitParams gmm;
+  // Postures per trajectory after uniform resampling in time; the GMM's time feature is the
+  // resulting sample index 0..samples-1 (multiplied by time_scale).
+  int samples_per_trajectory = 100;
+  // Multiplier of the sample index in the GMM's time feature. 0 = automatic: chosen so the time
+  // feature's spread equals the mean per-DoF spread of the library, so that time neither
+  // dominates k-means nor vanishes from it.
+  double time_scale = 0.0;
+  // Configurations along the GMR-regressed motion (phase evenly spaced over 0..1).
+  int regression_samples = 100;
+  // Workspace voxel grid of the swept volumes (world = the library's recording frame). With
+  // auto_grid, only grid.voxel_size is used and the bounds come from AutomaticGrid().
+  occupancy::GridSpec grid;
+  bool auto_grid = true;
+  // Margin around the body in AutomaticGrid(), m.
+  double auto_grid_margin = 0.15;
+  // Swept-volume sampling (surface step 0.02 m; path subdivision).
+  occupancy::SweptVolumeParams swept;
+  // Human model the swept volumes are computed with.
+  motion::HumanModelParams human;
+  // Worker threads fitting classes in parallel; 0 = one per hardware core.
+  int threads = 0;
+};
+
+// Progress of a training run: `done` of `total` classes finished, `what` names the last one.
+using TrainingProgress = std::function<void(int done, int total, const std::string& what)>;
+
+// Trains one model per class of `library`. Throws std::invalid_argument for invalid params or a
+// library the model cannot be trained on (fewer than 2 classes, a class with fewer postures
+// than components).
+[[nodiscard]] std::shared_ptr<const MotionModel> TrainMotionModel(
+    const motion::MotionLibrary& library, const TrainingParams& params,
+    const TrainingProgress& progress = nullptr);
+
+// The data one class's GMM is fitted on: rows = 1 + kHumanDof ([time feature; q]),
+// cols = every posture of every trajectory after resampling to `samples_per_trajectory`.
+[[nodiscard]] Eigen::MatrixXd ClassTrainingData(const motion::MotionClass& motion_class,
+                                                int samples_per_trajectory, double time_scale);
+
+// The smallest grid of `voxel_size` voxels, aligned to multiples of voxel_size, that holds the
+// human body (surface points of `human`) at every posture of `library`, plus `margin` metres on
+// every side.
+[[nodiscard]] occupancy::GridSpec AutomaticGrid(const motion::MotionLibrary& library,
+                                                const motion::HumanModel& human, double voxel_size,
+                                                double margin);
+
+// The automatic time scale of TrainingParams::time_scale == 0 for `library`.
+[[nodiscard]] double AutomaticTimeScale(const motion::MotionLibrary& library, int samples_per_trajectory);
+
+}  // namespace foresight::model

@@ -1,0 +1,61 @@
+#include "core/motion/trajectory.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+namespace foresight::motion {
+
+const std::array<std::string_view, kHumanDof>& HumanDofNames() {
+  static const std::array<std::string_view, kHumanDof> kNames = {
+      "PelvisTransX", "PelvisTransY", "PelvisTransZ", "PelvisRotZ", "TorsoX",    "TorsoY",
+      "TorsoZ",       "rShoulderX",   "rShoulderZ",   "rShoulderY", "rArmTrans", "rElbowZ"};
+  return kNames;
+}
+
+bool IsAngleDof(int dof) {
+  return dof >= static_cast<int>(HumanDof::kPelvisRotZ) && dof != static_cast<int>(HumanDof::kArmTrans) &&
+         dof < kHumanDof;
+}
+
+Trajectory ResampleUniform(const Trajectory& in, int samples) {
+  if (in.size() < 2 || samples < 2) {
+    throw std::invalid_argument("ResampleUniform: need at least 2 postures in and out (" +
+                                in.source + " has " + std::to_string(in.size()) + ", asked " +
+                                std::to_string(samples) + ")");
+  }
+  Trajectory out;
+  out.timed = in.timed;
+  out.source = in.source;
+  out.time.resize(samples);
+  out.q.resize(in.q.rows(), samples);
+  const double t0 = in.time(0);
+  const double t1 = in.time(in.size() - 1);
+  int j = 0;  // in.time(j) <= t < in.time(j + 1)
+  for (int i = 0; i < samples; ++i) {
+    const double t = t0 + (t1 - t0) * i / (samples - 1);
+    while (j + 2 < in.size() && in.time(j + 1) <= t) ++j;
+    const double span = in.time(j + 1) - in.time(j);
+    const double a = span > 0.0 ? std::clamp((t - in.time(j)) / span, 0.0, 1.0) : 0.0;
+    out.time(i) = t;
+    out.q.col(i) = (1.0 - a) * in.q.col(j) + a * in.q.col(j + 1);
+  }
+  return out;
+}
+
+void UnwrapAngles(Eigen::MatrixXd* q) {
+  const double kTwoPi = 2.0 * M_PI;
+  for (int d = 0; d < q->rows(); ++d) {
+    if (!IsAngleDof(d)) continue;
+    double offset = 0.0;
+    for (int i = 1; i < q->cols(); ++i) {
+      const double raw_prev = (*q)(d, i - 1) - offset;  // the previous raw value
+      const double raw = (*q)(d, i);
+      const double jump = raw - raw_prev;
+      if (std::abs(jump) > M_PI) offset -= kTwoPi * std::round(jump / kTwoPi);
+      (*q)(d, i) = raw + offset;
+    }
+  }
+}
+
+}  // namespace foresight::motion

@@ -1,0 +1,63 @@
+#pragma once
+
+#include <array>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace foresight::motion {
+
+// The 12 degrees of freedom of the human model, in the order every library file, model bundle
+// and API message uses. Translations in metres, rotations in radians.
+inline constexpr int kHumanDof = 12;
+
+enum class HumanDof : int {
+  kPelvisTransX = 0,
+  kPelvisTransY,
+  kPelvisTransZ,
+  kPelvisRotZ,
+  kTorsoX,
+  kTorsoY,
+  kTorsoZ,
+  kShoulderX,
+  kShoulderZ,
+  kShoulderY,
+  kArmTrans,
+  kElbowZ,
+};
+
+// Names as they appear in the headers of raw recordings (e.g. "rShoulderX").
+const std::array<std::string_view, kHumanDof>& HumanDofNames();
+
+// True for the revolute DoFs (angles that may wrap at +-pi and are unwrapped on load).
+bool IsAngleDof(int dof);
+
+// One recorded or generated human motion: postures sampled at increasing times.
+struct Trajectory {
+  // Sample times, size = number of postures, non-decreasing. Seconds for timed recordings; the
+  // sample index (0, 1, 2, ...) for index-only libraries (see `timed`).
+  Eigen::VectorXd time;
+  // Postures, rows = kHumanDof, cols = samples.
+  Eigen::MatrixXd q;
+  // True when `time` is in seconds, false when it is only a sample index.
+  bool timed = false;
+  // Where it came from, for messages: "compound_3.csv trajectory 7" or "motion_012.csv".
+  std::string source;
+
+  int size() const { return static_cast<int>(q.cols()); }
+  // time.back() - time.front(), in the unit of `time`.
+  double duration() const { return time.size() ? time(time.size() - 1) - time(0) : 0.0; }
+};
+
+// Resamples `in` to `samples` postures evenly spaced over its time span, by linear interpolation
+// (the rows of an index-only trajectory keep an index time 0..samples-1 scaled to the old span).
+// Throws std::invalid_argument for fewer than 2 samples in or out.
+Trajectory ResampleUniform(const Trajectory& in, int samples);
+
+// Unwraps the angle DoFs along the trajectory in place (removes +-2pi jumps between consecutive
+// postures), as numpy.unwrap does.
+void UnwrapAngles(Eigen::MatrixXd* q);
+
+}  // namespace foresight::motion

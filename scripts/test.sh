@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Builds Foresight from scratch and runs every test: the unit tests in a Release build, then once
+# more under AddressSanitizer + UndefinedBehaviorSanitizer. Installs missing Debian packages first.
+#   scripts/test.sh              # everything (what CI runs)
+#   BUILD_DIR=... JOBS=... scripts/test.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+jobs=${JOBS:-$(nproc)}
+release=${BUILD_DIR:-$root/build}
+asan=${ASAN_BUILD_DIR:-$root/build-asan}
+
+bash scripts/install-deps.sh
+
+echo "== Release build ($release)"
+cmake -S . -B "$release" -G Ninja -DCMAKE_BUILD_TYPE=Release -DFORESIGHT_BUILD_TESTS=ON \
+  -DFORESIGHT_BUILD_BENCHMARKS=ON -DFORESIGHT_WERROR=ON >/dev/null
+cmake --build "$release" -j"$jobs"
+
+echo "== Unit tests (Release)"
+ctest --test-dir "$release" --output-on-failure -j"$jobs" --timeout 600
+
+echo "== Unit tests under ASan + UBSan ($asan)"
+cmake -S . -B "$asan" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFORESIGHT_BUILD_TESTS=ON \
+  -DFORESIGHT_SANITIZE=ON -DFORESIGHT_WERROR=ON >/dev/null
+cmake --build "$asan" -j"$jobs"
+ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
+  ctest --test-dir "$asan" --output-on-failure -j"$jobs" --timeout 900 -L unit
+
+echo "== All tests passed"

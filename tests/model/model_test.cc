@@ -1,0 +1,227 @@
+#include <sys/stat.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <stdexcept>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "core/model/bundle.h"
+#include "core/model/training.h"
+#include "core/motion/library.h"
+#include "tests/testing/temp_dir.h"
+
+namespace foresight::model {
+namespace {
+
+using ::testing::HasSubstr;
+using foresight::testing::DataDir;
+using foresight::testing::TempDir;
+
+// A small two-class library: the right arm swings forward (class 0) or sideways (class 1) from a
+// common rest posture, with trial-to-trial noise.
+motion::MotionLibrary TinyLibrary(int per_class = 6, uint64_t seed = 3) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  motion::MotionLibrary lib;
+  lib.path = "tiny";
+  const Eigen::VectorXd rest = (Eigen::VectorXd(12) << -0.18, -1.83, 0.76, 1.25, 0.1, 0.03, 0.0,
+                                1.33, -0.18, -0.37, 0.1, 0.4).finished();
+  for (int c = 0; c < 2; ++c) {
+    motion::MotionClass mc;
+    mc.name = "class_" + std::to_string(c);
+    for (int n = 0; n < per_class; ++n) {
+      motion::Trajectory t;
+      t.time = Eigen::VectorXd::LinSpaced(100, 0, 99);
+      t.q.resize(12, 100);
+      for (int i = 0; i < 100; ++i) {
+        const double s = i / 99.0;
+        const double phase = s * s * s * (10 - 15 * s + 6 * s * s);  // minimum jerk
+        Eigen::VectorXd q = rest;
+        q(7) -= 0.8 * phase;                        // shoulder X: raise the arm
+        q(8) += (c == 0 ? 0.6 : -0.4) * phase;      // shoulder Z: forward or sideways
+        q(11) += 0.5 * phase;                       // elbow
+        for (int d = 0; d < 12; ++d) q(d) += noise(rng);
+        t.q.col(i) = q;
+      }
+      t.source = mc.name + " #" + std::to_string(n);
+      mc.trajectories.push_back(t);
+    }
+    lib.classes.push_back(mc);
+  }
+  return lib;
+}
+
+TrainingParams SmallParams() {
+  TrainingParams p;
+  p.gmm.components = 4;
+  p.gmm.seed = 11;
+  p.threads = 2;
+  return p;
+}
+
+TEST(Training, ProducesOneConsistentModelPerClass) {
+  const motion::MotionLibrary lib = TinyLibrary();
+  const std::shared_ptr<const MotionModel> m = TrainMotionModel(lib, SmallParams());
+  ASSERT_EQ(m->num_classes(), 2);
+  for (int c = 0; c < 2; ++c) {
+    const ClassModel& cm = m->classes()[c];
+    EXPECT_EQ(cm.gmm->dim(), 13);
+    EXPECT_EQ(cm.gmm->components(), 4);
+    EXPECT_EQ(cm.stats.trajectories_used, 6);
+    EXPECT_EQ(cm.stats.samples, 600);
+    EXPECT_TRUE(std::isfinite(cm.stats.mean_log_likelihood));
+    EXPECT_FALSE(cm.swept_volume->empty());
+    ASSERT_EQ(cm.regressed_q.rows(), 12);
+    // The regressed motion follows the class mean: start near rest, end near the class goal.
+    Eigen::VectorXd mean_start = Eigen::VectorXd::Zero(12), mean_end = Eigen::VectorXd::Zero(12);
+    for (const motion::Trajectory& t : lib.classes[c].trajectories) {
+      mean_start += t.q.col(0) / 6.0;
+      mean_end += t.q.col(99) / 6.0;
+    }
+    EXPECT_LT((cm.regressed_q.col(0) - mean_start).cwiseAbs().maxCoeff(), 0.05) << c;
+    EXPECT_LT((cm.regressed_q.col(cm.regressed_q.cols() - 1) - mean_end).cwiseAbs().maxCoeff(), 0.05) << c;
+  }
+  // Forward and sideways reaches sweep different voxels.
+  EXPECT_NE(*m->classes()[0].swept_volume, *m->classes()[1].swept_volume);
+}
+
+TEST(Training, IsDeterministicForASeedWhateverTheThreadCount) {
+  const motion::MotionLibrary lib = TinyLibrary();
+  TrainingParams one = SmallParams();
+  one.threads = 1;
+  const std::string a = SerializeBundle(*TrainMotionModel(lib, one));
+  const std::string b = SerializeBundle(*TrainMotionModel(lib, SmallParams()));
+  // Bundles hold timing and creation fields; compare the models instead.
+  const auto ma = ParseBundle(a), mb = ParseBundle(b);
+  for (int c = 0; c < 2; ++c) {
+    EXPECT_EQ(ma->classes()[c].gmm->means(), mb->classes()[c].gmm->means());
+    EXPECT_EQ(ma->classes()[c].regressed_q, mb->classes()[c].regressed_q);
+    EXPECT_EQ(*ma->classes()[c].swept_volume, *mb->classes()[c].swept_volume);
+  }
+}
+
+TEST(Training, RefusesBadParamsAndTooSmallClasses) {
+  const motion::MotionLibrary lib = TinyLibrary(1);
+  TrainingParams p = SmallParams();
+  p.samples_per_trajectory = 1;
+  EXPECT_THROW((void)TrainMotionModel(lib, p), std::invalid_argument);
+  p = SmallParams();
+  p.gmm.components = 500;  // more than the 100 postures of a one-trajectory class
+  EXPECT_THROW((void)TrainMotionModel(lib, p), std::invalid_argument);
+  motion::MotionLibrary one_class = lib;
+  one_class.classes.pop_back();
+  EXPECT_THROW((void)TrainMotionModel(one_class, SmallParams()), std::invalid_argument);
+}
+
+TEST(Training, AutomaticTimeScaleMatchesDofSpread) {
+  const motion::MotionLibrary lib = TinyLibrary();
+  const double a = AutomaticTimeScale(lib, 100);
+  const Eigen::MatrixXd data = ClassTrainingData(lib.classes[0], 100, a);
+  EXPECT_DOUBLE_EQ(data(0, 99), 99 * a);
+  EXPECT_GT(a, 0.0);
+  EXPECT_LT(a * std::sqrt((100.0 * 100.0 - 1) / 12.0), 1.0);  // time spread ~ a joint's, not 29
+}
+
+class BundleTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() { model_ = TrainMotionModel(TinyLibrary(), SmallParams()); }
+  static void TearDownTestSuite() { model_.reset(); }
+  static std::shared_ptr<const MotionModel> model_;
+};
+std::shared_ptr<const MotionModel> BundleTest::model_;
+
+TEST_F(BundleTest, RoundTripsExactly) {
+  const std::string bytes = SerializeBundle(*model_);
+  const std::shared_ptr<const MotionModel> back = ParseBundle(bytes);
+  EXPECT_EQ(SerializeBundle(*back), bytes);
+  EXPECT_EQ(back->grid(), model_->grid());
+  EXPECT_EQ(back->info().time_scale, model_->info().time_scale);
+  for (int c = 0; c < 2; ++c) {
+    EXPECT_EQ(back->classes()[c].gmm->covariances(), model_->classes()[c].gmm->covariances());
+    EXPECT_EQ(*back->classes()[c].swept_volume, *model_->classes()[c].swept_volume);
+  }
+}
+
+TEST_F(BundleTest, EveryTruncationIsRefusedWithAMessage) {
+  const std::string bytes = SerializeBundle(*model_);
+  // Every prefix in the header, then a spread of lengths through the payload.
+  for (size_t len = 0; len < bytes.size(); len += (len < 64 ? 1 : 97)) {
+    try {
+      (void)ParseBundle(bytes.substr(0, len), "m.fsb");
+      ADD_FAILURE() << "accepted a bundle truncated to " << len << " bytes";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_THAT(e.what(), HasSubstr("m.fsb: "));
+    }
+  }
+}
+
+TEST_F(BundleTest, CorruptionIsDetected) {
+  const std::string bytes = SerializeBundle(*model_);
+  std::string flipped = bytes;
+  flipped[bytes.size() / 2] ^= 0x10;
+  EXPECT_THROW(
+      {
+        try {
+          (void)ParseBundle(flipped);
+        } catch (const std::invalid_argument& e) {
+          EXPECT_THAT(e.what(), HasSubstr("checksum mismatch"));
+          throw;
+        }
+      },
+      std::invalid_argument);
+  std::string magic = bytes;
+  magic[0] = 'X';
+  EXPECT_THROW((void)ParseBundle(magic), std::invalid_argument);
+  std::string version = bytes;
+  version[8] = 99;
+  try {
+    (void)ParseBundle(version);
+    ADD_FAILURE() << "accepted another format version";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("format version 99 is not supported"));
+  }
+  EXPECT_THROW((void)ParseBundle(bytes + "x"), std::invalid_argument);
+}
+
+TEST_F(BundleTest, WritesAtomicallyAndReadsBack) {
+  TempDir dir;
+  const std::string path = dir.File("m.fsb");
+  WriteBundleFile(*model_, path);
+  EXPECT_EQ(SerializeBundle(*ReadBundleFile(path)), SerializeBundle(*model_));
+  // Only the bundle is left: no temporary file.
+  int files = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir.path())) {
+    (void)e;
+    ++files;
+  }
+  EXPECT_EQ(files, 1);
+  // A write that cannot happen leaves the old file untouched.
+  EXPECT_THROW(WriteBundleFile(*model_, dir.File("missing/dir/m.fsb")), std::runtime_error);
+  EXPECT_EQ(SerializeBundle(*ReadBundleFile(path)), SerializeBundle(*model_));
+  EXPECT_THROW((void)ReadBundleFile(dir.File("nope.fsb")), std::invalid_argument);
+}
+
+TEST(RealData, Rafi8TrainsWithTheCorruptTrajectorySkipped) {
+  const std::string dir = DataDir("rafi8");
+  if (dir.empty()) GTEST_SKIP() << "real recordings not present at " << FORESIGHT_DATA_DIR;
+  const motion::MotionLibrary lib = motion::LoadLibrary(dir);
+  TrainingParams p;
+  p.gmm.seed = 1;
+  const std::shared_ptr<const MotionModel> m = TrainMotionModel(lib, p);
+  ASSERT_EQ(m->num_classes(), 8);
+  for (int c = 0; c < 8; ++c) {
+    const ClassTrainingStats& s = m->classes()[c].stats;
+    EXPECT_EQ(s.trajectories_used, 25);
+    EXPECT_EQ(s.trajectories_skipped, c == 6 ? 1 : 0);
+    // The peer (scikit-learn, reg_covar 1e-4) reaches ~20.5 nats per posture on rafi8.
+    EXPECT_GT(s.mean_log_likelihood, 15.0) << c;
+    EXPECT_GT(m->classes()[c].swept_volume->size(), 50) << c;
+  }
+}
+
+}  // namespace
+}  // namespace foresight::model
