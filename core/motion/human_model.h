@@ -1,13 +1,12 @@
 #pragma once
 
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
-#include <Eigen/Geometry>
 
 #include "core/motion/trajectory.h"
 
@@ -46,14 +45,14 @@ struct HumanModelParams {
   // authors' rigid humerus left).
   bool stretch_upper_arm = true;
   // Capsule radii, m.
-  double pelvis_radius = 0.13;      // Herakles pelvis oval 0.182 x 0.160 (lateral x AP)
-  double torso_radius = 0.14;       // lower torso, Herakles oval AP half-depth 0.1415
-  double chest_radius = 0.10;       // chest/shoulder girdle, Herakles box half-depth 0.102
-  double neck_radius = 0.0737;      // Herakles neck cylinder
-  double head_radius = 0.13;        // Herakles head sphere
-  double upper_arm_radius = 0.06;   // Herakles humerus oval 0.053 x 0.0675
-  double forearm_radius = 0.053;    // Herakles radius cylinder
-  double hand_radius = 0.05;        // Herakles hand boxes, half-diagonal ~0.058
+  double pelvis_radius = 0.13;     // Herakles pelvis oval 0.182 x 0.160 (lateral x AP)
+  double torso_radius = 0.14;      // lower torso, Herakles oval AP half-depth 0.1415
+  double chest_radius = 0.10;      // chest/shoulder girdle, Herakles box half-depth 0.102
+  double neck_radius = 0.0737;     // Herakles neck cylinder
+  double head_radius = 0.13;       // Herakles head sphere
+  double upper_arm_radius = 0.06;  // Herakles humerus oval 0.053 x 0.0675
+  double forearm_radius = 0.053;   // Herakles radius cylinder
+  double hand_radius = 0.05;       // Herakles hand boxes, half-diagonal ~0.058
   // Left arm at rest, fixed relative to the chest: shoulder angle down from the T-pose (rad,
   // pi/2 = hanging straight down), forward elbow flexion (rad) and upper-arm stretch (m).
   double left_shoulder_down = 1.35;
@@ -147,7 +146,7 @@ class HumanModel {
   std::shared_ptr<const SurfaceLayout> BuildLayout(double step) const;
 
   HumanModelParams params_;
-  Eigen::Vector3d u_arm_;  // unit shoulder->elbow direction (upper-arm body frame)
+  Eigen::Vector3d u_arm_;      // unit shoulder->elbow direction (upper-arm body frame)
   Eigen::Vector3d u_forearm_;  // unit elbow->wrist direction (forearm body frame)
   std::vector<BodyCapsule> body_capsules_;
 

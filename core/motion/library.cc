@@ -7,7 +7,6 @@
 #include <fstream>
 #include <limits>
 #include <map>
-#include <regex>
 #include <sstream>
 #include <stdexcept>
 
@@ -261,15 +260,26 @@ Trajectory LoadRawFile(const std::string& path, const LibraryLoadOptions& option
 
 namespace {
 
+// k for a file named "compound_<k>.csv" (k decimal, at most 6 digits), else -1.
+int CompoundClassIndex(const std::string& name) {
+  const std::string prefix = "compound_";
+  const std::string suffix = ".csv";
+  if (name.size() <= prefix.size() + suffix.size() || name.compare(0, prefix.size(), prefix) != 0 ||
+      name.compare(name.size() - suffix.size(), suffix.size(), suffix) != 0) {
+    return -1;
+  }
+  const std::string digits = name.substr(prefix.size(), name.size() - prefix.size() - suffix.size());
+  if (digits.size() > 6 || !std::all_of(digits.begin(), digits.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+    return -1;
+  }
+  return std::stoi(digits);
+}
+
 MotionLibrary LoadCompoundLibrary(const fs::path& dir, const LibraryLoadOptions& options) {
-  const std::regex pattern("compound_([0-9]+)\\.csv");
   std::map<int, fs::path> files;
   for (const fs::directory_entry& e : fs::directory_iterator(dir)) {
-    std::smatch m;
-    const std::string fname = e.path().filename().string();
-    if (e.is_regular_file() && std::regex_match(fname, m, pattern)) {
-      files[std::stoi(m[1].str())] = e.path();
-    }
+    const int k = CompoundClassIndex(e.path().filename().string());
+    if (e.is_regular_file() && k >= 0) files[k] = e.path();
   }
   MotionLibrary lib;
   int expected = 0;
