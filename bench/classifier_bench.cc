@@ -1,0 +1,165 @@
+// Online classifier update per posture (8 classes, speed mixtures / phase chains of 20-component
+// [t, q] GMMs)
+// against a from-scratch rescoring of the whole prefix (the baseline, same run).
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <random>
+#include <vector>
+
+#include <Eigen/Core>
+#include <benchmark/benchmark.h>
+
+#include "core/prediction/classifier.h"
+#include "core/prediction/gmm.h"
+
+namespace foresight::prediction {
+namespace {
+
+constexpr int kClasses = 8;
+constexpr int kComponents = 20;
+constexpr int kDof = 12;
+
+// A random 20-component GMM over [phase, 12 DoF] localised along the phase, as trained ones are.
+Gmm RandomJointGmm(std::mt19937_64& rng) {
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Eigen::VectorXd w = Eigen::VectorXd::Constant(kComponents, 1.0 / kComponents);
+  Eigen::MatrixXd mu(1 + kDof, kComponents);
+  std::vector<Eigen::MatrixXd> cov;
+  for (int k = 0; k < kComponents; ++k) {
+    mu(0, k) = 99.0 * k / (kComponents - 1);
+    for (int d = 1; d <= kDof; ++d) mu(d, k) = 0.3 * n01(rng);
+    Eigen::MatrixXd a = Eigen::MatrixXd::Random(1 + kDof, 1 + kDof) * 0.05;
+    Eigen::MatrixXd s = a * a.transpose() + 1e-3 * Eigen::MatrixXd::Identity(1 + kDof, 1 + kDof);
+    s(0, 0) += 20.0;
+    cov.push_back(s);
+  }
+  return Gmm(w, mu, cov);
+}
+
+// The production classifier: a speed mixture (default hypotheses) per class.
+std::shared_ptr<const ClassifierModel> Model() {
+  std::mt19937_64 rng(1);
+  auto m = std::make_shared<ClassifierModel>();
+  for (int c = 0; c < kClasses; ++c) {
+    m->mixtures.emplace_back(RandomJointGmm(rng), 1.0, 99.0, SpeedMixtureParams{});
+  }
+  return m;
+}
+
+Eigen::MatrixXd Stream(int n) {
+  std::mt19937_64 rng(2);
+  std::normal_distribution<double> n01(0.0, 0.3);
+  Eigen::MatrixXd q(kDof, n);
+  for (int i = 0; i < n; ++i) {
+    for (int d = 0; d < kDof; ++d) q(d, i) = n01(rng);
+  }
+  return q;
+}
+
+// Round 1's classifier: a 25-state phase chain per class.
+std::shared_ptr<const ClassifierModel> ChainModel() {
+  std::mt19937_64 rng(1);
+  auto m = std::make_shared<ClassifierModel>();
+  PhaseChainParams p;  // 25 states
+  for (int c = 0; c < kClasses; ++c) m->chains.emplace_back(RandomJointGmm(rng), 0.0, 99.0, p);
+  return m;
+}
+
+// Baseline: log p(t, q) of every speed hypothesis from scratch with Gmm::LogDensity (a full
+// 13-D Cholesky solve per component and hypothesis), no precomputed conditionals, no pruning.
+void BM_FromScratchJointDensity(benchmark::State& state) {
+  std::mt19937_64 rng(1);
+  std::vector<Gmm> gmms;
+  for (int c = 0; c < kClasses; ++c) gmms.push_back(RandomJointGmm(rng));
+  const SpeedMixtureParams p;
+  const Eigen::MatrixXd q = Stream(100);
+  Eigen::VectorXd x(1 + kDof);
+  int i = 0;
+  for (auto _ : state) {
+    if (i == 100) i = 0;
+    double sum = 0.0;
+    for (int c = 0; c < kClasses; ++c) {
+      for (int k = 0; k < p.hypotheses; ++k) {
+        const double s = std::exp(std::log(p.min_speed) +
+                                  (std::log(p.max_speed) - std::log(p.min_speed)) * k /
+                                      (p.hypotheses - 1.0));
+        x(0) = std::min(99.0, s * i);
+        x.tail(kDof) = q.col(i);
+        sum += gmms[c].LogDensity(x);
+      }
+    }
+    benchmark::DoNotOptimize(sum);
+    ++i;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_FromScratchJointDensity);
+
+
+// One Update per iteration (a 100-posture motion, restarted when done).
+void BM_ClassifierUpdate(benchmark::State& state) {
+  const auto model = Model();
+  const Eigen::MatrixXd q = Stream(100);
+  MotionClassifier c(model);
+  int i = 0;
+  for (auto _ : state) {
+    if (i == 100) {
+      c.Reset();
+      i = 0;
+    }
+    benchmark::DoNotOptimize(c.Update(0.02 * i, q.col(i)));
+    ++i;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_ClassifierUpdate);
+
+// The same with round 1's phase chains.
+void BM_ChainUpdate(benchmark::State& state) {
+  const auto model = ChainModel();
+  const Eigen::MatrixXd q = Stream(100);
+  MotionClassifier c(model);
+  int i = 0;
+  for (auto _ : state) {
+    if (i == 100) {
+      c.Reset();
+      i = 0;
+    }
+    benchmark::DoNotOptimize(c.Update(0.02 * i, q.col(i)));
+    ++i;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_ChainUpdate);
+
+// Baseline: score the prefix of `range(0)` postures from scratch (what a non-incremental
+// classifier pays for the newest posture).
+void BM_RescorePrefix(benchmark::State& state) {
+  const auto model = Model();
+  const int n = static_cast<int>(state.range(0));
+  const Eigen::MatrixXd q = Stream(n);
+  for (auto _ : state) {
+    MotionClassifier c(model);
+    for (int i = 0; i < n; ++i) c.Update(0.02 * i, q.col(i));
+    benchmark::DoNotOptimize(c.scores().data());
+  }
+}
+BENCHMARK(BM_RescorePrefix)->Arg(10)->Arg(50)->Arg(100);
+
+// The posterior after an update (calibrated softmax).
+void BM_Posterior(benchmark::State& state) {
+  auto m = std::make_shared<ClassifierModel>(*Model());
+  m->calibration.calibrated = true;
+  m->calibration.log_scale = -5.0;
+  MotionClassifier c(m);
+  const Eigen::MatrixXd q = Stream(30);
+  for (int i = 0; i < 30; ++i) c.Update(0.02 * i, q.col(i));
+  for (auto _ : state) benchmark::DoNotOptimize(c.Posterior());
+}
+BENCHMARK(BM_Posterior);
+
+}  // namespace
+}  // namespace foresight::prediction
+
+BENCHMARK_MAIN();

@@ -1,0 +1,8 @@
+add_library(foresight_prediction
+  gmm.cc
+  gmr.cc
+)
+add_library(foresight::prediction ALIAS foresight_prediction)
+target_link_libraries(foresight_prediction PUBLIC foresight::common Eigen3::Eigen)
+# Online classifier and posterior calibration (eval helper).
+target_sources(foresight_prediction PRIVATE classifier.cc calibration.cc)

@@ -1,0 +1,461 @@
+#include "core/prediction/classifier.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+#include <Eigen/Cholesky>
+
+#include "core/common/demand.h"
+#include "core/prediction/gmr.h"
+
+namespace foresight::prediction {
+namespace {
+
+constexpr double kNegInf = -std::numeric_limits<double>::infinity();
+
+double LogAddExp(double a, double b) {
+  if (a == kNegInf) return b;
+  if (b == kNegInf) return a;
+  const double m = std::max(a, b);
+  return m + std::log1p(std::exp(-std::abs(a - b)));
+}
+
+void CheckParams(const PhaseChainParams& p) {
+  if (p.states < 2) {
+    throw std::invalid_argument("PhaseChainParams.states must be >= 2, got " +
+                                std::to_string(p.states));
+  }
+  if (!(p.covariance_floor > 0.0) || !std::isfinite(p.covariance_floor)) {
+    throw std::invalid_argument("PhaseChainParams.covariance_floor must be finite and > 0, got " +
+                                std::to_string(p.covariance_floor));
+  }
+  if (!(p.nominal_postures > 0.0) || !std::isfinite(p.nominal_postures)) {
+    throw std::invalid_argument("PhaseChainParams.nominal_postures must be finite and > 0, got " +
+                                std::to_string(p.nominal_postures));
+  }
+}
+
+}  // namespace
+
+PhaseChain::PhaseChain(const Gmm& joint, double phase_begin, double phase_end,
+                       const PhaseChainParams& params) {
+  CheckParams(params);
+  if (joint.dim() < 2) {
+    throw std::invalid_argument("PhaseChain: joint GMM needs dimension >= 2 (phase + DoF), got " +
+                                std::to_string(joint.dim()));
+  }
+  if (!std::isfinite(phase_begin) || !std::isfinite(phase_end) || !(phase_end > phase_begin)) {
+    throw std::invalid_argument("PhaseChain: phase range [" + std::to_string(phase_begin) + ", " +
+                                std::to_string(phase_end) + "] is empty or not finite");
+  }
+  const Gmr gmr(joint, {0});
+  Eigen::MatrixXd phases(1, params.states);
+  for (int j = 0; j < params.states; ++j) {
+    phases(0, j) = phase_begin + (phase_end - phase_begin) * j / (params.states - 1.0);
+  }
+  GmrPrediction pred = gmr.Predict(phases);
+  means_ = pred.mean;
+  for (Eigen::MatrixXd& c : pred.covariances) {
+    c.diagonal().array() += params.covariance_floor;
+  }
+  Build(pred.covariances, params);
+}
+
+PhaseChain::PhaseChain(const Eigen::Ref<const Eigen::MatrixXd>& means,
+                       const std::vector<Eigen::MatrixXd>& covariances,
+                       const PhaseChainParams& params) {
+  CheckParams(params);
+  if (means.cols() < 2 || means.rows() < 1 ||
+      covariances.size() != static_cast<size_t>(means.cols())) {
+    throw std::invalid_argument("PhaseChain: need dof x J means (J >= 2) and J covariances, got " +
+                                std::to_string(means.rows()) + " x " +
+                                std::to_string(means.cols()) + " and " +
+                                std::to_string(covariances.size()));
+  }
+  if (!means.allFinite()) throw std::invalid_argument("PhaseChain: non-finite state mean");
+  means_ = means;
+  Build(covariances, params);
+}
+
+void PhaseChain::Build(const std::vector<Eigen::MatrixXd>& covariances,
+                       const PhaseChainParams& params) {
+  const int d = dof();
+  const int j_count = states();
+  whiten_.resize(static_cast<Eigen::Index>(j_count) * d, d);
+  whiten_offset_.resize(static_cast<Eigen::Index>(j_count) * d);
+  log_norm_.resize(j_count);
+  for (int j = 0; j < j_count; ++j) {
+    const Eigen::MatrixXd& c = covariances[j];
+    if (c.rows() != d || c.cols() != d || !c.allFinite()) {
+      throw std::invalid_argument("PhaseChain: covariance of state " + std::to_string(j) +
+                                  " is not a finite " + std::to_string(d) + " x " +
+                                  std::to_string(d) + " matrix");
+    }
+    const Eigen::LLT<Eigen::MatrixXd> llt(0.5 * (c + c.transpose()));
+    if (llt.info() != Eigen::Success) {
+      throw std::invalid_argument("PhaseChain: covariance of state " + std::to_string(j) +
+                                  " is not positive definite");
+    }
+    const Eigen::MatrixXd l = llt.matrixL();
+    const Eigen::MatrixXd l_inv =
+        l.triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(d, d));
+    whiten_.middleRows(static_cast<Eigen::Index>(j) * d, d) = l_inv;
+    whiten_offset_.segment(static_cast<Eigen::Index>(j) * d, d) = l_inv * means_.col(j);
+    log_norm_(j) = -0.5 * d * std::log(2.0 * M_PI) - l.diagonal().array().log().sum();
+  }
+  const double r = std::clamp((j_count - 1.0) / params.nominal_postures, 0.02, 0.9);
+  log_transitions_ = Eigen::Vector3d(std::log(1.0 - 0.85 * r), std::log(0.7 * r),
+                                     std::log(0.15 * r));
+}
+
+void PhaseChain::EmissionLogDensities(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                      Eigen::Ref<Eigen::VectorXd> out) const {
+  const int d = dof();
+  // z = L^-1 (q - mu) for all states at once: one (J d) x d matrix-vector product.
+  Eigen::VectorXd z = whiten_ * q;
+  z -= whiten_offset_;
+  for (int j = 0; j < states(); ++j) {
+    out(j) = log_norm_(j) - 0.5 * z.segment(static_cast<Eigen::Index>(j) * d, d).squaredNorm();
+  }
+}
+
+namespace {
+
+void CheckSpeedParams(const SpeedMixtureParams& p) {
+  if (p.hypotheses < 1) {
+    throw std::invalid_argument("SpeedMixtureParams.hypotheses must be >= 1, got " +
+                                std::to_string(p.hypotheses));
+  }
+  if (!(p.min_speed > 0.0) || !(p.max_speed >= p.min_speed) || !std::isfinite(p.max_speed)) {
+    throw std::invalid_argument("SpeedMixtureParams: need 0 < min_speed <= max_speed, got " +
+                                std::to_string(p.min_speed) + " and " +
+                                std::to_string(p.max_speed));
+  }
+  if (!(p.index_rate > 0.0) || !std::isfinite(p.index_rate)) {
+    throw std::invalid_argument("SpeedMixtureParams.index_rate must be finite and > 0, got " +
+                                std::to_string(p.index_rate));
+  }
+  if (!(p.covariance_floor >= 0.0) || !std::isfinite(p.covariance_floor)) {
+    throw std::invalid_argument("SpeedMixtureParams.covariance_floor must be finite and >= 0, got " +
+                                std::to_string(p.covariance_floor));
+  }
+  if (!(p.prior_log_sd >= 0.0) || !std::isfinite(p.prior_log_sd)) {
+    throw std::invalid_argument("SpeedMixtureParams.prior_log_sd must be finite and >= 0, got " +
+                                std::to_string(p.prior_log_sd));
+  }
+  if (!(p.prune_nats > 0.0)) {
+    throw std::invalid_argument("SpeedMixtureParams.prune_nats must be > 0, got " +
+                                std::to_string(p.prune_nats));
+  }
+}
+
+}  // namespace
+
+SpeedMixture::SpeedMixture(const Gmm& joint, double phase_per_index, double phase_end,
+                           const SpeedMixtureParams& params) {
+  CheckSpeedParams(params);
+  if (joint.dim() < 2) {
+    throw std::invalid_argument("SpeedMixture: joint GMM needs dimension >= 2 (phase + DoF), got " +
+                                std::to_string(joint.dim()));
+  }
+  if (!(phase_per_index > 0.0) || !std::isfinite(phase_per_index) || !(phase_end > 0.0) ||
+      !std::isfinite(phase_end)) {
+    throw std::invalid_argument("SpeedMixture: phase_per_index " + std::to_string(phase_per_index) +
+                                " and phase_end " + std::to_string(phase_end) +
+                                " must be finite and > 0");
+  }
+  dof_ = joint.dim() - 1;
+  phase_end_ = phase_end;
+  prune_nats_ = params.prune_nats;
+  const int h = params.hypotheses;
+  phase_rates_.resize(h);
+  log_prior_.resize(h);
+  const double lo = std::log(params.min_speed), hi = std::log(params.max_speed);
+  for (int k = 0; k < h; ++k) {
+    const double log_s = h == 1 ? 0.5 * (lo + hi) : lo + (hi - lo) * k / (h - 1.0);
+    phase_rates_(k) = std::exp(log_s) * params.index_rate * phase_per_index;
+    log_prior_(k) = params.prior_log_sd > 0.0
+                        ? -0.5 * (log_s / params.prior_log_sd) * (log_s / params.prior_log_sd)
+                        : 0.0;
+  }
+  const double top = log_prior_.maxCoeff();
+  log_prior_.array() -= top + std::log((log_prior_.array() - top).exp().sum());
+  const int K = joint.components();
+  const int d = dof_;
+  mu_t_.resize(K);
+  base_.resize(K);
+  quad_.resize(K);
+  whiten_.resize(static_cast<Eigen::Index>(K) * d, d);
+  offset_.resize(static_cast<Eigen::Index>(K) * d);
+  gain_.resize(static_cast<Eigen::Index>(K) * d);
+  for (int m = 0; m < K; ++m) {
+    const Eigen::MatrixXd& s = joint.covariances()[m];
+    const double var_t = s(0, 0);
+    const Eigen::VectorXd g = s.block(1, 0, d, 1) / var_t;
+    Eigen::MatrixXd cond = s.block(1, 1, d, d) - g * s.block(0, 1, 1, d);
+    cond = 0.5 * (cond + cond.transpose());
+    cond.diagonal().array() += params.covariance_floor;
+    const Eigen::LLT<Eigen::MatrixXd> llt(cond);
+    if (llt.info() != Eigen::Success) {
+      throw std::invalid_argument("SpeedMixture: conditional covariance of component " +
+                                  std::to_string(m) + " is not positive definite");
+    }
+    const Eigen::MatrixXd l = llt.matrixL();
+    const Eigen::MatrixXd l_inv =
+        l.triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(d, d));
+    const Eigen::Index off = static_cast<Eigen::Index>(m) * d;
+    whiten_.middleRows(off, d) = l_inv;
+    offset_.segment(off, d) = l_inv * joint.means().block(1, m, d, 1);
+    gain_.segment(off, d) = l_inv * g;
+    mu_t_(m) = joint.means()(0, m);
+    quad_(m) = 1.0 / var_t + gain_.segment(off, d).squaredNorm();
+    base_(m) = std::log(joint.weights()(m)) - 0.5 * std::log(2.0 * M_PI * var_t) -
+               0.5 * d * std::log(2.0 * M_PI) - l.diagonal().array().log().sum();
+  }
+}
+
+double SpeedMixture::Phase(int k, double elapsed_s) const {
+  return std::clamp(phase_rates_(k) * elapsed_s, 0.0, phase_end_);
+}
+
+void SpeedMixture::LogDensities(double elapsed_s, const Eigen::Ref<const Eigen::VectorXd>& q,
+                                const Eigen::Ref<const Eigen::VectorXd>& live,
+                                Eigen::Ref<Eigen::VectorXd> out,
+                                Eigen::Ref<Eigen::VectorXd> scratch) const {
+  const int K = components();
+  const int d = dof_;
+  // z_m = L_m^-1 (q - mu_q,m) for every component; then per component the constant and linear
+  // coefficients of the whitened residual |z_m - h_m delta|^2 in delta = t - mu_t,m.
+  Eigen::Ref<Eigen::VectorXd> z = scratch.head(static_cast<Eigen::Index>(K) * d);
+  z.noalias() = whiten_ * q;
+  z -= offset_;
+  double* a = scratch.data() + static_cast<Eigen::Index>(K) * d;
+  double* b = a + K;
+  for (int m = 0; m < K; ++m) {
+    const Eigen::Index off = static_cast<Eigen::Index>(m) * d;
+    a[m] = base_(m) - 0.5 * z.segment(off, d).squaredNorm();
+    b[m] = z.segment(off, d).dot(gain_.segment(off, d));
+  }
+  // z is no longer needed: its first K entries hold the per-component log terms.
+  double* v = scratch.data();
+  const double* mu_t = mu_t_.data();
+  const double* quad = quad_.data();
+  for (int k = 0; k < hypotheses(); ++k) {
+    if (live(k) == kNegInf) continue;
+    const double t = Phase(k, elapsed_s);
+    double best = kNegInf;
+    for (int m = 0; m < K; ++m) {
+      const double delta = t - mu_t[m];
+      v[m] = a[m] + delta * (b[m] - 0.5 * quad[m] * delta);
+      best = std::max(best, v[m]);
+    }
+    double sum = 0.0;
+    for (int m = 0; m < K; ++m) {
+      const double x = v[m] - best;
+      if (x > -40.0) sum += std::exp(x);  // e^-40 of the best cannot change the sum
+    }
+    out(k) = best + std::log(sum);
+  }
+}
+
+MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
+    : model_(std::move(model)) {
+  if (!model_) throw std::invalid_argument("MotionClassifier: null model");
+  const ClassifierModel& m = *model_;
+  if (m.chains.empty() && m.mixtures.empty()) {
+    throw std::invalid_argument("MotionClassifier: model has no classes");
+  }
+  if (!m.chains.empty() && !m.mixtures.empty() && m.chains.size() != m.mixtures.size()) {
+    throw std::invalid_argument("MotionClassifier: " + std::to_string(m.chains.size()) +
+                                " phase chains but " + std::to_string(m.mixtures.size()) +
+                                " speed mixtures");
+  }
+  num_classes_ = static_cast<int>(std::max(m.chains.size(), m.mixtures.size()));
+  const int d = m.chains.empty() ? m.mixtures.front().dof() : m.chains.front().dof();
+  int max_states = 0, max_hyp = 0, max_scratch = 0;
+  for (size_t c = 0; c < m.chains.size(); ++c) {
+    if (m.chains[c].dof() != d) {
+      throw std::invalid_argument("MotionClassifier: chain of class " + std::to_string(c) +
+                                  " has " + std::to_string(m.chains[c].dof()) + " DoF, expected " +
+                                  std::to_string(d));
+    }
+    max_states = std::max(max_states, m.chains[c].states());
+  }
+  for (size_t c = 0; c < m.mixtures.size(); ++c) {
+    if (m.mixtures[c].dof() != d) {
+      throw std::invalid_argument("MotionClassifier: speed mixture of class " + std::to_string(c) +
+                                  " has " + std::to_string(m.mixtures[c].dof()) +
+                                  " DoF, expected " + std::to_string(d));
+    }
+    max_hyp = std::max(max_hyp, m.mixtures[c].hypotheses());
+    max_scratch = std::max(max_scratch, m.mixtures[c].ScratchSize());
+  }
+  emission_.resize(max_states);
+  next_.resize(max_states);
+  alpha_.resize(m.chains.size());
+  for (size_t c = 0; c < alpha_.size(); ++c) alpha_[c].resize(m.chains[c].states());
+  speed_ll_.resize(m.mixtures.size());
+  for (size_t c = 0; c < speed_ll_.size(); ++c) speed_ll_[c].resize(m.mixtures[c].hypotheses());
+  speed_new_.resize(max_hyp);
+  speed_scratch_.resize(max_scratch);
+  last_q_.resize(d);
+  Reset();
+}
+
+void MotionClassifier::Reset() {
+  scores_ = Eigen::VectorXd::Zero(num_classes());
+  chain_scores_ = Eigen::VectorXd::Zero(num_classes());
+  speed_scores_ = Eigen::VectorXd::Zero(num_classes());
+  for (Eigen::VectorXd& a : alpha_) a.setConstant(kNegInf);
+  for (size_t c = 0; c < speed_ll_.size(); ++c) speed_ll_[c] = model_->mixtures[c].log_prior();
+  last_time_ = 0.0;
+  first_time_ = 0.0;
+  postures_ = 0;
+  distinct_ = 0;
+}
+
+bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q) {
+  const int d = static_cast<int>(last_q_.size());
+  if (q.size() != d) {
+    throw std::invalid_argument("MotionClassifier::Update: posture has " +
+                                std::to_string(q.size()) + " DoF, the model has " +
+                                std::to_string(d));
+  }
+  for (Eigen::Index i = 0; i < q.size(); ++i) {
+    if (!std::isfinite(q(i))) {
+      std::ostringstream msg;
+      msg << "MotionClassifier::Update: DoF " << i << " of the posture at t = " << time_s
+          << " s is " << q(i);
+      throw std::invalid_argument(msg.str());
+    }
+  }
+  if (!std::isfinite(time_s)) {
+    std::ostringstream msg;
+    msg << "MotionClassifier::Update: timestamp " << time_s << " is not finite";
+    throw std::invalid_argument(msg.str());
+  }
+  if (postures_ > 0 && time_s < last_time_) {
+    std::ostringstream msg;
+    msg.precision(17);
+    msg << "MotionClassifier::Update: timestamp " << time_s << " s goes backwards (previous "
+        << last_time_ << " s)";
+    throw std::invalid_argument(msg.str());
+  }
+  // Validated: from here on nothing throws.
+  const bool repeat = postures_ > 0 && q == last_q_;
+  if (postures_ == 0) first_time_ = time_s;
+  ++postures_;
+  last_time_ = time_s;
+  if (repeat) return false;
+  last_q_ = q;
+  const bool first = distinct_ == 0;
+  ++distinct_;
+  for (int c = 0; c < static_cast<int>(model_->chains.size()); ++c) {
+    const PhaseChain& chain = model_->chains[c];
+    const int j_count = chain.states();
+    Eigen::Ref<Eigen::VectorXd> e = emission_.head(j_count);
+    chain.EmissionLogDensities(q, e);
+    Eigen::VectorXd& a = alpha_[c];
+    double total = kNegInf;
+    if (first) {
+      a.setConstant(kNegInf);
+      a(0) = e(0);
+      total = e(0);
+    } else {
+      const Eigen::Vector3d& lt = chain.log_transitions();
+      for (int j = 0; j < j_count; ++j) {
+        double v = a(j) + (j == j_count - 1 ? 0.0 : lt(0));  // the last state absorbs
+        if (j >= 1) v = LogAddExp(v, a(j - 1) + lt(1));
+        if (j >= 2) v = LogAddExp(v, a(j - 2) + lt(2));
+        next_(j) = v + e(j);
+        total = LogAddExp(total, next_(j));
+      }
+      a = next_.head(j_count);
+    }
+    // Renormalise to keep the forward variables near 0; the score carries the level.
+    if (total == kNegInf) {
+      chain_scores_(c) = kNegInf;
+    } else {
+      a.array() -= total;
+      chain_scores_(c) += total;
+    }
+  }
+  const double elapsed = time_s - first_time_;
+  for (int c = 0; c < static_cast<int>(model_->mixtures.size()); ++c) {
+    const SpeedMixture& mix = model_->mixtures[c];
+    const int h = mix.hypotheses();
+    Eigen::VectorXd& ll = speed_ll_[c];
+    Eigen::Ref<Eigen::VectorXd> dens = speed_new_.head(h);
+    mix.LogDensities(elapsed, q, ll, dens, speed_scratch_);
+    double best = kNegInf;
+    for (int k = 0; k < h; ++k) {
+      if (ll(k) == kNegInf) continue;
+      ll(k) += dens(k);
+      best = std::max(best, ll(k));
+    }
+    if (best == kNegInf) {
+      speed_scores_(c) = kNegInf;
+      continue;
+    }
+    // Bayesian model average over the speed hypotheses (prior in ll); drop the hopeless ones.
+    double sum = 0.0;
+    for (int k = 0; k < h; ++k) {
+      if (ll(k) == kNegInf) continue;
+      if (ll(k) < best - mix.prune_nats()) {
+        ll(k) = kNegInf;
+      } else {
+        sum += std::exp(ll(k) - best);
+      }
+    }
+    speed_scores_(c) = best + std::log(sum);
+  }
+  scores_.setZero();
+  if (!model_->chains.empty()) scores_ += chain_scores_;
+  if (!model_->mixtures.empty()) scores_ += speed_scores_;
+  return true;
+}
+
+Eigen::VectorXd MotionClassifier::Posterior() const {
+  if (distinct_ == 0) return Eigen::VectorXd::Constant(num_classes(), 1.0 / num_classes());
+  return CalibratedPosterior(model_->calibration, scores_, distinct_);
+}
+
+Eigen::VectorXd MotionClassifier::PhaseEstimate() const {
+  Eigen::VectorXd out = Eigen::VectorXd::Zero(num_classes());
+  if (distinct_ == 0) return out;
+  if (model_->chains.empty()) {
+    const double elapsed = last_time_ - first_time_;
+    for (int c = 0; c < num_classes(); ++c) {
+      const SpeedMixture& mix = model_->mixtures[c];
+      const Eigen::VectorXd& ll = speed_ll_[c];
+      const double best = ll.maxCoeff();
+      double num = 0.0, den = 0.0;
+      for (int k = 0; k < mix.hypotheses(); ++k) {
+        if (ll(k) == kNegInf) continue;
+        const double w = std::exp(ll(k) - best);
+        num += w * mix.Phase(k, elapsed);
+        den += w;
+      }
+      out(c) = den > 0.0 ? num / den / mix.phase_end() : 0.0;
+    }
+    return out;
+  }
+  for (int c = 0; c < num_classes(); ++c) {
+    const Eigen::VectorXd& a = alpha_[c];
+    double num = 0.0, den = 0.0;
+    for (Eigen::Index j = 0; j < a.size(); ++j) {
+      const double w = std::exp(a(j));
+      num += w * static_cast<double>(j);
+      den += w;
+    }
+    out(c) = den > 0.0 ? num / den / static_cast<double>(a.size() - 1) : 0.0;
+  }
+  return out;
+}
+
+}  // namespace foresight::prediction

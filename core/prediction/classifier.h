@@ -1,0 +1,212 @@
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/prediction/calibration.h"
+#include "core/prediction/gmm.h"
+
+namespace foresight::prediction {
+
+// How a class's phase chain is built and scored. See PhaseChain.
+struct PhaseChainParams {
+  // Phase states J per class, evenly spaced over the training phase range, >= 2.
+  int states = 25;
+  // Added to the diagonal of every state's covariance, squared DoF units (rad^2, m^2), > 0.
+  double covariance_floor = 1e-4;
+  // Expected distinct postures of a motion at the training speed, > 0: sets the nominal phase
+  // advance per posture r = (states - 1) / nominal_postures. The transition law absorbs speeds
+  // from about 0.4x to 2.5x of it.
+  double nominal_postures = 75.0;
+};
+
+// One class's left-to-right chain of J phase states. State j emits postures from the GMR
+// conditional Gaussian of the class's joint [phase, q] GMM at phase_j (law-of-total-covariance
+// covariance plus the floor). The chain starts in state 0; per posture the phase stays, advances
+// by 1 or by 2 (probabilities 1 - 0.85 r, 0.7 r, 0.15 r for the nominal advance r, clamped);
+// the last state absorbs. Immutable.
+class PhaseChain {
+ public:
+  // joint: GMM over [phase feature, q] (dimension 1 + dof, phase first). phase_begin/phase_end:
+  // the phase feature's range over a training motion (e.g. 0 and 99 * time_scale).
+  // Throws std::invalid_argument for a joint of dimension < 2, phase_end <= phase_begin,
+  // non-finite inputs or invalid params.
+  PhaseChain(const Gmm& joint, double phase_begin, double phase_end, const PhaseChainParams& params);
+
+  // Directly from per-state means (dof x J) and covariances (J of dof x dof, SPD; the floor is
+  // NOT added). Throws std::invalid_argument for bad shapes or a non-SPD covariance.
+  PhaseChain(const Eigen::Ref<const Eigen::MatrixXd>& means,
+             const std::vector<Eigen::MatrixXd>& covariances, const PhaseChainParams& params);
+
+  int states() const { return static_cast<int>(means_.cols()); }
+  int dof() const { return static_cast<int>(means_.rows()); }
+  // State means, dof x J.
+  const Eigen::MatrixXd& means() const { return means_; }
+  // log of stay / advance-1 / advance-2 transition probabilities.
+  const Eigen::Vector3d& log_transitions() const { return log_transitions_; }
+
+  // log N(q | state j) for every state into out (size J). q has size dof(); not checked.
+  void EmissionLogDensities(const Eigen::Ref<const Eigen::VectorXd>& q,
+                            Eigen::Ref<Eigen::VectorXd> out) const;
+
+ private:
+  void Build(const std::vector<Eigen::MatrixXd>& covariances, const PhaseChainParams& params);
+
+  Eigen::MatrixXd means_;          // dof x J
+  Eigen::MatrixXd whiten_;         // (J * dof) x dof: stacked L_j^-1
+  Eigen::VectorXd whiten_offset_;  // J * dof: stacked L_j^-1 mu_j
+  Eigen::VectorXd log_norm_;       // J
+  Eigen::Vector3d log_transitions_;
+};
+
+// How a class's speed mixture is built and scored. See SpeedMixture.
+struct SpeedMixtureParams {
+  // Speed hypotheses s_k, log-spaced over [min_speed, max_speed], >= 1 (1: the single speed
+  // sqrt(min_speed * max_speed)). Rafi8 leave-one-out (recognition at 40/60/80%): 5 over
+  // 0.7..1.43 gives 57/88/90, 9 over 0.5..2 gives 57.5/87.5/87 (wrong classes find a speed
+  // that fits), a single speed 1 gives 60/90.5/90.5 but drops 4-5 points on a 1.33x warp.
+  int hypotheses = 5;
+  // Slowest and fastest speed relative to the nominal one, 0 < min_speed <= max_speed.
+  double min_speed = 0.7;
+  double max_speed = 1.43;
+  // Training sample index advanced per second at the nominal speed, 1/s, > 0: (samples per
+  // training trajectory - 1) / mean training motion duration. 30 = one resampled sample per
+  // frame of a 30 Hz recording of the nominal length (the compound libraries).
+  double index_rate = 30.0;
+  // Added to the diagonal of every component's conditional q covariance, squared DoF units, >= 0.
+  double covariance_floor = 1e-4;
+  // Prior over the hypotheses: log-normal in the speed with this standard deviation of
+  // log(speed) around 1x, >= 0; 0 = uniform over the grid.
+  double prior_log_sd = 0.0;
+  // A hypothesis whose running log-likelihood falls this far below the class's best is dropped
+  // for the rest of the motion, nats, > 0.
+  double prune_nats = 30.0;
+};
+
+// One class's joint [phase, q] GMM scored at the phase a speed hypothesis assigns to a posture:
+// for hypothesis k the posture seen `elapsed` seconds after the first one is at training phase
+// t_k = clamp(s_k * index_rate * phase_per_index * elapsed, 0, phase_end), and its density is
+// p(t_k, q) = sum_m w_m N(t_k | m) N(q | mu_q|t,m(t_k), Sigma_q|t,m + floor I) (the joint density
+// factored through each component's conditional). Precomputes every component's whitening
+// L_m^-1 so that one posture costs one (K dof) x dof product plus O(K) per live hypothesis.
+// Immutable.
+class SpeedMixture {
+ public:
+  // joint: GMM over [phase feature, q] (phase first, dimension 1 + dof); phase_per_index: phase
+  // feature units per training sample index (the training time scale), > 0; phase_end: the phase
+  // feature of the last training sample, > 0. Throws std::invalid_argument for a joint of
+  // dimension < 2, non-positive or non-finite phase_per_index / phase_end, or invalid params.
+  SpeedMixture(const Gmm& joint, double phase_per_index, double phase_end,
+               const SpeedMixtureParams& params);
+
+  int dof() const { return dof_; }
+  int components() const { return static_cast<int>(mu_t_.size()); }
+  int hypotheses() const { return static_cast<int>(phase_rates_.size()); }
+  // Phase feature units per second of each hypothesis, size hypotheses(), increasing.
+  const Eigen::VectorXd& phase_rates() const { return phase_rates_; }
+  double phase_end() const { return phase_end_; }
+  // Hypotheses this far (nats) below the best are dropped.
+  double prune_nats() const { return prune_nats_; }
+  // log prior of each hypothesis, size hypotheses(), log-sum-exp 0.
+  const Eigen::VectorXd& log_prior() const { return log_prior_; }
+  // Phase of hypothesis k after `elapsed_s` seconds (clamped to [0, phase_end]).
+  double Phase(int k, double elapsed_s) const;
+
+  // For every hypothesis k with a finite live(k), out(k) = log p(t_k(elapsed_s), q); out(k) is
+  // left untouched where live(k) is -inf. q has size dof(); scratch has size at least
+  // ScratchSize(). Not checked; allocation-free.
+  void LogDensities(double elapsed_s, const Eigen::Ref<const Eigen::VectorXd>& q,
+                    const Eigen::Ref<const Eigen::VectorXd>& live, Eigen::Ref<Eigen::VectorXd> out,
+                    Eigen::Ref<Eigen::VectorXd> scratch) const;
+  int ScratchSize() const { return components() * (dof_ + 2); }
+
+ private:
+  int dof_ = 0;
+  double phase_end_ = 0.0;
+  double prune_nats_ = 30.0;
+  Eigen::VectorXd phase_rates_;  // per hypothesis
+  Eigen::VectorXd log_prior_;    // per hypothesis
+  Eigen::VectorXd mu_t_;         // per component: phase mean
+  Eigen::VectorXd base_;         // log w + log normalisers of N(t) and N(q | t)
+  Eigen::VectorXd quad_;         // 1 / var_t + |L^-1 g|^2
+  Eigen::MatrixXd whiten_;       // (K dof) x dof: stacked L_m^-1
+  Eigen::VectorXd offset_;       // K dof: stacked L_m^-1 mu_q,m
+  Eigen::VectorXd gain_;         // K dof: stacked L_m^-1 g_m (g = Sigma_qt / var_t)
+};
+
+// Which experts score a class.
+enum class ScorerKind {
+  kPhaseChain,    // the phase chain only
+  kSpeedMixture,  // the speed-marginalised joint GMM only
+  kBoth,          // the sum of both (a product of experts)
+};
+
+// What the classifier needs, shared between all tracked people, and the calibration of the
+// posterior. A class's score is the sum of the scores of the experts present: the phase chain
+// (if `chains` is non-empty) and the speed mixture (if `mixtures` is non-empty); when both are
+// present each must hold one entry per class. Immutable.
+struct ClassifierModel {
+  std::vector<PhaseChain> chains;
+  std::vector<SpeedMixture> mixtures;
+  Calibration calibration;
+};
+
+// Online motion classifier for one tracked person. Feed postures one at a time with Update. The
+// per-class score adds (a) the open-end forward log-likelihood of the postures seen so far under
+// the class's phase chain (log-sum-exp over the current phase) and/or (b) the speed-marginalised
+// joint log-likelihood log (1/H) sum_k exp(sum_i log p(t_k(time_i), q_i)) (Bayesian averaging over
+// H speed hypotheses; running sums per hypothesis). Both are updated in O(1) per posture whatever
+// the history length. Neither the motion's total duration nor its observed fraction is needed:
+// the chain infers the phase, the mixture maps elapsed seconds to phase under each speed.
+// Exact repeats of the previous posture (a sensor frame saved twice) carry no information and
+// leave the scores unchanged (they do advance time).
+class MotionClassifier {
+ public:
+  // Throws std::invalid_argument for a null model, no experts, experts of different dof, or
+  // chains and mixtures for different numbers of classes.
+  explicit MotionClassifier(std::shared_ptr<const ClassifierModel> model);
+
+  // Adds one posture (size dof, DoF units) observed at time_s (seconds, any origin).
+  // Throws std::invalid_argument, leaving the state unchanged, when q has the wrong size or a
+  // NaN/inf entry, time_s is not finite, or time_s is earlier than the previous posture's.
+  // Returns false when the posture was an exact repeat of the previous one (ignored), else true.
+  bool Update(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q);
+
+  // Forgets every posture (a new motion starts).
+  void Reset();
+
+  int num_classes() const { return num_classes_; }
+  // Postures accepted by Update (repeats included) and distinct postures (repeats excluded).
+  int postures() const { return postures_; }
+  int distinct_postures() const { return distinct_; }
+  // Raw per-class scores (nats): the sum of the experts' log-likelihoods, size C; all 0 before
+  // any posture.
+  const Eigen::VectorXd& scores() const { return scores_; }
+  // Calibrated posterior over classes (size C, sums to 1); uniform before any posture.
+  [[nodiscard]] Eigen::VectorXd Posterior() const;
+  // Expected phase of each class in [0, 1], size C: the chain's posterior mean state / (J - 1)
+  // when the model has chains, else the speed hypotheses' posterior mean phase / phase_end.
+  [[nodiscard]] Eigen::VectorXd PhaseEstimate() const;
+
+ private:
+  std::shared_ptr<const ClassifierModel> model_;
+  int num_classes_ = 0;
+  std::vector<Eigen::VectorXd> alpha_;  // per class: log forward variables, size J
+  std::vector<Eigen::VectorXd> speed_ll_;  // per class: running log-lik per hypothesis (-inf: pruned)
+  Eigen::VectorXd speed_new_;   // scratch, size max hypotheses
+  Eigen::VectorXd speed_scratch_;  // scratch of SpeedMixture::LogDensities
+  Eigen::VectorXd chain_scores_;
+  Eigen::VectorXd speed_scores_;
+  Eigen::VectorXd scores_;
+  double first_time_ = 0.0;
+  Eigen::VectorXd last_q_;
+  Eigen::VectorXd emission_;  // scratch, size max J
+  Eigen::VectorXd next_;      // scratch, size max J
+  double last_time_ = 0.0;
+  int postures_ = 0;
+  int distinct_ = 0;
+};
+
+}  // namespace foresight::prediction
