@@ -64,6 +64,7 @@ class Reader {
     if (!j_.is_object() || !j_.contains(key)) Fail("missing field '" + key + "'");
     return Reader(j_.at(key), path_ + "." + key);
   }
+  bool Has(const std::string& key) const { return j_.is_object() && j_.contains(key); }
   Reader At(size_t i) const {
     if (!j_.is_array() || i >= j_.size()) Fail("missing element " + std::to_string(i));
     return Reader(j_.at(i), path_ + "[" + std::to_string(i) + "]");
@@ -167,20 +168,37 @@ occupancy::GridSpec ReadGrid(const Reader& r) {
   return g;
 }
 
+// Every field of HumanModelParams, so a model trained with other body sizes reloads as trained.
+#define FORESIGHT_HUMAN_VEC_FIELDS(X) X(p_PL) X(p_PN) X(p_PS) X(p_PE) X(p_PW)
+#define FORESIGHT_HUMAN_NUM_FIELDS(X)                                                        \
+  X(hand_length) X(pelvis_radius) X(torso_radius) X(chest_radius) X(neck_radius)            \
+  X(head_radius) X(upper_arm_radius) X(forearm_radius) X(hand_radius) X(left_shoulder_down) \
+  X(left_elbow_flexion) X(left_arm_trans) X(sampling_arm_trans_max)
+
 json HumanToJson(const motion::HumanModelParams& h) {
-  return json{{"p_PL", Vec3(h.p_PL)}, {"p_PS", Vec3(h.p_PS)},     {"p_PE", Vec3(h.p_PE)},
-              {"p_PW", Vec3(h.p_PW)}, {"hand_length", h.hand_length}, {"stretch_upper_arm", h.stretch_upper_arm}};
+  json j;
+#define FORESIGHT_WRITE(f) j[#f] = Vec3(h.f);
+  FORESIGHT_HUMAN_VEC_FIELDS(FORESIGHT_WRITE)
+#undef FORESIGHT_WRITE
+#define FORESIGHT_WRITE(f) j[#f] = h.f;
+  FORESIGHT_HUMAN_NUM_FIELDS(FORESIGHT_WRITE)
+#undef FORESIGHT_WRITE
+  j["stretch_upper_arm"] = h.stretch_upper_arm;
+  return j;
 }
 motion::HumanModelParams ReadHuman(const Reader& r) {
   motion::HumanModelParams h;
-  h.p_PL = ReadVec3(r.At("p_PL"));
-  h.p_PS = ReadVec3(r.At("p_PS"));
-  h.p_PE = ReadVec3(r.At("p_PE"));
-  h.p_PW = ReadVec3(r.At("p_PW"));
-  h.hand_length = r.At("hand_length").Number();
+#define FORESIGHT_READ(f) h.f = ReadVec3(r.At(#f));
+  FORESIGHT_HUMAN_VEC_FIELDS(FORESIGHT_READ)
+#undef FORESIGHT_READ
+#define FORESIGHT_READ(f) h.f = r.At(#f).Number();
+  FORESIGHT_HUMAN_NUM_FIELDS(FORESIGHT_READ)
+#undef FORESIGHT_READ
   h.stretch_upper_arm = r.At("stretch_upper_arm").Bool();
   return h;
 }
+#undef FORESIGHT_HUMAN_VEC_FIELDS
+#undef FORESIGHT_HUMAN_NUM_FIELDS
 
 json GmmToJson(const prediction::Gmm& g) {
   json covs = json::array();
@@ -238,8 +256,19 @@ json ClassifierToJson(const ClassifierSettings& c) {
               {"calibrated", c.calibration.calibrated},
               {"log_scale", c.calibration.log_scale},
               {"count_exponent", c.calibration.count_exponent},
+              {"uniform_mix", c.calibration.uniform_mix},
               {"fitted_nll", c.calibration.fitted_nll},
-              {"fitted_samples", c.calibration.fitted_samples}};
+              {"fitted_samples", c.calibration.fitted_samples},
+              {"scorer", c.scorer == prediction::ScorerKind::kPhaseChain     ? "chain"
+                         : c.scorer == prediction::ScorerKind::kSpeedMixture ? "speed"
+                                                                             : "both"},
+              {"speed_hypotheses", c.speed.hypotheses},
+              {"speed_min", c.speed.min_speed},
+              {"speed_max", c.speed.max_speed},
+              {"speed_index_rate", c.speed.index_rate},
+              {"speed_covariance_floor", c.speed.covariance_floor},
+              {"speed_prune_nats", c.speed.prune_nats},
+              {"speed_prior_log_sd", c.speed.prior_log_sd}};
 }
 ClassifierSettings ReadClassifier(const Reader& r) {
   ClassifierSettings c;
@@ -251,8 +280,40 @@ ClassifierSettings ReadClassifier(const Reader& r) {
   c.calibration.calibrated = r.At("calibrated").Bool();
   c.calibration.log_scale = r.At("log_scale").Number();
   c.calibration.count_exponent = r.At("count_exponent").Number();
+  c.calibration.uniform_mix = r.At("uniform_mix").Number();
+  if (!(c.calibration.uniform_mix >= 0.0 && c.calibration.uniform_mix < 1.0)) {
+    r.At("uniform_mix").Fail("must be in [0, 1)");
+  }
   c.calibration.fitted_nll = r.At("fitted_nll").Number();
   c.calibration.fitted_samples = static_cast<int>(r.At("fitted_samples").Integer(0, 1 << 30));
+  // Optional: bundles from before the speed mixture hold phase-chain settings only.
+  c.scorer = prediction::ScorerKind::kPhaseChain;
+  if (r.Has("scorer")) {
+    const std::string kind = r.At("scorer").String();
+    if (kind == "chain") {
+      c.scorer = prediction::ScorerKind::kPhaseChain;
+    } else if (kind == "speed") {
+      c.scorer = prediction::ScorerKind::kSpeedMixture;
+    } else if (kind == "both") {
+      c.scorer = prediction::ScorerKind::kBoth;
+    } else {
+      r.At("scorer").Fail("must be \"chain\", \"speed\" or \"both\"");
+    }
+    c.speed.hypotheses = static_cast<int>(r.At("speed_hypotheses").Integer(1, 10000));
+    c.speed.min_speed = r.At("speed_min").Number();
+    c.speed.max_speed = r.At("speed_max").Number();
+    if (!(c.speed.min_speed > 0.0 && c.speed.max_speed >= c.speed.min_speed)) {
+      r.At("speed_max").Fail("need 0 < speed_min <= speed_max");
+    }
+    c.speed.index_rate = r.At("speed_index_rate").Number();
+    if (!(c.speed.index_rate > 0.0)) r.At("speed_index_rate").Fail("must be positive");
+    c.speed.covariance_floor = r.At("speed_covariance_floor").Number();
+    if (!(c.speed.covariance_floor >= 0.0)) r.At("speed_covariance_floor").Fail("must be >= 0");
+    c.speed.prune_nats = r.At("speed_prune_nats").Number();
+    if (!(c.speed.prune_nats > 0.0)) r.At("speed_prune_nats").Fail("must be positive");
+    c.speed.prior_log_sd = r.At("speed_prior_log_sd").Number();
+    if (!(c.speed.prior_log_sd >= 0.0)) r.At("speed_prior_log_sd").Fail("must be >= 0");
+  }
   return c;
 }
 

@@ -46,6 +46,10 @@ struct ClassModel {
 struct ClassifierSettings {
   prediction::PhaseChainParams chain;
   prediction::Calibration calibration;
+  // Experts scoring a class. Bundles written before the speed mixture existed read as
+  // kPhaseChain (what they were calibrated for).
+  prediction::ScorerKind scorer = prediction::ScorerKind::kSpeedMixture;
+  prediction::SpeedMixtureParams speed;
 };
 
 // Provenance and settings of a trained model, stored in the bundle.

@@ -1,0 +1,211 @@
+// `foresight eval loo` and `foresight eval holdout`.
+#include <fstream>
+#include <iomanip>
+#include <iostream>
+#include <memory>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include "client/command.h"
+#include "client/progress.h"
+#include "core/eval/evaluation.h"
+#include "core/model/bundle.h"
+#include "core/motion/library.h"
+
+namespace foresight::client {
+namespace {
+
+struct EvalOptions {
+  std::string library;
+  std::string model;
+  std::string out;
+  std::string plot;
+  std::string calibrate;
+  double time_warp = 1.0;
+  int components = 20;
+  uint64_t seed = 1;
+  int states = 25;
+  double time_scale = 0.0;
+  double chain_floor = 1e-4;
+  std::string scorer = "speed";
+  int speeds = 5;
+  double speed_min = 0.7;
+  double speed_max = 1.43;
+  double speed_prior = 0.0;
+  double gmm_floor = prediction::GmmFitParams{}.covariance_floor;
+  double speed_floor = 1e-4;
+  int threads = 2;
+  bool peer = true;
+};
+
+motion::MotionLibrary Load(const std::string& dir) {
+  const motion::MotionLibrary library = motion::LoadLibrary(dir);
+  for (const motion::SkippedTrajectory& s : library.skipped) {
+    std::cerr << "skipped corrupt trajectory " << s.trajectory << " of " << s.file << " (line "
+              << s.first_line << "): " << s.reason << "\n";
+  }
+  return library;
+}
+
+void Report(const eval::EvalResult& r, const EvalOptions& o, const std::string& title) {
+  std::ofstream csv(o.out);
+  if (!csv) throw std::runtime_error(o.out + ": cannot open for writing");
+  eval::WriteCsv(r, csv);
+  if (!csv) throw std::runtime_error(o.out + ": write failed");
+  if (!o.plot.empty()) {
+    std::ofstream svg(o.plot);
+    if (!svg) throw std::runtime_error(o.plot + ": cannot open for writing");
+    std::vector<eval::ReferenceCurve> refs;
+    if (o.peer) {
+      refs.push_back({"paper (IROS'13)", {0.43, 0.60, 0.80}, {0.50, 0.80, 0.92}});
+      refs.push_back({"sklearn peer, rafi8", {0.40, 0.60, 0.80}, {0.46, 0.87, 0.915}});
+    }
+    eval::WriteSvg(r, title, refs, svg);
+  }
+  std::cout << title << ": " << r.trajectories << " trajectories, " << r.classes << " classes, "
+            << std::fixed << std::setprecision(2) << r.seconds << " s\n";
+  std::cout << "fraction  recognition  ece     brier   nll\n";
+  for (const eval::FractionMetrics& m : r.rows) {
+    std::cout << std::setprecision(2) << "  " << m.fraction << "     " << std::setprecision(1)
+              << std::setw(5) << 100 * m.recognition << "%    " << std::setprecision(3)
+              << m.ece << "   " << m.brier << "   " << m.nll << "\n";
+  }
+  std::cout << "calibration: logits = scores * exp(" << std::setprecision(4) << r.calibration.log_scale
+            << ") / n^" << r.calibration.count_exponent << " (n = distinct postures), uniform mix "
+            << r.calibration.uniform_mix << "\n";
+  std::cout << "wrote " << o.out << (o.plot.empty() ? "" : " and " + o.plot) << "\n";
+}
+
+int RunLoo(const EvalOptions& o) {
+  const motion::MotionLibrary library = Load(o.library);
+  eval::EvalParams p;
+  p.gmm.components = o.components;
+  p.gmm.seed = o.seed;
+  p.gmm.covariance_floor = o.gmm_floor;
+  p.chain.states = o.states;
+  p.chain.covariance_floor = o.chain_floor;
+  p.scorer = o.scorer == "chain"   ? prediction::ScorerKind::kPhaseChain
+             : o.scorer == "both" ? prediction::ScorerKind::kBoth
+                                  : prediction::ScorerKind::kSpeedMixture;
+  p.speed.hypotheses = o.speeds;
+  p.speed.min_speed = o.speed_min;
+  p.speed.max_speed = o.speed_max;
+  p.speed.prior_log_sd = o.speed_prior;
+  p.speed.covariance_floor = o.speed_floor;
+  p.time_scale = o.time_scale;
+  p.time_warp = o.time_warp;
+  p.threads = o.threads;
+  ProgressBar bar("leave-one-out");
+  const eval::EvalResult r = eval::RunLeaveOneOut(
+      library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); });
+  bar.Finish();
+  std::ostringstream title;
+  title << "leave-one-out, " << o.library << ", time warp " << o.time_warp;
+  Report(r, o, title.str());
+  if (!o.calibrate.empty()) {
+    const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.calibrate);
+    model::ModelInfo info = m->info();
+    info.classifier = model::ClassifierSettings{r.chain, r.calibration, r.scorer, r.speed};
+    const model::MotionModel updated(info, m->human_model().params(), m->grid(), m->classes());
+    model::WriteBundleFile(updated, o.calibrate);
+    std::cout << "stored the classifier settings and calibration in " << o.calibrate << "\n";
+  }
+  return kExitOk;
+}
+
+int RunHoldoutCmd(const EvalOptions& o) {
+  const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.model);
+  if (!m->info().classifier) {
+    std::cerr << "note: " << o.model
+              << " holds no calibration (run `foresight eval loo --calibrate`); the posterior is "
+                 "the uncalibrated softmax\n";
+  }
+  const motion::MotionLibrary library = Load(o.library);
+  eval::EvalParams p;
+  p.time_warp = o.time_warp;
+  p.threads = o.threads;
+  ProgressBar bar("holdout");
+  const eval::EvalResult r =
+      eval::RunHoldout(*m, library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); });
+  bar.Finish();
+  Report(r, o, "holdout, " + o.model + " on " + o.library);
+  return kExitOk;
+}
+
+void CommonOptions(CLI::App* cmd, EvalOptions* o) {
+  cmd->add_option("--library", o->library, "Motion library directory (compound or raw layout)")
+      ->required()->check(CLI::ExistingDirectory);
+  cmd->add_option("--out", o->out,
+                  "CSV to write: fraction,recognition,ece,brier,nll,mean_confidence,trajectories "
+                  "(one row per observed fraction 0.05..1.00)")
+      ->required();
+  cmd->add_option("--plot", o->plot, "Also draw recognition and ECE vs fraction to this SVG");
+  cmd->add_option("--time-warp", o->time_warp,
+                  "Play every test trajectory F times slower (F < 1: faster), resampled at the "
+                  "same frame rate, against models trained at normal speed")
+      ->capture_default_str()->check(CLI::Range(0.1, 10.0));
+  cmd->add_option("--threads", o->threads, "Worker threads")->capture_default_str()->check(CLI::Range(1, 256));
+  cmd->add_flag("!--no-reference", o->peer, "Do not draw the paper's and the peer's points on the plot");
+}
+
+}  // namespace
+
+CommandRunner RegisterEval(CLI::App& app) {
+  auto o = std::make_shared<EvalOptions>();
+  CLI::App* cmd = app.add_subcommand(
+      "eval",
+      "Measure early recognition: recognition rate, expected calibration error (10 bins) and "
+      "Brier score of the online classifier's posterior vs the observed fraction of each motion.");
+  cmd->require_subcommand(1);
+  CLI::App* loo = cmd->add_subcommand(
+      "loo",
+      "Leave-one-out on a library (the paper's Fig. 6): each trajectory is held out in turn, its "
+      "class refitted without it, and the trajectory streamed posture by posture through the "
+      "online classifier, which never learns its length. Also fits the posterior calibration.");
+  CommonOptions(loo, o.get());
+  loo->add_option("--components", o->components, "Gaussians per class")
+      ->capture_default_str()->check(CLI::Range(1, 1000));
+  loo->add_option("--seed", o->seed, "Seed of the k-means++ initialisation")->capture_default_str();
+  loo->add_option("--states", o->states, "Phase states per class chain")
+      ->capture_default_str()->check(CLI::Range(2, 1000));
+  loo->add_option("--time-scale", o->time_scale,
+                  "Multiplier of the sample index in the GMM's phase feature (0 = automatic, as "
+                  "`foresight train`)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  loo->add_option("--chain-floor", o->chain_floor,
+                  "Added to the diagonal of every phase state's covariance, rad^2 / m^2")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  loo->add_option("--scorer", o->scorer,
+                  "Per-class experts: speed (joint [t, q] GMM averaged over speed hypotheses), "
+                  "chain (phase chain) or both (sum of the two)")
+      ->capture_default_str()->check(CLI::IsMember({"speed", "chain", "both"}));
+  loo->add_option("--gmm-floor", o->gmm_floor,
+                  "Added to every GMM covariance's diagonal in every EM step, squared data units")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  loo->add_option("--speeds", o->speeds, "Speed hypotheses of the speed mixture (log-spaced, --speed-min..--speed-max)")
+      ->capture_default_str()->check(CLI::Range(1, 101));
+  loo->add_option("--speed-min", o->speed_min, "Slowest speed hypothesis (x nominal)")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  loo->add_option("--speed-max", o->speed_max, "Fastest speed hypothesis (x nominal)")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  loo->add_option("--speed-prior", o->speed_prior,
+                  "Std dev of log(speed) of the log-normal speed prior (0 = uniform)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  loo->add_option("--speed-floor", o->speed_floor,
+                  "Added to the diagonal of the speed mixture's conditional covariances, rad^2 / m^2")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  loo->add_option("--calibrate", o->calibrate,
+                  "Store the fitted calibration and chain settings in this model bundle (rewritten "
+                  "in place; train it on the same library)")
+      ->check(CLI::ExistingFile);
+  CLI::App* holdout = cmd->add_subcommand(
+      "holdout", "Evaluate a trained model bundle (and its stored calibration) on another library "
+                 "with the same classes in the same order.");
+  holdout->add_option("--model", o->model, "Model bundle from `foresight train`")
+      ->required()->check(CLI::ExistingFile);
+  CommonOptions(holdout, o.get());
+  return [o, loo] { return loo->parsed() ? RunLoo(*o) : RunHoldoutCmd(*o); };
+}
+
+}  // namespace foresight::client

@@ -1,0 +1,535 @@
+#include "core/eval/evaluation.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <iomanip>
+#include <limits>
+#include <mutex>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <utility>
+
+#include "core/common/demand.h"
+#include "core/model/training.h"
+
+namespace foresight::eval {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// Raw scores of one stream at each reported fraction.
+struct StreamScores {
+  std::vector<Eigen::VectorXd> scores;  // per fraction, size C
+  std::vector<int> distinct;            // per fraction
+};
+
+// One test trajectory's outcome.
+struct TestOutcome {
+  int label = 0;
+  int fold = 0;  // calibration fold
+  StreamScores plain;   // as recorded (what calibration is fitted on)
+  StreamScores warped;  // with the time warp (== plain when the warp is 1)
+};
+
+void CheckParams(const EvalParams& p) {
+  if (!(p.time_warp > 0.0) || !std::isfinite(p.time_warp)) {
+    throw std::invalid_argument("time warp must be a finite factor > 0, got " +
+                                std::to_string(p.time_warp));
+  }
+  if (!(p.frame_period > 0.0)) {
+    throw std::invalid_argument("frame period must be > 0 s, got " + std::to_string(p.frame_period));
+  }
+  if (p.calibration_folds < 2) {
+    throw std::invalid_argument("calibration folds must be >= 2, got " +
+                                std::to_string(p.calibration_folds));
+  }
+  if (p.threads < 1) throw std::invalid_argument("threads must be >= 1, got " + std::to_string(p.threads));
+  if (p.samples_per_trajectory < 2) {
+    throw std::invalid_argument("samples per trajectory must be >= 2, got " +
+                                std::to_string(p.samples_per_trajectory));
+  }
+  if (p.time_scale < 0.0) throw std::invalid_argument("time scale must be >= 0");
+  if (p.fractions.empty()) throw std::invalid_argument("no observed fractions to report");
+  for (double f : p.fractions) {
+    if (!(f > 0.0 && f <= 1.0)) {
+      throw std::invalid_argument("observed fraction " + std::to_string(f) + " is outside (0, 1]");
+    }
+  }
+}
+
+// Streams `t` through a fresh classifier and records the scores at each fraction's prefix.
+StreamScores Stream(const std::shared_ptr<const prediction::ClassifierModel>& model,
+                    const motion::Trajectory& t, const std::vector<double>& fractions,
+                    double frame_period) {
+  prediction::MotionClassifier classifier(model);
+  const int n = t.size();
+  std::vector<int> prefix(fractions.size());
+  for (size_t f = 0; f < fractions.size(); ++f) {
+    prefix[f] = std::clamp(static_cast<int>(std::lround(fractions[f] * n)), 1, n);
+  }
+  StreamScores out;
+  out.scores.resize(fractions.size());
+  out.distinct.resize(fractions.size());
+  for (int i = 0; i < n; ++i) {
+    const double time_s = t.timed ? t.time(i) - t.time(0) : i * frame_period;
+    classifier.Update(time_s, t.q.col(i));
+    for (size_t f = 0; f < fractions.size(); ++f) {
+      if (prefix[f] == i + 1) {
+        out.scores[f] = classifier.scores();
+        out.distinct[f] = classifier.distinct_postures();
+      }
+    }
+  }
+  return out;
+}
+
+// Runs task(i) for i in [0, count) on `threads` workers; progress after each.
+template <typename Task>
+void ParallelFor(int count, int threads, const EvalProgress& progress, const Task& task) {
+  std::atomic<int> next{0};
+  std::atomic<int> done{0};
+  std::mutex mutex;
+  std::exception_ptr error;
+  auto worker = [&] {
+    for (;;) {
+      const int i = next.fetch_add(1);
+      if (i >= count) return;
+      try {
+        task(i);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(mutex);
+        if (!error) error = std::current_exception();
+        next.store(count);
+        return;
+      }
+      const int d = done.fetch_add(1) + 1;
+      if (progress) {
+        std::lock_guard<std::mutex> lock(mutex);
+        progress(d, count);
+      }
+    }
+  };
+  std::vector<std::thread> pool;
+  const int n = std::max(1, std::min(threads, count));
+  for (int w = 1; w < n; ++w) pool.emplace_back(worker);
+  worker();
+  for (std::thread& th : pool) th.join();
+  if (error) std::rethrow_exception(error);
+}
+
+std::vector<prediction::CalibrationSample> Samples(const std::vector<TestOutcome>& tests,
+                                                   int exclude_fold) {
+  std::vector<prediction::CalibrationSample> out;
+  for (const TestOutcome& t : tests) {
+    if (t.fold == exclude_fold) continue;
+    for (size_t f = 0; f < t.plain.scores.size(); ++f) {
+      out.push_back({t.plain.scores[f], t.plain.distinct[f], t.label});
+    }
+  }
+  return out;
+}
+
+// Metrics per fraction of the warped streams, each calibrated by `calibration_of(test)`.
+template <typename CalibrationOf>
+std::vector<FractionMetrics> Tabulate(const std::vector<TestOutcome>& tests,
+                                      const std::vector<double>& fractions, int classes,
+                                      const CalibrationOf& calibration_of) {
+  std::vector<FractionMetrics> rows;
+  std::vector<int> labels;
+  for (const TestOutcome& t : tests) labels.push_back(t.label);
+  for (size_t f = 0; f < fractions.size(); ++f) {
+    Eigen::MatrixXd post(static_cast<Eigen::Index>(tests.size()), classes);
+    for (size_t i = 0; i < tests.size(); ++i) {
+      post.row(static_cast<Eigen::Index>(i)) =
+          prediction::CalibratedPosterior(calibration_of(tests[i]), tests[i].warped.scores[f],
+                                          tests[i].warped.distinct[f])
+              .transpose();
+    }
+    FractionMetrics m = ComputeMetrics(post, labels);
+    m.fraction = fractions[f];
+    rows.push_back(m);
+  }
+  // Recognition is a strict argmax of the raw scores (ties are errors), independent of the
+  // calibration (a monotone map per sample, but it could merge near-ties numerically).
+  for (size_t f = 0; f < fractions.size(); ++f) {
+    int correct = 0;
+    for (const TestOutcome& t : tests) {
+      const Eigen::VectorXd& s = t.warped.scores[f];
+      bool win = true;
+      for (Eigen::Index c = 0; c < s.size(); ++c) {
+        if (c != t.label && !(s(t.label) > s(c))) win = false;
+      }
+      correct += win ? 1 : 0;
+    }
+    rows[f].recognition = static_cast<double>(correct) / static_cast<double>(tests.size());
+  }
+  return rows;
+}
+
+// Appends class `g`'s experts to `cm` (index per class = order of calls).
+void AddExperts(const prediction::Gmm& g, prediction::ScorerKind scorer,
+                const prediction::PhaseChainParams& chain,
+                const prediction::SpeedMixtureParams& speed, double time_scale, double phase_end,
+                prediction::ClassifierModel* cm) {
+  if (scorer != prediction::ScorerKind::kSpeedMixture) {
+    cm->chains.emplace_back(g, 0.0, phase_end, chain);
+  }
+  if (scorer != prediction::ScorerKind::kPhaseChain) {
+    cm->mixtures.emplace_back(g, time_scale, phase_end, speed);
+  }
+}
+
+int DistinctPostures(const motion::Trajectory& t) {
+  int n = t.size() > 0 ? 1 : 0;
+  for (int i = 1; i < t.size(); ++i) n += (t.q.col(i) == t.q.col(i - 1)) ? 0 : 1;
+  return n;
+}
+
+}  // namespace
+
+std::vector<double> DefaultFractions() {
+  std::vector<double> f;
+  for (int i = 1; i <= 20; ++i) f.push_back(0.05 * i);
+  return f;
+}
+
+FractionMetrics ComputeMetrics(const Eigen::Ref<const Eigen::MatrixXd>& posteriors,
+                               const std::vector<int>& labels) {
+  const Eigen::Index n = posteriors.rows();
+  const Eigen::Index c = posteriors.cols();
+  if (n == 0 || c == 0 || static_cast<size_t>(n) != labels.size()) {
+    throw std::invalid_argument("ComputeMetrics: " + std::to_string(n) + " x " + std::to_string(c) +
+                                " posteriors for " + std::to_string(labels.size()) + " labels");
+  }
+  constexpr int kBins = 10;
+  std::vector<double> bin_conf(kBins, 0.0), bin_acc(kBins, 0.0), bin_n(kBins, 0.0);
+  FractionMetrics m;
+  m.trajectories = static_cast<int>(n);
+  double correct = 0.0;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const int y = labels[static_cast<size_t>(i)];
+    if (y < 0 || y >= c) {
+      throw std::invalid_argument("ComputeMetrics: label " + std::to_string(y) + " outside [0, " +
+                                  std::to_string(c) + ")");
+    }
+    Eigen::Index top = 0;
+    const double conf = posteriors.row(i).maxCoeff(&top);
+    // Strict: the true class must beat every other class.
+    bool win = true;
+    for (Eigen::Index k = 0; k < c; ++k) {
+      if (k != y && !(posteriors(i, y) > posteriors(i, k))) win = false;
+    }
+    correct += win ? 1.0 : 0.0;
+    const int b = std::clamp(static_cast<int>(std::ceil(conf * kBins)) - 1, 0, kBins - 1);
+    bin_conf[b] += conf;
+    bin_acc[b] += win ? 1.0 : 0.0;
+    bin_n[b] += 1.0;
+    double brier = 0.0;
+    for (Eigen::Index k = 0; k < c; ++k) {
+      const double d = posteriors(i, k) - (k == y ? 1.0 : 0.0);
+      brier += d * d;
+    }
+    m.brier += brier;
+    m.nll += -std::log(std::max(posteriors(i, y), 1e-300));
+    m.mean_confidence += conf;
+  }
+  const double dn = static_cast<double>(n);
+  m.recognition = correct / dn;
+  m.brier /= dn;
+  m.nll /= dn;
+  m.mean_confidence /= dn;
+  for (int b = 0; b < kBins; ++b) {
+    if (bin_n[b] > 0) m.ece += std::abs(bin_acc[b] - bin_conf[b]) / dn;
+  }
+  return m;
+}
+
+motion::Trajectory TimeWarp(const motion::Trajectory& in, double factor) {
+  if (!(factor > 0.0) || !std::isfinite(factor)) {
+    throw std::invalid_argument("TimeWarp: factor must be finite and > 0, got " +
+                                std::to_string(factor));
+  }
+  if (factor == 1.0) return in;
+  const int n = static_cast<int>(std::lround(in.size() * factor));
+  if (n < 2 || in.size() < 2) {
+    throw std::invalid_argument("TimeWarp: " + std::to_string(in.size()) +
+                                " postures warped by " + std::to_string(factor) + " leave " +
+                                std::to_string(n) + " (need >= 2)");
+  }
+  motion::Trajectory out = motion::ResampleUniform(in, n);
+  // Same nominal frame rate: the warped motion lasts `factor` times longer.
+  if (in.timed) {
+    const double period = in.duration() / (in.size() - 1);
+    for (int i = 0; i < n; ++i) out.time(i) = in.time(0) + i * period;
+  } else {
+    for (int i = 0; i < n; ++i) out.time(i) = i;
+  }
+  out.source = in.source + " (time warp " + std::to_string(factor) + ")";
+  return out;
+}
+
+EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams& params,
+                          const EvalProgress& progress) {
+  CheckParams(params);
+  const Clock::time_point start = Clock::now();
+  const int classes = static_cast<int>(library.classes.size());
+  if (classes < 2) {
+    throw std::invalid_argument("leave-one-out needs >= 2 classes, the library has " +
+                                std::to_string(classes));
+  }
+  for (const motion::MotionClass& c : library.classes) {
+    if (c.trajectories.size() < 2) {
+      throw std::invalid_argument("leave-one-out needs >= 2 trajectories per class; class '" +
+                                  c.name + "' has " + std::to_string(c.trajectories.size()));
+    }
+  }
+  const int spt = params.samples_per_trajectory;
+  const double ts =
+      params.time_scale > 0.0 ? params.time_scale : model::AutomaticTimeScale(library, spt);
+  EvalResult result;
+  result.time_scale = ts;
+  result.classes = classes;
+  result.chain = params.chain;
+  if (!(result.chain.nominal_postures > 0.0)) {
+    // Mean distinct postures of a training motion after resampling: the chain's nominal speed.
+    double sum = 0.0;
+    int count = 0;
+    for (const motion::MotionClass& c : library.classes) {
+      for (const motion::Trajectory& t : c.trajectories) {
+        const bool as_is = !t.timed && t.size() == spt;
+        sum += DistinctPostures(as_is ? t : motion::ResampleUniform(t, spt));
+        ++count;
+      }
+    }
+    result.chain.nominal_postures = sum / count;
+  }
+  result.scorer = params.scorer;
+  result.speed = params.speed;
+  if (!(result.speed.index_rate > 0.0)) {
+    // Training samples per second of a motion at its nominal (mean) duration.
+    double seconds = 0.0;
+    int count = 0;
+    for (const motion::MotionClass& c : library.classes) {
+      for (const motion::Trajectory& t : c.trajectories) {
+        seconds += t.timed ? t.duration() : (t.size() - 1) * params.frame_period;
+        ++count;
+      }
+    }
+    if (!(seconds > 0.0)) throw std::invalid_argument("the library's motions have zero duration");
+    result.speed.index_rate = (spt - 1) / (seconds / count);
+  }
+  const double phase_end = ts * (spt - 1);
+
+  // Full-library fit of every class (the other classes' models in every fold).
+  std::vector<std::shared_ptr<const prediction::Gmm>> full(classes);
+  ParallelFor(classes, params.threads, nullptr, [&](int c) {
+    const Eigen::MatrixXd data = model::ClassTrainingData(library.classes[c], spt, ts);
+    const prediction::UniqueColumns u = prediction::DeduplicateColumns(data);
+    full[c] = std::make_shared<const prediction::Gmm>(
+        prediction::FitGmm(u.data, u.counts, params.gmm).gmm);
+  });
+  prediction::ClassifierModel full_model;
+  for (int c = 0; c < classes; ++c) {
+    AddExperts(*full[c], result.scorer, result.chain, result.speed, ts, phase_end, &full_model);
+  }
+
+  struct Task {
+    int label;
+    int index;
+  };
+  std::vector<Task> tasks;
+  for (int c = 0; c < classes; ++c) {
+    for (int i = 0; i < static_cast<int>(library.classes[c].trajectories.size()); ++i) {
+      tasks.push_back({c, i});
+    }
+  }
+  std::vector<TestOutcome> tests(tasks.size());
+  ParallelFor(static_cast<int>(tasks.size()), params.threads, progress, [&](int k) {
+    const Task& task = tasks[k];
+    const motion::MotionClass& cls = library.classes[task.label];
+    motion::MotionClass rest;
+    rest.name = cls.name;
+    for (int i = 0; i < static_cast<int>(cls.trajectories.size()); ++i) {
+      if (i != task.index) rest.trajectories.push_back(cls.trajectories[i]);
+    }
+    const Eigen::MatrixXd data = model::ClassTrainingData(rest, spt, ts);
+    const prediction::UniqueColumns u = prediction::DeduplicateColumns(data);
+    const prediction::Gmm refit = prediction::RefineGmm(*full[task.label], u.data, u.counts,
+                                                        params.gmm).gmm;
+    auto cm = std::make_shared<prediction::ClassifierModel>(full_model);
+    prediction::ClassifierModel own;
+    AddExperts(refit, result.scorer, result.chain, result.speed, ts, phase_end, &own);
+    if (!own.chains.empty()) cm->chains[task.label] = own.chains.front();
+    if (!own.mixtures.empty()) cm->mixtures[task.label] = own.mixtures.front();
+    const motion::Trajectory& test = cls.trajectories[task.index];
+    TestOutcome& out = tests[k];
+    out.label = task.label;
+    out.fold = task.index % params.calibration_folds;
+    out.plain = Stream(cm, test, params.fractions, params.frame_period);
+    out.warped = params.time_warp == 1.0
+                     ? out.plain
+                     : Stream(cm, TimeWarp(test, params.time_warp), params.fractions,
+                              params.frame_period);
+  });
+
+  // Cross-fitted calibration: each test's posterior uses parameters fitted without its fold.
+  std::vector<prediction::Calibration> fold_calibration(params.calibration_folds);
+  for (int f = 0; f < params.calibration_folds; ++f) {
+    fold_calibration[f] = prediction::FitCalibration(Samples(tests, f));
+  }
+  result.calibration = prediction::FitCalibration(Samples(tests, -1));
+  result.rows = Tabulate(tests, params.fractions, classes,
+                         [&](const TestOutcome& t) { return fold_calibration[t.fold]; });
+  result.trajectories = static_cast<int>(tests.size());
+  result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  return result;
+}
+
+std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(
+    const model::MotionModel& model) {
+  const model::ModelInfo& info = model.info();
+  const model::ClassifierSettings settings = info.classifier.value_or(model::ClassifierSettings{});
+  const double phase_end = info.time_scale * (info.samples_per_trajectory - 1);
+  auto cm = std::make_shared<prediction::ClassifierModel>();
+  for (const model::ClassModel& c : model.classes()) {
+    AddExperts(*c.gmm, settings.scorer, settings.chain, settings.speed, info.time_scale, phase_end,
+               cm.get());
+  }
+  cm->calibration = settings.calibration;
+  return cm;
+}
+
+EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibrary& library,
+                      const EvalParams& params, const EvalProgress& progress) {
+  CheckParams(params);
+  const Clock::time_point start = Clock::now();
+  if (static_cast<int>(library.classes.size()) != model.num_classes()) {
+    throw std::invalid_argument("the model has " + std::to_string(model.num_classes()) +
+                                " classes, the library " + std::to_string(library.classes.size()));
+  }
+  const std::shared_ptr<const prediction::ClassifierModel> cm = ClassifierFromModel(model);
+  std::vector<std::pair<int, const motion::Trajectory*>> tasks;
+  for (int c = 0; c < model.num_classes(); ++c) {
+    for (const motion::Trajectory& t : library.classes[c].trajectories) tasks.emplace_back(c, &t);
+  }
+  if (tasks.empty()) throw std::invalid_argument("the library holds no trajectories");
+  std::vector<TestOutcome> tests(tasks.size());
+  ParallelFor(static_cast<int>(tasks.size()), params.threads, progress, [&](int k) {
+    tests[k].label = tasks[k].first;
+    tests[k].warped = Stream(cm, TimeWarp(*tasks[k].second, params.time_warp), params.fractions,
+                             params.frame_period);
+  });
+  EvalResult result;
+  result.calibration = cm->calibration;
+  const model::ClassifierSettings settings =
+      model.info().classifier.value_or(model::ClassifierSettings{});
+  result.chain = settings.chain;
+  result.scorer = settings.scorer;
+  result.speed = settings.speed;
+  result.time_scale = model.info().time_scale;
+  result.classes = model.num_classes();
+  result.rows = Tabulate(tests, params.fractions, result.classes,
+                         [&](const TestOutcome&) { return cm->calibration; });
+  result.trajectories = static_cast<int>(tests.size());
+  result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  return result;
+}
+
+void WriteCsv(const EvalResult& result, std::ostream& out) {
+  out << "fraction,recognition,ece,brier,nll,mean_confidence,trajectories\n";
+  for (const FractionMetrics& r : result.rows) {
+    out << std::fixed << std::setprecision(2) << r.fraction << std::setprecision(4) << ','
+        << r.recognition << ',' << r.ece << ',' << r.brier << ',' << r.nll << ','
+        << r.mean_confidence << ',' << r.trajectories << '\n';
+  }
+}
+
+void WriteSvg(const EvalResult& result, const std::string& title,
+              const std::vector<ReferenceCurve>& references, std::ostream& out) {
+  constexpr double kW = 720, kH = 460, kL = 70, kR = 180, kT = 50, kB = 60;
+  const double pw = kW - kL - kR, ph = kH - kT - kB;
+  auto x = [&](double f) { return kL + f * pw; };
+  auto y = [&](double v) { return kT + (1.0 - v) * ph; };
+  auto esc = [](const std::string& s) {
+    std::string o;
+    for (char ch : s) {
+      if (ch == '<') o += "&lt;";
+      else if (ch == '>') o += "&gt;";
+      else if (ch == '&') o += "&amp;";
+      else o += ch;
+    }
+    return o;
+  };
+  out << std::fixed << std::setprecision(1);
+  out << "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"" << kW << "\" height=\"" << kH
+      << "\" font-family=\"sans-serif\" font-size=\"12\">\n";
+  out << "<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n";
+  out << "<text x=\"" << kL + pw / 2 << "\" y=\"28\" text-anchor=\"middle\" font-size=\"15\">"
+      << esc(title) << "</text>\n";
+  for (int i = 0; i <= 10; ++i) {
+    const double v = i / 10.0;
+    out << "<line x1=\"" << x(v) << "\" y1=\"" << y(0) << "\" x2=\"" << x(v) << "\" y2=\"" << y(1)
+        << "\" stroke=\"#ddd\"/>\n";
+    out << "<line x1=\"" << x(0) << "\" y1=\"" << y(v) << "\" x2=\"" << x(1) << "\" y2=\"" << y(v)
+        << "\" stroke=\"#ddd\"/>\n";
+    out << "<text x=\"" << x(v) << "\" y=\"" << y(0) + 18 << "\" text-anchor=\"middle\">"
+        << static_cast<int>(std::lround(v * 100)) << "</text>\n";
+    out << "<text x=\"" << x(0) - 8 << "\" y=\"" << y(v) + 4 << "\" text-anchor=\"end\">"
+        << static_cast<int>(std::lround(v * 100)) << "</text>\n";
+  }
+  out << "<rect x=\"" << kL << "\" y=\"" << kT << "\" width=\"" << pw << "\" height=\"" << ph
+      << "\" fill=\"none\" stroke=\"black\"/>\n";
+  out << "<text x=\"" << kL + pw / 2 << "\" y=\"" << kH - 18
+      << "\" text-anchor=\"middle\">observed fraction of the motion (%)</text>\n";
+  out << "<text transform=\"translate(20," << kT + ph / 2
+      << ") rotate(-90)\" text-anchor=\"middle\">recognition / ECE (%)</text>\n";
+  auto polyline = [&](const std::vector<std::pair<double, double>>& pts, const std::string& color,
+                      const std::string& dash) {
+    out << "<polyline fill=\"none\" stroke=\"" << color << "\" stroke-width=\"2\""
+        << (dash.empty() ? "" : " stroke-dasharray=\"" + dash + "\"") << " points=\"";
+    for (const auto& [f, v] : pts) out << x(f) << ',' << y(std::clamp(v, 0.0, 1.0)) << ' ';
+    out << "\"/>\n";
+    for (const auto& [f, v] : pts) {
+      out << "<circle cx=\"" << x(f) << "\" cy=\"" << y(std::clamp(v, 0.0, 1.0))
+          << "\" r=\"2.5\" fill=\"" << color << "\"/>\n";
+    }
+  };
+  std::vector<std::pair<double, double>> rec, ece;
+  for (const FractionMetrics& r : result.rows) {
+    rec.emplace_back(r.fraction, r.recognition);
+    ece.emplace_back(r.fraction, r.ece);
+  }
+  polyline(rec, "#1f77b4", "");
+  polyline(ece, "#d62728", "5,3");
+  const char* colors[] = {"#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"};
+  int legend = 0;
+  auto legend_entry = [&](const std::string& label, const std::string& color, bool marker_only) {
+    const double ly = kT + 10 + 20 * legend++;
+    if (marker_only) {
+      out << "<rect x=\"" << kL + pw + 14 << "\" y=\"" << ly - 5 << "\" width=\"10\" height=\"10\" fill=\""
+          << color << "\"/>\n";
+    } else {
+      out << "<line x1=\"" << kL + pw + 10 << "\" y1=\"" << ly << "\" x2=\"" << kL + pw + 30
+          << "\" y2=\"" << ly << "\" stroke=\"" << color << "\" stroke-width=\"2\"/>\n";
+    }
+    out << "<text x=\"" << kL + pw + 36 << "\" y=\"" << ly + 4 << "\">" << esc(label) << "</text>\n";
+  };
+  legend_entry("recognition", "#1f77b4", false);
+  legend_entry("ECE (10 bins)", "#d62728", false);
+  for (size_t r = 0; r < references.size(); ++r) {
+    const std::string color = colors[r % 4];
+    const ReferenceCurve& ref = references[r];
+    for (size_t i = 0; i < ref.fractions.size() && i < ref.recognition.size(); ++i) {
+      out << "<rect x=\"" << x(ref.fractions[i]) - 4 << "\" y=\"" << y(ref.recognition[i]) - 4
+          << "\" width=\"8\" height=\"8\" fill=\"" << color << "\"/>\n";
+    }
+    legend_entry(ref.label, color, true);
+  }
+  out << "</svg>\n";
+}
+
+}  // namespace foresight::eval

@@ -1,0 +1,132 @@
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/model/motion_model.h"
+#include "core/motion/library.h"
+#include "core/prediction/calibration.h"
+#include "core/prediction/classifier.h"
+#include "core/prediction/gmm.h"
+
+namespace foresight::eval {
+
+// The observed fractions the tables report: 0.05, 0.10, ..., 1.00.
+[[nodiscard]] std::vector<double> DefaultFractions();
+
+// Metrics of the posteriors at one observed fraction over all test trajectories.
+struct FractionMetrics {
+  double fraction = 0.0;     // observed fraction of each test trajectory (evaluator-only knowledge)
+  double recognition = 0.0;  // strict argmax accuracy in [0, 1] (ties count as errors)
+  double ece = 0.0;          // expected calibration error, 10 equal-width bins of the top probability
+  double brier = 0.0;        // multi-class Brier score, sum_c (p_c - 1[c = true])^2, averaged
+  double nll = 0.0;          // mean -log p(true class), nats
+  double mean_confidence = 0.0;  // mean top-class probability
+  int trajectories = 0;
+};
+
+// Recognition, ECE, Brier and NLL of posteriors (rows = samples, cols = classes; rows sum to 1)
+// against labels. Throws std::invalid_argument for mismatched sizes, no rows, or a label outside
+// the columns.
+[[nodiscard]] FractionMetrics ComputeMetrics(const Eigen::Ref<const Eigen::MatrixXd>& posteriors,
+                                             const std::vector<int>& labels);
+
+// The test trajectory played `factor` times slower (factor < 1: faster): resampled by linear
+// interpolation to round(size * factor) postures at the same nominal frame rate, so that it lasts
+// `factor` times longer. factor 1 returns the input. Throws std::invalid_argument for factor <= 0
+// or a result with fewer than 2 postures.
+[[nodiscard]] motion::Trajectory TimeWarp(const motion::Trajectory& in, double factor);
+
+// Settings of a leave-one-out or holdout evaluation.
+struct EvalParams {
+  // EM settings of each class model (components, seed, floor, tolerance).
+  prediction::GmmFitParams gmm;
+  // Postures per training trajectory after resampling; the GMM's phase feature is the sample
+  // index times time_scale.
+  int samples_per_trajectory = 100;
+  // Multiplier of the sample index in the phase feature; 0 = model::AutomaticTimeScale.
+  double time_scale = 0.0;
+  // Phase-chain settings of the classifier (states, floor); nominal_postures is measured from
+  // the training library when set to 0.
+  prediction::PhaseChainParams chain{25, 1e-4, 0.0};
+  // Experts scoring a class (phase chain, speed mixture or both).
+  prediction::ScorerKind scorer = prediction::ScorerKind::kSpeedMixture;
+  // Speed-mixture settings; index_rate is measured from the training library when set to 0
+  // ((samples_per_trajectory - 1) / mean motion duration, untimed motions at frame_period).
+  prediction::SpeedMixtureParams speed{5, 0.7, 1.43, 0.0, 1e-4, 0.0, 30.0};
+  // Play every test trajectory this many times slower (< 1: faster); 1 = as recorded.
+  double time_warp = 1.0;
+  // Nominal frame period of index-timed test streams, s (the timestamps the classifier sees).
+  double frame_period = 1.0 / 30.0;
+  // Folds of the calibration cross-fit: the posterior of a test trajectory is calibrated with
+  // parameters fitted on the unwarped leave-one-out scores of the other folds only, >= 2.
+  int calibration_folds = 5;
+  // Worker threads for the folds, >= 1.
+  int threads = 2;
+  // Observed fractions to report, each in (0, 1].
+  std::vector<double> fractions = DefaultFractions();
+};
+
+// The result of an evaluation.
+struct EvalResult {
+  std::vector<FractionMetrics> rows;  // one per fraction
+  // Calibration fitted on all unwarped leave-one-out scores (what a bundle should store).
+  prediction::Calibration calibration;
+  prediction::PhaseChainParams chain;  // as used (nominal_postures filled in)
+  prediction::ScorerKind scorer = prediction::ScorerKind::kSpeedMixture;
+  prediction::SpeedMixtureParams speed;  // as used (index_rate filled in)
+  double time_scale = 0.0;
+  int classes = 0;
+  int trajectories = 0;
+  double seconds = 0.0;  // wall time
+};
+
+// Progress: `done` of `total` test trajectories scored.
+using EvalProgress = std::function<void(int done, int total)>;
+
+// The paper's Fig. 6 by exact leave-one-out: every trajectory is held out in turn, its class's
+// GMM is refitted without it (warm-started from the full-library fit), the other classes keep
+// their full fit, and the held-out trajectory is streamed posture by posture through a
+// MotionClassifier (never told its length). Metrics per observed fraction. Throws
+// std::invalid_argument for invalid params or a library with fewer than 2 classes or a class
+// with fewer than 2 trajectories.
+[[nodiscard]] EvalResult RunLeaveOneOut(const motion::MotionLibrary& library,
+                                        const EvalParams& params,
+                                        const EvalProgress& progress = nullptr);
+
+// The classifier of a trained model: the experts of its stored classifier settings (phase chain
+// and/or speed mixture) per class from its GMM, and the stored calibration (a bundle without
+// settings: an uncalibrated speed mixture with default params). Throws std::invalid_argument for
+// invalid chain or speed params.
+[[nodiscard]] std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(
+    const model::MotionModel& model);
+
+// Evaluates a trained model on a library (class k of the library = class k of the model):
+// every trajectory streamed through the model's classifier; metrics per fraction. Only
+// time_warp, frame_period, threads and fractions of `params` are used. Throws
+// std::invalid_argument when the class counts differ.
+[[nodiscard]] EvalResult RunHoldout(const model::MotionModel& model,
+                                    const motion::MotionLibrary& library, const EvalParams& params,
+                                    const EvalProgress& progress = nullptr);
+
+// Writes "fraction,recognition,ece,brier,nll,mean_confidence,trajectories" and one row per fraction.
+void WriteCsv(const EvalResult& result, std::ostream& out);
+
+// Optional reference curve drawn on the chart (e.g. the peer's published points).
+struct ReferenceCurve {
+  std::string label;
+  std::vector<double> fractions;
+  std::vector<double> recognition;  // in [0, 1]
+};
+
+// Writes an SVG line chart: recognition and ECE vs observed fraction, with axes, grid, labels
+// and legend, plus the reference curves as markers.
+void WriteSvg(const EvalResult& result, const std::string& title,
+              const std::vector<ReferenceCurve>& references, std::ostream& out);
+
+}  // namespace foresight::eval

@@ -1,0 +1,193 @@
+// Evaluation metrics, time warp, leave-one-out and holdout, bundle calibration storage.
+#include <cmath>
+#include <random>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "core/eval/evaluation.h"
+#include "core/model/bundle.h"
+#include "core/model/training.h"
+#include "core/motion/library.h"
+
+namespace foresight::eval {
+namespace {
+
+// Three classes from a shared rest posture: the arm swings forward, sideways or up, with
+// trial-to-trial noise and a varying onset (as in real recordings).
+motion::MotionLibrary SmallLibrary(int per_class = 6, uint64_t seed = 5) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  std::uniform_real_distribution<double> onset(0.05, 0.2);
+  motion::MotionLibrary lib;
+  lib.path = "small";
+  const Eigen::VectorXd rest = (Eigen::VectorXd(12) << -0.18, -1.83, 0.76, 1.25, 0.1, 0.03, 0.0,
+                                1.33, -0.18, -0.37, 0.1, 0.4).finished();
+  for (int c = 0; c < 3; ++c) {
+    motion::MotionClass mc;
+    mc.name = "class_" + std::to_string(c);
+    for (int n = 0; n < per_class; ++n) {
+      const double t0 = onset(rng);
+      motion::Trajectory t;
+      t.time = Eigen::VectorXd::LinSpaced(100, 0, 99);
+      t.q.resize(12, 100);
+      for (int i = 0; i < 100; ++i) {
+        const double s = std::clamp((i / 99.0 - t0) / (1.0 - t0), 0.0, 1.0);
+        const double phase = s * s * s * (10 - 15 * s + 6 * s * s);
+        Eigen::VectorXd q = rest;
+        q(7) -= (c == 2 ? 1.2 : 0.6) * phase;
+        q(8) += (c == 0 ? 0.6 : c == 1 ? -0.5 : 0.0) * phase;
+        q(11) += 0.5 * phase;
+        for (int d = 0; d < 12; ++d) q(d) += noise(rng);
+        t.q.col(i) = q;
+      }
+      t.source = mc.name + " #" + std::to_string(n);
+      mc.trajectories.push_back(t);
+    }
+    lib.classes.push_back(mc);
+  }
+  return lib;
+}
+
+EvalParams SmallParams() {
+  EvalParams p;
+  p.gmm.components = 4;
+  p.gmm.seed = 2;
+  p.calibration_folds = 3;
+  return p;
+}
+
+TEST(Metrics, KnownValues) {
+  // Two samples, two classes: one right with 0.8, one wrong with 0.6.
+  Eigen::MatrixXd p(2, 2);
+  p << 0.8, 0.2, 0.4, 0.6;
+  const FractionMetrics m = ComputeMetrics(p, {0, 0});
+  EXPECT_DOUBLE_EQ(m.recognition, 0.5);
+  // Bins: 0.8 (acc 1) and 0.6 (acc 0): ECE = 0.5 * 0.2 + 0.5 * 0.6.
+  EXPECT_NEAR(m.ece, 0.4, 1e-12);
+  // Brier: (0.2^2 + 0.2^2 + 0.6^2 + 0.6^2) / 2.
+  EXPECT_NEAR(m.brier, 0.4, 1e-12);
+  EXPECT_NEAR(m.nll, -(std::log(0.8) + std::log(0.4)) / 2, 1e-12);
+}
+
+TEST(Metrics, TiesAreErrors) {
+  Eigen::MatrixXd p(1, 2);
+  p << 0.5, 0.5;
+  EXPECT_DOUBLE_EQ(ComputeMetrics(p, {0}).recognition, 0.0);
+  EXPECT_THROW((void)ComputeMetrics(p, {2}), std::invalid_argument);
+  EXPECT_THROW((void)ComputeMetrics(p, {0, 1}), std::invalid_argument);
+}
+
+TEST(TimeWarp, ResamplesToTheWarpedLengthAtTheSameRate) {
+  const motion::MotionLibrary lib = SmallLibrary();
+  const motion::Trajectory& t = lib.classes[0].trajectories[0];
+  const motion::Trajectory slow = TimeWarp(t, 1.33);
+  const motion::Trajectory fast = TimeWarp(t, 0.75);
+  EXPECT_EQ(slow.size(), 133);
+  EXPECT_EQ(fast.size(), 75);
+  EXPECT_DOUBLE_EQ(slow.time(1) - slow.time(0), t.time(1) - t.time(0));
+  EXPECT_NEAR((slow.q.col(0) - t.q.col(0)).norm(), 0.0, 1e-12);
+  EXPECT_NEAR((slow.q.col(132) - t.q.col(99)).norm(), 0.0, 1e-12);
+  EXPECT_THROW((void)TimeWarp(t, 0.0), std::invalid_argument);
+  EXPECT_THROW((void)TimeWarp(t, 0.01), std::invalid_argument);
+}
+
+TEST(LeaveOneOut, RecognisesSeparableClassesAndWritesTheTable) {
+  const motion::MotionLibrary lib = SmallLibrary();
+  const EvalResult r = RunLeaveOneOut(lib, SmallParams());
+  ASSERT_EQ(r.rows.size(), 20u);
+  EXPECT_EQ(r.trajectories, 18);
+  EXPECT_NEAR(r.rows.front().fraction, 0.05, 1e-12);
+  EXPECT_NEAR(r.rows.back().fraction, 1.0, 1e-12);
+  EXPECT_GE(r.rows.back().recognition, 0.95);
+  EXPECT_TRUE(r.calibration.calibrated);
+  for (const FractionMetrics& m : r.rows) {
+    EXPECT_GE(m.ece, 0.0);
+    EXPECT_LE(m.ece, 1.0);
+    EXPECT_LE(m.brier, 2.0);
+  }
+  std::ostringstream csv;
+  WriteCsv(r, csv);
+  std::istringstream lines(csv.str());
+  std::string line;
+  std::getline(lines, line);
+  EXPECT_EQ(line.rfind("fraction,recognition,ece,brier", 0), 0u);
+  int rows = 0;
+  while (std::getline(lines, line)) ++rows;
+  EXPECT_EQ(rows, 20);
+  std::ostringstream svg;
+  WriteSvg(r, "test <chart>", {{"peer", {0.4}, {0.46}}}, svg);
+  EXPECT_NE(svg.str().find("<svg"), std::string::npos);
+  EXPECT_NE(svg.str().find("&lt;chart&gt;"), std::string::npos);
+  EXPECT_NE(svg.str().find("polyline"), std::string::npos);
+}
+
+TEST(LeaveOneOut, DeterministicAcrossThreadCounts) {
+  const motion::MotionLibrary lib = SmallLibrary(4);
+  EvalParams one = SmallParams();
+  one.threads = 1;
+  const EvalResult a = RunLeaveOneOut(lib, one);
+  const EvalResult b = RunLeaveOneOut(lib, SmallParams());
+  for (size_t f = 0; f < a.rows.size(); ++f) {
+    EXPECT_DOUBLE_EQ(a.rows[f].recognition, b.rows[f].recognition);
+    EXPECT_DOUBLE_EQ(a.rows[f].brier, b.rows[f].brier);
+  }
+}
+
+TEST(LeaveOneOut, RejectsBadParamsAndLibraries) {
+  const motion::MotionLibrary lib = SmallLibrary(3);
+  EvalParams p = SmallParams();
+  p.time_warp = -1.0;
+  EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument);
+  p = SmallParams();
+  p.fractions = {0.0};
+  EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument);
+  motion::MotionLibrary one = lib;
+  one.classes.resize(1);
+  EXPECT_THROW((void)RunLeaveOneOut(one, SmallParams()), std::invalid_argument);
+}
+
+TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
+  const motion::MotionLibrary lib = SmallLibrary(4);
+  model::TrainingParams tp;
+  tp.gmm.components = 4;
+  tp.threads = 2;
+  const std::shared_ptr<const model::MotionModel> m = model::TrainMotionModel(lib, tp);
+  // Without settings: round-trips as uncalibrated.
+  const auto plain = model::ParseBundle(model::SerializeBundle(*m));
+  EXPECT_FALSE(plain->info().classifier.has_value());
+  model::ModelInfo info = m->info();
+  model::ClassifierSettings s;
+  s.chain.states = 17;
+  s.chain.nominal_postures = 42.5;
+  s.calibration.calibrated = true;
+  s.calibration.log_scale = -3.25;
+  s.calibration.count_exponent = 0.5;
+  s.calibration.uniform_mix = 0.05;
+  s.scorer = prediction::ScorerKind::kBoth;
+  s.speed.hypotheses = 7;
+  s.speed.index_rate = 12.5;
+  s.speed.prior_log_sd = 0.2;
+  info.classifier = s;
+  const model::MotionModel with(info, m->human_model().params(), m->grid(), m->classes());
+  const auto back = model::ParseBundle(model::SerializeBundle(with));
+  ASSERT_TRUE(back->info().classifier.has_value());
+  EXPECT_EQ(back->info().classifier->chain.states, 17);
+  EXPECT_DOUBLE_EQ(back->info().classifier->chain.nominal_postures, 42.5);
+  EXPECT_DOUBLE_EQ(back->info().classifier->calibration.log_scale, -3.25);
+  EXPECT_DOUBLE_EQ(back->info().classifier->calibration.uniform_mix, 0.05);
+  EXPECT_EQ(back->info().classifier->scorer, prediction::ScorerKind::kBoth);
+  EXPECT_EQ(back->info().classifier->speed.hypotheses, 7);
+  EXPECT_DOUBLE_EQ(back->info().classifier->speed.index_rate, 12.5);
+  EXPECT_DOUBLE_EQ(back->info().classifier->speed.prior_log_sd, 0.2);
+  // Holdout on its own training library uses the stored calibration.
+  const EvalResult r = RunHoldout(*back, lib, SmallParams());
+  EXPECT_EQ(r.trajectories, 12);
+  EXPECT_DOUBLE_EQ(r.calibration.log_scale, -3.25);
+  EXPECT_GE(r.rows.back().recognition, 0.9);
+}
+
+}  // namespace
+}  // namespace foresight::eval
