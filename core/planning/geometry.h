@@ -1,0 +1,31 @@
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <string>
+
+namespace foresight::planning {
+
+enum class ShapeType { kBox, kCylinder, kSphere };
+
+[[nodiscard]] const char* ToString(ShapeType type);
+
+// A static obstacle primitive, centred on its frame S (FCL's conventions).
+struct Primitive {
+  std::string name;                                        // for messages
+  ShapeType type = ShapeType::kBox;                        //
+  Eigen::Isometry3d X_WS = Eigen::Isometry3d::Identity();  // shape frame in the world
+  Eigen::Vector3d size = Eigen::Vector3d::Zero();  // box: full edge lengths along S's x, y, z, m
+  double radius = 0.0;                             // cylinder and sphere radius, m
+  double length = 0.0;                             // cylinder: full length along S's z, m
+};
+
+// Throws std::invalid_argument naming the primitive when a size is not positive and finite or the
+// pose is not finite.
+void ValidatePrimitive(const Primitive& primitive);
+
+// Exact signed Euclidean distance from p_W (world, m) to the primitive's surface: positive
+// outside, negative inside, m.
+[[nodiscard]] double SignedDistance(const Primitive& primitive, const Eigen::Vector3d& p_W);
+
+}  // namespace foresight::planning

@@ -1,0 +1,33 @@
+#pragma once
+
+#include "core/planning/stomp.h"
+#include "core/planning/trajectory_cost.h"
+
+namespace foresight::planning {
+
+// Adapts a TrajectoryCost to STOMP: one object per thread (it owns the FK scratch). The
+// TrajectoryCost must outlive it. Evaluation allocates nothing.
+class RobotStompCost final : public StompCost {
+ public:
+  explicit RobotStompCost(const TrajectoryCost& cost) : cost_(&cost) {}
+
+  [[nodiscard]] int num_joints() const override { return kArmDof; }
+  bool Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
+                Eigen::Ref<Eigen::VectorXd> costs) override {
+    last_ = cost_->Evaluate(trajectory, dt, ws_, costs);
+    return last_.valid();
+  }
+  [[nodiscard]] bool IsValid(const Eigen::Ref<const Eigen::VectorXd>& q) override {
+    return cost_->IsValid(q, ws_);
+  }
+  // Breakdown of the most recent Evaluate.
+  [[nodiscard]] const CostBreakdown& last_breakdown() const { return last_; }
+  [[nodiscard]] CostWorkspace& workspace() { return ws_; }
+
+ private:
+  const TrajectoryCost* cost_;
+  CostWorkspace ws_;
+  CostBreakdown last_;
+};
+
+}  // namespace foresight::planning

@@ -1,0 +1,438 @@
+#include "core/planning/scene.h"
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+#include <stdexcept>
+#include <vector>
+
+#include "core/common/demand.h"
+
+namespace foresight::planning {
+namespace {
+
+using nlohmann::json;
+
+constexpr const char* kFormat = "foresight-scene";
+constexpr int kVersion = 1;
+constexpr double kGoalPositionTolerance = 0.01;  // m
+
+[[noreturn]] void Fail(const std::string& source, const std::string& pointer,
+                       const std::string& what) {
+  throw std::invalid_argument(source + ": " + (pointer.empty() ? std::string("/") : pointer) +
+                              ": " + what);
+}
+
+std::string EscapePointer(const std::string& key) {
+  std::string out;
+  for (char c : key) {
+    if (c == '~') {
+      out += "~0";
+    } else if (c == '/') {
+      out += "~1";
+    } else {
+      out += c;
+    }
+  }
+  return out;
+}
+
+std::string TypeName(const json& j) { return j.type_name(); }
+
+double AsNumber(const json& j, const std::string& source, const std::string& pointer) {
+  if (!j.is_number()) Fail(source, pointer, "expected a number, got " + TypeName(j));
+  const double v = j.get<double>();
+  if (!std::isfinite(v)) Fail(source, pointer, "number is not finite");
+  return v;
+}
+
+// A JSON object with a fixed set of allowed keys; unknown keys are rejected up front.
+class ObjectReader {
+ public:
+  ObjectReader(const json& j, std::string pointer, const std::string& source,
+               const std::vector<const char*>& allowed)
+      : j_(j), pointer_(std::move(pointer)), source_(source) {
+    if (!j.is_object()) Fail(source_, pointer_, "expected an object, got " + TypeName(j));
+    for (const char* key : allowed) allowed_.insert(key);
+    for (const auto& item : j.items()) {
+      if (allowed_.count(item.key()) == 0) {
+        std::string list;
+        for (const std::string& a : allowed_) list += (list.empty() ? "" : ", ") + a;
+        Fail(source_, Pointer(item.key()),
+             "unknown key '" + item.key() + "' (allowed: " + list + ")");
+      }
+    }
+  }
+
+  [[nodiscard]] std::string Pointer(const std::string& key) const {
+    return pointer_ + "/" + EscapePointer(key);
+  }
+  [[nodiscard]] const std::string& pointer() const { return pointer_; }
+  [[nodiscard]] bool Has(const std::string& key) const {
+    FORESIGHT_DEMAND(allowed_.count(key) == 1);
+    return j_.contains(key);
+  }
+  [[nodiscard]] const json& Required(const std::string& key) const {
+    FORESIGHT_DEMAND(allowed_.count(key) == 1);
+    const auto it = j_.find(key);
+    if (it == j_.end()) Fail(source_, pointer_, "missing required field '" + key + "'");
+    return *it;
+  }
+  [[nodiscard]] double Number(const std::string& key) const {
+    return AsNumber(Required(key), source_, Pointer(key));
+  }
+  [[nodiscard]] double PositiveNumber(const std::string& key) const {
+    const double v = Number(key);
+    if (!(v > 0.0)) {
+      std::ostringstream msg;
+      msg << "must be positive, got " << v;
+      Fail(source_, Pointer(key), msg.str());
+    }
+    return v;
+  }
+  [[nodiscard]] std::string String(const std::string& key) const {
+    const json& v = Required(key);
+    if (!v.is_string()) Fail(source_, Pointer(key), "expected a string, got " + TypeName(v));
+    return v.get<std::string>();
+  }
+  [[nodiscard]] Eigen::VectorXd Vector(const std::string& key, int size) const {
+    const json& v = Required(key);
+    const std::string p = Pointer(key);
+    if (!v.is_array()) Fail(source_, p, "expected an array, got " + TypeName(v));
+    if (static_cast<int>(v.size()) != size) {
+      std::ostringstream msg;
+      msg << "expected " << size << " numbers, got " << v.size();
+      Fail(source_, p, msg.str());
+    }
+    Eigen::VectorXd out(size);
+    for (int i = 0; i < size; ++i) out[i] = AsNumber(v[i], source_, p + "/" + std::to_string(i));
+    return out;
+  }
+  [[nodiscard]] Eigen::Vector3d Vec3(const std::string& key) const { return Vector(key, 3); }
+  [[nodiscard]] const std::string& source() const { return source_; }
+
+ private:
+  const json& j_;
+  std::string pointer_;
+  const std::string& source_;
+  std::set<std::string> allowed_;
+};
+
+YawPose ReadYawPose(const ObjectReader& parent, const std::string& key) {
+  const ObjectReader r(parent.Required(key), parent.Pointer(key), parent.source(),
+                       {"x", "y", "z", "yaw"});
+  YawPose p;
+  p.x = r.Number("x");
+  p.y = r.Number("y");
+  p.z = r.Number("z");
+  p.yaw = r.Number("yaw");
+  return p;
+}
+
+Eigen::Matrix3d RotationFromRpy(const Eigen::Vector3d& rpy) {
+  return (Eigen::AngleAxisd(rpy.z(), Eigen::Vector3d::UnitZ()) *
+          Eigen::AngleAxisd(rpy.y(), Eigen::Vector3d::UnitY()) *
+          Eigen::AngleAxisd(rpy.x(), Eigen::Vector3d::UnitX()))
+      .toRotationMatrix();
+}
+
+Eigen::VectorXd ReadJointVector(const ObjectReader& r, const std::string& key,
+                                const RobotModel& robot) {
+  const Eigen::VectorXd q = r.Vector(key, kArmDof);
+  for (int j = 0; j < kArmDof; ++j) {
+    if (q[j] < robot.lower_limits()[j] || q[j] > robot.upper_limits()[j]) {
+      std::ostringstream msg;
+      msg << q[j] << " rad outside the limits [" << robot.lower_limits()[j] << ", "
+          << robot.upper_limits()[j] << "] of " << RobotModel::joint_names()[j];
+      Fail(r.source(), r.Pointer(key) + "/" + std::to_string(j), msg.str());
+    }
+  }
+  return q;
+}
+
+json ParseStrict(const std::string& text, const std::string& source) {
+  // nlohmann keeps the last of duplicate keys silently; a scene with two "torso" keys is a
+  // mistake, so track the keys of every open object.
+  std::vector<std::set<std::string>> open;
+  std::string duplicate;
+  const json::parser_callback_t callback = [&](int /*depth*/, json::parse_event_t event,
+                                               json& parsed) {
+    if (event == json::parse_event_t::object_start) {
+      open.emplace_back();
+    } else if (event == json::parse_event_t::object_end) {
+      if (!open.empty()) open.pop_back();
+    } else if (event == json::parse_event_t::key && !open.empty()) {
+      const std::string key = parsed.get<std::string>();
+      if (!open.back().insert(key).second && duplicate.empty()) duplicate = key;
+    }
+    return true;
+  };
+  json j;
+  try {
+    j = json::parse(text, callback);
+  } catch (const json::exception& e) {
+    throw std::invalid_argument(source + ": invalid JSON: " + e.what());
+  }
+  if (!duplicate.empty()) {
+    throw std::invalid_argument(source + ": duplicate key '" + duplicate + "'");
+  }
+  return j;
+}
+
+}  // namespace
+
+Eigen::Isometry3d YawPose::ToIsometry() const {
+  Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+  X.linear() = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  X.translation() = Eigen::Vector3d(x, y, z);
+  return X;
+}
+
+int Scene::GoalIndex(const std::string& goal_name) const {
+  std::string known;
+  for (size_t i = 0; i < goals.size(); ++i) {
+    if (goals[i].name == goal_name) return static_cast<int>(i);
+    known += (known.empty() ? "" : ", ") + goals[i].name;
+  }
+  throw std::invalid_argument("scene '" + name + "' has no goal '" + goal_name +
+                              "' (goals: " + known + ")");
+}
+
+Scene ParseScene(const std::string& json_text, const std::string& source,
+                 const std::string& base_dir) {
+  const json root = ParseStrict(json_text, source);
+  const ObjectReader top(root, "", source,
+                         {"format", "version", "name", "description", "provenance", "workspace",
+                          "distance_field", "obstacles", "human", "robot"});
+  Scene scene;
+  if (top.String("format") != kFormat) {
+    Fail(source, "/format",
+         "expected \"" + std::string(kFormat) + "\", got \"" + top.String("format") + "\"");
+  }
+  {
+    const json& v = top.Required("version");
+    if (!v.is_number_integer() || v.get<int64_t>() != kVersion) {
+      Fail(source, "/version",
+           "unsupported version " + v.dump() + " (this build reads " + std::to_string(kVersion) +
+               ")");
+    }
+  }
+  scene.name = top.String("name");
+  if (scene.name.empty()) Fail(source, "/name", "must not be empty");
+  if (top.Has("description")) scene.description = top.String("description");
+  if (top.Has("provenance")) static_cast<void>(top.String("provenance"));
+
+  {
+    const ObjectReader w(top.Required("workspace"), "/workspace", source, {"min", "max"});
+    const Eigen::Vector3d lo = w.Vec3("min");
+    const Eigen::Vector3d hi = w.Vec3("max");
+    if (!(lo.array() < hi.array()).all()) {
+      std::ostringstream msg;
+      msg << "max [" << hi.transpose() << "] must exceed min [" << lo.transpose()
+          << "] on every axis";
+      Fail(source, "/workspace/max", msg.str());
+    }
+    scene.workspace = Eigen::AlignedBox3d(lo, hi);
+  }
+
+  if (top.Has("distance_field")) {
+    const ObjectReader d(top.Required("distance_field"), "/distance_field", source,
+                         {"resolution", "max_distance", "min", "max"});
+    if (d.Has("resolution")) scene.distance_field.resolution = d.PositiveNumber("resolution");
+    if (d.Has("max_distance")) scene.distance_field.max_distance = d.PositiveNumber("max_distance");
+    if (d.Has("min") != d.Has("max")) {
+      Fail(source, "/distance_field", "give both 'min' and 'max' or neither");
+    }
+    if (d.Has("min")) {
+      const Eigen::Vector3d lo = d.Vec3("min");
+      const Eigen::Vector3d hi = d.Vec3("max");
+      if (!(lo.array() < hi.array()).all()) {
+        Fail(source, "/distance_field/max", "must exceed 'min' on every axis");
+      }
+      scene.distance_field_bounds = Eigen::AlignedBox3d(lo, hi);
+    }
+  }
+
+  // The robot comes before the obstacles: robot-frame obstacles need its placement.
+  const ObjectReader robot(top.Required("robot"), "/robot", source,
+                           {"model", "base", "torso", "start", "goals"});
+  if (robot.String("model") != "pr2_right_arm") {
+    Fail(source, "/robot/model",
+         "unknown robot model \"" + robot.String("model") + "\" (known: \"pr2_right_arm\")");
+  }
+  {
+    const ObjectReader b(robot.Required("base"), "/robot/base", source, {"x", "y", "yaw"});
+    scene.robot.x = b.Number("x");
+    scene.robot.y = b.Number("y");
+    scene.robot.yaw = b.Number("yaw");
+    scene.robot.torso = robot.Number("torso");
+  }
+  std::optional<RobotModel> model;
+  try {
+    model.emplace(scene.robot);
+  } catch (const std::invalid_argument& e) {
+    Fail(source, "/robot", e.what());
+  }
+  scene.start = ReadJointVector(robot, "start", *model);
+  {
+    const json& goals = robot.Required("goals");
+    if (!goals.is_array())
+      Fail(source, "/robot/goals", "expected an array, got " + TypeName(goals));
+    std::set<std::string> names;
+    for (size_t i = 0; i < goals.size(); ++i) {
+      const std::string p = "/robot/goals/" + std::to_string(i);
+      const ObjectReader g(goals[i], p, source, {"name", "configuration", "tool_position"});
+      TaskGoal goal;
+      goal.name = g.String("name");
+      if (goal.name.empty()) Fail(source, g.Pointer("name"), "must not be empty");
+      if (!names.insert(goal.name).second) {
+        Fail(source, g.Pointer("name"), "duplicate goal name '" + goal.name + "'");
+      }
+      goal.configuration = ReadJointVector(g, "configuration", *model);
+      if (g.Has("tool_position")) {
+        goal.tool_position_W = g.Vec3("tool_position");
+        const Eigen::Vector3d reached =
+            model->FramePose(goal.configuration, ArmFrame::kToolFrame).translation();
+        const double error = (reached - *goal.tool_position_W).norm();
+        if (error > kGoalPositionTolerance) {
+          std::ostringstream msg;
+          msg << "configuration puts the tool frame at [" << reached.transpose() << "], " << error
+              << " m from this tool_position (tolerance " << kGoalPositionTolerance
+              << " m); recompute the goal (scenes/README.md)";
+          Fail(source, g.Pointer("tool_position"), msg.str());
+        }
+      }
+      scene.goals.push_back(std::move(goal));
+    }
+  }
+
+  {
+    const ObjectReader h(top.Required("human"), "/human", source, {"pelvis", "human_frame"});
+    scene.human_pelvis = ReadYawPose(h, "pelvis");
+    scene.human_frame = ReadYawPose(h, "human_frame");
+  }
+
+  const json& obstacles = top.Required("obstacles");
+  if (!obstacles.is_array()) {
+    Fail(source, "/obstacles", "expected an array, got " + TypeName(obstacles));
+  }
+  std::set<std::string> obstacle_names;
+  Eigen::Isometry3d X_WTorso = model->X_WB();
+  X_WTorso.translation().z() += scene.robot.torso;
+  for (size_t i = 0; i < obstacles.size(); ++i) {
+    const std::string p = "/obstacles/" + std::to_string(i);
+    const json& o = obstacles[i];
+    if (!o.is_object()) Fail(source, p, "expected an object, got " + TypeName(o));
+    if (!o.contains("type") || !o["type"].is_string()) {
+      Fail(source, p, "missing required string field 'type' (box, cylinder, sphere, octree)");
+    }
+    const std::string type = o["type"].get<std::string>();
+    std::vector<const char*> keys;
+    if (type == "box") {
+      keys = {"name", "type", "frame", "position", "rpy", "size"};
+    } else if (type == "cylinder") {
+      keys = {"name", "type", "frame", "position", "rpy", "radius", "length"};
+    } else if (type == "sphere") {
+      keys = {"name", "type", "frame", "position", "radius"};
+    } else if (type == "octree") {
+      keys = {"name", "type", "frame", "position", "rpy", "file"};
+    } else {
+      Fail(source, p + "/type",
+           "unknown obstacle type \"" + type + "\" (known: box, cylinder, sphere, octree)");
+    }
+    const ObjectReader r(o, p, source, keys);
+    const std::string name = r.String("name");
+    if (name.empty()) Fail(source, r.Pointer("name"), "must not be empty");
+    if (!obstacle_names.insert(name).second) {
+      Fail(source, r.Pointer("name"), "duplicate obstacle name '" + name + "'");
+    }
+    std::string frame = "world";
+    if (r.Has("frame")) frame = r.String("frame");
+    Eigen::Isometry3d X_WF = Eigen::Isometry3d::Identity();
+    if (frame == "robot_base") {
+      X_WF = model->X_WB();
+    } else if (frame == "robot_torso") {
+      X_WF = X_WTorso;
+    } else if (frame != "world") {
+      Fail(source, r.Pointer("frame"),
+           "unknown frame \"" + frame + "\" (known: world, robot_base, robot_torso)");
+    }
+    Eigen::Isometry3d X_FS = Eigen::Isometry3d::Identity();
+    X_FS.translation() = r.Vec3("position");
+    if (r.Has("rpy")) X_FS.linear() = RotationFromRpy(r.Vec3("rpy"));
+    const Eigen::Isometry3d X_WS = X_WF * X_FS;
+
+    if (type == "octree") {
+      OctreeSource tree;
+      tree.name = name;
+      const std::filesystem::path file(r.String("file"));
+      tree.path = (file.is_absolute() ? file : std::filesystem::path(base_dir) / file)
+                      .lexically_normal()
+                      .string();
+      if (!std::filesystem::is_regular_file(tree.path)) {
+        Fail(source, r.Pointer("file"), "octree file '" + tree.path + "' does not exist");
+      }
+      tree.X_WO = X_WS;
+      scene.octrees.push_back(std::move(tree));
+      continue;
+    }
+    Primitive prim;
+    prim.name = name;
+    prim.X_WS = X_WS;
+    if (type == "box") {
+      prim.type = ShapeType::kBox;
+      prim.size = r.Vec3("size");
+      for (int a = 0; a < 3; ++a) {
+        if (!(prim.size[a] > 0.0)) {
+          std::ostringstream msg;
+          msg << "must be positive, got " << prim.size[a];
+          Fail(source, r.Pointer("size") + "/" + std::to_string(a), msg.str());
+        }
+      }
+    } else if (type == "cylinder") {
+      prim.type = ShapeType::kCylinder;
+      prim.radius = r.PositiveNumber("radius");
+      prim.length = r.PositiveNumber("length");
+    } else {
+      prim.type = ShapeType::kSphere;
+      prim.radius = r.PositiveNumber("radius");
+    }
+    scene.obstacles.push_back(std::move(prim));
+  }
+  return scene;
+}
+
+Scene LoadScene(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::invalid_argument(path + ": cannot open scene file");
+  std::ostringstream text;
+  text << in.rdbuf();
+  const std::filesystem::path p(path);
+  Scene scene = ParseScene(text.str(), path,
+                           p.has_parent_path() ? p.parent_path().string() : std::string("."));
+  scene.path = path;
+  return scene;
+}
+
+RobotModel MakeRobotModel(const Scene& scene, const RobotModelParams& params) {
+  return RobotModel(scene.robot, params);
+}
+
+SignedDistanceField BuildSceneDistanceField(const Scene& scene, const RobotModel& robot) {
+  Eigen::AlignedBox3d bounds;
+  if (scene.distance_field_bounds) {
+    bounds = *scene.distance_field_bounds;
+  } else {
+    bounds = robot.ReachBoxW().intersection(scene.workspace);
+    if (bounds.isEmpty()) {
+      throw std::invalid_argument("scene '" + scene.name +
+                                  "': the robot's reach box does not meet the workspace");
+    }
+  }
+  return BuildSignedDistanceField(scene.obstacles, scene.octrees, bounds, scene.distance_field);
+}
+
+}  // namespace foresight::planning

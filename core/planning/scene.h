@@ -1,0 +1,76 @@
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/planning/geometry.h"
+#include "core/planning/robot_model.h"
+#include "core/planning/signed_distance_field.h"
+
+namespace foresight::planning {
+
+// A planar-yaw pose: position (m) and heading about world z (rad).
+struct YawPose {
+  double x = 0.0;    // m
+  double y = 0.0;    // m
+  double z = 0.0;    // m
+  double yaw = 0.0;  // rad
+  [[nodiscard]] Eigen::Isometry3d ToIsometry() const;
+};
+
+// A named joint-space goal of one robot task (e.g. reach above a cup).
+struct TaskGoal {
+  std::string name;
+  Eigen::VectorXd configuration;  // kArmDof joint values, rad, within limits
+  // World position the tool frame reaches at `configuration`, m, when the scene states it (the
+  // loader then checks it against forward kinematics).
+  std::optional<Eigen::Vector3d> tool_position_W;
+};
+
+// A table-top scene loaded from a JSON file under scenes/ (format described in
+// scenes/README.md). All obstacles are expressed in the world frame after loading.
+struct Scene {
+  std::string name;
+  std::string description;
+  std::string path;                   // file it was loaded from ("" when parsed from text)
+  Eigen::AlignedBox3d workspace;      // bounds of the cell, world, m
+  std::vector<Primitive> obstacles;   // static primitives, world frame (robot-body ones included)
+  std::vector<OctreeSource> octrees;  // static OctoMap obstacles, resolved absolute paths
+  YawPose human_pelvis;               // the person's pelvis in the world (rest pose)
+  // Transform from the human motion library's recording frame to the world:
+  // p_W = human_frame.ToIsometry() * p_recording.
+  YawPose human_frame;
+  RobotPlacement robot;                                      // base pose X_WB and torso height
+  Eigen::VectorXd start;                                     // start configuration, rad
+  std::vector<TaskGoal> goals;                               // task goals, in file order
+  std::optional<Eigen::AlignedBox3d> distance_field_bounds;  // explicit SDF box, world, m
+  DistanceFieldParams distance_field;                        // SDF sampling
+
+  // Index of the goal called `name`; throws std::invalid_argument listing the known names.
+  [[nodiscard]] int GoalIndex(const std::string& name) const;
+};
+
+// Loads and validates a scene file. Throws std::invalid_argument naming the file and the JSON
+// pointer of the offending field (e.g. "scenes/x.json: /robot/start/3: ...") for a syntax error,
+// an unknown key, a missing field, a wrong type, a non-finite number, a non-positive size, a
+// joint value outside the limits, a goal whose stated tool position disagrees with forward
+// kinematics by more than 0.01 m, or a missing octree file.
+[[nodiscard]] Scene LoadScene(const std::string& path);
+
+// As LoadScene for JSON text; `source` names it in messages and relative octree paths are
+// resolved against `base_dir`.
+[[nodiscard]] Scene ParseScene(const std::string& json_text, const std::string& source,
+                               const std::string& base_dir = ".");
+
+// The robot model the scene places.
+[[nodiscard]] RobotModel MakeRobotModel(const Scene& scene, const RobotModelParams& params = {});
+
+// The signed distance field of the scene's static obstacles over the scene's distance-field box,
+// or, when the file gives none, the robot's reach box intersected with the workspace.
+[[nodiscard]] SignedDistanceField BuildSceneDistanceField(const Scene& scene,
+                                                          const RobotModel& robot);
+
+}  // namespace foresight::planning

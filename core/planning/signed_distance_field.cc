@@ -1,0 +1,260 @@
+#include "core/planning/signed_distance_field.h"
+
+#include <cstdint>
+#include <limits>
+#include <sstream>
+#include <stdexcept>
+
+#include "core/common/demand.h"
+#include "core/planning/fcl_distance.h"
+
+namespace foresight::planning {
+namespace {
+
+constexpr int64_t kMaxNodes = int64_t{64} * 1024 * 1024;
+
+// Node index range [lo, hi] (inclusive) covering a world box; empty when lo > hi on an axis.
+struct NodeRange {
+  Eigen::Vector3i lo, hi;
+};
+
+NodeRange RangeOf(const Eigen::AlignedBox3d& box_W, const Eigen::Vector3d& origin,
+                  const Eigen::Vector3i& dims, double resolution) {
+  NodeRange r;
+  for (int a = 0; a < 3; ++a) {
+    const double lo = std::floor((box_W.min()[a] - origin[a]) / resolution);
+    const double hi = std::ceil((box_W.max()[a] - origin[a]) / resolution);
+    r.lo[a] = static_cast<int>(std::clamp(lo, 0.0, static_cast<double>(dims[a] - 1)));
+    r.hi[a] = static_cast<int>(std::clamp(hi, -1.0, static_cast<double>(dims[a] - 1)));
+    if (hi < 0.0 || lo > dims[a] - 1) r.hi[a] = r.lo[a] - 1;
+  }
+  return r;
+}
+
+// World box of a primitive.
+Eigen::AlignedBox3d PrimitiveBox(const Primitive& p) {
+  Eigen::Vector3d half = Eigen::Vector3d::Zero();
+  switch (p.type) {
+    case ShapeType::kBox:
+      half = 0.5 * p.size;
+      break;
+    case ShapeType::kCylinder:
+      half = Eigen::Vector3d(p.radius, p.radius, 0.5 * p.length);
+      break;
+    case ShapeType::kSphere:
+      half = Eigen::Vector3d::Constant(p.radius);
+      break;
+  }
+  const Eigen::Vector3d extent = p.X_WS.linear().cwiseAbs() * half;
+  const Eigen::Vector3d c = p.X_WS.translation();
+  return Eigen::AlignedBox3d(c - extent, c + extent);
+}
+
+// One pass of the 1-D squared Euclidean distance transform (Felzenszwalb & Huttenlocher) over n
+// samples f[i * stride] in place; v, z are scratch of size n and n + 1.
+void DistanceTransform1d(double* f, int n, size_t stride, std::vector<double>& g,
+                         std::vector<int>& v, std::vector<double>& z) {
+  constexpr double kBig = std::numeric_limits<double>::max();
+  for (int i = 0; i < n; ++i) g[i] = f[i * stride];
+  int k = 0;
+  v[0] = 0;
+  z[0] = -kBig;
+  z[1] = kBig;
+  const auto intersect = [&g](int q, int p) {
+    return ((g[q] + double(q) * q) - (g[p] + double(p) * p)) / (2.0 * q - 2.0 * p);
+  };
+  for (int q = 1; q < n; ++q) {
+    double s = intersect(q, v[k]);
+    while (s <= z[k]) {  // z[0] = -max: never passes k = 0
+      --k;
+      s = intersect(q, v[k]);
+    }
+    ++k;
+    v[k] = q;
+    z[k] = s;
+    z[k + 1] = kBig;
+  }
+  k = 0;
+  for (int q = 0; q < n; ++q) {
+    while (z[k + 1] < q) ++k;
+    const double d = double(q) - v[k];
+    f[q * stride] = d * d + g[v[k]];
+  }
+}
+
+}  // namespace
+
+SignedDistanceField::SignedDistanceField(const Eigen::Vector3d& origin, const Eigen::Vector3i& dims,
+                                         double resolution, std::vector<float> values)
+    : origin_(origin), dims_(dims), resolution_(resolution), values_(std::move(values)) {
+  std::ostringstream msg;
+  if (!origin.allFinite()) {
+    msg << "SignedDistanceField: origin must be finite, got [" << origin.transpose() << "]";
+  } else if (dims.minCoeff() < 2) {
+    msg << "SignedDistanceField: need at least 2 nodes per axis, got [" << dims.transpose() << "]";
+  } else if (!(resolution > 0.0 && std::isfinite(resolution))) {
+    msg << "SignedDistanceField: resolution must be positive and finite, got " << resolution;
+  } else if (int64_t{dims.x()} * dims.y() * dims.z() != static_cast<int64_t>(values_.size())) {
+    msg << "SignedDistanceField: " << values_.size() << " values for dims [" << dims.transpose()
+        << "]";
+  } else {
+    for (size_t i = 0; i < values_.size(); ++i) {
+      if (!std::isfinite(values_[i])) {
+        msg << "SignedDistanceField: value " << i << " is not finite (" << values_[i] << ")";
+        break;
+      }
+    }
+  }
+  if (!msg.str().empty()) throw std::invalid_argument(msg.str());
+  inv_resolution_ = 1.0 / resolution_;
+  cell_diagonal_ = resolution_ * std::sqrt(3.0);
+  max_u_ = (dims_ - Eigen::Vector3i::Ones()).cast<double>();
+  sy_ = static_cast<size_t>(dims_.x());
+  sz_ = static_cast<size_t>(dims_.x()) * static_cast<size_t>(dims_.y());
+}
+
+double SignedDistanceField::DistanceAndGradient(const Eigen::Vector3d& p_W,
+                                                Eigen::Vector3d* gradient_W) const {
+  FORESIGHT_DEMAND(gradient_W != nullptr);
+  Cell c;
+  Locate(p_W, c);
+  const float* v = &values_[c.base];
+  const double v000 = v[0], v100 = v[1], v010 = v[sy_], v110 = v[sy_ + 1];
+  const double v001 = v[sz_], v101 = v[sz_ + 1], v011 = v[sz_ + sy_], v111 = v[sz_ + sy_ + 1];
+  const double fx = c.fx, fy = c.fy, fz = c.fz;
+  const double c00 = v000 + fx * (v100 - v000);
+  const double c10 = v010 + fx * (v110 - v010);
+  const double c01 = v001 + fx * (v101 - v001);
+  const double c11 = v011 + fx * (v111 - v011);
+  const double c0 = c00 + fy * (c10 - c00);
+  const double c1 = c01 + fy * (c11 - c01);
+  const double d = c0 + fz * (c1 - c0);
+
+  const double dx = ((v100 - v000) * (1 - fy) * (1 - fz) + (v110 - v010) * fy * (1 - fz) +
+                     (v101 - v001) * (1 - fy) * fz + (v111 - v011) * fy * fz);
+  const double dy = (c10 - c00) * (1 - fz) + (c11 - c01) * fz;
+  const double dz = c1 - c0;
+  Eigen::Vector3d g(dx, dy, dz);
+  g *= inv_resolution_;
+  // Along an axis where p_W lies outside the grid the interpolant is clamped, i.e. constant.
+  for (int a = 0; a < 3; ++a) {
+    const double u = (p_W[a] - origin_[a]) * inv_resolution_;
+    if (!(u >= 0.0 && u <= max_u_[a])) g[a] = 0.0;
+  }
+  *gradient_W = g;
+  return d;
+}
+
+SignedDistanceField BuildSignedDistanceField(const std::vector<Primitive>& primitives,
+                                             const std::vector<OctreeSource>& octrees,
+                                             const Eigen::AlignedBox3d& bounds,
+                                             const DistanceFieldParams& params) {
+  {
+    std::ostringstream msg;
+    if (!(params.resolution > 0.0 && std::isfinite(params.resolution))) {
+      msg << "distance field: resolution must be positive and finite, got " << params.resolution;
+    } else if (!(params.max_distance > 0.0 && std::isfinite(params.max_distance))) {
+      msg << "distance field: max_distance must be positive and finite, got "
+          << params.max_distance;
+    } else if (!bounds.min().allFinite() || !bounds.max().allFinite() || bounds.isEmpty()) {
+      msg << "distance field: bounds must be a finite non-empty box, got min ["
+          << bounds.min().transpose() << "] max [" << bounds.max().transpose() << "]";
+    }
+    if (!msg.str().empty()) throw std::invalid_argument(msg.str());
+  }
+  for (const Primitive& p : primitives) ValidatePrimitive(p);
+
+  const double res = params.resolution;
+  const Eigen::Vector3d origin = bounds.min();
+  Eigen::Vector3i dims;
+  for (int a = 0; a < 3; ++a) {
+    dims[a] = std::max(2, static_cast<int>(std::ceil(bounds.sizes()[a] / res - 1e-9)) + 1);
+  }
+  const int64_t count = int64_t{dims.x()} * dims.y() * dims.z();
+  if (count > kMaxNodes) {
+    std::ostringstream msg;
+    msg << "distance field: " << count << " nodes (dims [" << dims.transpose()
+        << "]) exceed the limit of " << kMaxNodes << "; raise the resolution or shrink the bounds";
+    throw std::invalid_argument(msg.str());
+  }
+  const float far = static_cast<float>(params.max_distance);
+  std::vector<float> values(static_cast<size_t>(count), far);
+  const size_t sy = static_cast<size_t>(dims.x());
+  const size_t sz = sy * static_cast<size_t>(dims.y());
+  const auto node = [&](int i, int j, int k) -> Eigen::Vector3d {
+    return origin + res * Eigen::Vector3d(i, j, k);
+  };
+
+  for (const Primitive& p : primitives) {
+    Eigen::AlignedBox3d box = PrimitiveBox(p);
+    box.min() -= Eigen::Vector3d::Constant(params.max_distance);
+    box.max() += Eigen::Vector3d::Constant(params.max_distance);
+    const NodeRange r = RangeOf(box, origin, dims, res);
+    for (int k = r.lo.z(); k <= r.hi.z(); ++k) {
+      for (int j = r.lo.y(); j <= r.hi.y(); ++j) {
+        for (int i = r.lo.x(); i <= r.hi.x(); ++i) {
+          float& v = values[i + sy * j + sz * k];
+          v = std::min(v, static_cast<float>(SignedDistance(p, node(i, j, k))));
+        }
+      }
+    }
+  }
+
+  for (const OctreeSource& source : octrees) {
+    const OctreeDistance tree(source.path, source.X_WO);
+    if (tree.empty()) continue;
+    Eigen::AlignedBox3d box = tree.occupied_bounds_W();
+    box.min() -= Eigen::Vector3d::Constant(params.max_distance);
+    box.max() += Eigen::Vector3d::Constant(params.max_distance);
+    const NodeRange r = RangeOf(box, origin, dims, res);
+    const Eigen::Vector3i n = (r.hi - r.lo + Eigen::Vector3i::Ones()).cwiseMax(0);
+    if (n.minCoeff() == 0) continue;
+    // Squared distance (in node units) to the nearest free node; 0 on free nodes.
+    const size_t ny = static_cast<size_t>(n.x());
+    const size_t nz = ny * static_cast<size_t>(n.y());
+    std::vector<double> inside(nz * static_cast<size_t>(n.z()), 0.0);
+    bool any_inside = false;
+    for (int k = 0; k < n.z(); ++k) {
+      for (int j = 0; j < n.y(); ++j) {
+        for (int i = 0; i < n.x(); ++i) {
+          const Eigen::Vector3d p = node(r.lo.x() + i, r.lo.y() + j, r.lo.z() + k);
+          float& v = values[(r.lo.x() + i) + sy * (r.lo.y() + j) + sz * (r.lo.z() + k)];
+          if (tree.IsOccupied(p)) {
+            inside[i + ny * j + nz * k] = 1e20;
+            any_inside = true;
+          } else {
+            v = std::min(v, static_cast<float>(std::min(tree.Distance(p), params.max_distance)));
+          }
+        }
+      }
+    }
+    if (!any_inside) continue;
+    const int longest = n.maxCoeff();
+    std::vector<double> g(longest), z(longest + 1);
+    std::vector<int> vv(longest);
+    for (int k = 0; k < n.z(); ++k)
+      for (int j = 0; j < n.y(); ++j)
+        DistanceTransform1d(&inside[ny * j + nz * k], n.x(), 1, g, vv, z);
+    for (int k = 0; k < n.z(); ++k)
+      for (int i = 0; i < n.x(); ++i) DistanceTransform1d(&inside[i + nz * k], n.y(), ny, g, vv, z);
+    for (int j = 0; j < n.y(); ++j)
+      for (int i = 0; i < n.x(); ++i) DistanceTransform1d(&inside[i + ny * j], n.z(), nz, g, vv, z);
+    for (int k = 0; k < n.z(); ++k) {
+      for (int j = 0; j < n.y(); ++j) {
+        for (int i = 0; i < n.x(); ++i) {
+          const double d2 = inside[i + ny * j + nz * k];
+          if (d2 <= 0.0) continue;
+          // No free node in the whole window: the obstacle fills it; use the deepest value.
+          const double depth = d2 >= 1e19 ? params.max_distance : std::sqrt(d2) * res - 0.5 * res;
+          float& v = values[(r.lo.x() + i) + sy * (r.lo.y() + j) + sz * (r.lo.z() + k)];
+          v = std::min(v, static_cast<float>(-std::min(depth, params.max_distance)));
+        }
+      }
+    }
+  }
+
+  for (float& v : values) v = std::clamp(v, -far, far);
+  return SignedDistanceField(origin, dims, res, std::move(values));
+}
+
+}  // namespace foresight::planning

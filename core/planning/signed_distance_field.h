@@ -1,0 +1,149 @@
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "core/planning/geometry.h"
+
+namespace foresight::planning {
+
+// How a signed distance field is sampled.
+struct DistanceFieldParams {
+  double resolution = 0.03;   // node spacing, m (> 0)
+  double max_distance = 0.5;  // samples are clamped to [-max_distance, max_distance], m (> 0)
+};
+
+// A precomputed signed Euclidean distance field of the static obstacles on a regular grid of
+// nodes p(i, j, k) = origin + resolution * (i, j, k), 0 <= i < dims.x() etc. (world frame, m).
+// Values are positive outside obstacles and negative inside, clamped to +-max_distance.
+// Queries interpolate trilinearly; points outside the grid box are clamped onto it (which never
+// overestimates the distance to obstacles lying inside the box). Immutable; thread-safe to query.
+class SignedDistanceField {
+ public:
+  // values: dims.prod() samples, index i + dims.x * (j + dims.y * k). Throws
+  // std::invalid_argument for dims < 2 along an axis, a non-positive or non-finite resolution,
+  // a non-finite origin, a wrong value count or a non-finite value.
+  SignedDistanceField(const Eigen::Vector3d& origin, const Eigen::Vector3i& dims, double resolution,
+                      std::vector<float> values);
+
+  [[nodiscard]] const Eigen::Vector3d& origin() const { return origin_; }
+  [[nodiscard]] const Eigen::Vector3i& dims() const { return dims_; }
+  [[nodiscard]] double resolution() const { return resolution_; }
+  [[nodiscard]] const std::vector<float>& values() const { return values_; }
+  [[nodiscard]] Eigen::AlignedBox3d bounds() const {
+    return Eigen::AlignedBox3d(
+        origin_, origin_ + resolution_ * (dims_ - Eigen::Vector3i::Ones()).cast<double>());
+  }
+  [[nodiscard]] float NodeValue(int i, int j, int k) const {
+    return values_[static_cast<size_t>(i) +
+                   static_cast<size_t>(dims_.x()) *
+                       (static_cast<size_t>(j) + static_cast<size_t>(dims_.y()) * k)];
+  }
+  [[nodiscard]] Eigen::Vector3d NodePosition(int i, int j, int k) const {
+    return origin_ + resolution_ * Eigen::Vector3d(i, j, k);
+  }
+  // Largest change of the interpolated field across one cell: resolution * sqrt(3), m.
+  [[nodiscard]] double cell_diagonal() const { return cell_diagonal_; }
+
+  // Trilinearly interpolated signed distance at p_W (world, m), m.
+  [[nodiscard]] double Distance(const Eigen::Vector3d& p_W) const {
+    Cell c;
+    Locate(p_W, c);
+    return Interpolate(c);
+  }
+
+  // Distance(p_W) when it may lie below `threshold`; otherwise possibly just a lower bound of it
+  // that is >= threshold (one sample instead of eight). For "is it closer than threshold" tests.
+  [[nodiscard]] double DistanceBelow(const Eigen::Vector3d& p_W, double threshold) const {
+    Cell c;
+    Locate(p_W, c);
+    const double bound = values_[c.base] - cell_diagonal_;
+    return bound >= threshold ? bound : Interpolate(c);
+  }
+
+  // As Distance, and the gradient of the interpolant (world frame, 1/1 = m/m) into *gradient_W.
+  // On the clamped outside of the grid the gradient across the clamped axes is zero.
+  [[nodiscard]] double DistanceAndGradient(const Eigen::Vector3d& p_W,
+                                           Eigen::Vector3d* gradient_W) const;
+
+  // A cheap lower bound of Distance(p_W): the sample at the cell's lower node minus one cell
+  // diagonal (the sampled field is 1-Lipschitz), m.
+  [[nodiscard]] double LowerBound(const Eigen::Vector3d& p_W) const {
+    Cell c;
+    Locate(p_W, c);
+    return values_[c.base] - cell_diagonal_;
+  }
+
+ private:
+  struct Cell {
+    size_t base;
+    double fx, fy, fz;
+  };
+  void Locate(const Eigen::Vector3d& p_W, Cell& c) const {
+    // max(0, min(u, max_u)) also maps NaN to 0 (std::min/max return their first argument when
+    // the comparison is unordered), so the integer conversion below is always defined.
+    const double ux =
+        std::max(0.0, std::min((p_W.x() - origin_.x()) * inv_resolution_, max_u_.x()));
+    const double uy =
+        std::max(0.0, std::min((p_W.y() - origin_.y()) * inv_resolution_, max_u_.y()));
+    const double uz =
+        std::max(0.0, std::min((p_W.z() - origin_.z()) * inv_resolution_, max_u_.z()));
+    const int i = std::min(static_cast<int>(ux), dims_.x() - 2);
+    const int j = std::min(static_cast<int>(uy), dims_.y() - 2);
+    const int k = std::min(static_cast<int>(uz), dims_.z() - 2);
+    c.fx = ux - i;
+    c.fy = uy - j;
+    c.fz = uz - k;
+    c.base = static_cast<size_t>(i) + sy_ * static_cast<size_t>(j) + sz_ * static_cast<size_t>(k);
+  }
+  // In float, like the samples: the 1e-7 relative rounding is far below the grid's own error.
+  double Interpolate(const Cell& c) const {
+    const float* v = &values_[c.base];
+    const float fx = static_cast<float>(c.fx);
+    const float fy = static_cast<float>(c.fy);
+    const float fz = static_cast<float>(c.fz);
+    const float c00 = v[0] + fx * (v[1] - v[0]);
+    const float c10 = v[sy_] + fx * (v[sy_ + 1] - v[sy_]);
+    const float c01 = v[sz_] + fx * (v[sz_ + 1] - v[sz_]);
+    const float c11 = v[sz_ + sy_] + fx * (v[sz_ + sy_ + 1] - v[sz_ + sy_]);
+    const float c0 = c00 + fy * (c10 - c00);
+    const float c1 = c01 + fy * (c11 - c01);
+    return c0 + fz * (c1 - c0);
+  }
+
+  Eigen::Vector3d origin_;
+  Eigen::Vector3i dims_;
+  double resolution_;
+  double inv_resolution_;
+  double cell_diagonal_;
+  Eigen::Vector3d max_u_;
+  size_t sy_;  // index stride along y
+  size_t sz_;  // index stride along z
+  std::vector<float> values_;
+};
+
+// An OctoMap file placed in the world (loaded when a field is built).
+struct OctreeSource {
+  std::string name;                                        // for messages
+  std::string path;                                        // .bt or .ot file
+  Eigen::Isometry3d X_WO = Eigen::Isometry3d::Identity();  // octree frame in the world
+};
+
+// Samples the exact signed distance of the union of `primitives` (the minimum of their exact
+// signed distances; inside overlapping primitives this slightly underestimates the depth) and
+// of `octrees` on a grid covering `bounds` (world, m, enlarged to whole cells). Octree distances
+// come from FCL distance queries (nodes farther than max_distance from the occupied leaves'
+// box skip the query); nodes inside occupied leaves get minus their Euclidean distance to the
+// nearest free node less half a cell. An empty octree contributes nothing. Throws
+// std::invalid_argument for invalid params, an empty or non-finite box, an invalid primitive or
+// an unreadable octree file, naming the offending item.
+[[nodiscard]] SignedDistanceField BuildSignedDistanceField(const std::vector<Primitive>& primitives,
+                                                           const std::vector<OctreeSource>& octrees,
+                                                           const Eigen::AlignedBox3d& bounds,
+                                                           const DistanceFieldParams& params = {});
+
+}  // namespace foresight::planning

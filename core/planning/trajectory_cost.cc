@@ -1,0 +1,233 @@
+#include "core/planning/trajectory_cost.h"
+
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+namespace foresight::planning {
+namespace {
+
+// Smallest ball (about the box centre of the columns) containing spheres or points.
+void BoundingBall(const Eigen::Matrix3Xd& centres, const Eigen::VectorXd* radii,
+                  Eigen::Vector3d* centre, double* radius) {
+  if (centres.cols() == 0) {
+    centre->setZero();
+    *radius = 0.0;
+    return;
+  }
+  const Eigen::Vector3d lo = centres.rowwise().minCoeff();
+  const Eigen::Vector3d hi = centres.rowwise().maxCoeff();
+  *centre = 0.5 * (lo + hi);
+  double r = 0.0;
+  for (Eigen::Index i = 0; i < centres.cols(); ++i) {
+    r = std::max(r, (centres.col(i) - *centre).norm() + (radii ? (*radii)[i] : 0.0));
+  }
+  *radius = r;
+}
+
+}  // namespace
+
+TrajectoryCost::TrajectoryCost(std::shared_ptr<const RobotModel> robot,
+                               std::shared_ptr<const SignedDistanceField> sdf,
+                               const CostParams& params,
+                               std::shared_ptr<const InterferenceField> interference)
+    : robot_(std::move(robot)),
+      sdf_(std::move(sdf)),
+      interference_(std::move(interference)),
+      params_(params) {
+  if (!robot_) throw std::invalid_argument("TrajectoryCost: robot model is null");
+  if (!sdf_) throw std::invalid_argument("TrajectoryCost: signed distance field is null");
+  ValidateParams(params_);
+  Pack();
+}
+
+void TrajectoryCost::ValidateParams(const CostParams& p) {
+  const auto check = [](const char* name, double v) {
+    if (!(v >= 0.0 && std::isfinite(v))) {
+      std::ostringstream msg;
+      msg << "CostParams: " << name << " must be finite and >= 0, got " << v;
+      throw std::invalid_argument(msg.str());
+    }
+  };
+  check("obstacle_weight", p.obstacle_weight);
+  check("clearance", p.clearance);
+  check("smoothness_weight", p.smoothness_weight);
+  check("interference_weight", p.interference_weight);
+}
+
+void TrajectoryCost::Pack() {
+  const std::vector<CollisionSphere>& spheres = robot_->spheres();
+  const std::vector<BodyPoint>& points = robot_->points();
+  for (int f = 0; f < kNumArmFrames; ++f) {
+    FrameGeometry& g = frames_[f];
+    int count = 0;
+    const auto [sb, se] = robot_->sphere_range(f);
+    for (int i = sb; i < se; ++i) count += spheres[i].check_static ? 1 : 0;
+    g.sphere_centres.resize(3, count);
+    g.sphere_radii.resize(count);
+    int c = 0;
+    for (int i = sb; i < se; ++i) {
+      if (!spheres[i].check_static) continue;
+      g.sphere_centres.col(c) = spheres[i].p_FC;
+      g.sphere_radii[c] = spheres[i].radius;
+      ++c;
+    }
+    BoundingBall(g.sphere_centres, &g.sphere_radii, &g.sphere_ball_centre, &g.sphere_ball_radius);
+    const auto [pb, pe] = robot_->point_range(f);
+    g.points.resize(3, pe - pb);
+    for (int i = pb; i < pe; ++i) g.points.col(i - pb) = points[i].p_FP;
+    BoundingBall(g.points, nullptr, &g.point_ball_centre, &g.point_ball_radius);
+  }
+}
+
+TrajectoryCost TrajectoryCost::WithInterference(
+    std::shared_ptr<const InterferenceField> interference) const {
+  TrajectoryCost copy = *this;
+  copy.interference_ = std::move(interference);
+  return copy;
+}
+
+TrajectoryCost TrajectoryCost::WithParams(const CostParams& params) const {
+  ValidateParams(params);
+  TrajectoryCost copy = *this;
+  copy.params_ = params;
+  return copy;
+}
+
+void TrajectoryCost::ComputeTerms(const FkWorkspace& fk, WaypointTerms* terms) const {
+  const SignedDistanceField& sdf = *sdf_;
+  const double clearance = params_.clearance;
+  double penetration = 0.0;
+  bool hit = false;
+  double worst = 0.0;
+  for (int f = 1; f < kNumArmFrames; ++f) {
+    const FrameGeometry& g = frames_[f];
+    const Eigen::Index n = g.sphere_radii.size();
+    if (n == 0) continue;
+    const Eigen::Matrix3d& R = fk.R_WF[f];
+    const Eigen::Vector3d& p = fk.p_WF[f];
+    // Skip the whole link when even a lower bound of the distance at its ball clears the margin.
+    const Eigen::Vector3d ball = R * g.sphere_ball_centre + p;
+    if (sdf.LowerBound(ball) >= g.sphere_ball_radius + clearance) continue;
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const Eigen::Vector3d c = R * g.sphere_centres.col(i) + p;
+      const double r = g.sphere_radii[i];
+      // Beyond r + clearance the exact value does not matter (no cost, no collision).
+      const double d = sdf.DistanceBelow(c, r + clearance);
+      const double excess = r + clearance - d;
+      if (excess > 0.0) penetration += excess;
+      if (d < r) {
+        hit = true;
+        worst = std::max(worst, r - d);
+      }
+    }
+  }
+  double occupancy = 0.0;
+  const InterferenceField* field = interference_.get();
+  if (field != nullptr && params_.interference_weight > 0.0 && !field->support_W().isEmpty()) {
+    const Eigen::AlignedBox3d& support = field->support_W();
+    for (int f = 1; f < kNumArmFrames; ++f) {
+      const FrameGeometry& g = frames_[f];
+      const Eigen::Index n = g.points.cols();
+      if (n == 0) continue;
+      const Eigen::Matrix3d& R = fk.R_WF[f];
+      const Eigen::Vector3d& p = fk.p_WF[f];
+      // Skip links whose points all lie outside the box of non-zero voxels.
+      const Eigen::Vector3d ball = R * g.point_ball_centre + p;
+      if (support.exteriorDistance(ball) > g.point_ball_radius) continue;
+      for (Eigen::Index i = 0; i < n; ++i) {
+        occupancy += field->At(R * g.points.col(i) + p);
+      }
+    }
+  }
+  terms->penetration = penetration;
+  terms->occupancy = occupancy;
+  terms->collides = hit;
+  terms->max_penetration = worst;
+}
+
+double TrajectoryCost::StateCost(const Eigen::Ref<const Eigen::VectorXd>& q, CostWorkspace& ws,
+                                 bool* collides, double* max_penetration) const {
+  robot_->ForwardKinematics(q, ws.fk);
+  WaypointTerms terms;
+  ComputeTerms(ws.fk, &terms);
+  if (collides != nullptr) *collides = terms.collides;
+  if (max_penetration != nullptr) {
+    *max_penetration = std::max(*max_penetration, terms.max_penetration);
+  }
+  return params_.obstacle_weight * terms.penetration +
+         params_.interference_weight * terms.occupancy;
+}
+
+CostBreakdown TrajectoryCost::Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory,
+                                       double dt, CostWorkspace& ws,
+                                       Eigen::Ref<Eigen::VectorXd> state_costs) const {
+  if (trajectory.rows() != kArmDof || trajectory.cols() < 2 ||
+      state_costs.size() != trajectory.cols() || !(dt > 0.0 && std::isfinite(dt))) {
+    std::ostringstream msg;
+    msg << "TrajectoryCost::Evaluate: expected a " << kArmDof << " x N (N >= 2) trajectory, "
+        << "state_costs of size N and dt > 0; got " << trajectory.rows() << " x "
+        << trajectory.cols() << ", state_costs " << state_costs.size() << ", dt " << dt;
+    throw std::invalid_argument(msg.str());
+  }
+  const Eigen::Index n = trajectory.cols();
+  const Eigen::VectorXd& lo = robot_->lower_limits();
+  const Eigen::VectorXd& hi = robot_->upper_limits();
+  const double wo = params_.obstacle_weight;
+  const double wi = params_.interference_weight;
+  CostBreakdown b;
+  double penetration = 0.0;
+  double occupancy = 0.0;
+  WaypointTerms terms;
+  for (Eigen::Index t = 0; t < n; ++t) {
+    bool within = true;
+    for (int j = 0; j < kArmDof; ++j) {
+      const double v = trajectory(j, t);
+      within = within && v >= lo[j] && v <= hi[j];  // false for NaN
+    }
+    if (!within) ++b.out_of_limit_waypoints;
+    robot_->ForwardKinematics(trajectory.col(t), ws.fk);
+    ComputeTerms(ws.fk, &terms);
+    if (terms.collides) ++b.colliding_waypoints;
+    b.max_penetration = std::max(b.max_penetration, terms.max_penetration);
+    penetration += terms.penetration;
+    occupancy += terms.occupancy;
+    state_costs[t] = wo * terms.penetration + wi * terms.occupancy;
+  }
+  double smooth = 0.0;
+  const double inv_dt2 = 1.0 / (dt * dt);
+  const double weight_dt = params_.smoothness_weight * dt;
+  for (Eigen::Index t = 1; t + 1 < n; ++t) {
+    double sum = 0.0;
+    for (int j = 0; j < kArmDof; ++j) {
+      const double a =
+          (trajectory(j, t + 1) - 2.0 * trajectory(j, t) + trajectory(j, t - 1)) * inv_dt2;
+      sum += a * a;
+    }
+    const double s = weight_dt * sum;
+    state_costs[t] += s;
+    smooth += s;
+  }
+  b.obstacle = wo * penetration;
+  b.interference = wi * occupancy;
+  b.smoothness = smooth;
+  b.total = b.obstacle + b.interference + b.smoothness;
+  return b;
+}
+
+CostBreakdown TrajectoryCost::Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory,
+                                       double dt) const {
+  CostWorkspace ws;
+  Eigen::VectorXd state_costs(trajectory.cols());
+  return Evaluate(trajectory, dt, ws, state_costs);
+}
+
+bool TrajectoryCost::IsValid(const Eigen::Ref<const Eigen::VectorXd>& q, CostWorkspace& ws) const {
+  if (!robot_->WithinLimits(q)) return false;
+  robot_->ForwardKinematics(q, ws.fk);
+  WaypointTerms terms;
+  ComputeTerms(ws.fk, &terms);
+  return !terms.collides;
+}
+
+}  // namespace foresight::planning

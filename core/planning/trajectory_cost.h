@@ -1,0 +1,118 @@
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <array>
+#include <memory>
+
+#include "core/planning/interference_field.h"
+#include "core/planning/robot_model.h"
+#include "core/planning/signed_distance_field.h"
+
+namespace foresight::planning {
+
+// Weights of the trajectory cost. Every term is a sum over waypoints.
+struct CostParams {
+  double obstacle_weight = 1000.0;   // per m of sphere penetration max(0, r + clearance - d)
+  double clearance = 0.03;           // margin added to every sphere radius for the cost, m (>= 0)
+  double smoothness_weight = 0.01;   // per (rad/s^2)^2 * s of squared joint acceleration
+  double interference_weight = 1.0;  // per unit occupancy summed over the robot points
+};
+
+// Totals of one trajectory evaluation. The term values are weighted; total is their sum and
+// equals the sum of the per-waypoint state costs.
+struct CostBreakdown {
+  double obstacle = 0.0;      // obstacle_weight * sum of sphere penetrations (with clearance)
+  double smoothness = 0.0;    // smoothness_weight * sum_t sum_j acc_jt^2 * dt
+  double interference = 0.0;  // interference_weight * sum of occupancy at the robot points
+  double total = 0.0;
+  int colliding_waypoints = 0;     // waypoints where some sphere penetrates an obstacle (d < r)
+  int out_of_limit_waypoints = 0;  // waypoints with a joint outside its limits or not finite
+  double max_penetration = 0.0;    // largest r - d over spheres and waypoints, m (0 if none)
+  // Collision-free and within limits at every waypoint.
+  [[nodiscard]] bool valid() const {
+    return colliding_waypoints == 0 && out_of_limit_waypoints == 0;
+  }
+};
+
+// Per-thread scratch of TrajectoryCost.
+struct CostWorkspace {
+  FkWorkspace fk;
+};
+
+// The planner's cost over a joint trajectory of the PR2 right arm: static-obstacle penetration
+// of the collision spheres into a precomputed signed distance field, squared accelerations, and
+// interference with the human's (predicted) occupancy sampled at the robot points
+// (Mainprice & Berenson 2013, V-A). Immutable and cheap to copy; evaluate concurrently with one
+// CostWorkspace per thread. Evaluation allocates nothing and calls no FCL: forward kinematics is
+// analytic, sphere distances are trilinear lookups, occupancy lookups are O(1).
+class TrajectoryCost {
+ public:
+  // Throws std::invalid_argument for null robot/sdf or a negative or non-finite weight or
+  // clearance. `interference` may be null (no human term).
+  TrajectoryCost(std::shared_ptr<const RobotModel> robot,
+                 std::shared_ptr<const SignedDistanceField> sdf, const CostParams& params,
+                 std::shared_ptr<const InterferenceField> interference = nullptr);
+
+  // A copy evaluating against another interference field (null: none).
+  [[nodiscard]] TrajectoryCost WithInterference(
+      std::shared_ptr<const InterferenceField> interference) const;
+  // A copy with other weights (validated as in the constructor).
+  [[nodiscard]] TrajectoryCost WithParams(const CostParams& params) const;
+
+  [[nodiscard]] const RobotModel& robot() const { return *robot_; }
+  [[nodiscard]] const std::shared_ptr<const RobotModel>& robot_ptr() const { return robot_; }
+  [[nodiscard]] const SignedDistanceField& sdf() const { return *sdf_; }
+  [[nodiscard]] const std::shared_ptr<const SignedDistanceField>& sdf_ptr() const { return sdf_; }
+  [[nodiscard]] const InterferenceField* interference() const { return interference_.get(); }
+  [[nodiscard]] const CostParams& params() const { return params_; }
+
+  // Evaluates `trajectory` (rows = kArmDof joints, cols = N >= 2 waypoints, rad) sampled every
+  // dt seconds. Writes the per-waypoint state cost (obstacle + interference + smoothness of the
+  // acceleration at that waypoint; endpoints carry no smoothness) into state_costs (size N) and
+  // returns the totals. Throws std::invalid_argument on a shape mismatch or a non-positive dt.
+  CostBreakdown Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
+                         CostWorkspace& ws, Eigen::Ref<Eigen::VectorXd> state_costs) const;
+
+  // Convenience: Evaluate with internal scratch (allocates).
+  [[nodiscard]] CostBreakdown Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory,
+                                       double dt) const;
+
+  // Weighted obstacle and interference cost of one configuration q (kArmDof, rad); sets
+  // *collides when some sphere penetrates (d < r) and adds r - d maxima to *max_penetration.
+  double StateCost(const Eigen::Ref<const Eigen::VectorXd>& q, CostWorkspace& ws, bool* collides,
+                   double* max_penetration) const;
+
+  // True when no sphere of q penetrates a static obstacle (d >= r) and q is within limits.
+  [[nodiscard]] bool IsValid(const Eigen::Ref<const Eigen::VectorXd>& q, CostWorkspace& ws) const;
+
+ private:
+  // Spheres (static-checked) and points of one frame in packed form.
+  struct FrameGeometry {
+    Eigen::Matrix3Xd sphere_centres;  // in the frame
+    Eigen::VectorXd sphere_radii;
+    Eigen::Vector3d sphere_ball_centre = Eigen::Vector3d::Zero();
+    double sphere_ball_radius = 0.0;  // contains every sphere of the frame
+    Eigen::Matrix3Xd points;          // interference points, in the frame
+    Eigen::Vector3d point_ball_centre = Eigen::Vector3d::Zero();
+    double point_ball_radius = 0.0;  // contains every point of the frame
+  };
+  // Unweighted obstacle and interference terms of the configuration held in fk.
+  struct WaypointTerms {
+    double penetration = 0.0;      // sum of max(0, r + clearance - d), m
+    double occupancy = 0.0;        // sum of occupancy at the robot points
+    bool collides = false;         // some sphere has d < r
+    double max_penetration = 0.0;  // largest r - d, m
+  };
+  void ComputeTerms(const FkWorkspace& fk, WaypointTerms* terms) const;
+  void Pack();
+  static void ValidateParams(const CostParams& params);
+
+  std::shared_ptr<const RobotModel> robot_;
+  std::shared_ptr<const SignedDistanceField> sdf_;
+  std::shared_ptr<const InterferenceField> interference_;
+  CostParams params_;
+  std::array<FrameGeometry, kNumArmFrames> frames_;
+};
+
+}  // namespace foresight::planning

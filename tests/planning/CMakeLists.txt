@@ -1,0 +1,14 @@
+# One executable for the planning module.
+foresight_add_test(NAME planning_test
+  SOURCES
+    cost_test.cc
+    ik_test.cc
+    malloc_counter.cc
+    normal_sampler_test.cc
+    replanner_test.cc
+    robot_model_test.cc
+    scene_test.cc
+    sdf_test.cc
+    stomp_test.cc
+  LIBS foresight::planning octomap nlohmann_json::nlohmann_json Threads::Threads
+)

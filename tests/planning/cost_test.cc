@@ -1,0 +1,314 @@
+// EIGEN_RUNTIME_NO_MALLOC must come before any Eigen header of this translation unit.
+#define EIGEN_RUNTIME_NO_MALLOC
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <random>
+#include <stdexcept>
+#include <thread>
+
+#include "core/planning/robot_stomp_cost.h"
+#include "core/planning/scene.h"
+#include "core/planning/trajectory_cost.h"
+#include "tests/planning/malloc_counter.h"
+
+namespace foresight::planning {
+namespace {
+
+using ::testing::HasSubstr;
+
+std::string ScenePath() { return std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json"; }
+
+struct Fixture {
+  Scene scene = LoadScene(ScenePath());
+  std::shared_ptr<const RobotModel> robot =
+      std::make_shared<const RobotModel>(MakeRobotModel(scene));
+  std::shared_ptr<const SignedDistanceField> sdf =
+      std::make_shared<const SignedDistanceField>(BuildSceneDistanceField(scene, *robot));
+};
+
+const Fixture& Table() {
+  static const Fixture* fixture = new Fixture();
+  return *fixture;
+}
+
+// A field on the default occupancy grid with `value` in every voxel of `box`.
+std::shared_ptr<const InterferenceField> BlockField(const Eigen::AlignedBox3d& box, float value) {
+  occupancy::GridSpec grid;
+  grid.origin = Eigen::Vector3d(-1.0, -2.0, 0.0);
+  grid.dims = Eigen::Vector3i(50, 50, 40);
+  grid.voxel_size = 0.05;
+  Eigen::VectorXf v = Eigen::VectorXf::Zero(grid.size());
+  for (int64_t i = 0; i < grid.size(); ++i) {
+    if (box.contains(grid.Center(i))) v[i] = value;
+  }
+  return std::make_shared<const InterferenceField>(grid, std::move(v));
+}
+
+Eigen::MatrixXd Line(const Eigen::VectorXd& a, const Eigen::VectorXd& b, int n) {
+  Eigen::MatrixXd m(a.size(), n);
+  for (int t = 0; t < n; ++t) m.col(t) = a + (b - a) * (static_cast<double>(t) / (n - 1));
+  return m;
+}
+
+// Straightforward re-implementation: every static sphere, every point, no shortcuts.
+struct Naive {
+  double penetration = 0.0;
+  double occupancy = 0.0;
+  bool collides = false;
+};
+Naive NaiveTerms(const RobotModel& robot, const SignedDistanceField& sdf,
+                 const InterferenceField* field, double clearance, const Eigen::VectorXd& q) {
+  FkWorkspace ws;
+  robot.ForwardKinematics(q, ws);
+  Eigen::Matrix3Xd centres(3, robot.spheres().size());
+  robot.SphereCentresW(ws, centres);
+  Naive n;
+  for (size_t i = 0; i < robot.spheres().size(); ++i) {
+    const CollisionSphere& s = robot.spheres()[i];
+    if (!s.check_static) continue;
+    const double d = sdf.Distance(centres.col(i));
+    n.penetration += std::max(0.0, s.radius + clearance - d);
+    n.collides = n.collides || d < s.radius;
+  }
+  if (field != nullptr) {
+    Eigen::Matrix3Xd points(3, robot.points().size());
+    robot.PointsW(ws, points);
+    for (Eigen::Index i = 0; i < points.cols(); ++i) n.occupancy += field->At(points.col(i));
+  }
+  return n;
+}
+
+TEST(TrajectoryCostTest, MatchesANaiveEvaluationEverywhere) {
+  const Fixture& f = Table();
+  // The human's side of the table, filled with 0.6.
+  auto field = BlockField(
+      Eigen::AlignedBox3d(Eigen::Vector3d(-0.5, -1.3, 0.7), Eigen::Vector3d(0.6, -0.6, 1.4)), 0.6f);
+  CostParams params;
+  const TrajectoryCost cost(f.robot, f.sdf, params, field);
+  CostWorkspace ws;
+  std::mt19937_64 rng(21);
+  int colliding = 0;
+  int interfering = 0;
+  for (int trial = 0; trial < 400; ++trial) {
+    Eigen::VectorXd q(kArmDof);
+    for (int j = 0; j < kArmDof; ++j) {
+      const double lo =
+          std::isfinite(f.robot->lower_limits()[j]) ? f.robot->lower_limits()[j] : -3.14;
+      const double hi =
+          std::isfinite(f.robot->upper_limits()[j]) ? f.robot->upper_limits()[j] : 3.14;
+      q[j] = std::uniform_real_distribution<double>(lo, hi)(rng);
+    }
+    const Naive n = NaiveTerms(*f.robot, *f.sdf, field.get(), params.clearance, q);
+    bool collides = false;
+    const double c = cost.StateCost(q, ws, &collides, nullptr);
+    EXPECT_NEAR(c,
+                params.obstacle_weight * n.penetration + params.interference_weight * n.occupancy,
+                1e-9 * (1.0 + c));
+    EXPECT_EQ(collides, n.collides);
+    EXPECT_EQ(cost.IsValid(q, ws), !n.collides);
+    colliding += n.collides ? 1 : 0;
+    interfering += n.occupancy > 0 ? 1 : 0;
+  }
+  // The sample exercised both terms and both branches of the link skipping.
+  EXPECT_GT(colliding, 20);
+  EXPECT_LT(colliding, 380);
+  EXPECT_GT(interfering, 20);
+}
+
+TEST(TrajectoryCostTest, InterferenceCountsRobotPointsInOccupiedVoxels) {
+  const Fixture& f = Table();
+  // Occupancy 0.5 around the start configuration's hand only.
+  FkWorkspace fk;
+  f.robot->ForwardKinematics(f.scene.start, fk);
+  const Eigen::Vector3d hand = fk.p_WF[static_cast<int>(ArmFrame::kWristRoll)];
+  auto field = BlockField(Eigen::AlignedBox3d(hand - Eigen::Vector3d::Constant(0.15),
+                                              hand + Eigen::Vector3d::Constant(0.15)),
+                          0.5f);
+  CostParams params;
+  params.interference_weight = 2.0;
+  const TrajectoryCost with(f.robot, f.sdf, params, field);
+  const TrajectoryCost without = with.WithInterference(nullptr);
+  CostWorkspace ws;
+  Eigen::Matrix3Xd points(3, f.robot->points().size());
+  f.robot->PointsW(fk, points);
+  int inside = 0;
+  for (Eigen::Index i = 0; i < points.cols(); ++i) inside += field->At(points.col(i)) > 0 ? 1 : 0;
+  ASSERT_GT(inside, 5);
+  const double difference = with.StateCost(f.scene.start, ws, nullptr, nullptr) -
+                            without.StateCost(f.scene.start, ws, nullptr, nullptr);
+  EXPECT_NEAR(difference, 2.0 * 0.5 * inside, 1e-9);
+  // Weight zero (the naive mode) ignores the field.
+  params.interference_weight = 0.0;
+  EXPECT_DOUBLE_EQ(with.WithParams(params).StateCost(f.scene.start, ws, nullptr, nullptr),
+                   without.StateCost(f.scene.start, ws, nullptr, nullptr));
+}
+
+TEST(TrajectoryCostTest, SmoothnessIsTheSumOfSquaredFiniteDifferenceAccelerations) {
+  const Fixture& f = Table();
+  CostParams params;
+  params.obstacle_weight = 0.0;
+  params.interference_weight = 0.0;
+  params.smoothness_weight = 0.5;
+  const TrajectoryCost cost(f.robot, f.sdf, params);
+  const int n = 20;
+  const double dt = 0.1;
+  // A straight line at constant speed has no acceleration.
+  const Eigen::MatrixXd line = Line(f.scene.start, f.scene.goals[0].configuration, n);
+  EXPECT_NEAR(cost.Evaluate(line, dt).smoothness, 0.0, 1e-12);
+  // q(t) = q0 + a t^2 / 2 has acceleration a exactly under central differences.
+  Eigen::VectorXd a(kArmDof);
+  a << 0.1, -0.2, 0.3, 0.05, -0.4, 0.2, 0.6;
+  Eigen::MatrixXd parabola(kArmDof, n);
+  for (int t = 0; t < n; ++t) parabola.col(t) = f.scene.start + 0.5 * a * (t * dt) * (t * dt);
+  Eigen::VectorXd state(n);
+  CostWorkspace ws;
+  const CostBreakdown b = cost.Evaluate(parabola, dt, ws, state);
+  EXPECT_NEAR(b.smoothness, 0.5 * dt * (n - 2) * a.squaredNorm(), 1e-9);
+  EXPECT_EQ(state[0], 0.0);  // no smoothness at the fixed endpoints
+  EXPECT_EQ(state[n - 1], 0.0);
+  EXPECT_NEAR(state[n / 2], 0.5 * dt * a.squaredNorm(), 1e-9);
+}
+
+TEST(TrajectoryCostTest, BreakdownAddsUpAndFlagsCollisions) {
+  const Fixture& f = Table();
+  auto field = BlockField(
+      Eigen::AlignedBox3d(Eigen::Vector3d(-0.5, -1.3, 0.7), Eigen::Vector3d(0.6, -0.6, 1.4)), 0.3f);
+  const TrajectoryCost cost(f.robot, f.sdf, CostParams{}, field);
+  // Through the table: flex the shoulder lift down from the cup-2 goal.
+  Eigen::VectorXd low = f.scene.goals[1].configuration;
+  low[1] = 1.2;
+  const int n = 32;
+  const Eigen::MatrixXd traj = Line(f.scene.goals[1].configuration, low, n);
+  Eigen::VectorXd state(n);
+  CostWorkspace ws;
+  const CostBreakdown b = cost.Evaluate(traj, 0.1, ws, state);
+  EXPECT_NEAR(b.total, state.sum(), 1e-9 * b.total);
+  EXPECT_NEAR(b.total, b.obstacle + b.smoothness + b.interference, 1e-12);
+  EXPECT_GT(b.colliding_waypoints, 0);
+  EXPECT_LT(b.colliding_waypoints, n);
+  EXPECT_GT(b.max_penetration, 0.0);
+  EXPECT_FALSE(b.valid());
+  EXPECT_GT(b.obstacle, 0.0);
+  EXPECT_GT(b.interference, 0.0);
+  EXPECT_EQ(b.out_of_limit_waypoints, 0);
+  Eigen::MatrixXd beyond = traj;
+  beyond(3, 5) = 0.3;  // elbow flex above its upper limit
+  EXPECT_EQ(cost.Evaluate(beyond, 0.1).out_of_limit_waypoints, 1);
+}
+
+TEST(TrajectoryCostTest, EvaluationAllocatesNothing) {
+  const Fixture& f = Table();
+  auto field = BlockField(
+      Eigen::AlignedBox3d(Eigen::Vector3d(-0.5, -1.3, 0.7), Eigen::Vector3d(0.6, -0.6, 1.4)), 0.3f);
+  const TrajectoryCost cost(f.robot, f.sdf, CostParams{}, field);
+  const int n = 64;
+  const Eigen::MatrixXd traj = Line(f.scene.start, f.scene.goals[1].configuration, n);
+  Eigen::VectorXd state(n);
+  CostWorkspace ws;
+  RobotStompCost adapter(cost);
+  CostBreakdown b;
+  bool valid = false;
+  long allocations = 0;
+  {
+    testing::MallocCounter counter;
+    Eigen::internal::set_is_malloc_allowed(false);
+    b = cost.Evaluate(traj, 0.05, ws, state);
+    valid = adapter.Evaluate(traj, 0.05, state);
+    valid = adapter.IsValid(traj.col(0)) && valid;
+    f.robot->ForwardKinematics(traj.col(3), ws.fk);
+    Eigen::internal::set_is_malloc_allowed(true);
+    allocations = counter.count();
+  }
+  if (testing::MallocCounter::supported()) {
+    EXPECT_EQ(allocations, 0);
+  }
+  EXPECT_GT(b.total, 0.0);
+  EXPECT_EQ(valid, b.valid());
+}
+
+TEST(TrajectoryCostTest, ConcurrentEvaluationWithOwnWorkspacesAgrees) {
+  const Fixture& f = Table();
+  auto field = BlockField(
+      Eigen::AlignedBox3d(Eigen::Vector3d(-0.5, -1.3, 0.7), Eigen::Vector3d(0.6, -0.6, 1.4)), 0.3f);
+  const TrajectoryCost cost(f.robot, f.sdf, CostParams{}, field);
+  const Eigen::MatrixXd traj = Line(f.scene.start, f.scene.goals[1].configuration, 64);
+  const double expected = cost.Evaluate(traj, 0.05).total;
+  double results[2] = {0.0, 0.0};
+  std::thread workers[2];
+  for (int w = 0; w < 2; ++w) {
+    workers[w] = std::thread([&, w] {
+      CostWorkspace ws;
+      Eigen::VectorXd state(traj.cols());
+      for (int i = 0; i < 50; ++i) results[w] = cost.Evaluate(traj, 0.05, ws, state).total;
+    });
+  }
+  for (std::thread& t : workers) t.join();
+  EXPECT_EQ(results[0], expected);
+  EXPECT_EQ(results[1], expected);
+}
+
+TEST(TrajectoryCostTest, RejectsBadShapesAndWeights) {
+  const Fixture& f = Table();
+  const TrajectoryCost cost(f.robot, f.sdf, CostParams{});
+  CostWorkspace ws;
+  Eigen::VectorXd state(10);
+  EXPECT_THAT(
+      [&] { static_cast<void>(cost.Evaluate(Eigen::MatrixXd::Zero(6, 10), 0.1, ws, state)); },
+      ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("got 6 x 10")));
+  EXPECT_THROW(static_cast<void>(cost.Evaluate(Eigen::MatrixXd::Zero(7, 10), 0.0, ws, state)),
+               std::invalid_argument);
+  CostParams bad;
+  bad.clearance = -0.01;
+  EXPECT_THAT([&] { TrajectoryCost c(f.robot, f.sdf, bad); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("clearance")));
+  bad = CostParams{};
+  bad.obstacle_weight = std::nan("");
+  EXPECT_THROW(static_cast<void>(cost.WithParams(bad)), std::invalid_argument);
+  EXPECT_THROW(TrajectoryCost(nullptr, f.sdf, CostParams{}), std::invalid_argument);
+}
+
+TEST(InterferenceFieldTest, ValidatesItsInput) {
+  occupancy::GridSpec grid;
+  grid.dims = Eigen::Vector3i(4, 4, 4);
+  EXPECT_THAT([&] { InterferenceField field(grid, Eigen::VectorXf::Zero(10)); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("10 values")));
+  Eigen::VectorXf v = Eigen::VectorXf::Zero(64);
+  v[7] = 1.5f;
+  EXPECT_THAT([&] { InterferenceField field(grid, v); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("voxel 7")));
+  v[7] = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_THROW(InterferenceField(grid, v), std::invalid_argument);
+  v[7] = 0.25f;
+  const InterferenceField field(grid, v);
+  EXPECT_FLOAT_EQ(field.At(grid.Center(7)), 0.25f);
+  EXPECT_FLOAT_EQ(field.At(grid.Center(8)), 0.0f);
+  EXPECT_FLOAT_EQ(field.At(Eigen::Vector3d(100, 0, 0)), 0.0f);  // outside the grid
+  EXPECT_TRUE(field.support_W().contains(grid.Center(7)));
+  EXPECT_DOUBLE_EQ(field.total(), 0.25);
+  EXPECT_TRUE(InterferenceField::Zero(grid).support_W().isEmpty());
+  // The lookup finds IndexOf's voxel.
+  occupancy::GridSpec odd;
+  odd.origin = Eigen::Vector3d(-0.731, -1.93, 0.017);
+  odd.dims = Eigen::Vector3i(23, 31, 17);
+  odd.voxel_size = 0.047;
+  Eigen::VectorXf ramp(odd.size());
+  for (Eigen::Index i = 0; i < ramp.size(); ++i) ramp[i] = static_cast<float>(i) / ramp.size();
+  const InterferenceField ramp_field(odd, ramp);
+  std::mt19937_64 rng(8);
+  std::uniform_real_distribution<double> u(-2.0, 2.0);
+  for (int i = 0; i < 20000; ++i) {
+    const Eigen::Vector3d p(u(rng), u(rng) - 1.0, u(rng) + 0.5);
+    const int64_t index = odd.IndexOf(p);
+    EXPECT_EQ(ramp_field.At(p), index < 0 ? 0.0f : ramp[index]) << p.transpose();
+  }
+  occupancy::GridSpec bad = grid;
+  bad.voxel_size = -1.0;
+  EXPECT_THROW(InterferenceField::Zero(bad), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace foresight::planning
