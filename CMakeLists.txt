@@ -15,6 +15,7 @@ option(FORESIGHT_BUILD_TESTS "Build the unit tests" ON)
 option(FORESIGHT_BUILD_BENCHMARKS "Build the Google Benchmark programs in bench/" OFF)
 option(FORESIGHT_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(FORESIGHT_WERROR "Treat compiler warnings as errors" OFF)
+set(FORESIGHT_SKIP_MODULES "" CACHE STRING "Modules (and their tests) left out of this build, e.g. planning;eval")
 option(FORESIGHT_BUILD_SERVER "Build the gRPC API (proto/), foresight-server and the client's RPC commands" ON)
 
 add_compile_options(-Wall -Wextra)

@@ -22,5 +22,8 @@ using CommandRegistrar = std::function<CommandRunner(CLI::App& app)>;
 CommandRunner RegisterTrain(CLI::App& app);
 CommandRunner RegisterInspect(CLI::App& app);
 CommandRunner RegisterSynth(CLI::App& app);
+// RPC commands (probe.cc), built with FORESIGHT_BUILD_SERVER (FORESIGHT_HAVE_GRPC defined).
+CommandRunner RegisterProbe(CLI::App& app);
+CommandRunner RegisterEval(CLI::App& app);  // eval.cc: `eval loo`, `eval holdout`
 
 }  // namespace foresight::client

@@ -17,7 +17,11 @@ int Main(int argc, char** argv) {
   app.require_subcommand(1);
   app.set_help_all_flag("--help-all", "Print the help of every subcommand");
 
-  const std::vector<CommandRegistrar> registrars = {RegisterSynth, RegisterTrain, RegisterInspect};
+  std::vector<CommandRegistrar> registrars = {RegisterSynth, RegisterTrain, RegisterInspect,
+                                            RegisterEval};
+#ifdef FORESIGHT_HAVE_GRPC
+  registrars.push_back(RegisterProbe);
+#endif
   std::vector<std::pair<CLI::App*, CommandRunner>> commands;
   for (const CommandRegistrar& reg : registrars) {
     const size_t before = app.get_subcommands({}).size();

@@ -12,6 +12,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev
   python3 python3-numpy
+  libspdlog-dev python3-grpcio python3-protobuf
 )
 
 if [ "${1:-}" = "--bench" ]; then

@@ -1,0 +1,27 @@
+# Google Benchmark programs; each helper appends its own block.
+
+# planning_bench: one STOMP plan and one cost evaluation on the table-top scene.
+add_executable(planning_bench planning_bench.cc)
+target_link_libraries(planning_bench PRIVATE foresight::planning benchmark::benchmark)
+target_compile_definitions(planning_bench PRIVATE FORESIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# occupancy_bench: occupancy refresh per tick vs full recomputation, and swept-volume builds.
+get_filename_component(FORESIGHT_BENCH_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data/mainprice2013" ABSOLUTE)
+add_executable(occupancy_bench occupancy_bench.cc)
+target_link_libraries(occupancy_bench PRIVATE foresight::occupancy benchmark::benchmark)
+target_compile_definitions(occupancy_bench PRIVATE FORESIGHT_DATA_DIR="${FORESIGHT_BENCH_DATA_DIR}")
+
+# classifier_bench: online classifier update per posture vs rescoring the prefix (eval helper).
+add_executable(classifier_bench classifier_bench.cc)
+target_link_libraries(classifier_bench PRIVATE foresight::prediction benchmark::benchmark)
+target_include_directories(classifier_bench PRIVATE ${PROJECT_SOURCE_DIR})
+
+# gmm_bench: FitGmm on every class of iros8 and rafi8 (time, exact-EM baseline, --peer for sklearn).
+add_executable(gmm_bench gmm_bench.cc)
+target_link_libraries(gmm_bench PRIVATE foresight::prediction foresight::motion benchmark::benchmark
+  Threads::Threads)
+get_filename_component(FORESIGHT_GMM_BENCH_DATA "${PROJECT_SOURCE_DIR}/../shared/data/mainprice2013" ABSOLUTE)
+get_filename_component(FORESIGHT_GMM_BENCH_PEER "${PROJECT_SOURCE_DIR}/../shared/peers/sklearn_gmm_loo.py" ABSOLUTE)
+target_compile_definitions(gmm_bench PRIVATE
+  FORESIGHT_DATA_DIR="${FORESIGHT_GMM_BENCH_DATA}"
+  FORESIGHT_PEER_SCRIPT="${FORESIGHT_GMM_BENCH_PEER}")

@@ -1,0 +1,185 @@
+"""A small synchronous client of foresight.v1.ModelService and the gRPC health service."""
+
+import math
+import time
+from typing import Callable, Iterable, Iterator, List, Optional, Sequence
+
+import grpc
+
+from foresight_client import _stubs
+from foresight_client.errors import ForesightError
+
+pb = _stubs.model_service_pb2
+health_pb2 = _stubs.health_pb2
+
+#: The 12 posture DoFs in the order every pose uses (m for the translations, rad for the rest).
+DOF_NAMES = ("PelvisTransX", "PelvisTransY", "PelvisTransZ", "PelvisRotZ", "TorsoX", "TorsoY",
+             "TorsoZ", "rShoulderX", "rShoulderZ", "rShoulderY", "rArmTrans", "rElbowZ")
+
+_MAX_MESSAGE = 64 << 20  # the server's default message limit, bytes
+
+
+class Trajectory:
+    """One recorded human motion for TrainModel.
+
+    `postures` is a sequence of N >= 2 postures of 12 values each (DOF_NAMES order, m and rad,
+    the recording frame); `times` is None (index-timed) or N non-decreasing capture times, s.
+    """
+
+    def __init__(self, class_index: int, postures: Sequence[Sequence[float]],
+                 times: Optional[Sequence[float]] = None, source: str = ""):
+        self.class_index = class_index
+        self.postures = postures
+        self.times = times
+        self.source = source
+
+    def to_proto(self) -> "pb.TrainingTrajectory":
+        msg = pb.TrainingTrajectory(class_index=self.class_index, source=self.source)
+        for posture in self.postures:
+            msg.positions.extend(posture)
+        if self.times is not None:
+            msg.times.extend(self.times)
+        return msg
+
+
+class Client:
+    """Talks to one Foresight server. Every call raises ForesightError on failure.
+
+    >>> with Client("127.0.0.1:50051") as c:
+    ...     c.wait_until_serving()
+    ...     print([m.model_id for m in c.list_models()])
+    """
+
+    def __init__(self, address: str, timeout: float = 60.0):
+        """`timeout`: deadline of each unary call, s."""
+        self.timeout = timeout
+        self._channel = grpc.insecure_channel(address, options=[
+            ("grpc.max_receive_message_length", _MAX_MESSAGE),
+            ("grpc.max_send_message_length", _MAX_MESSAGE),
+            # Must not ping more often than the server accepts (every 5 s).
+            ("grpc.keepalive_time_ms", 20000),
+            ("grpc.keepalive_timeout_ms", 10000),
+        ])
+        self._models = _stubs.model_service_pb2_grpc.ModelServiceStub(self._channel)
+        self._health = _stubs.health_pb2_grpc.HealthStub(self._channel)
+
+    def close(self) -> None:
+        self._channel.close()
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # Health ---------------------------------------------------------------------------------
+
+    def health(self, service: str = "") -> str:
+        """The serving status name of `service` ("" = the whole server), e.g. "SERVING"."""
+        try:
+            reply = self._health.Check(health_pb2.HealthCheckRequest(service=service),
+                                       timeout=self.timeout)
+        except grpc.RpcError as error:
+            raise ForesightError.from_rpc_error(error) from None
+        return health_pb2.HealthCheckResponse.ServingStatus.Name(reply.status)
+
+    def wait_until_serving(self, service: str = "", timeout: float = 60.0) -> None:
+        """Polls the health service until `service` is SERVING; raises TimeoutError after
+        `timeout` s (the server answers NOT_SERVING while it loads its models)."""
+        deadline = time.monotonic() + timeout
+        last = "no answer"
+        while time.monotonic() < deadline:
+            try:
+                last = self.health(service)
+                if last == "SERVING":
+                    return
+            except ForesightError as error:
+                last = str(error)
+            time.sleep(0.05)
+        raise TimeoutError(f"server not SERVING after {timeout} s (last: {last})")
+
+    # Models ---------------------------------------------------------------------------------
+
+    def list_models(self) -> List["pb.Model"]:
+        """Every model on the server, ordered by id."""
+        return list(self._unary(self._models.ListModels, pb.ListModelsRequest()).models)
+
+    def get_model(self, model_id: str) -> "pb.Model":
+        """One model (NOT_FOUND for an unknown id)."""
+        return self._unary(self._models.GetModel, pb.GetModelRequest(model_id=model_id)).model
+
+    def upload_model(self, bundle: bytes, model_id: str = "") -> "pb.Model":
+        """Stores a bundle file's bytes; the server assigns an id when `model_id` is empty."""
+        request = pb.UploadModelRequest(model_id=model_id, bundle=bundle)
+        return self._unary(self._models.UploadModel, request).model
+
+    def upload_model_file(self, path: str, model_id: str = "") -> "pb.Model":
+        """Stores the bundle file at `path`."""
+        with open(path, "rb") as f:
+            return self.upload_model(f.read(), model_id)
+
+    def delete_model(self, model_id: str) -> None:
+        """Deletes a model (NOT_FOUND for an unknown id)."""
+        self._unary(self._models.DeleteModel, pb.DeleteModelRequest(model_id=model_id))
+
+    def train_model(self, class_names: Sequence[str], trajectories: Iterable[Trajectory],
+                    model_id: str = "", options: Optional["pb.TrainingOptions"] = None,
+                    library_name: str = "", synthetic: bool = False,
+                    on_progress: Optional[Callable[["pb.TrainingProgress"], None]] = None,
+                    timeout: Optional[float] = None) -> "pb.Model":
+        """Streams a motion library to TrainModel and returns the stored model.
+
+        `on_progress` sees each progress message (latest-wins: a slow reader sees fewer).
+        `timeout` bounds the whole call, s (None = no deadline).
+        """
+        start = pb.TrainModelStart(model_id=model_id, class_names=list(class_names),
+                                   library_name=library_name, synthetic=synthetic)
+        if options is not None:
+            start.options.CopyFrom(options)
+
+        def requests() -> Iterator["pb.TrainModelRequest"]:
+            yield pb.TrainModelRequest(start=start)
+            for t in trajectories:
+                yield pb.TrainModelRequest(trajectory=t.to_proto())
+
+        model = None
+        try:
+            for reply in self._models.TrainModel(requests(), timeout=timeout):
+                if reply.HasField("progress") and on_progress is not None:
+                    on_progress(reply.progress)
+                if reply.HasField("model"):
+                    model = reply.model
+        except grpc.RpcError as error:
+            raise ForesightError.from_rpc_error(error) from None
+        if model is None:
+            raise ForesightError(grpc.StatusCode.INTERNAL, "TrainModel ended without a model")
+        return model
+
+    def _unary(self, method, request):
+        try:
+            return method(request, timeout=self.timeout)
+        except grpc.RpcError as error:
+            raise ForesightError.from_rpc_error(error) from None
+
+
+def toy_library(per_class: int = 5, postures: int = 30):
+    """A clearly synthetic two-class library for demos and tests: from a fixed rest posture the
+    right arm reaches forward (class 0) or sideways (class 1) along a minimum-jerk profile, with a
+    small deterministic wobble per trajectory. Returns (class_names, [Trajectory])."""
+    rest = [-0.18, -1.83, 0.76, 1.25, 0.1, 0.03, 0.0, 1.33, -0.18, -0.37, 0.1, 0.4]
+    out = []
+    for c in range(2):
+        for n in range(per_class):
+            wobble = 0.01 * math.sin(1.7 * n + 0.3 * c)
+            rows = []
+            for i in range(postures):
+                s = i / (postures - 1)
+                phase = s * s * s * (10 - 15 * s + 6 * s * s)
+                q = list(rest)
+                q[7] -= (0.8 + wobble) * phase
+                q[8] += (0.6 if c == 0 else -0.4) * phase + wobble
+                q[11] += 0.5 * phase
+                rows.append(q)
+            times = [0.04 * i for i in range(postures)]
+            out.append(Trajectory(c, rows, times, source=f"toy_{c}_{n}"))
+    return ["forward", "sideways"], out

@@ -1,0 +1,22 @@
+# foresight-server: the gRPC services over core/. Thin: validates, converts and schedules.
+find_package(spdlog CONFIG REQUIRED)
+
+add_library(foresight_server_lib
+  convert.cc
+  errors.cc
+  log.cc
+  model_service.cc
+  model_store.cc
+  server.cc
+  training_request.cc
+  worker_pool.cc
+)
+add_library(foresight::server_lib ALIAS foresight_server_lib)
+target_include_directories(foresight_server_lib PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(foresight_server_lib
+  PUBLIC foresight::proto foresight::model foresight::motion foresight::occupancy gRPC::grpc++
+         spdlog::spdlog
+  PRIVATE gRPC::grpc++_reflection Threads::Threads)
+
+add_executable(foresight-server main.cc)
+target_link_libraries(foresight-server PRIVATE foresight::server_lib CLI11::CLI11 Threads::Threads)

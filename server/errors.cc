@@ -1,0 +1,57 @@
+#include "server/errors.h"
+
+#include <utility>
+
+#include <grpcpp/support/error_details.h>
+
+#include "core/common/demand.h"
+#include "google/rpc/error_details.pb.h"
+#include "google/rpc/status.pb.h"
+
+namespace foresight::server {
+
+void FieldViolations::Add(std::string field, std::string description) {
+  violations_.push_back({std::move(field), std::move(description)});
+}
+
+grpc::Status FieldViolations::ToStatus() const {
+  FORESIGHT_DEMAND(!violations_.empty());
+  std::string message;
+  google::rpc::BadRequest bad_request;
+  for (const Violation& v : violations_) {
+    if (!message.empty()) message += "; ";
+    message += v.field + ": " + v.description;
+    google::rpc::BadRequest::FieldViolation* fv = bad_request.add_field_violations();
+    fv->set_field(v.field);
+    fv->set_description(v.description);
+  }
+  google::rpc::Status rich;
+  rich.set_code(static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));
+  rich.set_message(message);
+  rich.add_details()->PackFrom(bad_request);
+  grpc::Status status;
+  (void)grpc::SetErrorDetails(rich, &status);
+  return status;
+}
+
+grpc::Status InvalidField(std::string field, std::string description) {
+  FieldViolations v;
+  v.Add(std::move(field), std::move(description));
+  return v.ToStatus();
+}
+
+grpc::Status ErrorWithReason(grpc::StatusCode code, const std::string& message,
+                             const std::string& reason) {
+  google::rpc::ErrorInfo info;
+  info.set_reason(reason);
+  info.set_domain("foresight.v1");
+  google::rpc::Status rich;
+  rich.set_code(static_cast<int>(code));
+  rich.set_message(message);
+  rich.add_details()->PackFrom(info);
+  grpc::Status status;
+  (void)grpc::SetErrorDetails(rich, &status);
+  return status;
+}
+
+}  // namespace foresight::server

@@ -1,0 +1,40 @@
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <grpcpp/support/status.h>
+
+namespace foresight::server {
+
+// The field violations of one malformed request, gathered while validating it and returned as
+// INVALID_ARGUMENT with a google.rpc.BadRequest detail (AIP-193): every gRPC client library can
+// decode it from the grpc-status-details-bin trailer. Field paths are dotted proto paths with
+// indices, e.g. "trajectory.positions[13]".
+class FieldViolations {
+ public:
+  void Add(std::string field, std::string description);
+  [[nodiscard]] bool empty() const { return violations_.empty(); }
+  [[nodiscard]] size_t size() const { return violations_.size(); }
+
+  // INVALID_ARGUMENT whose message lists every violation ("field: description; ..."), with the
+  // BadRequest detail. Requires !empty().
+  [[nodiscard]] grpc::Status ToStatus() const;
+
+ private:
+  struct Violation {
+    std::string field;
+    std::string description;
+  };
+  std::vector<Violation> violations_;
+};
+
+// INVALID_ARGUMENT for one offending field, with the BadRequest detail.
+[[nodiscard]] grpc::Status InvalidField(std::string field, std::string description);
+
+// A status of `code` with a google.rpc.ErrorInfo detail (domain "foresight.v1", `reason` in
+// UPPER_SNAKE_CASE), for errors a client may want to branch on.
+[[nodiscard]] grpc::Status ErrorWithReason(grpc::StatusCode code, const std::string& message,
+                                           const std::string& reason);
+
+}  // namespace foresight::server

@@ -1,0 +1,67 @@
+#include "server/log.h"
+
+#include <grpc/support/log.h>
+
+#include <stdexcept>
+
+#include <spdlog/sinks/stdout_sinks.h>
+
+namespace foresight::server {
+namespace {
+
+void ForwardGrpcLog(gpr_log_func_args* args) {
+  // gRPC's own messages keep their source location; they arrive on gRPC's threads.
+  const std::string line = std::string("event=grpc file=") + LogValue(args->file) + ":" +
+                           std::to_string(args->line) + " message=" + LogValue(args->message);
+  switch (args->severity) {
+    case GPR_LOG_SEVERITY_DEBUG:
+      spdlog::debug(line);
+      break;
+    case GPR_LOG_SEVERITY_INFO:
+      spdlog::info(line);
+      break;
+    case GPR_LOG_SEVERITY_ERROR:
+      spdlog::error(line);
+      break;
+  }
+}
+
+}  // namespace
+
+void InitLogging(const std::string& level) {
+  const spdlog::level::level_enum parsed = spdlog::level::from_str(level);
+  // from_str maps anything unknown to "off"; only the word "off" may mean that.
+  if (parsed == spdlog::level::off && level != "off") {
+    throw std::invalid_argument("unknown log level '" + level +
+                                "' (trace, debug, info, warn, error, off)");
+  }
+  auto logger = spdlog::stderr_logger_mt("foresight-server");
+  spdlog::set_default_logger(logger);
+  spdlog::set_pattern("%Y-%m-%dT%H:%M:%S.%fZ %l %v", spdlog::pattern_time_type::utc);
+  spdlog::set_level(parsed);
+  spdlog::flush_on(spdlog::level::info);
+  gpr_set_log_function(ForwardGrpcLog);
+}
+
+std::string LogValue(std::string_view value) {
+  bool plain = !value.empty();
+  for (const char c : value) {
+    if (c == ' ' || c == '"' || c == '=' || c == '\\' || c == '\n' || c == '\t') plain = false;
+  }
+  if (plain) return std::string(value);
+  std::string out = "\"";
+  for (const char c : value) {
+    if (c == '"' || c == '\\') {
+      out += '\\';
+      out += c;
+    } else if (c == '\n') {
+      out += "\\n";
+    } else {
+      out += c;
+    }
+  }
+  out += '"';
+  return out;
+}
+
+}  // namespace foresight::server

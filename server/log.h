@@ -1,0 +1,21 @@
+#pragma once
+
+#include <string>
+#include <string_view>
+
+#include <spdlog/spdlog.h>
+
+namespace foresight::server {
+
+// Structured one-line logs on stderr: "<UTC time> <level> event=<name> key=value ...". Values
+// that hold spaces, quotes, '=' or nothing are double-quoted with \" and \\ escaped, so every
+// line splits into key=value pairs unambiguously.
+
+// Sets up the stderr logger at `level` ("trace", "debug", "info", "warn", "error", "off") and
+// routes gRPC's own log lines through it. Throws std::invalid_argument for an unknown level.
+void InitLogging(const std::string& level);
+
+// `value` as it should appear after "key=" (quoted when needed).
+[[nodiscard]] std::string LogValue(std::string_view value);
+
+}  // namespace foresight::server

@@ -1,0 +1,153 @@
+// foresight-server: the Foresight gRPC service.
+#include <pthread.h>
+#include <signal.h>
+
+#include <atomic>
+#include <cstdlib>
+#include <ctime>
+#include <exception>
+#include <iostream>
+#include <string>
+#include <thread>
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include "server/log.h"
+#include "server/server.h"
+
+namespace foresight::server {
+namespace {
+
+constexpr int kExitOk = 0;
+constexpr int kExitFailure = 1;
+constexpr int kExitUsage = 2;
+
+// Waits for SIGTERM or SIGINT (blocked in every thread) and shuts the server down. Polls `stop`
+// so the thread can be joined when the server ends for another reason.
+void SignalLoop(const sigset_t& signals, ForesightServer* server, const std::atomic<bool>* stop) {
+  const timespec poll{0, 100 * 1000 * 1000};
+  while (!*stop) {
+    const int sig = sigtimedwait(&signals, nullptr, &poll);
+    if (sig == SIGTERM || sig == SIGINT) {
+      spdlog::info("event=signal signal={}", sig == SIGTERM ? "SIGTERM" : "SIGINT");
+      server->Shutdown();
+      return;
+    }
+  }
+}
+
+int Main(int argc, char** argv) {
+  // Block the shutdown signals before any thread exists, so every thread inherits the mask and
+  // only the signal thread receives them (a handler could not call into gRPC safely).
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+
+  ServerOptions o;
+  std::string log_level = "info";
+  CLI::App app{
+      "foresight-server: the Foresight planning service (gRPC).\n"
+      "Serves foresight.v1.ModelService (list, describe, train, upload and delete the human-motion\n"
+      "models in --models) plus gRPC health (grpc.health.v1: NOT_SERVING until the models are\n"
+      "loaded) and reflection. SIGTERM or SIGINT shut it down gracefully (exit 0 within 5 s).\n"
+      "Every option can also be set by the environment variable shown beside it."};
+  app.get_formatter()->column_width(40);
+  app.add_option("--models", o.models_dir,
+                 "Directory of model bundles: every <id>.fsb in it is loaded at start (a corrupt "
+                 "one is logged and skipped); trained and uploaded models are written there")
+      ->envname("FORESIGHT_MODELS")->required()->check(CLI::ExistingDirectory);
+  app.add_option("--listen", o.listen, "Address to serve on, HOST:PORT (PORT 0 = any free port)")
+      ->envname("FORESIGHT_LISTEN")->capture_default_str();
+  app.add_option("--port-file", o.port_file,
+                 "Write the bound port to this file once listening (useful with PORT 0)")
+      ->envname("FORESIGHT_PORT_FILE");
+  app.add_option("--max-sessions", o.max_sessions,
+                 "Concurrent planning sessions; more get RESOURCE_EXHAUSTED")
+      ->envname("FORESIGHT_MAX_SESSIONS")->capture_default_str()->check(CLI::Range(1, 10000));
+  app.add_option("--planning-threads", o.planning_threads, "Planning worker threads (0 = one per core)")
+      ->envname("FORESIGHT_PLANNING_THREADS")->capture_default_str()->check(CLI::Range(0, 1024));
+  app.add_option("--max-trainings", o.max_trainings,
+                 "Concurrent TrainModel calls; more get RESOURCE_EXHAUSTED")
+      ->envname("FORESIGHT_MAX_TRAININGS")->capture_default_str()->check(CLI::Range(1, 64));
+  app.add_option("--training-threads", o.training_threads, "Threads of one training run")
+      ->envname("FORESIGHT_TRAINING_THREADS")->capture_default_str()->check(CLI::Range(1, 256));
+  app.add_option("--max-training-postures", o.max_training_postures,
+                 "Postures one TrainModel call may stream (all trajectories together)")
+      ->envname("FORESIGHT_MAX_TRAINING_POSTURES")->capture_default_str()
+      ->check(CLI::Range(int64_t{2}, int64_t{100000000}));
+  app.add_option("--max-message-size", o.max_message_bytes,
+                 "Largest message received or sent, bytes (uploads are one message)")
+      ->envname("FORESIGHT_MAX_MESSAGE_SIZE")->capture_default_str()
+      ->check(CLI::Range(1024, 1 << 30));
+  app.add_option("--keepalive-time", o.keepalive_time, "Seconds between keepalive pings to a client")
+      ->envname("FORESIGHT_KEEPALIVE_TIME")->capture_default_str()->check(CLI::Range(1.0, 7200.0));
+  app.add_option("--keepalive-timeout", o.keepalive_timeout,
+                 "Seconds a ping may go unanswered before the connection is dropped")
+      ->envname("FORESIGHT_KEEPALIVE_TIMEOUT")->capture_default_str()->check(CLI::Range(1.0, 600.0));
+  app.add_option("--shutdown-grace", o.shutdown_grace,
+                 "Seconds live calls get to end after SIGTERM before they are cancelled")
+      ->envname("FORESIGHT_SHUTDOWN_GRACE")->capture_default_str()->check(CLI::Range(0.0, 4.0));
+  app.add_flag("--reflection,!--no-reflection", o.reflection,
+               "Serve gRPC reflection (grpc.reflection.v1alpha, for grpcurl and friends)")
+      ->envname("FORESIGHT_REFLECTION")->capture_default_str();
+  app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off (stderr, one line per event)")
+      ->envname("FORESIGHT_LOG_LEVEL")->capture_default_str();
+  // Testing aid, not shown in --help.
+  app.add_option("--load-gate", o.load_gate, "Load the models only once this file exists")
+      ->envname("FORESIGHT_LOAD_GATE")->group("");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? kExitOk : kExitUsage;
+  }
+
+  try {
+    InitLogging(log_level);
+  } catch (const std::exception& e) {
+    std::cerr << "foresight-server: " << e.what() << "\n";
+    return kExitUsage;
+  }
+
+  std::atomic<bool> stop_signals{false};
+  std::thread signal_thread;
+  int code = kExitOk;
+  try {
+    ForesightServer server(o);
+    server.Start();
+    signal_thread = std::thread(SignalLoop, signals, &server, &stop_signals);
+    try {
+      server.LoadModels();
+    } catch (const std::exception& e) {
+      spdlog::critical("event=load_failed models={} error={}", LogValue(o.models_dir), LogValue(e.what()));
+      code = kExitFailure;
+      server.Shutdown();
+    }
+    const bool clean = server.Wait();
+    stop_signals = true;
+    signal_thread.join();
+    if (!clean) {
+      // A training run cannot be interrupted: leave it behind rather than overrun the deadline.
+      // (No spdlog::shutdown: the abandoned thread may still log.)
+      spdlog::info("event=exit code={} abandoned_training=true", code);
+      spdlog::default_logger()->flush();
+      std::_Exit(code);
+    }
+  } catch (const std::exception& e) {
+    spdlog::critical("event=startup_failed error={}", LogValue(e.what()));
+    stop_signals = true;
+    if (signal_thread.joinable()) signal_thread.join();
+    return kExitFailure;
+  }
+  spdlog::info("event=exit code={}", code);
+  spdlog::shutdown();
+  return code;
+}
+
+}  // namespace
+}  // namespace foresight::server
+
+int main(int argc, char** argv) { return foresight::server::Main(argc, argv); }

@@ -1,0 +1,210 @@
+#include "server/server.h"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <stdexcept>
+#include <string>
+#include <system_error>
+#include <thread>
+#include <utility>
+
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <spdlog/spdlog.h>
+
+#include "foresight/v1/model_service.grpc.pb.h"
+#include "server/log.h"
+
+namespace foresight::server {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// The shutdown budget: SIGTERM to exit within 5 s.
+constexpr std::chrono::milliseconds kShutdownBudget{4500};
+
+int Millis(double seconds) { return static_cast<int>(std::lround(seconds * 1000.0)); }
+
+void WritePortFile(const std::string& path, int port) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    out << port << "\n";
+    if (!out.flush()) throw std::runtime_error("cannot write port file " + tmp);
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) throw std::runtime_error("cannot write port file " + path + ": " + ec.message());
+}
+
+}  // namespace
+
+void ServerOptions::Validate() const {
+  auto fail = [](const std::string& what) { throw std::invalid_argument(what); };
+  if (models_dir.empty()) fail("--models is required");
+  if (listen.empty()) fail("--listen must be HOST:PORT");
+  if (max_sessions < 1) fail("--max-sessions must be >= 1, got " + std::to_string(max_sessions));
+  if (planning_threads < 0) fail("--planning-threads must be >= 0, got " + std::to_string(planning_threads));
+  if (max_trainings < 1) fail("--max-trainings must be >= 1, got " + std::to_string(max_trainings));
+  if (training_threads < 1) fail("--training-threads must be >= 1, got " + std::to_string(training_threads));
+  if (max_training_postures < 2) fail("--max-training-postures must be >= 2");
+  if (max_message_bytes < 1024) fail("--max-message-size must be >= 1024 bytes");
+  if (!(keepalive_time >= 1.0 && keepalive_time <= 7200.0)) fail("--keepalive-time must be in [1, 7200] s");
+  if (!(keepalive_timeout >= 1.0 && keepalive_timeout <= 600.0)) fail("--keepalive-timeout must be in [1, 600] s");
+  if (!(shutdown_grace >= 0.0 && shutdown_grace <= 4.0)) {
+    fail("--shutdown-grace must be in [0, 4] s (SIGTERM must end the server within 5 s)");
+  }
+}
+
+ForesightServer::ForesightServer(ServerOptions options)
+    : options_((options.Validate(), std::move(options))), store_(options_.models_dir) {
+  io_pool_ = std::make_unique<WorkerPool>("io", 2, 16);
+  training_pool_ = std::make_unique<WorkerPool>("training", options_.max_trainings, 0);
+  ModelServiceOptions m;
+  m.max_trainings = options_.max_trainings;
+  m.training.max_postures = options_.max_training_postures;
+  m.training.threads = options_.training_threads;
+  model_service_ = std::make_unique<ModelServiceImpl>(&store_, io_pool_.get(), training_pool_.get(), m);
+}
+
+ForesightServer::~ForesightServer() {
+  Shutdown();
+  Wait();
+}
+
+void ForesightServer::Start() {
+  grpc::EnableDefaultHealthCheckService(true);
+  if (options_.reflection) grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(options_.listen, grpc::InsecureServerCredentials(), &port_);
+  builder.RegisterService(model_service_.get());
+  builder.SetMaxReceiveMessageSize(options_.max_message_bytes);
+  builder.SetMaxSendMessageSize(options_.max_message_bytes);
+  // A second server on the same port must fail, not share it silently.
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
+  // Detect dead clients (pulled cables, vanished containers) within tens of seconds, not 2 h.
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, Millis(options_.keepalive_time));
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, Millis(options_.keepalive_timeout));
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
+  // Accept client keepalive pings down to every 5 s (clients pinging more often get GOAWAY).
+  builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS, 5000);
+  builder.AddChannelArgument(GRPC_ARG_MAX_CONCURRENT_STREAMS, 100);
+  server_ = builder.BuildAndStart();
+  if (!server_ || port_ == 0) {
+    server_.reset();
+    throw std::runtime_error("cannot listen on " + options_.listen +
+                             " (address in use, not an address of this host, or malformed)");
+  }
+  SetServing(false);
+  spdlog::info("event=listening address={} port={} reflection={} max_message_bytes={} "
+               "keepalive_s={} max_sessions={} max_trainings={}",
+               LogValue(options_.listen), port_, options_.reflection, options_.max_message_bytes,
+               options_.keepalive_time, options_.max_sessions, options_.max_trainings);
+  if (!options_.port_file.empty()) WritePortFile(options_.port_file, port_);
+}
+
+void ForesightServer::SetServing(bool serving) {
+  grpc::HealthCheckServiceInterface* health = server_ ? server_->GetHealthCheckService() : nullptr;
+  if (health == nullptr) return;
+  health->SetServingStatus("", serving);
+  health->SetServingStatus(v1::ModelService::service_full_name(), serving);
+}
+
+bool ForesightServer::LoadModels() {
+  if (!options_.load_gate.empty()) {
+    spdlog::info("event=waiting_for_load_gate file={}", LogValue(options_.load_gate));
+    std::unique_lock<std::mutex> lock(mutex_);
+    for (;;) {
+      if (shutdown_started_) return false;
+      std::error_code ec;
+      if (std::filesystem::exists(options_.load_gate, ec)) break;
+      cv_.wait_for(lock, std::chrono::milliseconds(20));
+    }
+  }
+  const Clock::time_point start = Clock::now();
+  const LoadReport report = store_.LoadAll();
+  for (const std::string& tmp : report.removed_temporaries) {
+    spdlog::warn("event=removed_temporary file={}", LogValue(tmp));
+  }
+  for (const SkippedBundle& s : report.skipped) {
+    spdlog::error("event=model_skipped file={} error={}", LogValue(s.path), LogValue(s.reason));
+  }
+  for (const std::string& id : report.loaded) {
+    const std::optional<StoredModel> m = store_.Find(id);
+    if (m) {
+      spdlog::info("event=model_loaded model_id={} classes={} file={}", LogValue(id),
+                   m->model->num_classes(), LogValue(m->path));
+    }
+  }
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (shutdown_started_) return false;
+  model_service_->SetReady(true);
+  SetServing(true);
+  spdlog::info("event=serving models={} skipped={} load_ms={:.1f}", report.loaded.size(),
+               report.skipped.size(),
+               std::chrono::duration<double, std::milli>(Clock::now() - start).count());
+  return true;
+}
+
+void ForesightServer::Shutdown() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (shutdown_started_) return;
+    shutdown_started_ = true;
+    shutdown_start_ = Clock::now();
+    // Under the lock, so LoadModels cannot turn SERVING again afterwards.
+    SetServing(false);
+  }
+  cv_.notify_all();
+  spdlog::info("event=shutdown_started grace_s={}", options_.shutdown_grace);
+  model_service_->BeginShutdown();
+  if (server_) {
+    // Live calls get the grace period to end. gRPC's own Shutdown would also wait that long for
+    // idle client connections to go away, so wait for the server's calls here and then give gRPC
+    // only a moment: idle connections are closed, nothing that still works is cut short.
+    const Clock::time_point deadline =
+        Clock::now() + std::chrono::milliseconds(Millis(options_.shutdown_grace));
+    while (model_service_->active_calls() > 0 && Clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    if (model_service_->active_calls() > 0) {
+      spdlog::warn("event=shutdown_cancelling_calls calls={}", model_service_->active_calls());
+    }
+    server_->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(50));
+  }
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    shutdown_done_ = true;
+  }
+  cv_.notify_all();
+}
+
+bool ForesightServer::Wait() {
+  {
+    std::unique_lock<std::mutex> lock(mutex_);
+    cv_.wait(lock, [this] { return shutdown_done_; });
+    if (waited_) return wait_result_;
+    waited_ = true;
+  }
+  if (server_) server_->Wait();
+  const auto left = [this] {
+    const Clock::duration spent = Clock::now() - shutdown_start_;
+    return spent < kShutdownBudget ? kShutdownBudget - spent : Clock::duration::zero();
+  };
+  const bool io_done = io_pool_->Stop(left());
+  const bool training_done = training_pool_->Stop(left());
+  if (!io_done || !training_done) {
+    spdlog::warn("event=shutdown_abandoned_work io_tasks={} trainings={}", io_pool_->pending(),
+                 training_pool_->pending());
+    std::lock_guard<std::mutex> lock(mutex_);
+    wait_result_ = false;
+    return false;
+  }
+  spdlog::info("event=shutdown_done ms={:.0f}",
+               std::chrono::duration<double, std::milli>(Clock::now() - shutdown_start_).count());
+  return true;
+}
+
+}  // namespace foresight::server

@@ -1,0 +1,85 @@
+#include "server/worker_pool.h"
+
+#include <exception>
+#include <utility>
+
+#include <spdlog/spdlog.h>
+
+#include "core/common/demand.h"
+#include "server/log.h"
+
+namespace foresight::server {
+
+WorkerPool::WorkerPool(std::string name, int threads, int max_queued)
+    : name_(std::move(name)), max_queued_(max_queued) {
+  FORESIGHT_DEMAND(threads >= 1 && max_queued >= 0);
+  workers_.reserve(static_cast<size_t>(threads));
+  for (int i = 0; i < threads; ++i) workers_.emplace_back([this] { Run(); });
+}
+
+WorkerPool::~WorkerPool() { Stop(std::chrono::hours(24 * 365)); }
+
+bool WorkerPool::TrySubmit(std::function<void()> task) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stopping_) return false;
+    const int pending_tasks = static_cast<int>(queue_.size()) + running_;
+    if (pending_tasks >= static_cast<int>(workers_.size()) + max_queued_) return false;
+    queue_.push_back(std::move(task));
+  }
+  work_cv_.notify_one();
+  return true;
+}
+
+int WorkerPool::pending() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return static_cast<int>(queue_.size()) + running_;
+}
+
+void WorkerPool::Run() {
+  for (;;) {
+    std::function<void()> task;
+    {
+      std::unique_lock<std::mutex> lock(mutex_);
+      work_cv_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
+      if (queue_.empty()) return;  // stopping and drained
+      task = std::move(queue_.front());
+      queue_.pop_front();
+      ++running_;
+    }
+    try {
+      task();
+    } catch (const std::exception& e) {
+      spdlog::error("event=task_failed pool={} error={}", name_, LogValue(e.what()));
+    } catch (...) {
+      spdlog::error("event=task_failed pool={} error=unknown", name_);
+    }
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      --running_;
+    }
+    idle_cv_.notify_all();
+  }
+}
+
+bool WorkerPool::Stop(std::chrono::steady_clock::duration timeout) {
+  std::unique_lock<std::mutex> lock(mutex_);
+  if (joined_) return true;
+  stopping_ = true;
+  work_cv_.notify_all();
+  const bool idle =
+      idle_cv_.wait_for(lock, timeout, [this] { return queue_.empty() && running_ == 0; });
+  lock.unlock();
+  if (!idle) {
+    for (std::thread& t : workers_) t.detach();
+    lock.lock();
+    joined_ = true;
+    return false;
+  }
+  for (std::thread& t : workers_) t.join();
+  lock.lock();
+  joined_ = true;
+  return true;
+}
+
+}  // namespace foresight::server

@@ -1,0 +1,129 @@
+// Runs the real `foresight` binary the way a user does and checks what they see.
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "tests/testing/temp_dir.h"
+
+namespace {
+
+using ::testing::HasSubstr;
+using ::testing::Not;
+using foresight::testing::DataDir;
+using foresight::testing::TempDir;
+
+struct CliRun {
+  int exit_code = -1;
+  std::string out;  // stdout and stderr, interleaved
+};
+
+CliRun Foresight(const std::string& args) {
+  const std::string cmd = std::string(FORESIGHT_CLI) + " " + args + " 2>&1";
+  CliRun r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  std::array<char, 4096> buf;
+  size_t n;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+int CountLines(const std::string& s) {
+  int n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+TEST(Cli, HelpListsTheCommands) {
+  const CliRun r = Foresight("--help");
+  EXPECT_EQ(r.exit_code, 0);
+  EXPECT_THAT(r.out, HasSubstr("train"));
+  EXPECT_THAT(r.out, HasSubstr("inspect"));
+  EXPECT_THAT(r.out, HasSubstr("synth"));
+  const CliRun t = Foresight("train --help");
+  EXPECT_EQ(t.exit_code, 0);
+  EXPECT_THAT(t.out, HasSubstr("--components"));
+  EXPECT_THAT(t.out, HasSubstr("--seed"));
+}
+
+TEST(Cli, UsageErrorsExitNonZero) {
+  EXPECT_EQ(Foresight("").exit_code, 2);
+  EXPECT_EQ(Foresight("train --library /nonexistent --out x.fsb").exit_code, 2);
+  EXPECT_EQ(Foresight("frobnicate").exit_code, 2);
+}
+
+TEST(Cli, SynthTrainInspectRoundTrip) {
+  TempDir dir;
+  const CliRun s = Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5");
+  ASSERT_EQ(s.exit_code, 0) << s.out;
+  const CliRun t = Foresight("train --library " + dir.File("lib/compound") + " --out " + dir.File("m.fsb") +
+                          " --components 3 --seed 2");
+  ASSERT_EQ(t.exit_code, 0) << t.out;
+  EXPECT_THAT(t.out, HasSubstr("SYNTHETIC"));
+  EXPECT_THAT(t.out, HasSubstr("class_2"));
+  const CliRun i = Foresight("inspect " + dir.File("m.fsb"));
+  ASSERT_EQ(i.exit_code, 0) << i.out;
+  EXPECT_THAT(i.out, HasSubstr("3 classes, 3 Gaussians per class"));
+  // The raw layout trains too.
+  EXPECT_EQ(Foresight("train --library " + dir.File("lib/raw") + " --out " + dir.File("r.fsb") +
+                      " --components 3")
+                .exit_code,
+            0);
+}
+
+TEST(Cli, InspectRefusesATruncatedBundleWithOneLine) {
+  TempDir dir;
+  ASSERT_EQ(Foresight("synth --out " + dir.File("lib") + " --classes 2 --per-class 3").exit_code, 0);
+  ASSERT_EQ(Foresight("train --library " + dir.File("lib/compound") + " --out " + dir.File("m.fsb") +
+                      " --components 2")
+                .exit_code,
+            0);
+  std::ifstream in(dir.File("m.fsb"), std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string bytes = ss.str();
+  dir.Write("t.fsb", bytes.substr(0, bytes.size() / 2));
+  const CliRun r = Foresight("inspect " + dir.File("t.fsb"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_EQ(CountLines(r.out), 1) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("truncated"));
+  dir.Write("g.fsb", "not a bundle at all");
+  const CliRun g = Foresight("inspect " + dir.File("g.fsb"));
+  EXPECT_EQ(g.exit_code, 1);
+  EXPECT_THAT(g.out, HasSubstr("not a Foresight model bundle"));
+}
+
+TEST(Cli, TrainOnRafi8NamesTheCorruptTrajectory) {
+  const std::string lib = DataDir("rafi8");
+  if (lib.empty()) GTEST_SKIP() << "real recordings not present at " << FORESIGHT_DATA_DIR;
+  TempDir dir;
+  const CliRun r = Foresight("train --library " + lib + " --out " + dir.File("m.fsb"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("skipped corrupt trajectory 0 of "));
+  EXPECT_THAT(r.out, HasSubstr("compound_6.csv (line 1)"));
+  EXPECT_THAT(r.out, HasSubstr("class_7"));
+  const CliRun strict = Foresight("train --strict --library " + lib + " --out " + dir.File("s.fsb"));
+  EXPECT_EQ(strict.exit_code, 1);
+  EXPECT_THAT(strict.out, HasSubstr("compound_6.csv:1: trajectory 0 is corrupt"));
+}
+
+TEST(Cli, TrainReportsMalformedLibrary) {
+  TempDir dir;
+  dir.Write("lib/compound_0.csv", "0,1,2\n");
+  dir.Write("lib/compound_1.csv", "0,1,2\n");
+  const CliRun r = Foresight("train --library " + dir.File("lib") + " --out " + dir.File("m.fsb"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_THAT(r.out, HasSubstr("compound_0.csv:1: expected 13 columns"));
+  EXPECT_THAT(r.out, Not(HasSubstr("wrote")));
+}
+
+}  // namespace

@@ -1,0 +1,41 @@
+# The server's pieces without a network (label unit, so the ASan pass covers them).
+foresight_add_test(NAME server_unit_test
+  SOURCES server_unit_test.cc
+  LIBS foresight::server_lib
+)
+
+# End-to-end tests against a real foresight-server process (label e2e; the ASan pass of
+# scripts/test.sh runs -L unit only).
+add_executable(server_e2e_test server_e2e_test.cc)
+target_link_libraries(server_e2e_test PRIVATE
+  foresight::proto foresight::model foresight::motion gRPC::grpc++
+  GTest::gtest GTest::gtest_main GTest::gmock Threads::Threads)
+target_include_directories(server_e2e_test PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(server_e2e_test PRIVATE
+  FORESIGHT_DATA_DIR="${FORESIGHT_DATA_DIR}"
+  FORESIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  FORESIGHT_SERVER_BIN="$<TARGET_FILE:foresight-server>"
+  FORESIGHT_CLIENT_BIN="$<TARGET_FILE:foresight>")
+add_dependencies(server_e2e_test foresight-server foresight)
+gtest_discover_tests(server_e2e_test DISCOVERY_TIMEOUT 60
+  PROPERTIES LABELS e2e TIMEOUT 600)
+
+# The Python client (client/python) against the real server: Debian's python3 with python3-grpcio
+# and python3-protobuf (a python3 earlier on PATH, e.g. pyenv's, lacks them), and the stubs of
+# the foresight_python_stubs target.
+find_program(FORESIGHT_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(FORESIGHT_PYTHON3)
+  execute_process(COMMAND ${FORESIGHT_PYTHON3} -c "import grpc, google.protobuf"
+                  RESULT_VARIABLE _python_grpc_missing OUTPUT_QUIET ERROR_QUIET)
+endif()
+if(TARGET foresight_python_stubs AND FORESIGHT_PYTHON3 AND _python_grpc_missing EQUAL 0)
+  add_test(NAME python_client_e2e
+    COMMAND ${FORESIGHT_PYTHON3} -m unittest discover -v
+            -s ${PROJECT_SOURCE_DIR}/client/python/tests)
+  set_tests_properties(python_client_e2e PROPERTIES
+    LABELS e2e TIMEOUT 600
+    ENVIRONMENT "PYTHONPATH=${PROJECT_SOURCE_DIR}/client/python;FORESIGHT_PY_STUBS=${FORESIGHT_PYTHON_STUB_DIR};FORESIGHT_SERVER_BIN=$<TARGET_FILE:foresight-server>;PYTHONDONTWRITEBYTECODE=1")
+else()
+  message(STATUS "python_client_e2e not registered: needs /usr/bin/python3 with python3-grpcio "
+                 "and python3-protobuf, and grpc_python_plugin")
+endif()

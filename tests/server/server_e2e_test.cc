@@ -1,0 +1,698 @@
+// End-to-end tests of foresight-server: every test starts the real server process on a loopback
+// port, talks to it over gRPC and stops it with SIGTERM.
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <memory>
+#include <optional>
+#include <random>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <google/protobuf/util/message_differencer.h>
+#include <gtest/gtest.h>
+#include <grpcpp/grpcpp.h>
+
+#include "core/model/bundle.h"
+#include "core/model/training.h"
+#include "core/motion/library.h"
+#include "core/motion/trajectory.h"
+#include "foresight/v1/model_service.grpc.pb.h"
+#include "google/rpc/error_details.pb.h"
+#include "google/rpc/status.pb.h"
+#include "tests/server/server_process.h"
+#include "tests/testing/temp_dir.h"
+
+namespace foresight {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::Contains;
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+using ::testing::Not;
+using ::testing::UnorderedElementsAre;
+using testing::ServerProcess;
+using testing::TempDir;
+using HealthStatus = grpc::health::v1::HealthCheckResponse;
+
+constexpr char kModelService[] = "foresight.v1.ModelService";
+
+// A small two-class library: from a common rest posture the right arm reaches forward (class 0)
+// or sideways (class 1), with trial-to-trial noise. Deterministic.
+motion::MotionLibrary TinyLibrary(int per_class = 5, int postures = 30, uint64_t seed = 7) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  motion::MotionLibrary lib;
+  lib.path = "tiny";
+  const Eigen::VectorXd rest = (Eigen::VectorXd(12) << -0.18, -1.83, 0.76, 1.25, 0.1, 0.03, 0.0,
+                                1.33, -0.18, -0.37, 0.1, 0.4).finished();
+  for (int c = 0; c < 2; ++c) {
+    motion::MotionClass mc;
+    mc.name = c == 0 ? "forward" : "sideways";
+    for (int n = 0; n < per_class; ++n) {
+      motion::Trajectory t;
+      t.time = Eigen::VectorXd::LinSpaced(postures, 0.0, 0.04 * (postures - 1));
+      t.timed = true;
+      t.q.resize(12, postures);
+      for (int i = 0; i < postures; ++i) {
+        const double s = i / (postures - 1.0);
+        const double phase = s * s * s * (10 - 15 * s + 6 * s * s);  // minimum jerk
+        Eigen::VectorXd q = rest;
+        q(7) -= 0.8 * phase;
+        q(8) += (c == 0 ? 0.6 : -0.4) * phase;
+        q(11) += 0.5 * phase;
+        for (int d = 0; d < 12; ++d) q(d) += noise(rng);
+        t.q.col(i) = q;
+      }
+      t.source = mc.name + "_" + std::to_string(n);
+      mc.trajectories.push_back(t);
+    }
+    lib.classes.push_back(mc);
+  }
+  return lib;
+}
+
+// Small, fast training settings (the RPC's and the in-process ones agree).
+v1::TrainModelStart SmallStart(const std::string& id, const motion::MotionLibrary& lib) {
+  v1::TrainModelStart start;
+  start.set_model_id(id);
+  for (const motion::MotionClass& c : lib.classes) start.add_class_names(c.name);
+  start.set_library_name("e2e tiny library");
+  start.set_synthetic(true);
+  v1::TrainingOptions* o = start.mutable_options();
+  o->set_components(2);
+  o->set_seed(3);
+  o->set_samples_per_trajectory(30);
+  o->set_regression_samples(20);
+  o->set_voxel_size(0.1);
+  o->set_surface_step(0.05);
+  return start;
+}
+
+model::TrainingParams SmallParams() {
+  model::TrainingParams p;
+  p.gmm.components = 2;
+  p.gmm.seed = 3;
+  p.samples_per_trajectory = 30;
+  p.regression_samples = 20;
+  p.grid.voxel_size = 0.1;
+  p.swept.surface_step = 0.05;
+  p.threads = 1;
+  return p;
+}
+
+// A valid bundle's bytes, trained in process once per test program.
+const std::string& TinyBundle() {
+  static const std::string bytes =
+      model::SerializeBundle(*model::TrainMotionModel(TinyLibrary(), SmallParams()));
+  return bytes;
+}
+
+v1::TrainModelRequest TrajectoryMessage(const motion::Trajectory& t, int class_index) {
+  v1::TrainModelRequest r;
+  v1::TrainingTrajectory* m = r.mutable_trajectory();
+  m->set_class_index(class_index);
+  for (int n = 0; n < t.size(); ++n) {
+    for (int d = 0; d < motion::kHumanDof; ++d) m->add_positions(t.q(d, n));
+    if (t.timed) m->add_times(t.time(n));
+  }
+  m->set_source(t.source);
+  return r;
+}
+
+// The whole TrainModel stream for `lib`.
+std::vector<v1::TrainModelRequest> TrainMessages(const motion::MotionLibrary& lib,
+                                                 const v1::TrainModelStart& start) {
+  std::vector<v1::TrainModelRequest> out(1);
+  *out[0].mutable_start() = start;
+  for (size_t c = 0; c < lib.classes.size(); ++c) {
+    for (const motion::Trajectory& t : lib.classes[c].trajectories) {
+      out.push_back(TrajectoryMessage(t, static_cast<int>(c)));
+    }
+  }
+  return out;
+}
+
+struct TrainOutcome {
+  grpc::Status status;
+  std::vector<v1::TrainingProgress> progress;
+  std::optional<v1::Model> model;
+};
+
+// Sends `messages`, half-closes, reads every response.
+TrainOutcome Train(const std::shared_ptr<grpc::Channel>& channel,
+                   const std::vector<v1::TrainModelRequest>& messages) {
+  auto stub = v1::ModelService::NewStub(channel);
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::minutes(5));
+  auto stream = stub->TrainModel(&ctx);
+  for (const v1::TrainModelRequest& m : messages) {
+    if (!stream->Write(m)) break;  // the server has already answered
+  }
+  stream->WritesDone();
+  TrainOutcome out;
+  v1::TrainModelResponse r;
+  while (stream->Read(&r)) {
+    if (r.has_progress()) out.progress.push_back(r.progress());
+    if (r.has_model()) out.model = r.model();
+  }
+  out.status = stream->Finish();
+  return out;
+}
+
+// The fields named by the google.rpc.BadRequest detail of `status`.
+std::vector<std::string> ViolationFields(const grpc::Status& status) {
+  std::vector<std::string> fields;
+  google::rpc::Status rich;
+  if (!rich.ParseFromString(status.error_details())) return fields;
+  for (const google::protobuf::Any& any : rich.details()) {
+    google::rpc::BadRequest bad;
+    if (any.UnpackTo(&bad)) {
+      for (const auto& v : bad.field_violations()) fields.push_back(v.field());
+    }
+  }
+  return fields;
+}
+
+// The google.rpc.ErrorInfo reason of `status`, or "".
+std::string ErrorReason(const grpc::Status& status) {
+  google::rpc::Status rich;
+  if (!rich.ParseFromString(status.error_details())) return "";
+  for (const google::protobuf::Any& any : rich.details()) {
+    google::rpc::ErrorInfo info;
+    if (any.UnpackTo(&info)) return info.reason();
+  }
+  return "";
+}
+
+std::unique_ptr<grpc::ClientContext> Context() {
+  auto ctx = std::make_unique<grpc::ClientContext>();
+  ctx->set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  return ctx;
+}
+
+grpc::Status ListIds(const std::shared_ptr<grpc::Channel>& channel, std::vector<std::string>* ids) {
+  auto stub = v1::ModelService::NewStub(channel);
+  v1::ListModelsResponse resp;
+  const grpc::Status s = stub->ListModels(Context().get(), v1::ListModelsRequest{}, &resp);
+  ids->clear();
+  for (const v1::Model& m : resp.models()) ids->push_back(m.model_id());
+  return s;
+}
+
+grpc::Status Get(const std::shared_ptr<grpc::Channel>& channel, const std::string& id, v1::Model* out) {
+  auto stub = v1::ModelService::NewStub(channel);
+  v1::GetModelRequest req;
+  req.set_model_id(id);
+  v1::GetModelResponse resp;
+  const grpc::Status s = stub->GetModel(Context().get(), req, &resp);
+  if (out) *out = resp.model();
+  return s;
+}
+
+grpc::Status Upload(const std::shared_ptr<grpc::Channel>& channel, const std::string& id,
+                    const std::string& bytes, v1::Model* out = nullptr) {
+  auto stub = v1::ModelService::NewStub(channel);
+  v1::UploadModelRequest req;
+  req.set_model_id(id);
+  req.set_bundle(bytes);
+  v1::UploadModelResponse resp;
+  const grpc::Status s = stub->UploadModel(Context().get(), req, &resp);
+  if (out) *out = resp.model();
+  return s;
+}
+
+grpc::Status Delete(const std::shared_ptr<grpc::Channel>& channel, const std::string& id) {
+  auto stub = v1::ModelService::NewStub(channel);
+  v1::DeleteModelRequest req;
+  req.set_model_id(id);
+  v1::DeleteModelResponse resp;
+  return stub->DeleteModel(Context().get(), req, &resp);
+}
+
+// SIGTERM, then the exit must be a clean exit(0).
+void ExpectCleanExit(ServerProcess& server) {
+  const testing::ProcessExit e = server.Terminate();
+  EXPECT_TRUE(e.exited) << "signal " << e.signal << "\n" << server.log();
+  EXPECT_EQ(e.code, 0) << server.log();
+  ::testing::Test::RecordProperty("shutdown_seconds", std::to_string(e.seconds));
+}
+
+// Runs `foresight probe` with `args` and returns its exit code.
+int Probe(const std::vector<std::string>& args) {
+  TempDir dir;
+  std::vector<std::string> all = {"probe"};
+  all.insert(all.end(), args.begin(), args.end());
+  const pid_t pid = testing::Spawn(FORESIGHT_CLIENT_BIN, all, dir.File("probe.log"));
+  const testing::ProcessExit e = testing::WaitExit(pid, std::chrono::seconds(60));
+  return e.exited ? e.code : -1;
+}
+
+TEST(ServerE2e, HealthIsNotServingUntilTheModelsAreLoaded) {
+  TempDir models;
+  models.Write("a.fsb", TinyBundle());
+  TempDir gate_dir;
+  ServerProcess server(models.path(), {"--load-gate", gate_dir.File("go")});
+  ASSERT_TRUE(server.started()) << server.log();
+
+  EXPECT_EQ(server.Health(""), HealthStatus::NOT_SERVING);
+  EXPECT_EQ(server.Health(kModelService), HealthStatus::NOT_SERVING);
+  std::vector<std::string> ids;
+  EXPECT_EQ(ListIds(server.channel(), &ids).error_code(), grpc::StatusCode::UNAVAILABLE);
+
+  gate_dir.Write("go", "");
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  EXPECT_EQ(server.Health(""), HealthStatus::SERVING);
+  grpc::StatusCode code = grpc::StatusCode::OK;
+  EXPECT_EQ(server.Health("no.such.Service", &code), HealthStatus::UNKNOWN);
+  EXPECT_EQ(code, grpc::StatusCode::NOT_FOUND);
+  ASSERT_TRUE(ListIds(server.channel(), &ids).ok());
+  EXPECT_THAT(ids, ElementsAre("a"));
+  ExpectCleanExit(server);
+}
+
+TEST(ServerE2e, CorruptBundlesAreSkippedAndTheOthersServed) {
+  TempDir models;
+  models.Write("a.fsb", TinyBundle());
+  models.Write("b.fsb", TinyBundle());
+  models.Write("garbage.fsb", "this is not a model bundle");
+  models.Write("truncated.fsb", TinyBundle().substr(0, TinyBundle().size() / 2));
+  models.Write("bad name.fsb", TinyBundle());  // a valid bundle, but not a valid id
+  models.Write("notes.txt", "ignored");
+  models.Write(".c.fsb.tmp.12345", "left over by an interrupted write");
+
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.started()) << server.log();
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  std::vector<std::string> ids;
+  ASSERT_TRUE(ListIds(server.channel(), &ids).ok());
+  EXPECT_THAT(ids, ElementsAre("a", "b"));
+  const std::string log = server.log();
+  EXPECT_THAT(log, HasSubstr("event=model_skipped file=" + models.File("garbage.fsb")));
+  EXPECT_THAT(log, HasSubstr("event=model_skipped file=" + models.File("truncated.fsb")));
+  EXPECT_THAT(log, HasSubstr("not a valid model id"));
+  EXPECT_FALSE(fs::exists(models.File(".c.fsb.tmp.12345")));
+  EXPECT_TRUE(fs::exists(models.File("garbage.fsb"))) << "skipped files are left alone";
+  ExpectCleanExit(server);
+}
+
+TEST(ServerE2e, TrainGetListUploadDeleteAndRestart) {
+  TempDir models;
+  auto server = std::make_unique<ServerProcess>(models.path());
+  ASSERT_TRUE(server->started()) << server->log();
+  ASSERT_TRUE(server->WaitServing(kModelService)) << server->log();
+  const std::shared_ptr<grpc::Channel> ch = server->channel();
+
+  const motion::MotionLibrary lib = TinyLibrary();
+  const TrainOutcome trained = Train(ch, TrainMessages(lib, SmallStart("tiny", lib)));
+  ASSERT_TRUE(trained.status.ok()) << trained.status.error_message() << "\n" << server->log();
+  ASSERT_FALSE(trained.progress.empty());
+  EXPECT_EQ(trained.progress.front().stage(), v1::TRAINING_STAGE_RECEIVING);
+  EXPECT_EQ(trained.progress.back().stage(), v1::TRAINING_STAGE_SAVING);
+  ASSERT_TRUE(trained.model.has_value());
+  const v1::Model& m = *trained.model;
+  EXPECT_EQ(m.model_id(), "tiny");
+  ASSERT_EQ(m.classes_size(), 2);
+  EXPECT_EQ(m.classes(0).name(), "forward");
+  EXPECT_EQ(m.classes(1).name(), "sideways");
+  for (const v1::ModelClass& c : m.classes()) {
+    EXPECT_EQ(c.components(), 2);
+    EXPECT_EQ(c.stats().trajectories_used(), 5);
+    EXPECT_EQ(c.regression_samples(), 20);
+    EXPECT_GT(c.swept_voxels(), 0);
+  }
+  ASSERT_EQ(m.dof_names_size(), motion::kHumanDof);
+  for (int d = 0; d < motion::kHumanDof; ++d) EXPECT_EQ(m.dof_names(d), motion::HumanDofNames()[d]);
+  EXPECT_DOUBLE_EQ(m.grid().voxel_size(), 0.1);
+  EXPECT_EQ(m.training().library(), "e2e tiny library");
+  EXPECT_TRUE(m.training().synthetic());
+  EXPECT_EQ(m.training().seed(), 3u);
+  EXPECT_GT(m.create_time().seconds(), 0);
+
+  // Persisted atomically as <id>.fsb, readable by the core loader.
+  ASSERT_TRUE(fs::exists(models.File("tiny.fsb")));
+  EXPECT_EQ(m.bundle_size(), static_cast<int64_t>(fs::file_size(models.File("tiny.fsb"))));
+  EXPECT_EQ(model::ReadBundleFile(models.File("tiny.fsb"))->num_classes(), 2);
+
+  v1::Model got;
+  ASSERT_TRUE(Get(ch, "tiny", &got).ok());
+  EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equals(got, m));
+
+  // Upload the trained file again under another id, and once without an id.
+  const std::string bytes = testing::ReadFile(models.File("tiny.fsb"));
+  v1::Model copy;
+  ASSERT_TRUE(Upload(ch, "copy", bytes, &copy).ok());
+  EXPECT_EQ(copy.model_id(), "copy");
+  EXPECT_EQ(copy.classes_size(), 2);
+  EXPECT_TRUE(fs::exists(models.File("copy.fsb")));
+  v1::Model anonymous;
+  ASSERT_TRUE(Upload(ch, "", TinyBundle(), &anonymous).ok());
+  EXPECT_THAT(anonymous.model_id(), ::testing::MatchesRegex("model-[0-9a-f]{16}"));
+  EXPECT_EQ(Upload(ch, "", TinyBundle()).error_code(), grpc::StatusCode::ALREADY_EXISTS);
+  EXPECT_EQ(Upload(ch, "copy", bytes).error_code(), grpc::StatusCode::ALREADY_EXISTS);
+
+  std::vector<std::string> ids;
+  ASSERT_TRUE(ListIds(ch, &ids).ok());
+  EXPECT_THAT(ids, ElementsAre("copy", anonymous.model_id(), "tiny"));
+
+  ASSERT_TRUE(Delete(ch, "copy").ok());
+  EXPECT_FALSE(fs::exists(models.File("copy.fsb")));
+  EXPECT_EQ(Get(ch, "copy", nullptr).error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_EQ(Delete(ch, "copy").error_code(), grpc::StatusCode::NOT_FOUND);
+
+  // A restarted server finds what was stored.
+  ExpectCleanExit(*server);
+  server = std::make_unique<ServerProcess>(models.path());
+  ASSERT_TRUE(server->started()) << server->log();
+  ASSERT_TRUE(server->WaitServing(kModelService)) << server->log();
+  ASSERT_TRUE(ListIds(server->channel(), &ids).ok());
+  EXPECT_THAT(ids, ElementsAre(anonymous.model_id(), "tiny"));
+  ASSERT_TRUE(Get(server->channel(), "tiny", &got).ok());
+  EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equals(got, m));
+  ExpectCleanExit(*server);
+}
+
+TEST(ServerE2e, MalformedUploadsAndIdsAreInvalidArgument) {
+  TempDir models;
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  const std::shared_ptr<grpc::Channel> ch = server.channel();
+
+  const grpc::Status garbage = Upload(ch, "g", "certainly not a bundle");
+  EXPECT_EQ(garbage.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(ViolationFields(garbage), ElementsAre("bundle"));
+  EXPECT_THAT(garbage.error_message(), HasSubstr("not a Foresight model bundle"));
+
+  const grpc::Status truncated = Upload(ch, "t", TinyBundle().substr(0, TinyBundle().size() - 10));
+  EXPECT_EQ(truncated.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(ViolationFields(truncated), ElementsAre("bundle"));
+
+  EXPECT_THAT(ViolationFields(Upload(ch, "e", "")), ElementsAre("bundle"));
+  const grpc::Status evil = Upload(ch, "../evil", TinyBundle());
+  EXPECT_EQ(evil.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(ViolationFields(evil), ElementsAre("model_id"));
+  EXPECT_FALSE(fs::exists(fs::path(models.path()).parent_path() / "evil.fsb"));
+  EXPECT_THAT(ViolationFields(Get(ch, "", nullptr)), ElementsAre("model_id"));
+  EXPECT_THAT(ViolationFields(Delete(ch, "a/b")), ElementsAre("model_id"));
+
+  EXPECT_EQ(Get(ch, "nope", nullptr).error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_EQ(Delete(ch, "nope").error_code(), grpc::StatusCode::NOT_FOUND);
+
+  // Nothing was stored, and the server still answers.
+  std::vector<std::string> ids;
+  ASSERT_TRUE(ListIds(ch, &ids).ok());
+  EXPECT_TRUE(ids.empty());
+  EXPECT_TRUE(fs::is_empty(models.path()));
+  ExpectCleanExit(server);
+}
+
+TEST(ServerE2e, TrainModelRejectsMalformedAndOutOfOrderStreams) {
+  TempDir models;
+  models.Write("taken.fsb", TinyBundle());
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  const std::shared_ptr<grpc::Channel> ch = server.channel();
+  const motion::MotionLibrary lib = TinyLibrary();
+  const std::vector<v1::TrainModelRequest> good = TrainMessages(lib, SmallStart("fresh", lib));
+
+  {  // A trajectory before start.
+    const TrainOutcome r = Train(ch, {good[1]});
+    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << r.status.error_message();
+  }
+  {  // Two starts.
+    const TrainOutcome r = Train(ch, {good[0], good[0]});
+    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  }
+  {  // No message at all.
+    const TrainOutcome r = Train(ch, {});
+    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  }
+  {  // An empty envelope.
+    const TrainOutcome r = Train(ch, {v1::TrainModelRequest{}});
+    EXPECT_THAT(ViolationFields(r.status), ElementsAre("request"));
+  }
+  {  // Wrong DoF count: 13 values are not 12 x N.
+    v1::TrainModelRequest bad = good[1];
+    bad.mutable_trajectory()->clear_positions();
+    for (int i = 0; i < 13; ++i) bad.mutable_trajectory()->add_positions(0.1);
+    const TrainOutcome r = Train(ch, {good[0], bad});
+    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_THAT(ViolationFields(r.status), Contains("trajectory.positions"));
+  }
+  {  // NaN in a posture.
+    v1::TrainModelRequest bad = good[1];
+    bad.mutable_trajectory()->set_positions(30, std::numeric_limits<double>::quiet_NaN());
+    const TrainOutcome r = Train(ch, {good[0], bad});
+    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_THAT(ViolationFields(r.status), ElementsAre("trajectory.positions[30]"));
+    EXPECT_THAT(r.status.error_message(), HasSubstr("TorsoZ"));
+  }
+  {  // Unknown class, times going backwards.
+    v1::TrainModelRequest bad = good[1];
+    bad.mutable_trajectory()->set_class_index(5);
+    bad.mutable_trajectory()->set_times(3, -1.0);
+    const TrainOutcome r = Train(ch, {good[0], bad});
+    EXPECT_THAT(ViolationFields(r.status),
+                UnorderedElementsAre("trajectory.class_index", "trajectory.times[3]"));
+  }
+  {  // A class without trajectories.
+    std::vector<v1::TrainModelRequest> only_first(good.begin(), good.begin() + 6);
+    const TrainOutcome r = Train(ch, only_first);
+    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_THAT(ViolationFields(r.status), ElementsAre("start.class_names[1]"));
+  }
+  {  // Bad settings in start: one class, too many components, a negative grid.
+    v1::TrainModelRequest bad = good[0];
+    bad.mutable_start()->mutable_class_names()->RemoveLast();
+    bad.mutable_start()->mutable_options()->set_components(5000);
+    bad.mutable_start()->mutable_options()->mutable_grid()->set_nx(-4);
+    const TrainOutcome r = Train(ch, {bad});
+    EXPECT_THAT(ViolationFields(r.status),
+                ::testing::IsSupersetOf({"start.class_names", "start.options.components",
+                                         "start.options.grid.nx"}));
+  }
+  {  // An id that is taken.
+    std::vector<v1::TrainModelRequest> taken = good;
+    taken[0].mutable_start()->set_model_id("taken");
+    const TrainOutcome r = Train(ch, taken);
+    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::ALREADY_EXISTS);
+  }
+  {  // Well formed, but the trainer refuses it: more Gaussians than postures per class.
+    std::vector<v1::TrainModelRequest> big = good;
+    big[0].mutable_start()->mutable_options()->set_components(900);
+    const TrainOutcome r = Train(ch, big);
+    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_THAT(r.status.error_message(), HasSubstr("cannot be trained"));
+  }
+
+  // None of that stored anything or disturbed the server: a good stream trains.
+  std::vector<std::string> ids;
+  ASSERT_TRUE(ListIds(ch, &ids).ok());
+  EXPECT_THAT(ids, ElementsAre("taken"));
+  const TrainOutcome ok = Train(ch, good);
+  EXPECT_TRUE(ok.status.ok()) << ok.status.error_message();
+  ExpectCleanExit(server);
+}
+
+TEST(ServerE2e, TrainingCapGivesResourceExhausted) {
+  TempDir models;
+  ServerProcess server(models.path(), {"--max-trainings", "1"});
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  const motion::MotionLibrary lib = TinyLibrary();
+  const std::vector<v1::TrainModelRequest> messages = TrainMessages(lib, SmallStart("first", lib));
+
+  // The first call holds the only slot once its start is acknowledged.
+  auto stub = v1::ModelService::NewStub(server.channel());
+  grpc::ClientContext ctx;
+  auto first = stub->TrainModel(&ctx);
+  ASSERT_TRUE(first->Write(messages[0]));
+  v1::TrainModelResponse ack;
+  ASSERT_TRUE(first->Read(&ack));
+  EXPECT_EQ(ack.progress().stage(), v1::TRAINING_STAGE_RECEIVING);
+
+  std::vector<v1::TrainModelRequest> other = messages;
+  other[0].mutable_start()->set_model_id("second");
+  const TrainOutcome second = Train(server.NewChannel(), other);
+  EXPECT_EQ(second.status.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_EQ(ErrorReason(second.status), "TRAINING_CAP_REACHED");
+
+  for (size_t i = 1; i < messages.size(); ++i) ASSERT_TRUE(first->Write(messages[i]));
+  first->WritesDone();
+  std::optional<v1::Model> model;
+  v1::TrainModelResponse r;
+  while (first->Read(&r)) {
+    if (r.has_model()) model = r.model();
+  }
+  EXPECT_TRUE(first->Finish().ok());
+  ASSERT_TRUE(model.has_value());
+  EXPECT_EQ(model->model_id(), "first");
+  ExpectCleanExit(server);
+}
+
+TEST(ServerE2e, ClientThatDisconnectsMidStreamStoresNothingAndFreesItsSlot) {
+  TempDir models;
+  ServerProcess server(models.path(), {"--max-trainings", "1"});
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  const motion::MotionLibrary lib = TinyLibrary();
+  {
+    const std::vector<v1::TrainModelRequest> messages = TrainMessages(lib, SmallStart("gone", lib));
+    auto channel = server.NewChannel();
+    auto stub = v1::ModelService::NewStub(channel);
+    grpc::ClientContext ctx;
+    auto stream = stub->TrainModel(&ctx);
+    ASSERT_TRUE(stream->Write(messages[0]));
+    v1::TrainModelResponse ack;
+    ASSERT_TRUE(stream->Read(&ack));
+    ASSERT_TRUE(stream->Write(messages[1]));
+    ASSERT_TRUE(stream->Write(messages[2]));
+    ctx.TryCancel();
+    EXPECT_EQ(stream->Finish().error_code(), grpc::StatusCode::CANCELLED);
+  }
+  // The slot comes back once the server has seen the cancellation (bounded wait).
+  const std::vector<v1::TrainModelRequest> after = TrainMessages(lib, SmallStart("after", lib));
+  TrainOutcome r;
+  for (int attempt = 0; attempt < 300; ++attempt) {
+    r = Train(server.channel(), after);
+    if (r.status.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  EXPECT_TRUE(r.status.ok()) << r.status.error_message();
+  std::vector<std::string> ids;
+  ASSERT_TRUE(ListIds(server.channel(), &ids).ok());
+  EXPECT_THAT(ids, ElementsAre("after"));
+  EXPECT_FALSE(fs::exists(models.File("gone.fsb")));
+  ExpectCleanExit(server);
+}
+
+TEST(ServerE2e, SigtermEndsLiveStreamsWithUnavailableAndExitsZero) {
+  TempDir models;
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  const motion::MotionLibrary lib = TinyLibrary();
+  const std::vector<v1::TrainModelRequest> messages = TrainMessages(lib, SmallStart("held", lib));
+  auto stub = v1::ModelService::NewStub(server.channel());
+  grpc::ClientContext ctx;
+  auto stream = stub->TrainModel(&ctx);
+  ASSERT_TRUE(stream->Write(messages[0]));
+  v1::TrainModelResponse ack;
+  ASSERT_TRUE(stream->Read(&ack));
+
+  const testing::ProcessExit e = server.Terminate();
+  v1::TrainModelResponse r;
+  while (stream->Read(&r)) {
+  }
+  const grpc::Status status = stream->Finish();
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::UNAVAILABLE) << status.error_message();
+  EXPECT_TRUE(e.exited) << server.log();
+  EXPECT_EQ(e.code, 0) << server.log();
+  RecordProperty("shutdown_seconds", std::to_string(e.seconds));
+  EXPECT_THAT(server.log(), HasSubstr("event=shutdown_done"));
+  EXPECT_FALSE(fs::exists(models.File("held.fsb")));
+}
+
+TEST(ServerE2e, SecondServerOnTheSamePortFailsLoudly) {
+  TempDir models;
+  ServerProcess first(models.path());
+  ASSERT_TRUE(first.WaitServing()) << first.log();
+  TempDir dir;
+  const pid_t pid = testing::Spawn(
+      FORESIGHT_SERVER_BIN, {"--models", models.path(), "--listen", first.address()}, dir.File("log"));
+  const testing::ProcessExit e = testing::WaitExit(pid, std::chrono::seconds(60));
+  EXPECT_TRUE(e.exited);
+  EXPECT_EQ(e.code, 1);
+  EXPECT_THAT(testing::ReadFile(dir.File("log")), HasSubstr("cannot listen on " + first.address()));
+  EXPECT_EQ(first.Health(""), HealthStatus::SERVING);
+  ExpectCleanExit(first);
+}
+
+TEST(ServerE2e, ProbeExitsZeroOnlyWhenServing) {
+  TempDir models;
+  TempDir gate_dir;
+  ServerProcess server(models.path(), {"--load-gate", gate_dir.File("go")});
+  ASSERT_TRUE(server.started()) << server.log();
+  const std::string addr = server.address();
+  EXPECT_EQ(Probe({"--server", addr}), 1);
+  EXPECT_EQ(Probe({"--server", addr, "--service", kModelService}), 1);
+  gate_dir.Write("go", "");
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  EXPECT_EQ(Probe({"--server", addr}), 0);
+  EXPECT_EQ(Probe({"--server", addr, "--service", kModelService}), 0);
+  EXPECT_EQ(Probe({"--server", addr, "--service", "no.such.Service"}), 1);
+  ExpectCleanExit(server);
+  EXPECT_EQ(Probe({"--server", addr, "--timeout", "1"}), 1);
+}
+
+TEST(ServerE2e, ConcurrentClientsSeeAConsistentStore) {
+  TempDir models;
+  models.Write("base.fsb", TinyBundle());
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+
+  constexpr int kReaders = 4;
+  constexpr int kRounds = 25;
+  std::atomic<int> failures{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kReaders; ++t) {
+    threads.emplace_back([&] {
+      auto ch = server.NewChannel();
+      for (int i = 0; i < kRounds; ++i) {
+        std::vector<std::string> ids;
+        v1::Model m;
+        if (!ListIds(ch, &ids).ok() || !Get(ch, "base", &m).ok() || m.classes_size() != 2) ++failures;
+        if (std::find(ids.begin(), ids.end(), "base") == ids.end()) ++failures;
+      }
+    });
+  }
+  // Meanwhile a writer adds and removes models.
+  threads.emplace_back([&] {
+    auto ch = server.NewChannel();
+    for (int i = 0; i < 10; ++i) {
+      const std::string id = "w" + std::to_string(i);
+      if (!Upload(ch, id, TinyBundle()).ok()) ++failures;
+      if (!Delete(ch, id).ok()) ++failures;
+    }
+  });
+  for (std::thread& t : threads) t.join();
+  EXPECT_EQ(failures.load(), 0);
+  std::vector<std::string> ids;
+  ASSERT_TRUE(ListIds(server.channel(), &ids).ok());
+  EXPECT_THAT(ids, ElementsAre("base"));
+  ExpectCleanExit(server);
+}
+
+TEST(ServerE2e, TrainModelOnTheIros8RawRecordings) {
+  const std::string dir = testing::DataDir("iros8-raw");
+  if (dir.empty()) GTEST_SKIP() << "no ../shared/data/mainprice2013/iros8-raw";
+  const motion::MotionLibrary lib = motion::LoadLibrary(dir);
+  TempDir models;
+  ServerProcess server(models.path(), {"--training-threads", "2"});
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+
+  v1::TrainModelStart start = SmallStart("iros8", lib);
+  start.set_library_name("iros8-raw");
+  start.set_synthetic(false);
+  start.mutable_options()->set_components(4);
+  start.mutable_options()->set_samples_per_trajectory(50);
+  const TrainOutcome r = Train(server.channel(), TrainMessages(lib, start));
+  ASSERT_TRUE(r.status.ok()) << r.status.error_message();
+  ASSERT_TRUE(r.model.has_value());
+  ASSERT_EQ(r.model->classes_size(), static_cast<int>(lib.classes.size()));
+  int used = 0;
+  for (const v1::ModelClass& c : r.model->classes()) {
+    used += c.stats().trajectories_used();
+    EXPECT_TRUE(std::isfinite(c.stats().mean_log_likelihood()));
+    EXPECT_GT(c.swept_voxels(), 0);
+  }
+  EXPECT_EQ(used, lib.total_trajectories());
+  EXPECT_FALSE(r.model->training().synthetic());
+  ExpectCleanExit(server);
+}
+
+}  // namespace
+}  // namespace foresight

@@ -1,0 +1,285 @@
+// Unit tests of the server's pieces that need no network: the model store, the TrainModel
+// request assembly and the worker pool.
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <limits>
+#include <random>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "core/model/bundle.h"
+#include "core/model/training.h"
+#include "core/motion/trajectory.h"
+#include "google/rpc/error_details.pb.h"
+#include "google/rpc/status.pb.h"
+#include "server/model_store.h"
+#include "server/training_request.h"
+#include "server/worker_pool.h"
+#include "tests/testing/temp_dir.h"
+
+namespace foresight::server {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+using testing::TempDir;
+
+// Two classes of noisy reaches (as in the e2e test), small enough to train in well under a second.
+std::shared_ptr<const model::MotionModel> TinyModel() {
+  static const std::shared_ptr<const model::MotionModel> m = [] {
+    std::mt19937_64 rng(5);
+    std::normal_distribution<double> noise(0.0, 0.01);
+    motion::MotionLibrary lib;
+    for (int c = 0; c < 2; ++c) {
+      motion::MotionClass mc;
+      mc.name = "c" + std::to_string(c);
+      for (int n = 0; n < 4; ++n) {
+        motion::Trajectory t;
+        t.time = Eigen::VectorXd::LinSpaced(20, 0, 19);
+        t.q.resize(12, 20);
+        for (int i = 0; i < 20; ++i) {
+          Eigen::VectorXd q(12);
+          q << -0.18, -1.83, 0.76, 1.25, 0.1, 0.03, 0.0, 1.33, -0.18, -0.37, 0.1, 0.4;
+          q(7) -= 0.04 * i;
+          q(8) += (c == 0 ? 0.03 : -0.02) * i;
+          for (int d = 0; d < 12; ++d) q(d) += noise(rng);
+          t.q.col(i) = q;
+        }
+        mc.trajectories.push_back(t);
+      }
+      lib.classes.push_back(mc);
+    }
+    model::TrainingParams p;
+    p.gmm.components = 2;
+    p.samples_per_trajectory = 20;
+    p.regression_samples = 10;
+    p.grid.voxel_size = 0.1;
+    p.swept.surface_step = 0.05;
+    p.threads = 1;
+    return model::TrainMotionModel(lib, p);
+  }();
+  return m;
+}
+
+std::string ReadFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
+
+std::vector<std::string> Fields(const grpc::Status& status) {
+  std::vector<std::string> out;
+  google::rpc::Status rich;
+  if (!rich.ParseFromString(status.error_details())) return out;
+  for (const auto& any : rich.details()) {
+    google::rpc::BadRequest bad;
+    if (any.UnpackTo(&bad)) {
+      for (const auto& v : bad.field_violations()) out.push_back(v.field());
+    }
+  }
+  return out;
+}
+
+TEST(ModelStore, IdsAreFileSafeNames) {
+  EXPECT_TRUE(ModelStore::IsValidId("iros8"));
+  EXPECT_TRUE(ModelStore::IsValidId("A.b_c-9"));
+  EXPECT_FALSE(ModelStore::IsValidId(""));
+  EXPECT_FALSE(ModelStore::IsValidId(".hidden"));
+  EXPECT_FALSE(ModelStore::IsValidId("../up"));
+  EXPECT_FALSE(ModelStore::IsValidId("a/b"));
+  EXPECT_FALSE(ModelStore::IsValidId("with space"));
+  EXPECT_FALSE(ModelStore::IsValidId(std::string(65, 'a')));
+  EXPECT_TRUE(ModelStore::IsValidId(std::string(64, 'a')));
+}
+
+TEST(ModelStore, ContentIdDependsOnEveryByte) {
+  const std::string a = ModelStore::ContentId("bundle bytes");
+  EXPECT_THAT(a, ::testing::MatchesRegex("model-[0-9a-f]{16}"));
+  EXPECT_EQ(a, ModelStore::ContentId("bundle bytes"));
+  EXPECT_NE(a, ModelStore::ContentId("bundle bytez"));
+  EXPECT_TRUE(ModelStore::IsValidId(a));
+}
+
+TEST(ModelStore, RefusesAMissingDirectory) {
+  TempDir dir;
+  EXPECT_THROW(ModelStore(dir.File("missing")), std::invalid_argument);
+}
+
+TEST(ModelStore, LoadAllSkipsCorruptBundlesAndCleansTemporaries) {
+  TempDir dir;
+  model::WriteBundleFile(*TinyModel(), dir.File("good.fsb"));
+  dir.Write("bad.fsb", "garbage");
+  dir.Write(".x.fsb.tmp.99", "partial");
+  dir.Write("readme.md", "not a bundle");
+  ModelStore store(dir.path());
+  const LoadReport report = store.LoadAll();
+  EXPECT_THAT(report.loaded, ElementsAre("good"));
+  ASSERT_EQ(report.skipped.size(), 1u);
+  EXPECT_EQ(report.skipped[0].path, dir.File("bad.fsb"));
+  EXPECT_THAT(report.skipped[0].reason, HasSubstr("bad magic"));
+  EXPECT_THAT(report.removed_temporaries, ElementsAre(dir.File(".x.fsb.tmp.99")));
+  ASSERT_TRUE(store.Find("good").has_value());
+  EXPECT_EQ(store.Find("good")->bundle_size, static_cast<int64_t>(fs::file_size(dir.File("good.fsb"))));
+  EXPECT_FALSE(store.Find("bad").has_value());
+}
+
+TEST(ModelStore, AddWritesTheFileAndRefusesTakenIds) {
+  TempDir dir;
+  dir.Write("skipped.fsb", "garbage");
+  ModelStore store(dir.path());
+  (void)store.LoadAll();
+  const StoreResult added = store.Add("m1", TinyModel());
+  ASSERT_EQ(added.status, StoreStatus::kOk) << added.message;
+  EXPECT_EQ(added.model->path, dir.File("m1.fsb"));
+  EXPECT_EQ(model::ReadBundleFile(dir.File("m1.fsb"))->num_classes(), 2);
+  EXPECT_EQ(store.Add("m1", TinyModel()).status, StoreStatus::kAlreadyExists);
+  // A file the store skipped is never overwritten.
+  EXPECT_EQ(store.Add("skipped", TinyModel()).status, StoreStatus::kAlreadyExists);
+  EXPECT_EQ(ReadFile(dir.File("skipped.fsb")), "garbage");
+  EXPECT_EQ(store.size(), 1u);
+}
+
+TEST(ModelStore, RemovedModelsLiveOnInTheirHolders) {
+  TempDir dir;
+  ModelStore store(dir.path());
+  ASSERT_EQ(store.Add("m", TinyModel()).status, StoreStatus::kOk);
+  const std::shared_ptr<const model::MotionModel> held = store.Find("m")->model;
+  ASSERT_EQ(store.Remove("m").status, StoreStatus::kOk);
+  EXPECT_FALSE(fs::exists(dir.File("m.fsb")));
+  EXPECT_EQ(store.Remove("m").status, StoreStatus::kNotFound);
+  EXPECT_EQ(held->num_classes(), 2);
+}
+
+TEST(ModelStore, ConcurrentAddsOfOneIdStoreItOnce) {
+  TempDir dir;
+  ModelStore store(dir.path());
+  std::atomic<int> ok{0};
+  std::atomic<int> taken{0};
+  std::vector<std::thread> threads;
+  for (int i = 0; i < 4; ++i) {
+    threads.emplace_back([&] {
+      const StoreStatus s = store.Add("same", TinyModel()).status;
+      if (s == StoreStatus::kOk) ++ok;
+      if (s == StoreStatus::kAlreadyExists) ++taken;
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  EXPECT_EQ(ok.load(), 1);
+  EXPECT_EQ(taken.load(), 3);
+}
+
+v1::TrainModelStart Start() {
+  v1::TrainModelStart s;
+  s.add_class_names("a");
+  s.add_class_names("b");
+  s.mutable_options()->set_components(3);
+  return s;
+}
+
+v1::TrainingTrajectory Traj(int class_index, int postures) {
+  v1::TrainingTrajectory t;
+  t.set_class_index(class_index);
+  for (int n = 0; n < postures; ++n) {
+    for (int d = 0; d < 12; ++d) t.add_positions(0.01 * n + d);
+    t.add_times(0.1 * n);
+  }
+  return t;
+}
+
+TEST(TrainingRequest, FillsDefaultsAndBuildsTheLibrary) {
+  TrainingRequest r(TrainingLimits{});
+  ASSERT_TRUE(r.Start(Start()).ok());
+  EXPECT_EQ(r.params().gmm.components, 3);
+  EXPECT_EQ(r.params().samples_per_trajectory, 100);
+  EXPECT_TRUE(r.params().auto_grid);
+  EXPECT_DOUBLE_EQ(r.params().grid.voxel_size, 0.05);
+  EXPECT_DOUBLE_EQ(r.params().swept.surface_step, 0.02);
+  ASSERT_TRUE(r.Add(Traj(0, 5)).ok());
+  EXPECT_FALSE(r.Complete().ok());
+  ASSERT_TRUE(r.Add(Traj(1, 4)).ok());
+  EXPECT_TRUE(r.Complete().ok());
+  const motion::Trajectory& t = r.library().classes[0].trajectories[0];
+  ASSERT_EQ(t.q.rows(), 12);
+  ASSERT_EQ(t.q.cols(), 5);
+  EXPECT_DOUBLE_EQ(t.q(3, 2), 0.02 + 3);  // posture-major positions[12 n + d] -> q(d, n)
+  EXPECT_TRUE(t.timed);
+  EXPECT_DOUBLE_EQ(t.time(4), 0.4);
+  EXPECT_EQ(r.postures(), 9);
+}
+
+TEST(TrainingRequest, UnwrapsAngles) {
+  TrainingRequest r(TrainingLimits{});
+  ASSERT_TRUE(r.Start(Start()).ok());
+  v1::TrainingTrajectory t = Traj(0, 3);
+  t.set_positions(12 + 3, 3.1);    // PelvisRotZ of posture 1
+  t.set_positions(24 + 3, -3.1);   // jumps by ~2 pi to posture 2
+  ASSERT_TRUE(r.Add(t).ok());
+  EXPECT_NEAR(r.library().classes[0].trajectories[0].q(3, 2), 2 * M_PI - 3.1, 1e-12);
+}
+
+TEST(TrainingRequest, NamesEveryBadStartField) {
+  TrainingRequest r(TrainingLimits{});
+  v1::TrainModelStart s = Start();
+  s.set_model_id("no/slash");
+  s.add_class_names("a");
+  s.mutable_options()->set_components(-1);
+  s.mutable_options()->set_covariance_floor(std::nan(""));
+  s.mutable_options()->set_surface_step(9.0);
+  const grpc::Status st = r.Start(s);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(Fields(st), ::testing::UnorderedElementsAre(
+                              "start.model_id", "start.class_names[2]", "start.options.components",
+                              "start.options.covariance_floor", "start.options.surface_step"));
+  EXPECT_FALSE(r.started());
+}
+
+TEST(TrainingRequest, RejectsMalformedTrajectories) {
+  TrainingRequest r(TrainingLimits{});
+  ASSERT_TRUE(r.Start(Start()).ok());
+  v1::TrainingTrajectory one = Traj(0, 1);
+  EXPECT_THAT(Fields(r.Add(one)), ElementsAre("trajectory.positions"));
+  v1::TrainingTrajectory inf = Traj(0, 3);
+  inf.set_positions(14, std::numeric_limits<double>::infinity());
+  EXPECT_THAT(Fields(r.Add(inf)), ElementsAre("trajectory.positions[14]"));
+  v1::TrainingTrajectory times = Traj(0, 3);
+  times.mutable_times()->RemoveLast();
+  EXPECT_THAT(Fields(r.Add(times)), ElementsAre("trajectory.times"));
+  EXPECT_EQ(r.trajectories(), 0);
+}
+
+TEST(TrainingRequest, EnforcesTheSizeLimits) {
+  TrainingLimits limits;
+  limits.max_postures = 10;
+  TrainingRequest r(limits);
+  ASSERT_TRUE(r.Start(Start()).ok());
+  ASSERT_TRUE(r.Add(Traj(0, 6)).ok());
+  EXPECT_EQ(r.Add(Traj(1, 6)).error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+}
+
+TEST(WorkerPool, RefusesWorkBeyondItsBound) {
+  WorkerPool pool("test", 1, 1);
+  std::atomic<bool> release{false};
+  std::atomic<int> ran{0};
+  auto blocker = [&] {
+    while (!release) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    ++ran;
+  };
+  ASSERT_TRUE(pool.TrySubmit(blocker));
+  ASSERT_TRUE(pool.TrySubmit(blocker));
+  EXPECT_FALSE(pool.TrySubmit(blocker));
+  release = true;
+  EXPECT_TRUE(pool.Stop(std::chrono::seconds(60)));
+  EXPECT_EQ(ran.load(), 2);
+  EXPECT_FALSE(pool.TrySubmit(blocker));
+}
+
+}  // namespace
+}  // namespace foresight::server
