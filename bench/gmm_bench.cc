@@ -12,7 +12,10 @@
 //
 //   gmm_bench [--peer] [--benchmark_filter=...]
 #include <benchmark/benchmark.h>
+#include <sys/resource.h>
+#include <time.h>
 
+#include <Eigen/Core>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -21,11 +24,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <sys/resource.h>
-#include <time.h>
-
-#include <Eigen/Core>
 
 #include "core/motion/library.h"
 #include "core/prediction/gmm.h"
@@ -93,6 +91,7 @@ LibraryFit FitAll(const LibraryData& lib, const GmmFitParams& p, int threads) {
     work(0);
   } else {
     std::vector<std::thread> pool;
+    pool.reserve(threads);
     for (int t = 0; t < threads; ++t) pool.emplace_back(work, t);
     for (std::thread& t : pool) t.join();
   }
@@ -125,8 +124,8 @@ double ChildrenCpuSeconds() {
 // The peer's "fit 8 classes: X s; mean log-likelihood per posture Y", per library.
 struct PeerResult {
   bool ok = false;
-  double fit_s = 0.0;    // the peer's own wall-clock figure for its fits
-  double cpu_s = 0.0;    // CPU time of the whole peer process (includes loading the CSVs)
+  double fit_s = 0.0;  // the peer's own wall-clock figure for its fits
+  double cpu_s = 0.0;  // CPU time of the whole peer process (includes loading the CSVs)
   double mean_ll = 0.0;
 };
 std::map<std::string, PeerResult> g_peer;
@@ -164,8 +163,8 @@ GmmFitParams Params(double floor, double tolerance) {
   return p;
 }
 
-void BM_FitLibrary(benchmark::State& state, const std::string& name, double floor,
-                   double tolerance, int threads) {
+void BM_FitLibrary(benchmark::State& state, const std::string& name, double floor, double tolerance,
+                   int threads) {
   const LibraryData& lib = Library(name);
   if (!lib.error.empty() || lib.classes.empty()) {
     state.SkipWithError(("no library " + name + ": " + lib.error).c_str());

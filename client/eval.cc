@@ -26,14 +26,17 @@ struct EvalOptions {
   int components = 20;
   uint64_t seed = 1;
   int states = 25;
-  double time_scale = 0.0;
+  // The sample index itself (the paper's time feature); measured 2-4 points better than the
+  // automatic scale on rafi8 and iros8 leave-one-out for both scorers.
+  double time_scale = 1.0;
   double chain_floor = 1e-4;
   std::string scorer = "speed";
   int speeds = 5;
   double speed_min = 0.7;
   double speed_max = 1.43;
   double speed_prior = 0.0;
-  double gmm_floor = prediction::GmmFitParams{}.covariance_floor;
+  // The peer's reg_covar; measured +5 points at 40% observed on rafi8 over the authors' 1e-5.
+  double gmm_floor = 1e-4;
   double speed_floor = 1e-4;
   int threads = 2;
   bool peer = true;
@@ -171,7 +174,7 @@ CommandRunner RegisterEval(CLI::App& app) {
       ->capture_default_str()->check(CLI::Range(2, 1000));
   loo->add_option("--time-scale", o->time_scale,
                   "Multiplier of the sample index in the GMM's phase feature (0 = automatic, as "
-                  "`foresight train`)")
+                  "`foresight train` uses)")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   loo->add_option("--chain-floor", o->chain_floor,
                   "Added to the diagonal of every phase state's covariance, rad^2 / m^2")

@@ -1,5 +1,6 @@
 #include "core/prediction/gmm.h"
 
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -9,8 +10,6 @@
 #include <stdexcept>
 #include <string>
 #include <utility>
-
-#include <Eigen/Cholesky>
 
 #include "core/common/demand.h"
 
@@ -74,9 +73,7 @@ double HalfLogDet(const Eigen::MatrixXd& l) { return l.diagonal().array().log().
 // Gmm
 
 Gmm::Gmm(Eigen::VectorXd weights, Eigen::MatrixXd means, std::vector<Eigen::MatrixXd> covariances)
-    : weights_(std::move(weights)),
-      means_(std::move(means)),
-      covariances_(std::move(covariances)) {
+    : weights_(std::move(weights)), means_(std::move(means)), covariances_(std::move(covariances)) {
   const Index k_count = weights_.size();
   const Index d = means_.rows();
   if (k_count == 0) throw std::invalid_argument("Gmm: no components (0 weights)");
@@ -172,9 +169,8 @@ Eigen::MatrixXd Gmm::ComponentLogDensities(const Eigen::Ref<const Eigen::MatrixX
   for (int k = 0; k < components(); ++k) {
     z = x.colwise() - means_.col(k);
     cholesky_[k].triangularView<Eigen::Lower>().solveInPlace(z);
-    out.row(k) =
-        ((log_weights_(k) + log_normalizers_(k)) - 0.5 * z.colwise().squaredNorm().array())
-            .matrix();
+    out.row(k) = ((log_weights_(k) + log_normalizers_(k)) - 0.5 * z.colwise().squaredNorm().array())
+                     .matrix();
   }
   return out;
 }
@@ -291,9 +287,9 @@ void ValidateParams(const GmmFitParams& p, bool use_k) {
 
 void ValidateMinWeight(const GmmFitParams& p, int k) {
   if (!(p.min_component_weight >= 0.0 && p.min_component_weight * k < 1.0)) {
-    throw std::invalid_argument("GmmFitParams.min_component_weight = " +
-                                Fmt(p.min_component_weight) + " must be in [0, 1/K) for K = " +
-                                Str(k));
+    throw std::invalid_argument(
+        "GmmFitParams.min_component_weight = " + Fmt(p.min_component_weight) +
+        " must be in [0, 1/K) for K = " + Str(k));
   }
 }
 
@@ -374,7 +370,6 @@ class EmFitter {
         weights_(k),
         means_(d_, k),
         covs_(k, Eigen::MatrixXd::Zero(d_, d_)),
-        llt_(k, Eigen::LLT<Eigen::MatrixXd>(d_)),
         log_norm_(k),
         nk_(k),
         resp_(n_, k),
@@ -394,6 +389,9 @@ class EmFitter {
         mean_acc_(d_),
         prune_(p.responsibility_cutoff > 0.0),
         prune_margin_(prune_ ? std::log(1e4 / p.responsibility_cutoff) : 0.0) {
+    // Built in place: copying a not-yet-computed LLT reads its uninitialised status.
+    llt_.reserve(k);
+    for (int i = 0; i < k; ++i) llt_.emplace_back(d_);
     xt_.topRows(n_) = x_.transpose();
     // Padding rows repeat the last sample (finite); their results are never used.
     for (Index i = n_; i < xt_.rows(); ++i) xt_.row(i) = x_.col(n_ - 1).transpose();
@@ -534,8 +532,7 @@ class EmFitter {
         break;
       }
     }
-    return GmmFitResult{Gmm(weights_, means_, covs_), status,  iterations,
-                        ll,                           history, reseeds_};
+    return GmmFitResult{Gmm(weights_, means_, covs_), status, iterations, ll, history, reseeds_};
   }
 
  private:
@@ -708,9 +705,8 @@ class EmFitter {
     int* perm = perm_.col(k).data();
     std::iota(perm, perm + d_, 0);
     const Eigen::MatrixXd& s = covs_[k];
-    std::stable_sort(perm, perm + d_, [&](int a, int b) {
-      return data_var_(a) * s(b, b) > data_var_(b) * s(a, a);
-    });
+    std::stable_sort(perm, perm + d_,
+                     [&](int a, int b) { return data_var_(a) * s(b, b) > data_var_(b) * s(a, a); });
     double jitter = std::max(p_.covariance_floor, 1e-12 * s.diagonal().mean());
     for (int attempt = 0;; ++attempt) {
       for (Index j = 0; j < d_; ++j) {
@@ -745,18 +741,18 @@ class EmFitter {
   Eigen::VectorXd log_norm_;  // log w_k + log normaliser of component k
   Eigen::VectorXd nk_;
 
-  Eigen::MatrixXd resp_;      // N x K: w_n r_nk
-  Eigen::MatrixXd gathered_;  // D x N scratch
-  Eigen::VectorXd lse_;       // N: log p(x_n)
-  Eigen::MatrixXd xt_;        // padded N' x D: the data transposed, N' a multiple of kBlock
-  Eigen::MatrixXd inv_diag_;  // D x K: 1 / L_k(i, i)
-  Eigen::VectorXd data_var_;  // D: weighted variance of each data dimension
-  Eigen::MatrixXi perm_;      // D x K: component k's dimension order in its Cholesky factor
+  Eigen::MatrixXd resp_;            // N x K: w_n r_nk
+  Eigen::MatrixXd gathered_;        // D x N scratch
+  Eigen::VectorXd lse_;             // N: log p(x_n)
+  Eigen::MatrixXd xt_;              // padded N' x D: the data transposed, N' a multiple of kBlock
+  Eigen::MatrixXd inv_diag_;        // D x K: 1 / L_k(i, i)
+  Eigen::VectorXd data_var_;        // D: weighted variance of each data dimension
+  Eigen::MatrixXi perm_;            // D x K: component k's dimension order in its Cholesky factor
   Eigen::MatrixXd permuted_means_;  // D x K: means in that order
   Eigen::MatrixXd permuted_;        // D x D scratch
   std::vector<double> block_logp_;  // kBlock x K scratch
   Eigen::Array<double, kBlock, Eigen::Dynamic> block_z_;  // kBlock x D scratch
-  std::vector<int> block_best_;  // per block: the best component of the previous E-step
+  std::vector<int> block_best_;        // per block: the best component of the previous E-step
   std::vector<unsigned char> active_;  // blocks x K: 1 where the E-step kept component k
   std::vector<int> picked_;            // M-step scratch: samples that pass the cutoff
   std::vector<int> collapsed_;         // M-step scratch
@@ -773,15 +769,13 @@ GmmFitResult FitGmm(const Eigen::Ref<const Eigen::MatrixXd>& data,
   ValidateMinWeight(params, params.components);
   const Index positive = ValidateData(data, weights, "FitGmm");
   if (params.components > positive) {
-    throw std::invalid_argument("FitGmm: K = " + Str(params.components) +
-                                " components but only " + Str(positive) +
-                                " samples with a positive weight");
+    throw std::invalid_argument("FitGmm: K = " + Str(params.components) + " components but only " +
+                                Str(positive) + " samples with a positive weight");
   }
   const PreparedData prepared = Prepare(data, weights, params.deduplicate);
   if (params.components > prepared.x.cols()) {
-    throw std::invalid_argument("FitGmm: K = " + Str(params.components) +
-                                " components but only " + Str(prepared.x.cols()) +
-                                " distinct samples");
+    throw std::invalid_argument("FitGmm: K = " + Str(params.components) + " components but only " +
+                                Str(prepared.x.cols()) + " distinct samples");
   }
   std::mt19937_64 rng(params.seed);
   EmFitter fitter(prepared.x, prepared.w, params.components, params);

@@ -13,8 +13,8 @@ using Eigen::Index;
 const std::vector<int>& CheckLeavesOutput(const Gmm& joint, const std::vector<int>& input_dims) {
   if (input_dims.size() >= static_cast<size_t>(joint.dim())) {
     throw std::invalid_argument("Gmr: " + std::to_string(input_dims.size()) +
-                                " input dims leave no output of a " +
-                                std::to_string(joint.dim()) + "-D model");
+                                " input dims leave no output of a " + std::to_string(joint.dim()) +
+                                "-D model");
   }
   return input_dims;
 }
@@ -86,7 +86,8 @@ std::vector<Eigen::MatrixXd> Gmr::ComponentMeans(
 Eigen::MatrixXd Gmr::PredictMean(const Eigen::Ref<const Eigen::MatrixXd>& inputs) const {
   const Eigen::MatrixXd h = Responsibilities(inputs);
   const std::vector<Eigen::MatrixXd> mu = ComponentMeans(inputs);
-  Eigen::MatrixXd mean = Eigen::MatrixXd::Zero(static_cast<Index>(output_dims_.size()), inputs.cols());
+  Eigen::MatrixXd mean =
+      Eigen::MatrixXd::Zero(static_cast<Index>(output_dims_.size()), inputs.cols());
   for (size_t k = 0; k < mu.size(); ++k) {
     mean += (mu[k].array().rowwise() * h.row(static_cast<Index>(k)).array()).matrix();
   }

@@ -1,8 +1,7 @@
 #pragma once
 
-#include <vector>
-
 #include <Eigen/Core>
+#include <vector>
 
 #include "core/prediction/gmm.h"
 
@@ -50,7 +49,8 @@ class Gmr {
 
  private:
   // Per-component conditional means mu_i(x) at every query: K matrices of O x M.
-  std::vector<Eigen::MatrixXd> ComponentMeans(const Eigen::Ref<const Eigen::MatrixXd>& inputs) const;
+  std::vector<Eigen::MatrixXd> ComponentMeans(
+      const Eigen::Ref<const Eigen::MatrixXd>& inputs) const;
 
   std::vector<int> input_dims_;
   std::vector<int> output_dims_;

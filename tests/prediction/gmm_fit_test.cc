@@ -1,5 +1,9 @@
 // Tests of FitGmm / RefineGmm: EM properties, recovery of a known mixture, degenerate data,
 // weights, determinism, bad input, and a smoke run on the authors' recordings.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -8,10 +12,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <Eigen/Dense>
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "core/motion/library.h"
 #include "core/prediction/gmm.h"
@@ -91,6 +91,7 @@ TEST(FitGmmTest, LogLikelihoodNeverDecreases) {
       0, 0, 1, 1,      //
       1, 0, 0, 1;
   std::vector<Eigen::MatrixXd> s;
+  s.reserve(4);
   for (int k = 0; k < 4; ++k) s.push_back(testing::RandomSpd(4, 0.3, 1.5, &rng));
   const Gmm truth(Eigen::Vector4d(0.25, 0.25, 0.25, 0.25), mu, s);
   const Eigen::MatrixXd x = testing::SampleMixture(truth, 2000, 6).data;
@@ -313,13 +314,17 @@ TEST(FitGmmTest, SameSeedSameFitOtherSeedOtherStart) {
 TEST(FitGmmTest, ConcurrentFitsMatchSequentialOnes) {
   // FitGmm keeps no shared state: fits on two threads equal the same fits run one by one.
   std::vector<Eigen::MatrixXd> data;
-  for (int i = 0; i < 4; ++i) data.push_back(testing::SampleMixture(SeparatedMixture(3), 800, 30 + i).data);
+  data.reserve(4);
+  for (int i = 0; i < 4; ++i)
+    data.push_back(testing::SampleMixture(SeparatedMixture(3), 800, 30 + i).data);
   GmmFitParams p;
   p.components = 6;
   std::vector<GmmFitResult> sequential;
+  sequential.reserve(data.size());
   for (const Eigen::MatrixXd& x : data) sequential.push_back(FitGmm(x, p));
   std::vector<std::vector<double>> parallel(4);
   std::vector<std::thread> threads;
+  threads.reserve(2);
   for (int t = 0; t < 2; ++t) {
     threads.emplace_back([&, t] {
       for (int i = t; i < 4; i += 2) parallel[i] = FitGmm(data[i], p).history;
@@ -403,8 +408,7 @@ TEST(FitGmmTest, RejectsBadInputNamingTheValues) {
               HasSubstr("no samples"));
   Eigen::VectorXd w = Eigen::VectorXd::Ones(10);
   w(7) = -0.5;
-  EXPECT_THAT(InvalidArgumentMessage([&] { (void)FitGmm(x, w, p); }),
-              HasSubstr("weight 7 = -0.5"));
+  EXPECT_THAT(InvalidArgumentMessage([&] { (void)FitGmm(x, w, p); }), HasSubstr("weight 7 = -0.5"));
   w(7) = std::numeric_limits<double>::infinity();
   EXPECT_THAT(InvalidArgumentMessage([&] { (void)FitGmm(x, w, p); }), HasSubstr("weight 7 = inf"));
   EXPECT_THAT(InvalidArgumentMessage([&] { (void)FitGmm(x, Eigen::VectorXd::Ones(9), p); }),
@@ -416,8 +420,7 @@ TEST(FitGmmTest, RejectsBadInputNamingTheValues) {
   EXPECT_THAT(InvalidArgumentMessage([&] { (void)FitGmm(x, w, p); }),
               HasSubstr("K = 3 components but only 2 samples with a positive weight"));
   const Gmm g3 = SeparatedMixture(3);
-  EXPECT_THAT(InvalidArgumentMessage(
-                  [&] { (void)RefineGmm(g3, x, Eigen::VectorXd::Ones(10), p); }),
+  EXPECT_THAT(InvalidArgumentMessage([&] { (void)RefineGmm(g3, x, Eigen::VectorXd::Ones(10), p); }),
               HasSubstr("initial model has dimension 3, data have 2 rows"));
 }
 

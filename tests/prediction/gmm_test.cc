@@ -1,15 +1,15 @@
 // Tests of the Gmm model class (validation, densities, marginals) and of DeduplicateColumns.
 #include "core/prediction/gmm.h"
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
 #include <string>
 #include <vector>
-
-#include <Eigen/Dense>
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "tests/prediction/sampling.h"
 
@@ -41,6 +41,7 @@ Gmm ThreeComponents() {
       1.0, -2.0, 2.0,    //
       0.5, 0.0, 3.0;
   std::vector<Eigen::MatrixXd> s;
+  s.reserve(3);
   for (int k = 0; k < 3; ++k) s.push_back(testing::RandomSpd(3, 0.2, 2.0, &rng));
   return Gmm(w, mu, s);
 }
@@ -53,7 +54,8 @@ double NaiveLogDensity(const Gmm& g, const Eigen::VectorXd& x) {
     const Eigen::MatrixXd& s = g.covariances()[k];
     const Eigen::VectorXd c = x - g.means().col(k);
     const double maha = c.dot(s.inverse() * c);
-    p += g.weights()(k) * std::exp(-0.5 * maha) / std::sqrt(std::pow(2 * M_PI, d) * s.determinant());
+    p +=
+        g.weights()(k) * std::exp(-0.5 * maha) / std::sqrt(std::pow(2 * M_PI, d) * s.determinant());
   }
   return std::log(p);
 }
@@ -153,10 +155,14 @@ TEST(GmmTest, MarginalSelectsAndReordersDimensions) {
 TEST(GmmTest, MarginalRejectsBadDimensions) {
   const Gmm g = ThreeComponents();
   EXPECT_THAT(InvalidArgumentMessage([&] { (void)g.Marginal({}); }), HasSubstr("no dimensions"));
-  EXPECT_THAT(InvalidArgumentMessage([&] { (void)g.Marginal({0, 3}); }),
+  EXPECT_THAT(InvalidArgumentMessage([&] {
+                (void)g.Marginal({0, 3});
+              }),
               HasSubstr("dimension 3 outside [0, 3)"));
   EXPECT_THAT(InvalidArgumentMessage([&] { (void)g.Marginal({-1}); }), HasSubstr("dimension -1"));
-  EXPECT_THAT(InvalidArgumentMessage([&] { (void)g.Marginal({1, 1}); }),
+  EXPECT_THAT(InvalidArgumentMessage([&] {
+                (void)g.Marginal({1, 1});
+              }),
               HasSubstr("dimension 1 listed twice"));
 }
 
@@ -164,9 +170,8 @@ TEST(GmmTest, DensityRejectsBadSamples) {
   const Gmm g = ThreeComponents();
   EXPECT_THAT(InvalidArgumentMessage([&] { (void)g.LogDensity(Eigen::Vector2d(0, 0)); }),
               HasSubstr("sample has 2 entries, the model has dimension 3"));
-  EXPECT_THAT(
-      InvalidArgumentMessage([&] { (void)g.LogDensity(Eigen::Vector3d(0, NAN, 0)); }),
-      HasSubstr("non-finite value nan at row 1"));
+  EXPECT_THAT(InvalidArgumentMessage([&] { (void)g.LogDensity(Eigen::Vector3d(0, NAN, 0)); }),
+              HasSubstr("non-finite value nan at row 1"));
   Eigen::MatrixXd x = Eigen::MatrixXd::Zero(3, 4);
   x(2, 3) = std::numeric_limits<double>::infinity();
   EXPECT_THAT(InvalidArgumentMessage([&] { (void)g.LogDensities(x); }),
@@ -231,7 +236,8 @@ TEST(GmmTest, ConstructorRejectsBadMeansAndCovariances) {
   EXPECT_THAT(p.Build(), HasSubstr("covariance of component 0: non-finite value nan"));
   p = Parts();
   p.s[1](0, 1) = 0.3;  // (1,0) stays 0
-  EXPECT_THAT(p.Build(), HasSubstr("covariance of component 1 is not symmetric: (1,0) = 0 but (0,1) = 0.3"));
+  EXPECT_THAT(p.Build(),
+              HasSubstr("covariance of component 1 is not symmetric: (1,0) = 0 but (0,1) = 0.3"));
   p = Parts();
   p.s[0] << 1.0, 2.0, 2.0, 1.0;  // eigenvalues 3 and -1
   EXPECT_THAT(p.Build(), HasSubstr("covariance of component 0 is not positive definite"));

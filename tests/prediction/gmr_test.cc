@@ -2,14 +2,14 @@
 // direct numeric integration.
 #include "core/prediction/gmr.h"
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
 #include <cmath>
 #include <stdexcept>
 #include <string>
 #include <vector>
-
-#include <Eigen/Dense>
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "tests/prediction/sampling.h"
 
@@ -95,7 +95,8 @@ void NumericConditional(const Gmm& g, double x, double* mean, double* var) {
   double z = 0.0, m1 = 0.0, m2 = 0.0;
   for (int i = 0; i <= steps; ++i) {
     const double y = lo + i * h;
-    const double p = (i == 0 || i == steps ? 0.5 : 1.0) * std::exp(g.LogDensity(Eigen::Vector2d(x, y)));
+    const double p =
+        (i == 0 || i == steps ? 0.5 : 1.0) * std::exp(g.LogDensity(Eigen::Vector2d(x, y)));
     z += p;
     m1 += p * y;
     m2 += p * y * y;
@@ -174,7 +175,9 @@ TEST(GmrTest, CovariancesAreSymmetricPositiveDefinite) {
 
 TEST(GmrTest, RejectsBadDimensionsAndInputs) {
   const Gmm g = Bivariate(0, 0, 1, 1, 0.5);
-  EXPECT_THAT(InvalidArgumentMessage([&] { Gmr gmr(g, {0, 1}); }),
+  EXPECT_THAT(InvalidArgumentMessage([&] {
+                Gmr gmr(g, {0, 1});
+              }),
               HasSubstr("2 input dims leave no output of a 2-D model"));
   EXPECT_THAT(InvalidArgumentMessage([&] { Gmr gmr(g, {}); }), HasSubstr("no dimensions"));
   EXPECT_THAT(InvalidArgumentMessage([&] { Gmr gmr(g, {2}); }), HasSubstr("dimension 2 outside"));

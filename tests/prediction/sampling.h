@@ -1,13 +1,12 @@
 #pragma once
 
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/QR>
 #include <cmath>
 #include <cstdint>
 #include <random>
 #include <vector>
-
-#include <Eigen/Cholesky>
-#include <Eigen/Core>
-#include <Eigen/QR>
 
 #include "core/prediction/gmm.h"
 
