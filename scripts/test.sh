@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Builds Foresight from scratch and runs every test: the unit tests in a Release build, then once
-# more under AddressSanitizer + UndefinedBehaviorSanitizer. Installs missing Debian packages first.
+# Builds Foresight from scratch and runs every test: the unit tests, the end-to-end tests against a
+# real server process and the Python client test in a Release build, buf lint of proto/, then the
+# unit tests once more under AddressSanitizer + UndefinedBehaviorSanitizer. Installs missing Debian
+# packages first.
 #   scripts/test.sh              # everything (what CI runs)
 #   BUILD_DIR=... JOBS=... scripts/test.sh
 set -euo pipefail
@@ -19,6 +21,13 @@ cmake --build "$release" -j"$jobs"
 
 echo "== Unit tests (Release)"
 ctest --test-dir "$release" --output-on-failure -j"$jobs" --timeout 600
+
+echo "== buf lint of the public API (proto/)"
+if command -v npm >/dev/null; then
+  bash scripts/buf-lint.sh
+else
+  echo "buf lint not run: npm (needed to install @bufbuild/buf) is not on this machine"
+fi
 
 echo "== Unit tests under ASan + UBSan ($asan)"
 cmake -S . -B "$asan" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFORESIGHT_BUILD_TESTS=ON \
