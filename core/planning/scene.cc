@@ -141,7 +141,7 @@ Eigen::Matrix3d RotationFromRpy(const Eigen::Vector3d& rpy) {
 
 Eigen::VectorXd ReadJointVector(const ObjectReader& r, const std::string& key,
                                 const RobotModel& robot) {
-  const Eigen::VectorXd q = r.Vector(key, kArmDof);
+  Eigen::VectorXd q = r.Vector(key, kArmDof);
   for (int j = 0; j < kArmDof; ++j) {
     if (q[j] < robot.lower_limits()[j] || q[j] > robot.upper_limits()[j]) {
       std::ostringstream msg;

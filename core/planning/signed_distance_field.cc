@@ -165,7 +165,7 @@ SignedDistanceField BuildSignedDistanceField(const std::vector<Primitive>& primi
   for (const Primitive& p : primitives) ValidatePrimitive(p);
 
   const double res = params.resolution;
-  const Eigen::Vector3d origin = bounds.min();
+  const Eigen::Vector3d& origin = bounds.min();
   Eigen::Vector3i dims;
   for (int a = 0; a < 3; ++a) {
     dims[a] = std::max(2, static_cast<int>(std::ceil(bounds.sizes()[a] / res - 1e-9)) + 1);
