@@ -1,9 +1,12 @@
-# Google Benchmark programs; each helper appends its own block.
+# Google Benchmark programs, one block each.
 
-# planning_bench: one STOMP plan and one cost evaluation on the table-top scene.
-add_executable(planning_bench planning_bench.cc)
-target_link_libraries(planning_bench PRIVATE foresight::planning benchmark::benchmark)
-target_compile_definitions(planning_bench PRIVATE FORESIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# planning_bench: one STOMP plan, one cost evaluation and one K = 2 replanning tick on the
+# table-top scene (skipped with the planning module, FORESIGHT_SKIP_MODULES).
+if(TARGET foresight::planning)
+  add_executable(planning_bench planning_bench.cc)
+  target_link_libraries(planning_bench PRIVATE foresight::planning benchmark::benchmark)
+  target_compile_definitions(planning_bench PRIVATE FORESIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endif()
 
 # occupancy_bench: occupancy refresh per tick vs full recomputation, and swept-volume builds.
 get_filename_component(FORESIGHT_BENCH_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data/mainprice2013" ABSOLUTE)
@@ -11,7 +14,7 @@ add_executable(occupancy_bench occupancy_bench.cc)
 target_link_libraries(occupancy_bench PRIVATE foresight::occupancy benchmark::benchmark)
 target_compile_definitions(occupancy_bench PRIVATE FORESIGHT_DATA_DIR="${FORESIGHT_BENCH_DATA_DIR}")
 
-# classifier_bench: online classifier update per posture vs rescoring the prefix (eval helper).
+# classifier_bench: online classifier update per posture vs rescoring the prefix.
 add_executable(classifier_bench classifier_bench.cc)
 target_link_libraries(classifier_bench PRIVATE foresight::prediction benchmark::benchmark)
 target_include_directories(classifier_bench PRIVATE ${PROJECT_SOURCE_DIR})

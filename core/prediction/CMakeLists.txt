@@ -4,5 +4,5 @@ add_library(foresight_prediction
 )
 add_library(foresight::prediction ALIAS foresight_prediction)
 target_link_libraries(foresight_prediction PUBLIC foresight::common Eigen3::Eigen)
-# Online classifier and posterior calibration (eval helper).
+# Online classifier and posterior calibration.
 target_sources(foresight_prediction PRIVATE classifier.cc calibration.cc)
