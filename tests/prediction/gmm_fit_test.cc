@@ -19,22 +19,14 @@
 #include "tests/prediction/sampling.h"
 #include "tests/testing/temp_dir.h"
 
+#include "tests/testing/errors.h"
+
 namespace foresight::prediction {
 namespace {
 
 using ::testing::HasSubstr;
 
-template <typename F>
-std::string InvalidArgumentMessage(F f) {
-  try {
-    f();
-  } catch (const std::invalid_argument& e) {
-    return e.what();
-  } catch (...) {
-    return "<other exception>";
-  }
-  return "<no exception>";
-}
+using ::foresight::testing::InvalidArgumentMessage;
 
 // Three well-separated Gaussians in D dims (D >= 2) with distinct shapes and weights.
 Gmm SeparatedMixture(int d) {

@@ -13,23 +13,14 @@
 
 #include "tests/prediction/sampling.h"
 
+#include "tests/testing/errors.h"
+
 namespace foresight::prediction {
 namespace {
 
 using ::testing::HasSubstr;
 
-// Runs f, expects std::invalid_argument, returns its message.
-template <typename F>
-std::string InvalidArgumentMessage(F f) {
-  try {
-    f();
-  } catch (const std::invalid_argument& e) {
-    return e.what();
-  } catch (...) {
-    return "<other exception>";
-  }
-  return "<no exception>";
-}
+using ::foresight::testing::InvalidArgumentMessage;
 
 // A 3-component mixture in 3-D with correlated covariances.
 Gmm ThreeComponents() {

@@ -13,22 +13,14 @@
 
 #include "tests/prediction/sampling.h"
 
+#include "tests/testing/errors.h"
+
 namespace foresight::prediction {
 namespace {
 
 using ::testing::HasSubstr;
 
-template <typename F>
-std::string InvalidArgumentMessage(F f) {
-  try {
-    f();
-  } catch (const std::invalid_argument& e) {
-    return e.what();
-  } catch (...) {
-    return "<other exception>";
-  }
-  return "<no exception>";
-}
+using ::foresight::testing::InvalidArgumentMessage;
 
 Gmm Bivariate(double mx, double my, double sx, double sy, double rho) {
   Eigen::Matrix2d s;
