@@ -183,8 +183,21 @@ MultiTaskReplanner::MultiTaskReplanner(const TrajectoryCost& cost, std::vector<R
   }
 }
 
+void MultiTaskReplanner::SetConfiguration(const Eigen::Ref<const Eigen::VectorXd>& configuration) {
+  if (const std::string why = cost_.robot().DescribeLimitViolation(configuration); !why.empty()) {
+    Invalid("robot configuration: " + why);
+  }
+  current_ = configuration;
+}
+
 TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> field,
-                                    const Termination& termination) {
+                                    const Termination& termination,
+                                    std::optional<double> execute_seconds) {
+  if (execute_seconds && !(*execute_seconds >= 0.0 && std::isfinite(*execute_seconds))) {
+    std::ostringstream msg;
+    msg << "execute_seconds must be finite and >= 0, got " << *execute_seconds;
+    Invalid(msg.str());
+  }
   const auto tick_start = std::chrono::steady_clock::now();
   const bool naive = params_.mode == InterferenceMode::kNaive;
   CostParams weights = params_.cost;
@@ -196,6 +209,7 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
   const int n = params_.stomp.waypoints;
   const double nominal = params_.stomp.duration;
   const double tau = params_.tick_duration;
+  const double executed = execute_seconds.value_or(tau);
   TickResult out;
   out.tick = tick_;
   out.mode = params_.mode;
@@ -246,8 +260,8 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
   if (out.best_task >= 0) {
     const TaskPlan& best = out.tasks[static_cast<size_t>(out.best_task)];
     const Eigen::MatrixXd& traj = best.result.trajectory;
-    out.executed_to = tau >= best.duration ? Eigen::VectorXd(traj.col(n - 1))
-                                           : ConfigurationAt(traj, best.result.dt, tau);
+    out.executed_to = executed >= best.duration ? Eigen::VectorXd(traj.col(n - 1))
+                                                : ConfigurationAt(traj, best.result.dt, executed);
     const Eigen::VectorXd& goal = states_[static_cast<size_t>(out.best_task)].task.goal;
     out.goal_reached = (out.executed_to - goal).norm() <= params_.goal_tolerance;
   } else {

@@ -2,6 +2,7 @@
 
 #include <Eigen/Core>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -73,9 +74,18 @@ class MultiTaskReplanner {
                      const Eigen::Ref<const Eigen::VectorXd>& start, const ReplannerParams& params);
 
   // One tick: plans every task against `field` (null = no human; ignored in kNaive mode) and
-  // executes tick_duration of the winner. termination bounds every task's STOMP.
+  // executes `execute_seconds` of the winner (simulated; unset = params.tick_duration, 0 = the
+  // robot does not move, e.g. when its measured state is reported with SetConfiguration).
+  // termination bounds every task's STOMP. Throws std::invalid_argument for a negative or
+  // non-finite execute_seconds.
   [[nodiscard]] TickResult Tick(std::shared_ptr<const InterferenceField> field,
-                                const Termination& termination = {});
+                                const Termination& termination = {},
+                                std::optional<double> execute_seconds = std::nullopt);
+
+  // Moves the robot to a measured configuration (kArmDof, rad): the next tick plans from it.
+  // Throws std::invalid_argument, leaving the state unchanged, for a wrong size, non-finite
+  // values or a configuration outside the joint limits.
+  void SetConfiguration(const Eigen::Ref<const Eigen::VectorXd>& configuration);
 
   [[nodiscard]] const Eigen::VectorXd& configuration() const { return current_; }
   [[nodiscard]] int tick() const { return tick_; }
