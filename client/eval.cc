@@ -6,11 +6,13 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "client/command.h"
 #include "client/progress.h"
 #include "core/eval/evaluation.h"
 #include "core/model/bundle.h"
+#include "core/model/training.h"
 #include "core/motion/library.h"
 
 namespace foresight::client {
@@ -40,6 +42,10 @@ struct EvalOptions {
   double speed_floor = 1e-4;
   int threads = 2;
   bool peer = true;
+  // The pelvis translation relative to the first posture (model::DefaultRelativeDofs).
+  std::vector<int> relative_dofs = model::DefaultRelativeDofs();
+  bool absolute = false;
+  int calibration_knots = 7;
 };
 
 motion::MotionLibrary Load(const std::string& dir) {
@@ -74,9 +80,15 @@ void Report(const eval::EvalResult& r, const EvalOptions& o, const std::string& 
               << std::setw(5) << 100 * m.recognition << "%    " << std::setprecision(3)
               << m.ece << "   " << m.brier << "   " << m.nll << "\n";
   }
-  std::cout << "calibration: logits = scores * exp(" << std::setprecision(4) << r.calibration.log_scale
-            << ") / n^" << r.calibration.count_exponent << " (n = distinct postures), uniform mix "
-            << r.calibration.uniform_mix << "\n";
+  std::cout << "calibration: p = (1 - e(n)) softmax(scores * a(n)) + e(n) / C, n = distinct "
+               "postures, a and e piecewise linear in log n through (n, a, e):";
+  const prediction::Calibration& cal = r.calibration;
+  for (size_t j = 0; j < cal.knot_postures.size(); ++j) {
+    std::cout << " (" << std::setprecision(0) << cal.knot_postures[j] << ", "
+              << std::setprecision(5) << cal.knot_scales[j] << ", " << std::setprecision(3)
+              << (j < cal.knot_mixes.size() ? cal.knot_mixes[j] : cal.uniform_mix) << ")";
+  }
+  std::cout << "\n";
   std::cout << "wrote " << o.out << (o.plot.empty() ? "" : " and " + o.plot) << "\n";
 }
 
@@ -99,6 +111,8 @@ int RunLoo(const EvalOptions& o) {
   p.time_scale = o.time_scale;
   p.time_warp = o.time_warp;
   p.threads = o.threads;
+  p.relative_dofs = o.absolute ? std::vector<int>{} : o.relative_dofs;
+  p.calibration_knots = o.calibration_knots;
   ProgressBar bar("leave-one-out");
   const eval::EvalResult r = eval::RunLeaveOneOut(
       library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); });
@@ -109,7 +123,14 @@ int RunLoo(const EvalOptions& o) {
   if (!o.calibrate.empty()) {
     const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.calibrate);
     model::ModelInfo info = m->info();
-    info.classifier = model::ClassifierSettings{r.chain, r.calibration, r.scorer, r.speed};
+    // The bundle's classifier GMMs fix the features: keep its relative DoF and phase scale.
+    const model::ClassifierSettings stored = info.classifier.value_or(model::ClassifierSettings{});
+    if (stored.relative_dofs != r.relative_dofs) {
+      std::cerr << "warning: " << o.calibrate
+                << " scores other relative DoF than this evaluation; the calibration may not fit\n";
+    }
+    info.classifier = model::ClassifierSettings{r.chain, r.calibration, r.scorer, r.speed,
+                                                stored.relative_dofs, stored.time_scale};
     const model::MotionModel updated(info, m->human_model().params(), m->grid(), m->classes());
     model::WriteBundleFile(updated, o.calibrate);
     std::cout << "stored the classifier settings and calibration in " << o.calibrate << "\n";
@@ -121,7 +142,8 @@ int RunHoldoutCmd(const EvalOptions& o) {
   const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.model);
   if (!m->info().classifier) {
     std::cerr << "note: " << o.model
-              << " holds no calibration (run `foresight eval loo --calibrate`); the posterior is "
+              << " holds no calibration (train it without --no-calibrate, or run "
+                 "`foresight eval loo --calibrate`); the posterior is "
                  "the uncalibrated softmax\n";
   }
   const motion::MotionLibrary library = Load(o.library);
@@ -198,6 +220,14 @@ CommandRunner RegisterEval(CLI::App& app) {
   loo->add_option("--speed-floor", o->speed_floor,
                   "Added to the diagonal of the speed mixture's conditional covariances, rad^2 / m^2")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
+  loo->add_option("--relative-dofs", o->relative_dofs,
+                  "DoF indices the classifier takes relative to the motion's first posture "
+                  "(default: the pelvis translation, 0 1 2)")
+      ->check(CLI::Range(0, 11));
+  loo->add_flag("--absolute", o->absolute, "Classify absolute postures (no relative DoF)");
+  loo->add_option("--calibration-knots", o->calibration_knots,
+                  "Knots of the piecewise posterior calibration over the distinct-posture count")
+      ->capture_default_str()->check(CLI::Range(1, 50));
   loo->add_option("--calibrate", o->calibrate,
                   "Store the fitted calibration and chain settings in this model bundle (rewritten "
                   "in place; train it on the same library)")

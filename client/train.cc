@@ -1,4 +1,5 @@
 // `foresight train` and `foresight inspect`.
+#include <chrono>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -8,6 +9,7 @@
 #include "client/command.h"
 #include "client/progress.h"
 #include "client/summary.h"
+#include "core/eval/evaluation.h"
 #include "core/model/bundle.h"
 #include "core/model/training.h"
 #include "core/motion/library.h"
@@ -28,6 +30,7 @@ struct TrainOptions {
   std::vector<double> grid_min;
   std::vector<int> grid_dims;
   double surface_step = 0.02;
+  bool calibrate = true;
 };
 
 int RunTrain(const TrainOptions& o) {
@@ -58,8 +61,24 @@ int RunTrain(const TrainOptions& o) {
   const std::shared_ptr<const model::MotionModel> trained = model::TrainMotionModel(
       library, params, [&](int done, int total, const std::string& what) { bar.Update(done, total, what); });
   bar.Finish();
-  model::WriteBundleFile(*trained, o.out);
-  PrintModelSummary(*trained, std::cout);
+  std::shared_ptr<const model::MotionModel> out = trained;
+  if (o.calibrate) {
+    // The served posterior is calibrated: approximate leave-one-out on the training library.
+    const auto start = std::chrono::steady_clock::now();
+    eval::EvalParams ep;
+    ep.threads = o.threads > 0 ? o.threads : 2;
+    model::ModelInfo info = trained->info();
+    info.classifier = eval::CalibrateClassifier(*trained, library, ep);
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    info.training_seconds += seconds;
+    out = std::make_shared<const model::MotionModel>(info, trained->human_model().params(),
+                                                     trained->grid(), trained->classes());
+    std::cout << "classifier calibrated by approximate leave-one-out in " << seconds
+              << " s (fitted NLL " << info.classifier->calibration.fitted_nll << " nats)\n";
+  }
+  model::WriteBundleFile(*out, o.out);
+  PrintModelSummary(*out, std::cout);
   std::cout << "wrote " << o.out << "\n";
   return kExitOk;
 }
@@ -71,7 +90,9 @@ CommandRunner RegisterTrain(CLI::App& app) {
   CLI::App* cmd = app.add_subcommand(
       "train",
       "Fit one GMM per motion class over [time, 12 DoF] (EM), regress its representative motion "
-      "(GMR), compute the voxels the body sweeps along it, and write a model bundle.");
+      "(GMR), compute the voxels the body sweeps along it, fit the online classifier (a GMM per "
+      "class on the pelvis translation relative to the first posture, its posterior calibrated "
+      "by approximate leave-one-out) and write a model bundle.");
   cmd->add_option("--library", o->library, "Motion library directory (compound or raw layout)")
       ->required()->check(CLI::ExistingDirectory);
   cmd->add_option("--out", o->out, "Model bundle file to write (atomically)")->required();
@@ -92,6 +113,9 @@ CommandRunner RegisterTrain(CLI::App& app) {
       ->expected(3)->check(CLI::Range(1, 4096));
   cmd->add_option("--surface-step", o->surface_step, "Human surface sampling step, m")
       ->capture_default_str()->check(CLI::Range(0.002, 0.5));
+  cmd->add_flag("!--no-calibrate", o->calibrate,
+                "Skip fitting the classifier's posterior calibration (approximate leave-one-out "
+                "on the library); the bundle's posterior is then the uncalibrated softmax");
   return [o] { return RunTrain(*o); };
 }
 

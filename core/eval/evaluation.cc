@@ -13,6 +13,8 @@
 #include <thread>
 #include <utility>
 
+#include <Eigen/Cholesky>
+
 #include "core/common/demand.h"
 #include "core/model/training.h"
 
@@ -183,10 +185,74 @@ void AddExperts(const prediction::Gmm& g, prediction::ScorerKind scorer,
   }
 }
 
-int DistinctPostures(const motion::Trajectory& t) {
-  int n = t.size() > 0 ? 1 : 0;
-  for (int i = 1; i < t.size(); ++i) n += (t.q.col(i) == t.q.col(i - 1)) ? 0 : 1;
-  return n;
+// One test trajectory: class `label`, trajectory `index` of that class.
+struct Task {
+  int label;
+  int index;
+};
+
+std::vector<Task> EveryTrajectory(const motion::MotionLibrary& library) {
+  std::vector<Task> tasks;
+  for (int c = 0; c < static_cast<int>(library.classes.size()); ++c) {
+    for (int i = 0; i < static_cast<int>(library.classes[c].trajectories.size()); ++i) {
+      tasks.push_back({c, i});
+    }
+  }
+  return tasks;
+}
+
+// Responsibility-weighted moments of a GMM's components over columns of data: weight, sum x and
+// sum x x^T per component.
+struct Moments {
+  Eigen::VectorXd s0;               // K
+  Eigen::MatrixXd s1;               // D x K
+  std::vector<Eigen::MatrixXd> s2;  // K of D x D
+};
+
+Moments ComponentMoments(const Eigen::Ref<const Eigen::MatrixXd>& resp,
+                         const Eigen::Ref<const Eigen::MatrixXd>& data) {
+  Moments m;
+  m.s0 = resp.rowwise().sum();
+  m.s1 = data * resp.transpose();
+  for (Eigen::Index k = 0; k < resp.rows(); ++k) {
+    const Eigen::MatrixXd weighted = data * resp.row(k).transpose().asDiagonal();
+    m.s2.push_back(weighted * data.transpose());
+  }
+  return m;
+}
+
+// The GMM `full` (fitted on all of `all`'s columns) with the columns `held` removed by one
+// M-step: each component moves by the change of its responsibility-weighted moments, so the
+// covariance floor and any EM details of the full fit are kept. A component the held-out
+// columns explain almost alone is kept as it is.
+prediction::Gmm Downdate(const prediction::Gmm& full, const Moments& all, const Moments& held,
+                         double all_count, double held_count) {
+  const int K = full.components();
+  const double rest_count = all_count - held_count;
+  Eigen::VectorXd w(K);
+  Eigen::MatrixXd mu = full.means();
+  std::vector<Eigen::MatrixXd> cov = full.covariances();
+  for (int k = 0; k < K; ++k) {
+    const double n_all = all.s0(k), n_rest = all.s0(k) - held.s0(k);
+    w(k) = full.weights()(k) + n_rest / rest_count - n_all / all_count;
+    if (!(n_rest > 1e-3 * n_all) || !(n_rest > 1.0)) {
+      w(k) = full.weights()(k);
+      continue;
+    }
+    const Eigen::VectorXd m_all = all.s1.col(k) / n_all;
+    const Eigen::VectorXd m_rest = (all.s1.col(k) - held.s1.col(k)) / n_rest;
+    const Eigen::MatrixXd c_all = all.s2[k] / n_all - m_all * m_all.transpose();
+    const Eigen::MatrixXd c_rest =
+        (all.s2[k] - held.s2[k]) / n_rest - m_rest * m_rest.transpose();
+    Eigen::MatrixXd c = cov[k] + (c_rest - c_all);
+    c = 0.5 * (c + c.transpose());
+    if (Eigen::LLT<Eigen::MatrixXd>(c).info() != Eigen::Success) continue;  // keep the full one
+    mu.col(k) += m_rest - m_all;
+    cov[k] = c;
+  }
+  w = w.cwiseMax(1e-12);
+  w /= w.sum();
+  return prediction::Gmm(w, mu, cov);
 }
 
 }  // namespace
@@ -293,60 +359,34 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   EvalResult result;
   result.time_scale = ts;
   result.classes = classes;
+  const model::ClassifierSettings measured =
+      model::MeasureClassifierSettings(library, spt, params.frame_period);
   result.chain = params.chain;
   if (!(result.chain.nominal_postures > 0.0)) {
-    // Mean distinct postures of a training motion after resampling: the chain's nominal speed.
-    double sum = 0.0;
-    int count = 0;
-    for (const motion::MotionClass& c : library.classes) {
-      for (const motion::Trajectory& t : c.trajectories) {
-        const bool as_is = !t.timed && t.size() == spt;
-        sum += DistinctPostures(as_is ? t : motion::ResampleUniform(t, spt));
-        ++count;
-      }
-    }
-    result.chain.nominal_postures = sum / count;
+    result.chain.nominal_postures = measured.chain.nominal_postures;
   }
   result.scorer = params.scorer;
   result.speed = params.speed;
-  if (!(result.speed.index_rate > 0.0)) {
-    // Training samples per second of a motion at its nominal (mean) duration.
-    double seconds = 0.0;
-    int count = 0;
-    for (const motion::MotionClass& c : library.classes) {
-      for (const motion::Trajectory& t : c.trajectories) {
-        seconds += t.timed ? t.duration() : (t.size() - 1) * params.frame_period;
-        ++count;
-      }
-    }
-    if (!(seconds > 0.0)) throw std::invalid_argument("the library's motions have zero duration");
-    result.speed.index_rate = (spt - 1) / (seconds / count);
-  }
+  if (!(result.speed.index_rate > 0.0)) result.speed.index_rate = measured.speed.index_rate;
+  result.relative_dofs = params.relative_dofs;
   const double phase_end = ts * (spt - 1);
 
   // Full-library fit of every class (the other classes' models in every fold).
   std::vector<std::shared_ptr<const prediction::Gmm>> full(classes);
   ParallelFor(classes, params.threads, nullptr, [&](int c) {
-    const Eigen::MatrixXd data = model::ClassTrainingData(library.classes[c], spt, ts);
+    const Eigen::MatrixXd data =
+        model::ClassTrainingData(library.classes[c], spt, ts, params.relative_dofs);
     const prediction::UniqueColumns u = prediction::DeduplicateColumns(data);
     full[c] = std::make_shared<const prediction::Gmm>(
         prediction::FitGmm(u.data, u.counts, params.gmm).gmm);
   });
   prediction::ClassifierModel full_model;
+  full_model.relative_dofs = params.relative_dofs;
   for (int c = 0; c < classes; ++c) {
     AddExperts(*full[c], result.scorer, result.chain, result.speed, ts, phase_end, &full_model);
   }
 
-  struct Task {
-    int label;
-    int index;
-  };
-  std::vector<Task> tasks;
-  for (int c = 0; c < classes; ++c) {
-    for (int i = 0; i < static_cast<int>(library.classes[c].trajectories.size()); ++i) {
-      tasks.push_back({c, i});
-    }
-  }
+  const std::vector<Task> tasks = EveryTrajectory(library);
   std::vector<TestOutcome> tests(tasks.size());
   ParallelFor(static_cast<int>(tasks.size()), params.threads, progress, [&](int k) {
     const Task& task = tasks[k];
@@ -356,7 +396,7 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
     for (int i = 0; i < static_cast<int>(cls.trajectories.size()); ++i) {
       if (i != task.index) rest.trajectories.push_back(cls.trajectories[i]);
     }
-    const Eigen::MatrixXd data = model::ClassTrainingData(rest, spt, ts);
+    const Eigen::MatrixXd data = model::ClassTrainingData(rest, spt, ts, params.relative_dofs);
     const prediction::UniqueColumns u = prediction::DeduplicateColumns(data);
     const prediction::Gmm refit = prediction::RefineGmm(*full[task.label], u.data, u.counts,
                                                         params.gmm).gmm;
@@ -379,9 +419,9 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   // Cross-fitted calibration: each test's posterior uses parameters fitted without its fold.
   std::vector<prediction::Calibration> fold_calibration(params.calibration_folds);
   for (int f = 0; f < params.calibration_folds; ++f) {
-    fold_calibration[f] = prediction::FitCalibration(Samples(tests, f));
+    fold_calibration[f] = prediction::FitCalibration(Samples(tests, f), params.calibration_knots);
   }
-  result.calibration = prediction::FitCalibration(Samples(tests, -1));
+  result.calibration = prediction::FitCalibration(Samples(tests, -1), params.calibration_knots);
   result.rows = Tabulate(tests, params.fractions, classes,
                          [&](const TestOutcome& t) { return fold_calibration[t.fold]; });
   result.trajectories = static_cast<int>(tests.size());
@@ -393,14 +433,91 @@ std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(
     const model::MotionModel& model) {
   const model::ModelInfo& info = model.info();
   const model::ClassifierSettings settings = info.classifier.value_or(model::ClassifierSettings{});
-  const double phase_end = info.time_scale * (info.samples_per_trajectory - 1);
   auto cm = std::make_shared<prediction::ClassifierModel>();
   for (const model::ClassModel& c : model.classes()) {
-    AddExperts(*c.gmm, settings.scorer, settings.chain, settings.speed, info.time_scale, phase_end,
-               cm.get());
+    // A classifier GMM has its own phase feature scale; the GMR GMM has the model's.
+    const bool own = c.classifier_gmm != nullptr;
+    const double ts = own && settings.time_scale > 0.0 ? settings.time_scale : info.time_scale;
+    AddExperts(own ? *c.classifier_gmm : *c.gmm, settings.scorer, settings.chain, settings.speed,
+               ts, ts * (info.samples_per_trajectory - 1), cm.get());
   }
   cm->calibration = settings.calibration;
+  // Relative features only with GMMs fitted on them.
+  if (!model.classes().front().classifier_gmm && !settings.relative_dofs.empty()) {
+    throw std::invalid_argument("ClassifierFromModel: relative DoF without classifier GMMs");
+  }
+  cm->relative_dofs = settings.relative_dofs;
   return cm;
+}
+
+model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
+                                              const motion::MotionLibrary& library,
+                                              const EvalParams& params) {
+  CheckParams(params);
+  const int classes = model.num_classes();
+  if (static_cast<int>(library.classes.size()) != classes) {
+    throw std::invalid_argument("the model has " + std::to_string(classes) + " classes, the library " +
+                                std::to_string(library.classes.size()));
+  }
+  if (!model.info().classifier) {
+    throw std::invalid_argument("CalibrateClassifier: the model holds no classifier settings");
+  }
+  for (const motion::MotionClass& c : library.classes) {
+    if (c.trajectories.size() < 2) {
+      throw std::invalid_argument("calibration needs >= 2 trajectories per class; class '" +
+                                  c.name + "' has " + std::to_string(c.trajectories.size()));
+    }
+  }
+  model::ClassifierSettings settings = *model.info().classifier;
+  const std::shared_ptr<const prediction::ClassifierModel> full = ClassifierFromModel(model);
+  const int spt = model.info().samples_per_trajectory;
+  const bool own = model.classes().front().classifier_gmm != nullptr;
+  const double ts = own && settings.time_scale > 0.0 ? settings.time_scale : model.info().time_scale;
+  const std::vector<int> relative = own ? settings.relative_dofs : std::vector<int>{};
+
+  struct ClassData {
+    Eigen::MatrixXd data;
+    Eigen::MatrixXd resp;
+    Moments all;
+  };
+  std::vector<ClassData> per_class(classes);
+  ParallelFor(classes, params.threads, nullptr, [&](int c) {
+    const prediction::Gmm& g =
+        own ? *model.classes()[c].classifier_gmm : *model.classes()[c].gmm;
+    ClassData& d = per_class[c];
+    d.data = model::ClassTrainingData(library.classes[c], spt, ts, relative);
+    d.resp = g.ComponentLogDensities(d.data);
+    for (Eigen::Index n = 0; n < d.resp.cols(); ++n) {
+      const double top = d.resp.col(n).maxCoeff();
+      d.resp.col(n) = (d.resp.col(n).array() - top).exp().matrix();
+      d.resp.col(n) /= d.resp.col(n).sum();
+    }
+    d.all = ComponentMoments(d.resp, d.data);
+  });
+
+  const std::vector<Task> tasks = EveryTrajectory(library);
+  std::vector<TestOutcome> tests(tasks.size());
+  ParallelFor(static_cast<int>(tasks.size()), params.threads, nullptr, [&](int k) {
+    const Task& task = tasks[k];
+    const ClassData& d = per_class[task.label];
+    const Eigen::Index begin = static_cast<Eigen::Index>(task.index) * spt;
+    const Moments held =
+        ComponentMoments(d.resp.middleCols(begin, spt), d.data.middleCols(begin, spt));
+    const prediction::Gmm& g = own ? *model.classes()[task.label].classifier_gmm
+                                   : *model.classes()[task.label].gmm;
+    const prediction::Gmm loo =
+        Downdate(g, d.all, held, static_cast<double>(d.data.cols()), static_cast<double>(spt));
+    auto cm = std::make_shared<prediction::ClassifierModel>(*full);
+    prediction::ClassifierModel mine;
+    AddExperts(loo, settings.scorer, settings.chain, settings.speed, ts, ts * (spt - 1), &mine);
+    if (!mine.chains.empty()) cm->chains[task.label] = mine.chains.front();
+    if (!mine.mixtures.empty()) cm->mixtures[task.label] = mine.mixtures.front();
+    tests[k].label = task.label;
+    tests[k].plain = Stream(cm, library.classes[task.label].trajectories[task.index],
+                            params.fractions, params.frame_period);
+  });
+  settings.calibration = prediction::FitCalibration(Samples(tests, -1), params.calibration_knots);
+  return settings;
 }
 
 EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibrary& library,
@@ -430,6 +547,7 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   result.chain = settings.chain;
   result.scorer = settings.scorer;
   result.speed = settings.speed;
+  result.relative_dofs = cm->relative_dofs;
   result.time_scale = model.info().time_scale;
   result.classes = model.num_classes();
   result.rows = Tabulate(tests, params.fractions, result.classes,

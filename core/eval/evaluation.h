@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include "core/model/motion_model.h"
+#include "core/model/training.h"
 #include "core/motion/library.h"
 #include "core/prediction/calibration.h"
 #include "core/prediction/classifier.h"
@@ -70,6 +71,11 @@ struct EvalParams {
   int threads = 2;
   // Observed fractions to report, each in (0, 1].
   std::vector<double> fractions = DefaultFractions();
+  // DoF the classifier sees relative to the motion's first posture (its GMMs are fitted on the
+  // same features); empty = absolute postures.
+  std::vector<int> relative_dofs = model::DefaultRelativeDofs();
+  // Knots of the piecewise calibration (prediction::FitCalibration), >= 1.
+  int calibration_knots = 7;
 };
 
 // The result of an evaluation.
@@ -80,6 +86,7 @@ struct EvalResult {
   prediction::PhaseChainParams chain;  // as used (nominal_postures filled in)
   prediction::ScorerKind scorer = prediction::ScorerKind::kSpeedMixture;
   prediction::SpeedMixtureParams speed;  // as used (index_rate filled in)
+  std::vector<int> relative_dofs;        // as used
   double time_scale = 0.0;
   int classes = 0;
   int trajectories = 0;
@@ -105,6 +112,19 @@ using EvalProgress = std::function<void(int done, int total)>;
 // invalid chain or speed params.
 [[nodiscard]] std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(
     const model::MotionModel& model);
+
+// The classifier settings of `model` (trained on `library`, class k = class k) with the posterior
+// calibration fitted on approximate leave-one-out scores of the library: each trajectory is
+// scored by the model whose own class's classifier GMM has that trajectory's EM sufficient
+// statistics removed (one M-step from the full fit: weights, means and covariances shifted by
+// the change of the responsibility-weighted moments), streamed like RunLeaveOneOut. Costs a
+// few ms per trajectory instead of an EM refit. Uses the model's stored settings (or the
+// measured defaults) and `knots`, `threads`, `frame_period` and `fractions` of params. Throws
+// std::invalid_argument when the class counts differ, a class has fewer than 2 trajectories or
+// the model has no classifier settings.
+[[nodiscard]] model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
+                                                            const motion::MotionLibrary& library,
+                                                            const EvalParams& params = {});
 
 // Evaluates a trained model on a library (class k of the library = class k of the model):
 // every trajectory streamed through the model's classifier; metrics per fraction. Only

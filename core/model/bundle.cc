@@ -268,7 +268,18 @@ json ClassifierToJson(const ClassifierSettings& c) {
               {"speed_index_rate", c.speed.index_rate},
               {"speed_covariance_floor", c.speed.covariance_floor},
               {"speed_prune_nats", c.speed.prune_nats},
-              {"speed_prior_log_sd", c.speed.prior_log_sd}};
+              {"speed_prior_log_sd", c.speed.prior_log_sd},
+              {"knot_postures", c.calibration.knot_postures},
+              {"knot_scales", c.calibration.knot_scales},
+              {"knot_mixes", c.calibration.knot_mixes},
+              {"relative_dofs", c.relative_dofs},
+              {"classifier_time_scale", c.time_scale}};
+}
+
+std::vector<double> ReadNumbers(const Reader& r) {
+  std::vector<double> out;
+  for (size_t i = 0; i < r.ArraySize(); ++i) out.push_back(r.At(i).Number());
+  return out;
 }
 ClassifierSettings ReadClassifier(const Reader& r) {
   ClassifierSettings c;
@@ -314,6 +325,29 @@ ClassifierSettings ReadClassifier(const Reader& r) {
     c.speed.prior_log_sd = r.At("speed_prior_log_sd").Number();
     if (!(c.speed.prior_log_sd >= 0.0)) r.At("speed_prior_log_sd").Fail("must be >= 0");
   }
+  // Optional: bundles from before the piecewise calibration and the relative features.
+  if (r.Has("knot_postures")) {
+    c.calibration.knot_postures = ReadNumbers(r.At("knot_postures"));
+    c.calibration.knot_scales = ReadNumbers(r.At("knot_scales"));
+    if (r.Has("knot_mixes")) c.calibration.knot_mixes = ReadNumbers(r.At("knot_mixes"));
+    try {
+      (void)prediction::CalibrationScale(c.calibration, 1);
+    } catch (const std::invalid_argument& e) {
+      r.At("knot_scales").Fail(e.what());
+    }
+  }
+  if (r.Has("relative_dofs")) {
+    const Reader dofs = r.At("relative_dofs");
+    for (size_t i = 0; i < dofs.ArraySize(); ++i) {
+      const int d = static_cast<int>(dofs.At(i).Integer(0, motion::kHumanDof - 1));
+      if (!c.relative_dofs.empty() && d <= c.relative_dofs.back()) dofs.At(i).Fail("must increase");
+      c.relative_dofs.push_back(d);
+    }
+  }
+  if (r.Has("classifier_time_scale")) {
+    c.time_scale = r.At("classifier_time_scale").Number();
+    if (!(c.time_scale >= 0.0)) r.At("classifier_time_scale").Fail("must be >= 0");
+  }
   return c;
 }
 
@@ -334,6 +368,8 @@ std::string SerializeBundle(const MotionModel& model) {
                            {"regressed_q", MatrixToJson(c.regressed_q)},
                            {"swept_voxels", json::binary(std::move(idx))},
                            {"stats", StatsToJson(c.stats)}});
+    // Optional (bundles from before it score with "gmm").
+    if (c.classifier_gmm) classes.back()["classifier_gmm"] = GmmToJson(*c.classifier_gmm);
   }
   json doc{{"info",
                   {{"library_path", info.library_path},
@@ -430,6 +466,7 @@ std::shared_ptr<const MotionModel> ParseBundle(const std::string& bytes, const s
         voxels.Fail(e.what());
       }
       cm.stats = ReadStats(c.At("stats"));
+      if (c.Has("classifier_gmm")) cm.classifier_gmm = ReadGmm(c.At("classifier_gmm"));
       classes.push_back(std::move(cm));
     }
     return std::make_shared<const MotionModel>(std::move(info), human, grid, std::move(classes));

@@ -17,6 +17,15 @@ MotionModel::MotionModel(ModelInfo info, motion::HumanModelParams human, occupan
       throw std::invalid_argument("class '" + c.name + "': GMM must be over [time, 12 DoF] (13 dims), got " +
                                   std::to_string(c.gmm ? c.gmm->dim() : 0));
     }
+    if (c.classifier_gmm && c.classifier_gmm->dim() != 1 + motion::kHumanDof) {
+      throw std::invalid_argument("class '" + c.name + "': classifier GMM must have 13 dims, got " +
+                                  std::to_string(c.classifier_gmm->dim()));
+    }
+    if (info_.classifier && !info_.classifier->relative_dofs.empty() && !c.classifier_gmm) {
+      throw std::invalid_argument("class '" + c.name +
+                                  "': the classifier uses relative DoF but the class has no "
+                                  "classifier GMM");
+    }
     if (c.regressed_q.rows() != motion::kHumanDof || c.regressed_q.cols() < 2) {
       throw std::invalid_argument("class '" + c.name + "': regressed motion must be 12 x >=2, got " +
                                   std::to_string(c.regressed_q.rows()) + " x " +

@@ -39,10 +39,15 @@ struct ClassModel {
   Eigen::MatrixXd regressed_q;
   std::shared_ptr<const occupancy::SweptVolume> swept_volume;
   ClassTrainingStats stats;
+  // GMM the online classifier scores with, over [scaled phase, 12 DoF features] where the
+  // ClassifierSettings::relative_dofs are relative to each trajectory's first posture; null =
+  // the classifier scores with `gmm` (no relative DoF; bundles from before the features).
+  std::shared_ptr<const prediction::Gmm> classifier_gmm;
 };
 
-// Settings of the online classifier (core/prediction/classifier.h) fitted for a model by
-// leave-one-out (`foresight eval loo --calibrate`): its phase chains and posterior calibration.
+// Settings of the online classifier (core/prediction/classifier.h) of a model: measured by
+// `foresight train` on its library (speed index rate, nominal postures) with the posterior
+// calibration fitted by leave-one-out there (or by `foresight eval loo --calibrate`).
 struct ClassifierSettings {
   prediction::PhaseChainParams chain;
   prediction::Calibration calibration;
@@ -50,6 +55,12 @@ struct ClassifierSettings {
   // kPhaseChain (what they were calibrated for).
   prediction::ScorerKind scorer = prediction::ScorerKind::kSpeedMixture;
   prediction::SpeedMixtureParams speed;
+  // DoF the classifier sees relative to the motion's first posture (ClassifierModel); non-empty
+  // only with a classifier_gmm in every class.
+  std::vector<int> relative_dofs;
+  // Phase feature units per training sample index of the classifier GMMs, > 0; 0 = the model's
+  // time_scale (the classifier scores with the GMR GMMs).
+  double time_scale = 0.0;
 };
 
 // Provenance and settings of a trained model, stored in the bundle.

@@ -45,6 +45,20 @@ void ValidateParams(const TrainingParams& p) {
                                 std::to_string(p.time_scale));
   }
   if (p.threads < 0) throw std::invalid_argument("threads must be >= 0, got " + std::to_string(p.threads));
+  if (!(p.classifier_time_scale > 0.0) || !std::isfinite(p.classifier_time_scale) ||
+      !(p.classifier_covariance_floor > 0.0) || !(p.frame_period > 0.0)) {
+    throw std::invalid_argument("classifier time scale " + std::to_string(p.classifier_time_scale) +
+                                ", covariance floor " +
+                                std::to_string(p.classifier_covariance_floor) +
+                                " and frame period " + std::to_string(p.frame_period) +
+                                " must be finite and > 0");
+  }
+  for (const int r : p.classifier_relative_dofs) {
+    if (r < 0 || r >= motion::kHumanDof) {
+      throw std::invalid_argument("classifier relative DoF " + std::to_string(r) +
+                                  " is outside [0, " + std::to_string(motion::kHumanDof) + ")");
+    }
+  }
   p.grid.Validate();
 }
 
@@ -83,13 +97,28 @@ ClassModel TrainClass(const motion::MotionClass& c, int skipped, const TrainingP
 
   out.swept_volume = std::make_shared<const occupancy::SweptVolume>(
       occupancy::ComputeSweptVolume(human, out.regressed_q, params.grid, params.swept));
+
+  if (params.classifier_gmm) {
+    const prediction::UniqueColumns features = prediction::DeduplicateColumns(ClassTrainingData(
+        c, spt, params.classifier_time_scale, params.classifier_relative_dofs));
+    prediction::GmmFitParams gp = params.gmm;
+    gp.covariance_floor = params.classifier_covariance_floor;
+    out.classifier_gmm = std::make_shared<const prediction::Gmm>(
+        prediction::FitGmm(features.data, features.counts, gp).gmm);
+  }
   return out;
 }
 
 }  // namespace
 
+std::vector<int> DefaultRelativeDofs() {
+  return {static_cast<int>(motion::HumanDof::kPelvisTransX),
+          static_cast<int>(motion::HumanDof::kPelvisTransY),
+          static_cast<int>(motion::HumanDof::kPelvisTransZ)};
+}
+
 Eigen::MatrixXd ClassTrainingData(const motion::MotionClass& motion_class, int samples_per_trajectory,
-                                  double time_scale) {
+                                  double time_scale, const std::vector<int>& relative_dofs) {
   const int spt = samples_per_trajectory;
   Eigen::MatrixXd data(1 + motion::kHumanDof, spt * static_cast<Eigen::Index>(motion_class.trajectories.size()));
   Eigen::Index col = 0;
@@ -99,6 +128,7 @@ Eigen::MatrixXd ClassTrainingData(const motion::MotionClass& motion_class, int s
     for (int i = 0; i < spt; ++i, ++col) {
       data(0, col) = time_scale * i;
       data.block(1, col, motion::kHumanDof, 1) = r.q.col(i);
+      for (const int d : relative_dofs) data(1 + d, col) -= r.q(d, 0);
     }
   }
   return data;
@@ -134,6 +164,30 @@ occupancy::GridSpec AutomaticGrid(const motion::MotionLibrary& library, const mo
   }
   g.Validate();
   return g;
+}
+
+ClassifierSettings MeasureClassifierSettings(const motion::MotionLibrary& library,
+                                             int samples_per_trajectory, double frame_period) {
+  const int spt = samples_per_trajectory;
+  double seconds = 0.0, distinct = 0.0;
+  int count = 0;
+  for (const motion::MotionClass& c : library.classes) {
+    for (const motion::Trajectory& t : c.trajectories) {
+      seconds += t.timed ? t.duration() : (t.size() - 1) * frame_period;
+      const bool as_is = !t.timed && t.size() == spt;
+      const motion::Trajectory r = as_is ? t : motion::ResampleUniform(t, spt);
+      int n = r.size() > 0 ? 1 : 0;
+      for (int i = 1; i < r.size(); ++i) n += (r.q.col(i) == r.q.col(i - 1)) ? 0 : 1;
+      distinct += n;
+      ++count;
+    }
+  }
+  if (count == 0) throw std::invalid_argument("the library holds no trajectories");
+  if (!(seconds > 0.0)) throw std::invalid_argument("the library's motions have zero duration");
+  ClassifierSettings s;
+  s.chain.nominal_postures = distinct / count;
+  s.speed.index_rate = (spt - 1) / (seconds / count);
+  return s;
 }
 
 double AutomaticTimeScale(const motion::MotionLibrary& library, int samples_per_trajectory) {
@@ -229,6 +283,13 @@ std::shared_ptr<const MotionModel> TrainMotionModel(const motion::MotionLibrary&
   info.time_scale = time_scale;
   info.surface_step = params.swept.surface_step;
   info.created_utc = UtcNow();
+  if (params.classifier_gmm) {
+    ClassifierSettings settings =
+        MeasureClassifierSettings(library, params.samples_per_trajectory, params.frame_period);
+    settings.relative_dofs = params.classifier_relative_dofs;
+    settings.time_scale = params.classifier_time_scale;
+    info.classifier = settings;
+  }
   info.training_seconds = Seconds(start);
   return std::make_shared<const MotionModel>(std::move(info), params.human, resolved.grid, std::move(classes));
 }

@@ -3,6 +3,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "core/model/motion_model.h"
 #include "core/motion/library.h"
@@ -11,6 +12,14 @@
 #include "core/prediction/gmm.h"
 
 namespace foresight::model {
+
+// The DoF the online classifier takes relative to the motion's first posture by default: the
+// pelvis translation (where the person stands is not the motion). Leave-one-out, recognition at
+// 10/40/60/80% observed: rafi8 24/70/86.5/88 (absolute 18.5/57/88/90), the synthetic library
+// 21/45.5/59.5/83.5 (21/37/60/83), iros8 78/89/95.5/96.5 (84.5/93.5/97.5/97: its recordings
+// start from a class-dependent standing place, a cue that would not carry over to another
+// session). Adding the heading (PelvisRotZ) measured 1-3 points lower on all three.
+[[nodiscard]] std::vector<int> DefaultRelativeDofs();
 
 // Settings of the offline training pipeline (paper sections III-A, IV-A..D).
 struct TrainingParams {
@@ -37,6 +46,21 @@ struct TrainingParams {
   motion::HumanModelParams human;
   // Worker threads fitting classes in parallel; 0 = one per hardware core.
   int threads = 0;
+  // Fit a separate GMM per class for the online classifier (ClassModel::classifier_gmm) on the
+  // features below; false: the classifier scores with the GMR GMM (no relative DoF).
+  bool classifier_gmm = true;
+  // DoF the online classifier sees relative to the motion's first posture.
+  std::vector<int> classifier_relative_dofs = DefaultRelativeDofs();
+  // Multiplier of the sample index in the classifier GMM's phase feature, > 0: the raw index
+  // (the paper's time feature) measured 2-4 points better at recognition than the automatic
+  // scale on rafi8 and iros8 leave-one-out.
+  double classifier_time_scale = 1.0;
+  // Covariance floor of the classifier GMM's EM, squared data units, > 0 (sklearn's reg_covar;
+  // +5 points at 40% observed on rafi8 over the authors' 1e-5).
+  double classifier_covariance_floor = 1e-4;
+  // Nominal frame period of untimed (index-only) trajectories, s, > 0: how long a training
+  // motion lasts when measuring the classifier's speed index rate.
+  double frame_period = 1.0 / 30.0;
 };
 
 // Progress of a training run: `done` of `total` classes finished, `what` names the last one.
@@ -50,9 +74,21 @@ using TrainingProgress = std::function<void(int done, int total, const std::stri
     const TrainingProgress& progress = nullptr);
 
 // The data one class's GMM is fitted on: rows = 1 + kHumanDof ([time feature; q]),
-// cols = every posture of every trajectory after resampling to `samples_per_trajectory`.
+// cols = every posture of every trajectory after resampling to `samples_per_trajectory`
+// (trajectory-major). The DoF listed in relative_dofs (indices in [0, kHumanDof)) are taken
+// relative to each trajectory's first posture (the classifier's features).
 [[nodiscard]] Eigen::MatrixXd ClassTrainingData(const motion::MotionClass& motion_class,
-                                                int samples_per_trajectory, double time_scale);
+                                                int samples_per_trajectory, double time_scale,
+                                                const std::vector<int>& relative_dofs = {});
+
+// The classifier settings measured on a library: the speed mixture's index rate
+// ((samples_per_trajectory - 1) / mean motion duration; untimed motions last (size - 1) *
+// frame_period) and the phase chain's nominal postures (mean distinct postures of a resampled
+// training motion); other fields default, uncalibrated. Throws std::invalid_argument for an
+// empty library or motions of zero duration.
+[[nodiscard]] ClassifierSettings MeasureClassifierSettings(const motion::MotionLibrary& library,
+                                                           int samples_per_trajectory,
+                                                           double frame_period);
 
 // The smallest grid of `voxel_size` voxels, aligned to multiples of voxel_size, that holds the
 // human body (surface points of `human`) at every posture of `library`, plus `margin` metres on

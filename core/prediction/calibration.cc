@@ -1,11 +1,12 @@
 #include "core/prediction/calibration.h"
 
 #include <algorithm>
-#include <array>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
 #include <string>
+
+#include <Eigen/Cholesky>
 
 namespace foresight::prediction {
 namespace {
@@ -28,30 +29,56 @@ void CheckScores(const Eigen::Ref<const Eigen::VectorXd>& scores, int distinct_p
   if (!any_finite) throw std::invalid_argument("calibration: every class score is -inf");
 }
 
-// Multiplier applied to the raw scores.
-double Scale(double log_scale, double exponent, int n) {
-  return std::exp(log_scale - exponent * std::log(static_cast<double>(n)));
-}
-
-// -log p_label under the given parameters, for one sample.
-double SampleNll(double log_scale, double exponent, double mix, const CalibrationSample& s) {
-  const double a = Scale(log_scale, exponent, s.distinct_postures);
-  const double max = s.scores.maxCoeff();
-  double sum = 0.0;
-  for (Eigen::Index c = 0; c < s.scores.size(); ++c) {
-    if (std::isfinite(s.scores(c))) sum += std::exp(a * (s.scores(c) - max));
+void CheckKnots(const Calibration& c) {
+  if (c.knot_postures.size() != c.knot_scales.size()) {
+    throw std::invalid_argument("calibration: " + std::to_string(c.knot_postures.size()) +
+                                " knot positions but " + std::to_string(c.knot_scales.size()) +
+                                " knot scales");
   }
-  const double own = s.scores(s.label);
-  const double classes = static_cast<double>(s.scores.size());
-  const double p = std::isfinite(own) ? std::exp(a * (own - max)) / sum : 0.0;
-  return -std::log(std::max((1.0 - mix) * p + mix / classes, 1e-300));
+  if (!c.knot_mixes.empty() && c.knot_mixes.size() != c.knot_postures.size()) {
+    throw std::invalid_argument("calibration: " + std::to_string(c.knot_postures.size()) +
+                                " knot positions but " + std::to_string(c.knot_mixes.size()) +
+                                " knot mixes");
+  }
+  for (const double e : c.knot_mixes) {
+    if (!(e >= 0.0 && e < 1.0)) {
+      throw std::invalid_argument("calibration: knot mix " + std::to_string(e) +
+                                  " is outside [0, 1)");
+    }
+  }
+  for (size_t j = 0; j < c.knot_postures.size(); ++j) {
+    const double n = c.knot_postures[j], a = c.knot_scales[j];
+    if (!(n >= 1.0) || !std::isfinite(n) || (j > 0 && !(n > c.knot_postures[j - 1]))) {
+      throw std::invalid_argument("calibration: knot " + std::to_string(j) + " at " +
+                                  std::to_string(n) + " postures is not increasing and >= 1");
+    }
+    if (!(a >= 0.0) || !std::isfinite(a)) {
+      throw std::invalid_argument("calibration: knot " + std::to_string(j) + " scale " +
+                                  std::to_string(a) + " is not finite and >= 0");
+    }
+  }
 }
 
-double MeanNll(double log_scale, double exponent, double mix,
-               const std::vector<CalibrationSample>& samples) {
-  double total = 0.0;
-  for (const CalibrationSample& s : samples) total += SampleNll(log_scale, exponent, mix, s);
-  return total / static_cast<double>(samples.size());
+// Interpolation of the piecewise form at n: a(n) = (1 - w) knot_scales[j] + w knot_scales[j + 1].
+struct KnotWeight {
+  int j = 0;
+  double w = 0.0;
+};
+
+KnotWeight Locate(const std::vector<double>& knots, double n) {
+  const int last = static_cast<int>(knots.size()) - 1;
+  if (last <= 0 || n <= knots.front()) return {0, 0.0};
+  if (n >= knots.back()) return {last - 1, 1.0};
+  const auto above = std::upper_bound(knots.begin(), knots.end(), n);
+  const int j = static_cast<int>(above - knots.begin()) - 1;
+  const double lo = std::log(knots[j]), hi = std::log(knots[j + 1]);
+  return {j, (std::log(n) - lo) / (hi - lo)};
+}
+
+double KnotScale(const std::vector<double>& knots, const std::vector<double>& scales, double n) {
+  const KnotWeight k = Locate(knots, n);
+  if (knots.size() == 1) return scales.front();
+  return (1.0 - k.w) * scales[k.j] + k.w * scales[k.j + 1];
 }
 
 void CheckSamples(const std::vector<CalibrationSample>& samples) {
@@ -73,111 +100,227 @@ void CheckSamples(const std::vector<CalibrationSample>& samples) {
   }
 }
 
+// -log p_label of one sample at score multiplier a and uniform mix e, with its gradient and
+// Hessian in (a, e).
+struct SampleTerm {
+  double f = 0.0;
+  double fa = 0.0, fe = 0.0;
+  double faa = 0.0, fae = 0.0, fee = 0.0;
+};
+
+// centred: scores minus their maximum (-inf allowed), label: the true class.
+SampleTerm Term(const Eigen::VectorXd& centred, int label, double a, double e) {
+  double z = 0.0, m1 = 0.0, m2 = 0.0;
+  for (Eigen::Index c = 0; c < centred.size(); ++c) {
+    const double s = centred(c);
+    if (!std::isfinite(s)) continue;
+    const double x = std::exp(a * s);
+    z += x;
+    m1 += x * s;
+    m2 += x * s * s;
+  }
+  const double mean = m1 / z;
+  const double var = std::max(0.0, m2 / z - mean * mean);
+  const double own = centred(label);
+  const double uniform = 1.0 / static_cast<double>(centred.size());
+  const double p = std::isfinite(own) ? std::exp(a * own) / z : 0.0;
+  const double dp = std::isfinite(own) ? p * (own - mean) : 0.0;
+  const double d2p = std::isfinite(own) ? p * ((own - mean) * (own - mean) - var) : 0.0;
+  const double q = std::max((1.0 - e) * p + e * uniform, 1e-300);
+  const double qa = (1.0 - e) * dp, qe = uniform - p;
+  SampleTerm t;
+  t.f = -std::log(q);
+  t.fa = -qa / q;
+  t.fe = -qe / q;
+  t.faa = -(1.0 - e) * d2p / q + t.fa * t.fa;
+  t.fae = dp / q + t.fa * t.fe;
+  t.fee = t.fe * t.fe;
+  return t;
+}
+
+// A sample prepared for fitting: centred scores and its knot interpolation weight.
+struct Prepared {
+  Eigen::VectorXd centred;
+  int label = 0;
+  KnotWeight k;
+};
+
+// Parameters x = [a_0 .. a_{J-1}, e_0 .. e_{J-1}].
+double Objective(const std::vector<Prepared>& data, const Eigen::VectorXd& x, Eigen::VectorXd* grad,
+                 Eigen::MatrixXd* hess) {
+  const int j_count = static_cast<int>(x.size() / 2);
+  if (grad) grad->setZero(x.size());
+  if (hess) hess->setZero(x.size(), x.size());
+  double total = 0.0;
+  for (const Prepared& p : data) {
+    const int j0 = p.k.j, j1 = std::min(p.k.j + 1, j_count - 1);
+    const double w0 = j_count == 1 ? 1.0 : 1.0 - p.k.w;
+    const double w1 = j_count == 1 ? 0.0 : p.k.w;
+    const double a = w0 * x(j0) + w1 * x(j1);
+    const double e = w0 * x(j_count + j0) + w1 * x(j_count + j1);
+    const SampleTerm t = Term(p.centred, p.label, a, e);
+    total += t.f;
+    const int idx[4] = {j0, j1, j_count + j0, j_count + j1};
+    const double w[4] = {w0, w1, w0, w1};
+    const double g[4] = {t.fa, t.fa, t.fe, t.fe};
+    if (grad) {
+      for (int i = 0; i < 4; ++i) (*grad)(idx[i]) += w[i] * g[i];
+    }
+    if (hess) {
+      // (a, a), (a, e), (e, e) blocks of the chain rule through the interpolation weights.
+      const double h[2][2] = {{t.faa, t.fae}, {t.fae, t.fee}};
+      for (int i = 0; i < 4; ++i) {
+        for (int k = 0; k < 4; ++k) (*hess)(idx[i], idx[k]) += w[i] * w[k] * h[i / 2][k / 2];
+      }
+    }
+  }
+  const double n = static_cast<double>(data.size());
+  if (grad) *grad /= n;
+  if (hess) *hess /= n;
+  return total / n;
+}
+
+// Smallest knot scale a fit returns: keeps the order of the raw scores in the posterior (a zero
+// scale would tie every class, and ties count as errors) while leaving it uniform in practice.
+constexpr double kMinScale = 1e-9;
+// Largest knot mix a fit returns.
+constexpr double kMaxMix = 0.9;
+
+// Levenberg-Marquardt-damped Newton on the knot scales and mixes (projected onto their ranges).
+// Stops when a lightly damped step gains less than 1e-10 nats, or the damping exceeds 1e12.
+Eigen::VectorXd FitKnots(const std::vector<Prepared>& data, Eigen::VectorXd x, double* value) {
+  const int j_count = static_cast<int>(x.size() / 2);
+  Eigen::VectorXd g;
+  Eigen::MatrixXd h;
+  double f = Objective(data, x, &g, &h);
+  double lambda = 1e-4;
+  for (int iter = 0; iter < 300 && lambda < 1e12; ++iter) {
+    Eigen::MatrixXd damped = h;
+    for (Eigen::Index i = 0; i < x.size(); ++i) damped(i, i) += lambda * std::abs(h(i, i)) + 1e-12;
+    const Eigen::VectorXd step = -damped.ldlt().solve(g);
+    Eigen::VectorXd trial = x + step;
+    for (int j = 0; j < j_count; ++j) {
+      trial(j) = std::max(kMinScale, trial(j));
+      trial(j_count + j) = std::clamp(trial(j_count + j), 0.0, kMaxMix);
+    }
+    const double ft = trial.allFinite() ? Objective(data, trial, nullptr, nullptr)
+                                        : std::numeric_limits<double>::infinity();
+    if (ft < f) {
+      const double gain = f - ft;
+      x = trial;
+      f = Objective(data, x, &g, &h);
+      if (gain < 1e-10 && lambda <= 1e-3) break;
+      lambda = std::max(1e-6, lambda / 4.0);
+    } else {
+      lambda *= 8.0;
+    }
+  }
+  *value = f;
+  return x;
+}
+
 }  // namespace
+
+double CalibrationScale(const Calibration& calibration, int distinct_postures) {
+  if (distinct_postures < 1) {
+    throw std::invalid_argument("calibration: distinct_postures must be >= 1, got " +
+                                std::to_string(distinct_postures));
+  }
+  if (!calibration.calibrated) return 1.0;
+  if (!calibration.knot_postures.empty() || !calibration.knot_scales.empty()) {
+    CheckKnots(calibration);
+    return KnotScale(calibration.knot_postures, calibration.knot_scales, distinct_postures);
+  }
+  return std::exp(calibration.log_scale -
+                  calibration.count_exponent * std::log(static_cast<double>(distinct_postures)));
+}
+
+double CalibrationMix(const Calibration& calibration, int distinct_postures) {
+  if (distinct_postures < 1) {
+    throw std::invalid_argument("calibration: distinct_postures must be >= 1, got " +
+                                std::to_string(distinct_postures));
+  }
+  if (!calibration.calibrated) return 0.0;
+  if (!calibration.knot_mixes.empty()) {
+    CheckKnots(calibration);
+    return KnotScale(calibration.knot_postures, calibration.knot_mixes, distinct_postures);
+  }
+  return calibration.uniform_mix;
+}
 
 Eigen::VectorXd CalibratedPosterior(const Calibration& calibration,
                                     const Eigen::Ref<const Eigen::VectorXd>& scores,
                                     int distinct_postures) {
   CheckScores(scores, distinct_postures);
-  const double a = calibration.calibrated
-                       ? Scale(calibration.log_scale, calibration.count_exponent, distinct_postures)
-                       : 1.0;
+  const double a = CalibrationScale(calibration, distinct_postures);
   const double max = scores.maxCoeff();
   Eigen::VectorXd p(scores.size());
   for (Eigen::Index c = 0; c < scores.size(); ++c) {
     p(c) = std::isfinite(scores(c)) ? std::exp(a * (scores(c) - max)) : 0.0;
   }
   p /= p.sum();
-  if (calibration.calibrated && calibration.uniform_mix > 0.0) {
-    p = (1.0 - calibration.uniform_mix) * p.array() +
-        calibration.uniform_mix / static_cast<double>(p.size());
-  }
+  const double mix = CalibrationMix(calibration, distinct_postures);
+  if (mix > 0.0) p = (1.0 - mix) * p.array() + mix / static_cast<double>(p.size());
   return p;
 }
 
 double CalibrationNll(const Calibration& calibration, const std::vector<CalibrationSample>& samples) {
   CheckSamples(samples);
-  if (!calibration.calibrated) return MeanNll(0.0, 0.0, 0.0, samples);
-  return MeanNll(calibration.log_scale, calibration.count_exponent, calibration.uniform_mix,
-                 samples);
+  double total = 0.0;
+  for (const CalibrationSample& s : samples) {
+    const Eigen::VectorXd p = CalibratedPosterior(calibration, s.scores, s.distinct_postures);
+    total += -std::log(std::max(p(s.label), 1e-300));
+  }
+  return total / static_cast<double>(samples.size());
 }
 
-namespace {
-
-Calibration FitForMix(const std::vector<CalibrationSample>& samples, double mix) {
-  // The exponent is kept in [-2, 2]: 0 = a constant temperature, 1 = a per-posture mean,
-  // < 0 = evidence sharpening faster than the summed log-likelihood.
-  auto objective = [&](const std::array<double, 2>& x) {
-    const double e = std::clamp(x[1], -2.0, 2.0);
-    return MeanNll(x[0], e, mix, samples) + 1e3 * (std::abs(x[1] - e));
-  };
-  // Nelder-Mead on (log_scale, exponent) from (log 0.1, 1): softmax(mean / 10) is a sensible
-  // starting point for per-posture log-likelihoods.
-  std::array<std::array<double, 2>, 3> simplex = {{{std::log(0.1), 1.0},
-                                                   {std::log(0.1) + 1.0, 1.0},
-                                                   {std::log(0.1), 0.7}}};
-  std::array<double, 3> value{};
-  for (int i = 0; i < 3; ++i) value[i] = objective(simplex[i]);
-  for (int iter = 0; iter < 400; ++iter) {
-    std::array<int, 3> order = {0, 1, 2};
-    std::sort(order.begin(), order.end(), [&](int a, int b) { return value[a] < value[b]; });
-    const int best = order[0], mid = order[1], worst = order[2];
-    if (std::abs(value[worst] - value[best]) < 1e-10) break;
-    std::array<double, 2> centroid{};
-    for (int d = 0; d < 2; ++d) centroid[d] = 0.5 * (simplex[best][d] + simplex[mid][d]);
-    auto along = [&](double t) {
-      std::array<double, 2> p{};
-      for (int d = 0; d < 2; ++d) p[d] = centroid[d] + t * (simplex[worst][d] - centroid[d]);
-      return p;
-    };
-    const std::array<double, 2> reflected = along(-1.0);
-    const double fr = objective(reflected);
-    if (fr < value[best]) {
-      const std::array<double, 2> expanded = along(-2.0);
-      const double fe = objective(expanded);
-      if (fe < fr) {
-        simplex[worst] = expanded, value[worst] = fe;
-      } else {
-        simplex[worst] = reflected, value[worst] = fr;
-      }
-    } else if (fr < value[mid]) {
-      simplex[worst] = reflected, value[worst] = fr;
-    } else {
-      const std::array<double, 2> contracted = along(0.5);
-      const double fc = objective(contracted);
-      if (fc < value[worst]) {
-        simplex[worst] = contracted, value[worst] = fc;
-      } else {
-        for (int i : {mid, worst}) {
-          for (int d = 0; d < 2; ++d) simplex[i][d] = 0.5 * (simplex[i][d] + simplex[best][d]);
-          value[i] = objective(simplex[i]);
-        }
-      }
+Calibration FitCalibration(const std::vector<CalibrationSample>& samples, int knots) {
+  CheckSamples(samples);
+  if (knots < 1) {
+    throw std::invalid_argument("FitCalibration: knots must be >= 1, got " + std::to_string(knots));
+  }
+  // Knots at quantiles of the distinct-posture counts (duplicates merged).
+  std::vector<double> counts;
+  counts.reserve(samples.size());
+  for (const CalibrationSample& s : samples) counts.push_back(s.distinct_postures);
+  std::sort(counts.begin(), counts.end());
+  std::vector<double> knot_at;
+  for (int j = 0; j < knots; ++j) {
+    const double q = knots == 1 ? 0.5 : static_cast<double>(j) / (knots - 1);
+    const double n = counts[static_cast<size_t>(std::lround(q * (counts.size() - 1)))];
+    if (knot_at.empty() || n > knot_at.back()) knot_at.push_back(n);
+  }
+  std::vector<Prepared> data;
+  data.reserve(samples.size());
+  for (const CalibrationSample& s : samples) {
+    Prepared p;
+    p.centred = s.scores.array() - s.scores.maxCoeff();
+    p.label = s.label;
+    p.k = Locate(knot_at, s.distinct_postures);
+    data.push_back(std::move(p));
+  }
+  // Starts: softmax of the per-posture mean log-likelihood over 10 (see prediction.md 4.3),
+  // with a few uniform mixes.
+  const int j_count = static_cast<int>(knot_at.size());
+  Calibration best;
+  for (const double mix : {0.02, 0.1, 0.3}) {
+    Eigen::VectorXd x(2 * j_count);
+    for (int j = 0; j < j_count; ++j) {
+      x(j) = 0.1 / knot_at[j];
+      x(j_count + j) = mix;
+    }
+    double value = 0.0;
+    x = FitKnots(data, x, &value);
+    if (!best.calibrated || value < best.fitted_nll) {
+      best.calibrated = true;
+      best.knot_postures = knot_at;
+      best.knot_scales.assign(x.data(), x.data() + j_count);
+      best.knot_mixes.assign(x.data() + j_count, x.data() + 2 * j_count);
+      best.uniform_mix = x.tail(j_count).mean();
+      best.fitted_nll = value;
     }
   }
-  int best = 0;
-  for (int i = 1; i < 3; ++i) {
-    if (value[i] < value[best]) best = i;
-  }
-  Calibration out;
-  out.calibrated = true;
-  out.log_scale = simplex[best][0];
-  out.count_exponent = std::clamp(simplex[best][1], -2.0, 2.0);
-  out.uniform_mix = mix;
-  out.fitted_nll = MeanNll(out.log_scale, out.count_exponent, mix, samples);
-  out.fitted_samples = static_cast<int>(samples.size());
-  return out;
-}
-
-}  // namespace
-
-Calibration FitCalibration(const std::vector<CalibrationSample>& samples) {
-  CheckSamples(samples);
-  Calibration best;
-  for (const double mix : {0.0, 0.01, 0.02, 0.05, 0.1, 0.2}) {
-    const Calibration c = FitForMix(samples, mix);
-    if (!best.calibrated || c.fitted_nll < best.fitted_nll) best = c;
-  }
+  best.fitted_samples = static_cast<int>(samples.size());
   return best;
 }
 

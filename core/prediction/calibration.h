@@ -11,25 +11,46 @@ namespace foresight::prediction {
 // The raw score of class c after n distinct postures is a log-likelihood S_c (nats) that grows
 // roughly linearly with n while consecutive postures are strongly correlated, so softmax(S) is
 // wildly overconfident. The calibrated posterior is
-//   p_c = (1 - uniform_mix) softmax_c( S_c * exp(log_scale) / n^count_exponent ) + uniform_mix / C,
-// a temperature that depends only on n (the number of distinct postures seen, which a live
-// stream knows), never on the motion's unknown total length.
-// With calibrated == false the posterior is the plain Bayes softmax(S) (log_scale 0, exponent 0).
+//   p_c = (1 - e(n)) softmax_c( S_c * a(n) ) + e(n) / C,
+// a score multiplier (inverse temperature) a(n) that depends only on n (the number of distinct
+// postures seen, which a live stream knows), never on the motion's unknown total length:
+// * with knots (knot_postures non-empty): a(n) and e(n) are piecewise linear in log n through
+//   (knot_postures[j], knot_scales[j]) and (knot_postures[j], knot_mixes[j]) and constant beyond
+//   the first and last knot (e(n) = uniform_mix when knot_mixes is empty);
+// * without knots (bundles from before the knots): a(n) = exp(log_scale) / n^count_exponent,
+//   e(n) = uniform_mix.
+// A mix that depends on n lets a short prefix be mostly uniform yet rank the classes, and a
+// long one be sharp.
+// With calibrated == false the posterior is the plain Bayes softmax(S) (a = 1, no mix).
 struct Calibration {
   // False: an uncalibrated model (plain softmax of the summed log-likelihoods).
   bool calibrated = false;
-  // log of the score multiplier at n = 1, dimensionless.
+  // Power-law form (used when knot_postures is empty): log of the score multiplier at n = 1,
+  // dimensionless.
   double log_scale = 0.0;
-  // How the temperature grows with the number of distinct postures n, dimensionless, in [-2, 2].
+  // Power-law form: how the temperature grows with n, dimensionless, in [-2, 2].
   double count_exponent = 0.0;
   // Weight of the uniform distribution mixed in, in [0, 1): bounds the penalty of a confident
   // error, so one bad fold does not force a high temperature on every prediction.
   double uniform_mix = 0.0;
+  // Piecewise form: distinct-posture counts of the knots, increasing, >= 1.
+  std::vector<double> knot_postures;
+  // Piecewise form: score multiplier at each knot, >= 0, same size as knot_postures.
+  std::vector<double> knot_scales;
+  // Piecewise form: uniform mix at each knot, in [0, 1), same size as knot_postures or empty.
+  std::vector<double> knot_mixes;
   // Mean negative log-likelihood (nats) of the true class on the data it was fitted on.
   double fitted_nll = 0.0;
   // Number of (scores, label) samples it was fitted on.
   int fitted_samples = 0;
 };
+
+// The score multiplier a(n) of `calibration` after n >= 1 distinct postures (1 when not
+// calibrated). Throws std::invalid_argument for n < 1 or knots of different sizes, not
+// increasing, below 1, with a negative or non-finite scale or a mix outside [0, 1).
+[[nodiscard]] double CalibrationScale(const Calibration& calibration, int distinct_postures);
+// The uniform mix e(n) (0 when not calibrated); throws like CalibrationScale.
+[[nodiscard]] double CalibrationMix(const Calibration& calibration, int distinct_postures);
 
 // Posterior over classes (size C, sums to 1) from raw scores (size C, finite or -inf, at least
 // one finite) after `distinct_postures` >= 1 postures. Computed with log-sum-exp.
@@ -47,12 +68,14 @@ struct CalibrationSample {
   int label = 0;
 };
 
-// Fits log_scale, count_exponent and uniform_mix (over a fixed grid) by minimising the mean negative log-likelihood of the true
-// class over `samples` (scores from leave-one-out folds, so that they are out-of-sample).
-// Deterministic (Nelder-Mead from a fixed start, then a fine coordinate polish).
+// Fits the piecewise form (up to `knots` knots at quantiles of the samples' distinct-posture
+// counts, >= 1; a scale and a mix per knot) by minimising the mean negative log-likelihood of
+// the true class over `samples` (scores from leave-one-out folds, so that they are
+// out-of-sample), with damped Newton steps from a few fixed starts. Deterministic.
 // Throws std::invalid_argument for no samples, mismatched score sizes, a label outside
 // [0, C) or a sample Calibration would reject.
-[[nodiscard]] Calibration FitCalibration(const std::vector<CalibrationSample>& samples);
+[[nodiscard]] Calibration FitCalibration(const std::vector<CalibrationSample>& samples,
+                                         int knots = 7);
 
 // Mean negative log-likelihood (nats) of the true class under `calibration`; throws like
 // FitCalibration.

@@ -187,12 +187,16 @@ SpeedMixture::SpeedMixture(const Gmm& joint, double phase_per_index, double phas
   log_prior_.array() -= top + std::log((log_prior_.array() - top).exp().sum());
   const int K = joint.components();
   const int d = dof_;
-  mu_t_.resize(K);
-  base_.resize(K);
-  quad_.resize(K);
-  whiten_.resize(static_cast<Eigen::Index>(K) * d, d);
-  offset_.resize(static_cast<Eigen::Index>(K) * d);
-  gain_.resize(static_cast<Eigen::Index>(K) * d);
+  const int P = (K + 3) / 4 * 4;
+  padded_ = P;
+  const Eigen::Index tri_entries = static_cast<Eigen::Index>(d) * (d + 1) / 2;
+  // Padding lanes: zero whitening and a -inf constant, so they never contribute.
+  mu_t_ = Eigen::VectorXd::Zero(P);
+  base_ = Eigen::VectorXd::Constant(P, kNegInf);
+  quad_ = Eigen::VectorXd::Zero(P);
+  tri_ = Eigen::VectorXd::Zero(tri_entries * P);
+  offset_ = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(d) * P);
+  gain_ = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(d) * P);
   for (int m = 0; m < K; ++m) {
     const Eigen::MatrixXd& s = joint.covariances()[m];
     const double var_t = s(0, 0);
@@ -208,12 +212,16 @@ SpeedMixture::SpeedMixture(const Gmm& joint, double phase_per_index, double phas
     const Eigen::MatrixXd l = llt.matrixL();
     const Eigen::MatrixXd l_inv =
         l.triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(d, d));
-    const Eigen::Index off = static_cast<Eigen::Index>(m) * d;
-    whiten_.middleRows(off, d) = l_inv;
-    offset_.segment(off, d) = l_inv * joint.means().block(1, m, d, 1);
-    gain_.segment(off, d) = l_inv * g;
+    const Eigen::VectorXd off = l_inv * joint.means().block(1, m, d, 1);
+    const Eigen::VectorXd gain = l_inv * g;
+    Eigen::Index e = 0;
+    for (int r = 0; r < d; ++r) {
+      for (int c = 0; c <= r; ++c, ++e) tri_(e * P + m) = l_inv(r, c);
+      offset_(static_cast<Eigen::Index>(r) * P + m) = off(r);
+      gain_(static_cast<Eigen::Index>(r) * P + m) = gain(r);
+    }
     mu_t_(m) = joint.means()(0, m);
-    quad_(m) = 1.0 / var_t + gain_.segment(off, d).squaredNorm();
+    quad_(m) = 1.0 / var_t + gain.squaredNorm();
     base_(m) = std::log(joint.weights()(m)) - 0.5 * std::log(2.0 * M_PI * var_t) -
                0.5 * d * std::log(2.0 * M_PI) - l.diagonal().array().log().sum();
   }
@@ -227,36 +235,47 @@ void SpeedMixture::LogDensities(double elapsed_s, const Eigen::Ref<const Eigen::
                                 const Eigen::Ref<const Eigen::VectorXd>& live,
                                 Eigen::Ref<Eigen::VectorXd> out,
                                 Eigen::Ref<Eigen::VectorXd> scratch) const {
-  const int K = components();
+  using Lanes = Eigen::Map<Eigen::ArrayXd, Eigen::Unaligned>;
+  using ConstLanes = Eigen::Map<const Eigen::ArrayXd, Eigen::Unaligned>;
+  using Block = Eigen::Map<const Eigen::Array4d, Eigen::Unaligned>;
+  const int P = padded_;
   const int d = dof_;
-  // z_m = L_m^-1 (q - mu_q,m) for every component; then per component the constant and linear
-  // coefficients of the whitened residual |z_m - h_m delta|^2 in delta = t - mu_t,m.
-  Eigen::Ref<Eigen::VectorXd> z = scratch.head(static_cast<Eigen::Index>(K) * d);
-  z.noalias() = whiten_ * q;
-  z -= offset_;
-  double* a = scratch.data() + static_cast<Eigen::Index>(K) * d;
-  double* b = a + K;
-  for (int m = 0; m < K; ++m) {
-    const Eigen::Index off = static_cast<Eigen::Index>(m) * d;
-    a[m] = base_(m) - 0.5 * z.segment(off, d).squaredNorm();
-    b[m] = z.segment(off, d).dot(gain_.segment(off, d));
+  Lanes z(scratch.data(), P);
+  Lanes sq(scratch.data() + P, P);
+  Lanes dot(scratch.data() + 2 * P, P);
+  Lanes v(scratch.data() + 3 * P, P);
+  // Four components at a time (kept in registers): row r of z_m = L_m^-1 (q - mu_q,m), then
+  // |z_m|^2 and z_m . h_m (h_m = L_m^-1 g_m) accumulated row by row, so z is never stored.
+  const double* qd = q.data();
+  for (int blk = 0; blk < P; blk += 4) {
+    Eigen::Array4d sq4 = Eigen::Array4d::Zero();
+    Eigen::Array4d dot4 = Eigen::Array4d::Zero();
+    const double* tri = tri_.data() + blk;
+    for (int r = 0; r < d; ++r) {
+      const Eigen::Index row = static_cast<Eigen::Index>(r) * P + blk;
+      Eigen::Array4d zr = -Block(offset_.data() + row);
+      for (int c = 0; c <= r; ++c, tri += P) zr += Block(tri) * qd[c];
+      sq4 += zr.square();
+      dot4 += zr * Block(gain_.data() + row);
+    }
+    sq.segment(blk, 4) = sq4;
+    dot.segment(blk, 4) = dot4;
   }
-  // z is no longer needed: its first K entries hold the per-component log terms.
-  double* v = scratch.data();
-  const double* mu_t = mu_t_.data();
-  const double* quad = quad_.data();
+  // Per component the whitened residual |z_m - h_m delta|^2 in delta = t - mu_t,m is
+  // |z_m|^2 - 2 delta z_m.h_m + delta^2 |h_m|^2: a = constant term (with the normalisers),
+  // b = linear coefficient.
+  sq = ConstLanes(base_.data(), P) - 0.5 * sq;
+  const ConstLanes mu_t(mu_t_.data(), P);
+  const ConstLanes quad(quad_.data(), P);
   for (int k = 0; k < hypotheses(); ++k) {
     if (live(k) == kNegInf) continue;
     const double t = Phase(k, elapsed_s);
-    double best = kNegInf;
-    for (int m = 0; m < K; ++m) {
-      const double delta = t - mu_t[m];
-      v[m] = a[m] + delta * (b[m] - 0.5 * quad[m] * delta);
-      best = std::max(best, v[m]);
-    }
+    z = t - mu_t;
+    v = sq + z * (dot - 0.5 * quad * z);
+    const double best = v.maxCoeff();
     double sum = 0.0;
-    for (int m = 0; m < K; ++m) {
-      const double x = v[m] - best;
+    for (int m = 0; m < P; ++m) {
+      const double x = v(m) - best;
       if (x > -40.0) sum += std::exp(x);  // e^-40 of the best cannot change the sum
     }
     out(k) = best + std::log(sum);
@@ -303,7 +322,18 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
   for (size_t c = 0; c < speed_ll_.size(); ++c) speed_ll_[c].resize(m.mixtures[c].hypotheses());
   speed_new_.resize(max_hyp);
   speed_scratch_.resize(max_scratch);
+  for (size_t i = 0; i < m.relative_dofs.size(); ++i) {
+    const int r = m.relative_dofs[i];
+    if (r < 0 || r >= d || (i > 0 && r <= m.relative_dofs[i - 1])) {
+      throw std::invalid_argument("MotionClassifier: relative DoF " + std::to_string(r) +
+                                  " (entry " + std::to_string(i) +
+                                  ") is not an increasing index in [0, " + std::to_string(d) +
+                                  ")");
+    }
+  }
   last_q_.resize(d);
+  first_q_ = Eigen::VectorXd::Zero(d);
+  feature_.resize(d);
   Reset();
 }
 
@@ -355,11 +385,15 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
   last_q_ = q;
   const bool first = distinct_ == 0;
   ++distinct_;
+  if (first) first_q_ = q;
+  feature_ = q;
+  for (const int r : model_->relative_dofs) feature_(r) -= first_q_(r);
+  const Eigen::VectorXd& x = feature_;
   for (int c = 0; c < static_cast<int>(model_->chains.size()); ++c) {
     const PhaseChain& chain = model_->chains[c];
     const int j_count = chain.states();
     Eigen::Ref<Eigen::VectorXd> e = emission_.head(j_count);
-    chain.EmissionLogDensities(q, e);
+    chain.EmissionLogDensities(x, e);
     Eigen::VectorXd& a = alpha_[c];
     double total = kNegInf;
     if (first) {
@@ -391,7 +425,7 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
     const int h = mix.hypotheses();
     Eigen::VectorXd& ll = speed_ll_[c];
     Eigen::Ref<Eigen::VectorXd> dens = speed_new_.head(h);
-    mix.LogDensities(elapsed, q, ll, dens, speed_scratch_);
+    mix.LogDensities(elapsed, x, ll, dens, speed_scratch_);
     double best = kNegInf;
     for (int k = 0; k < h; ++k) {
       if (ll(k) == kNegInf) continue;

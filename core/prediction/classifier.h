@@ -90,8 +90,8 @@ struct SpeedMixtureParams {
 // t_k = clamp(s_k * index_rate * phase_per_index * elapsed, 0, phase_end), and its density is
 // p(t_k, q) = sum_m w_m N(t_k | m) N(q | mu_q|t,m(t_k), Sigma_q|t,m + floor I) (the joint density
 // factored through each component's conditional). Precomputes every component's whitening
-// L_m^-1 so that one posture costs one (K dof) x dof product plus O(K) per live hypothesis.
-// Immutable.
+// L_m^-1 (lower triangular) so that one posture costs K dof (dof + 1) / 2 multiply-adds,
+// vectorised across the components, plus O(K) per live hypothesis. Immutable.
 class SpeedMixture {
  public:
   // joint: GMM over [phase feature, q] (phase first, dimension 1 + dof); phase_per_index: phase
@@ -120,20 +120,24 @@ class SpeedMixture {
   void LogDensities(double elapsed_s, const Eigen::Ref<const Eigen::VectorXd>& q,
                     const Eigen::Ref<const Eigen::VectorXd>& live, Eigen::Ref<Eigen::VectorXd> out,
                     Eigen::Ref<Eigen::VectorXd> scratch) const;
-  int ScratchSize() const { return components() * (dof_ + 2); }
+  int ScratchSize() const { return 4 * padded_; }
 
  private:
   int dof_ = 0;
+  int padded_ = 0;  // components rounded up to a multiple of 4 (the SIMD lane layout below)
   double phase_end_ = 0.0;
   double prune_nats_ = 30.0;
   Eigen::VectorXd phase_rates_;  // per hypothesis
   Eigen::VectorXd log_prior_;    // per hypothesis
-  Eigen::VectorXd mu_t_;         // per component: phase mean
-  Eigen::VectorXd base_;         // log w + log normalisers of N(t) and N(q | t)
+  Eigen::VectorXd mu_t_;         // per component (padded): phase mean
+  Eigen::VectorXd base_;         // log w + log normalisers of N(t) and N(q | t); padding -inf
   Eigen::VectorXd quad_;         // 1 / var_t + |L^-1 g|^2
-  Eigen::MatrixXd whiten_;       // (K dof) x dof: stacked L_m^-1
-  Eigen::VectorXd offset_;       // K dof: stacked L_m^-1 mu_q,m
-  Eigen::VectorXd gain_;         // K dof: stacked L_m^-1 g_m (g = Sigma_qt / var_t)
+  // Component-interleaved ("structure of arrays") whitening: entry (r, c <= r) of every
+  // component's lower-triangular L_m^-1 stored contiguously over m, so that one posture costs
+  // dof (dof + 1) / 2 vectorised multiply-adds over the components.
+  Eigen::VectorXd tri_;          // (dof (dof + 1) / 2) x padded
+  Eigen::VectorXd offset_;       // dof x padded: (L_m^-1 mu_q,m)(r)
+  Eigen::VectorXd gain_;         // dof x padded: (L_m^-1 g_m)(r), g = Sigma_qt / var_t
 };
 
 // Which experts score a class.
@@ -147,10 +151,17 @@ enum class ScorerKind {
 // posterior. A class's score is the sum of the scores of the experts present: the phase chain
 // (if `chains` is non-empty) and the speed mixture (if `mixtures` is non-empty); when both are
 // present each must hold one entry per class. Immutable.
+//
+// relative_dofs lists the DoF (indices into q, increasing, unique) that the experts see relative
+// to the first observed posture of the motion: feature_i = q_i - q_first,i (e.g. the pelvis
+// translation and heading, so that where the person stands does not count as evidence). The
+// experts of such a model must have been trained on the same features (the first sample of every
+// training trajectory subtracted); the other DoF are used as they are.
 struct ClassifierModel {
   std::vector<PhaseChain> chains;
   std::vector<SpeedMixture> mixtures;
   Calibration calibration;
+  std::vector<int> relative_dofs;
 };
 
 // Online motion classifier for one tracked person. Feed postures one at a time with Update. The
@@ -162,10 +173,19 @@ struct ClassifierModel {
 // the chain infers the phase, the mixture maps elapsed seconds to phase under each speed.
 // Exact repeats of the previous posture (a sensor frame saved twice) carry no information and
 // leave the scores unchanged (they do advance time).
+//
+// Phase handling (live stream): the motion starts at the first posture after construction or
+// Reset(); that posture defines time 0 and, for the model's relative_dofs, the reference
+// posture. The speed mixture maps the elapsed time since then to a training phase under each
+// speed hypothesis (clamped at the last phase: a motion that runs longer than every hypothesis
+// predicts stays at the end), the phase chain infers the phase from the postures alone. Nothing
+// uses the total length or the observed fraction of the motion, which a live stream does not
+// know; the caller must Reset() when a new motion starts (e.g. after a rest).
 class MotionClassifier {
  public:
-  // Throws std::invalid_argument for a null model, no experts, experts of different dof, or
-  // chains and mixtures for different numbers of classes.
+  // Throws std::invalid_argument for a null model, no experts, experts of different dof,
+  // chains and mixtures for different numbers of classes, or relative_dofs that are not
+  // increasing indices in [0, dof).
   explicit MotionClassifier(std::shared_ptr<const ClassifierModel> model);
 
   // Adds one posture (size dof, DoF units) observed at time_s (seconds, any origin).
@@ -202,6 +222,8 @@ class MotionClassifier {
   Eigen::VectorXd scores_;
   double first_time_ = 0.0;
   Eigen::VectorXd last_q_;
+  Eigen::VectorXd first_q_;   // the motion's first posture (reference of relative_dofs)
+  Eigen::VectorXd feature_;   // scratch: q with relative_dofs made relative
   Eigen::VectorXd emission_;  // scratch, size max J
   Eigen::VectorXd next_;      // scratch, size max J
   double last_time_ = 0.0;

@@ -154,6 +154,7 @@ TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
   model::TrainingParams tp;
   tp.gmm.components = 4;
   tp.threads = 2;
+  tp.classifier_gmm = false;  // what bundles before the classifier GMMs held
   const std::shared_ptr<const model::MotionModel> m = model::TrainMotionModel(lib, tp);
   // Without settings: round-trips as uncalibrated.
   const auto plain = model::ParseBundle(model::SerializeBundle(*m));
@@ -187,6 +188,65 @@ TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
   EXPECT_EQ(r.trajectories, 12);
   EXPECT_DOUBLE_EQ(r.calibration.log_scale, -3.25);
   EXPECT_GE(r.rows.back().recognition, 0.9);
+}
+
+// Training stores classifier GMMs on relative pelvis features and measured settings; the
+// approximate leave-one-out calibration agrees with the exact one (EM refits) within a factor 2
+// in the score multiplier, and the served classifier uses the relative features.
+TEST(CalibrateClassifier, ApproximateLeaveOneOutMatchesTheExactOne) {
+  const motion::MotionLibrary lib = SmallLibrary(8);
+  model::TrainingParams tp;
+  tp.gmm.components = 4;
+  tp.gmm.seed = 2;
+  tp.threads = 2;
+  const std::shared_ptr<const model::MotionModel> m = model::TrainMotionModel(lib, tp);
+  ASSERT_TRUE(m->info().classifier.has_value());
+  EXPECT_EQ(m->info().classifier->relative_dofs, model::DefaultRelativeDofs());
+  EXPECT_FALSE(m->info().classifier->calibration.calibrated);
+  EXPECT_NEAR(m->info().classifier->speed.index_rate, 30.0, 1e-9)
+      << "index-only motions of 100 samples at the nominal 30 Hz";
+  EvalParams p = SmallParams();
+  p.gmm.covariance_floor = tp.classifier_covariance_floor;
+  p.time_scale = tp.classifier_time_scale;
+  const model::ClassifierSettings fast = CalibrateClassifier(*m, lib, p);
+  ASSERT_TRUE(fast.calibration.calibrated);
+  EXPECT_FALSE(fast.calibration.knot_postures.empty());
+  EXPECT_EQ(fast.calibration.fitted_samples, 24 * 20);
+  EXPECT_LT(fast.calibration.fitted_nll, std::log(3.0)) << "better than uniform";
+  const EvalResult exact = RunLeaveOneOut(lib, p);
+  for (const int n : {10, 40, 90}) {
+    const double ratio = prediction::CalibrationScale(fast.calibration, n) /
+                         prediction::CalibrationScale(exact.calibration, n);
+    EXPECT_GT(ratio, 0.5) << "n = " << n;
+    EXPECT_LT(ratio, 2.0) << "n = " << n;
+  }
+  // The served classifier: relative features, the stored calibration, after a bundle round trip.
+  model::ModelInfo info = m->info();
+  info.classifier = fast;
+  const model::MotionModel calibrated(info, m->human_model().params(), m->grid(), m->classes());
+  const auto back = model::ParseBundle(model::SerializeBundle(calibrated));
+  const auto cm = ClassifierFromModel(*back);
+  EXPECT_EQ(cm->relative_dofs, model::DefaultRelativeDofs());
+  EXPECT_EQ(cm->calibration.knot_scales, fast.calibration.knot_scales);
+  const EvalResult holdout = RunHoldout(*back, lib, SmallParams());
+  EXPECT_GE(holdout.rows.back().recognition, 0.9);
+}
+
+TEST(CalibrateClassifier, RefusesMismatchedLibraries) {
+  const motion::MotionLibrary lib = SmallLibrary(4);
+  model::TrainingParams tp;
+  tp.gmm.components = 4;
+  tp.threads = 2;
+  const std::shared_ptr<const model::MotionModel> m = model::TrainMotionModel(lib, tp);
+  motion::MotionLibrary fewer = lib;
+  fewer.classes.pop_back();
+  EXPECT_THROW((void)CalibrateClassifier(*m, fewer, SmallParams()), std::invalid_argument);
+  motion::MotionLibrary single = lib;
+  single.classes[1].trajectories.resize(1);
+  EXPECT_THROW((void)CalibrateClassifier(*m, single, SmallParams()), std::invalid_argument);
+  tp.classifier_gmm = false;
+  const std::shared_ptr<const model::MotionModel> none = model::TrainMotionModel(lib, tp);
+  EXPECT_THROW((void)CalibrateClassifier(*none, lib, SmallParams()), std::invalid_argument);
 }
 
 }  // namespace

@@ -1,4 +1,5 @@
+find_package(ZLIB REQUIRED)
 foresight_add_test(NAME model_test
   SOURCES model_test.cc
-  LIBS foresight::model
+  LIBS foresight::model nlohmann_json::nlohmann_json ZLIB::ZLIB
 )

@@ -7,6 +7,8 @@
 #include <stdexcept>
 
 #include <gmock/gmock.h>
+#include <nlohmann/json.hpp>
+#include <zlib.h>
 #include <gtest/gtest.h>
 
 #include "core/model/bundle.h"
@@ -143,6 +145,65 @@ TEST_F(BundleTest, RoundTripsExactly) {
   for (int c = 0; c < 2; ++c) {
     EXPECT_EQ(back->classes()[c].gmm->covariances(), model_->classes()[c].gmm->covariances());
     EXPECT_EQ(*back->classes()[c].swept_volume, *model_->classes()[c].swept_volume);
+  }
+}
+
+TEST_F(BundleTest, StoresTheClassifierGmmsAndSettings) {
+  ASSERT_TRUE(model_->info().classifier.has_value());
+  const std::shared_ptr<const MotionModel> back = ParseBundle(SerializeBundle(*model_));
+  ASSERT_TRUE(back->info().classifier.has_value());
+  EXPECT_EQ(back->info().classifier->relative_dofs, DefaultRelativeDofs());
+  EXPECT_DOUBLE_EQ(back->info().classifier->time_scale, 1.0);
+  for (int c = 0; c < 2; ++c) {
+    ASSERT_TRUE(back->classes()[c].classifier_gmm);
+    EXPECT_EQ(back->classes()[c].classifier_gmm->means(),
+              model_->classes()[c].classifier_gmm->means());
+  }
+  // Relative DoF without classifier GMMs are refused.
+  std::vector<ClassModel> classes = model_->classes();
+  classes[1].classifier_gmm = nullptr;
+  EXPECT_THROW(MotionModel(model_->info(), model_->human_model().params(), model_->grid(), classes),
+               std::invalid_argument);
+}
+
+// A bundle written before the classifier GMMs, the piecewise calibration and the relative
+// features (those keys absent from the payload) still loads, as the old classifier.
+TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
+  const std::string bytes = SerializeBundle(*model_);
+  nlohmann::json doc = nlohmann::json::from_cbor(bytes.begin() + 24, bytes.end());
+  for (const char* key : {"knot_postures", "knot_scales", "knot_mixes", "relative_dofs",
+                          "classifier_time_scale"}) {
+    ASSERT_EQ(doc["info"]["classifier"].erase(key), 1u) << key;
+  }
+  for (nlohmann::json& c : doc["classes"]) ASSERT_EQ(c.erase("classifier_gmm"), 1u);
+  const std::vector<uint8_t> payload = nlohmann::json::to_cbor(doc);
+  std::string old = bytes.substr(0, 24);
+  for (int i = 0; i < 8; ++i) old[12 + i] = static_cast<char>((payload.size() >> (8 * i)) & 0xff);
+  const uint32_t crc = static_cast<uint32_t>(
+      crc32(crc32(0L, Z_NULL, 0), payload.data(), static_cast<uInt>(payload.size())));
+  for (int i = 0; i < 4; ++i) old[20 + i] = static_cast<char>((crc >> (8 * i)) & 0xff);
+  old.append(reinterpret_cast<const char*>(payload.data()), payload.size());
+  const std::shared_ptr<const MotionModel> back = ParseBundle(old);
+  ASSERT_TRUE(back->info().classifier.has_value());
+  EXPECT_TRUE(back->info().classifier->relative_dofs.empty());
+  EXPECT_TRUE(back->info().classifier->calibration.knot_postures.empty());
+  EXPECT_EQ(back->info().classifier->time_scale, 0.0);
+  EXPECT_FALSE(back->classes()[0].classifier_gmm);
+}
+
+TEST(Training, RelativeFeaturesStartAtZero) {
+  const motion::MotionLibrary lib = TinyLibrary(3);
+  const Eigen::MatrixXd plain = ClassTrainingData(lib.classes[0], 100, 1.0);
+  const Eigen::MatrixXd rel = ClassTrainingData(lib.classes[0], 100, 1.0, {0, 2});
+  for (int t = 0; t < 3; ++t) {
+    for (int i = 0; i < 100; ++i) {
+      const int col = t * 100 + i;
+      EXPECT_DOUBLE_EQ(rel(1 + 0, col), plain(1 + 0, col) - plain(1 + 0, t * 100));
+      EXPECT_DOUBLE_EQ(rel(1 + 2, col), plain(1 + 2, col) - plain(1 + 2, t * 100));
+      EXPECT_DOUBLE_EQ(rel(1 + 1, col), plain(1 + 1, col));
+      EXPECT_DOUBLE_EQ(rel(0, col), plain(0, col));
+    }
+    EXPECT_EQ(rel(1, t * 100), 0.0);
   }
 }
 

@@ -1,4 +1,5 @@
 // Online phase-chain classifier and posterior calibration.
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -149,6 +150,77 @@ TEST(CalibrationTest, TemperatureTamesAnOverconfidentScore) {
   EXPECT_NEAR(p.sum(), 1.0, 1e-12);
 }
 
+TEST(CalibrationTest, PiecewiseScaleInterpolatesInLogPostures) {
+  Calibration c;
+  c.calibrated = true;
+  c.knot_postures = {4.0, 16.0, 64.0};
+  c.knot_scales = {0.5, 0.1, 0.02};
+  EXPECT_DOUBLE_EQ(CalibrationScale(c, 4), 0.5);
+  EXPECT_DOUBLE_EQ(CalibrationScale(c, 16), 0.1);
+  EXPECT_NEAR(CalibrationScale(c, 8), 0.3, 1e-12) << "half way in log n";
+  EXPECT_DOUBLE_EQ(CalibrationScale(c, 1), 0.5) << "constant before the first knot";
+  EXPECT_DOUBLE_EQ(CalibrationScale(c, 500), 0.02) << "constant after the last knot";
+  // The posterior uses the scale: two classes 10 nats apart at n = 16 give softmax(1, 0).
+  const Eigen::VectorXd p = CalibratedPosterior(c, Eigen::Vector2d(10.0, 0.0), 16);
+  EXPECT_NEAR(p(0), 1.0 / (1.0 + std::exp(-1.0)), 1e-12);
+  // Per-knot mixes interpolate the same way and are mixed in.
+  c.knot_mixes = {0.4, 0.2, 0.0};
+  EXPECT_NEAR(CalibrationMix(c, 8), 0.3, 1e-12);
+  EXPECT_DOUBLE_EQ(CalibrationMix(c, 100), 0.0);
+  const Eigen::VectorXd pm = CalibratedPosterior(c, Eigen::Vector2d(10.0, 0.0), 16);
+  EXPECT_NEAR(pm(0), 0.8 / (1.0 + std::exp(-1.0)) + 0.1, 1e-12);
+  c.knot_mixes = {0.4, 1.2, 0.0};
+  EXPECT_THROW((void)CalibrationMix(c, 8), std::invalid_argument);
+  c.knot_mixes.clear();
+  Calibration bad = c;
+  bad.knot_postures = {4.0, 2.0, 64.0};
+  EXPECT_THROW((void)CalibrationScale(bad, 5), std::invalid_argument);
+  bad = c;
+  bad.knot_scales = {0.5, -0.1, 0.02};
+  EXPECT_THROW((void)CalibrationScale(bad, 5), std::invalid_argument);
+  bad = c;
+  bad.knot_scales.pop_back();
+  EXPECT_THROW((void)CalibrationScale(bad, 5), std::invalid_argument);
+}
+
+TEST(CalibrationTest, RecoversATemperatureThatChangesWithTheEvidenceCount) {
+  // Labels drawn from softmax(a(n) S) with a = 0.5 for short prefixes and 0.05 for long ones:
+  // no single power law of n fits both; the knots must recover both levels.
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  std::vector<CalibrationSample> samples;
+  for (int i = 0; i < 6000; ++i) {
+    CalibrationSample s;
+    s.distinct_postures = i % 2 == 0 ? 5 + i % 7 : 60 + i % 11;
+    const double a = s.distinct_postures < 20 ? 0.5 : 0.05;
+    const double spread = s.distinct_postures < 20 ? 4.0 : 40.0;
+    s.scores.resize(4);
+    for (int c = 0; c < 4; ++c) s.scores(c) = spread * noise(rng);
+    Eigen::VectorXd p = (a * (s.scores.array() - s.scores.maxCoeff())).exp();
+    p /= p.sum();
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    double r = u(rng);
+    s.label = 3;
+    for (int c = 0; c < 4; ++c) {
+      if ((r -= p(c)) < 0.0) {
+        s.label = c;
+        break;
+      }
+    }
+    samples.push_back(s);
+  }
+  const Calibration fit = FitCalibration(samples);
+  ASSERT_GE(fit.knot_postures.size(), 2u);
+  EXPECT_NEAR(CalibrationScale(fit, 8), 0.5, 0.12);
+  EXPECT_NEAR(CalibrationScale(fit, 65), 0.05, 0.012);
+  EXPECT_LT(CalibrationMix(fit, 8), 0.1) << "the labels follow the softmax: little uniform mass";
+  EXPECT_LT(CalibrationMix(fit, 65), 0.1);
+  // One knot (a constant temperature) is nested: more knots never fit worse.
+  const Calibration flat = FitCalibration(samples, 1);
+  EXPECT_LE(fit.fitted_nll, flat.fitted_nll + 1e-9);
+  EXPECT_EQ(fit.fitted_samples, 6000);
+}
+
 TEST(CalibrationTest, RejectsBadSamples) {
   EXPECT_THROW((void)FitCalibration({}), std::invalid_argument);
   CalibrationSample s{Eigen::VectorXd::Zero(3), 4, 3};
@@ -247,6 +319,80 @@ TEST(SpeedMixtureTest, ScoreIsTheLogAverageOverHypothesesAndRepeatsAreIgnored) {
   const double m = total.maxCoeff();
   EXPECT_NEAR(c.scores()(0), m + std::log((total.array() - m).exp().sum()), 1e-8);
   EXPECT_EQ(c.distinct_postures(), 40);
+}
+
+TEST(SpeedMixtureTest, VectorisedDensityMatchesTheGmmForAnyComponentCount) {
+  // Random full covariances and 1..6 components (padding lanes of the component layout).
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  for (int k_count = 1; k_count <= 6; ++k_count) {
+    Eigen::VectorXd w = Eigen::VectorXd::Constant(k_count, 1.0 / k_count);
+    Eigen::MatrixXd mu(1 + kDof, k_count);
+    std::vector<Eigen::MatrixXd> cov;
+    for (int m = 0; m < k_count; ++m) {
+      mu(0, m) = 99.0 * m / std::max(1, k_count - 1);
+      for (int d = 1; d <= kDof; ++d) mu(d, m) = 0.2 * n01(rng);
+      Eigen::MatrixXd a(1 + kDof, 1 + kDof);
+      for (int i = 0; i < a.size(); ++i) a(i) = 0.1 * n01(rng);
+      Eigen::MatrixXd s = a * a.transpose() + 0.01 * Eigen::MatrixXd::Identity(1 + kDof, 1 + kDof);
+      s(0, 0) += 30.0;
+      cov.push_back(s);
+    }
+    const Gmm g(w, mu, cov);
+    SpeedMixtureParams p;
+    p.covariance_floor = 0.0;
+    const SpeedMixture mix(g, 1.0, 99.0, p);
+    Eigen::VectorXd live = Eigen::VectorXd::Zero(mix.hypotheses());
+    Eigen::VectorXd out(mix.hypotheses()), scratch(mix.ScratchSize());
+    Eigen::VectorXd q(kDof);
+    for (int d = 0; d < kDof; ++d) q(d) = 0.2 * n01(rng);
+    mix.LogDensities(1.3, q, live, out, scratch);
+    for (int k = 0; k < mix.hypotheses(); ++k) {
+      Eigen::VectorXd x(1 + kDof);
+      x << mix.Phase(k, 1.3), q;
+      EXPECT_NEAR(out(k), g.LogDensity(x), 1e-9) << k_count << " components, hypothesis " << k;
+    }
+  }
+}
+
+TEST(ClassifierTest, RelativeDofsIgnoreWhereTheMotionStarts) {
+  // DoF 2 relative to the first posture: a motion shifted by a constant along it scores exactly
+  // like the unshifted one; with absolute DoF the shift changes the scores.
+  auto relative = std::make_shared<ClassifierModel>(*TwoMixtures());
+  relative->relative_dofs = {2};
+  MotionClassifier plain(TwoMixtures()), shifted_abs(TwoMixtures());
+  MotionClassifier base(relative), shifted(relative);
+  for (int i = 0; i < 60; ++i) {
+    const Eigen::VectorXd q = Posture(1, i / 99.0);
+    Eigen::VectorXd moved = q;
+    moved(2) += 0.7;
+    base.Update(i / 30.0, q);
+    shifted.Update(i / 30.0, moved);
+    plain.Update(i / 30.0, q);
+    shifted_abs.Update(i / 30.0, moved);
+  }
+  EXPECT_NEAR((base.scores() - shifted.scores()).cwiseAbs().maxCoeff(), 0.0, 1e-9);
+  EXPECT_NEAR((base.scores() - plain.scores()).cwiseAbs().maxCoeff(), 0.0, 1e-9)
+      << "the first posture has DoF 2 = 0, so relative = absolute here";
+  EXPECT_GT((plain.scores() - shifted_abs.scores()).cwiseAbs().maxCoeff(), 1.0);
+  EXPECT_GT(shifted.Posterior()(1), 0.99);
+  // After Reset the next posture is the new reference.
+  shifted.Reset();
+  base.Reset();
+  for (int i = 0; i < 10; ++i) {
+    Eigen::VectorXd moved = Posture(0, i / 99.0);
+    moved(2) -= 0.3;
+    shifted.Update(i / 30.0, moved);
+    base.Update(i / 30.0, Posture(0, i / 99.0));
+  }
+  EXPECT_NEAR((base.scores() - shifted.scores()).cwiseAbs().maxCoeff(), 0.0, 1e-9);
+  // Invalid relative DoF are refused.
+  for (const std::vector<int>& bad : {std::vector<int>{3}, std::vector<int>{-1},
+                                      std::vector<int>{1, 0}, std::vector<int>{1, 1}}) {
+    auto m = std::make_shared<ClassifierModel>(*TwoMixtures());
+    m->relative_dofs = bad;
+    EXPECT_THROW(MotionClassifier{m}, std::invalid_argument);
+  }
 }
 
 TEST(SpeedMixtureTest, RejectsBadParamsAndMismatchedExperts) {
