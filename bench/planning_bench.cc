@@ -1,8 +1,9 @@
 // Planning benchmarks on the paper's table-top scene (scenes/pr2_two_cups.json) with a synthetic
-// interference field: one cost evaluation of a 64-waypoint trajectory and one STOMP plan
-// (50 iterations, 64 waypoints), each against a baseline measured in the same run (the same work
-// without the interference term), and one replanning tick (K = 2 tasks in parallel) against the
-// same tick on one thread. Ratios are reported as the counter "x_baseline".
+// interference field: one cost evaluation of a trajectory and one STOMP plan (50 iterations),
+// both with the default StompParams waypoints (32), each against a baseline measured in the same
+// run (the same work without the interference term), and one replanning tick (K = 2 tasks in
+// parallel) against the same tick on one thread. Ratios are reported as the counter
+// "x_baseline". `foresight bench tick` times whole session ticks (prediction included).
 //
 //   cmake --build <dir> --target planning_bench && <dir>/bench/planning_bench
 #include <benchmark/benchmark.h>
@@ -118,7 +119,7 @@ void BM_CostEvaluation(benchmark::State& state) { CostEvaluation(state, true); }
 void StompPlan(benchmark::State& state, bool interference) {
   const World& w = TheWorld();
   const TrajectoryCost cost = MakeCost(interference);
-  StompParams params;  // 64 waypoints, 10 new + 5 reused rollouts
+  StompParams params;  // 32 waypoints, 10 new + 5 reused rollouts
   params.iterations = 50;
   const Stomp stomp(params, w.robot->lower_limits(), w.robot->upper_limits());
   const Eigen::MatrixXd seed = stomp.StraightLine(w.scene.start, w.goal);
@@ -138,7 +139,7 @@ void StompPlan(benchmark::State& state, bool interference) {
 void BM_StompPlanNoInterference(benchmark::State& state) { StompPlan(state, false); }
 void BM_StompPlan(benchmark::State& state) { StompPlan(state, true); }
 
-// One replanning tick from the scene's start: K = 2 tasks (both cups), 50 iterations and 64
+// One replanning tick from the scene's start: K = 2 tasks (both cups), 50 iterations and 32
 // waypoints each, the two STOMPs on a 2-thread pool (the target: median <= 10 ms).
 void ReplannerTick(benchmark::State& state, int threads) {
   const World& w = TheWorld();

@@ -45,6 +45,32 @@ InterferenceField::InterferenceField(const occupancy::GridSpec& grid, Eigen::Vec
   inv_voxel_size_ = 1.0 / grid.voxel_size;
 }
 
+double InterferenceField::SumAt(const double* x, const double* y, const double* z, int n) const {
+  const double ox = grid_.origin.x();
+  const double oy = grid_.origin.y();
+  const double oz = grid_.origin.z();
+  const double nx = grid_.dims.x();
+  const double ny = grid_.dims.y();
+  const double nz = grid_.dims.z();
+  const int64_t sy = grid_.dims.x();
+  const int64_t sz = int64_t{grid_.dims.x()} * grid_.dims.y();
+  const float* values = values_.data();
+  double sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    // As GridSpec::IndexOf: the range test in floating point (it also rejects NaN), and the
+    // integer conversion only of in-range coordinates.
+    const double u = (x[i] - ox) * inv_voxel_size_;
+    const double v = (y[i] - oy) * inv_voxel_size_;
+    const double w = (z[i] - oz) * inv_voxel_size_;
+    const bool inside = u >= 0.0 && v >= 0.0 && w >= 0.0 && u < nx && v < ny && w < nz;
+    const int64_t index = static_cast<int64_t>(inside ? u : 0.0) +
+                          sy * static_cast<int64_t>(inside ? v : 0.0) +
+                          sz * static_cast<int64_t>(inside ? w : 0.0);
+    sum += inside ? values[index] : 0.0f;
+  }
+  return sum;
+}
+
 InterferenceField InterferenceField::Zero(const occupancy::GridSpec& grid) {
   if (!(grid.dims.minCoeff() > 0) || grid.size() > (int64_t{1} << 31)) {
     // Let the constructor produce the message.

@@ -32,6 +32,10 @@ class InterferenceField {
     return index < 0 ? 0.0f : values_[static_cast<Eigen::Index>(index)];
   }
 
+  // Sum of At over n points (world, m, as separate x, y, z arrays), in order: the same value as
+  // adding At(p_i) one by one, in one branch-free pass. Allocation-free.
+  [[nodiscard]] double SumAt(const double* x, const double* y, const double* z, int n) const;
+
   // World box around every voxel with a non-zero value; empty when the field is all zero.
   [[nodiscard]] const Eigen::AlignedBox3d& support_W() const { return support_W_; }
   // Sum of all values (expected number of occupied voxels).

@@ -51,24 +51,23 @@ constexpr std::array<double, kNumArmFrames> kChainDistance = {
     kPanToLiftX + kUpperArmLength + kForearmLength,
     kPanToLiftX + kUpperArmLength + kForearmLength + kPalmToTool};
 
-// sin and cos of x, accurate to about 1 ulp for |x| < 1e5 (std::sin/cos beyond): reduction by
-// multiples of pi/2 in three parts (Cody-Waite), then Taylor series on [-pi/4, pi/4], whose
-// truncation error (< 5e-17) is below double rounding. About 4x cheaper than libm's sincos,
-// which dominated forward kinematics.
-inline void SinCos(double x, double* s, double* c) {
-  if (!(std::abs(x) < 1e5)) {
-    *s = std::sin(x);
-    *c = std::cos(x);
-    return;
-  }
+// Largest |x| the fast reduction below handles; beyond (and NaN) std::sin/cos are used.
+constexpr double kFastSinCosLimit = 1e5;
+
+// sin and cos of x for |x| < kFastSinCosLimit, accurate to about 1 ulp: reduction by multiples
+// of pi/2 in three parts (Cody-Waite), then Taylor series on [-pi/4, pi/4], whose truncation
+// error (< 5e-17) is below double rounding. About 4x cheaper than libm's sincos, which dominated
+// forward kinematics. Only double arithmetic, compares and selects (the rounding by the 1.5 * 2^52
+// trick, the quadrant selected arithmetically), so a loop over it vectorises even on SSE2.
+inline void SinCosReduced(double x, double* s, double* c) {
   constexpr double kTwoOverPi = 0.63661977236758134308;
   // pi/2 = a + b + c with 30-bit a and b, so k * a and k * b are exact for |k| < 2^23.
   constexpr double kPio2a = 1.570796325802803;
   constexpr double kPio2b = 9.920935791635221e-10;
   constexpr double kPio2c = 5.170182981794105e-19;
-  // Round to nearest by truncation (a libm call otherwise without SSE4.1); |x| < 1e5 fits.
-  const double scaled = x * kTwoOverPi;
-  const double k = static_cast<double>(static_cast<int64_t>(scaled + (scaled >= 0.0 ? 0.5 : -0.5)));
+  // Adding and subtracting 1.5 * 2^52 rounds |v| < 2^51 to the nearest integer (ties to even).
+  constexpr double kRound = 6755399441055744.0;
+  const double k = (x * kTwoOverPi + kRound) - kRound;
   const double r = ((x - k * kPio2a) - k * kPio2b) - k * kPio2c;
   const double r2 = r * r;
   // sin r = r - r^3/3! + ... + r^15/15!;  cos r = 1 - r^2/2! + ... + r^16/16!.
@@ -89,43 +88,37 @@ inline void SinCos(double x, double* s, double* c) {
                                                   r2 * (1.0 / 479001600 +
                                                         r2 * (-1.0 / 87178291200.0 +
                                                               r2 * (1.0 / 20922789888000.0))))))));
-  switch (static_cast<int64_t>(k) & 3) {
-    case 0:
-      *s = sin_r;
-      *c = cos_r;
-      break;
-    case 1:
-      *s = cos_r;
-      *c = -sin_r;
-      break;
-    case 2:
-      *s = -sin_r;
-      *c = -cos_r;
-      break;
-    default:
-      *s = -cos_r;
-      *c = sin_r;
-      break;
-  }
+  // q = k - 4 round(k / 4) in {-2, ..., 2} is k mod 4 up to a multiple of 4; by quadrant
+  // (k mod 4 = 0, 1, 2, 3): (sin, cos) = (s, c), (c, -s), (-s, -c), (-c, s).
+  const double q = k - 4.0 * ((0.25 * k + kRound) - kRound);
+  const bool odd = std::abs(q) == 1.0;
+  const double a = odd ? cos_r : sin_r;
+  const double b = odd ? sin_r : cos_r;
+  *s = ((q < -0.5) | (q > 1.5)) ? -a : a;  // q = -1, 2, -2
+  *c = ((q > 0.5) | (q < -1.5)) ? -b : b;  // q = 1, 2, -2
 }
 
-// R <- R * Rot(axis, angle), with Rot an elementary rotation.
-inline void RotateLocal(Eigen::Matrix3d& R, int axis, double angle) {
-  double s = 0.0;
-  double c = 0.0;
-  SinCos(angle, &s, &c);
-  if (axis == 0) {
-    const Eigen::Vector3d c1 = R.col(1);
-    R.col(1) = c * c1 + s * R.col(2);
-    R.col(2) = -s * c1 + c * R.col(2);
-  } else if (axis == 1) {
-    const Eigen::Vector3d c0 = R.col(0);
-    R.col(0) = c * c0 - s * R.col(2);
-    R.col(2) = s * c0 + c * R.col(2);
-  } else {
-    const Eigen::Vector3d c0 = R.col(0);
-    R.col(0) = c * c0 + s * R.col(1);
-    R.col(1) = -s * c0 + c * R.col(1);
+inline void SinCosScalar(double x, double* s, double* c) {
+  if (!(std::abs(x) < kFastSinCosLimit)) {
+    *s = std::sin(x);
+    *c = std::cos(x);
+    return;
+  }
+  SinCosReduced(x, s, c);
+}
+
+// out = R * Rot(Axis, angle) for an elementary rotation given by s = sin(angle), c = cos(angle):
+// the two columns the rotation mixes, the third copied.
+template <int Axis>
+inline void RotateLocal(const Eigen::Matrix3d& R, double s, double c, Eigen::Matrix3d& out) {
+  constexpr int a = Axis == 0 ? 1 : 0;  // out.col(a) = c * R.col(a) +- s * R.col(b)
+  constexpr int b = Axis == 2 ? 1 : 2;
+  for (int i = 0; i < 3; ++i) {
+    const double ra = R(i, a);
+    const double rb = R(i, b);
+    out(i, a) = Axis == 1 ? c * ra - s * rb : c * ra + s * rb;
+    out(i, b) = Axis == 1 ? s * ra + c * rb : -s * ra + c * rb;
+    out(i, Axis) = R(i, Axis);
   }
 }
 
@@ -329,38 +322,57 @@ Eigen::VectorXd RobotModel::UnwrapNear(const Eigen::Ref<const Eigen::VectorXd>& 
   return out;
 }
 
+void RobotModel::SinCos(const double* __restrict x, double* __restrict s, double* __restrict c,
+                        int n) {
+  // The angle (0 on the slow path) goes through s: a select feeding the reduction directly
+  // keeps GCC 12 from vectorising, two simple loops vectorise.
+  for (int i = 0; i < n; ++i) s[i] = std::abs(x[i]) < kFastSinCosLimit ? x[i] : 0.0;
+  for (int i = 0; i < n; ++i) SinCosReduced(s[i], &s[i], &c[i]);
+  // The rare slow path (huge, infinite or NaN angles) in a second pass.
+  for (int i = 0; i < n; ++i) {
+    if (std::abs(x[i]) < kFastSinCosLimit) continue;
+    s[i] = std::sin(x[i]);
+    c[i] = std::cos(x[i]);
+  }
+}
+
 void RobotModel::ForwardKinematics(const Eigen::Ref<const Eigen::VectorXd>& q,
                                    FkWorkspace& ws) const {
   FORESIGHT_DEMAND(q.size() == kArmDof);
-  Eigen::Matrix3d R = R_WT_;
-  Eigen::Vector3d p = p_WT_;
-  ws.R_WF[0] = R;
-  ws.p_WF[0] = p;
-  for (int j = 0; j < kArmDof; ++j) {
-    // Joint origin offsets, in the parent frame: only the pan (along y) and the lift, elbow and
-    // wrist flex (along x) move the origin.
-    switch (j) {
-      case 0:
-        p += kTorsoToPanY * R.col(1);
-        break;
-      case 1:
-        p += kPanToLiftX * R.col(0);
-        break;
-      case 3:
-        p += kUpperArmLength * R.col(0);
-        break;
-      case 5:
-        p += kForearmLength * R.col(0);
-        break;
-      default:
-        break;
-    }
-    RotateLocal(R, kJointAxis[j], q[j]);
-    ws.R_WF[j + 1] = R;
-    ws.p_WF[j + 1] = p;
-  }
-  ws.R_WF[kNumArmFrames - 1] = R;
-  ws.p_WF[kNumArmFrames - 1] = p + kPalmToTool * R.col(0);
+  std::array<double, kArmDof> s;
+  std::array<double, kArmDof> c;
+  for (int j = 0; j < kArmDof; ++j) SinCosScalar(q[j], &s[j], &c[j]);
+  ForwardKinematicsFromSinCos(s.data(), c.data(), ws);
+}
+
+void RobotModel::ForwardKinematicsFromSinCos(const double* s, const double* c,
+                                             FkWorkspace& ws) const {
+  // The chain unrolled (joint axes z, y, x, y, x, y, x; see kJointAxis). Joint origin offsets,
+  // in the parent frame: only the pan (along y) and the lift, elbow and wrist flex (along x)
+  // move the origin.
+  static_assert(kJointAxis[0] == 2 && kJointAxis[1] == 1 && kJointAxis[2] == 0 &&
+                kJointAxis[3] == 1 && kJointAxis[4] == 0 && kJointAxis[5] == 1 &&
+                kJointAxis[6] == 0);
+  std::array<Eigen::Matrix3d, kNumArmFrames>& R = ws.R_WF;
+  std::array<Eigen::Vector3d, kNumArmFrames>& p = ws.p_WF;
+  R[0] = R_WT_;
+  p[0] = p_WT_;
+  p[1] = p[0] + kTorsoToPanY * R[0].col(1);
+  RotateLocal<2>(R[0], s[0], c[0], R[1]);
+  p[2] = p[1] + kPanToLiftX * R[1].col(0);
+  RotateLocal<1>(R[1], s[1], c[1], R[2]);
+  p[3] = p[2];
+  RotateLocal<0>(R[2], s[2], c[2], R[3]);
+  p[4] = p[3] + kUpperArmLength * R[3].col(0);
+  RotateLocal<1>(R[3], s[3], c[3], R[4]);
+  p[5] = p[4];
+  RotateLocal<0>(R[4], s[4], c[4], R[5]);
+  p[6] = p[5] + kForearmLength * R[5].col(0);
+  RotateLocal<1>(R[5], s[5], c[5], R[6]);
+  p[7] = p[6];
+  RotateLocal<0>(R[6], s[6], c[6], R[7]);
+  R[8] = R[7];
+  p[8] = p[7] + kPalmToTool * R[7].col(0);
 }
 
 Eigen::Isometry3d RobotModel::FramePose(const Eigen::Ref<const Eigen::VectorXd>& q,

@@ -104,6 +104,14 @@ class RobotModel {
   // World poses of all ArmFrames for joint vector q (size kArmDof, rad) into ws.
   // Allocation-free; q's size is checked with FORESIGHT_DEMAND.
   void ForwardKinematics(const Eigen::Ref<const Eigen::VectorXd>& q, FkWorkspace& ws) const;
+  // As ForwardKinematics, from the sines s[j] and cosines c[j] of the kArmDof joint angles (as
+  // SinCos computes them, which makes the result bit for bit ForwardKinematics'). Lets a caller
+  // evaluate the trigonometry of many configurations in one vectorisable pass.
+  void ForwardKinematicsFromSinCos(const double* s, const double* c, FkWorkspace& ws) const;
+  // s[i] = sin(x[i]) and c[i] = cos(x[i]) for i < n, exactly as ForwardKinematics evaluates them
+  // (about 1 ulp; NaN in, NaN out). Branch-free over the batch, so the compiler can vectorise it.
+  // The three arrays must not overlap.
+  static void SinCos(const double* x, double* s, double* c, int n);
   // Convenience: world pose of one frame (allocates nothing but is slower than one FK pass).
   [[nodiscard]] Eigen::Isometry3d FramePose(const Eigen::Ref<const Eigen::VectorXd>& q,
                                             ArmFrame frame) const;

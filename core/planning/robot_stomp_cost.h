@@ -20,6 +20,9 @@ class RobotStompCost final : public StompCost {
   [[nodiscard]] bool IsValid(const Eigen::Ref<const Eigen::VectorXd>& q) override {
     return cost_->IsValid(q, ws_);
   }
+  // The TrajectoryCost is immutable (fixed scene, fixed interference field): the same trajectory
+  // always costs the same.
+  [[nodiscard]] bool IsStationary() const override { return true; }
   // Breakdown of the most recent Evaluate.
   [[nodiscard]] const CostBreakdown& last_breakdown() const { return last_; }
   [[nodiscard]] CostWorkspace& workspace() { return ws_; }

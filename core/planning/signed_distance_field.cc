@@ -1,5 +1,7 @@
 #include "core/planning/signed_distance_field.h"
 
+#include <algorithm>
+#include <array>
 #include <cstdint>
 #include <limits>
 #include <sstream>
@@ -97,6 +99,8 @@ SignedDistanceField::SignedDistanceField(const Eigen::Vector3d& origin, const Ei
   } else if (int64_t{dims.x()} * dims.y() * dims.z() != static_cast<int64_t>(values_.size())) {
     msg << "SignedDistanceField: " << values_.size() << " values for dims [" << dims.transpose()
         << "]";
+  } else if (values_.size() > static_cast<size_t>(std::numeric_limits<int32_t>::max())) {
+    msg << "SignedDistanceField: " << values_.size() << " nodes exceed 2^31 - 1";
   } else {
     for (size_t i = 0; i < values_.size(); ++i) {
       if (!std::isfinite(values_[i])) {
@@ -111,6 +115,80 @@ SignedDistanceField::SignedDistanceField(const Eigen::Vector3d& origin, const Ei
   max_u_ = (dims_ - Eigen::Vector3i::Ones()).cast<double>();
   sy_ = static_cast<size_t>(dims_.x());
   sz_ = static_cast<size_t>(dims_.x()) * static_cast<size_t>(dims_.y());
+
+  // Coarse blocks cover the cells 0..dims-2 of each axis, kCoarse cells per block; a block's
+  // value is the minimum of every node of its cells, which bounds the trilinear interpolant
+  // anywhere in them from below. The margin covers the float rounding of Interpolate.
+  constexpr int kCoarse = 1 << kCoarseShift;
+  Eigen::Vector3i blocks;
+  for (int a = 0; a < 3; ++a) blocks[a] = ((dims_[a] - 2) >> kCoarseShift) + 1;
+  coarse_sy_ = static_cast<size_t>(blocks.x());
+  coarse_sz_ = static_cast<size_t>(blocks.x()) * static_cast<size_t>(blocks.y());
+  coarse_.assign(coarse_sz_ * static_cast<size_t>(blocks.z()), 0.0f);
+  for (int bk = 0; bk < blocks.z(); ++bk) {
+    for (int bj = 0; bj < blocks.y(); ++bj) {
+      for (int bi = 0; bi < blocks.x(); ++bi) {
+        float lowest = std::numeric_limits<float>::infinity();
+        for (int k = bk * kCoarse; k <= std::min((bk + 1) * kCoarse, dims_.z() - 1); ++k) {
+          for (int j = bj * kCoarse; j <= std::min((bj + 1) * kCoarse, dims_.y() - 1); ++j) {
+            for (int i = bi * kCoarse; i <= std::min((bi + 1) * kCoarse, dims_.x() - 1); ++i) {
+              lowest = std::min(lowest, NodeValue(i, j, k));
+            }
+          }
+        }
+        const float margin = 1e-5f * (1.0f + std::abs(lowest));
+        coarse_[bi + coarse_sy_ * bj + coarse_sz_ * bk] = lowest - margin;
+      }
+    }
+  }
+}
+
+void SignedDistanceField::DistancesBelow(const double* x, const double* y, const double* z,
+                                         const double* threshold, int n, double* d) const {
+  constexpr int kBlock = 32;
+  std::array<int32_t, kBlock> base;  // node count < 2^31 (checked in the constructor)
+  std::array<int32_t, kBlock> coarse;
+  std::array<double, kBlock> fx, fy, fz;
+  const int32_t max_i = dims_.x() - 2;
+  const int32_t max_j = dims_.y() - 2;
+  const int32_t max_k = dims_.z() - 2;
+  const int32_t sy = static_cast<int32_t>(sy_);
+  const int32_t sz = static_cast<int32_t>(sz_);
+  const int32_t coarse_sy = static_cast<int32_t>(coarse_sy_);
+  const int32_t coarse_sz = static_cast<int32_t>(coarse_sz_);
+  for (int b0 = 0; b0 < n; b0 += kBlock) {
+    const int m = std::min(kBlock, n - b0);
+    // Locate() for the block, written without branches.
+    for (int i = 0; i < m; ++i) {
+      const double ux =
+          std::max(0.0, std::min((x[b0 + i] - origin_.x()) * inv_resolution_, max_u_.x()));
+      const double uy =
+          std::max(0.0, std::min((y[b0 + i] - origin_.y()) * inv_resolution_, max_u_.y()));
+      const double uz =
+          std::max(0.0, std::min((z[b0 + i] - origin_.z()) * inv_resolution_, max_u_.z()));
+      const int32_t ci = std::min(static_cast<int32_t>(ux), max_i);
+      const int32_t cj = std::min(static_cast<int32_t>(uy), max_j);
+      const int32_t ck = std::min(static_cast<int32_t>(uz), max_k);
+      fx[i] = ux - ci;
+      fy[i] = uy - cj;
+      fz[i] = uz - ck;
+      base[i] = ci + sy * cj + sz * ck;
+      coarse[i] = (ci >> kCoarseShift) + coarse_sy * (cj >> kCoarseShift) +
+                  coarse_sz * (ck >> kCoarseShift);
+    }
+    // As DistanceBelow: the cached coarse bound, then the node bound, then the interpolation.
+    for (int i = 0; i < m; ++i) {
+      const double t = threshold[b0 + i];
+      const double rough = coarse_[static_cast<size_t>(coarse[i])];
+      if (rough >= t) {
+        d[b0 + i] = rough;
+        continue;
+      }
+      const size_t node = static_cast<size_t>(base[i]);
+      const double bound = values_[node] - cell_diagonal_;
+      d[b0 + i] = bound >= t ? bound : Interpolate(Cell{node, 0, fx[i], fy[i], fz[i]});
+    }
+  }
 }
 
 double SignedDistanceField::DistanceAndGradient(const Eigen::Vector3d& p_W,

@@ -61,9 +61,16 @@ class SignedDistanceField {
   [[nodiscard]] double DistanceBelow(const Eigen::Vector3d& p_W, double threshold) const {
     Cell c;
     Locate(p_W, c);
+    const double coarse = coarse_[c.coarse];
+    if (coarse >= threshold) return coarse;
     const double bound = values_[c.base] - cell_diagonal_;
     return bound >= threshold ? bound : Interpolate(c);
   }
+
+  // DistanceBelow for n points at once: d[i] = DistanceBelow((x[i], y[i], z[i]), threshold[i])
+  // (world, m), the cell lookups of the batch in one vectorisable pass. Allocation-free.
+  void DistancesBelow(const double* x, const double* y, const double* z, const double* threshold,
+                      int n, double* d) const;
 
   // As Distance, and the gradient of the interpolant (world frame, 1/1 = m/m) into *gradient_W.
   // On the clamped outside of the grid the gradient across the clamped axes is zero.
@@ -78,9 +85,20 @@ class SignedDistanceField {
     return values_[c.base] - cell_diagonal_;
   }
 
+  // Another lower bound of Distance(p_W), from a grid 4^3 times smaller (it stays in cache): the
+  // smallest node value around the 4 x 4 x 4 cells holding p_W's cell, m. Looser than LowerBound
+  // near obstacles, often tighter far from them; DistanceBelow tries it first.
+  [[nodiscard]] double CoarseLowerBound(const Eigen::Vector3d& p_W) const {
+    Cell c;
+    Locate(p_W, c);
+    return coarse_[c.coarse];
+  }
+
  private:
+  static constexpr int kCoarseShift = 2;  // coarse blocks of 2^2 = 4 cells per axis
   struct Cell {
     size_t base;
+    size_t coarse;  // index of the cell's coarse block
     double fx, fy, fz;
   };
   void Locate(const Eigen::Vector3d& p_W, Cell& c) const {
@@ -99,6 +117,9 @@ class SignedDistanceField {
     c.fy = uy - j;
     c.fz = uz - k;
     c.base = static_cast<size_t>(i) + sy_ * static_cast<size_t>(j) + sz_ * static_cast<size_t>(k);
+    c.coarse = static_cast<size_t>(i >> kCoarseShift) +
+               coarse_sy_ * static_cast<size_t>(j >> kCoarseShift) +
+               coarse_sz_ * static_cast<size_t>(k >> kCoarseShift);
   }
   // In float, like the samples: the 1e-7 relative rounding is far below the grid's own error.
   double Interpolate(const Cell& c) const {
@@ -124,6 +145,11 @@ class SignedDistanceField {
   size_t sy_;  // index stride along y
   size_t sz_;  // index stride along z
   std::vector<float> values_;
+  // Per coarse block of cells: the minimum of the nodes of its cells (less a float rounding
+  // margin), index bi + coarse_sy_ * bj + coarse_sz_ * bk.
+  std::vector<float> coarse_;
+  size_t coarse_sy_ = 0;
+  size_t coarse_sz_ = 0;
 };
 
 // An OctoMap file placed in the world (loaded when a field is built).

@@ -380,6 +380,8 @@ void Stomp::SolveInto(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& 
   ws.lowest_ = ws.mean_;
   double lowest_cost = mean_cost;
 
+  // A stationary cost gives the kept rollouts the costs they were stored with: no re-costing.
+  const bool recost = params_.recost_reused && !cost.IsStationary();
   const int cap = std::min(params_.iterations, termination.max_iterations);
   Termination::Reason stop = Termination::Reason::kIterationCap;
   bool converged = false;
@@ -408,7 +410,7 @@ void Stomp::SolveInto(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& 
       Eigen::MatrixXd& rollout = ws.params_[active];
       rollout = ws.stored_params_[s];
       ws.noise_[active] = rollout - ws.mean_;
-      if (params_.recost_reused) {
+      if (recost) {
         cost.Evaluate(rollout, dt, ws.costs_.col(active));
       } else {
         ws.costs_.col(active) = ws.stored_costs_.col(s);

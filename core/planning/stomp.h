@@ -20,7 +20,10 @@ namespace foresight::planning {
 // joint limits, re-costed reused rollouts, the mean as a zero-noise rollout, and the best valid
 // trajectory kept.
 struct StompParams {
-  int waypoints = 64;       // N, including the fixed start (column 0) and goal (column N-1); >= 7
+  // N, including the fixed start (column 0) and goal (column N-1); >= 7. 32 over the default
+  // 4 s is one waypoint every 0.13 s: a replanning tick (0.25 s) spans about two, and the cost
+  // of a STOMP iteration is proportional to N.
+  int waypoints = 32;
   int rollouts = 10;        // new noisy rollouts per iteration; >= 1
   int reused_rollouts = 5;  // best rollouts of the previous iteration kept; >= 0
   int iterations = 50;      // iteration cap; >= 0
@@ -35,7 +38,8 @@ struct StompParams {
   double convergence_tolerance = 0.0;
   int convergence_iterations = 5;  // >= 1
   // Re-evaluate the kept rollouts every iteration (required when the cost can change between
-  // iterations; with a fixed cost the result is identical either way).
+  // iterations; with a fixed cost the result is identical either way). A cost that declares
+  // itself stationary (StompCost::IsStationary) is not re-evaluated: its costs cannot change.
   bool recost_reused = true;
   uint64_t seed = 1;  // std::mt19937_64 seed for the noise
 };
@@ -77,6 +81,12 @@ class StompCost {
                         Eigen::Ref<Eigen::VectorXd> costs) = 0;
   // True when the single configuration q (size num_joints) is valid (collision-free).
   [[nodiscard]] virtual bool IsValid(const Eigen::Ref<const Eigen::VectorXd>& q) = 0;
+  // True when Evaluate gives the same costs and validity for the same trajectory and dt as long
+  // as the object lives (e.g. a fixed scene and a fixed human field). Stomp then reuses a kept
+  // rollout's costs from the iteration that computed them instead of re-costing it: the same
+  // result with fewer evaluations. The default (false) suits a cost that may change between
+  // calls, whose kept rollouts are re-costed every iteration (StompParams::recost_reused).
+  [[nodiscard]] virtual bool IsStationary() const { return false; }
 };
 
 // Per-solve overrides of StompParams.

@@ -1,8 +1,12 @@
 #include "core/planning/trajectory_cost.h"
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
+
+#include "core/common/demand.h"
 
 namespace foresight::planning {
 namespace {
@@ -24,6 +28,10 @@ void BoundingBall(const Eigen::Matrix3Xd& centres, const Eigen::VectorXd* radii,
   }
   *radius = r;
 }
+
+// Capacity of the per-waypoint sphere and point batches (the PR2 model has 24 static spheres
+// and about 45 interference points).
+constexpr int kMaxBatch = 128;
 
 }  // namespace
 
@@ -58,6 +66,7 @@ void TrajectoryCost::ValidateParams(const CostParams& p) {
 void TrajectoryCost::Pack() {
   const std::vector<CollisionSphere>& spheres = robot_->spheres();
   const std::vector<BodyPoint>& points = robot_->points();
+  int total_static = 0;
   for (int f = 0; f < kNumArmFrames; ++f) {
     FrameGeometry& g = frames_[f];
     int count = 0;
@@ -73,11 +82,16 @@ void TrajectoryCost::Pack() {
       ++c;
     }
     BoundingBall(g.sphere_centres, &g.sphere_radii, &g.sphere_ball_centre, &g.sphere_ball_radius);
+    total_static += count;
     const auto [pb, pe] = robot_->point_range(f);
     g.points.resize(3, pe - pb);
     for (int i = pb; i < pe; ++i) g.points.col(i - pb) = points[i].p_FP;
     BoundingBall(g.points, nullptr, &g.point_ball_centre, &g.point_ball_radius);
+    g.sphere_columns = g.sphere_centres.transpose();
+    g.point_columns = g.points.transpose();
   }
+  FORESIGHT_DEMAND(total_static <= kMaxBatch &&
+                   static_cast<int>(robot_->points().size()) <= kMaxBatch);
 }
 
 TrajectoryCost TrajectoryCost::WithInterference(
@@ -97,35 +111,57 @@ TrajectoryCost TrajectoryCost::WithParams(const CostParams& params) const {
 void TrajectoryCost::ComputeTerms(const FkWorkspace& fk, WaypointTerms* terms) const {
   const SignedDistanceField& sdf = *sdf_;
   const double clearance = params_.clearance;
-  double penetration = 0.0;
-  bool hit = false;
-  double worst = 0.0;
+  // World centres of the spheres of every link that is not skipped, looked up in one batch.
+  std::array<double, kMaxBatch> x, y, z, radius, threshold, distance;
+  int count = 0;
   for (int f = 1; f < kNumArmFrames; ++f) {
     const FrameGeometry& g = frames_[f];
-    const Eigen::Index n = g.sphere_radii.size();
+    const int n = static_cast<int>(g.sphere_radii.size());
     if (n == 0) continue;
     const Eigen::Matrix3d& R = fk.R_WF[f];
     const Eigen::Vector3d& p = fk.p_WF[f];
     // Skip the whole link when even a lower bound of the distance at its ball clears the margin.
     const Eigen::Vector3d ball = R * g.sphere_ball_centre + p;
-    if (sdf.LowerBound(ball) >= g.sphere_ball_radius + clearance) continue;
-    for (Eigen::Index i = 0; i < n; ++i) {
-      const Eigen::Vector3d c = R * g.sphere_centres.col(i) + p;
-      const double r = g.sphere_radii[i];
+    const double margin = g.sphere_ball_radius + clearance;
+    if (sdf.CoarseLowerBound(ball) >= margin || sdf.LowerBound(ball) >= margin) continue;
+    const double* cx = g.sphere_columns.col(0).data();
+    const double* cy = g.sphere_columns.col(1).data();
+    const double* cz = g.sphere_columns.col(2).data();
+    const double* r = g.sphere_radii.data();
+    double* wx = &x[count];
+    double* wy = &y[count];
+    double* wz = &z[count];
+    for (int i = 0; i < n; ++i) {
+      wx[i] = R(0, 0) * cx[i] + R(0, 1) * cy[i] + R(0, 2) * cz[i] + p.x();
+      wy[i] = R(1, 0) * cx[i] + R(1, 1) * cy[i] + R(1, 2) * cz[i] + p.y();
+      wz[i] = R(2, 0) * cx[i] + R(2, 1) * cy[i] + R(2, 2) * cz[i] + p.z();
+    }
+    for (int i = 0; i < n; ++i) {
+      radius[count + i] = r[i];
       // Beyond r + clearance the exact value does not matter (no cost, no collision).
-      const double d = sdf.DistanceBelow(c, r + clearance);
-      const double excess = r + clearance - d;
-      if (excess > 0.0) penetration += excess;
-      if (d < r) {
-        hit = true;
-        worst = std::max(worst, r - d);
-      }
+      threshold[count + i] = r[i] + clearance;
+    }
+    count += n;
+  }
+  sdf.DistancesBelow(x.data(), y.data(), z.data(), threshold.data(), count, distance.data());
+  double penetration = 0.0;
+  bool hit = false;
+  double worst = 0.0;
+  for (int i = 0; i < count; ++i) {
+    const double d = distance[i];
+    const double excess = threshold[i] - d;
+    if (excess > 0.0) penetration += excess;
+    if (d < radius[i]) {
+      hit = true;
+      worst = std::max(worst, radius[i] - d);
     }
   }
   double occupancy = 0.0;
   const InterferenceField* field = interference_.get();
   if (field != nullptr && params_.interference_weight > 0.0 && !field->support_W().isEmpty()) {
     const Eigen::AlignedBox3d& support = field->support_W();
+    // The points of every link not skipped, looked up in one batch (reusing the sphere arrays).
+    int points = 0;
     for (int f = 1; f < kNumArmFrames; ++f) {
       const FrameGeometry& g = frames_[f];
       const Eigen::Index n = g.points.cols();
@@ -135,10 +171,20 @@ void TrajectoryCost::ComputeTerms(const FkWorkspace& fk, WaypointTerms* terms) c
       // Skip links whose points all lie outside the box of non-zero voxels.
       const Eigen::Vector3d ball = R * g.point_ball_centre + p;
       if (support.exteriorDistance(ball) > g.point_ball_radius) continue;
+      const double* cx = g.point_columns.col(0).data();
+      const double* cy = g.point_columns.col(1).data();
+      const double* cz = g.point_columns.col(2).data();
+      double* wx = &x[points];
+      double* wy = &y[points];
+      double* wz = &z[points];
       for (Eigen::Index i = 0; i < n; ++i) {
-        occupancy += field->At(R * g.points.col(i) + p);
+        wx[i] = R(0, 0) * cx[i] + R(0, 1) * cy[i] + R(0, 2) * cz[i] + p.x();
+        wy[i] = R(1, 0) * cx[i] + R(1, 1) * cy[i] + R(1, 2) * cz[i] + p.y();
+        wz[i] = R(2, 0) * cx[i] + R(2, 1) * cy[i] + R(2, 2) * cz[i] + p.z();
       }
+      points += static_cast<int>(n);
     }
+    occupancy = field->SumAt(x.data(), y.data(), z.data(), points);
   }
   terms->penetration = penetration;
   terms->occupancy = occupancy;
@@ -179,20 +225,30 @@ CostBreakdown TrajectoryCost::Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& 
   double penetration = 0.0;
   double occupancy = 0.0;
   WaypointTerms terms;
-  for (Eigen::Index t = 0; t < n; ++t) {
-    bool within = true;
-    for (int j = 0; j < kArmDof; ++j) {
-      const double v = trajectory(j, t);
-      within = within && v >= lo[j] && v <= hi[j];  // false for NaN
+  constexpr int kBlock = CostWorkspace::kBlock;
+  for (Eigen::Index t0 = 0; t0 < n; t0 += kBlock) {
+    // The joint trigonometry of a block of waypoints in one pass, then FK and terms per waypoint.
+    const int m = static_cast<int>(std::min<Eigen::Index>(kBlock, n - t0));
+    for (int i = 0; i < m; ++i) {
+      for (int j = 0; j < kArmDof; ++j) ws.angles[i * kArmDof + j] = trajectory(j, t0 + i);
     }
-    if (!within) ++b.out_of_limit_waypoints;
-    robot_->ForwardKinematics(trajectory.col(t), ws.fk);
-    ComputeTerms(ws.fk, &terms);
-    if (terms.collides) ++b.colliding_waypoints;
-    b.max_penetration = std::max(b.max_penetration, terms.max_penetration);
-    penetration += terms.penetration;
-    occupancy += terms.occupancy;
-    state_costs[t] = wo * terms.penetration + wi * terms.occupancy;
+    RobotModel::SinCos(ws.angles.data(), ws.sin.data(), ws.cos.data(), m * kArmDof);
+    for (int i = 0; i < m; ++i) {
+      const Eigen::Index t = t0 + i;
+      bool within = true;
+      for (int j = 0; j < kArmDof; ++j) {
+        const double v = trajectory(j, t);
+        within = within && v >= lo[j] && v <= hi[j];  // false for NaN
+      }
+      if (!within) ++b.out_of_limit_waypoints;
+      robot_->ForwardKinematicsFromSinCos(&ws.sin[i * kArmDof], &ws.cos[i * kArmDof], ws.fk);
+      ComputeTerms(ws.fk, &terms);
+      if (terms.collides) ++b.colliding_waypoints;
+      b.max_penetration = std::max(b.max_penetration, terms.max_penetration);
+      penetration += terms.penetration;
+      occupancy += terms.occupancy;
+      state_costs[t] = wo * terms.penetration + wi * terms.occupancy;
+    }
   }
   double smooth = 0.0;
   const double inv_dt2 = 1.0 / (dt * dt);

@@ -35,9 +35,13 @@ struct CostBreakdown {
   }
 };
 
-// Per-thread scratch of TrajectoryCost.
+// Per-thread scratch of TrajectoryCost (fixed size: using it never allocates).
 struct CostWorkspace {
+  // Waypoints whose joint sines and cosines are computed in one batch.
+  static constexpr int kBlock = 16;
   FkWorkspace fk;
+  std::array<double, kArmDof * kBlock> angles;  // joint-major per waypoint, rad
+  std::array<double, kArmDof * kBlock> sin, cos;
 };
 
 // The planner's cost over a joint trajectory of the PR2 right arm: static-obstacle penetration
@@ -94,6 +98,9 @@ class TrajectoryCost {
     Eigen::Vector3d sphere_ball_centre = Eigen::Vector3d::Zero();
     double sphere_ball_radius = 0.0;  // contains every sphere of the frame
     Eigen::Matrix3Xd points;          // interference points, in the frame
+    // The same centres and points as columns of x, y and z (structure of arrays), rows in order.
+    Eigen::MatrixX3d sphere_columns;
+    Eigen::MatrixX3d point_columns;
     Eigen::Vector3d point_ball_centre = Eigen::Vector3d::Zero();
     double point_ball_radius = 0.0;  // contains every point of the frame
   };

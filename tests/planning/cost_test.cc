@@ -9,6 +9,7 @@
 #include <random>
 #include <stdexcept>
 #include <thread>
+#include <vector>
 
 #include "core/planning/robot_stomp_cost.h"
 #include "core/planning/scene.h"
@@ -269,6 +270,27 @@ TEST(TrajectoryCostTest, RejectsBadShapesAndWeights) {
   bad.obstacle_weight = std::nan("");
   EXPECT_THROW(static_cast<void>(cost.WithParams(bad)), std::invalid_argument);
   EXPECT_THROW(TrajectoryCost(nullptr, f.sdf, CostParams{}), std::invalid_argument);
+}
+
+TEST(InterferenceFieldTest, BatchedSumEqualsTheSumOfLookups) {
+  auto field = BlockField(
+      Eigen::AlignedBox3d(Eigen::Vector3d(-0.5, -1.3, 0.7), Eigen::Vector3d(0.6, -0.6, 1.4)), 0.6f);
+  std::mt19937_64 rng(4);
+  // Inside, around and well outside the grid (origin (-1, -2, 0), 2.5 x 2.5 x 2 m).
+  std::uniform_real_distribution<double> ux(-1.5, 2.0), uy(-2.5, 1.0), uz(-0.5, 2.5);
+  const int n = 300;
+  std::vector<double> x(n), y(n), z(n);
+  double expected = 0.0;
+  for (int i = 0; i < n; ++i) {
+    x[i] = ux(rng);
+    y[i] = uy(rng);
+    z[i] = uz(rng);
+    if (i == 7) x[i] = std::numeric_limits<double>::quiet_NaN();
+    if (i == 8) y[i] = std::numeric_limits<double>::infinity();
+    expected += field->At(Eigen::Vector3d(x[i], y[i], z[i]));
+  }
+  EXPECT_GT(expected, 0.0);
+  EXPECT_EQ(field->SumAt(x.data(), y.data(), z.data(), n), expected);
 }
 
 TEST(InterferenceFieldTest, ValidatesItsInput) {

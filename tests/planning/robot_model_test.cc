@@ -7,6 +7,7 @@
 #include <limits>
 #include <random>
 #include <stdexcept>
+#include <vector>
 
 namespace foresight::planning {
 namespace {
@@ -110,6 +111,50 @@ TEST(RobotModelTest, RotationsStayOrthonormalAndRollsKeepTheirAxis) {
     q[4] += 1.0;
     q[6] -= 2.0;
     EXPECT_TRUE(FramePosition(robot, q, ArmFrame::kToolFrame).isApprox(before, 1e-12));
+  }
+}
+
+TEST(RobotModelTest, BatchedSinCosIsAccurateAndHandlesEveryRange) {
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(-20.0, 20.0);
+  std::vector<double> x(203);
+  for (double& v : x) v = u(rng);
+  // Quadrant boundaries, signed zeros, the slow path (|x| >= 1e5, infinities) and NaN.
+  const std::vector<double> special = {0.0,  -0.0, kPi / 4, -kPi / 4, kPi / 2, -kPi / 2, kPi,
+                                       -kPi, 1e5,  -2e7,    std::numeric_limits<double>::infinity(),
+                                       std::numeric_limits<double>::quiet_NaN()};
+  x.insert(x.begin() + 5, special.begin(), special.end());
+  std::vector<double> s(x.size()), c(x.size());
+  RobotModel::SinCos(x.data(), s.data(), c.data(), static_cast<int>(x.size()));
+  for (size_t i = 0; i < x.size(); ++i) {
+    if (!std::isfinite(x[i])) {
+      EXPECT_TRUE(std::isnan(s[i]) && std::isnan(c[i])) << "x = " << x[i];
+      continue;
+    }
+    EXPECT_NEAR(s[i], std::sin(x[i]), 4e-16 * std::max(1.0, std::abs(x[i]) / 8)) << "x = " << x[i];
+    EXPECT_NEAR(c[i], std::cos(x[i]), 4e-16 * std::max(1.0, std::abs(x[i]) / 8)) << "x = " << x[i];
+  }
+}
+
+TEST(RobotModelTest, ForwardKinematicsFromBatchedSinCosIsBitForBit) {
+  const RobotModel robot(RobotPlacement{0.3, -0.2, 0.7, 0.1});
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-7.0, 7.0);
+  for (int trial = 0; trial < 100; ++trial) {
+    Eigen::VectorXd q(kArmDof);
+    for (int j = 0; j < kArmDof; ++j) q[j] = u(rng);
+    if (trial == 0) q[4] = 3e5;  // a continuous joint far from zero takes the slow path
+    double s[kArmDof];
+    double c[kArmDof];
+    RobotModel::SinCos(q.data(), s, c, kArmDof);
+    FkWorkspace a;
+    FkWorkspace b;
+    robot.ForwardKinematics(q, a);
+    robot.ForwardKinematicsFromSinCos(s, c, b);
+    for (int f = 0; f < kNumArmFrames; ++f) {
+      EXPECT_EQ(a.R_WF[f], b.R_WF[f]) << "frame " << f;
+      EXPECT_EQ(a.p_WF[f], b.p_WF[f]) << "frame " << f;
+    }
   }
 }
 

@@ -7,6 +7,7 @@
 #include <limits>
 #include <random>
 #include <stdexcept>
+#include <vector>
 
 #include "core/planning/fcl_distance.h"
 #include "core/planning/geometry.h"
@@ -155,6 +156,47 @@ TEST(SignedDistanceFieldTest, InterpolationIsCloseAndLowerBoundHolds) {
       // Clamped onto the box: never more than the exact distance to obstacles inside it.
       EXPECT_LE(d, std::min(SignedDistance(table, p), SignedDistance(cup, p)) + 1e-6);
     }
+  }
+}
+
+TEST(SignedDistanceFieldTest, BatchedLookupsEqualSingleOnes) {
+  const SignedDistanceField sdf = TableField(0.02);
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<double> ux(-1.2, 1.2), uz(-0.2, 1.7), ut(0.0, 0.3);
+  const int n = 77;  // more than one internal block, not a multiple of it
+  std::vector<double> x(n), y(n), z(n), threshold(n), d(n);
+  for (int i = 0; i < n; ++i) {
+    x[i] = ux(rng);
+    y[i] = ux(rng);
+    z[i] = uz(rng);
+    threshold[i] = ut(rng);
+  }
+  x[3] = std::numeric_limits<double>::quiet_NaN();  // maps onto the grid like Distance does
+  sdf.DistancesBelow(x.data(), y.data(), z.data(), threshold.data(), n, d.data());
+  int interpolated = 0;
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d p(x[i], y[i], z[i]);
+    EXPECT_EQ(d[i], sdf.DistanceBelow(p, threshold[i])) << i;
+    interpolated += d[i] == sdf.Distance(p) ? 1 : 0;
+  }
+  EXPECT_GT(interpolated, 5);  // both branches ran
+  EXPECT_LT(interpolated, n);
+}
+
+TEST(SignedDistanceFieldTest, CoarseLowerBoundHolds) {
+  for (const double resolution : {0.02, 0.03}) {  // block edges fall differently
+    const SignedDistanceField sdf = TableField(resolution);
+    std::mt19937_64 rng(6);
+    std::uniform_real_distribution<double> ux(-1.2, 1.2), uz(-0.2, 1.7);
+    int tight = 0;
+    for (int i = 0; i < 20000; ++i) {
+      const Eigen::Vector3d p(ux(rng), ux(rng), uz(rng));
+      const double d = sdf.Distance(p);
+      const double coarse = sdf.CoarseLowerBound(p);
+      EXPECT_LE(coarse, d) << p.transpose();
+      tight += coarse > sdf.LowerBound(p) ? 1 : 0;
+    }
+    EXPECT_GT(tight, 1000);  // far from the obstacles it beats the node bound
   }
 }
 

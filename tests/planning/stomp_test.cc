@@ -47,8 +47,10 @@ class DiscCost final : public StompCost {
   std::atomic<bool>* cancel = nullptr;
   long cancel_at = -1;
   bool return_nan = false;
+  bool stationary = false;  // what IsStationary reports
 
   [[nodiscard]] int num_joints() const override { return 2; }
+  [[nodiscard]] bool IsStationary() const override { return stationary; }
 
   bool Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& traj, double dt,
                 Eigen::Ref<Eigen::VectorXd> costs) override {
@@ -449,6 +451,67 @@ TEST(StompTest, RecostingReusedRolloutsChangesNothingForAFixedCost) {
   EXPECT_EQ(a.trajectory, b.trajectory);
   EXPECT_EQ(c1.evaluations, 1 + 150 * 11 + 149 * 5);  // re-costed: 5 more per later iteration
   EXPECT_EQ(c2.evaluations, 1 + 150 * 11);
+}
+
+TEST(StompTest, AStationaryCostIsNotRecostedAndGivesTheSameResult) {
+  const StompParams p = TwoDParams();
+  const Stomp stomp = TwoDStomp(p);
+  const Eigen::MatrixXd seed =
+      stomp.StraightLine(Eigen::Vector2d(0.0, 0.5), Eigen::Vector2d(1.0, 0.5));
+  DiscCost changing = OneDisc();
+  DiscCost fixed = OneDisc();
+  fixed.stationary = true;
+  StompWorkspace w1, w2;
+  const StompResult a = stomp.Solve(seed, changing, Termination{}, w1);
+  const StompResult b = stomp.Solve(seed, fixed, Termination{}, w2);
+  EXPECT_EQ(a.trajectory, b.trajectory);
+  EXPECT_EQ(a.cost_history, b.cost_history);
+  EXPECT_EQ(changing.evaluations, 1 + 150 * 11 + 149 * 5);  // kept rollouts re-costed
+  EXPECT_EQ(fixed.evaluations, 1 + 150 * 11);              // kept rollouts reuse their costs
+}
+
+TEST(StompTest, RobotCostIsStationaryAndItsSolveIterationsAllocateNothing) {
+  const Scene scene = LoadScene(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+  auto robot = std::make_shared<const RobotModel>(MakeRobotModel(scene));
+  auto sdf = std::make_shared<const SignedDistanceField>(BuildSceneDistanceField(scene, *robot));
+  // A human blob over the table, so the interference lookups run too.
+  occupancy::GridSpec grid;
+  grid.origin = Eigen::Vector3d(-1.0, -2.0, 0.0);
+  grid.dims = Eigen::Vector3i(40, 40, 40);
+  grid.voxel_size = 0.05;
+  Eigen::VectorXf v = Eigen::VectorXf::Zero(grid.size());
+  const Eigen::AlignedBox3d blob(Eigen::Vector3d(-0.4, -1.2, 0.7), Eigen::Vector3d(0.5, -0.6, 1.3));
+  for (int64_t i = 0; i < grid.size(); ++i) v[i] = blob.contains(grid.Center(i)) ? 0.5f : 0.0f;
+  auto field = std::make_shared<const InterferenceField>(grid, std::move(v));
+  const TrajectoryCost cost(robot, sdf, CostParams{}, field);
+  RobotStompCost adapter(cost);
+  EXPECT_TRUE(adapter.IsStationary());
+  StompParams params;
+  const Eigen::VectorXd goal = robot->UnwrapNear(scene.goals[1].configuration, scene.start);
+  long allocations[2] = {0, 0};
+  int index = 0;
+  for (int iterations : {3, 30}) {
+    params.iterations = iterations;
+    const Stomp stomp(params, robot->lower_limits(), robot->upper_limits());
+    const Eigen::MatrixXd seed = stomp.StraightLine(scene.start, goal);
+    StompWorkspace ws;
+    StompResult result;
+    stomp.SolveInto(seed, adapter, Termination{}, ws, SolveOptions{}, &result);  // sizes all
+    {
+      testing::MallocCounter counter;
+      Eigen::internal::set_is_malloc_allowed(false);
+      stomp.SolveInto(seed, adapter, Termination{}, ws, SolveOptions{}, &result);
+      Eigen::internal::set_is_malloc_allowed(true);
+      allocations[index++] = counter.count();
+    }
+    EXPECT_EQ(result.iterations, iterations);
+    EXPECT_GT(adapter.last_breakdown().total, 0.0);
+  }
+  // Only the closing message allocates, the same amount however many iterations (each 11 cost
+  // evaluations of the 7-DoF arm against the distance field and the human field) ran.
+  if (testing::MallocCounter::supported()) {
+    EXPECT_EQ(allocations[0], allocations[1]);
+  }
 }
 
 TEST(StompTest, IterationsAllocateNothing) {
