@@ -1,0 +1,203 @@
+#pragma once
+
+// The two experiments of Mainprice & Berenson, IROS 2013, run on the online loop
+// (session::PlanningSession: classifier -> predicted occupancy -> multi-task replanner per tick).
+//
+// Interference (the paper's Table I). The robot has ONE task, reaching into the region the person
+// reaches for, as in the paper. Which goal, and which held-out motions, is decided from the
+// geometry alone, the same way on any library and scene:
+//  - candidate goals are the scene's goals and, for every class, a reach-region goal: the tool
+//    frame reach_goal_clearance above the top of the class's mean final hand (IK from the start,
+//    clear of the static obstacles). The scene's cup goals (8 cm above the rims, z ~ 0.91 m)
+//    lie above every recorded hand (the hands end on the table, z 0.68-0.75 m), so on the
+//    paper's scene the robot's path to them barely grazes the person's swept volume (iros8:
+//    9 of 200 motions, naive cost ~0.2); a goal just above the region the hand reaches makes
+//    the robot work in the person's workspace, which is what the experiment is about;
+//  - the robot's naive path to each candidate (one STOMP plan ignoring the person) is scored
+//    against the swept volume of every motion of the library placed in the scene (its
+//    interference integral); a motion is eligible only if the robot's start and goal
+//    configurations are clear of the volume of every motion of its class (the model predicts
+//    a class's volume), so that an interference-free plan exists and the ratio measures
+//    avoidance, not cost nobody could avoid;
+//  - the goal is the candidate whose `held_out` most conflicting eligible motions conflict the
+//    most in sum (ties: candidate order). The held-out motions are taken from as many classes as
+//    conflict (the evaluation field is the predicted class's volume, so motions of one class
+//    would repeat one figure): round after round, the most conflicting motion left of each
+//    class, in order of conflict (ties: library order). The model is trained without them.
+// Each held-out motion is streamed into a session in time (index-timed libraries at
+// frame_period per sample) while the robot replans every tick_duration, for `steps` ticks and
+// `runs` planner seeds, in naive and predicted mode; a run stops replanning once the robot is at
+// its goal (the task is done). The metric is the integral, over the executed robot trajectory
+// from the start to the goal (every tick's executed part of the winning plan, sampled
+// `substeps` times per tick; a robot with no valid plan holds and is counted there), of the
+// occupancy at the robot's interference points, on the final and most accurate prediction: the
+// posterior-weighted occupancy after the whole human motion was observed. Waiting at the goal
+// afterwards is not part of the trajectory (it would also charge the naive robot for arriving
+// early). Units: occupancy x point x s.
+//
+// Task switch (the paper's Fig. 9). Two cups, the robot facing the person
+// (scenes/pr2_two_cups_facing.json); the robot's tasks are the scene's two goals. The class that
+// reaches a cup is the class whose mean final hand position (world, horizontal) is nearest to
+// the goal's tool position, within max_cup_distance; two cups must map to two classes. For each
+// held-out motion of a cup class (`held_out` per class, evenly spaced through the class) the
+// robot starts `approach` of the way along its naive path to the cup the person is about to
+// reach for (the paper's situation: the robot is already going for that cup), so that ignoring
+// the person it keeps that task; then it replans with the current occupancy (the body voxels of
+// the latest posture) and with the predicted occupancy. The switch step is the first tick
+// (1-based) from which the winner is the other cup until the end (-1: it never settles there).
+#include <Eigen/Core>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/model/training.h"
+#include "core/motion/library.h"
+#include "core/planning/replanner.h"
+#include "core/session/session.h"
+
+namespace foresight::experiment {
+
+// Progress of an experiment: `done` of `total` units finished, `what` names the stage.
+using ExperimentProgress = std::function<void(int done, int total, const std::string& what)>;
+
+// Training settings of the experiments' motion models: 20 components (the paper's), the sample
+// index itself as the GMM's time feature (what `foresight eval` measured best on both real
+// libraries), 0.05 m voxels sampled every 0.02 m (the authors' values), and the hand padded to a
+// 0.15 m radius: the authors' March-2013 human carried a 0.15 m "sweeping_sphere" on the hand
+// for the swept volumes (reference/models.md 2.3). Without it the recorded hands, which end on
+// the table top, stay 0.1 m below a gripper above a cup, and the person reaching for the
+// robot's cup would never interfere with the robot there.
+[[nodiscard]] model::TrainingParams DefaultTraining();
+
+// Planner settings of the experiments: 64 waypoints and 50 STOMP iterations per tick (the
+// paper's), a tick of 0.25 s and a 3 s nominal motion, so that the 20 ticks (5 s) leave room
+// for a detour before the robot must be at its goal.
+[[nodiscard]] planning::ReplannerParams DefaultPlanner();
+
+// Settings shared by both experiments.
+struct CommonParams {
+  model::TrainingParams training = DefaultTraining();  // motion model (trained without held-out)
+  planning::ReplannerParams planner = DefaultPlanner();  // mode and seed are set per run
+  int steps = 20;                   // replanning ticks per run, >= 1
+  int held_out = 5;                 // held-out motions (interference: total; switch: per cup class)
+  uint64_t seed = 1;                // base seed of the planner noise (runs mix it with their index)
+  double frame_period = 1.0 / 30.0;  // s per sample when the library is index-timed (> 0)
+  int threads = 2;                  // independent sessions run concurrently, >= 1
+};
+
+struct InterferenceParams {
+  CommonParams common;
+  int runs = 10;      // planner seeds per held-out motion and mode, >= 1
+  int substeps = 10;  // samples of the executed motion per tick for the integral, >= 1
+  // Height of the reach-region goals above the top of each class's final hand (its mean final
+  // hand position + the hand radius), m: two voxels; < 0: only the scene's goals are candidates.
+  double reach_goal_clearance = 0.10;
+  std::string goal;  // candidate goal the robot reaches for; empty = chosen as the header says
+};
+
+// One run (one held-out motion, one seed) in both modes.
+struct InterferenceRun {
+  int trajectory = 0;  // index into InterferenceResult::trajectories
+  int run = 0;
+  uint64_t seed = 0;   // planner seed of both modes
+  double naive_cost = 0.0;      // interference integral of the executed motion, naive mode
+  double predicted_cost = 0.0;  // same, predicted mode
+  bool naive_reached = false;   // the robot ended at its goal
+  bool predicted_reached = false;
+  double naive_distance = 0.0;      // joint-space distance from the goal at the end, rad
+  double predicted_distance = 0.0;
+  int naive_arrival = -1;      // first tick (1-based) that ended at the goal; -1 = none
+  int predicted_arrival = -1;
+};
+
+// One held-out motion: what was selected and the spread of its runs.
+struct InterferenceTrajectory {
+  std::string name;       // "<class name>/<source>"
+  int class_index = 0;    // its class in the library (and the model)
+  std::string class_name;
+  double conflict = 0.0;  // interference integral of the selection's naive path with its volume
+  double naive_mean = 0.0, naive_sd = 0.0, naive_min = 0.0, naive_max = 0.0;
+  double predicted_mean = 0.0, predicted_sd = 0.0, predicted_min = 0.0, predicted_max = 0.0;
+  double ratio = 0.0;         // predicted_mean / naive_mean (0 when naive_mean is 0)
+  bool reached_goal = false;  // every run of both modes reached the goal
+  int final_class = -1;       // argmax of the final posterior (the evaluation field's class)
+  std::string final_class_name;
+};
+
+struct InterferenceResult {
+  std::string scene;
+  std::string goal;                          // the robot's task (a candidate goal's name)
+  Eigen::VectorXd goal_configuration;        // its goal, rad
+  int eligible = 0;                          // motions eligible for that goal
+  int conflicting = 0;                       // of which conflict with its naive path
+  std::vector<InterferenceTrajectory> trajectories;
+  std::vector<InterferenceRun> runs;         // trajectory-major, then run
+  double mean_naive = 0.0;                   // over every run
+  double mean_predicted = 0.0;
+  double mean_ratio = 0.0;                   // mean of the per-trajectory ratios
+  bool all_reached = false;
+  double seconds = 0.0;                      // wall time
+};
+
+// Runs the interference experiment on `library` in `world`. Throws std::invalid_argument for
+// invalid params, an unknown goal, a library the model cannot be trained on, or a scene where
+// fewer than `held_out` motions conflict with the robot's path.
+[[nodiscard]] InterferenceResult RunInterference(const motion::MotionLibrary& library,
+                                                 std::shared_ptr<const session::PlanningWorld> world,
+                                                 const InterferenceParams& params,
+                                                 const ExperimentProgress& progress = nullptr);
+
+struct SwitchParams {
+  CommonParams common;
+  double approach = 0.3;          // share of the naive path to the person's cup already done, [0, 1)
+  // Largest horizontal distance of a cup class's mean final hand position to the cup, m (> 0):
+  // about a hand length (0.21 m wrist to fingertip), so a hand closing on the cup counts.
+  double max_cup_distance = 0.2;
+  // Class reaching each scene goal, in goal order, by name or 0-based index; empty = the nearest
+  // class as the header says (max_cup_distance is then not checked).
+  std::vector<std::string> cup_classes;
+};
+
+// A class reaching a cup.
+struct CupClass {
+  std::string goal;        // scene goal (cup)
+  int class_index = 0;     // library class
+  std::string class_name;
+  double distance = 0.0;   // horizontal distance of its mean final hand position to the cup, m
+};
+
+// One held-out motion in one mode.
+struct SwitchRun {
+  std::string trajectory;  // "<class name>/<source>"
+  int cup = 0;             // index into SwitchResult::cups: the cup the person reaches for
+  planning::InterferenceMode mode = planning::InterferenceMode::kPredicted;
+  int switch_step = -1;    // 1-based; -1 = never settles on the other cup
+  int first_task = -1;     // winner of the first tick (task index)
+  // rows = tasks, cols = steps: each task's plan cost per tick; NaN after the robot reached a
+  // goal (the run stops planning there and holds).
+  Eigen::MatrixXd costs;
+  std::vector<int> winners;  // per tick, task index (-1 = no valid plan; after arrival: its task)
+  int arrived_task = -1;     // task whose goal the robot reached; -1 = none
+  int arrival_step = -1;     // tick (1-based) it arrived at; -1 = never
+};
+
+struct SwitchResult {
+  std::string scene;
+  std::vector<std::string> tasks;  // task names (scene goals) in task order
+  std::vector<CupClass> cups;      // in task order
+  std::vector<SwitchRun> runs;     // per held-out motion: current, then predicted
+  double seconds = 0.0;
+};
+
+// Runs the task-switch experiment. Throws std::invalid_argument for invalid params, a scene
+// with fewer than two goals or goals without a tool position, no class near a cup, an unknown
+// class in cup_classes or one entry per goal missing, two cups reached by the same class, or a
+// class with too few motions to hold out.
+[[nodiscard]] SwitchResult RunSwitch(const motion::MotionLibrary& library,
+                                     std::shared_ptr<const session::PlanningWorld> world,
+                                     const SwitchParams& params,
+                                     const ExperimentProgress& progress = nullptr);
+
+}  // namespace foresight::experiment

@@ -1,0 +1,321 @@
+#include "core/experiment/experiment.h"
+
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <algorithm>
+#include <array>
+#include <cstdio>
+#include <memory>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "core/experiment/report.h"
+#include "core/motion/synth.h"
+#include "core/planning/scene.h"
+#include "tests/testing/temp_dir.h"
+
+namespace foresight::experiment {
+namespace {
+
+std::string ScenePath(const std::string& name) {
+  return std::string(FORESIGHT_SOURCE_DIR) + "/scenes/" + name;
+}
+
+// A small synthetic library; the worlds of the paper's two scenes.
+struct Fixture {
+  motion::MotionLibrary library;
+  std::shared_ptr<const session::PlanningWorld> beside;
+  std::shared_ptr<const session::PlanningWorld> facing;
+};
+
+const Fixture& Shared() {
+  static const Fixture* fixture = [] {
+    auto f = new Fixture;
+    motion::SynthParams sp;
+    sp.classes = 6;
+    sp.per_class = 4;
+    sp.seed = 3;
+    f->library = motion::SynthesizeLibrary(sp);
+    f->beside = session::BuildPlanningWorld(planning::LoadScene(ScenePath("pr2_two_cups.json")));
+    f->facing =
+        session::BuildPlanningWorld(planning::LoadScene(ScenePath("pr2_two_cups_facing.json")));
+    return f;
+  }();
+  return *fixture;
+}
+
+// Small model and planner: a few seconds for every test together.
+CommonParams SmallCommon() {
+  CommonParams p;
+  p.training.gmm.components = 3;
+  p.planner.stomp.waypoints = 24;
+  p.planner.stomp.iterations = 10;
+  p.planner.stomp.duration = 1.5;
+  p.planner.tick_duration = 0.25;
+  p.steps = 8;
+  p.held_out = 2;
+  p.seed = 5;
+  return p;
+}
+
+InterferenceParams SmallInterference() {
+  InterferenceParams p;
+  p.common = SmallCommon();
+  p.runs = 2;
+  p.substeps = 4;
+  return p;
+}
+
+SwitchParams SmallSwitch() {
+  SwitchParams p;
+  p.common = SmallCommon();
+  p.common.held_out = 1;
+  // The synthetic goals are not laid out on the scene's cups: name the classes.
+  p.cup_classes = {"class_0", "class_5"};
+  return p;
+}
+
+const InterferenceResult& Interference() {
+  static const InterferenceResult r =
+      RunInterference(Shared().library, Shared().beside, SmallInterference());
+  return r;
+}
+
+const SwitchResult& Switch() {
+  static const SwitchResult r = RunSwitch(Shared().library, Shared().facing, SmallSwitch());
+  return r;
+}
+
+std::vector<std::string> HeaderColumns(const std::string& csv) {
+  std::vector<std::string> columns;
+  std::istringstream line(csv.substr(0, csv.find('\n')));
+  std::string c;
+  while (std::getline(line, c, ',')) columns.push_back(c);
+  return columns;
+}
+
+void ExpectColumns(const std::string& csv, const std::vector<std::string>& wanted) {
+  const std::vector<std::string> columns = HeaderColumns(csv);
+  for (const std::string& w : wanted) {
+    EXPECT_NE(std::find(columns.begin(), columns.end(), w), columns.end())
+        << "column " << w << " missing from: " << csv.substr(0, csv.find('\n'));
+  }
+}
+
+int Lines(const std::string& s) { return static_cast<int>(std::count(s.begin(), s.end(), '\n')); }
+
+TEST(Interference, EveryRunReachesItsGoalAndPredictionInterferesLess) {
+  const InterferenceResult& r = Interference();
+  ASSERT_EQ(r.trajectories.size(), 2u);
+  ASSERT_EQ(r.runs.size(), 4u);
+  EXPECT_GE(r.conflicting, 2);
+  for (const InterferenceRun& run : r.runs) {
+    EXPECT_TRUE(run.naive_reached) << "run " << run.run << " of motion " << run.trajectory;
+    EXPECT_TRUE(run.predicted_reached) << "run " << run.run << " of motion " << run.trajectory;
+  }
+  EXPECT_TRUE(r.all_reached);
+  // The selection guarantees the naive robot crosses the person's motion.
+  EXPECT_GT(r.mean_naive, 0.0);
+  EXPECT_LT(r.mean_predicted, r.mean_naive);
+  for (const InterferenceTrajectory& t : r.trajectories) {
+    EXPECT_GT(t.conflict, 0.0) << t.name;
+    EXPECT_LE(t.naive_min, t.naive_mean);
+    EXPECT_GE(t.naive_max, t.naive_mean);
+  }
+}
+
+TEST(Interference, CsvHasTheColumnsAndOneRowPerMotion) {
+  const InterferenceResult& r = Interference();
+  std::ostringstream csv, runs, md, svg;
+  WriteInterferenceCsv(r, csv);
+  WriteInterferenceRunsCsv(r, runs);
+  WriteInterferenceMarkdown(r, "t", md);
+  WriteInterferenceSvg(r, "t", svg);
+  ExpectColumns(csv.str(), {"trajectory", "naive_cost", "predicted_cost", "reached_goal", "ratio",
+                            "naive_sd", "predicted_sd"});
+  EXPECT_EQ(Lines(csv.str()), 1 + 2);
+  ExpectColumns(runs.str(), {"trajectory", "run", "seed", "naive_cost", "predicted_cost"});
+  EXPECT_EQ(Lines(runs.str()), 1 + 4);
+  EXPECT_NE(md.str().find("| held-out motion"), std::string::npos);
+  EXPECT_EQ(svg.str().rfind("<svg", 0), 0u);
+  EXPECT_NE(svg.str().find("</svg>"), std::string::npos);
+}
+
+TEST(Interference, DeterministicForASeed) {
+  const InterferenceResult again =
+      RunInterference(Shared().library, Shared().beside, SmallInterference());
+  const InterferenceResult& r = Interference();
+  ASSERT_EQ(again.runs.size(), r.runs.size());
+  for (size_t i = 0; i < r.runs.size(); ++i) {
+    EXPECT_EQ(again.runs[i].naive_cost, r.runs[i].naive_cost) << i;
+    EXPECT_EQ(again.runs[i].predicted_cost, r.runs[i].predicted_cost) << i;
+    EXPECT_EQ(again.runs[i].seed, r.runs[i].seed) << i;
+  }
+  EXPECT_EQ(again.goal, r.goal);
+}
+
+TEST(Interference, RejectsBadInput) {
+  InterferenceParams unknown_goal = SmallInterference();
+  unknown_goal.goal = "teapot";
+  EXPECT_THROW((void)RunInterference(Shared().library, Shared().beside, unknown_goal),
+               std::invalid_argument);
+  InterferenceParams no_runs = SmallInterference();
+  no_runs.runs = 0;
+  EXPECT_THROW((void)RunInterference(Shared().library, Shared().beside, no_runs),
+               std::invalid_argument);
+  InterferenceParams bad_period = SmallInterference();
+  bad_period.common.frame_period = -1.0;
+  EXPECT_THROW((void)RunInterference(Shared().library, Shared().beside, bad_period),
+               std::invalid_argument);
+  InterferenceParams too_many = SmallInterference();
+  too_many.common.held_out = 1000;
+  EXPECT_THROW((void)RunInterference(Shared().library, Shared().beside, too_many),
+               std::invalid_argument);
+  motion::MotionLibrary one_class = Shared().library;
+  one_class.classes.resize(1);
+  EXPECT_THROW((void)RunInterference(one_class, Shared().beside, SmallInterference()),
+               std::invalid_argument);
+  EXPECT_THROW((void)RunInterference(Shared().library, nullptr, SmallInterference()),
+               std::invalid_argument);
+}
+
+TEST(Switch, OneRowPerMotionAndModeWithValidSteps) {
+  const SwitchResult& r = Switch();
+  ASSERT_EQ(r.cups.size(), 2u);
+  EXPECT_EQ(r.cups[0].class_name, "class_0");
+  ASSERT_EQ(r.runs.size(), 4u);  // 2 cup classes x 1 held-out motion x 2 modes
+  for (size_t i = 0; i < r.runs.size(); ++i) {
+    const SwitchRun& run = r.runs[i];
+    EXPECT_EQ(run.mode, i % 2 == 0 ? planning::InterferenceMode::kCurrent
+                                   : planning::InterferenceMode::kPredicted);
+    EXPECT_GE(run.switch_step, -1);
+    EXPECT_LE(run.switch_step, 8);
+    EXPECT_NE(run.switch_step, 0);
+    ASSERT_EQ(run.costs.rows(), 2);
+    ASSERT_EQ(run.costs.cols(), 8);
+    ASSERT_EQ(run.winners.size(), 8u);
+    // Once switched, the robot keeps to the other cup.
+    if (run.switch_step > 0) {
+      for (size_t s = static_cast<size_t>(run.switch_step - 1); s < run.winners.size(); ++s) {
+        EXPECT_NE(run.winners[s], run.cup);
+      }
+    }
+  }
+  std::ostringstream csv, steps, md, svg;
+  WriteSwitchCsv(r, csv);
+  WriteSwitchStepsCsv(r, steps);
+  WriteSwitchMarkdown(r, "t", md);
+  WriteSwitchSvg(r, "t", svg);
+  ExpectColumns(csv.str(), {"trajectory", "mode", "switch_step", "cup", "class"});
+  EXPECT_EQ(Lines(csv.str()), 1 + 4);
+  EXPECT_NE(csv.str().find(",current,"), std::string::npos);
+  EXPECT_NE(csv.str().find(",predicted,"), std::string::npos);
+  ExpectColumns(steps.str(), {"trajectory", "mode", "step", "cost_cup1", "cost_cup2", "winner"});
+  EXPECT_EQ(Lines(steps.str()), 1 + 4 * 8);
+  EXPECT_NE(svg.str().find("</svg>"), std::string::npos);
+}
+
+TEST(Switch, DeterministicForASeed) {
+  const SwitchResult again = RunSwitch(Shared().library, Shared().facing, SmallSwitch());
+  const SwitchResult& r = Switch();
+  ASSERT_EQ(again.runs.size(), r.runs.size());
+  for (size_t i = 0; i < r.runs.size(); ++i) {
+    // NaN marks the steps after arrival: equal where both are NaN.
+    ASSERT_EQ(again.runs[i].costs.cols(), r.runs[i].costs.cols());
+    EXPECT_TRUE(again.runs[i].costs.array().isNaN().matrix() == r.runs[i].costs.array().isNaN().matrix()) << i;
+    EXPECT_EQ(again.runs[i].costs.array().isNaN().select(0.0, again.runs[i].costs.array()).matrix(),
+              r.runs[i].costs.array().isNaN().select(0.0, r.runs[i].costs.array()).matrix())
+        << i;
+    EXPECT_EQ(again.runs[i].winners, r.runs[i].winners) << i;
+    EXPECT_EQ(again.runs[i].switch_step, r.runs[i].switch_step) << i;
+  }
+}
+
+TEST(Switch, RejectsBadInput) {
+  SwitchParams unknown = SmallSwitch();
+  unknown.cup_classes = {"class_0", "class_99"};
+  try {
+    (void)RunSwitch(Shared().library, Shared().facing, unknown);
+    ADD_FAILURE() << "an unknown class was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("unknown class 'class_99'"), std::string::npos)
+        << e.what();
+  }
+  SwitchParams same = SmallSwitch();
+  same.cup_classes = {"class_1", "1"};
+  EXPECT_THROW((void)RunSwitch(Shared().library, Shared().facing, same), std::invalid_argument);
+  SwitchParams one = SmallSwitch();
+  one.cup_classes = {"class_1"};
+  EXPECT_THROW((void)RunSwitch(Shared().library, Shared().facing, one), std::invalid_argument);
+  SwitchParams approach = SmallSwitch();
+  approach.approach = 1.0;
+  EXPECT_THROW((void)RunSwitch(Shared().library, Shared().facing, approach),
+               std::invalid_argument);
+  // Without names, a cup no class reaches within a millimetre is an error naming the distances.
+  SwitchParams far = SmallSwitch();
+  far.cup_classes.clear();
+  far.max_cup_distance = 1e-3;
+  try {
+    (void)RunSwitch(Shared().library, Shared().facing, far);
+    ADD_FAILURE() << "a cup no class reaches was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("no class reaches goal"), std::string::npos) << e.what();
+  }
+}
+
+struct CliRun {
+  int exit_code = -1;
+  std::string out;
+};
+
+CliRun Foresight(const std::string& args) {
+  const std::string cmd = std::string(FORESIGHT_CLI) + " " + args + " 2>&1";
+  CliRun r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  std::array<char, 4096> buf;
+  size_t n;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+TEST(ExperimentCli, BadInputGivesAClearErrorAndExitCode) {
+  const testing::TempDir dir;
+  const CliRun missing = Foresight("experiment interference --library " + dir.File("nowhere") +
+                                   " --out " + dir.File("out"));
+  EXPECT_EQ(missing.exit_code, 2) << missing.out;
+  EXPECT_NE(missing.out.find("nowhere"), std::string::npos) << missing.out;
+  const CliRun bad_number =
+      Foresight("experiment switch --synthetic --steps zero --out " + dir.File("out"));
+  EXPECT_EQ(bad_number.exit_code, 2) << bad_number.out;
+  const CliRun negative =
+      Foresight("experiment interference --synthetic --runs -3 --out " + dir.File("out"));
+  EXPECT_EQ(negative.exit_code, 2) << negative.out;
+  // A library that is not one: a data error (1), named.
+  (void)dir.Write("empty/readme.txt", "not a library");
+  const CliRun empty = Foresight("experiment interference --library " + dir.File("empty") +
+                                 " --out " + dir.File("out"));
+  EXPECT_EQ(empty.exit_code, 1) << empty.out;
+  EXPECT_NE(empty.out.find("error: "), std::string::npos) << empty.out;
+  // An unknown class name.
+  motion::SynthParams sp;
+  sp.classes = 2;
+  sp.per_class = 4;
+  motion::WriteSyntheticLibrary(motion::SynthesizeLibrary(sp), dir.File("lib"));
+  const CliRun unknown = Foresight("experiment switch --library " + dir.File("lib/compound") +
+                                   " --cup-class class_0 --cup-class teapot --out " +
+                                   dir.File("out"));
+  EXPECT_EQ(unknown.exit_code, 1) << unknown.out;
+  EXPECT_NE(unknown.out.find("unknown class 'teapot'"), std::string::npos) << unknown.out;
+  const CliRun help = Foresight("experiment interference --help");
+  EXPECT_EQ(help.exit_code, 0);
+  EXPECT_NE(help.out.find("--runs"), std::string::npos) << help.out;
+}
+
+}  // namespace
+}  // namespace foresight::experiment
