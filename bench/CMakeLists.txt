@@ -28,3 +28,14 @@ get_filename_component(FORESIGHT_GMM_BENCH_PEER "${PROJECT_SOURCE_DIR}/../shared
 target_compile_definitions(gmm_bench PRIVATE
   FORESIGHT_DATA_DIR="${FORESIGHT_GMM_BENCH_DATA}"
   FORESIGHT_PEER_SCRIPT="${FORESIGHT_GMM_BENCH_PEER}")
+
+# session_bench: PlanningService tick latency over gRPC loopback vs in process, and how many timed
+# sessions one server holds (needs the server, FORESIGHT_BUILD_SERVER).
+if(TARGET foresight::server_lib)
+  add_executable(session_bench session_bench.cc)
+  target_link_libraries(session_bench PRIVATE foresight::server_lib foresight::session
+    foresight::model foresight::motion Threads::Threads)
+  target_include_directories(session_bench PRIVATE ${PROJECT_SOURCE_DIR})
+  target_compile_definitions(session_bench PRIVATE FORESIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    FORESIGHT_DATA_DIR="${FORESIGHT_BENCH_DATA_DIR}")
+endif()

@@ -58,6 +58,32 @@ class BidiStream : public grpc::ServerBidiReactor<Request, Response>,
     return replaced;
   }
 
+  // As SendLatest, but `finalize(Response* message, bool replacing)` completes the message under
+  // the stream's lock, told whether it replaces an unsent one: a message built against what the
+  // client last received (a delta) can then be made exact. `finalize` must not call into gRPC or
+  // this stream. Returns as SendLatest (finalize is not called when -1).
+  template <class Finalize>
+  int SendLatestFinalized(Response message, Finalize&& finalize) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    if (finishing_ || done_) return -1;
+    const int replaced = latest_.has_value() ? 1 : 0;
+    finalize(&message, replaced == 1);
+    latest_ = std::move(message);
+    Pump(lock);
+    return replaced;
+  }
+
+  // Ends the call with `status` after everything queued (reliable messages, then the latest-wins
+  // slot) has been written. Only the first finishing call counts; returns whether this one did.
+  bool FinishAfterPending(grpc::Status status) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    if (finishing_ || done_) return false;
+    finishing_ = true;
+    final_status_ = std::move(status);
+    Pump(lock);
+    return true;
+  }
+
   // Ends the call with `status` once the outstanding write (if any) completes. With `flush`,
   // queued reliable messages are sent first and the latest-wins slot is dropped; without, both
   // are dropped. Only the first call counts; returns whether this one did.

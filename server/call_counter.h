@@ -41,4 +41,15 @@ class CallCounter {
   std::shared_ptr<std::atomic<int>> count_ = std::make_shared<std::atomic<int>>(0);
 };
 
+// One of at most `max` slots counted by `count`: a handle whose last copy gives the slot back (it
+// holds the counter, not its owner), or null when all are taken. Thread-safe.
+[[nodiscard]] inline std::shared_ptr<void> AcquireSlot(const std::shared_ptr<std::atomic<int>>& count,
+                                                       int max) {
+  int current = count->load();
+  do {
+    if (current >= max) return nullptr;
+  } while (!count->compare_exchange_weak(current, current + 1));
+  return std::shared_ptr<void>(static_cast<void*>(count.get()), [count](void*) { --*count; });
+}
+
 }  // namespace foresight::server

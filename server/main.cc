@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <ctime>
 #include <exception>
+#include <filesystem>
 #include <iostream>
 #include <string>
 #include <thread>
@@ -22,6 +23,20 @@ namespace {
 constexpr int kExitOk = 0;
 constexpr int kExitFailure = 1;
 constexpr int kExitUsage = 2;
+
+#ifndef FORESIGHT_DEFAULT_SCENES_DIR
+#define FORESIGHT_DEFAULT_SCENES_DIR ""
+#endif
+
+// The scenes directory when --scenes is not given: the source tree's scenes/ (a build that runs
+// where it was built), else the installed /usr/share/foresight/scenes, else none.
+std::string DefaultScenesDir() {
+  std::error_code ec;
+  for (const char* dir : {FORESIGHT_DEFAULT_SCENES_DIR, "/usr/share/foresight/scenes"}) {
+    if (dir[0] != '\0' && std::filesystem::is_directory(dir, ec)) return dir;
+  }
+  return "";
+}
 
 // Waits for SIGTERM or SIGINT (blocked in every thread) and shuts the server down. Polls `stop`
 // so the thread can be joined when the server ends for another reason.
@@ -51,7 +66,8 @@ int Main(int argc, char** argv) {
   CLI::App app{
       "foresight-server: the Foresight planning service (gRPC).\n"
       "Serves foresight.v1.ModelService (list, describe, train, upload and delete the human-motion\n"
-      "models in --models) plus gRPC health (grpc.health.v1: NOT_SERVING until the models are\n"
+      "models in --models), foresight.v1.PlanningService (online planning sessions over those\n"
+      "models and the scenes in --scenes) plus gRPC health (grpc.health.v1: NOT_SERVING until the models are\n"
       "loaded) and reflection. SIGTERM or SIGINT shut it down gracefully (exit 0 within 5 s).\n"
       "Every option can also be set by the environment variable shown beside it."};
   app.get_formatter()->column_width(40);
@@ -59,6 +75,11 @@ int Main(int argc, char** argv) {
                  "Directory of model bundles: every <id>.fsb in it is loaded at start (a corrupt "
                  "one is logged and skipped); trained and uploaded models are written there")
       ->envname("FORESIGHT_MODELS")->required()->check(CLI::ExistingDirectory);
+  o.scenes_dir = DefaultScenesDir();
+  app.add_option("--scenes", o.scenes_dir,
+                 "Directory of scene files: a session's scene_id names <id>.json in it (default: "
+                 "the source tree's scenes/, else /usr/share/foresight/scenes)")
+      ->envname("FORESIGHT_SCENES")->capture_default_str()->check(CLI::ExistingDirectory);
   app.add_option("--listen", o.listen, "Address to serve on, HOST:PORT (PORT 0 = any free port)")
       ->envname("FORESIGHT_LISTEN")->capture_default_str();
   app.add_option("--port-file", o.port_file,

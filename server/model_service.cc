@@ -1,8 +1,10 @@
 #include "server/model_service.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <exception>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -71,6 +73,8 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
         request_(service->options_.training), start_(Clock::now()) {}
 
   void Fail(const grpc::Status& status) {
+    // Before the client sees the status, so that it may start again at once.
+    ReleaseSlot();
     if (FinishWith(status)) {
       spdlog::info("event=train_failed model_id={} trajectories={} code={} error={}",
                    LogValue(request_.model_id()), request_.trajectories(),
@@ -110,8 +114,8 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
       return Fail(grpc::Status(grpc::StatusCode::ALREADY_EXISTS,
                                "model '" + request_.model_id() + "' already exists"));
     }
-    slot_ = service_->AcquireTrainingSlot();
-    if (!slot_) {
+    std::atomic_store(&slot_, service_->AcquireTrainingSlot());
+    if (!std::atomic_load(&slot_)) {
       return Fail(ErrorWithReason(grpc::StatusCode::RESOURCE_EXHAUSTED,
                                   "the server already runs its maximum of " +
                                       std::to_string(service_->options_.max_trainings) +
@@ -149,8 +153,9 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
   // The call is over (a training run may still hold the stream; it is no longer a call).
   void OnFinished() override { call_.Release(); }
 
-  // Runs on the training pool. The slot stays taken until the stream object goes away, i.e.
-  // until both the call and this run are over.
+  // Runs on the training pool. The slot stays taken while the run lasts (even if the call ends
+  // first) and is given back before the outcome is sent, so that a client may start its next
+  // training as soon as it has seen the status of this one.
   void Train() {
     if (cancelled_ || finishing()) return;
     const int total = static_cast<int>(request_.library().classes.size());
@@ -190,6 +195,8 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
                                ? ModelStore::ContentId(model::SerializeBundle(*trained))
                                : request_.model_id();
     const StoreResult stored = service_->store_->Add(id, trained);
+    // The run is over: give the slot back before the client sees the outcome.
+    ReleaseSlot();
     if (stored.status != StoreStatus::kOk) {
       if (stored.status == StoreStatus::kIoError) {
         spdlog::error("event=store_failed model_id={} error={}", LogValue(id), LogValue(stored.message));
@@ -204,6 +211,10 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
                  LogValue(id), total, request_.trajectories(), request_.postures(),
                  request_.params().gmm.seed, MillisSince(start_), LogValue(stored.model->path));
   }
+
+  // Gives the training slot back (idempotent; the call's threads and the training run may both
+  // get here).
+  void ReleaseSlot() { std::atomic_store(&slot_, std::shared_ptr<void>()); }
 
   ModelServiceImpl* const service_;
   CallCounter::Scope call_;
@@ -226,13 +237,7 @@ grpc::Status ModelServiceImpl::Availability() const {
 }
 
 std::shared_ptr<void> ModelServiceImpl::AcquireTrainingSlot() {
-  std::shared_ptr<std::atomic<int>> count = trainings_;
-  int current = count->load();
-  do {
-    if (current >= options_.max_trainings) return nullptr;
-  } while (!count->compare_exchange_weak(current, current + 1));
-  // The deleter gives the slot back; it holds the counter, not the service.
-  return std::shared_ptr<void>(static_cast<void*>(count.get()), [count](void*) { --*count; });
+  return AcquireSlot(trainings_, options_.max_trainings);
 }
 
 void ModelServiceImpl::BeginShutdown() {

@@ -1,5 +1,6 @@
 #include "server/server.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -15,6 +16,7 @@
 #include <spdlog/spdlog.h>
 
 #include "foresight/v1/model_service.grpc.pb.h"
+#include "foresight/v1/planning_service.grpc.pb.h"
 #include "server/log.h"
 
 namespace foresight::server {
@@ -59,14 +61,29 @@ void ServerOptions::Validate() const {
 }
 
 ForesightServer::ForesightServer(ServerOptions options)
-    : options_((options.Validate(), std::move(options))), store_(options_.models_dir) {
+    : options_((options.Validate(), std::move(options))),
+      store_(options_.models_dir),
+      scenes_(options_.scenes_dir) {
   io_pool_ = std::make_unique<WorkerPool>("io", 2, 16);
-  training_pool_ = std::make_unique<WorkerPool>("training", options_.max_trainings, 0);
+  // A training gives its slot back just before its pool task returns, so the next slot holder
+  // may find every thread still busy for a moment: it waits in the queue (bounded by the cap).
+  training_pool_ = std::make_unique<WorkerPool>("training", options_.max_trainings,
+                                                options_.max_trainings);
   ModelServiceOptions m;
   m.max_trainings = options_.max_trainings;
   m.training.max_postures = options_.max_training_postures;
   m.training.threads = options_.training_threads;
   model_service_ = std::make_unique<ModelServiceImpl>(&store_, io_pool_.get(), training_pool_.get(), m);
+  const int planning_threads =
+      options_.planning_threads > 0
+          ? options_.planning_threads
+          : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  // Every session has at most one task queued or running, plus one being requeued.
+  planning_pool_ = std::make_unique<WorkerPool>("planning", planning_threads, 2 * options_.max_sessions);
+  PlanningServiceOptions p;
+  p.max_sessions = options_.max_sessions;
+  planning_service_ = std::make_unique<PlanningServiceImpl>(&store_, &scenes_, planning_pool_.get(),
+                                                            io_pool_.get(), p);
 }
 
 ForesightServer::~ForesightServer() {
@@ -80,6 +97,7 @@ void ForesightServer::Start() {
   grpc::ServerBuilder builder;
   builder.AddListeningPort(options_.listen, grpc::InsecureServerCredentials(), &port_);
   builder.RegisterService(model_service_.get());
+  builder.RegisterService(planning_service_.get());
   builder.SetMaxReceiveMessageSize(options_.max_message_bytes);
   builder.SetMaxSendMessageSize(options_.max_message_bytes);
   // A second server on the same port must fail, not share it silently.
@@ -99,9 +117,10 @@ void ForesightServer::Start() {
   }
   SetServing(false);
   spdlog::info("event=listening address={} port={} reflection={} max_message_bytes={} "
-               "keepalive_s={} max_sessions={} max_trainings={}",
+               "keepalive_s={} max_sessions={} planning_threads={} max_trainings={} scenes={}",
                LogValue(options_.listen), port_, options_.reflection, options_.max_message_bytes,
-               options_.keepalive_time, options_.max_sessions, options_.max_trainings);
+               options_.keepalive_time, options_.max_sessions, planning_pool_->threads(),
+               options_.max_trainings, LogValue(options_.scenes_dir));
   if (!options_.port_file.empty()) WritePortFile(options_.port_file, port_);
 }
 
@@ -110,6 +129,7 @@ void ForesightServer::SetServing(bool serving) {
   if (health == nullptr) return;
   health->SetServingStatus("", serving);
   health->SetServingStatus(v1::ModelService::service_full_name(), serving);
+  health->SetServingStatus(v1::PlanningService::service_full_name(), serving);
 }
 
 bool ForesightServer::LoadModels() {
@@ -141,6 +161,7 @@ bool ForesightServer::LoadModels() {
   std::lock_guard<std::mutex> lock(mutex_);
   if (shutdown_started_) return false;
   model_service_->SetReady(true);
+  planning_service_->SetReady(true);
   SetServing(true);
   spdlog::info("event=serving models={} skipped={} load_ms={:.1f}", report.loaded.size(),
                report.skipped.size(),
@@ -160,18 +181,18 @@ void ForesightServer::Shutdown() {
   cv_.notify_all();
   spdlog::info("event=shutdown_started grace_s={}", options_.shutdown_grace);
   model_service_->BeginShutdown();
+  planning_service_->BeginShutdown();
+  const auto active = [this] { return model_service_->active_calls() + planning_service_->active_calls(); };
   if (server_) {
     // Live calls get the grace period to end. gRPC's own Shutdown would also wait that long for
     // idle client connections to go away, so wait for the server's calls here and then give gRPC
     // only a moment: idle connections are closed, nothing that still works is cut short.
     const Clock::time_point deadline =
         Clock::now() + std::chrono::milliseconds(Millis(options_.shutdown_grace));
-    while (model_service_->active_calls() > 0 && Clock::now() < deadline) {
+    while (active() > 0 && Clock::now() < deadline) {
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
     }
-    if (model_service_->active_calls() > 0) {
-      spdlog::warn("event=shutdown_cancelling_calls calls={}", model_service_->active_calls());
-    }
+    if (active() > 0) spdlog::warn("event=shutdown_cancelling_calls calls={}", active());
     server_->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(50));
   }
   {
@@ -193,11 +214,12 @@ bool ForesightServer::Wait() {
     const Clock::duration spent = Clock::now() - shutdown_start_;
     return spent < kShutdownBudget ? kShutdownBudget - spent : Clock::duration::zero();
   };
+  const bool planning_done = planning_pool_->Stop(left());
   const bool io_done = io_pool_->Stop(left());
   const bool training_done = training_pool_->Stop(left());
-  if (!io_done || !training_done) {
-    spdlog::warn("event=shutdown_abandoned_work io_tasks={} trainings={}", io_pool_->pending(),
-                 training_pool_->pending());
+  if (!planning_done || !io_done || !training_done) {
+    spdlog::warn("event=shutdown_abandoned_work planning_tasks={} io_tasks={} trainings={}",
+                 planning_pool_->pending(), io_pool_->pending(), training_pool_->pending());
     std::lock_guard<std::mutex> lock(mutex_);
     wait_result_ = false;
     return false;

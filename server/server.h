@@ -12,6 +12,8 @@
 
 #include "server/model_service.h"
 #include "server/model_store.h"
+#include "server/planning_service.h"
+#include "server/scene_store.h"
 #include "server/worker_pool.h"
 
 namespace foresight::server {
@@ -20,6 +22,7 @@ namespace foresight::server {
 // see main.cc).
 struct ServerOptions {
   std::string models_dir;               // directory of <id>.fsb model bundles (required)
+  std::string scenes_dir;               // directory of <id>.json scene files ("" = inline only)
   std::string listen = "127.0.0.1:50051";  // HOST:PORT; port 0 picks a free one (see port_file)
   std::string port_file;                // if set, the bound port is written here once listening
   int max_sessions = 8;                 // concurrent planning sessions (RESOURCE_EXHAUSTED past it)
@@ -40,8 +43,8 @@ struct ServerOptions {
   void Validate() const;
 };
 
-// The gRPC server: ModelService over the model store, health, reflection, keepalive and message
-// limits, and graceful shutdown. Lifecycle: Start (listening, NOT_SERVING), LoadModels (SERVING),
+// The gRPC server: ModelService over the model store, PlanningService over the models and the
+// scenes, health, reflection, keepalive and message limits, and graceful shutdown. Lifecycle: Start (listening, NOT_SERVING), LoadModels (SERVING),
 // Shutdown (from another thread, e.g. on SIGTERM), Wait.
 class ForesightServer {
  public:
@@ -78,7 +81,10 @@ class ForesightServer {
   ModelStore store_;
   std::unique_ptr<WorkerPool> io_pool_;
   std::unique_ptr<WorkerPool> training_pool_;
+  std::unique_ptr<WorkerPool> planning_pool_;
+  SceneStore scenes_;
   std::unique_ptr<ModelServiceImpl> model_service_;
+  std::unique_ptr<PlanningServiceImpl> planning_service_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
 

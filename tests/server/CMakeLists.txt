@@ -39,3 +39,17 @@ else()
   message(STATUS "python_client_e2e not registered: needs /usr/bin/python3 with python3-grpcio "
                  "and python3-protobuf, and grpc_python_plugin")
 endif()
+
+# End-to-end tests of PlanningService (sessions, GetOccupancy) against a real foresight-server.
+add_executable(planning_e2e_test planning_e2e_test.cc)
+target_link_libraries(planning_e2e_test PRIVATE
+  foresight::proto foresight::model foresight::motion foresight::occupancy octomap gRPC::grpc++
+  GTest::gtest GTest::gtest_main GTest::gmock Threads::Threads)
+target_include_directories(planning_e2e_test PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(planning_e2e_test PRIVATE
+  FORESIGHT_DATA_DIR="${FORESIGHT_DATA_DIR}"
+  FORESIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  FORESIGHT_SERVER_BIN="$<TARGET_FILE:foresight-server>")
+add_dependencies(planning_e2e_test foresight-server)
+gtest_discover_tests(planning_e2e_test DISCOVERY_TIMEOUT 60
+  PROPERTIES LABELS e2e TIMEOUT 600)

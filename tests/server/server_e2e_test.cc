@@ -25,6 +25,7 @@
 #include "foresight/v1/model_service.grpc.pb.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
+#include "tests/server/rpc_errors.h"
 #include "tests/server/server_process.h"
 #include "tests/testing/temp_dir.h"
 
@@ -37,7 +38,9 @@ using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 using ::testing::Not;
 using ::testing::UnorderedElementsAre;
+using testing::ErrorReason;
 using testing::ServerProcess;
+using testing::ViolationFields;
 using testing::TempDir;
 using HealthStatus = grpc::health::v1::HealthCheckResponse;
 
@@ -164,31 +167,6 @@ TrainOutcome Train(const std::shared_ptr<grpc::Channel>& channel,
   }
   out.status = stream->Finish();
   return out;
-}
-
-// The fields named by the google.rpc.BadRequest detail of `status`.
-std::vector<std::string> ViolationFields(const grpc::Status& status) {
-  std::vector<std::string> fields;
-  google::rpc::Status rich;
-  if (!rich.ParseFromString(status.error_details())) return fields;
-  for (const google::protobuf::Any& any : rich.details()) {
-    google::rpc::BadRequest bad;
-    if (any.UnpackTo(&bad)) {
-      for (const auto& v : bad.field_violations()) fields.push_back(v.field());
-    }
-  }
-  return fields;
-}
-
-// The google.rpc.ErrorInfo reason of `status`, or "".
-std::string ErrorReason(const grpc::Status& status) {
-  google::rpc::Status rich;
-  if (!rich.ParseFromString(status.error_details())) return "";
-  for (const google::protobuf::Any& any : rich.details()) {
-    google::rpc::ErrorInfo info;
-    if (any.UnpackTo(&info)) return info.reason();
-  }
-  return "";
 }
 
 std::unique_ptr<grpc::ClientContext> Context() {

@@ -20,7 +20,9 @@
 #include "core/motion/trajectory.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
+#include "server/call_counter.h"
 #include "server/model_store.h"
+#include "server/session_settings.h"
 #include "server/training_request.h"
 #include "server/worker_pool.h"
 #include "tests/testing/temp_dir.h"
@@ -279,6 +281,110 @@ TEST(WorkerPool, RefusesWorkBeyondItsBound) {
   EXPECT_TRUE(pool.Stop(std::chrono::seconds(60)));
   EXPECT_EQ(ran.load(), 2);
   EXPECT_FALSE(pool.TrySubmit(blocker));
+}
+
+
+// ---- PlanningService settings ---------------------------------------------------------------
+
+v1::SessionStart MinimalStart() {
+  v1::SessionStart s;
+  s.set_model_id("m");
+  s.set_scene_id("pr2_two_cups");
+  return s;
+}
+
+TEST(SessionSettings, DefaultsAreFilledIn) {
+  server::SessionSettings s;
+  ASSERT_TRUE(server::ParseSessionStart(MinimalStart(), &s).ok());
+  EXPECT_EQ(s.tick_mode, v1::TICK_MODE_TIMED);
+  EXPECT_DOUBLE_EQ(s.tick_period, 0.1);
+  EXPECT_DOUBLE_EQ(s.planner.time_limit, 0.1);  // the tick period in TIMED mode
+  EXPECT_EQ(s.execution, session::Execution::kSimulated);
+  EXPECT_FLOAT_EQ(s.threshold, 0.05f);
+  EXPECT_FLOAT_EQ(s.epsilon, 0.01f);
+  EXPECT_EQ(s.keyframe_interval, 50);
+  v1::SessionStart client = MinimalStart();
+  client.set_tick_mode(v1::TICK_MODE_CLIENT);
+  client.mutable_planner()->set_waypoints(24);
+  ASSERT_TRUE(server::ParseSessionStart(client, &s).ok());
+  EXPECT_DOUBLE_EQ(s.planner.time_limit, server::kClientModeDefaultTimeLimit);
+  EXPECT_EQ(s.planner.waypoints, 24);
+  v1::PlannerParameters echoed;
+  server::ToProto(s.planner, &echoed);
+  EXPECT_TRUE(echoed.has_waypoints() && echoed.has_iterations() && echoed.has_rollouts() &&
+              echoed.has_trajectory_duration() && echoed.has_occupancy_weight() &&
+              echoed.has_obstacle_weight() && echoed.has_smoothness_weight() &&
+              echoed.has_obstacle_margin() && echoed.has_time_limit());
+  const planning::ReplannerParams r = server::ToReplannerParams(s);
+  EXPECT_EQ(r.stomp.waypoints, 24);
+  EXPECT_EQ(r.mode, planning::InterferenceMode::kPredicted);
+  EXPECT_EQ(r.threads, 1);
+}
+
+TEST(SessionSettings, EveryBadFieldIsNamed) {
+  v1::SessionStart s;
+  s.set_tick_period(11.0);
+  s.set_label(std::string(129, 'x'));
+  s.add_tasks()->set_name("a");
+  s.add_tasks()->set_name("a");
+  s.mutable_tasks(1)->add_goal_positions(0.0);
+  s.mutable_start_state()->add_positions(std::nan(""));
+  s.mutable_planner()->set_rollouts(0);
+  s.mutable_planner()->set_smoothness_weight(-1.0);
+  s.mutable_planner()->set_obstacle_margin(std::numeric_limits<double>::infinity());
+  s.mutable_occupancy()->set_epsilon(1.0f);
+  server::SessionSettings out;
+  const grpc::Status status = server::ParseSessionStart(s, &out);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(Fields(status),
+              ::testing::UnorderedElementsAre(
+                  "start.model_id", "start.scene", "start.tick_period", "start.label",
+                  "start.tasks[1].name", "start.tasks[1].goal_positions",
+                  "start.start_state.positions", "start.planner.rollouts",
+                  "start.planner.smoothness_weight", "start.planner.obstacle_margin",
+                  "start.occupancy.epsilon"));
+}
+
+TEST(SessionSettings, PosesAndRobotStatesAreChecked) {
+  v1::HumanPose pose;
+  for (int d = 0; d < 12; ++d) pose.add_positions(0.1 * d);
+  EXPECT_TRUE(server::CheckPose(pose, "pose").ok());
+  pose.set_positions(7, std::numeric_limits<double>::quiet_NaN());
+  EXPECT_THAT(Fields(server::CheckPose(pose, "pose")), ::testing::ElementsAre("pose.positions[7]"));
+  pose.add_positions(0.0);
+  EXPECT_THAT(Fields(server::CheckPose(pose, "pose")), ::testing::ElementsAre("pose.positions"));
+  v1::RobotState state;
+  for (int j = 0; j < 7; ++j) state.add_positions(0.0);
+  EXPECT_TRUE(server::CheckRobotState(state, "robot_state").ok());
+  state.add_joint_names("elbow");
+  state.add_velocities(1.0);
+  EXPECT_THAT(Fields(server::CheckRobotState(state, "robot_state")),
+              ::testing::UnorderedElementsAre("robot_state.joint_names", "robot_state.velocities"));
+}
+
+TEST(SessionSettings, EveryStompStatusHasAPlanStatus) {
+  using planning::StompStatus;
+  EXPECT_EQ(server::ToPlanStatus(StompStatus::kSolved), v1::PLAN_STATUS_SOLVED);
+  EXPECT_EQ(server::ToPlanStatus(StompStatus::kOutOfTime), v1::PLAN_STATUS_TIMED_OUT);
+  EXPECT_EQ(server::ToPlanStatus(StompStatus::kCancelled), v1::PLAN_STATUS_CANCELLED);
+  for (StompStatus s : {StompStatus::kInfeasible, StompStatus::kInvalidInput,
+                        StompStatus::kStartInCollision, StompStatus::kGoalInCollision}) {
+    EXPECT_EQ(server::ToPlanStatus(s), v1::PLAN_STATUS_INFEASIBLE);
+  }
+}
+
+TEST(CallCounter, SlotsAreBoundedAndComeBack) {
+  auto count = std::make_shared<std::atomic<int>>(0);
+  std::shared_ptr<void> a = server::AcquireSlot(count, 2);
+  std::shared_ptr<void> b = server::AcquireSlot(count, 2);
+  EXPECT_TRUE(a && b);
+  EXPECT_EQ(server::AcquireSlot(count, 2), nullptr);
+  std::shared_ptr<void> copy = a;
+  a.reset();
+  EXPECT_EQ(server::AcquireSlot(count, 2), nullptr) << "a copy still holds the slot";
+  copy.reset();
+  EXPECT_NE(server::AcquireSlot(count, 2), nullptr);
+  EXPECT_EQ(count->load(), 1);
 }
 
 }  // namespace

@@ -8,8 +8,10 @@ import grpc
 
 from foresight_client import _stubs
 from foresight_client.errors import ForesightError
+from foresight_client.session import Session
 
 pb = _stubs.model_service_pb2
+planning_pb = _stubs.planning_service_pb2
 health_pb2 = _stubs.health_pb2
 
 #: The 12 posture DoFs in the order every pose uses (m for the translations, rad for the rest).
@@ -62,6 +64,7 @@ class Client:
         ])
         self._models = _stubs.model_service_pb2_grpc.ModelServiceStub(self._channel)
         self._health = _stubs.health_pb2_grpc.HealthStub(self._channel)
+        self._planning = _stubs.planning_service_pb2_grpc.PlanningServiceStub(self._channel)
 
     def close(self) -> None:
         self._channel.close()
@@ -154,6 +157,24 @@ class Client:
         if model is None:
             raise ForesightError(grpc.StatusCode.INTERNAL, "TrainModel ended without a model")
         return model
+
+    # Planning -------------------------------------------------------------------------------
+
+    def open_session(self, start: "planning_pb.SessionStart",
+                     timeout: Optional[float] = None) -> Session:
+        """Starts a planning session (see session_start()) and returns it once the server has
+        answered with SessionStarted; raises ForesightError when it refuses the start.
+        `timeout` bounds the whole session, s (None = no deadline)."""
+        return Session(self._planning, start, timeout=timeout)
+
+    def get_occupancy(self, session_id: str, full: bool = False,
+                      threshold: float = 0.0) -> "planning_pb.GetOccupancyResponse":
+        """A live session's current predicted occupancy as OctoMap bytes: .bt (occupied/free at
+        `threshold`, 0 = 0.5) or, with `full`, .ot (every probability)."""
+        request = planning_pb.GetOccupancyRequest(
+            session_id=session_id, occupancy_threshold=threshold,
+            format=planning_pb.OCTOMAP_FORMAT_FULL if full else planning_pb.OCTOMAP_FORMAT_BINARY)
+        return self._unary(self._planning.GetOccupancy, request)
 
     def _unary(self, method, request):
         try:

@@ -5,16 +5,16 @@ set; starts the server on a loopback port of its choosing and stops it with SIGT
 """
 
 import os
-import signal
 import subprocess
 import sys
-import tempfile
-import time
 import unittest
 
 import grpc
 
 from foresight_client import Client, DOF_NAMES, ForesightError, model_service_pb2, toy_library
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _server import ServerProcess  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 EXAMPLE = os.path.join(HERE, "..", "examples", "models.py")
@@ -29,41 +29,16 @@ def small_options():
 class ModelServiceTest(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
-        cls.tmp = tempfile.TemporaryDirectory()
-        cls.models = os.path.join(cls.tmp.name, "models")
-        os.mkdir(cls.models)
-        port_file = os.path.join(cls.tmp.name, "port")
-        cls.log = open(os.path.join(cls.tmp.name, "server.log"), "w+b")
-        cls.server = subprocess.Popen(
-            [os.environ["FORESIGHT_SERVER_BIN"], "--models", cls.models, "--listen",
-             "127.0.0.1:0", "--port-file", port_file],
-            stdout=cls.log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 60
-        while not os.path.exists(port_file):
-            if cls.server.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("foresight-server did not start: " + cls.server_log())
-            time.sleep(0.01)
-        with open(port_file) as f:
-            cls.address = "127.0.0.1:" + f.read().strip()
+        cls.server = ServerProcess()
+        cls.models = cls.server.models
+        cls.address = cls.server.address
         cls.client = Client(cls.address)
         cls.client.wait_until_serving("foresight.v1.ModelService")
 
     @classmethod
     def tearDownClass(cls):
         cls.client.close()
-        cls.server.send_signal(signal.SIGTERM)
-        code = cls.server.wait(timeout=60)
-        log = cls.server_log()
-        cls.log.close()
-        cls.tmp.cleanup()
-        if code != 0:
-            raise AssertionError(f"foresight-server exited with {code}:\n{log}")
-
-    @classmethod
-    def server_log(cls) -> str:
-        cls.log.flush()
-        cls.log.seek(0)
-        return cls.log.read().decode(errors="replace")
+        cls.server.stop()
 
     def test_train_list_get_upload_delete(self):
         names, trajectories = toy_library()

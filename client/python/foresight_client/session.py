@@ -1,0 +1,190 @@
+"""A synchronous helper over foresight.v1.PlanningService.Session (one planning session)."""
+
+import queue
+import threading
+from typing import Dict, Iterator, List, Optional, Sequence
+
+import grpc
+
+from foresight_client import _stubs
+from foresight_client.errors import ForesightError
+
+pb = _stubs.planning_service_pb2
+
+_END = object()  # ends the request stream (half-close)
+
+
+def session_start(model_id: str, scene_id: str = "pr2_two_cups", tick_mode: str = "client",
+                  tick_period: float = 0.1, seed: int = 0, reported: bool = False,
+                  label: str = "", **planner) -> "pb.SessionStart":
+    """A SessionStart. `tick_mode` is "client" (TickRequest per tick) or "timed" (the server's
+    clock); `reported` chooses EXECUTION_MODE_REPORTED; `planner` sets PlannerParameters fields
+    (waypoints=24, iterations=5, time_limit=..., ...); unset fields take the server's defaults,
+    which SessionStarted.planner echoes."""
+    modes = {"client": pb.TICK_MODE_CLIENT, "timed": pb.TICK_MODE_TIMED}
+    if tick_mode not in modes:
+        raise ValueError(f"tick_mode must be 'client' or 'timed', got {tick_mode!r}")
+    start = pb.SessionStart(model_id=model_id, scene_id=scene_id, tick_mode=modes[tick_mode],
+                            tick_period=tick_period, seed=seed, label=label,
+                            execution=pb.EXECUTION_MODE_REPORTED if reported
+                            else pb.EXECUTION_MODE_SIMULATED)
+    for name, value in planner.items():
+        setattr(start.planner, name, value)
+    return start
+
+
+class OccupancyView:
+    """The predicted occupancy as a client holds it: voxel index -> probability, patched with
+    every OccupancyUpdate (a keyframe replaces the set, a delta updates it)."""
+
+    def __init__(self):
+        self.voxels: Dict[int, float] = {}
+        self.version: Optional[int] = None
+
+    def apply(self, update: "pb.OccupancyUpdate") -> None:
+        """Raises ValueError for a delta on another version than the one held (the caller should
+        send a KeyframeRequest)."""
+        if not update.keyframe and update.base_version != self.version:
+            raise ValueError(f"delta on version {update.base_version}, holding {self.version}")
+        if update.keyframe:
+            self.voxels = {}
+        for index, p in zip(update.voxel_indices, update.probabilities):
+            if p < update.threshold:
+                self.voxels.pop(index, None)
+            else:
+                self.voxels[index] = p
+        self.version = update.version
+
+
+class Session:
+    """One planning session. Sends from the caller's thread; a background reader collects the
+    server's messages, so a slow caller only makes the server skip ticks (latest-wins).
+
+    >>> with Session(client, session_start("toy", waypoints=24)) as s:
+    ...     s.send_pose(0.0, posture)
+    ...     tick = s.tick()           # TICK_MODE_CLIENT: one tick now
+    ...     print(tick.class_probabilities, len(s.occupancy.voxels))
+
+    Every TickUpdate read is applied to `occupancy`; `diagnostics` keeps the server's
+    Diagnostic messages (recoverable problems: the message was ignored).
+    """
+
+    def __init__(self, stub, start: "pb.SessionStart", timeout: Optional[float] = None,
+                 started_timeout: float = 120.0):
+        self._requests: "queue.Queue" = queue.Queue()
+        self._responses: "queue.Queue" = queue.Queue()
+        self._seq = 0
+        self.occupancy = OccupancyView()
+        self.diagnostics: List["pb.Diagnostic"] = []
+        self.error: Optional[ForesightError] = None
+        self._call = stub.Session(self._request_iterator(), timeout=timeout)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+        self._send(pb.SessionRequest(start=start))
+        message = self._next("started", started_timeout)
+        self.started: "pb.SessionStarted" = message.started
+        self.session_id: str = self.started.session_id
+
+    def __enter__(self) -> "Session":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if exc[0] is None:
+            self.close()
+        else:
+            self.cancel()
+
+    # Sending ----------------------------------------------------------------------------------
+
+    def send_pose(self, time: float, positions: Sequence[float]) -> None:
+        """One observed posture: 12 values (DOF_NAMES order, m / rad, recording frame) at `time`,
+        s on the session clock."""
+        self._send(pb.SessionRequest(pose=pb.HumanPose(time=time, positions=list(positions))))
+
+    def report_robot_state(self, positions: Sequence[float], time: float = 0.0) -> None:
+        """EXECUTION_MODE_REPORTED: the robot's measured joint positions, rad."""
+        self._send(pb.SessionRequest(robot_state=pb.RobotState(time=time, positions=list(positions))))
+
+    def request_keyframe(self) -> None:
+        """Asks for an occupancy keyframe in the next delivered tick."""
+        self._send(pb.SessionRequest(keyframe=pb.KeyframeRequest()))
+
+    def tick(self, time: Optional[float] = None, timeout: float = 120.0) -> "pb.TickUpdate":
+        """TICK_MODE_CLIENT: computes one tick now (at session time `time`; None = the previous
+        tick's plus tick_period) and returns it."""
+        request = pb.TickRequest()
+        if time is not None:
+            request.time = time
+        self._send(pb.SessionRequest(tick=request))
+        return self.read_tick(timeout)
+
+    def read_tick(self, timeout: float = 120.0) -> "pb.TickUpdate":
+        """The next tick the server sends (TICK_MODE_TIMED: every tick_period)."""
+        return self._next("tick", timeout).tick
+
+    def close(self, timeout: float = 120.0) -> List["pb.TickUpdate"]:
+        """Half-closes the stream: the server finishes what it was sent and ends the call with OK.
+        Returns the ticks that were still unread; raises ForesightError if the call failed."""
+        self._requests.put(_END)
+        rest = []
+        while True:
+            try:
+                rest.append(self._next("tick", timeout).tick)
+            except _EndOfStream:
+                break
+        self._reader.join(timeout)
+        if self.error is not None:
+            raise self.error
+        return rest
+
+    def cancel(self) -> None:
+        """Drops the call (the server sees CANCELLED)."""
+        self._requests.put(_END)
+        self._call.cancel()
+
+    # Internals --------------------------------------------------------------------------------
+
+    def _send(self, request: "pb.SessionRequest") -> None:
+        self._seq += 1
+        request.seq = self._seq
+        self._requests.put(request)
+
+    def _request_iterator(self) -> Iterator["pb.SessionRequest"]:
+        while True:
+            request = self._requests.get()
+            if request is _END:
+                return
+            yield request
+
+    def _read(self) -> None:
+        try:
+            for message in self._call:
+                self._responses.put(message)
+        except grpc.RpcError as error:
+            if error.code() != grpc.StatusCode.CANCELLED or self.error is None:
+                self.error = ForesightError.from_rpc_error(error)
+        self._responses.put(_END)
+
+    def _next(self, kind: str, timeout: float):
+        while True:
+            try:
+                message = self._responses.get(timeout=timeout)
+            except queue.Empty:
+                raise TimeoutError(f"no {kind} message within {timeout} s") from None
+            if message is _END:
+                self._responses.put(_END)  # later reads see the end too
+                if self.error is not None:
+                    raise self.error
+                raise _EndOfStream(f"the session ended before a {kind} message")
+            if message.HasField("diagnostic"):
+                self.diagnostics.append(message.diagnostic)
+                continue
+            if message.HasField("tick"):
+                self.occupancy.apply(message.tick.occupancy)
+            if message.HasField(kind):
+                return message
+
+
+class _EndOfStream(ForesightError):
+    def __init__(self, message: str):
+        super().__init__(grpc.StatusCode.OK, message)

@@ -1,0 +1,121 @@
+"""End-to-end test of the Python session helper (PlanningService) against a real foresight-server.
+
+Trains the toy model over the RPC, then runs whole TICK_MODE_CLIENT sessions, the example script
+and the error paths a client meets.
+"""
+
+import os
+import subprocess
+import sys
+import unittest
+
+import grpc
+
+from foresight_client import (Client, ForesightError, model_service_pb2, planning_service_pb2,
+                              session_start, toy_library)
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _server import ServerProcess  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+EXAMPLE = os.path.join(HERE, "..", "examples", "session.py")
+MODEL = "py-session-toy"
+
+
+def small(**kwargs):
+    settings = dict(tick_mode="client", tick_period=0.1, seed=3, waypoints=24, iterations=5,
+                    rollouts=6)
+    settings.update(kwargs)
+    return session_start(MODEL, **settings)
+
+
+class SessionTest(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.server = ServerProcess()
+        cls.client = Client(cls.server.address)
+        cls.client.wait_until_serving("foresight.v1.PlanningService")
+        names, trajectories = toy_library()
+        options = model_service_pb2.TrainingOptions(
+            components=2, seed=5, samples_per_trajectory=30, regression_samples=20,
+            voxel_size=0.1, surface_step=0.05)
+        cls.client.train_model(names, trajectories, model_id=MODEL, options=options,
+                               synthetic=True)
+        cls.reach = next(t for t in trajectories if t.class_index == 1)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.client.close()
+        cls.server.stop()
+
+    def run_session(self, seed=3):
+        ticks = []
+        with self.client.open_session(small(seed=seed)) as s:
+            posed = 0
+            for i in range(8):
+                time = 0.15 * i
+                while posed < len(self.reach.times) and self.reach.times[posed] <= time:
+                    s.send_pose(self.reach.times[posed], self.reach.postures[posed])
+                    posed += 1
+                ticks.append(s.tick(time))
+                served = self.client.get_occupancy(s.session_id, full=True)
+                self.assertEqual(served.tick, ticks[-1].tick)
+                self.assertEqual(served.voxel_count, len(s.occupancy.voxels))
+            started = s.started
+        return started, ticks
+
+    def test_whole_client_mode_session(self):
+        started, ticks = self.run_session()
+        self.assertEqual([c.name for c in started.model.classes], ["forward", "sideways"])
+        self.assertEqual(started.planner.waypoints, 24)
+        self.assertEqual(len(started.robot_joint_names), 7)
+        self.assertEqual([t.tick for t in ticks], list(range(1, 9)))
+        self.assertTrue(ticks[0].occupancy.keyframe)
+        self.assertFalse(ticks[1].occupancy.keyframe)
+        for t in ticks:
+            self.assertAlmostEqual(sum(t.class_probabilities), 1.0, places=9)
+            self.assertEqual(len(t.task_costs), len(started.tasks))
+            if t.HasField("best"):
+                times = [p.time for p in t.best.trajectory.points]
+                self.assertEqual(list(t.best.trajectory.joint_names), list(started.robot_joint_names))
+                self.assertTrue(all(b > a for a, b in zip(times, times[1:])))
+        # The reach goes sideways: by its end the posterior says so.
+        self.assertGreater(ticks[-1].class_probabilities[1], 0.5)
+
+    def test_replay_is_deterministic(self):
+        _, a = self.run_session(seed=11)
+        _, b = self.run_session(seed=11)
+        for x, y in zip(a, b):
+            x.ClearField("timings")
+            y.ClearField("timings")
+            self.assertEqual(x, y)
+
+    def test_errors(self):
+        with self.assertRaises(ForesightError) as ctx:
+            self.client.open_session(session_start("no-such-model"))
+        self.assertEqual(ctx.exception.code, grpc.StatusCode.INVALID_ARGUMENT)
+        self.assertEqual(ctx.exception.fields, ["start.model_id"])
+        with self.assertRaises(ForesightError) as ctx:
+            self.client.open_session(small(waypoints=2))
+        self.assertEqual(ctx.exception.fields, ["start.planner.waypoints"])
+        s = self.client.open_session(small())
+        s.send_pose(0.0, [0.0] * 11)
+        with self.assertRaises(ForesightError) as ctx:
+            s.close()
+        self.assertEqual(ctx.exception.code, grpc.StatusCode.INVALID_ARGUMENT)
+        self.assertEqual(ctx.exception.fields, ["pose.positions"])
+        with self.assertRaises(ForesightError) as ctx:
+            self.client.get_occupancy("s-unknown")
+        self.assertEqual(ctx.exception.code, grpc.StatusCode.NOT_FOUND)
+
+    def test_example_script_runs_a_session(self):
+        run = subprocess.run([sys.executable, EXAMPLE, "--server", self.server.address,
+                              "--model", MODEL], env=dict(os.environ), capture_output=True,
+                             text=True, timeout=300)
+        self.assertEqual(run.returncode, 0, run.stderr)
+        self.assertIn("tick   1", run.stdout)
+        self.assertIn("session ended after", run.stdout)
+
+
+if __name__ == "__main__":
+    unittest.main()

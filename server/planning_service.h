@@ -1,0 +1,111 @@
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+
+#include "foresight/v1/planning_service.grpc.pb.h"
+#include "server/call_counter.h"
+#include "server/model_store.h"
+#include "server/scene_store.h"
+#include "server/worker_pool.h"
+
+namespace foresight::server {
+
+class SessionStream;
+
+// Settings of the PlanningService.
+struct PlanningServiceOptions {
+  int max_sessions = 8;  // sessions holding a slot at once (>= 1); more get RESOURCE_EXHAUSTED
+  // Messages one session may have waiting to be folded in (poses, reports, tick requests);
+  // past it the session ends with RESOURCE_EXHAUSTED.
+  int max_pending_messages = 20000;
+};
+
+// Wakes TICK_MODE_TIMED sessions on their tick period from one thread. Thread-safe.
+class Ticker {
+ public:
+  Ticker();
+  ~Ticker();
+  Ticker(const Ticker&) = delete;
+  Ticker& operator=(const Ticker&) = delete;
+
+  // Calls session->OnTimer(due) at `due` (unless the session is gone by then).
+  void Schedule(std::chrono::steady_clock::time_point due, std::weak_ptr<SessionStream> session);
+  // Stops the thread; later Schedule calls are ignored.
+  void Stop();
+
+ private:
+  void Run();
+
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  std::multimap<std::chrono::steady_clock::time_point, std::weak_ptr<SessionStream>> due_;
+  bool stop_ = false;
+  std::thread thread_;
+};
+
+// foresight.v1.PlanningService: online planning sessions over the shared models and planning
+// worlds, and occupancy snapshots of live sessions. gRPC's threads only validate and enqueue;
+// a session's start (scene build) and ticks run on `planning_pool`, one task per session at a
+// time, so a session's ticks never overlap and the pool bounds the planning threads. GetOccupancy
+// serializes on `io_pool`. Thread-safe.
+class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
+ public:
+  PlanningServiceImpl(ModelStore* models, SceneStore* scenes, WorkerPool* planning_pool,
+                      WorkerPool* io_pool, PlanningServiceOptions options);
+  ~PlanningServiceImpl() override;
+
+  // Whether the models are loaded; until then every call is UNAVAILABLE.
+  void SetReady(bool ready) { ready_ = ready; }
+  // From now on every call is UNAVAILABLE; live sessions end with UNAVAILABLE and their running
+  // ticks are cancelled.
+  void BeginShutdown();
+  // Calls still being handled (sessions not yet done, GetOccupancy calls not yet answered).
+  [[nodiscard]] int active_calls() const { return calls_.active(); }
+  // Sessions holding a slot.
+  [[nodiscard]] int live_sessions() const { return sessions_->load(); }
+
+  grpc::ServerBidiReactor<v1::SessionRequest, v1::SessionResponse>* Session(
+      grpc::CallbackServerContext* context) override;
+  grpc::ServerUnaryReactor* GetOccupancy(grpc::CallbackServerContext* context,
+                                         const v1::GetOccupancyRequest* request,
+                                         v1::GetOccupancyResponse* response) override;
+
+ private:
+  friend class SessionStream;
+
+  // OK, or UNAVAILABLE while the models load or the server shuts down.
+  [[nodiscard]] grpc::Status Availability() const;
+  // A session slot, released when the last holder drops it; null when all are taken.
+  [[nodiscard]] std::shared_ptr<void> AcquireSessionSlot();
+  // A new session id ("s-" and 16 hex digits).
+  [[nodiscard]] std::string NewSessionId();
+  void Register(const std::string& id, const std::shared_ptr<SessionStream>& stream);
+  void Unregister(const std::string& id);
+  void UnregisterLive(SessionStream* stream);
+  [[nodiscard]] std::shared_ptr<SessionStream> FindSession(const std::string& id);
+
+  ModelStore* const models_;
+  SceneStore* const scenes_;
+  WorkerPool* const planning_pool_;
+  WorkerPool* const io_pool_;
+  const PlanningServiceOptions options_;
+  CallCounter calls_;
+  std::atomic<bool> ready_{false};
+  std::atomic<bool> shutting_down_{false};
+  std::shared_ptr<std::atomic<int>> sessions_ = std::make_shared<std::atomic<int>>(0);
+  Ticker ticker_;
+  std::mutex mutex_;
+  std::map<std::string, std::weak_ptr<SessionStream>> by_id_;  // started sessions
+  std::map<SessionStream*, std::weak_ptr<SessionStream>> live_;  // every live Session call
+  uint64_t id_counter_ = 0;
+  uint64_t id_salt_ = 0;
+};
+
+}  // namespace foresight::server

@@ -1,0 +1,77 @@
+#include "server/scene_store.h"
+
+#include <filesystem>
+#include <stdexcept>
+#include <utility>
+#include <vector>
+
+#include "core/planning/scene.h"
+#include "server/model_store.h"
+
+namespace foresight::server {
+
+SceneStore::SceneStore(std::string dir, size_t max_inline)
+    : dir_(std::move(dir)), max_inline_(max_inline) {}
+
+template <class Build>
+std::shared_ptr<const session::PlanningWorld> SceneStore::GetOrBuild(const std::string& key,
+                                                                     bool is_inline,
+                                                                     const Build& build) {
+  std::shared_ptr<Entry> entry;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    std::shared_ptr<Entry>& slot = entries_[key];
+    if (!slot) {
+      slot = std::make_shared<Entry>();
+      slot->order = next_order_++;
+    }
+    entry = slot;
+    if (is_inline) {
+      // Keep at most max_inline_ inline scenes: drop the oldest others.
+      std::vector<std::map<std::string, std::shared_ptr<Entry>>::iterator> inline_entries;
+      for (auto it = entries_.begin(); it != entries_.end(); ++it) {
+        if (it->first.rfind("json:", 0) == 0 && it->second != entry) inline_entries.push_back(it);
+      }
+      while (inline_entries.size() + 1 > max_inline_ && !inline_entries.empty()) {
+        auto oldest = inline_entries.begin();
+        for (auto it = inline_entries.begin(); it != inline_entries.end(); ++it) {
+          if ((*it)->second->order < (*oldest)->second->order) oldest = it;
+        }
+        entries_.erase(*oldest);
+        inline_entries.erase(oldest);
+      }
+    }
+  }
+  // Sessions of the same scene wait here for one build; other scenes are not held up.
+  std::lock_guard<std::mutex> build_lock(entry->build_mutex);
+  if (!entry->world) entry->world = build();
+  return entry->world;
+}
+
+std::shared_ptr<const session::PlanningWorld> SceneStore::FromId(const std::string& id) {
+  if (!ModelStore::IsValidId(id)) {
+    throw std::invalid_argument("'" + id + "' is not a valid scene id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
+  }
+  if (dir_.empty()) {
+    throw std::invalid_argument("the server has no scenes directory (--scenes): send scene_json");
+  }
+  const std::string path = (std::filesystem::path(dir_) / (id + ".json")).string();
+  return GetOrBuild("id:" + id, false, [&] {
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(path, ec)) {
+      throw std::invalid_argument("unknown scene '" + id + "' (no " + path + ")");
+    }
+    return session::BuildPlanningWorld(planning::LoadScene(path));
+  });
+}
+
+std::shared_ptr<const session::PlanningWorld> SceneStore::FromJson(const std::string& json,
+                                                                   const std::string& source) {
+  // Relative octree paths of an inline scene resolve against the scenes directory.
+  const std::string base = dir_.empty() ? std::string(".") : dir_;
+  return GetOrBuild("json:" + json, true, [&] {
+    return session::BuildPlanningWorld(planning::ParseScene(json, source, base));
+  });
+}
+
+}  // namespace foresight::server

@@ -1,0 +1,54 @@
+#pragma once
+
+#include <cstddef>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "core/session/session.h"
+
+namespace foresight::server {
+
+// The planning worlds (scene + robot + signed distance field) of the server's sessions, built
+// once and shared: by scene id, from <dir>/<id>.json, and by content for scenes sent inline
+// (at most `max_inline` of those are kept; the oldest is dropped first). A world is built by the
+// first caller that needs it; concurrent callers of the same scene wait for that build instead of
+// repeating it. Thread-safe.
+class SceneStore {
+ public:
+  // `dir` may be empty (no scene files: only inline scenes work).
+  explicit SceneStore(std::string dir, size_t max_inline = 8);
+
+  const std::string& dir() const { return dir_; }
+
+  // The world of scene file <dir>/<id>.json. Throws std::invalid_argument for an id that is not
+  // [A-Za-z0-9][A-Za-z0-9._-]{0,63}, a missing directory or file, or a file LoadScene or
+  // BuildPlanningWorld rejects (the message names the file and field). A failed build is not
+  // cached: a fixed file is picked up by the next call.
+  [[nodiscard]] std::shared_ptr<const session::PlanningWorld> FromId(const std::string& id);
+
+  // The world of a whole scene file's JSON text. Throws std::invalid_argument as ParseScene and
+  // BuildPlanningWorld do; `source` names the scene in messages.
+  [[nodiscard]] std::shared_ptr<const session::PlanningWorld> FromJson(const std::string& json,
+                                                                     const std::string& source);
+
+ private:
+  // One cache slot: built once under its own mutex.
+  struct Entry {
+    std::mutex build_mutex;
+    std::shared_ptr<const session::PlanningWorld> world;
+    uint64_t order = 0;  // insertion order, for evicting inline scenes
+  };
+  template <class Build>
+  std::shared_ptr<const session::PlanningWorld> GetOrBuild(const std::string& key, bool is_inline,
+                                                           const Build& build);
+
+  const std::string dir_;
+  const size_t max_inline_;
+  mutable std::mutex mutex_;
+  std::map<std::string, std::shared_ptr<Entry>> entries_;  // "id:<id>" or "json:<hash>"
+  uint64_t next_order_ = 0;
+};
+
+}  // namespace foresight::server

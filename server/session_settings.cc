@@ -1,0 +1,289 @@
+#include "server/session_settings.h"
+
+#include <cmath>
+#include <set>
+#include <sstream>
+#include <string>
+
+#include "core/motion/trajectory.h"
+#include "core/planning/robot_model.h"
+#include "server/errors.h"
+
+namespace foresight::server {
+namespace {
+
+constexpr size_t kMaxLabelBytes = 128;
+constexpr int kMaxTasks = 64;
+
+std::string Str(double v) {
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+
+// Checks an optional integer field against [lo, hi]; fills *out when set and valid.
+void CheckInt(bool has, int32_t value, int lo, int hi, const std::string& field, int* out,
+              FieldViolations* v) {
+  if (!has) return;
+  if (value < lo || value > hi) {
+    v->Add(field, "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " +
+                      std::to_string(value));
+    return;
+  }
+  *out = value;
+}
+
+// Checks an optional double: finite, > lo (or >= lo when `closed`), <= hi.
+void CheckDouble(bool has, double value, double lo, bool closed, double hi,
+                 const std::string& field, double* out, FieldViolations* v) {
+  if (!has) return;
+  const bool above = closed ? value >= lo : value > lo;
+  if (!std::isfinite(value) || !above || value > hi) {
+    v->Add(field, std::string("must be finite and in ") + (closed ? "[" : "(") + Str(lo) + ", " +
+                      Str(hi) + "], got " + Str(value));
+    return;
+  }
+  *out = value;
+}
+
+// Finite values, `expected` of them; adds violations under `field`.
+void CheckVector(const google::protobuf::RepeatedField<double>& values, int expected,
+                 const std::string& field, FieldViolations* v) {
+  if (values.size() != expected) {
+    v->Add(field, "must hold " + std::to_string(expected) + " values, got " +
+                      std::to_string(values.size()));
+    return;
+  }
+  for (int i = 0; i < values.size(); ++i) {
+    if (!std::isfinite(values[i])) {
+      v->Add(field + "[" + std::to_string(i) + "]", "must be finite, got " + Str(values[i]));
+    }
+  }
+}
+
+Eigen::VectorXd ToVector(const google::protobuf::RepeatedField<double>& values) {
+  Eigen::VectorXd out(values.size());
+  for (int i = 0; i < values.size(); ++i) out[i] = values[i];
+  return out;
+}
+
+}  // namespace
+
+std::vector<std::string> RobotJointNames() {
+  std::vector<std::string> names;
+  for (const char* name : planning::RobotModel::joint_names()) names.emplace_back(name);
+  return names;
+}
+
+grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* out) {
+  FieldViolations v;
+  SessionSettings s;
+  s.model_id = start.model_id();
+  if (s.model_id.empty()) v.Add("start.model_id", "required");
+
+  switch (start.scene_case()) {
+    case v1::SessionStart::kSceneId:
+      s.scene_id = start.scene_id();
+      if (s.scene_id.empty()) v.Add("start.scene_id", "must not be empty");
+      break;
+    case v1::SessionStart::kSceneJson:
+      s.scene_json = start.scene_json();
+      if (s.scene_json.empty()) v.Add("start.scene_json", "must not be empty");
+      break;
+    case v1::SessionStart::SCENE_NOT_SET:
+      v.Add("start.scene", "one of scene_id or scene_json is required");
+      break;
+  }
+
+  if (start.tasks_size() > kMaxTasks) {
+    v.Add("start.tasks", "at most " + std::to_string(kMaxTasks) + " tasks, got " +
+                             std::to_string(start.tasks_size()));
+  }
+  std::set<std::string> names;
+  for (int k = 0; k < start.tasks_size() && k < kMaxTasks; ++k) {
+    const v1::RobotTask& t = start.tasks(k);
+    const std::string field = "start.tasks[" + std::to_string(k) + "]";
+    if (t.name().empty()) v.Add(field + ".name", "required");
+    if (!names.insert(t.name()).second) v.Add(field + ".name", "duplicate task name '" + t.name() + "'");
+    if (t.goal_positions_size() > 0) CheckVector(t.goal_positions(), planning::kArmDof, field + ".goal_positions", &v);
+    s.tasks.push_back(planning::ReplannerTask{t.name(), ToVector(t.goal_positions())});
+  }
+
+  if (start.has_start_state()) {
+    const v1::RobotState& st = start.start_state();
+    CheckVector(st.positions(), planning::kArmDof, "start.start_state.positions", &v);
+    if (st.velocities_size() != 0) {
+      v.Add("start.start_state.velocities", "must be empty: a session starts at rest");
+    }
+    if (st.joint_names_size() != 0 && std::vector<std::string>(st.joint_names().begin(), st.joint_names().end()) != RobotJointNames()) {
+      v.Add("start.start_state.joint_names", "must be empty or the robot's joint names in order");
+    }
+    s.start_state = ToVector(st.positions());
+  }
+
+  switch (start.tick_mode()) {
+    case v1::TICK_MODE_UNSPECIFIED:
+    case v1::TICK_MODE_TIMED:
+      s.tick_mode = v1::TICK_MODE_TIMED;
+      break;
+    case v1::TICK_MODE_CLIENT:
+      s.tick_mode = v1::TICK_MODE_CLIENT;
+      break;
+    default:
+      v.Add("start.tick_mode", "unknown tick mode " + std::to_string(start.tick_mode()));
+  }
+  switch (start.execution()) {
+    case v1::EXECUTION_MODE_UNSPECIFIED:
+    case v1::EXECUTION_MODE_SIMULATED:
+      s.execution = session::Execution::kSimulated;
+      break;
+    case v1::EXECUTION_MODE_REPORTED:
+      s.execution = session::Execution::kReported;
+      break;
+    default:
+      v.Add("start.execution", "unknown execution mode " + std::to_string(start.execution()));
+  }
+
+  if (start.tick_period() != 0.0) {
+    CheckDouble(true, start.tick_period(), 0.0, false, 10.0, "start.tick_period", &s.tick_period, &v);
+  }
+  s.seed = start.seed();
+
+  const v1::OccupancyStreamOptions& occ = start.occupancy();
+  if (occ.threshold() != 0.f) {
+    if (!(std::isfinite(occ.threshold()) && occ.threshold() > 0.f && occ.threshold() <= 1.f)) {
+      v.Add("start.occupancy.threshold", "must be in (0, 1], got " + Str(occ.threshold()));
+    } else {
+      s.threshold = occ.threshold();
+    }
+  }
+  if (occ.epsilon() != 0.f) {
+    if (!(std::isfinite(occ.epsilon()) && occ.epsilon() > 0.f && occ.epsilon() < 1.f)) {
+      v.Add("start.occupancy.epsilon", "must be in [0, 1), got " + Str(occ.epsilon()));
+    } else {
+      s.epsilon = occ.epsilon();
+    }
+  }
+  if (occ.keyframe_interval() != 0) {
+    CheckInt(true, occ.keyframe_interval(), 1, 100000, "start.occupancy.keyframe_interval",
+             &s.keyframe_interval, &v);
+  }
+
+  if (start.label().size() > kMaxLabelBytes) {
+    v.Add("start.label", "at most " + std::to_string(kMaxLabelBytes) + " bytes, got " +
+                             std::to_string(start.label().size()));
+  } else {
+    s.label = start.label();
+  }
+
+  const v1::PlannerParameters& p = start.planner();
+  PlannerSettings& ps = s.planner;
+  // The proto allows 3 waypoints; the core's STOMP needs 7 for its acceleration stencil.
+  CheckInt(p.has_waypoints(), p.waypoints(), 7, 1000, "start.planner.waypoints", &ps.waypoints, &v);
+  CheckInt(p.has_iterations(), p.iterations(), 1, 10000, "start.planner.iterations", &ps.iterations, &v);
+  CheckInt(p.has_rollouts(), p.rollouts(), 1, 1000, "start.planner.rollouts", &ps.rollouts, &v);
+  CheckDouble(p.has_trajectory_duration(), p.trajectory_duration(), 0.0, false, 600.0,
+              "start.planner.trajectory_duration", &ps.trajectory_duration, &v);
+  constexpr double kMaxWeight = 1e9;
+  CheckDouble(p.has_occupancy_weight(), p.occupancy_weight(), 0.0, true, kMaxWeight,
+              "start.planner.occupancy_weight", &ps.occupancy_weight, &v);
+  CheckDouble(p.has_obstacle_weight(), p.obstacle_weight(), 0.0, true, kMaxWeight,
+              "start.planner.obstacle_weight", &ps.obstacle_weight, &v);
+  CheckDouble(p.has_smoothness_weight(), p.smoothness_weight(), 0.0, true, kMaxWeight,
+              "start.planner.smoothness_weight", &ps.smoothness_weight, &v);
+  CheckDouble(p.has_obstacle_margin(), p.obstacle_margin(), 0.0, true, 1.0,
+              "start.planner.obstacle_margin", &ps.obstacle_margin, &v);
+  ps.time_limit = s.tick_mode == v1::TICK_MODE_TIMED ? s.tick_period : kClientModeDefaultTimeLimit;
+  if (p.has_time_limit()) {
+    const double hi = s.tick_mode == v1::TICK_MODE_TIMED ? s.tick_period : 60.0;
+    CheckDouble(true, p.time_limit(), 0.0, false, hi, "start.planner.time_limit", &ps.time_limit, &v);
+  }
+
+  if (!v.empty()) return v.ToStatus();
+  *out = std::move(s);
+  return grpc::Status::OK;
+}
+
+void ToProto(const PlannerSettings& planner, v1::PlannerParameters* out) {
+  out->set_waypoints(planner.waypoints);
+  out->set_iterations(planner.iterations);
+  out->set_rollouts(planner.rollouts);
+  out->set_trajectory_duration(planner.trajectory_duration);
+  out->set_occupancy_weight(planner.occupancy_weight);
+  out->set_obstacle_weight(planner.obstacle_weight);
+  out->set_smoothness_weight(planner.smoothness_weight);
+  out->set_obstacle_margin(planner.obstacle_margin);
+  out->set_time_limit(planner.time_limit);
+}
+
+void ToProto(const SessionSettings& settings, v1::OccupancyStreamOptions* out) {
+  out->set_threshold(settings.threshold);
+  out->set_epsilon(settings.epsilon);
+  out->set_keyframe_interval(settings.keyframe_interval);
+}
+
+planning::ReplannerParams ToReplannerParams(const SessionSettings& settings) {
+  planning::ReplannerParams r;
+  const PlannerSettings& p = settings.planner;
+  r.stomp.waypoints = p.waypoints;
+  r.stomp.iterations = p.iterations;
+  r.stomp.rollouts = p.rollouts;
+  r.stomp.duration = p.trajectory_duration;
+  r.stomp.seed = settings.seed;
+  r.cost.interference_weight = p.occupancy_weight;
+  r.cost.obstacle_weight = p.obstacle_weight;
+  r.cost.smoothness_weight = p.smoothness_weight;
+  r.cost.clearance = p.obstacle_margin;
+  r.mode = planning::InterferenceMode::kPredicted;
+  r.tick_duration = settings.tick_period;
+  r.threads = 1;
+  r.seed = settings.seed;
+  return r;
+}
+
+v1::PlanStatus ToPlanStatus(planning::StompStatus status) {
+  switch (status) {
+    case planning::StompStatus::kSolved:
+      return v1::PLAN_STATUS_SOLVED;
+    case planning::StompStatus::kOutOfTime:
+      return v1::PLAN_STATUS_TIMED_OUT;
+    case planning::StompStatus::kCancelled:
+      return v1::PLAN_STATUS_CANCELLED;
+    case planning::StompStatus::kInfeasible:
+    case planning::StompStatus::kInvalidInput:
+    case planning::StompStatus::kStartInCollision:
+    case planning::StompStatus::kGoalInCollision:
+      return v1::PLAN_STATUS_INFEASIBLE;
+  }
+  return v1::PLAN_STATUS_UNSPECIFIED;
+}
+
+grpc::Status CheckPose(const v1::HumanPose& pose, const std::string& field) {
+  FieldViolations v;
+  if (!std::isfinite(pose.time())) v.Add(field + ".time", "must be finite, got " + Str(pose.time()));
+  if (pose.positions_size() != motion::kHumanDof) {
+    v.Add(field + ".positions", "must hold the 12 DoF, got " + std::to_string(pose.positions_size()) + " values");
+  } else {
+    for (int d = 0; d < motion::kHumanDof; ++d) {
+      if (!std::isfinite(pose.positions(d))) {
+        v.Add(field + ".positions[" + std::to_string(d) + "]",
+              std::string(motion::HumanDofNames()[d]) + " must be finite, got " + Str(pose.positions(d)));
+      }
+    }
+  }
+  return v.empty() ? grpc::Status::OK : v.ToStatus();
+}
+
+grpc::Status CheckRobotState(const v1::RobotState& state, const std::string& field) {
+  FieldViolations v;
+  if (!std::isfinite(state.time())) v.Add(field + ".time", "must be finite, got " + Str(state.time()));
+  CheckVector(state.positions(), planning::kArmDof, field + ".positions", &v);
+  if (state.velocities_size() != 0) CheckVector(state.velocities(), planning::kArmDof, field + ".velocities", &v);
+  if (state.joint_names_size() != 0 &&
+      std::vector<std::string>(state.joint_names().begin(), state.joint_names().end()) != RobotJointNames()) {
+    v.Add(field + ".joint_names", "must be empty or the robot's joint names in order");
+  }
+  return v.empty() ? grpc::Status::OK : v.ToStatus();
+}
+
+}  // namespace foresight::server

@@ -1,0 +1,886 @@
+// End-to-end tests of foresight.v1.PlanningService: every test starts the real foresight-server
+// process on a loopback port, runs planning sessions over gRPC and stops it with SIGTERM.
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <memory>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <octomap/AbstractOcTree.h>
+#include <octomap/OcTree.h>
+
+#include <gmock/gmock.h>
+#include <google/protobuf/util/message_differencer.h>
+#include <gtest/gtest.h>
+#include <grpcpp/grpcpp.h>
+
+#include "core/model/bundle.h"
+#include "core/model/training.h"
+#include "core/motion/library.h"
+#include "core/motion/synth.h"
+#include "core/motion/trajectory.h"
+#include "core/occupancy/grid_spec.h"
+#include "foresight/v1/planning_service.grpc.pb.h"
+#include "tests/server/rpc_errors.h"
+#include "tests/server/server_process.h"
+#include "tests/testing/temp_dir.h"
+
+namespace foresight {
+namespace {
+
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+using ::testing::IsSupersetOf;
+using testing::ErrorReason;
+using testing::ServerProcess;
+using testing::TempDir;
+using testing::ViolationFields;
+
+constexpr char kPlanningService[] = "foresight.v1.PlanningService";
+constexpr char kModelId[] = "synth";
+
+// Quick training settings: `components` Gaussians per class, `samples` postures per trajectory,
+// `regression` GMR samples, voxels of `voxel` m (swept volumes sampled at half that).
+model::TrainingParams FastTraining(int components, int samples, int regression, double voxel) {
+  model::TrainingParams tp;
+  tp.gmm.components = components;
+  tp.gmm.seed = 3;
+  tp.samples_per_trajectory = samples;
+  tp.regression_samples = regression;
+  tp.grid.voxel_size = voxel;
+  tp.swept.surface_step = voxel / 2;
+  tp.threads = 2;
+  return tp;
+}
+
+// A small synthetic three-class library and the bundle of a model trained on it, once per test
+// program.
+struct Synthetic {
+  motion::MotionLibrary library;
+  std::string bundle;
+};
+
+const Synthetic& Shared() {
+  static const Synthetic* s = [] {
+    auto out = new Synthetic;
+    motion::SynthParams sp;
+    sp.classes = 3;
+    sp.per_class = 4;
+    sp.seed = 7;
+    out->library = motion::SynthesizeLibrary(sp);
+    out->bundle = model::SerializeBundle(
+        *model::TrainMotionModel(out->library, FastTraining(2, 30, 20, 0.1)));
+    return out;
+  }();
+  return *s;
+}
+
+// A models directory holding the synthetic model as kModelId.
+struct Models {
+  Models() { dir.Write(std::string(kModelId) + ".fsb", Shared().bundle); }
+  TempDir dir;
+};
+
+// A fast session: 24 waypoints, few iterations and rollouts, the paper's scene.
+v1::SessionStart SmallStart(v1::TickMode mode, uint64_t seed = 5) {
+  v1::SessionStart s;
+  s.set_model_id(kModelId);
+  s.set_scene_id("pr2_two_cups");
+  s.set_tick_mode(mode);
+  s.set_tick_period(mode == v1::TICK_MODE_TIMED ? 0.1 : 0.2);
+  s.set_seed(seed);
+  s.set_label("e2e");
+  v1::PlannerParameters* p = s.mutable_planner();
+  p->set_waypoints(24);
+  p->set_iterations(5);
+  p->set_rollouts(6);
+  return s;
+}
+
+v1::SessionRequest StartRequest(const v1::SessionStart& start, uint64_t seq = 0) {
+  v1::SessionRequest r;
+  r.set_seq(seq);
+  *r.mutable_start() = start;
+  return r;
+}
+
+v1::SessionRequest PoseRequest(double time, const Eigen::Ref<const Eigen::VectorXd>& q,
+                               uint64_t seq = 0) {
+  v1::SessionRequest r;
+  r.set_seq(seq);
+  r.mutable_pose()->set_time(time);
+  for (Eigen::Index d = 0; d < q.size(); ++d) r.mutable_pose()->add_positions(q[d]);
+  return r;
+}
+
+v1::SessionRequest TickRequest(std::optional<double> time = std::nullopt, uint64_t seq = 0) {
+  v1::SessionRequest r;
+  r.set_seq(seq);
+  r.mutable_tick();
+  if (time) r.mutable_tick()->set_time(*time);
+  return r;
+}
+
+// A client's view of the streamed occupancy: the voxel set it holds, patched update by update.
+struct HeldOccupancy {
+  std::map<uint32_t, float> voxels;
+  uint64_t version = 0;
+  bool valid = false;
+
+  // Applies one update; false (and the set unchanged) when it cannot apply: a delta on another
+  // version, mismatched arrays or indices that do not increase.
+  bool Apply(const v1::OccupancyUpdate& u) {
+    if (u.voxel_indices_size() != u.probabilities_size()) return false;
+    for (int i = 1; i < u.voxel_indices_size(); ++i) {
+      if (u.voxel_indices(i) <= u.voxel_indices(i - 1)) return false;
+    }
+    if (!u.keyframe() && (!valid || u.base_version() != version)) return false;
+    if (u.keyframe()) voxels.clear();
+    for (int i = 0; i < u.voxel_indices_size(); ++i) {
+      if (u.probabilities(i) < u.threshold()) {
+        voxels.erase(u.voxel_indices(i));
+      } else {
+        voxels[u.voxel_indices(i)] = u.probabilities(i);
+      }
+    }
+    version = u.version();
+    valid = true;
+    return true;
+  }
+};
+
+// One Session call with a blocking reader/writer.
+class SessionClient {
+ public:
+  explicit SessionClient(const std::shared_ptr<grpc::Channel>& channel)
+      : stub_(v1::PlanningService::NewStub(channel)) {
+    ctx_.set_deadline(std::chrono::system_clock::now() + std::chrono::minutes(3));
+    stream_ = stub_->Session(&ctx_);
+  }
+
+  bool Send(const v1::SessionRequest& r) { return stream_->Write(r); }
+
+  // Sends start and reads SessionStarted; false when the stream ended instead.
+  bool Start(const v1::SessionStart& start, v1::SessionStarted* started = nullptr) {
+    if (!Send(StartRequest(start))) return false;
+    v1::SessionResponse r;
+    while (stream_->Read(&r)) {
+      if (r.has_diagnostic()) diagnostics.push_back(r.diagnostic());
+      if (r.has_started()) {
+        if (started) *started = r.started();
+        session_id = r.started().session_id();
+        return true;
+      }
+    }
+    return false;
+  }
+
+  // Reads until the next tick (diagnostics are kept); false at the end of the stream.
+  bool ReadTick(v1::TickUpdate* tick) {
+    v1::SessionResponse r;
+    while (stream_->Read(&r)) {
+      if (r.has_diagnostic()) diagnostics.push_back(r.diagnostic());
+      if (r.has_tick()) {
+        *tick = r.tick();
+        return true;
+      }
+    }
+    return false;
+  }
+
+  // CLIENT mode: one tick now.
+  bool Tick(v1::TickUpdate* tick, std::optional<double> time = std::nullopt, uint64_t seq = 0) {
+    return Send(TickRequest(time, seq)) && ReadTick(tick);
+  }
+
+  // Half-closes, reads what is left (ticks into `rest`) and returns the call's status.
+  grpc::Status Close(std::vector<v1::TickUpdate>* rest = nullptr) {
+    stream_->WritesDone();
+    return Drain(rest);
+  }
+
+  // Reads to the end and returns the call's status (the server ended it).
+  grpc::Status Drain(std::vector<v1::TickUpdate>* rest = nullptr) {
+    v1::SessionResponse r;
+    while (stream_->Read(&r)) {
+      if (r.has_diagnostic()) diagnostics.push_back(r.diagnostic());
+      if (r.has_tick() && rest) rest->push_back(r.tick());
+    }
+    return stream_->Finish();
+  }
+
+  grpc::ClientContext& context() { return ctx_; }
+
+  std::string session_id;
+  std::vector<v1::Diagnostic> diagnostics;
+
+ private:
+  std::unique_ptr<v1::PlanningService::Stub> stub_;
+  grpc::ClientContext ctx_;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::SessionRequest, v1::SessionResponse>> stream_;
+};
+
+// Sends every posture of `t` up to `time` (shifted by `offset` s) from *next on.
+void FeedUntil(SessionClient& c, const motion::Trajectory& t, double time, int* next,
+               double offset = 0.0) {
+  while (*next < t.size() && t.time[*next] + offset <= time) {
+    ASSERT_TRUE(c.Send(PoseRequest(t.time[*next] + offset, t.q.col(*next))));
+    ++*next;
+  }
+}
+
+grpc::Status GetOccupancy(const std::shared_ptr<grpc::Channel>& channel, const std::string& id,
+                          v1::OctomapFormat format, v1::GetOccupancyResponse* out,
+                          float threshold = 0.f) {
+  auto stub = v1::PlanningService::NewStub(channel);
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  v1::GetOccupancyRequest req;
+  req.set_session_id(id);
+  req.set_format(format);
+  req.set_occupancy_threshold(threshold);
+  return stub->GetOccupancy(&ctx, req, out);
+}
+
+occupancy::GridSpec FromProto(const v1::GridSpec& g) {
+  occupancy::GridSpec out;
+  out.origin = Eigen::Vector3d(g.origin().x(), g.origin().y(), g.origin().z());
+  out.dims = Eigen::Vector3i(g.nx(), g.ny(), g.nz());
+  out.voxel_size = g.voxel_size();
+  return out;
+}
+
+// Checks one tick's invariants against the session's settings.
+void ExpectWellFormed(const v1::TickUpdate& t, const v1::SessionStarted& started) {
+  ASSERT_EQ(t.class_probabilities_size(), started.model().classes_size());
+  double sum = 0.0;
+  for (double p : t.class_probabilities()) {
+    EXPECT_GE(p, 0.0);
+    EXPECT_LE(p, 1.0);
+    sum += p;
+  }
+  EXPECT_NEAR(sum, 1.0, 1e-9);
+  ASSERT_EQ(t.task_costs_size(), started.tasks_size());
+  for (int k = 0; k < t.task_costs_size(); ++k) {
+    EXPECT_EQ(t.task_costs(k).task_index(), k);
+    EXPECT_EQ(t.task_costs(k).task_name(), started.tasks(k).name());
+    EXPECT_NE(t.task_costs(k).status(), v1::PLAN_STATUS_UNSPECIFIED);
+    EXPECT_GE(t.task_costs(k).iterations(), 0);
+  }
+  ASSERT_EQ(t.robot_state().positions_size(), started.robot_joint_names_size());
+  if (t.has_best()) {
+    const v1::RobotTrajectory& traj = t.best().trajectory();
+    EXPECT_THAT(std::vector<std::string>(traj.joint_names().begin(), traj.joint_names().end()),
+                ::testing::ElementsAreArray(started.robot_joint_names()));
+    EXPECT_EQ(traj.points_size(), started.planner().waypoints());
+    ASSERT_GE(traj.points_size(), 2);
+    EXPECT_DOUBLE_EQ(traj.points(0).time(), t.time());
+    for (int i = 0; i < traj.points_size(); ++i) {
+      ASSERT_EQ(traj.points(i).positions_size(), traj.joint_names_size());
+      if (i > 0) {
+        EXPECT_GT(traj.points(i).time(), traj.points(i - 1).time()) << "point " << i;
+      }
+    }
+    for (int j = 0; j < traj.joint_names_size(); ++j) {
+      EXPECT_DOUBLE_EQ(traj.points(0).positions(j), t.robot_state().positions(j));
+    }
+    EXPECT_EQ(t.best().task_name(), started.tasks(t.best().task_index()).name());
+  }
+  const v1::TickTimings& tm = t.timings();
+  EXPECT_GE(tm.compute(), tm.planning());
+  EXPECT_GE(tm.queue(), 0.0);
+}
+
+// The held set must be exactly the served tree's voxel set, each within epsilon.
+void ExpectHeldMatchesServer(const HeldOccupancy& held, const v1::GetOccupancyResponse& served,
+                             float epsilon) {
+  EXPECT_EQ(served.voxel_count(), static_cast<int64_t>(held.voxels.size()));
+  std::istringstream in(served.octomap());
+  std::unique_ptr<octomap::AbstractOcTree> tree(octomap::AbstractOcTree::read(in));
+  ASSERT_NE(tree, nullptr);
+  auto* octree = dynamic_cast<octomap::OcTree*>(tree.get());
+  ASSERT_NE(octree, nullptr);
+  const occupancy::GridSpec grid = FromProto(served.grid());
+  EXPECT_NEAR(octree->getResolution(), grid.voxel_size, 1e-9);
+  size_t leaves = 0;
+  for (auto it = octree->begin_leafs(); it != octree->end_leafs(); ++it) ++leaves;
+  EXPECT_EQ(leaves, held.voxels.size());
+  for (const auto& [index, p] : held.voxels) {
+    const Eigen::Vector3d c = grid.Center(index);
+    octomap::OcTreeNode* node = octree->search(c.x(), c.y(), c.z());
+    ASSERT_NE(node, nullptr) << "voxel " << index << " held by the client is not in the tree";
+    EXPECT_NEAR(node->getOccupancy(), p, epsilon + 1e-5) << "voxel " << index;
+  }
+}
+
+// Strips what may differ between two identical replays: the wall-clock timings.
+v1::TickUpdate WithoutTimings(v1::TickUpdate t) {
+  t.clear_timings();
+  return t;
+}
+
+void ExpectCleanExit(ServerProcess& server) {
+  const testing::ProcessExit e = server.Terminate();
+  EXPECT_TRUE(e.exited) << "signal " << e.signal << "\n" << server.log();
+  EXPECT_EQ(e.code, 0) << server.log();
+}
+
+TEST(PlanningE2e, ClientModeSessionStreamsConsistentTicksAndOccupancy) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const motion::Trajectory& motion = Shared().library.classes[1].trajectories[0];
+
+  SessionClient c(server.channel());
+  v1::SessionStart start = SmallStart(v1::TICK_MODE_CLIENT);
+  start.mutable_occupancy()->set_keyframe_interval(4);
+  v1::SessionStarted started;
+  ASSERT_TRUE(c.Start(start, &started)) << server.log();
+
+  // Every default is filled in and echoed.
+  EXPECT_THAT(started.session_id(), ::testing::MatchesRegex("s-[0-9a-f]{16}"));
+  EXPECT_EQ(started.model().model_id(), kModelId);
+  EXPECT_EQ(started.model().classes_size(), 3);
+  EXPECT_EQ(started.scene_name(), "pr2_two_cups");
+  EXPECT_EQ(started.robot_joint_names_size(), 7);
+  EXPECT_EQ(started.robot_joint_names(0), "r_shoulder_pan_joint");
+  ASSERT_EQ(started.tasks_size(), 2);
+  EXPECT_EQ(started.tasks(0).name(), "cup1");
+  EXPECT_EQ(started.tasks(1).goal_positions_size(), 7);
+  EXPECT_EQ(started.tick_mode(), v1::TICK_MODE_CLIENT);
+  EXPECT_EQ(started.execution(), v1::EXECUTION_MODE_SIMULATED);
+  EXPECT_DOUBLE_EQ(started.tick_period(), 0.2);
+  EXPECT_EQ(started.seed(), 5u);
+  EXPECT_FLOAT_EQ(started.occupancy().threshold(), 0.05f);
+  EXPECT_FLOAT_EQ(started.occupancy().epsilon(), 0.01f);
+  EXPECT_EQ(started.occupancy().keyframe_interval(), 4);
+  const v1::PlannerParameters& p = started.planner();
+  EXPECT_EQ(p.waypoints(), 24);
+  EXPECT_EQ(p.iterations(), 5);
+  EXPECT_EQ(p.rollouts(), 6);
+  EXPECT_TRUE(p.has_trajectory_duration() && p.trajectory_duration() > 0.0);
+  EXPECT_TRUE(p.has_occupancy_weight() && p.has_obstacle_weight() && p.has_smoothness_weight() &&
+              p.has_obstacle_margin());
+  EXPECT_DOUBLE_EQ(p.time_limit(), 10.0);
+
+  // Before the first tick there is no occupancy to serve.
+  v1::GetOccupancyResponse served;
+  EXPECT_EQ(GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &served).error_code(),
+            grpc::StatusCode::FAILED_PRECONDITION);
+
+  HeldOccupancy held;
+  int next = 0;
+  uint64_t seq = 0;
+  const double period = 0.2;
+  std::vector<bool> keyframes;
+  for (int i = 0; i < 9; ++i) {
+    const double time = period * i;
+    while (next < motion.size() && motion.time[next] <= time) {
+      ASSERT_TRUE(c.Send(PoseRequest(motion.time[next], motion.q.col(next), ++seq)));
+      ++next;
+    }
+    if (i == 6) {
+      v1::SessionRequest k;
+      k.set_seq(++seq);
+      k.mutable_keyframe();
+      ASSERT_TRUE(c.Send(k));
+    }
+    v1::TickUpdate t;
+    ASSERT_TRUE(c.Tick(&t, time, ++seq)) << server.log();
+    SCOPED_TRACE("tick " + std::to_string(t.tick()));
+    EXPECT_EQ(t.tick(), static_cast<uint64_t>(i + 1));
+    EXPECT_DOUBLE_EQ(t.time(), time);
+    EXPECT_EQ(t.last_seq(), seq);
+    EXPECT_EQ(t.poses_received(), static_cast<uint64_t>(next));
+    EXPECT_EQ(t.skipped_ticks(), 0u);
+    ExpectWellFormed(t, started);
+    keyframes.push_back(t.occupancy().keyframe());
+    ASSERT_TRUE(held.Apply(t.occupancy())) << "update does not apply to the held set";
+    EXPECT_FLOAT_EQ(t.occupancy().threshold(), 0.05f);
+
+    // The client's patched set is the server's current occupancy (within epsilon).
+    ASSERT_TRUE(GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &served).ok());
+    EXPECT_EQ(served.tick(), t.tick());
+    EXPECT_EQ(served.format(), v1::OCTOMAP_FORMAT_FULL);
+    ExpectHeldMatchesServer(held, served, started.occupancy().epsilon());
+  }
+  // Keyframes: the first tick, every 4 ticks, and the requested one (tick 7); deltas otherwise.
+  EXPECT_THAT(keyframes, ElementsAre(true, false, false, false, true, false, true, false, false));
+  EXPECT_FALSE(held.voxels.empty()) << "the motion's poses predict no occupancy";
+  EXPECT_TRUE(c.diagnostics.empty()) << c.diagnostics.front().message();
+
+  // The .bt export is an OctoMap binary tree.
+  ASSERT_TRUE(GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_UNSPECIFIED, &served, 0.3f).ok());
+  EXPECT_EQ(served.format(), v1::OCTOMAP_FORMAT_BINARY);
+  EXPECT_THAT(served.octomap(), HasSubstr("# Octomap OcTree binary file"));
+
+  std::vector<v1::TickUpdate> rest;
+  EXPECT_TRUE(c.Close(&rest).ok());
+  EXPECT_TRUE(rest.empty());
+  // An ended session is gone.
+  EXPECT_EQ(GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &served).error_code(),
+            grpc::StatusCode::NOT_FOUND);
+  EXPECT_THAT(server.log(), HasSubstr("event=session_started session_id=" + c.session_id));
+  ExpectCleanExit(server);
+}
+
+// Runs one CLIENT-mode session with a fixed message sequence and returns its ticks.
+std::vector<v1::TickUpdate> Replay(const std::shared_ptr<grpc::Channel>& channel, uint64_t seed,
+                                   grpc::Status* status) {
+  const motion::Trajectory& motion = Shared().library.classes[2].trajectories[1];
+  SessionClient c(channel);
+  std::vector<v1::TickUpdate> ticks;
+  if (!c.Start(SmallStart(v1::TICK_MODE_CLIENT, seed))) {
+    *status = c.Drain();
+    return ticks;
+  }
+  int next = 0;
+  for (int i = 0; i < 6; ++i) {
+    FeedUntil(c, motion, 0.25 * i, &next);
+    v1::TickUpdate t;
+    // Ticks without a time advance by the tick period.
+    if (!c.Tick(&t, i == 0 ? std::optional<double>(0.0) : std::nullopt)) break;
+    ticks.push_back(t);
+  }
+  *status = c.Close();
+  return ticks;
+}
+
+TEST(PlanningE2e, SameSeedAndMessagesGiveIdenticalTicks) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+
+  // Two sessions at once on their own connections, then one with another seed.
+  std::vector<v1::TickUpdate> a, b;
+  grpc::Status sa, sb, sc;
+  std::thread ta([&] { a = Replay(server.NewChannel(), 9, &sa); });
+  std::thread tb([&] { b = Replay(server.NewChannel(), 9, &sb); });
+  ta.join();
+  tb.join();
+  const std::vector<v1::TickUpdate> c = Replay(server.channel(), 10, &sc);
+  ASSERT_TRUE(sa.ok()) << sa.error_message();
+  ASSERT_TRUE(sb.ok()) << sb.error_message();
+  ASSERT_TRUE(sc.ok()) << sc.error_message();
+  ASSERT_EQ(a.size(), 6u);
+  ASSERT_EQ(b.size(), a.size());
+  ASSERT_EQ(c.size(), a.size());
+  bool plans_differ = false;
+  for (size_t i = 0; i < a.size(); ++i) {
+    std::string diff;
+    google::protobuf::util::MessageDifferencer d;
+    d.ReportDifferencesToString(&diff);
+    EXPECT_TRUE(d.Compare(WithoutTimings(a[i]), WithoutTimings(b[i]))) << "tick " << i + 1 << ": " << diff;
+    EXPECT_DOUBLE_EQ(a[i].time(), 0.2 * static_cast<double>(i));
+    if (a[i].has_best() && c[i].has_best() &&
+        !google::protobuf::util::MessageDifferencer::Equals(a[i].best(), c[i].best())) {
+      plans_differ = true;
+    }
+  }
+  EXPECT_TRUE(plans_differ) << "another seed should change the planner's noise";
+  ExpectCleanExit(server);
+}
+
+TEST(PlanningE2e, TimedSessionTicksOnTheServerClock) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const motion::Trajectory& motion = Shared().library.classes[0].trajectories[2];
+
+  SessionClient c(server.channel());
+  v1::SessionStarted started;
+  ASSERT_TRUE(c.Start(SmallStart(v1::TICK_MODE_TIMED), &started)) << server.log();
+  EXPECT_EQ(started.tick_mode(), v1::TICK_MODE_TIMED);
+  EXPECT_DOUBLE_EQ(started.planner().time_limit(), 0.1);  // the tick period
+  for (int i = 0; i < motion.size(); ++i) ASSERT_TRUE(c.Send(PoseRequest(motion.time[i], motion.q.col(i))));
+
+  HeldOccupancy held;
+  std::vector<v1::TickUpdate> ticks;
+  while (ticks.size() < 8) {
+    v1::TickUpdate t;
+    ASSERT_TRUE(c.ReadTick(&t)) << server.log();
+    ExpectWellFormed(t, started);
+    ASSERT_TRUE(held.Apply(t.occupancy())) << "tick " << t.tick();
+    ticks.push_back(t);
+    if (ticks.size() == 3) std::this_thread::sleep_for(std::chrono::milliseconds(400));  // a slow read
+  }
+  for (size_t i = 1; i < ticks.size(); ++i) {
+    EXPECT_GT(ticks[i].tick(), ticks[i - 1].tick());
+    EXPECT_GE(ticks[i].skipped_ticks(), ticks[i - 1].skipped_ticks());
+    // Tick times lie on the server's tick grid from the first tick on.
+    const double steps = (ticks[i].time() - ticks[0].time()) / started.tick_period();
+    EXPECT_NEAR(steps, std::round(steps), 1e-6);
+    EXPECT_GE(steps, static_cast<double>(ticks[i].tick() - ticks[0].tick()) - 1e-6);
+  }
+  EXPECT_EQ(ticks.back().poses_received(), static_cast<uint64_t>(motion.size()));
+  // A TickRequest has no place in a timed session.
+  ASSERT_TRUE(c.Send(TickRequest()));
+  const grpc::Status s = c.Drain();
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << s.error_message();
+
+  // Half-closing a timed session ends it with OK.
+  SessionClient d(server.channel());
+  ASSERT_TRUE(d.Start(SmallStart(v1::TICK_MODE_TIMED)));
+  v1::TickUpdate t;
+  ASSERT_TRUE(d.ReadTick(&t));
+  EXPECT_TRUE(d.Close().ok());
+  ExpectCleanExit(server);
+}
+
+TEST(PlanningE2e, WholeIros8RawMotionSession) {
+  const std::string dir = testing::DataDir("iros8-raw");
+  if (dir.empty()) GTEST_SKIP() << "no ../shared/data/mainprice2013/iros8-raw";
+  const motion::MotionLibrary lib = motion::LoadLibrary(dir);
+  ASSERT_EQ(lib.classes.size(), 8u);
+  TempDir models;
+  models.Write("iros8.fsb",
+               model::SerializeBundle(*model::TrainMotionModel(lib, FastTraining(4, 40, 30, 0.08))));
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+
+  const int true_class = 5;
+  const motion::Trajectory& motion = lib.classes[true_class].trajectories[3];
+  SessionClient c(server.channel());
+  v1::SessionStart start = SmallStart(v1::TICK_MODE_CLIENT);
+  start.set_model_id("iros8");
+  start.set_tick_period(0.1);
+  v1::SessionStarted started;
+  ASSERT_TRUE(c.Start(start, &started)) << server.log();
+  ASSERT_EQ(started.model().classes_size(), 8);
+
+  HeldOccupancy held;
+  int next = 0;
+  v1::TickUpdate last;
+  const double t0 = motion.time[0];
+  const int ticks = static_cast<int>(std::ceil((motion.time[motion.size() - 1] - t0) / 0.1)) + 1;
+  for (int i = 0; i < ticks; ++i) {
+    FeedUntil(c, motion, t0 + 0.1 * i, &next);
+    ASSERT_TRUE(c.Tick(&last, t0 + 0.1 * i)) << server.log();
+    ExpectWellFormed(last, started);
+    ASSERT_TRUE(held.Apply(last.occupancy()));
+  }
+  EXPECT_EQ(last.poses_received(), static_cast<uint64_t>(motion.size()));
+  int best = 0;
+  for (int k = 1; k < last.class_probabilities_size(); ++k) {
+    if (last.class_probabilities(k) > last.class_probabilities(best)) best = k;
+  }
+  EXPECT_EQ(best, true_class) << "the whole motion should be recognised";
+  EXPECT_FALSE(held.voxels.empty());
+  v1::GetOccupancyResponse served;
+  ASSERT_TRUE(GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &served).ok());
+  ExpectHeldMatchesServer(held, served, started.occupancy().epsilon());
+  EXPECT_TRUE(c.Close().ok());
+  ExpectCleanExit(server);
+}
+
+TEST(PlanningE2e, ScenesComeFromTheScenesDirectoryOrInline) {
+  Models models;
+  const std::string scene = testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+  ASSERT_FALSE(scene.empty());
+  TempDir scenes;
+  scenes.Write("cell7.json", scene);
+  ServerProcess server(models.dir.path(), {"--scenes", scenes.path()});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+
+  v1::SessionStart by_id = SmallStart(v1::TICK_MODE_CLIENT);
+  by_id.set_scene_id("cell7");
+  v1::SessionStart inline_scene = SmallStart(v1::TICK_MODE_CLIENT);
+  inline_scene.set_scene_json(scene);
+  for (const v1::SessionStart& start : {by_id, inline_scene, inline_scene}) {
+    SessionClient c(server.channel());
+    v1::SessionStarted started;
+    ASSERT_TRUE(c.Start(start, &started)) << c.Drain().error_message();
+    EXPECT_EQ(started.scene_name(), start.has_scene_json() ? "PR2TwoCups" : "cell7");
+    v1::TickUpdate t;
+    ASSERT_TRUE(c.Tick(&t, 0.0));
+    EXPECT_EQ(t.task_costs_size(), 2);
+    EXPECT_TRUE(c.Close().ok());
+  }
+  // The repository's scene is not in this directory.
+  SessionClient c(server.channel());
+  EXPECT_FALSE(c.Start(SmallStart(v1::TICK_MODE_CLIENT)));
+  const grpc::Status s = c.Drain();
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(ViolationFields(s), ElementsAre("start.scene_id"));
+  EXPECT_THAT(s.error_message(), HasSubstr("unknown scene 'pr2_two_cups'"));
+  ExpectCleanExit(server);
+}
+
+// One session that sends `messages` (after a valid start unless `no_start`), then half-closes;
+// returns how the server ended it.
+grpc::Status RunBadSession(const std::shared_ptr<grpc::Channel>& channel,
+                           const std::vector<v1::SessionRequest>& messages) {
+  SessionClient c(channel);
+  for (const v1::SessionRequest& m : messages) {
+    if (!c.Send(m)) break;
+  }
+  return c.Close();
+}
+
+TEST(PlanningE2e, MalformedAndOutOfOrderMessagesEndTheStream) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const auto ch = server.channel();
+  const v1::SessionStart good = SmallStart(v1::TICK_MODE_CLIENT);
+  const Eigen::VectorXd q = Shared().library.classes[0].trajectories[0].q.col(0);
+  struct Case {
+    std::string name;
+    std::vector<v1::SessionRequest> messages;
+    grpc::StatusCode code;
+    std::vector<std::string> fields;
+  };
+  std::vector<Case> cases;
+  cases.push_back({"nothing", {}, grpc::StatusCode::FAILED_PRECONDITION, {}});
+  cases.push_back({"pose before start", {PoseRequest(0.0, q)}, grpc::StatusCode::FAILED_PRECONDITION, {}});
+  cases.push_back({"second start", {StartRequest(good), StartRequest(good)}, grpc::StatusCode::FAILED_PRECONDITION, {}});
+  {
+    v1::SessionStart timed = SmallStart(v1::TICK_MODE_TIMED);
+    cases.push_back({"tick in timed mode", {StartRequest(timed), TickRequest()}, grpc::StatusCode::FAILED_PRECONDITION, {}});
+  }
+  {
+    v1::SessionRequest rs;
+    for (int j = 0; j < 7; ++j) rs.mutable_robot_state()->add_positions(0.0);
+    cases.push_back({"robot state when simulated", {StartRequest(good), rs}, grpc::StatusCode::FAILED_PRECONDITION, {}});
+    v1::SessionStart reported = good;
+    reported.set_execution(v1::EXECUTION_MODE_REPORTED);
+    rs.mutable_robot_state()->add_positions(0.0);
+    cases.push_back({"robot state with 8 joints", {StartRequest(reported), rs}, grpc::StatusCode::INVALID_ARGUMENT,
+                     {"robot_state.positions"}});
+  }
+  {
+    v1::SessionStart s = good;
+    s.set_model_id("nope");
+    cases.push_back({"unknown model", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.model_id"}});
+  }
+  {
+    v1::SessionStart s = good;
+    s.set_scene_id("no_such_scene");
+    cases.push_back({"unknown scene", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene_id"}});
+    s.set_scene_id("../etc/passwd");
+    cases.push_back({"scene id with a path", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene_id"}});
+    s.set_scene_json("{\"format\": \"foresight-scene\", \"version\": 1}");
+    cases.push_back({"incomplete inline scene", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene_json"}});
+    s.clear_scene_json();
+    cases.push_back({"no scene", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene"}});
+  }
+  {
+    v1::SessionStart s = good;
+    s.add_tasks()->set_name("cup9");
+    cases.push_back({"unknown task", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.tasks[0].name"}});
+    s.mutable_tasks(0)->set_name("far");
+    for (int j = 0; j < 7; ++j) s.mutable_tasks(0)->add_goal_positions(j == 1 ? 5.0 : 0.0);
+    cases.push_back({"goal outside the limits", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT,
+                     {"start.tasks[0].goal_positions"}});
+  }
+  {
+    v1::SessionStart s = good;
+    s.mutable_planner()->set_waypoints(2);
+    s.mutable_planner()->set_iterations(0);
+    s.mutable_planner()->set_time_limit(-1.0);
+    s.set_tick_period(-0.5);
+    s.mutable_occupancy()->set_threshold(2.f);
+    s.mutable_occupancy()->set_keyframe_interval(-3);
+    cases.push_back({"bad parameters", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT,
+                     {"start.planner.waypoints", "start.planner.iterations", "start.planner.time_limit",
+                      "start.tick_period", "start.occupancy.threshold",
+                      "start.occupancy.keyframe_interval"}});
+    v1::SessionStart t = SmallStart(v1::TICK_MODE_TIMED);
+    t.mutable_planner()->set_time_limit(0.5);  // longer than the tick period
+    cases.push_back({"time limit above the period", {StartRequest(t)}, grpc::StatusCode::INVALID_ARGUMENT,
+                     {"start.planner.time_limit"}});
+  }
+  {
+    cases.push_back({"11 DoF", {StartRequest(good), PoseRequest(0.0, q.head(11))},
+                     grpc::StatusCode::INVALID_ARGUMENT, {"pose.positions"}});
+    Eigen::VectorXd nan = q;
+    nan[3] = std::numeric_limits<double>::quiet_NaN();
+    cases.push_back({"NaN", {StartRequest(good), PoseRequest(0.0, nan)}, grpc::StatusCode::INVALID_ARGUMENT,
+                     {"pose.positions[3]"}});
+    cases.push_back({"infinite time", {StartRequest(good), PoseRequest(INFINITY, q)},
+                     grpc::StatusCode::INVALID_ARGUMENT, {"pose.time"}});
+  }
+  for (const Case& k : cases) {
+    SCOPED_TRACE(k.name);
+    const grpc::Status s = RunBadSession(ch, k.messages);
+    EXPECT_EQ(s.error_code(), k.code) << s.error_message();
+    if (!k.fields.empty()) {
+      EXPECT_THAT(ViolationFields(s), IsSupersetOf(k.fields)) << s.error_message();
+    }
+  }
+
+  // Recoverable problems become diagnostics; the session goes on and completes.
+  SessionClient c(ch);
+  ASSERT_TRUE(c.Start(good));
+  ASSERT_TRUE(c.Send(PoseRequest(1.0, q, 5)));
+  ASSERT_TRUE(c.Send(PoseRequest(0.5, q, 6)));   // back in time: ignored
+  ASSERT_TRUE(c.Send(PoseRequest(1.1, q, 4)));   // seq not increasing: ignored
+  ASSERT_TRUE(c.Send(v1::SessionRequest()));     // empty envelope: ignored
+  v1::TickUpdate t;
+  ASSERT_TRUE(c.Tick(&t, 2.0, 9));
+  EXPECT_EQ(t.poses_received(), 1u);
+  EXPECT_EQ(t.last_seq(), 9u);
+  ASSERT_TRUE(c.Send(TickRequest(1.0, 10)));    // before the previous tick: ignored
+  ASSERT_TRUE(c.Tick(&t, 3.0, 11));
+  EXPECT_EQ(t.tick(), 2u);
+  EXPECT_EQ(t.last_seq(), 11u);
+  std::vector<uint64_t> seqs;
+  for (const v1::Diagnostic& d : c.diagnostics) seqs.push_back(d.seq());
+  EXPECT_THAT(seqs, IsSupersetOf({6u, 4u, 0u, 10u}));
+  for (const v1::Diagnostic& d : c.diagnostics) {
+    EXPECT_NE(d.code(), 0);
+    EXPECT_FALSE(d.message().empty());
+  }
+  EXPECT_TRUE(c.Close().ok());
+
+  // GetOccupancy's own errors.
+  v1::GetOccupancyResponse r;
+  EXPECT_EQ(GetOccupancy(ch, "s-0000000000000000", v1::OCTOMAP_FORMAT_FULL, &r).error_code(),
+            grpc::StatusCode::NOT_FOUND);
+  EXPECT_THAT(ViolationFields(GetOccupancy(ch, "", v1::OCTOMAP_FORMAT_FULL, &r)), ElementsAre("session_id"));
+  EXPECT_THAT(ViolationFields(GetOccupancy(ch, "x", v1::OCTOMAP_FORMAT_FULL, &r, 1.5f)),
+              ElementsAre("occupancy_threshold"));
+  ExpectCleanExit(server);
+}
+
+TEST(PlanningE2e, ConcurrentSessionsOneFailingOneCompleting) {
+  Models models;
+  ServerProcess server(models.dir.path(), {"--planning-threads", "2"});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const motion::Trajectory& motion = Shared().library.classes[1].trajectories[2];
+  std::atomic<int> good_ticks{0};
+  grpc::Status good_status, bad_status;
+  std::thread good([&] {
+    SessionClient c(server.NewChannel());
+    if (!c.Start(SmallStart(v1::TICK_MODE_CLIENT))) return;
+    int next = 0;
+    for (int i = 0; i < 8; ++i) {
+      FeedUntil(c, motion, 0.2 * i, &next);
+      v1::TickUpdate t;
+      if (!c.Tick(&t, 0.2 * i)) break;
+      if (t.tick() == static_cast<uint64_t>(i + 1)) ++good_ticks;
+    }
+    good_status = c.Close();
+  });
+  std::thread bad([&] {
+    SessionClient c(server.NewChannel());
+    if (!c.Start(SmallStart(v1::TICK_MODE_CLIENT))) return;
+    v1::TickUpdate t;
+    (void)c.Tick(&t, 0.0);
+    Eigen::VectorXd q = motion.q.col(0);
+    q[0] = std::numeric_limits<double>::infinity();
+    (void)c.Send(PoseRequest(0.1, q));
+    bad_status = c.Drain();
+  });
+  good.join();
+  bad.join();
+  EXPECT_EQ(bad_status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(good_status.ok()) << good_status.error_message();
+  EXPECT_EQ(good_ticks.load(), 8);
+  ExpectCleanExit(server);
+}
+
+TEST(PlanningE2e, ClientThatDisconnectsMidStreamFreesItsSlot) {
+  Models models;
+  ServerProcess server(models.dir.path(), {"--max-sessions", "1"});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  {
+    auto channel = server.NewChannel();
+    SessionClient c(channel);
+    ASSERT_TRUE(c.Start(SmallStart(v1::TICK_MODE_CLIENT)));
+    v1::TickUpdate t;
+    ASSERT_TRUE(c.Tick(&t, 0.0));
+    ASSERT_TRUE(c.Send(TickRequest()));  // a tick in flight when the client vanishes
+    c.context().TryCancel();
+    EXPECT_EQ(c.Drain().error_code(), grpc::StatusCode::CANCELLED);
+  }
+  // The slot comes back once the server has seen the cancellation (bounded wait).
+  grpc::Status last;
+  for (int attempt = 0; attempt < 300; ++attempt) {
+    SessionClient c(server.channel());
+    if (c.Start(SmallStart(v1::TICK_MODE_CLIENT))) {
+      v1::TickUpdate t;
+      EXPECT_TRUE(c.Tick(&t, 0.0));
+      last = c.Close();
+      break;
+    }
+    last = c.Drain();
+    if (last.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  EXPECT_TRUE(last.ok()) << last.error_message();
+  ExpectCleanExit(server);
+}
+
+TEST(PlanningE2e, SessionCapGivesResourceExhausted) {
+  Models models;
+  ServerProcess server(models.dir.path(), {"--max-sessions", "2"});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  auto first = std::make_unique<SessionClient>(server.NewChannel());
+  SessionClient second(server.NewChannel());
+  ASSERT_TRUE(first->Start(SmallStart(v1::TICK_MODE_CLIENT)));
+  ASSERT_TRUE(second.Start(SmallStart(v1::TICK_MODE_TIMED)));
+  {
+    SessionClient third(server.NewChannel());
+    EXPECT_FALSE(third.Start(SmallStart(v1::TICK_MODE_CLIENT)));
+    const grpc::Status s = third.Drain();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+    EXPECT_EQ(ErrorReason(s), "SESSION_CAP_REACHED");
+  }
+  // The held sessions are undisturbed.
+  v1::TickUpdate t;
+  EXPECT_TRUE(first->Tick(&t, 0.0));
+  EXPECT_TRUE(first->Close().ok());
+  first.reset();
+  grpc::Status last;
+  for (int attempt = 0; attempt < 300; ++attempt) {
+    SessionClient again(server.channel());
+    if (again.Start(SmallStart(v1::TICK_MODE_CLIENT))) {
+      last = again.Close();
+      break;
+    }
+    last = again.Drain();
+    if (last.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  EXPECT_TRUE(last.ok()) << last.error_message();
+  EXPECT_TRUE(second.ReadTick(&t));
+  EXPECT_TRUE(second.Close().ok());
+  ExpectCleanExit(server);
+}
+
+TEST(PlanningE2e, SigtermEndsLiveSessionsWithUnavailableAndExitsZero) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  SessionClient timed(server.NewChannel());
+  SessionClient client(server.NewChannel());
+  ASSERT_TRUE(timed.Start(SmallStart(v1::TICK_MODE_TIMED)));
+  v1::SessionStart slow = SmallStart(v1::TICK_MODE_CLIENT);
+  slow.mutable_planner()->set_iterations(10000);  // a tick that would run for long
+  slow.mutable_planner()->set_waypoints(200);
+  slow.mutable_planner()->set_rollouts(50);
+  ASSERT_TRUE(client.Start(slow));
+  v1::TickUpdate t;
+  ASSERT_TRUE(timed.ReadTick(&t));
+  ASSERT_TRUE(client.Send(TickRequest(0.0)));
+
+  const testing::ProcessExit e = server.Terminate(std::chrono::seconds(5));
+  const grpc::Status a = timed.Drain();
+  const grpc::Status b = client.Drain();
+  EXPECT_EQ(a.error_code(), grpc::StatusCode::UNAVAILABLE) << a.error_message();
+  EXPECT_EQ(b.error_code(), grpc::StatusCode::UNAVAILABLE) << b.error_message();
+  EXPECT_TRUE(e.exited) << "not exited within 5 s of SIGTERM\n" << server.log();
+  EXPECT_EQ(e.code, 0) << server.log();
+  RecordProperty("shutdown_seconds", std::to_string(e.seconds));
+  EXPECT_THAT(server.log(), HasSubstr("event=shutdown_done"));
+}
+
+}  // namespace
+}  // namespace foresight
