@@ -18,9 +18,11 @@ int Main(int argc, char** argv) {
   app.set_help_all_flag("--help-all", "Print the help of every subcommand");
 
   std::vector<CommandRegistrar> registrars = {RegisterSynth, RegisterTrain, RegisterInspect,
-                                            RegisterEval};
+                                            RegisterEval, RegisterExperiment};
+  registrars.push_back(RegisterBenchTick);
 #ifdef FORESIGHT_HAVE_GRPC
   registrars.push_back(RegisterProbe);
+  registrars.push_back(RegisterReplay);
 #endif
   std::vector<std::pair<CLI::App*, CommandRunner>> commands;
   for (const CommandRegistrar& reg : registrars) {

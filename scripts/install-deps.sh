@@ -13,7 +13,14 @@ packages=(
   libcli11-dev nlohmann-json3-dev
   python3 python3-numpy
   libspdlog-dev python3-grpcio python3-protobuf
+  chromium  # headless checks of the replay report (tests/client/report_test.cc)
 )
+
+# npm fetches three.js for the replay report at build time (client/CMakeLists.txt); Debian's npm
+# only when none is on PATH (e.g. one from nodejs.org).
+if ! command -v npm >/dev/null 2>&1; then
+  packages+=(npm)
+fi
 
 if [ "${1:-}" = "--bench" ]; then
   packages+=(python3-sklearn bc)
