@@ -1,5 +1,7 @@
 #include "server/scene_store.h"
 
+#include <algorithm>
+#include <cstdint>
 #include <filesystem>
 #include <stdexcept>
 #include <utility>
@@ -9,6 +11,13 @@
 #include "server/model_store.h"
 
 namespace foresight::server {
+namespace {
+
+// Distance-field nodes an inline scene may ask for: 4M floats = 16 MB, far more than a
+// table-top cell needs at a few centimetres.
+constexpr int64_t kMaxInlineNodes = int64_t{4} * 1024 * 1024;
+
+}  // namespace
 
 SceneStore::SceneStore(std::string dir, size_t max_inline)
     : dir_(std::move(dir)), max_inline_(max_inline) {}
@@ -70,7 +79,10 @@ std::shared_ptr<const session::PlanningWorld> SceneStore::FromJson(const std::st
   // Relative octree paths of an inline scene resolve against the scenes directory.
   const std::string base = dir_.empty() ? std::string(".") : dir_;
   return GetOrBuild("json:" + json, true, [&] {
-    return session::BuildPlanningWorld(planning::ParseScene(json, source, base));
+    planning::Scene scene = planning::ParseScene(json, source, base);
+    // A client's scene must not make the server build a huge distance field.
+    scene.distance_field.max_nodes = std::min(scene.distance_field.max_nodes, kMaxInlineNodes);
+    return session::BuildPlanningWorld(std::move(scene));
   });
 }
 

@@ -249,10 +249,11 @@ SignedDistanceField BuildSignedDistanceField(const std::vector<Primitive>& primi
     dims[a] = std::max(2, static_cast<int>(std::ceil(bounds.sizes()[a] / res - 1e-9)) + 1);
   }
   const int64_t count = int64_t{dims.x()} * dims.y() * dims.z();
-  if (count > kMaxNodes) {
+  const int64_t max_nodes = std::min(kMaxNodes, params.max_nodes);
+  if (count > max_nodes) {
     std::ostringstream msg;
     msg << "distance field: " << count << " nodes (dims [" << dims.transpose()
-        << "]) exceed the limit of " << kMaxNodes << "; raise the resolution or shrink the bounds";
+        << "]) exceed the limit of " << max_nodes << "; raise the resolution or shrink the bounds";
     throw std::invalid_argument(msg.str());
   }
   const float far = static_cast<float>(params.max_distance);

@@ -15,6 +15,8 @@ namespace foresight::planning {
 struct DistanceFieldParams {
   double resolution = 0.03;   // node spacing, m (> 0)
   double max_distance = 0.5;  // samples are clamped to [-max_distance, max_distance], m (> 0)
+  // Largest node count accepted (a service lowers it for scenes its clients send), 1..2^26.
+  int64_t max_nodes = int64_t{64} * 1024 * 1024;
 };
 
 // A precomputed signed Euclidean distance field of the static obstacles on a regular grid of

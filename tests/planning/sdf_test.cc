@@ -229,6 +229,12 @@ TEST(SignedDistanceFieldTest, RejectsBadInput) {
   EXPECT_THAT([&] { static_cast<void>(BuildSignedDistanceField({}, {}, box, params)); },
               ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("resolution")));
   params.resolution = 0.05;
+  // 21^3 nodes at 5 cm over the unit box: refused under a smaller node limit, accepted at it.
+  params.max_nodes = 21 * 21 * 21 - 1;
+  EXPECT_THAT([&] { static_cast<void>(BuildSignedDistanceField({}, {}, box, params)); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("exceed the limit")));
+  params.max_nodes = 21 * 21 * 21;
+  EXPECT_EQ(BuildSignedDistanceField({}, {}, box, params).dims(), Eigen::Vector3i(21, 21, 21));
   const Eigen::AlignedBox3d nan_box(Eigen::Vector3d::Constant(std::nan("")),
                                     Eigen::Vector3d::Ones());
   EXPECT_THROW(static_cast<void>(BuildSignedDistanceField({}, {}, nan_box, params)),

@@ -667,6 +667,14 @@ TEST(PlanningE2e, MalformedAndOutOfOrderMessagesEndTheStream) {
     cases.push_back({"scene id with a path", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene_id"}});
     s.set_scene_json("{\"format\": \"foresight-scene\", \"version\": 1}");
     cases.push_back({"incomplete inline scene", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene_json"}});
+    // A valid scene whose 1 cm distance field (millions of nodes) is more than a client may ask
+    // the server to build.
+    std::string fine = testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+    const std::string coarse = "\"resolution\": 0.03";
+    ASSERT_NE(fine.find(coarse), std::string::npos);
+    fine.replace(fine.find(coarse), coarse.size(), "\"resolution\": 0.01");
+    s.set_scene_json(fine);
+    cases.push_back({"inline scene too fine", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene_json"}});
     s.clear_scene_json();
     cases.push_back({"no scene", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene"}});
   }
