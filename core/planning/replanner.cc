@@ -108,7 +108,9 @@ Eigen::MatrixXd ReconnectPrevious(const Eigen::Ref<const Eigen::MatrixXd>& previ
     const double u =
         l2 > 0.0 ? std::clamp((current - previous.col(s)).dot(ab) / l2, 0.0, 1.0) : 0.0;
     const double d = (previous.col(s) + u * ab - current).norm();
-    if (d < best_distance) {
+    // Ties go to the later segment: a robot at its goal reconnects to the goal's end of a plan
+    // that loops back through the goal, not to its start (which would replay the loop).
+    if (d <= best_distance) {
       best_distance = d;
       best_segment = s;
     }

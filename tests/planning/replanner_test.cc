@@ -37,6 +37,23 @@ TEST(ReconnectTest, ResamplesEvenlyByArcLengthWithExactEnds) {
   EXPECT_THROW(static_cast<void>(ResampleByArcLength(path, 1)), std::invalid_argument);
 }
 
+TEST(ReconnectTest, ARobotAtItsGoalStaysThere) {
+  // A plan from the goal that loops out (around the person) and back to the goal: the robot at
+  // the goal must not be sent round the loop again.
+  const int n = 15;
+  const Eigen::Vector2d goal(1.0, 0.5);
+  Eigen::MatrixXd loop(2, n);
+  for (int t = 0; t < n; ++t) {
+    const double a = 2.0 * M_PI * t / (n - 1);
+    loop(0, t) = goal.x() + 0.3 * std::sin(a);
+    loop(1, t) = goal.y() + 0.3 * (1.0 - std::cos(a));
+  }
+  loop(0, n - 1) = goal.x();
+  loop(1, n - 1) = goal.y();
+  const Eigen::MatrixXd r = ReconnectPrevious(loop, goal, n);
+  for (int t = 0; t < n; ++t) EXPECT_TRUE(BitEqual(r.col(t), goal)) << "waypoint " << t;
+}
+
 TEST(ReconnectTest, KeepsTheRestOfThePreviousPlanFromTheRobot) {
   const int n = 21;
   Eigen::MatrixXd previous(2, n);
