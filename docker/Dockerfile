@@ -5,7 +5,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
       build-essential cmake ninja-build pkg-config ca-certificates \
       libeigen3-dev liboctomap-dev libfcl-dev \
       libprotobuf-dev protobuf-compiler libgrpc++-dev libgrpc-dev protobuf-compiler-grpc grpc-proto \
-      libcli11-dev nlohmann-json3-dev libspdlog-dev zlib1g-dev \
+      libcli11-dev nlohmann-json3-dev libspdlog-dev zlib1g-dev npm \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
@@ -34,4 +34,4 @@ HEALTHCHECK --interval=10s --timeout=3s --start-period=20s --retries=3 \
   CMD ["/opt/foresight/bin/foresight", "probe", "--server", "127.0.0.1:50051"]
 STOPSIGNAL SIGTERM
 ENTRYPOINT ["/opt/foresight/bin/foresight-server"]
-CMD ["--models", "/var/lib/foresight/models", "--listen", "0.0.0.0:50051"]
+CMD ["--models", "/var/lib/foresight/models", "--scenes", "/opt/foresight/share/scenes", "--listen", "0.0.0.0:50051"]
