@@ -1,5 +1,4 @@
 // Runs the real `foresight` binary the way a user does and checks what they see.
-#include <sys/wait.h>
 
 #include <array>
 #include <cstdio>
@@ -10,6 +9,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "tests/testing/run_command.h"
 #include "tests/testing/temp_dir.h"
 
 namespace {
@@ -19,22 +19,11 @@ using ::testing::Not;
 using foresight::testing::DataDir;
 using foresight::testing::TempDir;
 
-struct CliRun {
-  int exit_code = -1;
-  std::string out;  // stdout and stderr, interleaved
-};
+using CliRun = foresight::testing::CommandRun;
+using foresight::testing::RunCommand;
 
 CliRun Foresight(const std::string& args) {
-  const std::string cmd = std::string(FORESIGHT_CLI) + " " + args + " 2>&1";
-  CliRun r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+  return RunCommand(std::string(FORESIGHT_CLI) + " " + args);
 }
 
 int CountLines(const std::string& s) {

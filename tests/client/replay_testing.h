@@ -1,7 +1,6 @@
 #pragma once
 
 // Helpers of the replay tests: run the `foresight` binary, read its output files.
-#include <sys/wait.h>
 
 #include <array>
 #include <cstdio>
@@ -12,25 +11,15 @@
 
 #include <nlohmann/json.hpp>
 
+#include "tests/testing/run_command.h"
+
 namespace foresight::testing {
 
-struct CliRun {
-  int exit_code = -1;
-  std::string out;  // stdout and stderr
-};
+using CliRun = CommandRun;
 
 // Runs FORESIGHT_CLI with `args` (a shell word list) and collects what it printed.
 inline CliRun Foresight(const std::string& args) {
-  const std::string cmd = std::string(FORESIGHT_CLI) + " " + args + " 2>&1";
-  CliRun r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+  return RunCommand(std::string(FORESIGHT_CLI) + " " + args);
 }
 
 inline std::string Slurp(const std::string& path) {

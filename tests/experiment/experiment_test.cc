@@ -1,7 +1,6 @@
 #include "core/experiment/experiment.h"
 
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 
 #include <algorithm>
 #include <array>
@@ -15,6 +14,7 @@
 #include "core/experiment/report.h"
 #include "core/motion/synth.h"
 #include "core/planning/scene.h"
+#include "tests/testing/run_command.h"
 #include "tests/testing/temp_dir.h"
 
 namespace foresight::experiment {
@@ -266,22 +266,10 @@ TEST(Switch, RejectsBadInput) {
   }
 }
 
-struct CliRun {
-  int exit_code = -1;
-  std::string out;
-};
+using CliRun = testing::CommandRun;
 
 CliRun Foresight(const std::string& args) {
-  const std::string cmd = std::string(FORESIGHT_CLI) + " " + args + " 2>&1";
-  CliRun r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+  return testing::RunCommand(std::string(FORESIGHT_CLI) + " " + args);
 }
 
 TEST(ExperimentCli, BadInputGivesAClearErrorAndExitCode) {
