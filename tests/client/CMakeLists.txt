@@ -28,7 +28,7 @@ endif()
 # `foresight replay` against the real foresight-server (label e2e).
 if(TARGET foresight-server)
   add_executable(replay_server_test replay_server_test.cc)
-  target_link_libraries(replay_server_test PRIVATE
+  target_link_libraries(replay_server_test PRIVATE foresight::proto gRPC::grpc++
     nlohmann_json::nlohmann_json GTest::gtest GTest::gtest_main GTest::gmock Threads::Threads)
   target_include_directories(replay_server_test PRIVATE ${PROJECT_SOURCE_DIR})
   target_compile_definitions(replay_server_test PRIVATE

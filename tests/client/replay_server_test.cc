@@ -1,10 +1,6 @@
 // `foresight replay` against the real foresight-server: a model trained here on a small synthetic
 // library, a held-out synthetic motion (another seed), client-ticked replays compared tick by
 // tick, the report, and the server's rich error for an unknown model.
-#include <fcntl.h>
-#include <signal.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <array>
 #include <chrono>
@@ -22,6 +18,7 @@
 
 #include "tests/client/headless_chromium.h"
 #include "tests/client/replay_testing.h"
+#include "tests/server/server_process.h"
 #include "tests/testing/temp_dir.h"
 
 namespace {
@@ -35,51 +32,8 @@ using foresight::testing::Slurp;
 using foresight::testing::TempDir;
 using foresight::testing::WithoutTiming;
 
-// foresight-server on 127.0.0.1 with a port of its choosing; SIGTERM (then SIGKILL) on
-// destruction.
-class Server {
- public:
-  explicit Server(const std::string& models) {
-    const std::string port_file = dir_.File("port");
-    const std::string log = dir_.File("server.log");
-    pid_ = fork();
-    if (pid_ == 0) {
-      const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      dup2(fd, STDOUT_FILENO);
-      dup2(fd, STDERR_FILENO);
-      execl(FORESIGHT_SERVER_BIN, FORESIGHT_SERVER_BIN, "--models", models.c_str(), "--listen",
-            "127.0.0.1:0", "--port-file", port_file.c_str(), "--scenes",
-            FORESIGHT_SOURCE_DIR "/scenes", static_cast<char*>(nullptr));
-      _exit(127);
-    }
-    for (int i = 0; i < 6000 && port_ == 0; ++i) {
-      const std::string text = Slurp(port_file);
-      if (!text.empty()) port_ = std::stoi(text);
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-  }
-  ~Server() {
-    if (pid_ <= 0) return;
-    kill(pid_, SIGTERM);
-    for (int i = 0; i < 1000; ++i) {
-      if (waitpid(pid_, nullptr, WNOHANG) == pid_) return;
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    kill(pid_, SIGKILL);
-    waitpid(pid_, nullptr, 0);
-  }
-  Server(const Server&) = delete;
-  Server& operator=(const Server&) = delete;
-
-  std::string address() const { return "127.0.0.1:" + std::to_string(port_); }
-  bool started() const { return port_ > 0; }
-  std::string log() const { return Slurp(dir_.File("server.log")); }
-
- private:
-  TempDir dir_;
-  pid_t pid_ = -1;
-  int port_ = 0;
-};
+// foresight-server on 127.0.0.1 with a port of its choosing, stopped on destruction.
+using Server = foresight::testing::ServerProcess;
 
 class ReplayServerTest : public ::testing::Test {
  protected:
@@ -96,7 +50,7 @@ class ReplayServerTest : public ::testing::Test {
     // Held out: same classes, another seed, never trained on.
     setup_ = Foresight("synth --out " + dir_->File("held") + " --classes 3 --per-class 1 --seed 12");
     if (setup_.exit_code != 0) return;
-    server_ = new Server(dir_->File("models"));
+    server_ = new Server(dir_->File("models"), {"--scenes", FORESIGHT_SOURCE_DIR "/scenes"});
   }
   static void TearDownTestSuite() {
     delete server_;
