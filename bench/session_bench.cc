@@ -4,7 +4,7 @@
 //  1. Tick latency end to end over loopback: a TICK_MODE_CLIENT session sends the tick's poses
 //     and a TickRequest and waits for the TickUpdate; against the same ticks in process
 //     (PlanningSession::AddPose + Tick, same model, scene, planner and seed), the two stepped in
-//     lockstep. Median, p99 and the median overhead ratio.
+//     lockstep (alternating which goes first). Median, p99 and the median overhead ratio.
 //  2. Capacity: N concurrent TICK_MODE_TIMED sessions at --timed-period (10 ticks/s) for
 //     --timed-seconds each, N = 1, 2, 3, 4, 6, 9, ... (their starts spread over one period, as
 //     independent clients' would be); a session's tick latency is the server's due-to-ready
@@ -298,14 +298,25 @@ int Main(int argc, char** argv) {
     RemoteRun warm(o, address);
     for (int i = 0; i < 5; ++i) (void)warm.Step(i, poses);
   }
-  // Both runs step in lockstep, so load from elsewhere on the machine hits them alike.
+  // Both runs step in lockstep, so load from elsewhere on the machine hits them alike. The
+  // server still finishes a tick's delivery after the client has read it, which would slow
+  // whichever run comes next: the order alternates and each step is followed by a short pause.
   std::vector<double> local, remote;
   {
     LocalRun l(o, m);
     RemoteRun r(o, address);
+    const auto pause = [] { std::this_thread::sleep_for(std::chrono::milliseconds(2)); };
     for (int i = 0; i < o.ticks; ++i) {
-      local.push_back(l.Step(i, poses));
-      remote.push_back(r.Step(i, poses));
+      if (i % 2 == 0) {
+        local.push_back(l.Step(i, poses));
+        pause();
+        remote.push_back(r.Step(i, poses));
+      } else {
+        remote.push_back(r.Step(i, poses));
+        pause();
+        local.push_back(l.Step(i, poses));
+      }
+      pause();
     }
   }
   const double lm = Percentile(local, 0.5), rm = Percentile(remote, 0.5);
