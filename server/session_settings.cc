@@ -178,7 +178,6 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
 
   const v1::PlannerParameters& p = start.planner();
   PlannerSettings& ps = s.planner;
-  // The proto allows 3 waypoints; the core's STOMP needs 7 for its acceleration stencil.
   CheckInt(p.has_waypoints(), p.waypoints(), 7, 1000, "start.planner.waypoints", &ps.waypoints, &v);
   CheckInt(p.has_iterations(), p.iterations(), 1, 10000, "start.planner.iterations", &ps.iterations, &v);
   CheckInt(p.has_rollouts(), p.rollouts(), 1, 1000, "start.planner.rollouts", &ps.rollouts, &v);
