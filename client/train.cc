@@ -33,7 +33,20 @@ struct TrainOptions {
   bool calibrate = true;
 };
 
+// Creates the directory `file` goes in (so a long training never ends in a failed write).
+void PrepareOutputDirectory(const std::string& file) {
+  const std::filesystem::path dir = std::filesystem::path(file).parent_path();
+  if (dir.empty()) return;
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec || !std::filesystem::is_directory(dir)) {
+    throw std::runtime_error(dir.string() + ": cannot create the output directory" +
+                             (ec ? ": " + ec.message() : std::string()));
+  }
+}
+
 int RunTrain(const TrainOptions& o) {
+  PrepareOutputDirectory(o.out);
   motion::LibraryLoadOptions load;
   load.refuse_corrupt = o.strict;
   const motion::MotionLibrary library = motion::LoadLibrary(o.library, load);
@@ -95,7 +108,7 @@ CommandRunner RegisterTrain(CLI::App& app) {
       "by approximate leave-one-out) and write a model bundle.");
   cmd->add_option("--library", o->library, "Motion library directory (compound or raw layout)")
       ->required()->check(CLI::ExistingDirectory);
-  cmd->add_option("--out", o->out, "Model bundle file to write (atomically)")->required();
+  cmd->add_option("--out", o->out, "Model bundle file to write (atomically; missing directories are created)")->required();
   cmd->add_option("--components", o->components, "Gaussians per class")
       ->capture_default_str()->check(CLI::Range(1, 1000));
   cmd->add_option("--seed", o->seed, "Seed of the k-means++ initialisation")->capture_default_str();

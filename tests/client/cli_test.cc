@@ -62,11 +62,18 @@ TEST(Cli, SynthTrainInspectRoundTrip) {
   const CliRun i = Foresight("inspect " + dir.File("m.fsb"));
   ASSERT_EQ(i.exit_code, 0) << i.out;
   EXPECT_THAT(i.out, HasSubstr("3 classes, 3 Gaussians per class"));
-  // The raw layout trains too.
-  EXPECT_EQ(Foresight("train --library " + dir.File("lib/raw") + " --out " + dir.File("r.fsb") +
+  // The raw layout trains too, into a directory that does not exist yet.
+  EXPECT_EQ(Foresight("train --library " + dir.File("lib/raw") + " --out " + dir.File("new/dir/r.fsb") +
                       " --components 3")
                 .exit_code,
             0);
+  EXPECT_EQ(Foresight("inspect " + dir.File("new/dir/r.fsb")).exit_code, 0);
+  // An output directory that cannot be created is refused before any training.
+  const CliRun bad = Foresight("train --library " + dir.File("lib/compound") + " --out " +
+                               dir.File("m.fsb") + "/sub/x.fsb --components 3");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_THAT(bad.out, HasSubstr("cannot create the output directory"));
+  EXPECT_THAT(bad.out, ::testing::Not(HasSubstr("training")));
 }
 
 TEST(Cli, InspectRefusesATruncatedBundleWithOneLine) {
