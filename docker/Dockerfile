@@ -1,5 +1,9 @@
 # Foresight planning server: multi-stage build on Debian 12, non-root runtime with a health check.
 #   podman build -f docker/Dockerfile -t foresight .      (or docker build)
+# The build fetches three.js from the npm registry (for the replay report). Behind a TLS-inspecting
+# proxy, pass its CA certificate(s) as a build secret; it is used for that step only and is not
+# stored in any layer:
+#   podman build --secret id=extra_ca,src=/path/to/ca.pem -f docker/Dockerfile -t foresight .
 FROM debian:bookworm AS build
 RUN apt-get update && apt-get install -y --no-install-recommends \
       build-essential cmake ninja-build pkg-config ca-certificates \
@@ -9,7 +13,9 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
-RUN cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release -DFORESIGHT_BUILD_TESTS=OFF \
+RUN --mount=type=secret,id=extra_ca,required=false \
+    if [ -s /run/secrets/extra_ca ]; then export NODE_EXTRA_CA_CERTS=/run/secrets/extra_ca; fi \
+ && cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release -DFORESIGHT_BUILD_TESTS=OFF \
  && cmake --build /build -j"$(nproc)" --target foresight foresight-server \
  && install -D -m 0755 /build/client/foresight /opt/foresight/bin/foresight \
  && install -D -m 0755 /build/server/foresight-server /opt/foresight/bin/foresight-server \
