@@ -435,6 +435,12 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     config.start = s.start_state;
     config.planner = ToReplannerParams(s);
     config.execution = s.execution;
+    // A tick's K STOMPs take whatever planning workers are idle: a lone session plans its tasks
+    // in parallel, a busy server gives each session one worker.
+    config.task_runner = [pool = service_->planning_pool_](int count,
+                                                           const std::function<void(int)>& job) {
+      pool->RunBatch(count, job);
+    };
     try {
       session_ = std::make_unique<session::PlanningSession>(std::move(config));
     } catch (const std::invalid_argument& e) {

@@ -1,6 +1,9 @@
 #include "server/worker_pool.h"
 
+#include <algorithm>
+#include <atomic>
 #include <exception>
+#include <memory>
 #include <utility>
 
 #include <spdlog/spdlog.h>
@@ -29,6 +32,47 @@ bool WorkerPool::TrySubmit(std::function<void()> task) {
   }
   work_cv_.notify_one();
   return true;
+}
+
+void WorkerPool::RunBatch(int count, const std::function<void(int)>& job) {
+  if (count <= 0) return;
+  // Shared with the helpers, which may start (and find nothing left) after this call returned:
+  // they touch `job` only for an index they claimed, and the caller waits for every claim.
+  struct Batch {
+    std::atomic<int> next{0};
+    std::mutex mutex;
+    std::condition_variable cv;
+    int finished = 0;
+    std::exception_ptr error;
+  };
+  const auto batch = std::make_shared<Batch>();
+  const auto work = [batch, count, job_ptr = &job] {
+    for (;;) {
+      const int i = batch->next.fetch_add(1);
+      if (i >= count) return;
+      std::exception_ptr error;
+      try {
+        (*job_ptr)(i);
+      } catch (...) {
+        error = std::current_exception();
+      }
+      std::lock_guard<std::mutex> lock(batch->mutex);
+      if (error && !batch->error) batch->error = error;
+      if (++batch->finished == count) batch->cv.notify_all();
+    }
+  };
+  int idle = 0;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    idle = static_cast<int>(workers_.size()) - static_cast<int>(queue_.size()) - running_;
+  }
+  for (int h = 0; h < std::min(idle, count - 1); ++h) {
+    if (!TrySubmit(work)) break;
+  }
+  work();
+  std::unique_lock<std::mutex> lock(batch->mutex);
+  batch->cv.wait(lock, [&] { return batch->finished == count; });
+  if (batch->error) std::rethrow_exception(batch->error);
 }
 
 int WorkerPool::pending() const {

@@ -26,6 +26,12 @@ class WorkerPool {
   // Queues `task`; false when the pool is full or stopped (the task is not run).
   [[nodiscard]] bool TrySubmit(std::function<void()> task);
 
+  // Runs job(i) for every i in [0, count) on the calling thread, helped by workers of this pool
+  // that are idle right now, and returns when every job has finished; the first exception a job
+  // threw is then rethrown. Never waits for a busy pool: the caller runs whatever no helper has
+  // taken, so it is safe to call from one of this pool's own tasks. Thread-safe.
+  void RunBatch(int count, const std::function<void(int)>& job);
+
   // Stops accepting work and waits up to `timeout` for the queued and running tasks to end.
   // Returns true when they did (the workers are then joined); false when some still run, in which
   // case the workers are detached and the caller must not destroy what they use (the process is

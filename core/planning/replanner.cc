@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <set>
 #include <sstream>
 #include <stdexcept>
+#include <utility>
 
 #include "core/common/demand.h"
 #include "core/planning/robot_stomp_cost.h"
@@ -142,11 +144,12 @@ Eigen::VectorXd ConfigurationAt(const Eigen::Ref<const Eigen::MatrixXd>& traject
 
 MultiTaskReplanner::MultiTaskReplanner(const TrajectoryCost& cost, std::vector<ReplannerTask> tasks,
                                        const Eigen::Ref<const Eigen::VectorXd>& start,
-                                       const ReplannerParams& params)
+                                       const ReplannerParams& params, BatchRunner runner)
     : cost_(cost.WithParams(params.cost)),
       params_(params),
       stomp_(params.stomp, cost.robot().lower_limits(), cost.robot().upper_limits()),
-      pool_(std::max(1, params.threads)) {
+      pool_(runner ? 1 : std::max(1, params.threads)),
+      runner_(std::move(runner)) {
   std::ostringstream msg;
   if (!(params.tick_duration > 0.0 && std::isfinite(params.tick_duration))) {
     msg << "tick_duration must be positive and finite, got " << params.tick_duration << " s";
@@ -229,7 +232,7 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
     durations[k] = std::clamp(scaled, tau, std::max(nominal, tau));
   }
 
-  pool_.Run(k_tasks, [&](int k) {
+  const std::function<void(int)> plan_task = [&](int k) {
     const auto task_start = std::chrono::steady_clock::now();
     TaskState& s = states_[static_cast<size_t>(k)];
     TaskPlan& plan = out.tasks[static_cast<size_t>(k)];
@@ -243,7 +246,12 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
     plan.breakdown =
         tick_cost.Evaluate(plan.result.trajectory, plan.result.dt, s.cost_ws, s.state_costs);
     plan.seconds = Seconds(task_start);
-  });
+  };
+  if (runner_) {
+    runner_(k_tasks, plan_task);
+  } else {
+    pool_.Run(k_tasks, plan_task);
+  }
 
   // The least-cost valid task wins (ties: the lower index).
   for (int k = 0; k < k_tasks; ++k) {

@@ -68,10 +68,13 @@ struct TickResult {
 class MultiTaskReplanner {
  public:
   // cost: the static scene and robot (its interference field, if any, is replaced every tick).
+  // runner: where the K STOMPs of a tick run; empty = a pool of params.threads owned by this
+  // replanner. The result does not depend on it.
   // Throws std::invalid_argument for no tasks, duplicate names, a goal or start of the wrong
   // size, non-finite or out of limits, or invalid params.
   MultiTaskReplanner(const TrajectoryCost& cost, std::vector<ReplannerTask> tasks,
-                     const Eigen::Ref<const Eigen::VectorXd>& start, const ReplannerParams& params);
+                     const Eigen::Ref<const Eigen::VectorXd>& start, const ReplannerParams& params,
+                     BatchRunner runner = {});
 
   // One tick: plans every task against `field` (null = no human; ignored in kNaive mode) and
   // executes `execute_seconds` of the winner (simulated; unset = params.tick_duration, 0 = the
@@ -113,6 +116,7 @@ class MultiTaskReplanner {
   Eigen::VectorXd current_;
   int tick_ = 0;
   ThreadPool pool_;
+  BatchRunner runner_;  // empty: pool_
 };
 
 // Joint-space length of the polyline through the columns of `path`, rad.

@@ -9,6 +9,11 @@
 
 namespace foresight::planning {
 
+// Runs job(i) for every i in [0, count) and returns when all have finished, rethrowing the first
+// exception a job threw. Lets a caller choose where a batch runs (e.g. a server's shared pool)
+// instead of a ThreadPool of its own.
+using BatchRunner = std::function<void(int count, const std::function<void(int)>& job)>;
+
 // A small fixed pool that runs batches of indexed jobs, the caller's thread included.
 // Run() is not reentrant: one batch at a time, from one thread at a time.
 class ThreadPool {

@@ -94,7 +94,8 @@ PlanningSession::PlanningSession(SessionConfig config)
   const planning::TrajectoryCost cost(config_.world->robot, config_.world->sdf,
                                       config_.planner.cost, nullptr);
   replanner_ =
-      std::make_unique<planning::MultiTaskReplanner>(cost, tasks_, start, config_.planner);
+      std::make_unique<planning::MultiTaskReplanner>(cost, tasks_, start, config_.planner,
+                                                     config_.task_runner);
   world_grid_ = config_.model->grid();
   world_grid_.origin += Eigen::Vector3d(scene.human_frame.x, scene.human_frame.y,
                                         scene.human_frame.z);

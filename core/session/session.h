@@ -53,6 +53,8 @@ struct SessionConfig {
   Execution execution = Execution::kSimulated;
   // How the person's current body is voxelised for InterferenceMode::kCurrent.
   occupancy::CurrentOccupancyParams current_occupancy;
+  // Where a tick's K STOMPs run; empty = planner.threads threads of the session's own.
+  planning::BatchRunner task_runner;
 };
 
 // What one session tick computed.

@@ -7,7 +7,10 @@
 #include <fstream>
 #include <iterator>
 #include <limits>
+#include <mutex>
 #include <random>
+#include <set>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <vector>
@@ -283,6 +286,53 @@ TEST(WorkerPool, RefusesWorkBeyondItsBound) {
   EXPECT_FALSE(pool.TrySubmit(blocker));
 }
 
+TEST(WorkerPool, RunBatchRunsEveryJobOnceWithIdleWorkersHelping) {
+  WorkerPool pool("test", 2, 4);
+  std::vector<std::atomic<int>> runs(40);
+  std::mutex mutex;
+  std::set<std::thread::id> threads;
+  // Jobs 0 and 1 wait (bounded) for each other: they meet only if an idle worker helps.
+  std::atomic<int> arrived{0};
+  pool.RunBatch(40, [&](int i) {
+    ++runs[static_cast<size_t>(i)];
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      threads.insert(std::this_thread::get_id());
+    }
+    if (i < 2) {
+      ++arrived;
+      for (int spin = 0; spin < 20000 && arrived < 2; ++spin) {
+        std::this_thread::sleep_for(std::chrono::microseconds(500));
+      }
+    }
+  });
+  for (const std::atomic<int>& r : runs) EXPECT_EQ(r.load(), 1);
+  EXPECT_EQ(arrived.load(), 2);
+  EXPECT_GE(threads.size(), 2u);
+}
+
+TEST(WorkerPool, RunBatchFromABusyPoolRunsOnTheCallerAndRethrows) {
+  WorkerPool pool("test", 1, 0);
+  std::atomic<int> ran{0};
+  std::atomic<bool> caught{false};
+  std::atomic<bool> done{false};
+  // The pool's only worker calls RunBatch: no worker is idle, so everything runs on it.
+  ASSERT_TRUE(pool.TrySubmit([&] {
+    try {
+      pool.RunBatch(5, [&](int i) {
+        ++ran;
+        if (i == 3) throw std::runtime_error("job 3");
+      });
+    } catch (const std::runtime_error& e) {
+      caught = std::string(e.what()) == "job 3";
+    }
+    done = true;
+  }));
+  EXPECT_TRUE(pool.Stop(std::chrono::seconds(60)));
+  EXPECT_TRUE(done.load());
+  EXPECT_EQ(ran.load(), 5);  // the batch finished before the exception came out
+  EXPECT_TRUE(caught.load());
+}
 
 // ---- PlanningService settings ---------------------------------------------------------------
 
