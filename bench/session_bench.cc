@@ -115,6 +115,11 @@ class LocalRun {
     config.world = session::BuildPlanningWorld(
         planning::LoadScene(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json"));
     config.planner = server::ToReplannerParams(settings);
+    // The server lends a lone session's tick its idle planning workers (one per core by
+    // default): the in-process run gets as many threads.
+    config.planner.threads = o.planning_threads > 0
+                                 ? o.planning_threads
+                                 : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
     session_ = std::make_unique<session::PlanningSession>(config);
   }
   // Tick i (poses up to its time, then the tick); returns its ms.
