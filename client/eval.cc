@@ -33,10 +33,10 @@ struct EvalOptions {
   double time_scale = 1.0;
   double chain_floor = 1e-4;
   std::string scorer = "speed";
-  int speeds = 5;
+  int speeds = 13;
   double speed_min = 0.7;
   double speed_max = 1.43;
-  double speed_prior = 0.0;
+  double speed_prior = 0.1;
   // The peer's reg_covar; measured +5 points at 40% observed on rafi8 over the authors' 1e-5.
   double gmm_floor = 1e-4;
   double speed_floor = 1e-4;
@@ -46,6 +46,7 @@ struct EvalOptions {
   std::vector<int> relative_dofs = model::DefaultRelativeDofs();
   bool absolute = false;
   int calibration_knots = 7;
+  std::string calibration_key = "progress";
 };
 
 motion::MotionLibrary Load(const std::string& dir) {
@@ -80,9 +81,11 @@ void Report(const eval::EvalResult& r, const EvalOptions& o, const std::string& 
               << std::setw(5) << 100 * m.recognition << "%    " << std::setprecision(3)
               << m.ece << "   " << m.brier << "   " << m.nll << "\n";
   }
-  std::cout << "calibration: p = (1 - e(n)) softmax(scores * a(n)) + e(n) / C, n = distinct "
-               "postures, a and e piecewise linear in log n through (n, a, e):";
   const prediction::Calibration& cal = r.calibration;
+  std::cout << "calibration: p = (1 - e(n)) softmax(scores * a(n)) + e(n) / C, n = "
+            << (cal.key == prediction::CalibrationKey::kProgress ? "progress (reach)"
+                                                                  : "distinct postures")
+            << ", a and e piecewise linear in log n through (n, a, e):";
   for (size_t j = 0; j < cal.knot_postures.size(); ++j) {
     std::cout << " (" << std::setprecision(0) << cal.knot_postures[j] << ", "
               << std::setprecision(5) << cal.knot_scales[j] << ", " << std::setprecision(3)
@@ -113,6 +116,8 @@ int RunLoo(const EvalOptions& o) {
   p.threads = o.threads;
   p.relative_dofs = o.absolute ? std::vector<int>{} : o.relative_dofs;
   p.calibration_knots = o.calibration_knots;
+  p.calibration_key = o.calibration_key == "postures" ? prediction::CalibrationKey::kDistinctPostures
+                                                      : prediction::CalibrationKey::kProgress;
   ProgressBar bar("leave-one-out");
   const eval::EvalResult r = eval::RunLeaveOneOut(
       library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); });
@@ -129,8 +134,10 @@ int RunLoo(const EvalOptions& o) {
       std::cerr << "warning: " << o.calibrate
                 << " scores other relative DoF than this evaluation; the calibration may not fit\n";
     }
-    info.classifier = model::ClassifierSettings{r.chain, r.calibration, r.scorer, r.speed,
-                                                stored.relative_dofs, stored.time_scale};
+    info.classifier = model::ClassifierSettings{r.chain,         r.calibration,
+                                                r.scorer,        r.speed,
+                                                stored.relative_dofs, stored.time_scale,
+                                                r.progress_step};
     const model::MotionModel updated(info, m->human_model().params(), m->grid(), m->classes());
     model::WriteBundleFile(updated, o.calibrate);
     std::cout << "stored the classifier settings and calibration in " << o.calibrate << "\n";
@@ -162,8 +169,8 @@ void CommonOptions(CLI::App* cmd, EvalOptions* o) {
   cmd->add_option("--library", o->library, "Motion library directory (compound or raw layout)")
       ->required()->check(CLI::ExistingDirectory);
   cmd->add_option("--out", o->out,
-                  "CSV to write: fraction,recognition,ece,brier,nll,mean_confidence,trajectories "
-                  "(one row per observed fraction 0.05..1.00)")
+                  "CSV to write: fraction,recognition,ece,brier,nll,mean_confidence,trajectories,"
+                  "ece_floor (one row per observed fraction 0.05..1.00)")
       ->required();
   cmd->add_option("--plot", o->plot, "Also draw recognition and ECE vs fraction to this SVG");
   cmd->add_option("--time-warp", o->time_warp,
@@ -226,8 +233,12 @@ CommandRunner RegisterEval(CLI::App& app) {
       ->check(CLI::Range(0, 11));
   loo->add_flag("--absolute", o->absolute, "Classify absolute postures (no relative DoF)");
   loo->add_option("--calibration-knots", o->calibration_knots,
-                  "Knots of the piecewise posterior calibration over the distinct-posture count")
+                  "Knots of the piecewise posterior calibration (over --calibration-key)")
       ->capture_default_str()->check(CLI::Range(1, 50));
+  loo->add_option("--calibration-key", o->calibration_key,
+                  "What the calibration knots are placed on: progress (distance reached, robust to a "
+                  "slower motion) or postures (distinct postures seen)")
+      ->capture_default_str()->check(CLI::IsMember({"progress", "postures"}));
   loo->add_option("--calibrate", o->calibrate,
                   "Store the fitted calibration and chain settings in this model bundle (rewritten "
                   "in place; train it on the same library)")

@@ -7,6 +7,7 @@
 #include <iomanip>
 #include <limits>
 #include <mutex>
+#include <random>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -27,6 +28,11 @@ using Clock = std::chrono::steady_clock;
 struct StreamScores {
   std::vector<Eigen::VectorXd> scores;  // per fraction, size C
   std::vector<int> distinct;            // per fraction
+  std::vector<double> progress;         // per fraction, MotionClassifier::progress()
+  // The calibration coordinate of fraction f under `key`.
+  double Coordinate(size_t f, prediction::CalibrationKey key) const {
+    return key == prediction::CalibrationKey::kProgress ? progress[f] : distinct[f];
+  }
 };
 
 // One test trajectory's outcome.
@@ -76,6 +82,7 @@ StreamScores Stream(const std::shared_ptr<const prediction::ClassifierModel>& mo
   StreamScores out;
   out.scores.resize(fractions.size());
   out.distinct.resize(fractions.size());
+  out.progress.resize(fractions.size());
   for (int i = 0; i < n; ++i) {
     const double time_s = t.timed ? t.time(i) - t.time(0) : i * frame_period;
     classifier.Update(time_s, t.q.col(i));
@@ -83,6 +90,7 @@ StreamScores Stream(const std::shared_ptr<const prediction::ClassifierModel>& mo
       if (prefix[f] == i + 1) {
         out.scores[f] = classifier.scores();
         out.distinct[f] = classifier.distinct_postures();
+        out.progress[f] = classifier.progress();
       }
     }
   }
@@ -124,12 +132,12 @@ void ParallelFor(int count, int threads, const EvalProgress& progress, const Tas
 }
 
 std::vector<prediction::CalibrationSample> Samples(const std::vector<TestOutcome>& tests,
-                                                   int exclude_fold) {
+                                                   int exclude_fold, prediction::CalibrationKey key) {
   std::vector<prediction::CalibrationSample> out;
   for (const TestOutcome& t : tests) {
     if (t.fold == exclude_fold) continue;
     for (size_t f = 0; f < t.plain.scores.size(); ++f) {
-      out.push_back({t.plain.scores[f], t.plain.distinct[f], t.label});
+      out.push_back({t.plain.scores[f], t.plain.Coordinate(f, key), t.label});
     }
   }
   return out;
@@ -146,9 +154,10 @@ std::vector<FractionMetrics> Tabulate(const std::vector<TestOutcome>& tests,
   for (size_t f = 0; f < fractions.size(); ++f) {
     Eigen::MatrixXd post(static_cast<Eigen::Index>(tests.size()), classes);
     for (size_t i = 0; i < tests.size(); ++i) {
+      const prediction::Calibration& cal = calibration_of(tests[i]);
       post.row(static_cast<Eigen::Index>(i)) =
-          prediction::CalibratedPosterior(calibration_of(tests[i]), tests[i].warped.scores[f],
-                                          tests[i].warped.distinct[f])
+          prediction::CalibratedPosterior(cal, tests[i].warped.scores[f],
+                                          tests[i].warped.Coordinate(f, cal.key))
               .transpose();
     }
     FractionMetrics m = ComputeMetrics(post, labels);
@@ -311,6 +320,37 @@ FractionMetrics ComputeMetrics(const Eigen::Ref<const Eigen::MatrixXd>& posterio
   for (int b = 0; b < kBins; ++b) {
     if (bin_n[b] > 0) m.ece += std::abs(bin_acc[b] - bin_conf[b]) / dn;
   }
+  // Sampling floor: the ECE of these posteriors against labels drawn from themselves (a
+  // perfectly calibrated predictor), averaged over kDraws seeded draws.
+  constexpr int kDraws = 200;
+  std::mt19937_64 rng(20260613);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::vector<int> bin_of(static_cast<size_t>(n));
+  std::vector<Eigen::Index> top_of(static_cast<size_t>(n));
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const double conf = posteriors.row(i).maxCoeff(&top_of[static_cast<size_t>(i)]);
+    bin_of[static_cast<size_t>(i)] =
+        std::clamp(static_cast<int>(std::ceil(conf * kBins)) - 1, 0, kBins - 1);
+  }
+  for (int draw = 0; draw < kDraws; ++draw) {
+    std::vector<double> hits(kBins, 0.0);
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const double u = unit(rng);
+      double acc = 0.0;
+      Eigen::Index y = c - 1;
+      for (Eigen::Index k = 0; k < c; ++k) {
+        acc += posteriors(i, k);
+        if (u < acc) {
+          y = k;
+          break;
+        }
+      }
+      if (y == top_of[static_cast<size_t>(i)]) hits[bin_of[static_cast<size_t>(i)]] += 1.0;
+    }
+    for (int b = 0; b < kBins; ++b) {
+      if (bin_n[b] > 0) m.ece_floor += std::abs(hits[b] - bin_conf[b]) / dn / kDraws;
+    }
+  }
   return m;
 }
 
@@ -369,6 +409,7 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   result.speed = params.speed;
   if (!(result.speed.index_rate > 0.0)) result.speed.index_rate = measured.speed.index_rate;
   result.relative_dofs = params.relative_dofs;
+  result.progress_step = measured.progress_step;
   const double phase_end = ts * (spt - 1);
 
   // Full-library fit of every class (the other classes' models in every fold).
@@ -382,6 +423,7 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   });
   prediction::ClassifierModel full_model;
   full_model.relative_dofs = params.relative_dofs;
+  full_model.progress_step = result.progress_step;
   for (int c = 0; c < classes; ++c) {
     AddExperts(*full[c], result.scorer, result.chain, result.speed, ts, phase_end, &full_model);
   }
@@ -419,9 +461,11 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   // Cross-fitted calibration: each test's posterior uses parameters fitted without its fold.
   std::vector<prediction::Calibration> fold_calibration(params.calibration_folds);
   for (int f = 0; f < params.calibration_folds; ++f) {
-    fold_calibration[f] = prediction::FitCalibration(Samples(tests, f), params.calibration_knots);
+    fold_calibration[f] = prediction::FitCalibration(
+        Samples(tests, f, params.calibration_key), params.calibration_knots, params.calibration_key);
   }
-  result.calibration = prediction::FitCalibration(Samples(tests, -1), params.calibration_knots);
+  result.calibration = prediction::FitCalibration(
+      Samples(tests, -1, params.calibration_key), params.calibration_knots, params.calibration_key);
   result.rows = Tabulate(tests, params.fractions, classes,
                          [&](const TestOutcome& t) { return fold_calibration[t.fold]; });
   result.trajectories = static_cast<int>(tests.size());
@@ -442,6 +486,7 @@ std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(
                ts, ts * (info.samples_per_trajectory - 1), cm.get());
   }
   cm->calibration = settings.calibration;
+  cm->progress_step = settings.progress_step;
   // Relative features only with GMMs fitted on them.
   if (!model.classes().front().classifier_gmm && !settings.relative_dofs.empty()) {
     throw std::invalid_argument("ClassifierFromModel: relative DoF without classifier GMMs");
@@ -516,7 +561,12 @@ model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
     tests[k].plain = Stream(cm, library.classes[task.label].trajectories[task.index],
                             params.fractions, params.frame_period);
   });
-  settings.calibration = prediction::FitCalibration(Samples(tests, -1), params.calibration_knots);
+  // A bundle from before the progress step can only be keyed on distinct postures.
+  const prediction::CalibrationKey key = settings.progress_step > 0.0
+                                             ? params.calibration_key
+                                             : prediction::CalibrationKey::kDistinctPostures;
+  settings.calibration =
+      prediction::FitCalibration(Samples(tests, -1, key), params.calibration_knots, key);
   return settings;
 }
 
@@ -548,6 +598,7 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   result.scorer = settings.scorer;
   result.speed = settings.speed;
   result.relative_dofs = cm->relative_dofs;
+  result.progress_step = cm->progress_step;
   result.time_scale = model.info().time_scale;
   result.classes = model.num_classes();
   result.rows = Tabulate(tests, params.fractions, result.classes,
@@ -558,11 +609,11 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
 }
 
 void WriteCsv(const EvalResult& result, std::ostream& out) {
-  out << "fraction,recognition,ece,brier,nll,mean_confidence,trajectories\n";
+  out << "fraction,recognition,ece,brier,nll,mean_confidence,trajectories,ece_floor\n";
   for (const FractionMetrics& r : result.rows) {
     out << std::fixed << std::setprecision(2) << r.fraction << std::setprecision(4) << ','
         << r.recognition << ',' << r.ece << ',' << r.brier << ',' << r.nll << ','
-        << r.mean_confidence << ',' << r.trajectories << '\n';
+        << r.mean_confidence << ',' << r.trajectories << ',' << r.ece_floor << '\n';
   }
 }
 

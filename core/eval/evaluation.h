@@ -29,6 +29,9 @@ struct FractionMetrics {
   double nll = 0.0;          // mean -log p(true class), nats
   double mean_confidence = 0.0;  // mean top-class probability
   int trajectories = 0;
+  // Expected ECE of these same posteriors if they were perfectly calibrated (labels drawn from
+  // them; seeded Monte Carlo): the part of `ece` that is sampling noise of the finite test set.
+  double ece_floor = 0.0;
 };
 
 // Recognition, ECE, Brier and NLL of posteriors (rows = samples, cols = classes; rows sum to 1)
@@ -59,7 +62,7 @@ struct EvalParams {
   prediction::ScorerKind scorer = prediction::ScorerKind::kSpeedMixture;
   // Speed-mixture settings; index_rate is measured from the training library when set to 0
   // ((samples_per_trajectory - 1) / mean motion duration, untimed motions at frame_period).
-  prediction::SpeedMixtureParams speed{5, 0.7, 1.43, 0.0, 1e-4, 0.0, 30.0};
+  prediction::SpeedMixtureParams speed{13, 0.7, 1.43, 0.0, 1e-4, 0.1, 30.0};
   // Play every test trajectory this many times slower (< 1: faster); 1 = as recorded.
   double time_warp = 1.0;
   // Nominal frame period of index-timed test streams, s (the timestamps the classifier sees).
@@ -76,6 +79,9 @@ struct EvalParams {
   std::vector<int> relative_dofs = model::DefaultRelativeDofs();
   // Knots of the piecewise calibration (prediction::FitCalibration), >= 1.
   int calibration_knots = 7;
+  // What the calibration's knots are placed on: the motion's progress (distance reached from the
+  // first posture, which a slower motion does not inflate) or the distinct-posture count.
+  prediction::CalibrationKey calibration_key = prediction::CalibrationKey::kProgress;
 };
 
 // The result of an evaluation.
@@ -87,6 +93,7 @@ struct EvalResult {
   prediction::ScorerKind scorer = prediction::ScorerKind::kSpeedMixture;
   prediction::SpeedMixtureParams speed;  // as used (index_rate filled in)
   std::vector<int> relative_dofs;        // as used
+  double progress_step = 0.0;            // as measured (ClassifierModel::progress_step)
   double time_scale = 0.0;
   int classes = 0;
   int trajectories = 0;
@@ -134,7 +141,8 @@ using EvalProgress = std::function<void(int done, int total)>;
                                     const motion::MotionLibrary& library, const EvalParams& params,
                                     const EvalProgress& progress = nullptr);
 
-// Writes "fraction,recognition,ece,brier,nll,mean_confidence,trajectories" and one row per fraction.
+// Writes "fraction,recognition,ece,brier,nll,mean_confidence,trajectories,ece_floor" and one row
+// per fraction.
 void WriteCsv(const EvalResult& result, std::ostream& out);
 
 // Optional reference curve drawn on the chart (e.g. the peer's published points).

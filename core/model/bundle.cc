@@ -273,7 +273,11 @@ json ClassifierToJson(const ClassifierSettings& c) {
               {"knot_scales", c.calibration.knot_scales},
               {"knot_mixes", c.calibration.knot_mixes},
               {"relative_dofs", c.relative_dofs},
-              {"classifier_time_scale", c.time_scale}};
+              {"classifier_time_scale", c.time_scale},
+              {"calibration_key",
+               c.calibration.key == prediction::CalibrationKey::kProgress ? "progress"
+                                                                         : "distinct_postures"},
+              {"progress_step", c.progress_step}};
 }
 
 std::vector<double> ReadNumbers(const Reader& r) {
@@ -347,6 +351,25 @@ ClassifierSettings ReadClassifier(const Reader& r) {
   if (r.Has("classifier_time_scale")) {
     c.time_scale = r.At("classifier_time_scale").Number();
     if (!(c.time_scale >= 0.0)) r.At("classifier_time_scale").Fail("must be >= 0");
+  }
+  // Optional: bundles from before the progress key are keyed on distinct postures.
+  if (r.Has("calibration_key")) {
+    const std::string key = r.At("calibration_key").String();
+    if (key == "progress") {
+      c.calibration.key = prediction::CalibrationKey::kProgress;
+    } else if (key != "distinct_postures") {
+      r.At("calibration_key").Fail("must be \"progress\" or \"distinct_postures\"");
+    }
+  }
+  if (r.Has("progress_step")) {
+    c.progress_step = r.At("progress_step").Number();
+    if (!(c.progress_step >= 0.0) || !std::isfinite(c.progress_step)) {
+      r.At("progress_step").Fail("must be finite and >= 0");
+    }
+  }
+  if (c.calibration.calibrated && c.calibration.key == prediction::CalibrationKey::kProgress &&
+      !(c.progress_step > 0.0)) {
+    r.At("calibration_key").Fail("a progress key needs progress_step > 0");
   }
   return c;
 }

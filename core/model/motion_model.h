@@ -61,6 +61,9 @@ struct ClassifierSettings {
   // Phase feature units per training sample index of the classifier GMMs, > 0; 0 = the model's
   // time_scale (the classifier scores with the GMR GMMs).
   double time_scale = 0.0;
+  // Largest distance from the first posture of a mean training motion per posture, DoF units,
+  // >= 0 (prediction::ClassifierModel::progress_step); 0 = unknown (bundles from before it).
+  double progress_step = 0.0;
 };
 
 // Provenance and settings of a trained model, stored in the bundle.

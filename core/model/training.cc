@@ -169,7 +169,7 @@ occupancy::GridSpec AutomaticGrid(const motion::MotionLibrary& library, const mo
 ClassifierSettings MeasureClassifierSettings(const motion::MotionLibrary& library,
                                              int samples_per_trajectory, double frame_period) {
   const int spt = samples_per_trajectory;
-  double seconds = 0.0, distinct = 0.0;
+  double seconds = 0.0, distinct = 0.0, reach = 0.0;
   int count = 0;
   for (const motion::MotionClass& c : library.classes) {
     for (const motion::Trajectory& t : c.trajectories) {
@@ -177,7 +177,12 @@ ClassifierSettings MeasureClassifierSettings(const motion::MotionLibrary& librar
       const bool as_is = !t.timed && t.size() == spt;
       const motion::Trajectory r = as_is ? t : motion::ResampleUniform(t, spt);
       int n = r.size() > 0 ? 1 : 0;
-      for (int i = 1; i < r.size(); ++i) n += (r.q.col(i) == r.q.col(i - 1)) ? 0 : 1;
+      double far = 0.0;
+      for (int i = 1; i < r.size(); ++i) {
+        n += (r.q.col(i) == r.q.col(i - 1)) ? 0 : 1;
+        far = std::max(far, (r.q.col(i) - r.q.col(0)).norm());
+      }
+      reach += far;
       distinct += n;
       ++count;
     }
@@ -187,6 +192,10 @@ ClassifierSettings MeasureClassifierSettings(const motion::MotionLibrary& librar
   ClassifierSettings s;
   s.chain.nominal_postures = distinct / count;
   s.speed.index_rate = (spt - 1) / (seconds / count);
+  // Reach per posture such that a mean motion ends at progress = its mean distinct postures.
+  s.progress_step = s.chain.nominal_postures > 1.0
+                        ? reach / count / (s.chain.nominal_postures - 1.0)
+                        : 0.0;
   return s;
 }
 

@@ -15,7 +15,8 @@ namespace foresight::model {
 
 // The DoF the online classifier takes relative to the motion's first posture by default: the
 // pelvis translation (where the person stands is not the motion). Leave-one-out, recognition at
-// 10/40/60/80% observed: rafi8 24/70/86.5/88 (absolute 18.5/57/88/90), the synthetic library
+// 10/40/60/80% observed, measured with 5 speed hypotheses (the default is now 13, see
+// SpeedMixtureParams): rafi8 24/70/86.5/88 (absolute 18.5/57/88/90), the synthetic library
 // 21/45.5/59.5/83.5 (21/37/60/83), iros8 78/89/95.5/96.5 (84.5/93.5/97.5/97: its recordings
 // start from a class-dependent standing place, a cue that would not carry over to another
 // session). Adding the heading (PelvisRotZ) measured 1-3 points lower on all three.
@@ -83,9 +84,10 @@ using TrainingProgress = std::function<void(int done, int total, const std::stri
 
 // The classifier settings measured on a library: the speed mixture's index rate
 // ((samples_per_trajectory - 1) / mean motion duration; untimed motions last (size - 1) *
-// frame_period) and the phase chain's nominal postures (mean distinct postures of a resampled
-// training motion); other fields default, uncalibrated. Throws std::invalid_argument for an
-// empty library or motions of zero duration.
+// frame_period), the phase chain's nominal postures (mean distinct postures of a resampled
+// training motion) and the progress step (mean largest distance of a resampled training motion
+// from its first posture over its nominal postures minus one, DoF units); other fields default,
+// uncalibrated. Throws std::invalid_argument for an empty library or motions of zero duration.
 [[nodiscard]] ClassifierSettings MeasureClassifierSettings(const motion::MotionLibrary& library,
                                                            int samples_per_trajectory,
                                                            double frame_period);

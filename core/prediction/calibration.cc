@@ -11,12 +11,16 @@
 namespace foresight::prediction {
 namespace {
 
-void CheckScores(const Eigen::Ref<const Eigen::VectorXd>& scores, int distinct_postures) {
-  if (scores.size() == 0) throw std::invalid_argument("calibration: empty score vector");
-  if (distinct_postures < 1) {
-    throw std::invalid_argument("calibration: distinct_postures must be >= 1, got " +
-                                std::to_string(distinct_postures));
+void CheckCount(double n) {
+  if (!(n >= 1.0)) {
+    throw std::invalid_argument("calibration: the knot coordinate must be >= 1, got " +
+                                std::to_string(n));
   }
+}
+
+void CheckScores(const Eigen::Ref<const Eigen::VectorXd>& scores, double n) {
+  if (scores.size() == 0) throw std::invalid_argument("calibration: empty score vector");
+  CheckCount(n);
   bool any_finite = false;
   for (Eigen::Index c = 0; c < scores.size(); ++c) {
     const double s = scores(c);
@@ -221,45 +225,37 @@ Eigen::VectorXd FitKnots(const std::vector<Prepared>& data, Eigen::VectorXd x, d
 
 }  // namespace
 
-double CalibrationScale(const Calibration& calibration, int distinct_postures) {
-  if (distinct_postures < 1) {
-    throw std::invalid_argument("calibration: distinct_postures must be >= 1, got " +
-                                std::to_string(distinct_postures));
-  }
+double CalibrationScale(const Calibration& calibration, double n) {
+  CheckCount(n);
   if (!calibration.calibrated) return 1.0;
   if (!calibration.knot_postures.empty() || !calibration.knot_scales.empty()) {
     CheckKnots(calibration);
-    return KnotScale(calibration.knot_postures, calibration.knot_scales, distinct_postures);
+    return KnotScale(calibration.knot_postures, calibration.knot_scales, n);
   }
-  return std::exp(calibration.log_scale -
-                  calibration.count_exponent * std::log(static_cast<double>(distinct_postures)));
+  return std::exp(calibration.log_scale - calibration.count_exponent * std::log(n));
 }
 
-double CalibrationMix(const Calibration& calibration, int distinct_postures) {
-  if (distinct_postures < 1) {
-    throw std::invalid_argument("calibration: distinct_postures must be >= 1, got " +
-                                std::to_string(distinct_postures));
-  }
+double CalibrationMix(const Calibration& calibration, double n) {
+  CheckCount(n);
   if (!calibration.calibrated) return 0.0;
   if (!calibration.knot_mixes.empty()) {
     CheckKnots(calibration);
-    return KnotScale(calibration.knot_postures, calibration.knot_mixes, distinct_postures);
+    return KnotScale(calibration.knot_postures, calibration.knot_mixes, n);
   }
   return calibration.uniform_mix;
 }
 
 Eigen::VectorXd CalibratedPosterior(const Calibration& calibration,
-                                    const Eigen::Ref<const Eigen::VectorXd>& scores,
-                                    int distinct_postures) {
-  CheckScores(scores, distinct_postures);
-  const double a = CalibrationScale(calibration, distinct_postures);
+                                    const Eigen::Ref<const Eigen::VectorXd>& scores, double n) {
+  CheckScores(scores, n);
+  const double a = CalibrationScale(calibration, n);
   const double max = scores.maxCoeff();
   Eigen::VectorXd p(scores.size());
   for (Eigen::Index c = 0; c < scores.size(); ++c) {
     p(c) = std::isfinite(scores(c)) ? std::exp(a * (scores(c) - max)) : 0.0;
   }
   p /= p.sum();
-  const double mix = CalibrationMix(calibration, distinct_postures);
+  const double mix = CalibrationMix(calibration, n);
   if (mix > 0.0) p = (1.0 - mix) * p.array() + mix / static_cast<double>(p.size());
   return p;
 }
@@ -274,19 +270,23 @@ double CalibrationNll(const Calibration& calibration, const std::vector<Calibrat
   return total / static_cast<double>(samples.size());
 }
 
-Calibration FitCalibration(const std::vector<CalibrationSample>& samples, int knots) {
+Calibration FitCalibration(const std::vector<CalibrationSample>& samples, int knots,
+                           CalibrationKey key) {
   CheckSamples(samples);
   if (knots < 1) {
     throw std::invalid_argument("FitCalibration: knots must be >= 1, got " + std::to_string(knots));
   }
-  // Knots at quantiles of the distinct-posture counts (duplicates merged).
+  // Knots at quantiles 0 .. kTopQuantile of the knot coordinates (duplicates merged): the top
+  // few percent (a progress coordinate is unbounded; a motion that wanders far) get the last
+  // knot's constant instead of a knot fitted on a handful of outliers.
+  constexpr double kTopQuantile = 0.95;
   std::vector<double> counts;
   counts.reserve(samples.size());
   for (const CalibrationSample& s : samples) counts.push_back(s.distinct_postures);
   std::sort(counts.begin(), counts.end());
   std::vector<double> knot_at;
   for (int j = 0; j < knots; ++j) {
-    const double q = knots == 1 ? 0.5 : static_cast<double>(j) / (knots - 1);
+    const double q = knots == 1 ? 0.5 : kTopQuantile * j / (knots - 1.0);
     const double n = counts[static_cast<size_t>(std::lround(q * (counts.size() - 1)))];
     if (knot_at.empty() || n > knot_at.back()) knot_at.push_back(n);
   }
@@ -303,6 +303,7 @@ Calibration FitCalibration(const std::vector<CalibrationSample>& samples, int kn
   // with a few uniform mixes.
   const int j_count = static_cast<int>(knot_at.size());
   Calibration best;
+  best.key = key;
   for (const double mix : {0.02, 0.1, 0.3}) {
     Eigen::VectorXd x(2 * j_count);
     for (int j = 0; j < j_count; ++j) {

@@ -22,9 +22,21 @@ namespace foresight::prediction {
 // A mix that depends on n lets a short prefix be mostly uniform yet rank the classes, and a
 // long one be sharp.
 // With calibrated == false the posterior is the plain Bayes softmax(S) (a = 1, no mix).
+//
+// The knot coordinate n is the calibration's `key`: the distinct postures seen, or the motion's
+// progress measured by how far the person has moved from the first posture
+// (MotionClassifier::progress(), in nominal postures), which does not grow when the same motion
+// is performed more slowly.
+enum class CalibrationKey {
+  kDistinctPostures,  // n = distinct postures seen (bundles from before the key)
+  kProgress,          // n = MotionClassifier::progress()
+};
+
 struct Calibration {
   // False: an uncalibrated model (plain softmax of the summed log-likelihoods).
   bool calibrated = false;
+  // What the knot coordinate n counts.
+  CalibrationKey key = CalibrationKey::kDistinctPostures;
   // Power-law form (used when knot_postures is empty): log of the score multiplier at n = 1,
   // dimensionless.
   double log_scale = 0.0;
@@ -33,7 +45,7 @@ struct Calibration {
   // Weight of the uniform distribution mixed in, in [0, 1): bounds the penalty of a confident
   // error, so one bad fold does not force a high temperature on every prediction.
   double uniform_mix = 0.0;
-  // Piecewise form: distinct-posture counts of the knots, increasing, >= 1.
+  // Piecewise form: knot coordinates (distinct postures or progress, see key), increasing, >= 1.
   std::vector<double> knot_postures;
   // Piecewise form: score multiplier at each knot, >= 0, same size as knot_postures.
   std::vector<double> knot_scales;
@@ -45,37 +57,40 @@ struct Calibration {
   int fitted_samples = 0;
 };
 
-// The score multiplier a(n) of `calibration` after n >= 1 distinct postures (1 when not
-// calibrated). Throws std::invalid_argument for n < 1 or knots of different sizes, not
-// increasing, below 1, with a negative or non-finite scale or a mix outside [0, 1).
-[[nodiscard]] double CalibrationScale(const Calibration& calibration, int distinct_postures);
+// The score multiplier a(n) of `calibration` at knot coordinate n >= 1 (its key: distinct
+// postures or progress; 1 when not calibrated). Throws std::invalid_argument for n < 1 or NaN,
+// or knots of different sizes, not increasing, below 1, with a negative or non-finite scale or
+// a mix outside [0, 1).
+[[nodiscard]] double CalibrationScale(const Calibration& calibration, double n);
 // The uniform mix e(n) (0 when not calibrated); throws like CalibrationScale.
-[[nodiscard]] double CalibrationMix(const Calibration& calibration, int distinct_postures);
+[[nodiscard]] double CalibrationMix(const Calibration& calibration, double n);
 
 // Posterior over classes (size C, sums to 1) from raw scores (size C, finite or -inf, at least
-// one finite) after `distinct_postures` >= 1 postures. Computed with log-sum-exp.
+// one finite) at knot coordinate n >= 1 (the calibration's key). Computed with log-sum-exp.
 // Throws std::invalid_argument for an empty score vector, NaN or +inf scores, all -inf scores or
-// distinct_postures < 1.
+// n < 1.
 [[nodiscard]] Eigen::VectorXd CalibratedPosterior(const Calibration& calibration,
                                                   const Eigen::Ref<const Eigen::VectorXd>& scores,
-                                                  int distinct_postures);
+                                                  double n);
 
-// One calibration sample: the raw scores of a (held-out) prefix, how many distinct postures it
-// held, and its true class.
+// One calibration sample: the raw scores of a (held-out) prefix, its knot coordinate (distinct
+// postures or progress, whichever the fit is keyed on, >= 1), and its true class.
 struct CalibrationSample {
   Eigen::VectorXd scores;
-  int distinct_postures = 1;
+  double distinct_postures = 1.0;
   int label = 0;
 };
 
-// Fits the piecewise form (up to `knots` knots at quantiles of the samples' distinct-posture
-// counts, >= 1; a scale and a mix per knot) by minimising the mean negative log-likelihood of
+// Fits the piecewise form (up to `knots` knots at quantiles 0 .. 0.95 of the samples' knot
+// coordinates, >= 1; a scale and a mix per knot; the returned key is `key`, which must be what the samples'
+// distinct_postures hold) by minimising the mean negative log-likelihood of
 // the true class over `samples` (scores from leave-one-out folds, so that they are
 // out-of-sample), with damped Newton steps from a few fixed starts. Deterministic.
 // Throws std::invalid_argument for no samples, mismatched score sizes, a label outside
 // [0, C) or a sample Calibration would reject.
-[[nodiscard]] Calibration FitCalibration(const std::vector<CalibrationSample>& samples,
-                                         int knots = 7);
+[[nodiscard]] Calibration FitCalibration(
+    const std::vector<CalibrationSample>& samples, int knots = 7,
+    CalibrationKey key = CalibrationKey::kDistinctPostures);
 
 // Mean negative log-likelihood (nats) of the true class under `calibration`; throws like
 // FitCalibration.

@@ -331,6 +331,17 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
                                   ")");
     }
   }
+  if (!(m.progress_step >= 0.0) || !std::isfinite(m.progress_step)) {
+    std::ostringstream msg;
+    msg << "MotionClassifier: progress_step " << m.progress_step << " is not finite and >= 0";
+    throw std::invalid_argument(msg.str());
+  }
+  if (m.calibration.calibrated && m.calibration.key == CalibrationKey::kProgress &&
+      !(m.progress_step > 0.0)) {
+    throw std::invalid_argument(
+        "MotionClassifier: the calibration is keyed on progress but the model has no "
+        "progress_step");
+  }
   last_q_.resize(d);
   first_q_ = Eigen::VectorXd::Zero(d);
   feature_.resize(d);
@@ -345,6 +356,7 @@ void MotionClassifier::Reset() {
   for (size_t c = 0; c < speed_ll_.size(); ++c) speed_ll_[c] = model_->mixtures[c].log_prior();
   last_time_ = 0.0;
   first_time_ = 0.0;
+  reach_ = 0.0;
   postures_ = 0;
   distinct_ = 0;
 }
@@ -385,7 +397,11 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
   last_q_ = q;
   const bool first = distinct_ == 0;
   ++distinct_;
-  if (first) first_q_ = q;
+  if (first) {
+    first_q_ = q;
+  } else {
+    reach_ = std::max(reach_, (q - first_q_).norm());
+  }
   feature_ = q;
   for (const int r : model_->relative_dofs) feature_(r) -= first_q_(r);
   const Eigen::VectorXd& x = feature_;
@@ -454,9 +470,20 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
   return true;
 }
 
+double MotionClassifier::progress() const {
+  if (distinct_ == 0) return 1.0;
+  if (!(model_->progress_step > 0.0)) return distinct_;
+  return 1.0 + reach_ / model_->progress_step;
+}
+
+double MotionClassifier::calibration_coordinate() const {
+  return model_->calibration.key == CalibrationKey::kProgress ? progress()
+                                                               : std::max(1, distinct_);
+}
+
 Eigen::VectorXd MotionClassifier::Posterior() const {
   if (distinct_ == 0) return Eigen::VectorXd::Constant(num_classes(), 1.0 / num_classes());
-  return CalibratedPosterior(model_->calibration, scores_, distinct_);
+  return CalibratedPosterior(model_->calibration, scores_, calibration_coordinate());
 }
 
 Eigen::VectorXd MotionClassifier::PhaseEstimate() const {

@@ -64,10 +64,14 @@ class PhaseChain {
 // How a class's speed mixture is built and scored. See SpeedMixture.
 struct SpeedMixtureParams {
   // Speed hypotheses s_k, log-spaced over [min_speed, max_speed], >= 1 (1: the single speed
-  // sqrt(min_speed * max_speed)). Rafi8 leave-one-out (recognition at 40/60/80%): 5 over
-  // 0.7..1.43 gives 57/88/90, 9 over 0.5..2 gives 57.5/87.5/87 (wrong classes find a speed
-  // that fits), a single speed 1 gives 60/90.5/90.5 but drops 4-5 points on a 1.33x warp.
-  int hypotheses = 5;
+  // sqrt(min_speed * max_speed)). Rafi8 leave-one-out with the relative pelvis features,
+  // recognition at 60/80/100% observed (1.33x slower test motions in brackets): 5 over 0.7..1.43
+  // gives 86.5/88/88.5 (86/83/82), 9 gives 87/89.5/90 (86.5/85.5/85), 13 gives 87/89/90
+  // (87/86.5/86), 17 gives 86.5/89.5/91.5 (86.5/87/87.5), 25 gives 87/89.5/91 (86.5/87/86.5):
+  // the grid must be fine enough that a motion's own speed lies near a hypothesis. Wider ranges
+  // (0.6..1.67, 0.5..2) lose 1-3 points: wrong classes find a speed that fits. A single exact
+  // speed gives 88.5/91.5/91.5 at either speed, the ceiling of speed handling here.
+  int hypotheses = 13;
   // Slowest and fastest speed relative to the nominal one, 0 < min_speed <= max_speed.
   double min_speed = 0.7;
   double max_speed = 1.43;
@@ -78,8 +82,10 @@ struct SpeedMixtureParams {
   // Added to the diagonal of every component's conditional q covariance, squared DoF units, >= 0.
   double covariance_floor = 1e-4;
   // Prior over the hypotheses: log-normal in the speed with this standard deviation of
-  // log(speed) around 1x, >= 0; 0 = uniform over the grid.
-  double prior_log_sd = 0.0;
+  // log(speed) around 1x, >= 0; 0 = uniform over the grid. 0.1 (human movement durations vary
+  // by about 10%) recovers 1-1.5 points on 1.33x slower rafi8 motions at 80-100% observed
+  // (13 hypotheses: 88/87 against 86.5/86), changes iros8 by 0.5 points; 0.2 acts as uniform.
+  double prior_log_sd = 0.1;
   // A hypothesis whose running log-likelihood falls this far below the class's best is dropped
   // for the rest of the motion, nats, > 0.
   double prune_nats = 30.0;
@@ -157,11 +163,17 @@ enum class ScorerKind {
 // translation and heading, so that where the person stands does not count as evidence). The
 // experts of such a model must have been trained on the same features (the first sample of every
 // training trajectory subtracted); the other DoF are used as they are.
+//
+// progress_step turns how far the person has moved into MotionClassifier::progress(): the
+// largest distance from the first posture reached by a nominal (training) motion, in DoF units
+// (the Euclidean norm of the posture difference, rad and m mixed), divided by its distinct
+// postures minus one. Needed (> 0) when the calibration is keyed on progress; 0 = unknown.
 struct ClassifierModel {
   std::vector<PhaseChain> chains;
   std::vector<SpeedMixture> mixtures;
   Calibration calibration;
   std::vector<int> relative_dofs;
+  double progress_step = 0.0;
 };
 
 // Online motion classifier for one tracked person. Feed postures one at a time with Update. The
@@ -184,8 +196,9 @@ struct ClassifierModel {
 class MotionClassifier {
  public:
   // Throws std::invalid_argument for a null model, no experts, experts of different dof,
-  // chains and mixtures for different numbers of classes, or relative_dofs that are not
-  // increasing indices in [0, dof).
+  // chains and mixtures for different numbers of classes, relative_dofs that are not
+  // increasing indices in [0, dof), a negative or non-finite progress_step, or a calibration
+  // keyed on progress without a progress_step > 0.
   explicit MotionClassifier(std::shared_ptr<const ClassifierModel> model);
 
   // Adds one posture (size dof, DoF units) observed at time_s (seconds, any origin).
@@ -201,10 +214,21 @@ class MotionClassifier {
   // Postures accepted by Update (repeats included) and distinct postures (repeats excluded).
   int postures() const { return postures_; }
   int distinct_postures() const { return distinct_; }
+  // How far the motion has got, in nominal postures: 1 + (the largest distance from the first
+  // posture reached so far, DoF units) / progress_step, >= 1 and non-decreasing;
+  // distinct_postures() when the model has no progress_step; 1 before any posture. A motion
+  // played more slowly reaches the same postures, so unlike the posture count this does not
+  // grow with the duration, and sensor jitter does not add up over frames as a path length
+  // would (it only shifts the distance by the jitter amplitude).
+  double progress() const;
+  // The knot coordinate the calibrated posterior uses (progress() or distinct_postures(), as
+  // the model's calibration is keyed).
+  double calibration_coordinate() const;
   // Raw per-class scores (nats): the sum of the experts' log-likelihoods, size C; all 0 before
   // any posture.
   const Eigen::VectorXd& scores() const { return scores_; }
-  // Calibrated posterior over classes (size C, sums to 1); uniform before any posture.
+  // Calibrated posterior over classes (size C, sums to 1) at calibration_coordinate(); uniform
+  // before any posture.
   [[nodiscard]] Eigen::VectorXd Posterior() const;
   // Expected phase of each class in [0, 1], size C: the chain's posterior mean state / (J - 1)
   // when the model has chains, else the speed hypotheses' posterior mean phase / phase_end.
@@ -222,6 +246,7 @@ class MotionClassifier {
   Eigen::VectorXd scores_;
   double first_time_ = 0.0;
   Eigen::VectorXd last_q_;
+  double reach_ = 0.0;        // largest distance from first_q_ so far, DoF units
   Eigen::VectorXd first_q_;   // the motion's first posture (reference of relative_dofs)
   Eigen::VectorXd feature_;   // scratch: q with relative_dofs made relative
   Eigen::VectorXd emission_;  // scratch, size max J

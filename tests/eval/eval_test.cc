@@ -72,6 +72,34 @@ TEST(Metrics, KnownValues) {
   EXPECT_NEAR(m.nll, -(std::log(0.8) + std::log(0.4)) / 2, 1e-12);
 }
 
+// The ECE floor is the ECE a perfectly calibrated predictor with these posteriors would show:
+// 0 for certain predictions, and the measured ECE of labels that really are drawn from the
+// posteriors lands near it, while a miscalibrated set sits well above it.
+TEST(Metrics, EceFloorIsTheSamplingNoiseOfACalibratedPredictor) {
+  Eigen::MatrixXd certain(3, 2);
+  certain << 1.0, 0.0, 0.0, 1.0, 1.0, 0.0;
+  EXPECT_DOUBLE_EQ(ComputeMetrics(certain, {0, 1, 0}).ece_floor, 0.0);
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const int n = 400;
+  Eigen::MatrixXd p(n, 3);
+  std::vector<int> drawn(n), wrong(n);
+  for (int i = 0; i < n; ++i) {
+    const double top = 0.4 + 0.55 * unit(rng);
+    p.row(i) << top, 0.6 * (1.0 - top), 0.4 * (1.0 - top);
+    const double u = unit(rng);
+    drawn[i] = u < p(i, 0) ? 0 : u < p(i, 0) + p(i, 1) ? 1 : 2;
+    wrong[i] = unit(rng) < 0.5 * top ? 0 : 1;  // half as often right as claimed
+  }
+  const FractionMetrics calibrated = ComputeMetrics(p, drawn);
+  EXPECT_GT(calibrated.ece_floor, 0.005);
+  EXPECT_LT(calibrated.ece_floor, 0.1);
+  EXPECT_LT(calibrated.ece, 3.0 * calibrated.ece_floor);
+  const FractionMetrics bad = ComputeMetrics(p, wrong);
+  EXPECT_DOUBLE_EQ(bad.ece_floor, calibrated.ece_floor) << "the floor ignores the labels";
+  EXPECT_GT(bad.ece, 5.0 * bad.ece_floor);
+}
+
 TEST(Metrics, TiesAreErrors) {
   Eigen::MatrixXd p(1, 2);
   p << 0.5, 0.5;
@@ -171,6 +199,8 @@ TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
   s.speed.hypotheses = 7;
   s.speed.index_rate = 12.5;
   s.speed.prior_log_sd = 0.2;
+  s.calibration.key = prediction::CalibrationKey::kProgress;
+  s.progress_step = 0.015;
   info.classifier = s;
   const model::MotionModel with(info, m->human_model().params(), m->grid(), m->classes());
   const auto back = model::ParseBundle(model::SerializeBundle(with));
@@ -183,6 +213,13 @@ TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
   EXPECT_EQ(back->info().classifier->speed.hypotheses, 7);
   EXPECT_DOUBLE_EQ(back->info().classifier->speed.index_rate, 12.5);
   EXPECT_DOUBLE_EQ(back->info().classifier->speed.prior_log_sd, 0.2);
+  EXPECT_EQ(back->info().classifier->calibration.key, prediction::CalibrationKey::kProgress);
+  EXPECT_DOUBLE_EQ(back->info().classifier->progress_step, 0.015);
+  EXPECT_DOUBLE_EQ(ClassifierFromModel(*back)->progress_step, 0.015);
+  // A progress key without a progress step is refused when read.
+  info.classifier->progress_step = 0.0;
+  const model::MotionModel broken(info, m->human_model().params(), m->grid(), m->classes());
+  EXPECT_THROW((void)model::ParseBundle(model::SerializeBundle(broken)), std::invalid_argument);
   // Holdout on its own training library uses the stored calibration.
   const EvalResult r = RunHoldout(*back, lib, SmallParams());
   EXPECT_EQ(r.trajectories, 12);
@@ -208,13 +245,21 @@ TEST(CalibrateClassifier, ApproximateLeaveOneOutMatchesTheExactOne) {
   EvalParams p = SmallParams();
   p.gmm.covariance_floor = tp.classifier_covariance_floor;
   p.time_scale = tp.classifier_time_scale;
+  // Knot scales are compared at posture counts (a progress key places its knots differently on
+  // the two score sets, and its early scales trade off against the mixes).
+  p.calibration_key = prediction::CalibrationKey::kDistinctPostures;
   const model::ClassifierSettings fast = CalibrateClassifier(*m, lib, p);
   ASSERT_TRUE(fast.calibration.calibrated);
   EXPECT_FALSE(fast.calibration.knot_postures.empty());
   EXPECT_EQ(fast.calibration.fitted_samples, 24 * 20);
   EXPECT_LT(fast.calibration.fitted_nll, std::log(3.0)) << "better than uniform";
   const EvalResult exact = RunLeaveOneOut(lib, p);
-  for (const int n : {10, 40, 90}) {
+  // Both fits explain their scores about equally well.
+  EXPECT_NEAR(fast.calibration.fitted_nll, exact.calibration.fitted_nll,
+              0.25 * exact.calibration.fitted_nll);
+  // Scales where the motion is under way (in the rest prefix, n = 10, the posterior is near
+  // uniform and the scale trades off against the mix, so it is not identified).
+  for (const int n : {40, 90}) {
     const double ratio = prediction::CalibrationScale(fast.calibration, n) /
                          prediction::CalibrationScale(exact.calibration, n);
     EXPECT_GT(ratio, 0.5) << "n = " << n;

@@ -154,6 +154,8 @@ TEST_F(BundleTest, StoresTheClassifierGmmsAndSettings) {
   ASSERT_TRUE(back->info().classifier.has_value());
   EXPECT_EQ(back->info().classifier->relative_dofs, DefaultRelativeDofs());
   EXPECT_DOUBLE_EQ(back->info().classifier->time_scale, 1.0);
+  EXPECT_GT(model_->info().classifier->progress_step, 0.0) << "measured on the library";
+  EXPECT_DOUBLE_EQ(back->info().classifier->progress_step, model_->info().classifier->progress_step);
   for (int c = 0; c < 2; ++c) {
     ASSERT_TRUE(back->classes()[c].classifier_gmm);
     EXPECT_EQ(back->classes()[c].classifier_gmm->means(),
@@ -172,7 +174,7 @@ TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
   const std::string bytes = SerializeBundle(*model_);
   nlohmann::json doc = nlohmann::json::from_cbor(bytes.begin() + 24, bytes.end());
   for (const char* key : {"knot_postures", "knot_scales", "knot_mixes", "relative_dofs",
-                          "classifier_time_scale"}) {
+                          "classifier_time_scale", "calibration_key", "progress_step"}) {
     ASSERT_EQ(doc["info"]["classifier"].erase(key), 1u) << key;
   }
   for (nlohmann::json& c : doc["classes"]) ASSERT_EQ(c.erase("classifier_gmm"), 1u);
@@ -188,6 +190,9 @@ TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
   EXPECT_TRUE(back->info().classifier->relative_dofs.empty());
   EXPECT_TRUE(back->info().classifier->calibration.knot_postures.empty());
   EXPECT_EQ(back->info().classifier->time_scale, 0.0);
+  EXPECT_EQ(back->info().classifier->calibration.key,
+            prediction::CalibrationKey::kDistinctPostures);
+  EXPECT_EQ(back->info().classifier->progress_step, 0.0);
   EXPECT_FALSE(back->classes()[0].classifier_gmm);
 }
 

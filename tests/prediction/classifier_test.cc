@@ -96,12 +96,79 @@ TEST(ClassifierTest, UniformBeforeAnyPosture) {
   EXPECT_DOUBLE_EQ(c.Posterior()(1), 0.5);
 }
 
+// A two-line model with a progress step: one nominal posture per 0.025 DoF units of reach.
+std::shared_ptr<const ClassifierModel> TwoLinesWithProgress(bool keyed) {
+  auto m = std::make_shared<ClassifierModel>(*TwoLines());
+  m->progress_step = 0.025;
+  if (keyed) {
+    m->calibration.calibrated = true;
+    m->calibration.key = CalibrationKey::kProgress;
+    m->calibration.knot_postures = {2.0, 20.0};
+    m->calibration.knot_scales = {0.01, 0.5};
+    m->calibration.knot_mixes = {0.8, 0.0};
+  }
+  return m;
+}
+
+// Progress counts how far the person has moved, not how many postures were seen: the same
+// motion played 2x or 4x slower (more postures) reaches the same progress, while the posture
+// count grows; standing still with jitter does not add up.
+TEST(ClassifierTest, ProgressDoesNotGrowWithASlowerMotion) {
+  const auto model = TwoLinesWithProgress(true);
+  std::vector<double> final_progress;
+  for (const int n : {20, 40, 80}) {
+    MotionClassifier c(model);
+    EXPECT_DOUBLE_EQ(c.progress(), 1.0) << "before any posture";
+    double last = 1.0;
+    for (int i = 0; i < n; ++i) {
+      c.Update(0.02 * i, Posture(0, 0.5 * i / (n - 1.0)));
+      EXPECT_GE(c.progress(), last) << "non-decreasing";
+      last = c.progress();
+    }
+    EXPECT_EQ(c.distinct_postures(), n);
+    EXPECT_DOUBLE_EQ(c.calibration_coordinate(), c.progress());
+    final_progress.push_back(c.progress());
+    EXPECT_NEAR(c.Posterior().sum(), 1.0, 1e-12);
+  }
+  // 0.5 DoF units from the start = 20 steps of 0.025.
+  for (const double p : final_progress) EXPECT_NEAR(p, 21.0, 1e-9);
+  // Jitter of +-0.01 around a rest posture for 200 frames: the reach stays under 0.02.
+  MotionClassifier rest(model);
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> jitter(-0.01, 0.01);
+  for (int i = 0; i < 200; ++i) {
+    Eigen::VectorXd q = Posture(0, 0.0);
+    q(0) += jitter(rng);
+    rest.Update(0.02 * i, q);
+  }
+  EXPECT_LT(rest.progress(), 1.0 + 0.02 / 0.025 + 1e-9);
+  EXPECT_GT(rest.distinct_postures(), 150);
+  // Without a progress step, progress is the posture count.
+  const MotionClassifier plain = Play(0, 12);
+  EXPECT_DOUBLE_EQ(plain.progress(), 12.0);
+  EXPECT_DOUBLE_EQ(plain.calibration_coordinate(), 12.0);
+}
+
+TEST(ClassifierTest, ProgressKeyNeedsAProgressStep) {
+  auto m = std::make_shared<ClassifierModel>(*TwoLinesWithProgress(true));
+  m->progress_step = 0.0;
+  EXPECT_THROW(MotionClassifier{m}, std::invalid_argument);
+  m->progress_step = -1.0;
+  EXPECT_THROW(MotionClassifier{m}, std::invalid_argument);
+  m->progress_step = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(MotionClassifier{m}, std::invalid_argument);
+  m->calibration.key = CalibrationKey::kDistinctPostures;
+  m->progress_step = 0.0;
+  EXPECT_NO_THROW(MotionClassifier{m});
+}
+
 // Bad input throws std::invalid_argument with a message and leaves the state unchanged.
 TEST(ClassifierTest, BadInputThrowsAndLeavesStateUnchanged) {
   MotionClassifier c = Play(0, 10);  // last timestamp 0.18 s
   const Eigen::VectorXd scores = c.scores();
   const int postures = c.postures();
   const Eigen::VectorXd posterior = c.Posterior();
+  const double progress = c.progress();
   auto expect_rejected = [&](double t, const Eigen::VectorXd& q, const std::string& needle) {
     try {
       c.Update(t, q);
@@ -112,6 +179,7 @@ TEST(ClassifierTest, BadInputThrowsAndLeavesStateUnchanged) {
     EXPECT_EQ(c.scores(), scores);
     EXPECT_EQ(c.postures(), postures);
     EXPECT_EQ(c.Posterior(), posterior);
+    EXPECT_EQ(c.progress(), progress);
   };
   expect_rejected(1.0, Eigen::VectorXd::Zero(kDof + 1), "4 DoF");
   Eigen::VectorXd nan = Posture(0, 0.5);
@@ -160,6 +228,11 @@ TEST(CalibrationTest, PiecewiseScaleInterpolatesInLogPostures) {
   EXPECT_NEAR(CalibrationScale(c, 8), 0.3, 1e-12) << "half way in log n";
   EXPECT_DOUBLE_EQ(CalibrationScale(c, 1), 0.5) << "constant before the first knot";
   EXPECT_DOUBLE_EQ(CalibrationScale(c, 500), 0.02) << "constant after the last knot";
+  // A fractional coordinate (progress): sqrt(32) is a quarter of the way from 4 to 16 in log n.
+  EXPECT_NEAR(CalibrationScale(c, std::sqrt(32.0)), 0.4, 1e-12);
+  EXPECT_THROW((void)CalibrationScale(c, 0.5), std::invalid_argument);
+  EXPECT_THROW((void)CalibrationScale(c, std::numeric_limits<double>::quiet_NaN()),
+               std::invalid_argument);
   // The posterior uses the scale: two classes 10 nats apart at n = 16 give softmax(1, 0).
   const Eigen::VectorXd p = CalibratedPosterior(c, Eigen::Vector2d(10.0, 0.0), 16);
   EXPECT_NEAR(p(0), 1.0 / (1.0 + std::exp(-1.0)), 1e-12);
@@ -219,6 +292,14 @@ TEST(CalibrationTest, RecoversATemperatureThatChangesWithTheEvidenceCount) {
   const Calibration flat = FitCalibration(samples, 1);
   EXPECT_LE(fit.fitted_nll, flat.fitted_nll + 1e-9);
   EXPECT_EQ(fit.fitted_samples, 6000);
+  EXPECT_EQ(fit.key, CalibrationKey::kDistinctPostures);
+  // The same on a continuous coordinate (progress: 1.37 x the count, non-integer knots).
+  std::vector<CalibrationSample> stretched = samples;
+  for (CalibrationSample& s : stretched) s.distinct_postures *= 1.37;
+  const Calibration on_progress = FitCalibration(stretched, 7, CalibrationKey::kProgress);
+  EXPECT_EQ(on_progress.key, CalibrationKey::kProgress);
+  EXPECT_NEAR(CalibrationScale(on_progress, 8 * 1.37), 0.5, 0.12);
+  EXPECT_NEAR(CalibrationScale(on_progress, 65 * 1.37), 0.05, 0.012);
 }
 
 TEST(CalibrationTest, RejectsBadSamples) {
