@@ -24,6 +24,7 @@ namespace {
 struct ExperimentOptions {
   std::string library;
   bool synthetic = false;
+  bool uncalibrated = false;
   uint64_t synth_seed = 1;
   std::string scene;
   std::string out;
@@ -43,6 +44,7 @@ struct ExperimentOptions {
   std::string goal;
   // switch
   double approach = 0.3;
+  double start_margin = 0.5;
   double max_cup_distance = 0.2;
   std::vector<std::string> cup_classes;
 };
@@ -103,6 +105,7 @@ experiment::CommonParams Common(const ExperimentOptions& o) {
   p.seed = o.seed;
   p.frame_period = o.frame_period;
   p.threads = o.threads;
+  p.calibrate = !o.uncalibrated;
   return p;
 }
 
@@ -160,6 +163,7 @@ int RunSwitchCmd(const ExperimentOptions& o) {
   experiment::SwitchParams p;
   p.common = Common(o);
   p.approach = o.approach;
+  p.start_margin = o.start_margin;
   p.max_cup_distance = o.max_cup_distance;
   p.cup_classes = o.cup_classes;
   ProgressBar bar("switch");
@@ -214,6 +218,9 @@ void CommonOptions(CLI::App* cmd, ExperimentOptions* o) {
   cmd->add_option("--frame-period", o->frame_period,
                   "Time between samples when the library is index-timed (compound files), s")
       ->capture_default_str()->check(CLI::Range(1e-4, 10.0));
+  cmd->add_flag("--uncalibrated", o->uncalibrated,
+                "Use the plain (uncalibrated) classifier posterior instead of calibrating it on "
+                "the training motions as `foresight train` does");
 }
 
 }  // namespace
@@ -263,6 +270,10 @@ CommandRunner RegisterExperiment(CLI::App& app) {
   sw->add_option("--approach", o->approach,
                  "Share of the way to the person's cup the robot has already gone at the start")
       ->capture_default_str()->check(CLI::Range(0.0, 0.99));
+  sw->add_option("--start-margin", o->start_margin,
+                 "The robot starts (at least --approach of the way along) where the person's cup "
+                 "is nearer than the other cup by this joint-space distance, rad")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   sw->add_option("--max-cup-distance", o->max_cup_distance,
                  "Largest horizontal distance of a class's mean final hand position to its cup, m")
       ->capture_default_str()->check(CLI::PositiveNumber);

@@ -100,12 +100,21 @@ motion::MotionLibrary Without(const motion::MotionLibrary& library,
 }
 
 // Trains the model on `training`; untimed motions last frame_period per sample, so that the
-// classifier's nominal speed matches the way they are streamed.
+// classifier's nominal speed matches the way they are streamed. With p.calibrate the posterior
+// is calibrated on the training library as `foresight train` does for the served model.
 std::shared_ptr<const model::MotionModel> Train(const motion::MotionLibrary& training,
                                                 const CommonParams& p) {
   model::TrainingParams tp = p.training;
   tp.frame_period = p.frame_period;
-  return model::TrainMotionModel(training, tp);
+  const std::shared_ptr<const model::MotionModel> trained = model::TrainMotionModel(training, tp);
+  if (!p.calibrate) return trained;
+  eval::EvalParams ep;
+  ep.threads = p.threads;
+  ep.frame_period = p.frame_period;
+  model::ModelInfo info = trained->info();
+  info.classifier = eval::CalibrateClassifier(*trained, training, ep);
+  return std::make_shared<const model::MotionModel>(info, trained->human_model().params(),
+                                                    trained->grid(), trained->classes());
 }
 
 occupancy::GridSpec WorldGrid(const occupancy::GridSpec& recording, const planning::Scene& scene) {
@@ -122,6 +131,7 @@ planning::TrajectoryCost InterferenceOnly(const session::PlanningWorld& world,
   weights.obstacle_weight = 0.0;
   weights.clearance = 0.0;
   weights.smoothness_weight = 0.0;
+  weights.length_weight = 0.0;
   weights.interference_weight = 1.0;
   return planning::TrajectoryCost(world.robot, world.sdf, weights, std::move(f));
 }
@@ -187,13 +197,16 @@ FinalPrediction PredictAtEnd(const model::MotionModel& model, const motion::Traj
   return out;
 }
 
-// One session: the motion streamed in time, a tick every tick_duration.
+// One session: the motion streamed in time, a tick every tick_duration, for every step (a robot
+// that reached its goal keeps replanning from there and holds it while that stays the best).
 struct Trace {
   std::vector<planning::TickResult> ticks;
-  // rows = joints, cols = samples of the executed motion, sample_dt apart, up to the arrival.
+  // rows = joints, cols = samples of the executed motion, sample_dt apart, without the samples
+  // where the robot holds at the goal of the tick's winner (waiting there is not motion).
   Eigen::MatrixXd executed;
-  double sample_dt = 0.0;    // s per executed sample
-  int arrived_task = -1;     // task whose goal the robot reached (ticks stop there); -1 = none
+  double sample_dt = 0.0;  // s per executed sample
+  int first_arrival = -1;  // first tick (1-based) that ended at the winner's goal; -1 = none
+  int final_task = -1;     // task whose goal the robot is at after the last tick; -1 = none
 };
 Trace RunSession(std::shared_ptr<const model::MotionModel> model,
                  std::shared_ptr<const session::PlanningWorld> world,
@@ -212,6 +225,7 @@ Trace RunSession(std::shared_ptr<const model::MotionModel> model,
   config.planner.threads = 1;
   session::PlanningSession session(config);
   const double tau = p.planner.tick_duration;
+  const double tolerance = p.planner.goal_tolerance;
   Trace trace;
   trace.sample_dt = tau / substeps;
   trace.executed.resize(planning::kArmDof, static_cast<Eigen::Index>(p.steps) * substeps);
@@ -232,20 +246,20 @@ Trace RunSession(std::shared_ptr<const model::MotionModel> model,
         continue;
       }
       const planning::TaskPlan& best = plan.tasks[static_cast<size_t>(plan.best_task)];
-      // The executed trajectory ends where the robot reaches its goal.
-      if (plan.goal_reached && at >= best.duration) break;
-      trace.executed.col(samples++) = planning::ConfigurationAt(best.result.trajectory, best.result.dt, at);
+      const Eigen::VectorXd q =
+          planning::ConfigurationAt(best.result.trajectory, best.result.dt, at);
+      if (plan.goal_reached && (q - best.result.trajectory.rightCols<1>()).norm() <= tolerance) {
+        continue;  // at the goal: arrived, or holding it
+      }
+      trace.executed.col(samples++) = q;
     }
-    const bool arrived = plan.goal_reached;
+    if (plan.goal_reached && trace.first_arrival < 0) trace.first_arrival = i + 1;
     trace.ticks.push_back(std::move(tick.plan));
-    if (arrived) {
-      // The task is done: the robot stays at its goal and stops replanning (replanning from the
-      // goal can reconnect to a looping plan and leave it again; see the report).
-      trace.arrived_task = trace.ticks.back().best_task;
-      break;
-    }
   }
   trace.executed.conservativeResize(Eigen::NoChange, samples);
+  if (!trace.ticks.empty() && trace.ticks.back().goal_reached) {
+    trace.final_task = trace.ticks.back().best_task;
+  }
   return trace;
 }
 
@@ -533,13 +547,10 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
                                      trace.sample_dt);
     // The two modes of a run write different fields of it.
     (predicted ? run.predicted_cost : run.naive_cost) = cost;
-    (predicted ? run.predicted_reached : run.naive_reached) = trace.arrived_task == 0;
+    (predicted ? run.predicted_reached : run.naive_reached) = trace.final_task == 0;
     (predicted ? run.predicted_distance : run.naive_distance) =
         (trace.ticks.back().executed_to - world->robot->UnwrapNear(tasks[0].goal, trace.ticks.back().executed_to)).norm();
-    int& arrival = predicted ? run.predicted_arrival : run.naive_arrival;
-    for (size_t i = 0; i < trace.ticks.size() && arrival < 0; ++i) {
-      if (trace.ticks[i].goal_reached) arrival = static_cast<int>(i) + 1;
-    }
+    (predicted ? run.predicted_arrival : run.naive_arrival) = trace.first_arrival;
   });
 
   result.all_reached = true;
@@ -587,6 +598,10 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
   CheckCommon(p, scene);
   if (!(params.approach >= 0.0 && params.approach < 1.0)) {
     Invalid("approach must be in [0, 1), got " + std::to_string(params.approach));
+  }
+  if (!(params.start_margin >= 0.0 && std::isfinite(params.start_margin))) {
+    Invalid("start_margin must be finite and >= 0, got " + std::to_string(params.start_margin) +
+            " rad");
   }
   if (!(params.max_cup_distance > 0.0 && std::isfinite(params.max_cup_distance))) {
     Invalid("max_cup_distance must be positive and finite, got " +
@@ -667,22 +682,41 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
   const std::shared_ptr<const model::MotionModel> model = Train(Without(library, held), p);
   if (progress) progress(1, 1, "training");
 
-  // The robot's start for each cup: `approach` of the way along its naive path there.
+  // The robot's start for each cup: on its naive path there, at least `approach` of the way
+  // and far enough that the cup is the nearer task by start_margin (see the header).
   std::vector<planning::ReplannerTask> tasks;
   for (const planning::TaskGoal& goal : scene.goals) tasks.push_back({goal.name, goal.configuration});
   std::vector<Eigen::VectorXd> starts;
+  const planning::TrajectoryCost static_cost(world->robot, world->sdf, p.planner.cost, nullptr);
   for (size_t k = 0; k < result.cups.size(); ++k) {
     const Plan plan = NaivePlan(*world, scene.start, scene.goals[k].configuration, p.planner, p.seed);
     constexpr int kSamples = 201;
     const Eigen::MatrixXd even = planning::ResampleByArcLength(plan.path, kSamples);
-    const Eigen::VectorXd start =
-        even.col(static_cast<Eigen::Index>(std::lround(params.approach * (kSamples - 1))));
+    const auto margin_at = [&](Eigen::Index i) {
+      const Eigen::VectorXd q = even.col(i);
+      const double own =
+          (world->robot->UnwrapNear(scene.goals[k].configuration, q) - q).norm();
+      double other = std::numeric_limits<double>::infinity();
+      for (size_t g = 0; g < scene.goals.size(); ++g) {
+        if (g == k) continue;
+        other = std::min(other, (world->robot->UnwrapNear(scene.goals[g].configuration, q) - q).norm());
+      }
+      return other - own;
+    };
+    Eigen::Index at = static_cast<Eigen::Index>(std::lround(params.approach * (kSamples - 1)));
+    while (at < kSamples - 1 && margin_at(at) < params.start_margin) ++at;
+    const Eigen::VectorXd start = even.col(at);
     planning::CostWorkspace ws;
-    const planning::TrajectoryCost cost(world->robot, world->sdf, p.planner.cost, nullptr);
-    if (!cost.IsValid(start, ws)) {
-      Invalid("the start " + std::to_string(params.approach) + " of the way to goal '" +
-              scene.goals[k].name + "' collides; choose another approach");
+    if (at == kSamples - 1 || !static_cost.IsValid(start, ws)) {
+      std::ostringstream msg;
+      msg << "no collision-free start on the naive path to goal '" << scene.goals[k].name
+          << "' from " << params.approach << " of the way on is nearer to it than to every other"
+          << " goal by " << params.start_margin << " rad (best " << margin_at(at) << " rad at "
+          << static_cast<double>(at) / (kSamples - 1) << "); lower start_margin or change approach";
+      Invalid(msg.str());
     }
+    result.cups[k].start_share = static_cast<double>(at) / (kSamples - 1);
+    result.cups[k].start_margin = margin_at(at);
     starts.push_back(start);
   }
 
@@ -703,20 +737,13 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
     run.mode = mode;
     const int num_tasks = static_cast<int>(tasks.size());
     run.costs.resize(num_tasks, p.steps);
-    // After the robot reached a goal its plans stop: NaN costs, that task as the winner.
-    run.costs.setConstant(std::numeric_limits<double>::quiet_NaN());
     for (int i = 0; i < p.steps; ++i) {
-      if (i < static_cast<int>(trace.ticks.size())) {
-        const planning::TickResult& tick = trace.ticks[static_cast<size_t>(i)];
-        for (int k = 0; k < num_tasks; ++k) run.costs(k, i) = tick.tasks[k].breakdown.total;
-        run.winners.push_back(tick.best_task);
-      } else {
-        run.winners.push_back(trace.arrived_task);
-      }
+      const planning::TickResult& tick = trace.ticks[static_cast<size_t>(i)];
+      for (int k = 0; k < num_tasks; ++k) run.costs(k, i) = tick.tasks[k].breakdown.total;
+      run.winners.push_back(tick.best_task);
     }
-    run.arrived_task = trace.arrived_task;
-    run.arrival_step = static_cast<int>(trace.ticks.size());
-    if (trace.arrived_task < 0) run.arrival_step = -1;
+    run.arrived_task = trace.final_task;
+    run.arrival_step = trace.first_arrival;
     run.first_task = run.winners.front();
     run.switch_step = -1;
     for (int i = p.steps - 1; i >= 0; --i) {

@@ -26,25 +26,42 @@
 //    class, in order of conflict (ties: library order). The model is trained without them.
 // Each held-out motion is streamed into a session in time (index-timed libraries at
 // frame_period per sample) while the robot replans every tick_duration, for `steps` ticks and
-// `runs` planner seeds, in naive and predicted mode; a run stops replanning once the robot is at
-// its goal (the task is done). The metric is the integral, over the executed robot trajectory
-// from the start to the goal (every tick's executed part of the winning plan, sampled
-// `substeps` times per tick; a robot with no valid plan holds and is counted there), of the
-// occupancy at the robot's interference points, on the final and most accurate prediction: the
-// posterior-weighted occupancy after the whole human motion was observed. Waiting at the goal
-// afterwards is not part of the trajectory (it would also charge the naive robot for arriving
-// early). Units: occupancy x point x s.
+// `runs` planner seeds, in naive and predicted mode. Every run replans for all `steps` ticks: a
+// robot at its goal keeps planning from there and holds it (its plan back to the goal is the
+// zero-length one, which the path-length term makes the cheapest unless the person comes) -
+// the model's classifier posterior is calibrated on the training motions (CommonParams::
+// calibrate) as for the served model. The metric is the integral, over the executed robot
+// motion (every tick's executed part of the winning plan, sampled `substeps` times per tick; a
+// robot with no valid plan holds and is counted there), of the occupancy at the robot's
+// interference points, on the final and most accurate prediction: the posterior-weighted
+// occupancy after the whole human motion was observed. Time spent at the goal (arrived, or
+// holding it) is not part of the motion (it would also charge the naive robot for arriving
+// early); a robot that leaves its goal again is counted. A run reached its goal when the robot
+// is at it after the last tick. Units: occupancy x point x s.
 //
 // Task switch (the paper's Fig. 9). Two cups, the robot facing the person
 // (scenes/pr2_two_cups_facing.json); the robot's tasks are the scene's two goals. The class that
 // reaches a cup is the class whose mean final hand position (world, horizontal) is nearest to
 // the goal's tool position, within max_cup_distance; two cups must map to two classes. For each
 // held-out motion of a cup class (`held_out` per class, evenly spaced through the class) the
-// robot starts `approach` of the way along its naive path to the cup the person is about to
-// reach for (the paper's situation: the robot is already going for that cup), so that ignoring
-// the person it keeps that task; then it replans with the current occupancy (the body voxels of
-// the latest posture) and with the predicted occupancy. The switch step is the first tick
-// (1-based) from which the winner is the other cup until the end (-1: it never settles there).
+// robot starts on its naive path to the cup the person is about to reach for (the paper's
+// situation: the robot is already going for the cup the person then takes), then replans with
+// the current occupancy (the body voxels of the latest posture) and with the predicted
+// occupancy, for all `steps` ticks. The switch step is the first tick (1-based) from which the
+// winner is the other cup until the end (-1: it never settles there).
+// Why the start is chosen as it is: with the person at rest neither task interferes, and the
+// obstacle and smoothness terms of two straight-ish plans differ by STOMP noise (~0.003), so
+// without more the first choice is a coin flip and half the runs have no switch to measure.
+// The planner's path-length term (CostParams::length_weight) makes the task with the shorter
+// remaining motion the first choice, so the robot must start nearer (in joint space) to the
+// person's cup. On the facing scene the straight line from the scene's start to cup1 passes
+// nearer cup2 than cup1 for its first ~75%, so a fixed share of the way is not enough: the
+// start is the first point of the naive path, from `approach` of the way on, where the
+// person's cup is nearer than every other cup by start_margin (0.5 rad: 0.025 of length cost
+// at the default weight, ~8x the noise; cup1 ~87% of the way, cup2 30%). The person's hand at
+// the cup costs the robot's plan there 3-20, far above that margin, so the robot still gives
+// the cup up (the length term does not lock it in), and a robot that reached the cup first
+// holds it until then and switches from there.
 #include <Eigen/Core>
 #include <cstdint>
 #include <functional>
@@ -85,6 +102,12 @@ struct CommonParams {
   uint64_t seed = 1;                // base seed of the planner noise (runs mix it with their index)
   double frame_period = 1.0 / 30.0;  // s per sample when the library is index-timed (> 0)
   int threads = 2;                  // independent sessions run concurrently, >= 1
+  // Calibrate the classifier's posterior on the training library (approximate leave-one-out,
+  // eval::CalibrateClassifier), as `foresight train` does for the served model. Uncalibrated,
+  // the posterior after a few postures is a plain softmax of summed log-likelihoods: a wrong
+  // class at p = 1 - 1e-14 (iros8's class_5 motions look like class_1 for their first second),
+  // and the predicted occupancy then holds none of the true class's volume.
+  bool calibrate = true;
 };
 
 struct InterferenceParams {
@@ -104,7 +127,7 @@ struct InterferenceRun {
   uint64_t seed = 0;   // planner seed of both modes
   double naive_cost = 0.0;      // interference integral of the executed motion, naive mode
   double predicted_cost = 0.0;  // same, predicted mode
-  bool naive_reached = false;   // the robot ended at its goal
+  bool naive_reached = false;   // the robot is at its goal after the last tick
   bool predicted_reached = false;
   double naive_distance = 0.0;      // joint-space distance from the goal at the end, rad
   double predicted_distance = 0.0;
@@ -151,7 +174,10 @@ struct InterferenceResult {
 
 struct SwitchParams {
   CommonParams common;
-  double approach = 0.3;          // share of the naive path to the person's cup already done, [0, 1)
+  double approach = 0.3;          // least share of the naive path to the person's cup done, [0, 1)
+  // The robot starts where the person's cup is nearer (joint-space distance) than every other cup
+  // by at least this, rad (>= 0): the first such point of its naive path from `approach` on.
+  double start_margin = 0.5;
   // Largest horizontal distance of a cup class's mean final hand position to the cup, m (> 0):
   // about a hand length (0.21 m wrist to fingertip), so a hand closing on the cup counts.
   double max_cup_distance = 0.2;
@@ -166,6 +192,8 @@ struct CupClass {
   int class_index = 0;     // library class
   std::string class_name;
   double distance = 0.0;   // horizontal distance of its mean final hand position to the cup, m
+  double start_share = 0.0;  // share of the naive path to the cup at which the robot starts
+  double start_margin = 0.0;  // there, distance to the nearest other cup minus to this one, rad
 };
 
 // One held-out motion in one mode.
@@ -175,12 +203,11 @@ struct SwitchRun {
   planning::InterferenceMode mode = planning::InterferenceMode::kPredicted;
   int switch_step = -1;    // 1-based; -1 = never settles on the other cup
   int first_task = -1;     // winner of the first tick (task index)
-  // rows = tasks, cols = steps: each task's plan cost per tick; NaN after the robot reached a
-  // goal (the run stops planning there and holds).
+  // rows = tasks, cols = steps: each task's plan cost per tick.
   Eigen::MatrixXd costs;
-  std::vector<int> winners;  // per tick, task index (-1 = no valid plan; after arrival: its task)
-  int arrived_task = -1;     // task whose goal the robot reached; -1 = none
-  int arrival_step = -1;     // tick (1-based) it arrived at; -1 = never
+  std::vector<int> winners;  // per tick, task index (-1 = no valid plan)
+  int arrived_task = -1;     // task whose goal the robot is at after the last tick; -1 = none
+  int arrival_step = -1;     // first tick (1-based) that ended at the winner's goal; -1 = never
 };
 
 struct SwitchResult {

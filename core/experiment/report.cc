@@ -213,7 +213,7 @@ void WriteSwitchStepsCsv(const SwitchResult& result, std::ostream& out) {
       out << Field(r.trajectory) << ',' << planning::ToString(r.mode) << ',' << i + 1;
       for (Eigen::Index k = 0; k < r.costs.rows(); ++k) {
         out << ',';
-        if (std::isfinite(r.costs(k, i))) out << r.costs(k, i);  // empty after arrival
+        if (std::isfinite(r.costs(k, i))) out << r.costs(k, i);
       }
       const int w = r.winners[static_cast<size_t>(i)];
       out << ',' << (w >= 0 ? Field(result.tasks[static_cast<size_t>(w)]) : "none") << '\n';
@@ -227,6 +227,12 @@ void WriteSwitchMarkdown(const SwitchResult& result, const std::string& title, s
   for (const CupClass& c : result.cups) {
     out << " `" << c.goal << "` <- class `" << c.class_name << "` (" << Fixed(100.0 * c.distance, 1)
         << " cm)";
+  }
+  out << ".\nRobot start: on its naive path to the person's cup, where that cup is the nearer "
+         "task (share of the way, joint-space margin):";
+  for (const CupClass& c : result.cups) {
+    out << " `" << c.goal << "` " << Fixed(100.0 * c.start_share, 0) << "% ("
+        << Fixed(c.start_margin, 2) << " rad)";
   }
   out << ".\nSwitch step: first replanning step (1-based) from which the robot's winning task "
          "is the cup the person does not reach for, to the end (never: -1).\n\n"

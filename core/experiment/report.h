@@ -23,10 +23,11 @@ void WriteInterferenceSvg(const InterferenceResult& result, const std::string& t
 
 // Writes "trajectory,cup,class,mode,switch_step,first_task,arrived_task,arrival_step": one row per
 // held-out motion and mode (current, predicted); switch_step is 1-based, -1 = never; first_task
-// names the first winner, arrived_task the goal reached (none) at arrival_step (-1).
+// names the first winner, arrived_task the goal the robot is at after the last tick (none),
+// arrival_step the first tick that ended at a goal (-1).
 void WriteSwitchCsv(const SwitchResult& result, std::ostream& out);
 // Writes "trajectory,mode,step,cost_<task>...,winner": every task's plan cost at every tick (empty
-// after the robot reached a goal and stopped planning).
+// when not finite).
 void WriteSwitchStepsCsv(const SwitchResult& result, std::ostream& out);
 // A markdown table: switch step per motion and mode, the ratio, and the paper's figures.
 void WriteSwitchMarkdown(const SwitchResult& result, const std::string& title, std::ostream& out);

@@ -61,6 +61,7 @@ void TrajectoryCost::ValidateParams(const CostParams& p) {
   check("clearance", p.clearance);
   check("smoothness_weight", p.smoothness_weight);
   check("interference_weight", p.interference_weight);
+  check("length_weight", p.length_weight);
 }
 
 void TrajectoryCost::Pack() {
@@ -250,24 +251,47 @@ CostBreakdown TrajectoryCost::Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& 
       state_costs[t] = wo * terms.penetration + wi * terms.occupancy;
     }
   }
+  // One pass over the segments: segment t joins waypoints t-1 and t, and the acceleration at t
+  // is the difference of segments t+1 and t. Each segment's length is shared by the two
+  // waypoints it joins, so that STOMP's per-waypoint credit sees a detour where it is made.
   double smooth = 0.0;
+  double length = 0.0;
   const double inv_dt2 = 1.0 / (dt * dt);
   const double weight_dt = params_.smoothness_weight * dt;
+  const double half_wl = 0.5 * params_.length_weight;
+  const auto add_length = [&](Eigen::Index t, double squared) {
+    const double segment = std::sqrt(squared);
+    state_costs[t - 1] += half_wl * segment;
+    state_costs[t] += half_wl * segment;
+    length += segment;
+  };
   for (Eigen::Index t = 1; t + 1 < n; ++t) {
-    double sum = 0.0;
+    double acc2 = 0.0;
+    double len2 = 0.0;
     for (int j = 0; j < kArmDof; ++j) {
-      const double a =
-          (trajectory(j, t + 1) - 2.0 * trajectory(j, t) + trajectory(j, t - 1)) * inv_dt2;
-      sum += a * a;
+      const double back = trajectory(j, t) - trajectory(j, t - 1);
+      const double a = (trajectory(j, t + 1) - trajectory(j, t) - back) * inv_dt2;
+      len2 += back * back;
+      acc2 += a * a;
     }
-    const double s = weight_dt * sum;
+    const double s = weight_dt * acc2;
     state_costs[t] += s;
     smooth += s;
+    if (half_wl > 0.0) add_length(t, len2);
+  }
+  if (half_wl > 0.0) {
+    double len2 = 0.0;
+    for (int j = 0; j < kArmDof; ++j) {
+      const double back = trajectory(j, n - 1) - trajectory(j, n - 2);
+      len2 += back * back;
+    }
+    add_length(n - 1, len2);
   }
   b.obstacle = wo * penetration;
   b.interference = wi * occupancy;
   b.smoothness = smooth;
-  b.total = b.obstacle + b.interference + b.smoothness;
+  b.length = params_.length_weight * length;
+  b.total = b.obstacle + b.interference + b.smoothness + b.length;
   return b;
 }
 

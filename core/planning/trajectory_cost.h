@@ -17,6 +17,14 @@ struct CostParams {
   double clearance = 0.03;           // margin added to every sphere radius for the cost, m (>= 0)
   double smoothness_weight = 0.01;   // per (rad/s^2)^2 * s of squared joint acceleration
   double interference_weight = 1.0;  // per unit occupancy summed over the robot points
+  // Per rad of joint-space path length (sum over consecutive waypoints of |q_t+1 - q_t|, the
+  // Euclidean norm over the 7 joints). Of two otherwise equal plans the shorter motion wins, and
+  // between tasks the nearer goal: with the human term at zero the smoothness of two plans
+  // differs by a few 0.001 (STOMP noise), while 0.1 rad of detour costs 0.005; it stays small
+  // next to the interference term (one robot point in a voxel of occupancy 0.1 for one waypoint
+  // costs 0.1), so a task whose path the person occupies is still given up for a longer free
+  // one. A robot at its goal holds it: staying costs no length. (>= 0)
+  double length_weight = 0.05;
 };
 
 // Totals of one trajectory evaluation. The term values are weighted; total is their sum and
@@ -25,6 +33,7 @@ struct CostBreakdown {
   double obstacle = 0.0;      // obstacle_weight * sum of sphere penetrations (with clearance)
   double smoothness = 0.0;    // smoothness_weight * sum_t sum_j acc_jt^2 * dt
   double interference = 0.0;  // interference_weight * sum of occupancy at the robot points
+  double length = 0.0;        // length_weight * joint-space path length (rad)
   double total = 0.0;
   int colliding_waypoints = 0;     // waypoints where some sphere penetrates an obstacle (d < r)
   int out_of_limit_waypoints = 0;  // waypoints with a joint outside its limits or not finite
@@ -73,8 +82,8 @@ class TrajectoryCost {
 
   // Evaluates `trajectory` (rows = kArmDof joints, cols = N >= 2 waypoints, rad) sampled every
   // dt seconds. Writes the per-waypoint state cost (obstacle + interference + smoothness of the
-  // acceleration at that waypoint; endpoints carry no smoothness) into state_costs (size N) and
-  // returns the totals. Throws std::invalid_argument on a shape mismatch or a non-positive dt.
+  // acceleration at that waypoint, endpoints carrying no smoothness, + half the length term of
+  // each segment the waypoint ends) into state_costs (size N) and returns the totals. Throws std::invalid_argument on a shape mismatch or a non-positive dt.
   CostBreakdown Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
                          CostWorkspace& ws, Eigen::Ref<Eigen::VectorXd> state_costs) const;
 
@@ -82,7 +91,8 @@ class TrajectoryCost {
   [[nodiscard]] CostBreakdown Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory,
                                        double dt) const;
 
-  // Weighted obstacle and interference cost of one configuration q (kArmDof, rad); sets
+  // Weighted obstacle and interference cost of one configuration q (kArmDof, rad; no smoothness
+  // or length term, which belong to a trajectory); sets
   // *collides when some sphere penetrates (d < r) and adds r - d maxima to *max_penetration.
   double StateCost(const Eigen::Ref<const Eigen::VectorXd>& q, CostWorkspace& ws, bool* collides,
                    double* max_penetration) const;

@@ -64,6 +64,9 @@ CommonParams SmallCommon() {
 InterferenceParams SmallInterference() {
   InterferenceParams p;
   p.common = SmallCommon();
+  // The predicted robot detours around the (calibrated, early still spread) occupancy: give it
+  // time to arrive after the 1.5 s nominal motion.
+  p.common.steps = 12;
   p.runs = 2;
   p.substeps = 4;
   return p;
@@ -114,7 +117,9 @@ TEST(Interference, EveryRunReachesItsGoalAndPredictionInterferesLess) {
   EXPECT_GE(r.conflicting, 2);
   for (const InterferenceRun& run : r.runs) {
     EXPECT_TRUE(run.naive_reached) << "run " << run.run << " of motion " << run.trajectory;
-    EXPECT_TRUE(run.predicted_reached) << "run " << run.run << " of motion " << run.trajectory;
+    EXPECT_TRUE(run.predicted_reached) << "run " << run.run << " of motion " << run.trajectory
+                                       << " arrival " << run.predicted_arrival << " distance "
+                                       << run.predicted_distance;
   }
   EXPECT_TRUE(r.all_reached);
   // The selection guarantees the naive robot crosses the person's motion.
@@ -218,17 +223,33 @@ TEST(Switch, OneRowPerMotionAndModeWithValidSteps) {
   EXPECT_NE(svg.str().find("</svg>"), std::string::npos);
 }
 
+TEST(Switch, TheRobotFirstGoesForThePersonsCupAndCanStillLeaveIt) {
+  const SwitchResult& r = Switch();
+  for (const SwitchRun& run : r.runs) {
+    if (run.mode != planning::InterferenceMode::kCurrent) continue;
+    // The start is nearer the person's cup: with the person at rest the length term decides.
+    EXPECT_EQ(run.first_task, run.cup) << run.trajectory;
+  }
+  // A margin no point of the path offers is an error, not a silent coin flip.
+  SwitchParams far = SmallSwitch();
+  far.start_margin = 100.0;
+  try {
+    (void)RunSwitch(Shared().library, Shared().facing, far);
+    ADD_FAILURE() << "an unreachable start margin was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("start_margin"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Switch, DeterministicForASeed) {
   const SwitchResult again = RunSwitch(Shared().library, Shared().facing, SmallSwitch());
   const SwitchResult& r = Switch();
   ASSERT_EQ(again.runs.size(), r.runs.size());
   for (size_t i = 0; i < r.runs.size(); ++i) {
-    // NaN marks the steps after arrival: equal where both are NaN.
+    // Every tick is planned now (no stop at the goal): every cost is there and equal.
     ASSERT_EQ(again.runs[i].costs.cols(), r.runs[i].costs.cols());
-    EXPECT_TRUE(again.runs[i].costs.array().isNaN().matrix() == r.runs[i].costs.array().isNaN().matrix()) << i;
-    EXPECT_EQ(again.runs[i].costs.array().isNaN().select(0.0, again.runs[i].costs.array()).matrix(),
-              r.runs[i].costs.array().isNaN().select(0.0, r.runs[i].costs.array()).matrix())
-        << i;
+    EXPECT_TRUE(r.runs[i].costs.allFinite()) << i;
+    EXPECT_EQ(again.runs[i].costs, r.runs[i].costs) << i;
     EXPECT_EQ(again.runs[i].winners, r.runs[i].winners) << i;
     EXPECT_EQ(again.runs[i].switch_step, r.runs[i].switch_step) << i;
   }
@@ -250,6 +271,9 @@ TEST(Switch, RejectsBadInput) {
   SwitchParams one = SmallSwitch();
   one.cup_classes = {"class_1"};
   EXPECT_THROW((void)RunSwitch(Shared().library, Shared().facing, one), std::invalid_argument);
+  SwitchParams margin = SmallSwitch();
+  margin.start_margin = -0.1;
+  EXPECT_THROW((void)RunSwitch(Shared().library, Shared().facing, margin), std::invalid_argument);
   SwitchParams approach = SmallSwitch();
   approach.approach = 1.0;
   EXPECT_THROW((void)RunSwitch(Shared().library, Shared().facing, approach),

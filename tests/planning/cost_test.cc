@@ -154,6 +154,7 @@ TEST(TrajectoryCostTest, SmoothnessIsTheSumOfSquaredFiniteDifferenceAcceleration
   params.obstacle_weight = 0.0;
   params.interference_weight = 0.0;
   params.smoothness_weight = 0.5;
+  params.length_weight = 0.0;
   const TrajectoryCost cost(f.robot, f.sdf, params);
   const int n = 20;
   const double dt = 0.1;
@@ -188,7 +189,8 @@ TEST(TrajectoryCostTest, BreakdownAddsUpAndFlagsCollisions) {
   CostWorkspace ws;
   const CostBreakdown b = cost.Evaluate(traj, 0.1, ws, state);
   EXPECT_NEAR(b.total, state.sum(), 1e-9 * b.total);
-  EXPECT_NEAR(b.total, b.obstacle + b.smoothness + b.interference, 1e-12);
+  EXPECT_NEAR(b.total, b.obstacle + b.smoothness + b.interference + b.length, 1e-12);
+  EXPECT_GT(b.length, 0.0);
   EXPECT_GT(b.colliding_waypoints, 0);
   EXPECT_LT(b.colliding_waypoints, n);
   EXPECT_GT(b.max_penetration, 0.0);
@@ -252,6 +254,44 @@ TEST(TrajectoryCostTest, ConcurrentEvaluationWithOwnWorkspacesAgrees) {
   EXPECT_EQ(results[1], expected);
 }
 
+TEST(TrajectoryCostTest, LengthIsTheWeightedJointSpacePathLengthSplitOverWaypoints) {
+  const Fixture& f = Table();
+  CostParams params;
+  params.obstacle_weight = 0.0;
+  params.interference_weight = 0.0;
+  params.smoothness_weight = 0.0;
+  params.length_weight = 0.2;
+  const TrajectoryCost cost(f.robot, f.sdf, params);
+  const int n = 21;
+  const double dt = 0.1;
+  const Eigen::VectorXd& a = f.scene.start;
+  const Eigen::VectorXd& b = f.scene.goals[0].configuration;
+  Eigen::VectorXd state(n);
+  CostWorkspace ws;
+  const CostBreakdown line = cost.Evaluate(Line(a, b, n), dt, ws, state);
+  EXPECT_NEAR(line.length, 0.2 * (b - a).norm(), 1e-12);
+  EXPECT_NEAR(line.total, state.sum(), 1e-12);
+  // Half a segment at each end, a whole one (two halves) inside.
+  const double segment = 0.2 * (b - a).norm() / (n - 1);
+  EXPECT_NEAR(state[0], 0.5 * segment, 1e-12);
+  EXPECT_NEAR(state[n - 1], 0.5 * segment, 1e-12);
+  EXPECT_NEAR(state[n / 2], segment, 1e-12);
+  // A detour through a third configuration costs its extra length, whatever dt is.
+  Eigen::VectorXd via = 0.5 * (a + b);
+  via[2] += 0.4;
+  Eigen::MatrixXd detour(kArmDof, n);
+  detour.leftCols(11) = Line(a, via, 11);
+  detour.rightCols(11) = Line(via, b, 11);
+  const double detour_length = (via - a).norm() + (b - via).norm();
+  EXPECT_NEAR(cost.Evaluate(detour, dt).length, 0.2 * detour_length, 1e-12);
+  EXPECT_NEAR(cost.Evaluate(detour, 5 * dt).length, 0.2 * detour_length, 1e-12);
+  EXPECT_GT(cost.Evaluate(detour, dt).total, line.total);
+  // No motion, no length; weight 0, no term.
+  EXPECT_EQ(cost.Evaluate(Line(a, a, n), dt).length, 0.0);
+  params.length_weight = 0.0;
+  EXPECT_EQ(cost.WithParams(params).Evaluate(detour, dt).total, 0.0);
+}
+
 TEST(TrajectoryCostTest, RejectsBadShapesAndWeights) {
   const Fixture& f = Table();
   const TrajectoryCost cost(f.robot, f.sdf, CostParams{});
@@ -269,6 +309,10 @@ TEST(TrajectoryCostTest, RejectsBadShapesAndWeights) {
   bad = CostParams{};
   bad.obstacle_weight = std::nan("");
   EXPECT_THROW(static_cast<void>(cost.WithParams(bad)), std::invalid_argument);
+  bad = CostParams{};
+  bad.length_weight = -1.0;
+  EXPECT_THAT([&] { static_cast<void>(cost.WithParams(bad)); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("length_weight")));
   EXPECT_THROW(TrajectoryCost(nullptr, f.sdf, CostParams{}), std::invalid_argument);
 }
 

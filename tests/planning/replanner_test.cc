@@ -7,6 +7,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstring>
+#include <functional>
 #include <memory>
 #include <stdexcept>
 
@@ -184,6 +185,30 @@ TEST(MultiTaskReplannerTest, IsDeterministicWhateverTheThreads) {
   }
 }
 
+TEST(MultiTaskReplannerTest, AGivenBatchRunnerPlansEveryTaskWithTheSameResult) {
+  const Cell& cell = TheCell();
+  const auto field = cell.FieldAtGoal(0);
+  const ReplannerParams p = FastParams();
+  MultiTaskReplanner own(cell.cost, cell.Tasks(), cell.scene.start, p);
+  int batches = 0;
+  // Runs the batch backwards on the calling thread: order and thread must not matter.
+  BatchRunner backwards = [&](int count, const std::function<void(int)>& job) {
+    ++batches;
+    for (int i = count - 1; i >= 0; --i) job(i);
+  };
+  MultiTaskReplanner given(cell.cost, cell.Tasks(), cell.scene.start, p, backwards);
+  for (int tick = 0; tick < 2; ++tick) {
+    const TickResult a = own.Tick(field);
+    const TickResult b = given.Tick(field);
+    EXPECT_EQ(a.best_task, b.best_task);
+    EXPECT_TRUE(BitEqual(a.executed_to, b.executed_to));
+    for (size_t k = 0; k < a.tasks.size(); ++k) {
+      EXPECT_EQ(a.tasks[k].result.trajectory, b.tasks[k].result.trajectory);
+    }
+  }
+  EXPECT_EQ(batches, 2);
+}
+
 TEST(MultiTaskReplannerTest, PlansStartAtTheExecutedConfigurationAndTheCheapestTaskWins) {
   const Cell& cell = TheCell();
   const auto field = cell.FieldAtGoal(1);
@@ -261,6 +286,45 @@ TEST(MultiTaskReplannerTest, ReachesTheGoalAtTheNominalSpeed) {
   EXPECT_GE(ticks, 6);
   EXPECT_LE(ticks, 12);
   EXPECT_TRUE(BitEqual(planner.configuration(), planner.task(0).goal));
+}
+
+TEST(MultiTaskReplannerTest, ARobotAtItsGoalKeepsHoldingItOverFurtherTicks) {
+  const Cell& cell = TheCell();
+  // Both tasks, and a person at the other goal: nothing should tempt the robot away.
+  MultiTaskReplanner planner(cell.cost, cell.Tasks(), cell.scene.start, FastParams());
+  const auto field = cell.FieldAtGoal(1);
+  int ticks = 0;
+  TickResult r;
+  do {
+    r = planner.Tick(field);
+    ++ticks;
+  } while (!r.goal_reached && ticks < 20);
+  ASSERT_TRUE(r.goal_reached) << r.message;
+  const int task = r.best_task;
+  const Eigen::VectorXd goal = planner.task(task).goal;
+  for (int more = 0; more < 10; ++more) {
+    const TickResult again = planner.Tick(field);
+    ASSERT_EQ(again.best_task, task) << "tick " << more << ": " << again.message;
+    EXPECT_TRUE(again.goal_reached) << again.message;
+    EXPECT_TRUE(BitEqual(again.executed_to, goal)) << "tick " << more;
+    EXPECT_EQ(again.tasks[task].breakdown.length, 0.0) << again.message;
+  }
+}
+
+TEST(MultiTaskReplannerTest, ThePathLengthTermDoesNotLockTheRobotOnItsTask) {
+  const Cell& cell = TheCell();
+  // The robot is at the goal of task 0, the nearest possible; the other task is a long way off.
+  const Eigen::VectorXd at_goal = cell.scene.goals[0].configuration;
+  MultiTaskReplanner free(cell.cost, cell.Tasks(), at_goal, FastParams());
+  const TickResult stay = free.Tick(nullptr);
+  ASSERT_EQ(stay.best_task, 0) << stay.message;
+  EXPECT_GT(stay.tasks[1].breakdown.length, 0.0);
+  // The person reaches into that goal: the robot gives it up for the longer free motion.
+  MultiTaskReplanner planner(cell.cost, cell.Tasks(), at_goal, FastParams());
+  const TickResult r = planner.Tick(cell.FieldAtGoal(0));
+  ASSERT_EQ(r.best_task, 1) << r.message;
+  EXPECT_GT(r.tasks[1].breakdown.length, r.tasks[0].breakdown.length);
+  EXPECT_FALSE(BitEqual(r.executed_to, at_goal));
 }
 
 TEST(MultiTaskReplannerTest, CancelledTicksReportIt) {

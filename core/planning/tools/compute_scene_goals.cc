@@ -38,6 +38,7 @@ int Run(int argc, char** argv) {
   CostParams obstacle_only;
   obstacle_only.smoothness_weight = 0.0;
   obstacle_only.interference_weight = 0.0;
+  obstacle_only.length_weight = 0.0;
   const foresight::planning::TrajectoryCost cost(robot, sdf, obstacle_only);
   CostWorkspace ws;
   const auto accept = [&](const Eigen::VectorXd& q) {
