@@ -582,6 +582,7 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
       c->set_occupancy(p.breakdown.interference);
       c->set_obstacle(p.breakdown.obstacle);
       c->set_smoothness(p.breakdown.smoothness);
+      c->set_length(p.breakdown.length);
       c->set_iterations(p.result.iterations);
     }
     if (plan.best_task >= 0 && plan.best_task < static_cast<int>(plan.tasks.size())) {

@@ -192,6 +192,8 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
               "start.planner.smoothness_weight", &ps.smoothness_weight, &v);
   CheckDouble(p.has_obstacle_margin(), p.obstacle_margin(), 0.0, true, 1.0,
               "start.planner.obstacle_margin", &ps.obstacle_margin, &v);
+  CheckDouble(p.has_length_weight(), p.length_weight(), 0.0, true, kMaxWeight,
+              "start.planner.length_weight", &ps.length_weight, &v);
   ps.time_limit = s.tick_mode == v1::TICK_MODE_TIMED ? s.tick_period : kClientModeDefaultTimeLimit;
   if (p.has_time_limit()) {
     const double hi = s.tick_mode == v1::TICK_MODE_TIMED ? s.tick_period : 60.0;
@@ -213,6 +215,7 @@ void ToProto(const PlannerSettings& planner, v1::PlannerParameters* out) {
   out->set_smoothness_weight(planner.smoothness_weight);
   out->set_obstacle_margin(planner.obstacle_margin);
   out->set_time_limit(planner.time_limit);
+  out->set_length_weight(planner.length_weight);
 }
 
 void ToProto(const SessionSettings& settings, v1::OccupancyStreamOptions* out) {
@@ -232,6 +235,7 @@ planning::ReplannerParams ToReplannerParams(const SessionSettings& settings) {
   r.cost.interference_weight = p.occupancy_weight;
   r.cost.obstacle_weight = p.obstacle_weight;
   r.cost.smoothness_weight = p.smoothness_weight;
+  r.cost.length_weight = p.length_weight;
   r.cost.clearance = p.obstacle_margin;
   r.mode = planning::InterferenceMode::kPredicted;
   r.tick_duration = settings.tick_period;

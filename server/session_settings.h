@@ -17,7 +17,7 @@ namespace foresight::server {
 
 // The planner parameters of a session with every default filled in (PlannerParameters).
 struct PlannerSettings {
-  int waypoints = 64;                // STOMP waypoints, start and goal included, [7, 1000]
+  int waypoints = 32;                // STOMP waypoints, start and goal included, [7, 1000]
   int iterations = 50;               // STOMP iterations per task per tick, [1, 10000]
   int rollouts = 10;                 // noisy rollouts per iteration, [1, 1000]
   double trajectory_duration = 4.0;  // nominal start-to-goal time of a plan, s, (0, 600]
@@ -26,6 +26,7 @@ struct PlannerSettings {
   double smoothness_weight = 0.01;   // weight of the squared accelerations, >= 0
   double obstacle_margin = 0.03;     // clearance where the obstacle cost starts, m, [0, 1]
   double time_limit = 0.1;           // planning budget of one tick, s, (0, 60]
+  double length_weight = 0.05;       // weight of the joint-space path length, per rad, >= 0
 };
 
 // A validated SessionStart with every default filled in.

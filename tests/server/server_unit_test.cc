@@ -21,6 +21,7 @@
 #include "core/model/bundle.h"
 #include "core/model/training.h"
 #include "core/motion/trajectory.h"
+#include "core/planning/trajectory_cost.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
 #include "server/call_counter.h"
@@ -364,9 +365,14 @@ TEST(SessionSettings, DefaultsAreFilledIn) {
   EXPECT_TRUE(echoed.has_waypoints() && echoed.has_iterations() && echoed.has_rollouts() &&
               echoed.has_trajectory_duration() && echoed.has_occupancy_weight() &&
               echoed.has_obstacle_weight() && echoed.has_smoothness_weight() &&
-              echoed.has_obstacle_margin() && echoed.has_time_limit());
+              echoed.has_obstacle_margin() && echoed.has_time_limit() &&
+              echoed.has_length_weight());
+  EXPECT_EQ(s.planner.length_weight, planning::CostParams().length_weight);
+  client.mutable_planner()->set_length_weight(0.25);
+  ASSERT_TRUE(server::ParseSessionStart(client, &s).ok());
   const planning::ReplannerParams r = server::ToReplannerParams(s);
   EXPECT_EQ(r.stomp.waypoints, 24);
+  EXPECT_DOUBLE_EQ(r.cost.length_weight, 0.25);
   EXPECT_EQ(r.mode, planning::InterferenceMode::kPredicted);
   EXPECT_EQ(r.threads, 1);
 }
@@ -382,6 +388,7 @@ TEST(SessionSettings, EveryBadFieldIsNamed) {
   s.mutable_planner()->set_rollouts(0);
   s.mutable_planner()->set_smoothness_weight(-1.0);
   s.mutable_planner()->set_obstacle_margin(std::numeric_limits<double>::infinity());
+  s.mutable_planner()->set_length_weight(std::nan(""));
   s.mutable_occupancy()->set_epsilon(1.0f);
   server::SessionSettings out;
   const grpc::Status status = server::ParseSessionStart(s, &out);
@@ -392,7 +399,7 @@ TEST(SessionSettings, EveryBadFieldIsNamed) {
                   "start.tasks[1].name", "start.tasks[1].goal_positions",
                   "start.start_state.positions", "start.planner.rollouts",
                   "start.planner.smoothness_weight", "start.planner.obstacle_margin",
-                  "start.occupancy.epsilon"));
+                  "start.planner.length_weight", "start.occupancy.epsilon"));
 }
 
 TEST(SessionSettings, PosesAndRobotStatesAreChecked) {
