@@ -2,4 +2,4 @@ add_library(foresight_eval
   evaluation.cc
 )
 add_library(foresight::eval ALIAS foresight_eval)
-target_link_libraries(foresight_eval PUBLIC foresight::model PRIVATE Threads::Threads)
+target_link_libraries(foresight_eval PUBLIC foresight::model PRIVATE foresight::common)

@@ -1,22 +1,20 @@
 #include "core/eval/evaluation.h"
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <iomanip>
 #include <limits>
-#include <mutex>
 #include <random>
 #include <sstream>
 #include <stdexcept>
 #include <string>
-#include <thread>
 #include <utility>
 
 #include <Eigen/Cholesky>
 
 #include "core/common/demand.h"
+#include "core/common/parallel_for.h"
 #include "core/model/training.h"
 
 namespace foresight::eval {
@@ -97,39 +95,7 @@ StreamScores Stream(const std::shared_ptr<const prediction::ClassifierModel>& mo
   return out;
 }
 
-// Runs task(i) for i in [0, count) on `threads` workers; progress after each.
-template <typename Task>
-void ParallelFor(int count, int threads, const EvalProgress& progress, const Task& task) {
-  std::atomic<int> next{0};
-  std::atomic<int> done{0};
-  std::mutex mutex;
-  std::exception_ptr error;
-  auto worker = [&] {
-    for (;;) {
-      const int i = next.fetch_add(1);
-      if (i >= count) return;
-      try {
-        task(i);
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mutex);
-        if (!error) error = std::current_exception();
-        next.store(count);
-        return;
-      }
-      const int d = done.fetch_add(1) + 1;
-      if (progress) {
-        std::lock_guard<std::mutex> lock(mutex);
-        progress(d, count);
-      }
-    }
-  };
-  std::vector<std::thread> pool;
-  const int n = std::max(1, std::min(threads, count));
-  for (int w = 1; w < n; ++w) pool.emplace_back(worker);
-  worker();
-  for (std::thread& th : pool) th.join();
-  if (error) std::rethrow_exception(error);
-}
+using common::ParallelFor;
 
 std::vector<prediction::CalibrationSample> Samples(const std::vector<TestOutcome>& tests,
                                                    int exclude_fold, prediction::CalibrationKey key) {

@@ -5,7 +5,6 @@
 #include <cmath>
 #include <functional>
 #include <limits>
-#include <mutex>
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
@@ -14,13 +13,13 @@
 #include <vector>
 
 #include "core/common/demand.h"
+#include "core/common/parallel_for.h"
 #include "core/eval/evaluation.h"
 #include "core/motion/human_model.h"
 #include "core/occupancy/occupancy_predictor.h"
 #include "core/occupancy/swept_volume.h"
 #include "core/planning/interference_field.h"
 #include "core/planning/inverse_kinematics.h"
-#include "core/planning/thread_pool.h"
 #include "core/planning/trajectory_cost.h"
 #include "core/prediction/classifier.h"
 
@@ -38,21 +37,12 @@ uint64_t Mix(uint64_t base, uint64_t salt) {
   return x ^ (x >> 31);
 }
 
-// Runs task(i) for i in [0, count) on `threads` threads (the caller's included); the first
-// exception is rethrown once the batch finished. progress(done) runs under a lock.
+// common::ParallelFor with a progress that takes the finished count only.
 void ParallelFor(int count, int threads, const std::function<void(int)>& progress,
                  const std::function<void(int)>& task) {
-  if (count <= 0) return;
-  planning::ThreadPool pool(std::max(1, std::min(threads, count)));
-  std::mutex mutex;
-  int done = 0;
-  pool.Run(count, [&](int i) {
-    task(i);
-    if (progress) {
-      std::lock_guard<std::mutex> lock(mutex);
-      progress(++done);
-    }
-  });
+  common::ParallelProgress each;
+  if (progress) each = [&progress](int done, int) { progress(done); };
+  common::ParallelFor(count, threads, each, task);
 }
 
 void CheckCommon(const CommonParams& p, const planning::Scene& scene) {

@@ -148,13 +148,19 @@ TEST(TrajectoryCostTest, InterferenceCountsRobotPointsInOccupiedVoxels) {
                    without.StateCost(f.scene.start, ws, nullptr, nullptr));
 }
 
-TEST(TrajectoryCostTest, SmoothnessIsTheSumOfSquaredFiniteDifferenceAccelerations) {
-  const Fixture& f = Table();
+// Weights with only the trajectory-shape terms: smoothness and path length.
+CostParams PathTermsOnly(double smoothness, double length) {
   CostParams params;
   params.obstacle_weight = 0.0;
   params.interference_weight = 0.0;
-  params.smoothness_weight = 0.5;
-  params.length_weight = 0.0;
+  params.smoothness_weight = smoothness;
+  params.length_weight = length;
+  return params;
+}
+
+TEST(TrajectoryCostTest, SmoothnessIsTheSumOfSquaredFiniteDifferenceAccelerations) {
+  const Fixture& f = Table();
+  CostParams params = PathTermsOnly(0.5, 0.0);
   const TrajectoryCost cost(f.robot, f.sdf, params);
   const int n = 20;
   const double dt = 0.1;
@@ -256,11 +262,7 @@ TEST(TrajectoryCostTest, ConcurrentEvaluationWithOwnWorkspacesAgrees) {
 
 TEST(TrajectoryCostTest, LengthIsTheWeightedJointSpacePathLengthSplitOverWaypoints) {
   const Fixture& f = Table();
-  CostParams params;
-  params.obstacle_weight = 0.0;
-  params.interference_weight = 0.0;
-  params.smoothness_weight = 0.0;
-  params.length_weight = 0.2;
+  CostParams params = PathTermsOnly(0.0, 0.2);
   const TrajectoryCost cost(f.robot, f.sdf, params);
   const int n = 21;
   const double dt = 0.1;
