@@ -14,6 +14,7 @@
 #include "core/model/bundle.h"
 #include "core/model/training.h"
 #include "core/motion/library.h"
+#include "core/prediction/classifier.h"
 
 namespace foresight::client {
 namespace {
@@ -33,13 +34,13 @@ struct EvalOptions {
   double time_scale = 1.0;
   double chain_floor = 1e-4;
   std::string scorer = "speed";
-  int speeds = 13;
-  double speed_min = 0.7;
-  double speed_max = 1.43;
-  double speed_prior = 0.1;
+  int speeds = prediction::SpeedMixtureParams().hypotheses;
+  double speed_min = prediction::SpeedMixtureParams().min_speed;
+  double speed_max = prediction::SpeedMixtureParams().max_speed;
+  double speed_prior = prediction::SpeedMixtureParams().prior_log_sd;
   // The peer's reg_covar; measured +5 points at 40% observed on rafi8 over the authors' 1e-5.
   double gmm_floor = 1e-4;
-  double speed_floor = 1e-4;
+  double speed_floor = prediction::SpeedMixtureParams().covariance_floor;
   int threads = 2;
   bool peer = true;
   // The pelvis translation relative to the first posture (model::DefaultRelativeDofs).

@@ -62,7 +62,11 @@ struct EvalParams {
   prediction::ScorerKind scorer = prediction::ScorerKind::kSpeedMixture;
   // Speed-mixture settings; index_rate is measured from the training library when set to 0
   // ((samples_per_trajectory - 1) / mean motion duration, untimed motions at frame_period).
-  prediction::SpeedMixtureParams speed{13, 0.7, 1.43, 0.0, 1e-4, 0.1, 30.0};
+  prediction::SpeedMixtureParams speed = [] {
+    prediction::SpeedMixtureParams s;
+    s.index_rate = 0.0;
+    return s;
+  }();
   // Play every test trajectory this many times slower (< 1: faster); 1 = as recorded.
   double time_warp = 1.0;
   // Nominal frame period of index-timed test streams, s (the timestamps the classifier sees).
