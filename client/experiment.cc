@@ -264,7 +264,8 @@ CommandRunner RegisterExperiment(CLI::App& app) {
       "on its way to the cup the person reaches for and replans both tasks with the current "
       "occupancy and with the predicted occupancy; the switch step is the first step from which "
       "it keeps going for the other cup. Writes switch.csv (trajectory,cup,class,mode,"
-      "switch_step,first_task; -1 = never), switch_steps.csv (every task's cost per step), "
+      "switch_step,first_task; -1 = never), switch_steps.csv (per step: every task's cost, "
+      "the winner, every task's interference term and the class posterior planned with), "
       "switch.md and switch.svg.");
   CommonOptions(sw, o.get());
   sw->add_option("--approach", o->approach,

@@ -191,6 +191,7 @@ FinalPrediction PredictAtEnd(const model::MotionModel& model, const motion::Traj
 // that reached its goal keeps replanning from there and holds it while that stays the best).
 struct Trace {
   std::vector<planning::TickResult> ticks;
+  std::vector<Eigen::VectorXd> posteriors;  // per tick, the posterior its occupancy used
   // rows = joints, cols = samples of the executed motion, sample_dt apart, without the samples
   // where the robot holds at the goal of the tick's winner (waiting there is not motion).
   Eigen::MatrixXd executed;
@@ -245,6 +246,7 @@ Trace RunSession(std::shared_ptr<const model::MotionModel> model,
     }
     if (plan.goal_reached && trace.first_arrival < 0) trace.first_arrival = i + 1;
     trace.ticks.push_back(std::move(tick.plan));
+    trace.posteriors.push_back(std::move(tick.posterior));
   }
   trace.executed.conservativeResize(Eigen::NoChange, samples);
   if (!trace.ticks.empty() && trace.ticks.back().goal_reached) {
@@ -710,6 +712,25 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
     starts.push_back(start);
   }
 
+  // Which classes' volumes hold each goal: the robot's interference points at the goal inside
+  // each class's swept volume (a one-class field, occupancy 1 on its voxels).
+  const occupancy::GridSpec world_grid = WorldGrid(model->grid(), scene);
+  result.goal_occupancy.resize(static_cast<Eigen::Index>(tasks.size()), model->num_classes());
+  for (int m = 0; m < model->num_classes(); ++m) {
+    const model::ClassModel& c = model->classes()[static_cast<size_t>(m)];
+    result.classes.push_back(c.name);
+    Eigen::VectorXf values = Eigen::VectorXf::Zero(world_grid.size());
+    for (const int64_t index : c.swept_volume->indices()) {
+      values[static_cast<Eigen::Index>(index)] = 1.f;
+    }
+    const planning::TrajectoryCost one_class = InterferenceOnly(
+        *world, std::make_shared<const planning::InterferenceField>(world_grid, std::move(values)));
+    for (size_t k = 0; k < tasks.size(); ++k) {
+      result.goal_occupancy(static_cast<Eigen::Index>(k), m) =
+          StateInterference(one_class, tasks[k].goal);
+    }
+  }
+
   const int num_held = static_cast<int>(held.size());
   result.runs.resize(static_cast<size_t>(2 * num_held));
   const int jobs = 2 * num_held;
@@ -727,9 +748,15 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
     run.mode = mode;
     const int num_tasks = static_cast<int>(tasks.size());
     run.costs.resize(num_tasks, p.steps);
+    run.interference.resize(num_tasks, p.steps);
+    run.posteriors.resize(model->num_classes(), p.steps);
     for (int i = 0; i < p.steps; ++i) {
       const planning::TickResult& tick = trace.ticks[static_cast<size_t>(i)];
-      for (int k = 0; k < num_tasks; ++k) run.costs(k, i) = tick.tasks[k].breakdown.total;
+      for (int k = 0; k < num_tasks; ++k) {
+        run.costs(k, i) = tick.tasks[k].breakdown.total;
+        run.interference(k, i) = tick.tasks[k].breakdown.interference;
+      }
+      run.posteriors.col(i) = trace.posteriors[static_cast<size_t>(i)];
       run.winners.push_back(tick.best_task);
     }
     run.arrived_task = trace.final_task;

@@ -205,6 +205,12 @@ struct SwitchRun {
   int first_task = -1;     // winner of the first tick (task index)
   // rows = tasks, cols = steps: each task's plan cost per tick.
   Eigen::MatrixXd costs;
+  // rows = tasks, cols = steps: the interference term of that cost (0 throughout when the field
+  // is empty).
+  Eigen::MatrixXd interference;
+  // rows = model classes, cols = steps: the class posterior the tick's occupancy was built from
+  // (uniform before the first posture); each column sums to 1.
+  Eigen::MatrixXd posteriors;
   std::vector<int> winners;  // per tick, task index (-1 = no valid plan)
   int arrived_task = -1;     // task whose goal the robot is at after the last tick; -1 = none
   int arrival_step = -1;     // first tick (1-based) that ended at the winner's goal; -1 = never
@@ -214,6 +220,12 @@ struct SwitchResult {
   std::string scene;
   std::vector<std::string> tasks;  // task names (scene goals) in task order
   std::vector<CupClass> cups;      // in task order
+  std::vector<std::string> classes;  // model class names, in model class order
+  // rows = tasks, cols = classes: robot interference points at the task's goal configuration
+  // that lie in the class's swept volume, i.e. the predicted occupancy a robot at that goal
+  // carries per unit of the class's posterior and per waypoint (which classes' predicted
+  // volumes hold each cup).
+  Eigen::MatrixXd goal_occupancy;
   std::vector<SwitchRun> runs;     // per held-out motion: current, then predicted
   double seconds = 0.0;
 };

@@ -207,16 +207,26 @@ void WriteSwitchCsv(const SwitchResult& result, std::ostream& out) {
 void WriteSwitchStepsCsv(const SwitchResult& result, std::ostream& out) {
   out << "trajectory,mode,step";
   for (const std::string& task : result.tasks) out << ",cost_" << Field(task);
-  out << ",winner\n" << std::setprecision(9);
+  out << ",winner";
+  for (const std::string& task : result.tasks) out << ",interference_" << Field(task);
+  for (const std::string& c : result.classes) out << ",p_" << Field(c);
+  out << '\n' << std::setprecision(9);
+  // An empty field for a value that is not finite or not recorded.
+  const auto value = [&out](const Eigen::MatrixXd& m, Eigen::Index row, Eigen::Index col) {
+    out << ',';
+    if (row < m.rows() && col < m.cols() && std::isfinite(m(row, col))) out << m(row, col);
+  };
   for (const SwitchRun& r : result.runs) {
     for (Eigen::Index i = 0; i < r.costs.cols(); ++i) {
       out << Field(r.trajectory) << ',' << planning::ToString(r.mode) << ',' << i + 1;
-      for (Eigen::Index k = 0; k < r.costs.rows(); ++k) {
-        out << ',';
-        if (std::isfinite(r.costs(k, i))) out << r.costs(k, i);
-      }
+      for (Eigen::Index k = 0; k < r.costs.rows(); ++k) value(r.costs, k, i);
       const int w = r.winners[static_cast<size_t>(i)];
-      out << ',' << (w >= 0 ? Field(result.tasks[static_cast<size_t>(w)]) : "none") << '\n';
+      out << ',' << (w >= 0 ? Field(result.tasks[static_cast<size_t>(w)]) : "none");
+      for (Eigen::Index k = 0; k < r.costs.rows(); ++k) value(r.interference, k, i);
+      for (size_t c = 0; c < result.classes.size(); ++c) {
+        value(r.posteriors, static_cast<Eigen::Index>(c), i);
+      }
+      out << '\n';
     }
   }
 }
@@ -269,6 +279,22 @@ void WriteSwitchMarkdown(const SwitchResult& result, const std::string& title, s
       << " where the current-occupancy robot first went for the person's cup (elsewhere it never "
          "chose that cup, so there is no switch to compare). Paper (Fig. 9): current step 13, "
          "predicted step 4.\n";
+  if (result.goal_occupancy.size() == 0) return;
+  // Which classes' predicted volumes hold each cup: with the posterior spread over them, a robot
+  // at that cup carries their share of this occupancy at every waypoint.
+  out << "\nRobot interference points at each goal inside each class's swept volume:\n\n"
+      << "| goal |";
+  for (const std::string& c : result.classes) out << ' ' << c << " |";
+  out << "\n|---|";
+  for (size_t c = 0; c < result.classes.size(); ++c) out << "---|";
+  out << '\n';
+  for (Eigen::Index k = 0; k < result.goal_occupancy.rows(); ++k) {
+    out << "| " << result.tasks[static_cast<size_t>(k)] << " |";
+    for (Eigen::Index c = 0; c < result.goal_occupancy.cols(); ++c) {
+      out << ' ' << Fixed(result.goal_occupancy(k, c), 0) << " |";
+    }
+    out << '\n';
+  }
 }
 
 void WriteSwitchSvg(const SwitchResult& result, const std::string& title, std::ostream& out) {

@@ -26,10 +26,12 @@ void WriteInterferenceSvg(const InterferenceResult& result, const std::string& t
 // names the first winner, arrived_task the goal the robot is at after the last tick (none),
 // arrival_step the first tick that ended at a goal (-1).
 void WriteSwitchCsv(const SwitchResult& result, std::ostream& out);
-// Writes "trajectory,mode,step,cost_<task>...,winner": every task's plan cost at every tick (empty
-// when not finite).
+// Writes "trajectory,mode,step,cost_<task>...,winner,interference_<task>...,p_<class>...": every
+// task's plan cost and its interference term at every tick, and the class posterior the tick
+// planned with (empty when not finite or not recorded).
 void WriteSwitchStepsCsv(const SwitchResult& result, std::ostream& out);
-// A markdown table: switch step per motion and mode, the ratio, and the paper's figures.
+// A markdown table: switch step per motion and mode, the ratio, and the paper's figures; then
+// the robot's interference points at each goal inside each class's volume (goal_occupancy).
 void WriteSwitchMarkdown(const SwitchResult& result, const std::string& title, std::ostream& out);
 // An SVG line chart of the median cost per step of the person's cup and of the other cup, per
 // mode (log scale), with the median switch steps marked.

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <memory>
 #include <sstream>
@@ -221,6 +222,50 @@ TEST(Switch, OneRowPerMotionAndModeWithValidSteps) {
   ExpectColumns(steps.str(), {"trajectory", "mode", "step", "cost_cup1", "cost_cup2", "winner"});
   EXPECT_EQ(Lines(steps.str()), 1 + 4 * 8);
   EXPECT_NE(svg.str().find("</svg>"), std::string::npos);
+}
+
+TEST(Switch, RecordsThePosteriorAndInterferenceEachTickPlannedWith) {
+  const SwitchResult& r = Switch();
+  const Eigen::Index classes = static_cast<Eigen::Index>(Shared().library.classes.size());
+  ASSERT_EQ(static_cast<Eigen::Index>(r.classes.size()), classes);
+  ASSERT_EQ(r.goal_occupancy.rows(), 2);
+  ASSERT_EQ(r.goal_occupancy.cols(), classes);
+  for (Eigen::Index i = 0; i < r.goal_occupancy.size(); ++i) {
+    // A count of robot points inside a volume.
+    const double v = r.goal_occupancy.data()[i];
+    EXPECT_GE(v, 0.0);
+    EXPECT_EQ(v, std::round(v));
+  }
+  for (const SwitchRun& run : r.runs) {
+    ASSERT_EQ(run.posteriors.rows(), classes);
+    ASSERT_EQ(run.posteriors.cols(), run.costs.cols());
+    ASSERT_EQ(run.interference.rows(), run.costs.rows());
+    ASSERT_EQ(run.interference.cols(), run.costs.cols());
+    for (Eigen::Index i = 0; i < run.costs.cols(); ++i) {
+      EXPECT_NEAR(run.posteriors.col(i).sum(), 1.0, 1e-6) << run.trajectory << " step " << i;
+      EXPECT_GE(run.posteriors.col(i).minCoeff(), 0.0);
+      for (Eigen::Index k = 0; k < run.costs.rows(); ++k) {
+        const double interference = run.interference(k, i);
+        EXPECT_GE(interference, 0.0);
+        // The other terms of the cost are not negative.
+        EXPECT_LE(interference, run.costs(k, i) + 1e-9);
+        if (run.mode == planning::InterferenceMode::kCurrent) {
+          // The body voxels hold occupancy 1: a count of robot points.
+          EXPECT_NEAR(interference, std::round(interference), 1e-6);
+        } else {
+          // Every plan ends at its goal, where the predicted field is sum_m p_m on the volumes.
+          const double at_goal = r.goal_occupancy.row(k).dot(run.posteriors.col(i));
+          EXPECT_GE(interference, at_goal - 1e-4 * (1.0 + at_goal))
+              << run.trajectory << " task " << k << " step " << i;
+        }
+      }
+    }
+  }
+  std::ostringstream steps, md;
+  WriteSwitchStepsCsv(r, steps);
+  WriteSwitchMarkdown(r, "t", md);
+  ExpectColumns(steps.str(), {"interference_cup1", "interference_cup2", "p_class_0", "p_class_5"});
+  EXPECT_NE(md.str().find("inside each class's swept volume"), std::string::npos);
 }
 
 TEST(Switch, TheRobotFirstGoesForThePersonsCupAndCanStillLeaveIt) {
