@@ -90,6 +90,11 @@ int Main(int argc, char** argv) {
       ->envname("FORESIGHT_MAX_SESSIONS")->capture_default_str()->check(CLI::Range(1, 10000));
   app.add_option("--planning-threads", o.planning_threads, "Planning worker threads (0 = one per core)")
       ->envname("FORESIGHT_PLANNING_THREADS")->capture_default_str()->check(CLI::Range(0, 1024));
+  app.add_option("--max-tick-time", o.max_tick_time,
+                 "Seconds of planning one session's tick may take at most: a session asking for "
+                 "a larger planner.time_limit is refused, so no client holds a shared planning "
+                 "worker longer")
+      ->envname("FORESIGHT_MAX_TICK_TIME")->capture_default_str()->check(CLI::Range(0.001, 60.0));
   app.add_option("--max-trainings", o.max_trainings,
                  "Concurrent TrainModel calls; more get RESOURCE_EXHAUSTED")
       ->envname("FORESIGHT_MAX_TRAININGS")->capture_default_str()->check(CLI::Range(1, 64));

@@ -206,7 +206,7 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
 
   void OnStart(const v1::SessionStart& start) {
     SessionSettings settings;
-    const grpc::Status valid = ParseSessionStart(start, &settings);
+    const grpc::Status valid = ParseSessionStart(start, &settings, service_->options_.max_tick_time);
     if (!valid.ok()) return Fail(valid);
     std::optional<StoredModel> model = service_->models_->Find(settings.model_id);
     if (!model) {

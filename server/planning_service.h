@@ -13,6 +13,7 @@
 #include "server/call_counter.h"
 #include "server/model_store.h"
 #include "server/scene_store.h"
+#include "server/session_settings.h"
 #include "server/worker_pool.h"
 
 namespace foresight::server {
@@ -25,6 +26,8 @@ struct PlanningServiceOptions {
   // Messages one session may have waiting to be folded in (poses, reports, tick requests);
   // past it the session ends with RESOURCE_EXHAUSTED.
   int max_pending_messages = 20000;
+  // Cap on one tick's planning budget, s, > 0 (see ParseSessionStart).
+  double max_tick_time = kDefaultMaxTickTime;
 };
 
 // Wakes TICK_MODE_TIMED sessions on their tick period from one thread. Thread-safe.

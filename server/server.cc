@@ -55,6 +55,7 @@ void ServerOptions::Validate() const {
   if (max_message_bytes < 1024) fail("--max-message-size must be >= 1024 bytes");
   if (!(keepalive_time >= 1.0 && keepalive_time <= 7200.0)) fail("--keepalive-time must be in [1, 7200] s");
   if (!(keepalive_timeout >= 1.0 && keepalive_timeout <= 600.0)) fail("--keepalive-timeout must be in [1, 600] s");
+  if (!(max_tick_time > 0.0 && max_tick_time <= 60.0)) fail("--max-tick-time must be in (0, 60] s");
   if (!(shutdown_grace >= 0.0 && shutdown_grace <= 4.0)) {
     fail("--shutdown-grace must be in [0, 4] s (SIGTERM must end the server within 5 s)");
   }
@@ -82,6 +83,7 @@ ForesightServer::ForesightServer(ServerOptions options)
   planning_pool_ = std::make_unique<WorkerPool>("planning", planning_threads, 2 * options_.max_sessions);
   PlanningServiceOptions p;
   p.max_sessions = options_.max_sessions;
+  p.max_tick_time = options_.max_tick_time;
   planning_service_ = std::make_unique<PlanningServiceImpl>(&store_, &scenes_, planning_pool_.get(),
                                                             io_pool_.get(), p);
 }

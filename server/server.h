@@ -34,6 +34,7 @@ struct ServerOptions {
   double keepalive_time = 20.0;         // s between server keepalive pings on a connection
   double keepalive_timeout = 10.0;      // s to wait for a ping's answer before dropping it
   double shutdown_grace = 3.0;          // s live calls get to end after SIGTERM, then cancelled
+  double max_tick_time = 10.0;          // s, cap on one tick's planning budget, (0, 60]
   bool reflection = true;               // serve grpc.reflection.v1alpha
   // Testing aid: load the models only once this file exists (the server stays NOT_SERVING
   // until then), so readiness can be observed deterministically.

@@ -1,10 +1,12 @@
 #include "server/session_settings.h"
 
+#include <algorithm>
 #include <cmath>
 #include <set>
 #include <sstream>
 #include <string>
 
+#include "core/common/demand.h"
 #include "core/motion/trajectory.h"
 #include "core/planning/robot_model.h"
 #include "server/errors.h"
@@ -75,7 +77,9 @@ std::vector<std::string> RobotJointNames() {
   return names;
 }
 
-grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* out) {
+grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* out,
+                               double max_tick_time) {
+  FORESIGHT_DEMAND(max_tick_time > 0.0);
   FieldViolations v;
   SessionSettings s;
   s.model_id = start.model_id();
@@ -194,10 +198,19 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
               "start.planner.obstacle_margin", &ps.obstacle_margin, &v);
   CheckDouble(p.has_length_weight(), p.length_weight(), 0.0, true, kMaxWeight,
               "start.planner.length_weight", &ps.length_weight, &v);
-  ps.time_limit = s.tick_mode == v1::TICK_MODE_TIMED ? s.tick_period : kClientModeDefaultTimeLimit;
+  const bool timed = s.tick_mode == v1::TICK_MODE_TIMED;
+  ps.time_limit = std::min(timed ? s.tick_period : kClientModeDefaultTimeLimit, max_tick_time);
   if (p.has_time_limit()) {
-    const double hi = s.tick_mode == v1::TICK_MODE_TIMED ? s.tick_period : 60.0;
-    CheckDouble(true, p.time_limit(), 0.0, false, hi, "start.planner.time_limit", &ps.time_limit, &v);
+    const double mode_hi = timed ? s.tick_period : 60.0;
+    if (std::isfinite(p.time_limit()) && p.time_limit() > max_tick_time &&
+        p.time_limit() <= mode_hi) {
+      v.Add("start.planner.time_limit", "must be at most this server's per-tick cap of " +
+                                            Str(max_tick_time) + " s (--max-tick-time), got " +
+                                            Str(p.time_limit()));
+    } else {
+      CheckDouble(true, p.time_limit(), 0.0, false, mode_hi, "start.planner.time_limit",
+                  &ps.time_limit, &v);
+    }
   }
 
   if (!v.empty()) return v.ToStatus();

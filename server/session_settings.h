@@ -25,7 +25,7 @@ struct PlannerSettings {
   double obstacle_weight = 1000.0;   // weight of the static-obstacle penetration, >= 0
   double smoothness_weight = 0.01;   // weight of the squared accelerations, >= 0
   double obstacle_margin = 0.03;     // clearance where the obstacle cost starts, m, [0, 1]
-  double time_limit = 0.1;           // planning budget of one tick, s, (0, 60]
+  double time_limit = 0.1;           // planning budget of one tick, s, (0, server cap <= 60]
   double length_weight = 0.05;       // weight of the joint-space path length, per rad, >= 0
 };
 
@@ -52,11 +52,18 @@ struct SessionSettings {
 // depends on the machine's speed and would break deterministic replay.
 inline constexpr double kClientModeDefaultTimeLimit = 10.0;
 
+// The server's default cap on one tick's planning budget (foresight-server --max-tick-time), s.
+inline constexpr double kDefaultMaxTickTime = 10.0;
+
 // Validates `start` (every field, against the ranges of planning_service.proto) and fills in the
 // defaults. INVALID_ARGUMENT with a google.rpc.BadRequest violation per offending field
 // ("start.planner.waypoints", "start.tasks[1].goal_positions[3]", ...); OK otherwise. Scene and
 // model existence are not checked here (the caller looks them up).
-[[nodiscard]] grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* out);
+// max_tick_time (s, > 0) is the server's cap on a tick's planning budget: a larger
+// start.planner.time_limit is refused, and the default budget is at most the cap. It bounds how
+// long one session can hold a planning worker that every other session shares.
+[[nodiscard]] grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* out,
+                                             double max_tick_time = kDefaultMaxTickTime);
 
 // The settings as the client sees them (SessionStarted fields).
 void ToProto(const PlannerSettings& planner, v1::PlannerParameters* out);

@@ -377,6 +377,31 @@ TEST(SessionSettings, DefaultsAreFilledIn) {
   EXPECT_EQ(r.threads, 1);
 }
 
+TEST(SessionSettings, TheServersTickCapLowersTheDefaultBudgetAndRefusesALargerOne) {
+  constexpr double kCap = 0.5;  // s
+  v1::SessionStart client = MinimalStart();
+  client.set_tick_mode(v1::TICK_MODE_CLIENT);
+  server::SessionSettings s;
+  ASSERT_TRUE(server::ParseSessionStart(client, &s, kCap).ok());
+  EXPECT_DOUBLE_EQ(s.planner.time_limit, kCap) << "the 10 s CLIENT default, lowered to the cap";
+  v1::SessionStart timed = MinimalStart();
+  timed.set_tick_period(2.0);
+  ASSERT_TRUE(server::ParseSessionStart(timed, &s, kCap).ok());
+  EXPECT_DOUBLE_EQ(s.planner.time_limit, kCap) << "the tick period, lowered to the cap";
+  client.mutable_planner()->set_time_limit(0.25);
+  ASSERT_TRUE(server::ParseSessionStart(client, &s, kCap).ok());
+  EXPECT_DOUBLE_EQ(s.planner.time_limit, 0.25);
+  client.mutable_planner()->set_time_limit(30.0);  // within CLIENT mode's range, above the cap
+  const grpc::Status refused = server::ParseSessionStart(client, &s, kCap);
+  EXPECT_EQ(refused.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(Fields(refused), ::testing::ElementsAre("start.planner.time_limit"));
+  EXPECT_THAT(refused.error_message(), ::testing::HasSubstr("--max-tick-time"));
+  EXPECT_DOUBLE_EQ(s.planner.time_limit, 0.25) << "a refused start leaves the output alone";
+  client.mutable_planner()->set_time_limit(90.0);  // outside the range whatever the cap
+  EXPECT_THAT(Fields(server::ParseSessionStart(client, &s, kCap)),
+              ::testing::ElementsAre("start.planner.time_limit"));
+}
+
 TEST(SessionSettings, EveryBadFieldIsNamed) {
   v1::SessionStart s;
   s.set_tick_period(11.0);
