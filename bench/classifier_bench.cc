@@ -97,9 +97,8 @@ void BM_FromScratchJointDensity(benchmark::State& state) {
 BENCHMARK(BM_FromScratchJointDensity);
 
 
-// One Update per iteration (a 100-posture motion, restarted when done).
-void BM_ClassifierUpdate(benchmark::State& state) {
-  const auto model = Model();
+// One Update of `model` per iteration (a 100-posture motion, restarted when done).
+void UpdateLoop(benchmark::State& state, const std::shared_ptr<const ClassifierModel>& model) {
   const Eigen::MatrixXd q = Stream(100);
   MotionClassifier c(model);
   int i = 0;
@@ -113,7 +112,25 @@ void BM_ClassifierUpdate(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations());
 }
+
+void BM_ClassifierUpdate(benchmark::State& state) { UpdateLoop(state, Model()); }
 BENCHMARK(BM_ClassifierUpdate);
+
+// The production classifier with the default outlier model (pooled over the classes' GMMs).
+void BM_ClassifierUpdateWithOutliers(benchmark::State& state) {
+  std::mt19937_64 rng(1);
+  std::vector<Gmm> gmms;
+  for (int c = 0; c < kClasses; ++c) gmms.push_back(RandomJointGmm(rng));
+  auto m = std::make_shared<ClassifierModel>();
+  std::vector<const Gmm*> joints;
+  for (const Gmm& g : gmms) {
+    m->mixtures.emplace_back(g, 1.0, 99.0, SpeedMixtureParams{});
+    joints.push_back(&g);
+  }
+  m->outliers = {OutlierModel::Pooled(joints, 1e-12)};
+  UpdateLoop(state, m);
+}
+BENCHMARK(BM_ClassifierUpdateWithOutliers);
 
 // The same with round 1's phase chains.
 void BM_ChainUpdate(benchmark::State& state) {

@@ -48,6 +48,8 @@ struct EvalOptions {
   bool absolute = false;
   int calibration_knots = 7;
   std::string calibration_key = "progress";
+  double outlier_weight = model::ClassifierSettings().outlier_weight;
+  bool outlier_per_class = model::ClassifierSettings().outlier_per_class;
 };
 
 motion::MotionLibrary Load(const std::string& dir) {
@@ -117,6 +119,8 @@ int RunLoo(const EvalOptions& o) {
   p.threads = o.threads;
   p.relative_dofs = o.absolute ? std::vector<int>{} : o.relative_dofs;
   p.calibration_knots = o.calibration_knots;
+  p.outlier_weight = o.outlier_weight;
+  p.outlier_per_class = o.outlier_per_class;
   p.calibration_key = o.calibration_key == "postures" ? prediction::CalibrationKey::kDistinctPostures
                                                       : prediction::CalibrationKey::kProgress;
   ProgressBar bar("leave-one-out");
@@ -138,7 +142,8 @@ int RunLoo(const EvalOptions& o) {
     info.classifier = model::ClassifierSettings{r.chain,         r.calibration,
                                                 r.scorer,        r.speed,
                                                 stored.relative_dofs, stored.time_scale,
-                                                r.progress_step};
+                                                r.progress_step,   r.outlier_weight,
+                                                r.outlier_per_class};
     const model::MotionModel updated(info, m->human_model().params(), m->grid(), m->classes());
     model::WriteBundleFile(updated, o.calibrate);
     std::cout << "stored the classifier settings and calibration in " << o.calibrate << "\n";
@@ -233,6 +238,14 @@ CommandRunner RegisterEval(CLI::App& app) {
                   "(default: the pelvis translation, 0 1 2)")
       ->check(CLI::Range(0, 11));
   loo->add_flag("--absolute", o->absolute, "Classify absolute postures (no relative DoF)");
+  loo->add_option("--outlier-weight", o->outlier_weight,
+                  "Weight of the library-wide outlier Gaussian in every class's per-posture "
+                  "likelihood (bounds what one unusual posture costs a class), 0 = off")
+      ->capture_default_str()->check(CLI::Range(0.0, 0.999));
+  loo->add_option("--outlier-per-class", o->outlier_per_class,
+                  "true: one outlier Gaussian per class (its own spread); false: one pooled over "
+                  "every class")
+      ->capture_default_str();
   loo->add_option("--calibration-knots", o->calibration_knots,
                   "Knots of the piecewise posterior calibration (over --calibration-key)")
       ->capture_default_str()->check(CLI::Range(1, 50));

@@ -60,6 +60,10 @@ void CheckParams(const EvalParams& p) {
   }
   if (p.time_scale < 0.0) throw std::invalid_argument("time scale must be >= 0");
   if (p.fractions.empty()) throw std::invalid_argument("no observed fractions to report");
+  if (!(p.outlier_weight >= 0.0 && p.outlier_weight < 1.0)) {
+    throw std::invalid_argument("outlier weight must be in [0, 1), got " +
+                                std::to_string(p.outlier_weight));
+  }
   for (double f : p.fractions) {
     if (!(f > 0.0 && f <= 1.0)) {
       throw std::invalid_argument("observed fraction " + std::to_string(f) + " is outside (0, 1]");
@@ -158,6 +162,16 @@ void AddExperts(const prediction::Gmm& g, prediction::ScorerKind scorer,
   if (scorer != prediction::ScorerKind::kPhaseChain) {
     cm->mixtures.emplace_back(g, time_scale, phase_end, speed);
   }
+}
+
+// The outlier models of a classifier over the classes' joint GMMs: one pooled over all classes,
+// or one per class (each pooled over that class's own GMM).
+std::vector<prediction::OutlierModel> Outliers(const std::vector<const prediction::Gmm*>& joints,
+                                               double weight, bool per_class) {
+  if (!per_class) return {prediction::OutlierModel::Pooled(joints, weight)};
+  std::vector<prediction::OutlierModel> out;
+  for (const prediction::Gmm* g : joints) out.push_back(prediction::OutlierModel::Pooled({g}, weight));
+  return out;
 }
 
 // One test trajectory: class `label`, trajectory `index` of that class.
@@ -376,6 +390,8 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   if (!(result.speed.index_rate > 0.0)) result.speed.index_rate = measured.speed.index_rate;
   result.relative_dofs = params.relative_dofs;
   result.progress_step = measured.progress_step;
+  result.outlier_weight = params.outlier_weight;
+  result.outlier_per_class = params.outlier_per_class;
   const double phase_end = ts * (spt - 1);
 
   // Full-library fit of every class (the other classes' models in every fold).
@@ -413,6 +429,11 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
     AddExperts(refit, result.scorer, result.chain, result.speed, ts, phase_end, &own);
     if (!own.chains.empty()) cm->chains[task.label] = own.chains.front();
     if (!own.mixtures.empty()) cm->mixtures[task.label] = own.mixtures.front();
+    if (params.outlier_weight > 0.0) {
+      std::vector<const prediction::Gmm*> joints;
+      for (int c = 0; c < classes; ++c) joints.push_back(c == task.label ? &refit : full[c].get());
+      cm->outliers = Outliers(joints, params.outlier_weight, params.outlier_per_class);
+    }
     const motion::Trajectory& test = cls.trajectories[task.index];
     TestOutcome& out = tests[k];
     out.label = task.label;
@@ -453,6 +474,13 @@ std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(
   }
   cm->calibration = settings.calibration;
   cm->progress_step = settings.progress_step;
+  if (settings.outlier_weight > 0.0) {
+    std::vector<const prediction::Gmm*> joints;
+    for (const model::ClassModel& c : model.classes()) {
+      joints.push_back(c.classifier_gmm ? c.classifier_gmm.get() : c.gmm.get());
+    }
+    cm->outliers = Outliers(joints, settings.outlier_weight, settings.outlier_per_class);
+  }
   // Relative features only with GMMs fitted on them.
   if (!model.classes().front().classifier_gmm && !settings.relative_dofs.empty()) {
     throw std::invalid_argument("ClassifierFromModel: relative DoF without classifier GMMs");
@@ -565,6 +593,8 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   result.speed = settings.speed;
   result.relative_dofs = cm->relative_dofs;
   result.progress_step = cm->progress_step;
+  result.outlier_weight = settings.outlier_weight;
+  result.outlier_per_class = settings.outlier_per_class;
   result.time_scale = model.info().time_scale;
   result.classes = model.num_classes();
   result.rows = Tabulate(tests, params.fractions, result.classes,

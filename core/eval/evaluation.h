@@ -81,6 +81,11 @@ struct EvalParams {
   // DoF the classifier sees relative to the motion's first posture (its GMMs are fitted on the
   // same features); empty = absolute postures.
   std::vector<int> relative_dofs = model::DefaultRelativeDofs();
+  // Weight of the library-wide outlier Gaussian in every class's per-posture likelihood
+  // (prediction::OutlierModel, pooled from the fold's class GMMs), in [0, 1); 0 = off.
+  double outlier_weight = model::ClassifierSettings().outlier_weight;
+  // One outlier Gaussian per class (pooled over that class's GMM) instead of one for all.
+  bool outlier_per_class = model::ClassifierSettings().outlier_per_class;
   // Knots of the piecewise calibration (prediction::FitCalibration), >= 1.
   int calibration_knots = 7;
   // What the calibration's knots are placed on: the motion's progress (distance reached from the
@@ -98,6 +103,8 @@ struct EvalResult {
   prediction::SpeedMixtureParams speed;  // as used (index_rate filled in)
   std::vector<int> relative_dofs;        // as used
   double progress_step = 0.0;            // as measured (ClassifierModel::progress_step)
+  double outlier_weight = 0.0;           // as used (EvalParams::outlier_weight)
+  bool outlier_per_class = false;        // as used (EvalParams::outlier_per_class)
   double time_scale = 0.0;
   int classes = 0;
   int trajectories = 0;

@@ -277,7 +277,9 @@ json ClassifierToJson(const ClassifierSettings& c) {
               {"calibration_key",
                c.calibration.key == prediction::CalibrationKey::kProgress ? "progress"
                                                                          : "distinct_postures"},
-              {"progress_step", c.progress_step}};
+              {"progress_step", c.progress_step},
+              {"outlier_weight", c.outlier_weight},
+              {"outlier_per_class", c.outlier_per_class}};
 }
 
 std::vector<double> ReadNumbers(const Reader& r) {
@@ -367,6 +369,15 @@ ClassifierSettings ReadClassifier(const Reader& r) {
       r.At("progress_step").Fail("must be finite and >= 0");
     }
   }
+  // Optional: bundles from before the outlier model score without it.
+  c.outlier_weight = 0.0;
+  if (r.Has("outlier_weight")) {
+    c.outlier_weight = r.At("outlier_weight").Number();
+    if (!(c.outlier_weight >= 0.0 && c.outlier_weight < 1.0)) {
+      r.At("outlier_weight").Fail("must be in [0, 1)");
+    }
+  }
+  c.outlier_per_class = r.Has("outlier_per_class") && r.At("outlier_per_class").Bool();
   if (c.calibration.calibrated && c.calibration.key == prediction::CalibrationKey::kProgress &&
       !(c.progress_step > 0.0)) {
     r.At("calibration_key").Fail("a progress key needs progress_step > 0");

@@ -299,15 +299,43 @@ Calibration FitCalibration(const std::vector<CalibrationSample>& samples, int kn
     p.k = Locate(knot_at, s.distinct_postures);
     data.push_back(std::move(p));
   }
-  // Starts: softmax of the per-posture mean log-likelihood over 10 (see prediction.md 4.3),
-  // with a few uniform mixes.
+  // Starts: softmax of the per-posture mean log-likelihood over 10 (see prediction.md 4.3), and
+  // a scale of 1 / (the median gap between the top two scores of the samples nearest each knot),
+  // which puts a typical sample mid-way between uniform and certain whatever the scores' scale
+  // (where the first start saturates the softmax the gradient vanishes); each with a few uniform
+  // mixes.
   const int j_count = static_cast<int>(knot_at.size());
+  std::vector<std::vector<double>> gaps(static_cast<size_t>(j_count));
+  for (const Prepared& p : data) {
+    double second = -std::numeric_limits<double>::infinity();
+    bool top_seen = false;
+    for (Eigen::Index c = 0; c < p.centred.size(); ++c) {
+      if (p.centred(c) == 0.0 && !top_seen) {
+        top_seen = true;
+      } else {
+        second = std::max(second, p.centred(c));
+      }
+    }
+    if (!std::isfinite(second)) continue;
+    const int nearest = p.k.w > 0.5 ? std::min(p.k.j + 1, j_count - 1) : p.k.j;
+    gaps[static_cast<size_t>(nearest)].push_back(-second);
+  }
+  std::vector<double> gap_scale(static_cast<size_t>(j_count), 0.0);
+  for (int j = 0; j < j_count; ++j) {
+    std::vector<double>& g = gaps[static_cast<size_t>(j)];
+    if (g.empty()) continue;
+    std::nth_element(g.begin(), g.begin() + static_cast<std::ptrdiff_t>(g.size() / 2), g.end());
+    const double median = g[g.size() / 2];
+    if (median > 0.0 && std::isfinite(median)) gap_scale[static_cast<size_t>(j)] = 1.0 / median;
+  }
   Calibration best;
   best.key = key;
-  for (const double mix : {0.02, 0.1, 0.3}) {
+  for (int start = 0; start < 6; ++start) {
+    const double mix = start % 3 == 0 ? 0.02 : start % 3 == 1 ? 0.1 : 0.3;
     Eigen::VectorXd x(2 * j_count);
     for (int j = 0; j < j_count; ++j) {
-      x(j) = 0.1 / knot_at[j];
+      const double by_gap = gap_scale[static_cast<size_t>(j)];
+      x(j) = start < 3 || !(by_gap > 0.0) ? 0.1 / knot_at[j] : by_gap;
       x(j_count + j) = mix;
     }
     double value = 0.0;

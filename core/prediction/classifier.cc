@@ -25,6 +25,12 @@ double LogAddExp(double a, double b) {
   return m + std::log1p(std::exp(-std::abs(a - b)));
 }
 
+// The larger of the inlier term log(1 - w) + a and the outlier term log(w) + b of the mixture
+// log((1 - w) e^a + w e^b): within log 2 of it, and without an exp / log.
+double RobustLogDensity(double a, double log_inlier, double log_outlier) {
+  return std::max(a + log_inlier, log_outlier);
+}
+
 void CheckParams(const PhaseChainParams& p) {
   if (p.states < 2) {
     throw std::invalid_argument("PhaseChainParams.states must be >= 2, got " +
@@ -282,6 +288,75 @@ void SpeedMixture::LogDensities(double elapsed_s, const Eigen::Ref<const Eigen::
   }
 }
 
+OutlierModel::OutlierModel(const Eigen::Ref<const Eigen::VectorXd>& mean,
+                           const Eigen::Ref<const Eigen::MatrixXd>& covariance, double weight) {
+  if (!(weight >= 0.0 && weight < 1.0)) {
+    throw std::invalid_argument("OutlierModel: weight " + std::to_string(weight) +
+                                " is outside [0, 1)");
+  }
+  const Eigen::Index d = mean.size();
+  if (d == 0 || covariance.rows() != d || covariance.cols() != d) {
+    throw std::invalid_argument("OutlierModel: mean of size " + std::to_string(d) +
+                                " with a " + std::to_string(covariance.rows()) + " x " +
+                                std::to_string(covariance.cols()) + " covariance");
+  }
+  if (!mean.allFinite() || !covariance.allFinite()) {
+    throw std::invalid_argument("OutlierModel: non-finite mean or covariance");
+  }
+  const Eigen::MatrixXd sym = 0.5 * (covariance + covariance.transpose());
+  const Eigen::LLT<Eigen::MatrixXd> llt(sym);
+  if (llt.info() != Eigen::Success) {
+    throw std::invalid_argument("OutlierModel: covariance is not positive definite");
+  }
+  const Eigen::MatrixXd l = llt.matrixL();
+  weight_ = weight;
+  mean_ = mean;
+  whiten_ = l.triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(d, d));
+  log_norm_ = -0.5 * static_cast<double>(d) * std::log(2.0 * M_PI) -
+              l.diagonal().array().log().sum();
+}
+
+OutlierModel OutlierModel::Pooled(const std::vector<const Gmm*>& joints, double weight) {
+  if (joints.empty()) throw std::invalid_argument("OutlierModel::Pooled: no mixtures");
+  const int dim = joints.front()->dim();
+  if (dim < 2) {
+    throw std::invalid_argument("OutlierModel::Pooled: mixtures need dimension >= 2, got " +
+                                std::to_string(dim));
+  }
+  const int d = dim - 1;
+  Eigen::VectorXd mean = Eigen::VectorXd::Zero(d);
+  Eigen::MatrixXd second = Eigen::MatrixXd::Zero(d, d);  // E[q q^T]
+  const double share = 1.0 / static_cast<double>(joints.size());
+  for (size_t c = 0; c < joints.size(); ++c) {
+    const Gmm& g = *joints[c];
+    if (g.dim() != dim) {
+      throw std::invalid_argument("OutlierModel::Pooled: mixture " + std::to_string(c) +
+                                  " has dimension " + std::to_string(g.dim()) + ", expected " +
+                                  std::to_string(dim));
+    }
+    for (int m = 0; m < g.components(); ++m) {
+      const double w = share * g.weights()(m);
+      const Eigen::VectorXd mu = g.means().block(1, m, d, 1);
+      mean += w * mu;
+      second += w * (g.covariances()[m].block(1, 1, d, d) + mu * mu.transpose());
+    }
+  }
+  const Eigen::MatrixXd cov = second - mean * mean.transpose();
+  return OutlierModel(mean, cov, weight);
+}
+
+double OutlierModel::LogDensity(const Eigen::Ref<const Eigen::VectorXd>& q) const {
+  FORESIGHT_DEMAND(q.size() == mean_.size());
+  // Row by row (allocation-free): z_r = sum_{c <= r} (L^-1)_rc (q_c - mean_c).
+  double sq = 0.0;
+  for (Eigen::Index r = 0; r < mean_.size(); ++r) {
+    double z = 0.0;
+    for (Eigen::Index c = 0; c <= r; ++c) z += whiten_(r, c) * (q(c) - mean_(c));
+    sq += z * z;
+  }
+  return log_norm_ - 0.5 * sq;
+}
+
 MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
     : model_(std::move(model)) {
   if (!model_) throw std::invalid_argument("MotionClassifier: null model");
@@ -342,6 +417,21 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
         "MotionClassifier: the calibration is keyed on progress but the model has no "
         "progress_step");
   }
+  if (m.outliers.size() > 1 && static_cast<int>(m.outliers.size()) != num_classes_) {
+    throw std::invalid_argument("MotionClassifier: " + std::to_string(m.outliers.size()) +
+                                " outlier models for " + std::to_string(num_classes_) +
+                                " classes");
+  }
+  inlier_log_.resize(static_cast<Eigen::Index>(m.outliers.size()));
+  outlier_log_.resize(static_cast<Eigen::Index>(m.outliers.size()));
+  for (size_t i = 0; i < m.outliers.size(); ++i) {
+    if (m.outliers[i].dof() != d) {
+      throw std::invalid_argument("MotionClassifier: outlier model " + std::to_string(i) +
+                                  " has " + std::to_string(m.outliers[i].dof()) +
+                                  " DoF, the experts " + std::to_string(d));
+    }
+    inlier_log_(static_cast<Eigen::Index>(i)) = std::log1p(-m.outliers[i].weight());
+  }
   last_q_.resize(d);
   first_q_ = Eigen::VectorXd::Zero(d);
   feature_.resize(d);
@@ -352,6 +442,7 @@ void MotionClassifier::Reset() {
   scores_ = Eigen::VectorXd::Zero(num_classes());
   chain_scores_ = Eigen::VectorXd::Zero(num_classes());
   speed_scores_ = Eigen::VectorXd::Zero(num_classes());
+  robust_speed_ = Eigen::VectorXd::Zero(num_classes());
   for (Eigen::VectorXd& a : alpha_) a.setConstant(kNegInf);
   for (size_t c = 0; c < speed_ll_.size(); ++c) speed_ll_[c] = model_->mixtures[c].log_prior();
   last_time_ = 0.0;
@@ -405,11 +496,25 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
   feature_ = q;
   for (const int r : model_->relative_dofs) feature_(r) -= first_q_(r);
   const Eigen::VectorXd& x = feature_;
+  const std::vector<OutlierModel>& outliers = model_->outliers;
+  const bool robust = !outliers.empty();
+  for (size_t i = 0; i < outliers.size(); ++i) {
+    const double w = outliers[i].weight();
+    outlier_log_(static_cast<Eigen::Index>(i)) =
+        w > 0.0 ? std::log(w) + outliers[i].LogDensity(x) : kNegInf;
+  }
+  // Index of class c's outlier model.
+  auto outlier_of = [&](int c) { return static_cast<Eigen::Index>(outliers.size() == 1 ? 0 : c); };
   for (int c = 0; c < static_cast<int>(model_->chains.size()); ++c) {
     const PhaseChain& chain = model_->chains[c];
     const int j_count = chain.states();
     Eigen::Ref<Eigen::VectorXd> e = emission_.head(j_count);
     chain.EmissionLogDensities(x, e);
+    if (robust) {
+      const double log_inlier = inlier_log_(outlier_of(c));
+      const double log_outlier = outlier_log_(outlier_of(c));
+      for (int j = 0; j < j_count; ++j) e(j) = RobustLogDensity(e(j), log_inlier, log_outlier);
+    }
     Eigen::VectorXd& a = alpha_[c];
     double total = kNegInf;
     if (first) {
@@ -448,8 +553,10 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
       ll(k) += dens(k);
       best = std::max(best, ll(k));
     }
+    const double previous = speed_scores_(c);
     if (best == kNegInf) {
       speed_scores_(c) = kNegInf;
+      if (robust) robust_speed_(c) += outlier_log_(outlier_of(c)) - std::log(mix.phase_end());
       continue;
     }
     // Bayesian model average over the speed hypotheses (prior in ll); drop the hopeless ones.
@@ -463,10 +570,20 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
       }
     }
     speed_scores_(c) = best + std::log(sum);
+    if (robust) {
+      // The posture's predictive density under the class (the speed-averaged increment) mixed
+      // with the outlier Gaussian; the hypotheses themselves are scored as before, so pruning
+      // (and the per-posture cost) is unchanged.
+      const double increment =
+          previous == kNegInf ? kNegInf : speed_scores_(c) - previous;
+      robust_speed_(c) += RobustLogDensity(
+          increment, inlier_log_(outlier_of(c)),
+          outlier_log_(outlier_of(c)) - std::log(mix.phase_end()));
+    }
   }
   scores_.setZero();
   if (!model_->chains.empty()) scores_ += chain_scores_;
-  if (!model_->mixtures.empty()) scores_ += speed_scores_;
+  if (!model_->mixtures.empty()) scores_ += robust ? robust_speed_ : speed_scores_;
   return true;
 }
 

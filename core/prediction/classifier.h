@@ -153,6 +153,44 @@ enum class ScorerKind {
   kBoth,          // the sum of both (a product of experts)
 };
 
+// The outlier part of a class's per-posture likelihood: a Gaussian over the classifier features
+// (e.g. the pooled distribution of every class's postures, the same for all classes). With
+// weight w > 0 a posture x adds max(log((1 - w) p_c(x | earlier postures)), log(w p_bg(x) u))
+// to class c's score instead of log p_c(x | earlier postures) (the larger term of the mixture
+// with the outlier Gaussian, within log 2 of its log): for the speed mixture p_c(x | earlier) is
+// the speed-averaged predictive density (the increment of its score; the hypotheses are updated
+// and pruned as without outliers, so the cost per posture stays) and u = 1 / phase_end; for the
+// chain it is each state's emission, u = 1. One posture that none of a class's training motions
+// came near (a tracking glitch, an unusual detail of this person) then costs that class a
+// bounded amount instead of hundreds of nats that outvote the rest of the motion. Immutable.
+class OutlierModel {
+ public:
+  // Off (weight 0): the experts' likelihoods are used as they are.
+  OutlierModel() = default;
+  // mean: size dof; covariance: dof x dof, SPD; weight in [0, 1). Throws std::invalid_argument
+  // for mismatched sizes, non-finite entries, a covariance that is not SPD or a weight outside
+  // [0, 1).
+  OutlierModel(const Eigen::Ref<const Eigen::VectorXd>& mean,
+               const Eigen::Ref<const Eigen::MatrixXd>& covariance, double weight);
+
+  // The pooled Gaussian (law of total covariance) of the q-marginals (dimensions 1..D-1) of the
+  // equal-weight mixture of `joints` (GMMs over [phase, q], the same D >= 2). Throws
+  // std::invalid_argument for no joints, different dimensions or a weight outside [0, 1).
+  [[nodiscard]] static OutlierModel Pooled(const std::vector<const Gmm*>& joints, double weight);
+
+  double weight() const { return weight_; }
+  // Feature dimension (0 when off).
+  int dof() const { return static_cast<int>(mean_.size()); }
+  // log p_bg(q); q has size dof(); not checked. Requires dof() > 0.
+  [[nodiscard]] double LogDensity(const Eigen::Ref<const Eigen::VectorXd>& q) const;
+
+ private:
+  double weight_ = 0.0;
+  Eigen::VectorXd mean_;
+  Eigen::MatrixXd whiten_;  // L^-1 of the covariance, lower triangular
+  double log_norm_ = 0.0;
+};
+
 // What the classifier needs, shared between all tracked people, and the calibration of the
 // posterior. A class's score is the sum of the scores of the experts present: the phase chain
 // (if `chains` is non-empty) and the speed mixture (if `mixtures` is non-empty); when both are
@@ -174,6 +212,9 @@ struct ClassifierModel {
   Calibration calibration;
   std::vector<int> relative_dofs;
   double progress_step = 0.0;
+  // Robust per-posture likelihoods: empty = off; one entry = shared by every class; one per
+  // class = class c uses entry c. Each entry's dof must match the experts'.
+  std::vector<OutlierModel> outliers;
 };
 
 // Online motion classifier for one tracked person. Feed postures one at a time with Update. The
@@ -184,7 +225,8 @@ struct ClassifierModel {
 // the history length. Neither the motion's total duration nor its observed fraction is needed:
 // the chain infers the phase, the mixture maps elapsed seconds to phase under each speed.
 // Exact repeats of the previous posture (a sensor frame saved twice) carry no information and
-// leave the scores unchanged (they do advance time).
+// leave the scores unchanged (they do advance time). With the model's outlier models each
+// posture's per-expert density is mixed with its class's outlier Gaussian (OutlierModel).
 //
 // Phase handling (live stream): the motion starts at the first posture after construction or
 // Reset(); that posture defines time 0 and, for the model's relative_dofs, the reference
@@ -195,7 +237,8 @@ struct ClassifierModel {
 // know; the caller must Reset() when a new motion starts (e.g. after a rest).
 class MotionClassifier {
  public:
-  // Throws std::invalid_argument for a null model, no experts, experts of different dof,
+  // Throws std::invalid_argument for a null model, no experts, experts of different dof, an
+  // outlier model of another dof, a number of outlier models other than 0, 1 or the classes,
   // chains and mixtures for different numbers of classes, relative_dofs that are not
   // increasing indices in [0, dof), a negative or non-finite progress_step, or a calibration
   // keyed on progress without a progress_step > 0.
@@ -243,6 +286,7 @@ class MotionClassifier {
   Eigen::VectorXd speed_scratch_;  // scratch of SpeedMixture::LogDensities
   Eigen::VectorXd chain_scores_;
   Eigen::VectorXd speed_scores_;
+  Eigen::VectorXd robust_speed_;  // per class: sum of the robust per-posture increments
   Eigen::VectorXd scores_;
   double first_time_ = 0.0;
   Eigen::VectorXd last_q_;
@@ -251,6 +295,8 @@ class MotionClassifier {
   Eigen::VectorXd feature_;   // scratch: q with relative_dofs made relative
   Eigen::VectorXd emission_;  // scratch, size max J
   Eigen::VectorXd next_;      // scratch, size max J
+  Eigen::VectorXd outlier_log_;  // scratch: log(w) + log p_bg(x) per outlier model
+  Eigen::VectorXd inlier_log_;   // log(1 - w) per outlier model
   double last_time_ = 0.0;
   int postures_ = 0;
   int distinct_ = 0;

@@ -131,6 +131,7 @@ TEST(LeaveOneOut, RecognisesSeparableClassesAndWritesTheTable) {
   EXPECT_NEAR(r.rows.back().fraction, 1.0, 1e-12);
   EXPECT_GE(r.rows.back().recognition, 0.95);
   EXPECT_TRUE(r.calibration.calibrated);
+  EXPECT_DOUBLE_EQ(r.outlier_weight, model::ClassifierSettings().outlier_weight);
   for (const FractionMetrics& m : r.rows) {
     EXPECT_GE(m.ece, 0.0);
     EXPECT_LE(m.ece, 1.0);
@@ -172,6 +173,9 @@ TEST(LeaveOneOut, RejectsBadParamsAndLibraries) {
   p = SmallParams();
   p.fractions = {0.0};
   EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument);
+  p = SmallParams();
+  p.outlier_weight = 1.0;
+  EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument);
   motion::MotionLibrary one = lib;
   one.classes.resize(1);
   EXPECT_THROW((void)RunLeaveOneOut(one, SmallParams()), std::invalid_argument);
@@ -201,6 +205,8 @@ TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
   s.speed.prior_log_sd = 0.2;
   s.calibration.key = prediction::CalibrationKey::kProgress;
   s.progress_step = 0.015;
+  s.outlier_weight = 0.003;
+  s.outlier_per_class = true;
   info.classifier = s;
   const model::MotionModel with(info, m->human_model().params(), m->grid(), m->classes());
   const auto back = model::ParseBundle(model::SerializeBundle(with));
@@ -216,6 +222,17 @@ TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
   EXPECT_EQ(back->info().classifier->calibration.key, prediction::CalibrationKey::kProgress);
   EXPECT_DOUBLE_EQ(back->info().classifier->progress_step, 0.015);
   EXPECT_DOUBLE_EQ(ClassifierFromModel(*back)->progress_step, 0.015);
+  EXPECT_DOUBLE_EQ(back->info().classifier->outlier_weight, 0.003);
+  EXPECT_TRUE(back->info().classifier->outlier_per_class);
+  {
+    const std::shared_ptr<const prediction::ClassifierModel> cm = ClassifierFromModel(*back);
+    ASSERT_EQ(cm->outliers.size(), 3u) << "one per class";
+    EXPECT_DOUBLE_EQ(cm->outliers[2].weight(), 0.003);
+    model::ModelInfo off = back->info();
+    off.classifier->outlier_weight = 0.0;
+    const model::MotionModel without(off, m->human_model().params(), m->grid(), m->classes());
+    EXPECT_TRUE(ClassifierFromModel(without)->outliers.empty());
+  }
   // A progress key without a progress step is refused when read.
   info.classifier->progress_step = 0.0;
   const model::MotionModel broken(info, m->human_model().params(), m->grid(), m->classes());

@@ -156,6 +156,8 @@ TEST_F(BundleTest, StoresTheClassifierGmmsAndSettings) {
   EXPECT_DOUBLE_EQ(back->info().classifier->time_scale, 1.0);
   EXPECT_GT(model_->info().classifier->progress_step, 0.0) << "measured on the library";
   EXPECT_DOUBLE_EQ(back->info().classifier->progress_step, model_->info().classifier->progress_step);
+  EXPECT_DOUBLE_EQ(back->info().classifier->outlier_weight, ClassifierSettings().outlier_weight);
+  EXPECT_FALSE(back->info().classifier->outlier_per_class);
   for (int c = 0; c < 2; ++c) {
     ASSERT_TRUE(back->classes()[c].classifier_gmm);
     EXPECT_EQ(back->classes()[c].classifier_gmm->means(),
@@ -174,7 +176,8 @@ TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
   const std::string bytes = SerializeBundle(*model_);
   nlohmann::json doc = nlohmann::json::from_cbor(bytes.begin() + 24, bytes.end());
   for (const char* key : {"knot_postures", "knot_scales", "knot_mixes", "relative_dofs",
-                          "classifier_time_scale", "calibration_key", "progress_step"}) {
+                          "classifier_time_scale", "calibration_key", "progress_step",
+                          "outlier_weight", "outlier_per_class"}) {
     ASSERT_EQ(doc["info"]["classifier"].erase(key), 1u) << key;
   }
   for (nlohmann::json& c : doc["classes"]) ASSERT_EQ(c.erase("classifier_gmm"), 1u);
@@ -193,6 +196,8 @@ TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
   EXPECT_EQ(back->info().classifier->calibration.key,
             prediction::CalibrationKey::kDistinctPostures);
   EXPECT_EQ(back->info().classifier->progress_step, 0.0);
+  EXPECT_EQ(back->info().classifier->outlier_weight, 0.0) << "scored as before: no outlier model";
+  EXPECT_FALSE(back->info().classifier->outlier_per_class);
   EXPECT_FALSE(back->classes()[0].classifier_gmm);
 }
 

@@ -256,6 +256,17 @@ TEST(CalibrationTest, PiecewiseScaleInterpolatesInLogPostures) {
   EXPECT_THROW((void)CalibrationScale(bad, 5), std::invalid_argument);
 }
 
+// A class drawn from softmax(a * scores).
+int DrawFromSoftmax(double a, const Eigen::VectorXd& scores, std::mt19937_64* rng) {
+  Eigen::VectorXd p = (a * (scores.array() - scores.maxCoeff())).exp();
+  p /= p.sum();
+  double r = std::uniform_real_distribution<double>(0.0, 1.0)(*rng);
+  for (Eigen::Index c = 0; c < p.size(); ++c) {
+    if ((r -= p(c)) < 0.0) return static_cast<int>(c);
+  }
+  return static_cast<int>(p.size()) - 1;
+}
+
 TEST(CalibrationTest, RecoversATemperatureThatChangesWithTheEvidenceCount) {
   // Labels drawn from softmax(a(n) S) with a = 0.5 for short prefixes and 0.05 for long ones:
   // no single power law of n fits both; the knots must recover both levels.
@@ -269,17 +280,7 @@ TEST(CalibrationTest, RecoversATemperatureThatChangesWithTheEvidenceCount) {
     const double spread = s.distinct_postures < 20 ? 4.0 : 40.0;
     s.scores.resize(4);
     for (int c = 0; c < 4; ++c) s.scores(c) = spread * noise(rng);
-    Eigen::VectorXd p = (a * (s.scores.array() - s.scores.maxCoeff())).exp();
-    p /= p.sum();
-    std::uniform_real_distribution<double> u(0.0, 1.0);
-    double r = u(rng);
-    s.label = 3;
-    for (int c = 0; c < 4; ++c) {
-      if ((r -= p(c)) < 0.0) {
-        s.label = c;
-        break;
-      }
-    }
+    s.label = DrawFromSoftmax(a, s.scores, &rng);
     samples.push_back(s);
   }
   const Calibration fit = FitCalibration(samples);
@@ -300,6 +301,34 @@ TEST(CalibrationTest, RecoversATemperatureThatChangesWithTheEvidenceCount) {
   EXPECT_EQ(on_progress.key, CalibrationKey::kProgress);
   EXPECT_NEAR(CalibrationScale(on_progress, 8 * 1.37), 0.5, 0.12);
   EXPECT_NEAR(CalibrationScale(on_progress, 65 * 1.37), 0.05, 0.012);
+}
+
+TEST(CalibrationTest, FitDoesNotDependOnTheScaleOfTheScores) {
+  // Labels from softmax(2e-5 S) with score gaps of 1e5 nats (long prefixes of tight densities):
+  // the default start 0.1 / n saturates the softmax, where the gradient vanishes. The fit must
+  // find the same optimum as on the scores divided by 1e5 (scale 2), up to that factor.
+  std::mt19937_64 rng(23);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  std::vector<CalibrationSample> big, small;
+  for (int i = 0; i < 3000; ++i) {
+    CalibrationSample s;
+    s.distinct_postures = 20 + i % 30;
+    s.scores.resize(5);
+    for (int c = 0; c < 5; ++c) s.scores(c) = 1e5 * noise(rng);
+    s.label = DrawFromSoftmax(2e-5, s.scores, &rng);
+    big.push_back(s);
+    s.scores /= 1e5;
+    small.push_back(s);
+  }
+  const Calibration fit_big = FitCalibration(big, 3);
+  const Calibration fit_small = FitCalibration(small, 3);
+  EXPECT_NEAR(fit_big.fitted_nll, fit_small.fitted_nll, 1e-3);
+  for (const double n : {20.0, 35.0, 49.0}) {
+    EXPECT_NEAR(CalibrationScale(fit_big, n), 2e-5, 5e-6) << "n = " << n;
+    EXPECT_NEAR(1e5 * CalibrationScale(fit_big, n), CalibrationScale(fit_small, n),
+                0.05 * CalibrationScale(fit_small, n))
+        << "n = " << n;
+  }
 }
 
 TEST(CalibrationTest, RejectsBadSamples) {
@@ -486,6 +515,122 @@ TEST(SpeedMixtureTest, RejectsBadParamsAndMismatchedExperts) {
   m->chains = {LineChain(0), LineChain(1)};
   m->mixtures.emplace_back(LineJointGmm(0), 1.0, 99.0, SpeedMixtureParams{});
   EXPECT_THROW(MotionClassifier{m}, std::invalid_argument);
+}
+
+// Joint [phase, q] GMM with one component at q-mean mu and q-block covariance s.
+Gmm OneComponentJoint(const Eigen::Vector3d& mu, const Eigen::Matrix3d& s) {
+  Eigen::MatrixXd mean = Eigen::MatrixXd::Zero(1 + kDof, 1);
+  mean.block(1, 0, kDof, 1) = mu;
+  Eigen::MatrixXd cov = Eigen::MatrixXd::Identity(1 + kDof, 1 + kDof);
+  cov(0, 0) = 50.0;
+  cov.block(1, 1, kDof, kDof) = s;
+  return Gmm(Eigen::VectorXd::Ones(1), mean, {cov});
+}
+
+TEST(OutlierModelTest, PooledGaussianHasTheMixtureMomentsAndDensity) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Eigen::Vector3d m1, m2;
+  Eigen::Matrix3d a1, a2;
+  for (int i = 0; i < 3; ++i) {
+    m1(i) = n01(rng);
+    m2(i) = n01(rng);
+  }
+  for (int i = 0; i < 9; ++i) {
+    a1(i) = 0.3 * n01(rng);
+    a2(i) = 0.3 * n01(rng);
+  }
+  const Eigen::Matrix3d s1 = a1 * a1.transpose() + 0.01 * Eigen::Matrix3d::Identity();
+  const Eigen::Matrix3d s2 = a2 * a2.transpose() + 0.01 * Eigen::Matrix3d::Identity();
+  const Gmm g1 = OneComponentJoint(m1, s1), g2 = OneComponentJoint(m2, s2);
+  const OutlierModel pooled = OutlierModel::Pooled({&g1, &g2}, 0.01);
+  EXPECT_EQ(pooled.dof(), kDof);
+  EXPECT_DOUBLE_EQ(pooled.weight(), 0.01);
+  // Law of total covariance of the equal-weight mixture of the two q-marginals.
+  const Eigen::Vector3d mean = 0.5 * (m1 + m2);
+  const Eigen::Matrix3d cov = 0.5 * (s1 + s2) + 0.25 * (m1 - m2) * (m1 - m2).transpose();
+  const Gmm reference(Eigen::VectorXd::Ones(1), mean, {cov});
+  for (int trial = 0; trial < 5; ++trial) {
+    Eigen::VectorXd q(kDof);
+    for (int i = 0; i < kDof; ++i) q(i) = 2.0 * n01(rng);
+    EXPECT_NEAR(pooled.LogDensity(q), reference.LogDensity(q), 1e-9);
+  }
+  EXPECT_EQ(OutlierModel().weight(), 0.0);
+  EXPECT_EQ(OutlierModel().dof(), 0);
+  EXPECT_THROW(OutlierModel::Pooled({&g1}, 1.0), std::invalid_argument);
+  EXPECT_THROW(OutlierModel::Pooled({&g1}, -0.1), std::invalid_argument);
+  EXPECT_THROW(OutlierModel::Pooled({}, 0.1), std::invalid_argument);
+  const Gmm g4 = LineJointGmm(0);  // dimension 4 as well: accepted
+  EXPECT_NO_THROW((void)OutlierModel::Pooled({&g1, &g4}, 0.1));
+  const Gmm g2d(Eigen::VectorXd::Ones(1), Eigen::MatrixXd::Zero(2, 1), {Eigen::MatrixXd::Identity(2, 2)});
+  EXPECT_THROW(OutlierModel::Pooled({&g1, &g2d}, 0.1), std::invalid_argument);
+  Eigen::Matrix3d singular = Eigen::Matrix3d::Zero();
+  singular(0, 0) = 1.0;
+  EXPECT_THROW(OutlierModel(mean, singular, 0.1), std::invalid_argument);
+  EXPECT_THROW(OutlierModel(Eigen::VectorXd::Zero(2), cov, 0.1), std::invalid_argument);
+}
+
+TEST(ClassifierTest, OutlierModelBoundsWhatOneWildPostureCosts) {
+  constexpr double kWeight = 1e-3;
+  const Gmm g0 = LineJointGmm(0), g1 = LineJointGmm(1);
+  const auto plain = TwoMixtures();
+  auto robust = std::make_shared<ClassifierModel>(*plain);
+  robust->outliers = {OutlierModel::Pooled({&g0, &g1}, kWeight)};
+  // The first 20 of 100 postures of class 0's motion, with and without one wild posture (a
+  // tracking glitch far out along DoF 1, class 1's axis) inserted between postures 15 and 16.
+  Eigen::VectorXd glitch = Eigen::VectorXd::Zero(kDof);
+  glitch(1) = 30.0;
+  auto play = [&](const std::shared_ptr<const ClassifierModel>& m, bool with_glitch) {
+    MotionClassifier c(m);
+    for (int i = 0; i < 20; ++i) {
+      c.Update(i / 30.0, Posture(0, i / 99.0));
+      if (with_glitch && i == 15) c.Update((i + 0.5) / 30.0, glitch);
+    }
+    return c.scores();
+  };
+  const Eigen::VectorXd plain_clean = play(plain, false), plain_glitch = play(plain, true);
+  const Eigen::VectorXd robust_clean = play(robust, false), robust_glitch = play(robust, true);
+  EXPECT_GT(plain_clean(0), plain_clean(1));
+  EXPECT_GT(plain_glitch(1), plain_glitch(0)) << "without the outlier model one glitch decides";
+  EXPECT_GT(robust_glitch(0), robust_glitch(1)) << "with it the motion decides";
+  // The true class's postures are far above the outlier level: each only pays about
+  // log(1 - w). No score drops by more than that (the outlier term only adds probability).
+  EXPECT_NEAR(robust_clean(0) - plain_clean(0), 20.0 * std::log1p(-kWeight), 1e-9);
+  for (int c = 0; c < 2; ++c) {
+    EXPECT_GE(robust_clean(c) - plain_clean(c), 20.0 * std::log1p(-kWeight) - 1e-9);
+  }
+  // The glitch itself costs every class exactly the outlier level log(w p_bg(x) / phase_end).
+  const double level =
+      std::log(kWeight) + robust->outliers.front().LogDensity(glitch) - std::log(99.0);
+  MotionClassifier step(robust);
+  for (int i = 0; i < 16; ++i) step.Update(i / 30.0, Posture(0, i / 99.0));
+  const Eigen::VectorXd before = step.scores();
+  step.Update(15.5 / 30.0, glitch);
+  for (int c = 0; c < 2; ++c) EXPECT_NEAR(step.scores()(c) - before(c), level, 1e-9);
+  // The speed hypotheses are updated as without the outlier model: same phase estimate.
+  MotionClassifier step_plain(plain);
+  for (int i = 0; i < 16; ++i) step_plain.Update(i / 30.0, Posture(0, i / 99.0));
+  step_plain.Update(15.5 / 30.0, glitch);
+  EXPECT_EQ(step.PhaseEstimate(), step_plain.PhaseEstimate());
+  // One outlier model per class is accepted; other counts and DoF are refused.
+  auto per_class = std::make_shared<ClassifierModel>(*plain);
+  per_class->outliers = {OutlierModel::Pooled({&g0}, kWeight), OutlierModel::Pooled({&g1}, kWeight)};
+  EXPECT_NO_THROW(MotionClassifier{per_class});
+  auto three = std::make_shared<ClassifierModel>(*per_class);
+  three->outliers.push_back(three->outliers.front());
+  EXPECT_THROW(MotionClassifier{three}, std::invalid_argument);
+  auto wrong_dof = std::make_shared<ClassifierModel>(*plain);
+  wrong_dof->outliers = {OutlierModel(Eigen::VectorXd::Zero(2), Eigen::MatrixXd::Identity(2, 2), kWeight)};
+  EXPECT_THROW(MotionClassifier{wrong_dof}, std::invalid_argument);
+  // The chain's emissions get the same bound.
+  auto chains = std::make_shared<ClassifierModel>(*TwoLines());
+  chains->outliers = robust->outliers;
+  MotionClassifier chain(chains);
+  for (int i = 0; i < 20; ++i) {
+    chain.Update(0.02 * i, Posture(0, i / 39.0));
+    if (i == 15) chain.Update(0.02 * i + 0.01, glitch);
+  }
+  EXPECT_GT(chain.scores()(0), chain.scores()(1));
 }
 
 }  // namespace
