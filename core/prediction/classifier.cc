@@ -13,6 +13,13 @@
 #include "core/common/demand.h"
 #include "core/prediction/gmr.h"
 
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+#define FORESIGHT_X86_DISPATCH 1
+#include <immintrin.h>
+#else
+#define FORESIGHT_X86_DISPATCH 0
+#endif
+
 namespace foresight::prediction {
 namespace {
 
@@ -160,6 +167,84 @@ void CheckSpeedParams(const SpeedMixtureParams& p) {
   }
 }
 
+// The component-interleaved whitening of SpeedMixture (see its members): lane m of entry e of
+// tri is entry e of L_m^-1, lane m of row r of offset / gain is (L_m^-1 mu_q,m)(r) / (L_m^-1 g_m)(r).
+struct WhitenedLanes {
+  const double* tri;
+  const double* offset;
+  const double* gain;
+  int dof;
+  int lanes;  // a multiple of 4
+};
+
+// For every lane m: z_m = L_m^-1 (q - mu_q,m), sq[m] = |z_m|^2, dot[m] = z_m . h_m. Four lanes
+// at a time kept in registers, row r of z accumulated then folded into sq and dot, so z is never
+// stored. Portable (SSE2 under the default x86-64 flags).
+void WhitenPortable(const WhitenedLanes& w, const double* q, double* sq, double* dot) {
+  using Block = Eigen::Map<const Eigen::Array4d, Eigen::Unaligned>;
+  const int P = w.lanes;
+  for (int blk = 0; blk < P; blk += 4) {
+    Eigen::Array4d sq4 = Eigen::Array4d::Zero();
+    Eigen::Array4d dot4 = Eigen::Array4d::Zero();
+    const double* tri = w.tri + blk;
+    for (int r = 0; r < w.dof; ++r) {
+      const Eigen::Index row = static_cast<Eigen::Index>(r) * P + blk;
+      Eigen::Array4d zr = -Block(w.offset + row);
+      for (int c = 0; c <= r; ++c, tri += P) zr += Block(tri) * q[c];
+      sq4 += zr.square();
+      dot4 += zr * Block(w.gain + row);
+    }
+    Eigen::Map<Eigen::Array4d, Eigen::Unaligned>(sq + blk) = sq4;
+    Eigen::Map<Eigen::Array4d, Eigen::Unaligned>(dot + blk) = dot4;
+  }
+}
+
+#if FORESIGHT_X86_DISPATCH
+// WhitenPortable for lanes [first, first + 4 B) with 256-bit registers and fused multiply-adds:
+// one instruction per matrix entry and four lanes, where the portable kernel needs four. B > 1
+// runs B independent chains of multiply-adds at once, which hides their latency.
+template <int B>
+__attribute__((target("avx2,fma"))) inline void WhitenBlocksAvx2(const WhitenedLanes& w,
+                                                                 const double* q, int first,
+                                                                 double* sq, double* dot) {
+  const int P = w.lanes;
+  __m256d sq_acc[B], dot_acc[B], z[B];
+  for (int b = 0; b < B; ++b) sq_acc[b] = dot_acc[b] = _mm256_setzero_pd();
+  const double* tri = w.tri + first;
+  for (int r = 0; r < w.dof; ++r) {
+    const double* offset = w.offset + static_cast<std::ptrdiff_t>(r) * P + first;
+    const double* gain = w.gain + static_cast<std::ptrdiff_t>(r) * P + first;
+    for (int b = 0; b < B; ++b) z[b] = _mm256_sub_pd(_mm256_setzero_pd(), _mm256_loadu_pd(offset + 4 * b));
+    for (int c = 0; c <= r; ++c, tri += P) {
+      const __m256d qc = _mm256_broadcast_sd(q + c);
+      for (int b = 0; b < B; ++b) z[b] = _mm256_fmadd_pd(_mm256_loadu_pd(tri + 4 * b), qc, z[b]);
+    }
+    for (int b = 0; b < B; ++b) {
+      sq_acc[b] = _mm256_fmadd_pd(z[b], z[b], sq_acc[b]);
+      dot_acc[b] = _mm256_fmadd_pd(z[b], _mm256_loadu_pd(gain + 4 * b), dot_acc[b]);
+    }
+  }
+  for (int b = 0; b < B; ++b) {
+    _mm256_storeu_pd(sq + first + 4 * b, sq_acc[b]);
+    _mm256_storeu_pd(dot + first + 4 * b, dot_acc[b]);
+  }
+}
+
+// WhitenPortable for CPUs with AVX2 and FMA (chosen at run time, so the binary still runs on
+// any x86-64). Equal to it up to rounding.
+__attribute__((target("avx2,fma"))) void WhitenAvx2(const WhitenedLanes& w, const double* q,
+                                                    double* sq, double* dot) {
+  int first = 0;
+  for (; first + 8 <= w.lanes; first += 8) WhitenBlocksAvx2<2>(w, q, first, sq, dot);
+  if (first < w.lanes) WhitenBlocksAvx2<1>(w, q, first, sq, dot);
+}
+
+bool CpuHasAvx2Fma() {
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+}
+#endif
+
 }  // namespace
 
 SpeedMixture::SpeedMixture(const Gmm& joint, double phase_per_index, double phase_end,
@@ -178,6 +263,9 @@ SpeedMixture::SpeedMixture(const Gmm& joint, double phase_per_index, double phas
   dof_ = joint.dim() - 1;
   phase_end_ = phase_end;
   prune_nats_ = params.prune_nats;
+#if FORESIGHT_X86_DISPATCH
+  avx2_ = params.cpu_dispatch && CpuHasAvx2Fma();
+#endif
   const int h = params.hypotheses;
   phase_rates_.resize(h);
   log_prior_.resize(h);
@@ -243,30 +331,21 @@ void SpeedMixture::LogDensities(double elapsed_s, const Eigen::Ref<const Eigen::
                                 Eigen::Ref<Eigen::VectorXd> scratch) const {
   using Lanes = Eigen::Map<Eigen::ArrayXd, Eigen::Unaligned>;
   using ConstLanes = Eigen::Map<const Eigen::ArrayXd, Eigen::Unaligned>;
-  using Block = Eigen::Map<const Eigen::Array4d, Eigen::Unaligned>;
   const int P = padded_;
-  const int d = dof_;
   Lanes z(scratch.data(), P);
   Lanes sq(scratch.data() + P, P);
   Lanes dot(scratch.data() + 2 * P, P);
   Lanes v(scratch.data() + 3 * P, P);
-  // Four components at a time (kept in registers): row r of z_m = L_m^-1 (q - mu_q,m), then
-  // |z_m|^2 and z_m . h_m (h_m = L_m^-1 g_m) accumulated row by row, so z is never stored.
-  const double* qd = q.data();
-  for (int blk = 0; blk < P; blk += 4) {
-    Eigen::Array4d sq4 = Eigen::Array4d::Zero();
-    Eigen::Array4d dot4 = Eigen::Array4d::Zero();
-    const double* tri = tri_.data() + blk;
-    for (int r = 0; r < d; ++r) {
-      const Eigen::Index row = static_cast<Eigen::Index>(r) * P + blk;
-      Eigen::Array4d zr = -Block(offset_.data() + row);
-      for (int c = 0; c <= r; ++c, tri += P) zr += Block(tri) * qd[c];
-      sq4 += zr.square();
-      dot4 += zr * Block(gain_.data() + row);
-    }
-    sq.segment(blk, 4) = sq4;
-    dot.segment(blk, 4) = dot4;
+  const WhitenedLanes lanes{tri_.data(), offset_.data(), gain_.data(), dof_, P};
+#if FORESIGHT_X86_DISPATCH
+  if (avx2_) {
+    WhitenAvx2(lanes, q.data(), sq.data(), dot.data());
+  } else {
+    WhitenPortable(lanes, q.data(), sq.data(), dot.data());
   }
+#else
+  WhitenPortable(lanes, q.data(), sq.data(), dot.data());
+#endif
   // Per component the whitened residual |z_m - h_m delta|^2 in delta = t - mu_t,m is
   // |z_m|^2 - 2 delta z_m.h_m + delta^2 |h_m|^2: a = constant term (with the normalisers),
   // b = linear coefficient.

@@ -89,6 +89,10 @@ struct SpeedMixtureParams {
   // A hypothesis whose running log-likelihood falls this far below the class's best is dropped
   // for the rest of the motion, nats, > 0.
   double prune_nats = 30.0;
+  // Whiten postures with the AVX2 + FMA kernel when the CPU has both (picked at run time; the
+  // binary still runs on any x86-64). False forces the portable kernel. Both give the same
+  // densities up to rounding; the AVX2 one takes about half the time.
+  bool cpu_dispatch = true;
 };
 
 // One class's joint [phase, q] GMM scored at the phase a speed hypothesis assigns to a posture:
@@ -115,6 +119,8 @@ class SpeedMixture {
   double phase_end() const { return phase_end_; }
   // Hypotheses this far (nats) below the best are dropped.
   double prune_nats() const { return prune_nats_; }
+  // True when LogDensities runs the AVX2 + FMA whitening kernel.
+  bool uses_avx2() const { return avx2_; }
   // log prior of each hypothesis, size hypotheses(), log-sum-exp 0.
   const Eigen::VectorXd& log_prior() const { return log_prior_; }
   // Phase of hypothesis k after `elapsed_s` seconds (clamped to [0, phase_end]).
@@ -131,6 +137,7 @@ class SpeedMixture {
  private:
   int dof_ = 0;
   int padded_ = 0;  // components rounded up to a multiple of 4 (the SIMD lane layout below)
+  bool avx2_ = false;
   double phase_end_ = 0.0;
   double prune_nats_ = 30.0;
   Eigen::VectorXd phase_rates_;  // per hypothesis

@@ -431,11 +431,13 @@ TEST(SpeedMixtureTest, ScoreIsTheLogAverageOverHypothesesAndRepeatsAreIgnored) {
   EXPECT_EQ(c.distinct_postures(), 40);
 }
 
-TEST(SpeedMixtureTest, VectorisedDensityMatchesTheGmmForAnyComponentCount) {
-  // Random full covariances and 1..6 components (padding lanes of the component layout).
+TEST(SpeedMixtureTest, VectorisedDensityMatchesTheGmmForAnyComponentCountAndKernel) {
+  // Random full covariances and 1..13 components: padding lanes of the component layout, and
+  // the AVX2 kernel's eight-lane passes with and without a four-lane tail. Both kernels (the
+  // AVX2 one where the CPU has it) must give the GMM's density.
   std::mt19937_64 rng(5);
   std::normal_distribution<double> n01(0.0, 1.0);
-  for (int k_count = 1; k_count <= 6; ++k_count) {
+  for (int k_count = 1; k_count <= 13; ++k_count) {
     Eigen::VectorXd w = Eigen::VectorXd::Constant(k_count, 1.0 / k_count);
     Eigen::MatrixXd mu(1 + kDof, k_count);
     std::vector<Eigen::MatrixXd> cov;
@@ -449,18 +451,25 @@ TEST(SpeedMixtureTest, VectorisedDensityMatchesTheGmmForAnyComponentCount) {
       cov.push_back(s);
     }
     const Gmm g(w, mu, cov);
-    SpeedMixtureParams p;
-    p.covariance_floor = 0.0;
-    const SpeedMixture mix(g, 1.0, 99.0, p);
-    Eigen::VectorXd live = Eigen::VectorXd::Zero(mix.hypotheses());
-    Eigen::VectorXd out(mix.hypotheses()), scratch(mix.ScratchSize());
     Eigen::VectorXd q(kDof);
     for (int d = 0; d < kDof; ++d) q(d) = 0.2 * n01(rng);
-    mix.LogDensities(1.3, q, live, out, scratch);
-    for (int k = 0; k < mix.hypotheses(); ++k) {
-      Eigen::VectorXd x(1 + kDof);
-      x << mix.Phase(k, 1.3), q;
-      EXPECT_NEAR(out(k), g.LogDensity(x), 1e-9) << k_count << " components, hypothesis " << k;
+    for (const bool dispatch : {false, true}) {
+      SpeedMixtureParams p;
+      p.covariance_floor = 0.0;
+      p.cpu_dispatch = dispatch;
+      const SpeedMixture mix(g, 1.0, 99.0, p);
+      if (!dispatch) {
+        EXPECT_FALSE(mix.uses_avx2());
+      }
+      Eigen::VectorXd live = Eigen::VectorXd::Zero(mix.hypotheses());
+      Eigen::VectorXd out(mix.hypotheses()), scratch(mix.ScratchSize());
+      mix.LogDensities(1.3, q, live, out, scratch);
+      for (int k = 0; k < mix.hypotheses(); ++k) {
+        Eigen::VectorXd x(1 + kDof);
+        x << mix.Phase(k, 1.3), q;
+        EXPECT_NEAR(out(k), g.LogDensity(x), 1e-9)
+            << k_count << " components, hypothesis " << k << ", avx2 " << mix.uses_avx2();
+      }
     }
   }
 }
