@@ -37,13 +37,14 @@ Gmm RandomJointGmm(std::mt19937_64& rng) {
   return Gmm(w, mu, cov);
 }
 
-// The production classifier: a speed mixture (default hypotheses) per class.
-std::shared_ptr<const ClassifierModel> Model() {
+// The production classifier: a speed mixture (default hypotheses) per class. cpu_dispatch
+// false: the portable whitening kernel even where the CPU has AVX2 and FMA.
+std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true) {
   std::mt19937_64 rng(1);
   auto m = std::make_shared<ClassifierModel>();
-  for (int c = 0; c < kClasses; ++c) {
-    m->mixtures.emplace_back(RandomJointGmm(rng), 1.0, 99.0, SpeedMixtureParams{});
-  }
+  SpeedMixtureParams p;
+  p.cpu_dispatch = cpu_dispatch;
+  for (int c = 0; c < kClasses; ++c) m->mixtures.emplace_back(RandomJointGmm(rng), 1.0, 99.0, p);
   return m;
 }
 
@@ -96,7 +97,6 @@ void BM_FromScratchJointDensity(benchmark::State& state) {
 }
 BENCHMARK(BM_FromScratchJointDensity);
 
-
 // One Update of `model` per iteration (a 100-posture motion, restarted when done).
 void UpdateLoop(benchmark::State& state, const std::shared_ptr<const ClassifierModel>& model) {
   const Eigen::MatrixXd q = Stream(100);
@@ -115,6 +115,10 @@ void UpdateLoop(benchmark::State& state, const std::shared_ptr<const ClassifierM
 
 void BM_ClassifierUpdate(benchmark::State& state) { UpdateLoop(state, Model()); }
 BENCHMARK(BM_ClassifierUpdate);
+
+// The same with the portable whitening kernel (the baseline of the AVX2 one, same run).
+void BM_ClassifierUpdatePortable(benchmark::State& state) { UpdateLoop(state, Model(false)); }
+BENCHMARK(BM_ClassifierUpdatePortable);
 
 // The production classifier with the default outlier model (pooled over the classes' GMMs).
 void BM_ClassifierUpdateWithOutliers(benchmark::State& state) {
