@@ -37,23 +37,51 @@ Gmm RandomJointGmm(std::mt19937_64& rng) {
   return Gmm(w, mu, cov);
 }
 
-// The production classifier: a speed mixture (default hypotheses) per class. cpu_dispatch
-// false: the portable whitening kernel even where the CPU has AVX2 and FMA.
-std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true) {
+// The classes' joint GMMs of every benchmark classifier.
+std::vector<Gmm> ClassGmms() {
   std::mt19937_64 rng(1);
+  std::vector<Gmm> gmms;
+  for (int c = 0; c < kClasses; ++c) gmms.push_back(RandomJointGmm(rng));
+  return gmms;
+}
+
+// The production classifier: a speed mixture (default hypotheses) per class. cpu_dispatch
+// false: the portable whitening kernel even where the CPU has AVX2 and FMA. outlier_weight > 0:
+// an outlier model pooled over the classes, applied per hypothesis or per class.
+std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true, double outlier_weight = 0.0,
+                                             bool per_hypothesis = true) {
+  const std::vector<Gmm> gmms = ClassGmms();
   auto m = std::make_shared<ClassifierModel>();
   SpeedMixtureParams p;
   p.cpu_dispatch = cpu_dispatch;
-  for (int c = 0; c < kClasses; ++c) m->mixtures.emplace_back(RandomJointGmm(rng), 1.0, 99.0, p);
+  std::vector<const Gmm*> joints;
+  for (const Gmm& g : gmms) {
+    m->mixtures.emplace_back(g, 1.0, 99.0, p);
+    joints.push_back(&g);
+  }
+  if (outlier_weight > 0.0) m->outliers = {OutlierModel::Pooled(joints, outlier_weight)};
+  m->outlier_per_hypothesis = per_hypothesis;
   return m;
 }
 
-Eigen::MatrixXd Stream(int n) {
+// Postures seen every 0.02 s: random ones (kind 0, far from every class), or a motion of class
+// 0 at the nominal speed (kind 1: the nearest-phase component's mean plus 0.02 noise, so one
+// class fits and the others do not, as in a live stream).
+Eigen::MatrixXd Stream(int n, int kind = 0) {
   std::mt19937_64 rng(2);
   std::normal_distribution<double> n01(0.0, 0.3);
+  std::normal_distribution<double> jitter(0.0, 0.02);
+  const Gmm g = ClassGmms().front();
   Eigen::MatrixXd q(kDof, n);
   for (int i = 0; i < n; ++i) {
-    for (int d = 0; d < kDof; ++d) q(d, i) = n01(rng);
+    if (kind == 0) {
+      for (int d = 0; d < kDof; ++d) q(d, i) = n01(rng);
+      continue;
+    }
+    const double phase = 30.0 * 0.02 * i;  // SpeedMixtureParams::index_rate 30 per s
+    Eigen::Index nearest = 0;
+    (g.means().row(0).array() - phase).abs().minCoeff(&nearest);
+    for (int d = 0; d < kDof; ++d) q(d, i) = g.means()(1 + d, nearest) + jitter(rng);
   }
   return q;
 }
@@ -98,8 +126,9 @@ void BM_FromScratchJointDensity(benchmark::State& state) {
 BENCHMARK(BM_FromScratchJointDensity);
 
 // One Update of `model` per iteration (a 100-posture motion, restarted when done).
+// One Update of `model` per iteration over Stream(100, state.range(0)), restarted when done.
 void UpdateLoop(benchmark::State& state, const std::shared_ptr<const ClassifierModel>& model) {
-  const Eigen::MatrixXd q = Stream(100);
+  const Eigen::MatrixXd q = Stream(100, static_cast<int>(state.range(0)));
   MotionClassifier c(model);
   int i = 0;
   for (auto _ : state) {
@@ -113,28 +142,24 @@ void UpdateLoop(benchmark::State& state, const std::shared_ptr<const ClassifierM
   state.SetItemsProcessed(state.iterations());
 }
 
+// Arg 0: random postures; 1: a class-0 motion.
 void BM_ClassifierUpdate(benchmark::State& state) { UpdateLoop(state, Model()); }
-BENCHMARK(BM_ClassifierUpdate);
+BENCHMARK(BM_ClassifierUpdate)->Arg(0)->Arg(1);
 
 // The same with the portable whitening kernel (the baseline of the AVX2 one, same run).
 void BM_ClassifierUpdatePortable(benchmark::State& state) { UpdateLoop(state, Model(false)); }
-BENCHMARK(BM_ClassifierUpdatePortable);
+BENCHMARK(BM_ClassifierUpdatePortable)->Arg(0)->Arg(1);
 
-// The production classifier with the default outlier model (pooled over the classes' GMMs).
+// With the outlier model at 1e-8, per speed hypothesis (the densities it floors are skipped)
+// and per class.
 void BM_ClassifierUpdateWithOutliers(benchmark::State& state) {
-  std::mt19937_64 rng(1);
-  std::vector<Gmm> gmms;
-  for (int c = 0; c < kClasses; ++c) gmms.push_back(RandomJointGmm(rng));
-  auto m = std::make_shared<ClassifierModel>();
-  std::vector<const Gmm*> joints;
-  for (const Gmm& g : gmms) {
-    m->mixtures.emplace_back(g, 1.0, 99.0, SpeedMixtureParams{});
-    joints.push_back(&g);
-  }
-  m->outliers = {OutlierModel::Pooled(joints, 1e-12)};
-  UpdateLoop(state, m);
+  UpdateLoop(state, Model(true, 1e-8, true));
 }
-BENCHMARK(BM_ClassifierUpdateWithOutliers);
+BENCHMARK(BM_ClassifierUpdateWithOutliers)->Arg(0)->Arg(1);
+void BM_ClassifierUpdateWithOutliersPerClass(benchmark::State& state) {
+  UpdateLoop(state, Model(true, 1e-8, false));
+}
+BENCHMARK(BM_ClassifierUpdateWithOutliersPerClass)->Arg(0)->Arg(1);
 
 // The same with round 1's phase chains.
 void BM_ChainUpdate(benchmark::State& state) {

@@ -50,6 +50,7 @@ struct EvalOptions {
   std::string calibration_key = "progress";
   double outlier_weight = model::ClassifierSettings().outlier_weight;
   bool outlier_per_class = model::ClassifierSettings().outlier_per_class;
+  bool outlier_per_hypothesis = model::ClassifierSettings().outlier_per_hypothesis;
 };
 
 motion::MotionLibrary Load(const std::string& dir) {
@@ -121,6 +122,7 @@ int RunLoo(const EvalOptions& o) {
   p.calibration_knots = o.calibration_knots;
   p.outlier_weight = o.outlier_weight;
   p.outlier_per_class = o.outlier_per_class;
+  p.outlier_per_hypothesis = o.outlier_per_hypothesis;
   p.calibration_key = o.calibration_key == "postures" ? prediction::CalibrationKey::kDistinctPostures
                                                       : prediction::CalibrationKey::kProgress;
   ProgressBar bar("leave-one-out");
@@ -143,7 +145,8 @@ int RunLoo(const EvalOptions& o) {
                                                 r.scorer,        r.speed,
                                                 stored.relative_dofs, stored.time_scale,
                                                 r.progress_step,   r.outlier_weight,
-                                                r.outlier_per_class};
+                                                r.outlier_per_class,
+                                                r.outlier_per_hypothesis};
     const model::MotionModel updated(info, m->human_model().params(), m->grid(), m->classes());
     model::WriteBundleFile(updated, o.calibrate);
     std::cout << "stored the classifier settings and calibration in " << o.calibrate << "\n";
@@ -245,6 +248,10 @@ CommandRunner RegisterEval(CLI::App& app) {
   loo->add_option("--outlier-per-class", o->outlier_per_class,
                   "true: one outlier Gaussian per class (its own spread); false: one pooled over "
                   "every class")
+      ->capture_default_str();
+  loo->add_option("--outlier-per-hypothesis", o->outlier_per_hypothesis,
+                  "true: apply the outlier model to every speed hypothesis's density; false: to "
+                  "each class's speed-averaged density")
       ->capture_default_str();
   loo->add_option("--calibration-knots", o->calibration_knots,
                   "Knots of the piecewise posterior calibration (over --calibration-key)")

@@ -392,6 +392,7 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   result.progress_step = measured.progress_step;
   result.outlier_weight = params.outlier_weight;
   result.outlier_per_class = params.outlier_per_class;
+  result.outlier_per_hypothesis = params.outlier_per_hypothesis;
   const double phase_end = ts * (spt - 1);
 
   // Full-library fit of every class (the other classes' models in every fold).
@@ -433,6 +434,7 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
       std::vector<const prediction::Gmm*> joints;
       for (int c = 0; c < classes; ++c) joints.push_back(c == task.label ? &refit : full[c].get());
       cm->outliers = Outliers(joints, params.outlier_weight, params.outlier_per_class);
+      cm->outlier_per_hypothesis = params.outlier_per_hypothesis;
     }
     const motion::Trajectory& test = cls.trajectories[task.index];
     TestOutcome& out = tests[k];
@@ -480,6 +482,7 @@ std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(
       joints.push_back(c.classifier_gmm ? c.classifier_gmm.get() : c.gmm.get());
     }
     cm->outliers = Outliers(joints, settings.outlier_weight, settings.outlier_per_class);
+    cm->outlier_per_hypothesis = settings.outlier_per_hypothesis;
   }
   // Relative features only with GMMs fitted on them.
   if (!model.classes().front().classifier_gmm && !settings.relative_dofs.empty()) {
@@ -595,6 +598,7 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   result.progress_step = cm->progress_step;
   result.outlier_weight = settings.outlier_weight;
   result.outlier_per_class = settings.outlier_per_class;
+  result.outlier_per_hypothesis = settings.outlier_per_hypothesis;
   result.time_scale = model.info().time_scale;
   result.classes = model.num_classes();
   result.rows = Tabulate(tests, params.fractions, result.classes,

@@ -86,6 +86,8 @@ struct EvalParams {
   double outlier_weight = model::ClassifierSettings().outlier_weight;
   // One outlier Gaussian per class (pooled over that class's GMM) instead of one for all.
   bool outlier_per_class = model::ClassifierSettings().outlier_per_class;
+  // Apply it per speed hypothesis (ClassifierModel::outlier_per_hypothesis).
+  bool outlier_per_hypothesis = model::ClassifierSettings().outlier_per_hypothesis;
   // Knots of the piecewise calibration (prediction::FitCalibration), >= 1.
   int calibration_knots = 7;
   // What the calibration's knots are placed on: the motion's progress (distance reached from the
@@ -105,6 +107,7 @@ struct EvalResult {
   double progress_step = 0.0;            // as measured (ClassifierModel::progress_step)
   double outlier_weight = 0.0;           // as used (EvalParams::outlier_weight)
   bool outlier_per_class = false;        // as used (EvalParams::outlier_per_class)
+  bool outlier_per_hypothesis = false;   // as used (EvalParams::outlier_per_hypothesis)
   double time_scale = 0.0;
   int classes = 0;
   int trajectories = 0;

@@ -279,7 +279,8 @@ json ClassifierToJson(const ClassifierSettings& c) {
                                                                          : "distinct_postures"},
               {"progress_step", c.progress_step},
               {"outlier_weight", c.outlier_weight},
-              {"outlier_per_class", c.outlier_per_class}};
+              {"outlier_per_class", c.outlier_per_class},
+              {"outlier_per_hypothesis", c.outlier_per_hypothesis}};
 }
 
 std::vector<double> ReadNumbers(const Reader& r) {
@@ -378,6 +379,8 @@ ClassifierSettings ReadClassifier(const Reader& r) {
     }
   }
   c.outlier_per_class = r.Has("outlier_per_class") && r.At("outlier_per_class").Bool();
+  c.outlier_per_hypothesis =
+      r.Has("outlier_per_hypothesis") && r.At("outlier_per_hypothesis").Bool();
   if (c.calibration.calibrated && c.calibration.key == prediction::CalibrationKey::kProgress &&
       !(c.progress_step > 0.0)) {
     r.At("calibration_key").Fail("a progress key needs progress_step > 0");

@@ -66,18 +66,24 @@ struct ClassifierSettings {
   double progress_step = 0.0;
   // Weight of the outlier Gaussian pooled from the classifier GMMs in every class's per-posture
   // likelihood (prediction::OutlierModel), in [0, 1); 0 = off, what bundles from before it read
-  // as. It sets how far below the outlier Gaussian's density (log w: -27.6 nats at 1e-12) one
-  // posture can pull a class. Leave-one-out recognition at 60/80/100% observed, off -> 1e-12:
-  // rafi8 87/89/89.5 -> 88/90/90.5 (played in 0.75x the time: 87/90/90.5 -> 89/90.5/90; in 1.33x:
-  // 87/88/87 -> 88/88.5/86.5), iros8 95.5/97/97.5 -> 95.5/97/97, synthetic 58/82.5/93 ->
-  // 57.5/82.5/92.5. Larger weights cost the synthetic library (Gaussian sensor noise, no
-  // glitches, where a wrong class's far postures are evidence): 90.5 at 100% with 1e-8, 87 with
-  // 1e-4. Off by default: at 1e-12 the 1.33x curve falls 4 points below the unwarped one at 100%
-  // observed (2.5 when off), and the speed-robustness goal is within 3.
-  double outlier_weight = 0.0;
+  // as. It bounds how far below the outlier Gaussian's density (by log w, -18.4 nats at 1e-8)
+  // one posture can pull a class: a tracking glitch, or a detail of this person no training
+  // motion showed, costs every class about the same instead of hundreds of nats. Leave-one-out
+  // recognition at 60/70/80/100% observed, off -> 1e-8 per hypothesis: rafi8 87/87/89/89.5 ->
+  // 89/90.5/91.5/92.5 (1.33x the duration: 87/-/88/87 -> 90/90/91/90.5; 0.75x: 87/-/90/90.5 ->
+  // 89.5/90.5/91/91.5), iros8 95.5/95.5/97/97.5 -> 95.5/95.5/97/98. It costs the synthetic
+  // library (Gaussian sensor noise and no glitches, so a wrong class's far postures are real
+  // evidence there) 0.5 at 80% and 2 at 100% (93 -> 91); 1e-12 costs it nothing but gives back
+  // 0.5-1 point on rafi8, 1e-10 is no better than either.
+  double outlier_weight = 1e-8;
   // One outlier Gaussian per class (pooled over that class's classifier GMM) instead of one
   // pooled over every class.
   bool outlier_per_class = false;
+  // Apply the outlier model to every speed hypothesis's per-posture density (true), or to the
+  // class's speed-averaged increment (false: a glitch still reweights and prunes the true
+  // class's hypotheses, and most of the gain is lost: rafi8 88/90/90.5 at 60/80/100% at 1e-12).
+  // (prediction::ClassifierModel::outlier_per_hypothesis.)
+  bool outlier_per_hypothesis = true;
 };
 
 // Provenance and settings of a trained model, stored in the bundle.

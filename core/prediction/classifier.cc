@@ -328,7 +328,7 @@ double SpeedMixture::Phase(int k, double elapsed_s) const {
 void SpeedMixture::LogDensities(double elapsed_s, const Eigen::Ref<const Eigen::VectorXd>& q,
                                 const Eigen::Ref<const Eigen::VectorXd>& live,
                                 Eigen::Ref<Eigen::VectorXd> out,
-                                Eigen::Ref<Eigen::VectorXd> scratch) const {
+                                Eigen::Ref<Eigen::VectorXd> scratch, double skip_below) const {
   using Lanes = Eigen::Map<Eigen::ArrayXd, Eigen::Unaligned>;
   using ConstLanes = Eigen::Map<const Eigen::ArrayXd, Eigen::Unaligned>;
   const int P = padded_;
@@ -352,12 +352,32 @@ void SpeedMixture::LogDensities(double elapsed_s, const Eigen::Ref<const Eigen::
   sq = ConstLanes(base_.data(), P) - 0.5 * sq;
   const ConstLanes mu_t(mu_t_.data(), P);
   const ConstLanes quad(quad_.data(), P);
+  // log sum_m e^(v_m) <= max_m v_m + log P (P >= the components).
+  const double log_lanes = std::log(static_cast<double>(P));
+  if (skip_below > kNegInf) {
+    // Component m's term peaks over the phase at sq_m + dot_m^2 / (2 quad_m): when even the
+    // sum of those peaks is below skip_below, so is every hypothesis.
+    double peak = kNegInf;
+    for (int m = 0; m < P; ++m) {
+      if (quad(m) > 0.0) peak = std::max(peak, sq(m) + 0.5 * dot(m) * dot(m) / quad(m));
+    }
+    if (peak + log_lanes < skip_below) {
+      for (int k = 0; k < hypotheses(); ++k) {
+        if (live(k) != kNegInf) out(k) = kNegInf;
+      }
+      return;
+    }
+  }
   for (int k = 0; k < hypotheses(); ++k) {
     if (live(k) == kNegInf) continue;
     const double t = Phase(k, elapsed_s);
     z = t - mu_t;
     v = sq + z * (dot - 0.5 * quad * z);
     const double best = v.maxCoeff();
+    if (best + log_lanes < skip_below) {
+      out(k) = kNegInf;
+      continue;
+    }
     double sum = 0.0;
     for (int m = 0; m < P; ++m) {
       const double x = v(m) - best;
@@ -577,6 +597,7 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
   const Eigen::VectorXd& x = feature_;
   const std::vector<OutlierModel>& outliers = model_->outliers;
   const bool robust = !outliers.empty();
+  const bool per_hypothesis = robust && model_->outlier_per_hypothesis;
   for (size_t i = 0; i < outliers.size(); ++i) {
     const double w = outliers[i].weight();
     outlier_log_(static_cast<Eigen::Index>(i)) =
@@ -625,7 +646,15 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
     const int h = mix.hypotheses();
     Eigen::VectorXd& ll = speed_ll_[c];
     Eigen::Ref<Eigen::VectorXd> dens = speed_new_.head(h);
-    mix.LogDensities(elapsed, x, ll, dens, speed_scratch_);
+    if (per_hypothesis) {
+      // Densities below the outlier level are floored there: they need not be computed.
+      const double log_inlier = inlier_log_(outlier_of(c));
+      const double log_outlier = outlier_log_(outlier_of(c)) - std::log(mix.phase_end());
+      mix.LogDensities(elapsed, x, ll, dens, speed_scratch_, log_outlier - log_inlier);
+      for (int k = 0; k < h; ++k) dens(k) = RobustLogDensity(dens(k), log_inlier, log_outlier);
+    } else {
+      mix.LogDensities(elapsed, x, ll, dens, speed_scratch_);
+    }
     double best = kNegInf;
     for (int k = 0; k < h; ++k) {
       if (ll(k) == kNegInf) continue;
@@ -635,7 +664,9 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
     const double previous = speed_scores_(c);
     if (best == kNegInf) {
       speed_scores_(c) = kNegInf;
-      if (robust) robust_speed_(c) += outlier_log_(outlier_of(c)) - std::log(mix.phase_end());
+      if (robust && !per_hypothesis) {
+        robust_speed_(c) += outlier_log_(outlier_of(c)) - std::log(mix.phase_end());
+      }
       continue;
     }
     // Bayesian model average over the speed hypotheses (prior in ll); drop the hopeless ones.
@@ -649,7 +680,7 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
       }
     }
     speed_scores_(c) = best + std::log(sum);
-    if (robust) {
+    if (robust && !per_hypothesis) {
       // The posture's predictive density under the class (the speed-averaged increment) mixed
       // with the outlier Gaussian; the hypotheses themselves are scored as before, so pruning
       // (and the per-posture cost) is unchanged.
@@ -662,7 +693,7 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
   }
   scores_.setZero();
   if (!model_->chains.empty()) scores_ += chain_scores_;
-  if (!model_->mixtures.empty()) scores_ += robust ? robust_speed_ : speed_scores_;
+  if (!model_->mixtures.empty()) scores_ += robust && !per_hypothesis ? robust_speed_ : speed_scores_;
   return true;
 }
 

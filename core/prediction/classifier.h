@@ -1,5 +1,6 @@
 #pragma once
 
+#include <limits>
 #include <memory>
 #include <vector>
 
@@ -129,9 +130,14 @@ class SpeedMixture {
   // For every hypothesis k with a finite live(k), out(k) = log p(t_k(elapsed_s), q); out(k) is
   // left untouched where live(k) is -inf. q has size dof(); scratch has size at least
   // ScratchSize(). Not checked; allocation-free.
+  // skip_below (nats): a hypothesis whose log-density is provably below it gets out(k) = -inf
+  // instead, without its exponentials (for a caller that floors the density there anyway);
+  // -inf computes every one exactly. The bounds are exact: max_m of each component's term plus
+  // log(components), and for all hypotheses at once each component's maximum over the phase.
   void LogDensities(double elapsed_s, const Eigen::Ref<const Eigen::VectorXd>& q,
                     const Eigen::Ref<const Eigen::VectorXd>& live, Eigen::Ref<Eigen::VectorXd> out,
-                    Eigen::Ref<Eigen::VectorXd> scratch) const;
+                    Eigen::Ref<Eigen::VectorXd> scratch,
+                    double skip_below = -std::numeric_limits<double>::infinity()) const;
   int ScratchSize() const { return 4 * padded_; }
 
  private:
@@ -222,6 +228,10 @@ struct ClassifierModel {
   // Robust per-posture likelihoods: empty = off; one entry = shared by every class; one per
   // class = class c uses entry c. Each entry's dof must match the experts'.
   std::vector<OutlierModel> outliers;
+  // Where the speed mixture applies the outlier model: false = to the class's speed-averaged
+  // per-posture increment (the hypotheses are scored and pruned as without it); true = to every
+  // speed hypothesis's per-posture density.
+  bool outlier_per_hypothesis = false;
 };
 
 // Online motion classifier for one tracked person. Feed postures one at a time with Update. The

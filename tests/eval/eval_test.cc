@@ -207,6 +207,7 @@ TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
   s.progress_step = 0.015;
   s.outlier_weight = 0.003;
   s.outlier_per_class = true;
+  s.outlier_per_hypothesis = false;
   info.classifier = s;
   const model::MotionModel with(info, m->human_model().params(), m->grid(), m->classes());
   const auto back = model::ParseBundle(model::SerializeBundle(with));
@@ -224,10 +225,17 @@ TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
   EXPECT_DOUBLE_EQ(ClassifierFromModel(*back)->progress_step, 0.015);
   EXPECT_DOUBLE_EQ(back->info().classifier->outlier_weight, 0.003);
   EXPECT_TRUE(back->info().classifier->outlier_per_class);
+  EXPECT_FALSE(back->info().classifier->outlier_per_hypothesis);
   {
     const std::shared_ptr<const prediction::ClassifierModel> cm = ClassifierFromModel(*back);
     ASSERT_EQ(cm->outliers.size(), 3u) << "one per class";
     EXPECT_DOUBLE_EQ(cm->outliers[2].weight(), 0.003);
+    EXPECT_FALSE(cm->outlier_per_hypothesis);
+    model::ModelInfo per_hypothesis = back->info();
+    per_hypothesis.classifier->outlier_per_hypothesis = true;
+    EXPECT_TRUE(ClassifierFromModel(model::MotionModel(per_hypothesis, m->human_model().params(),
+                                                       m->grid(), m->classes()))
+                    ->outlier_per_hypothesis);
     model::ModelInfo off = back->info();
     off.classifier->outlier_weight = 0.0;
     const model::MotionModel without(off, m->human_model().params(), m->grid(), m->classes());

@@ -157,6 +157,8 @@ TEST_F(BundleTest, StoresTheClassifierGmmsAndSettings) {
   EXPECT_GT(model_->info().classifier->progress_step, 0.0) << "measured on the library";
   EXPECT_DOUBLE_EQ(back->info().classifier->progress_step, model_->info().classifier->progress_step);
   EXPECT_DOUBLE_EQ(back->info().classifier->outlier_weight, ClassifierSettings().outlier_weight);
+  EXPECT_GT(back->info().classifier->outlier_weight, 0.0) << "trained bundles use the outlier model";
+  EXPECT_TRUE(back->info().classifier->outlier_per_hypothesis);
   EXPECT_FALSE(back->info().classifier->outlier_per_class);
   for (int c = 0; c < 2; ++c) {
     ASSERT_TRUE(back->classes()[c].classifier_gmm);
@@ -177,7 +179,7 @@ TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
   nlohmann::json doc = nlohmann::json::from_cbor(bytes.begin() + 24, bytes.end());
   for (const char* key : {"knot_postures", "knot_scales", "knot_mixes", "relative_dofs",
                           "classifier_time_scale", "calibration_key", "progress_step",
-                          "outlier_weight", "outlier_per_class"}) {
+                          "outlier_weight", "outlier_per_class", "outlier_per_hypothesis"}) {
     ASSERT_EQ(doc["info"]["classifier"].erase(key), 1u) << key;
   }
   for (nlohmann::json& c : doc["classes"]) ASSERT_EQ(c.erase("classifier_gmm"), 1u);
@@ -198,6 +200,7 @@ TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
   EXPECT_EQ(back->info().classifier->progress_step, 0.0);
   EXPECT_EQ(back->info().classifier->outlier_weight, 0.0) << "scored as before: no outlier model";
   EXPECT_FALSE(back->info().classifier->outlier_per_class);
+  EXPECT_FALSE(back->info().classifier->outlier_per_hypothesis);
   EXPECT_FALSE(back->classes()[0].classifier_gmm);
 }
 

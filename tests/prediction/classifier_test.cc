@@ -579,6 +579,89 @@ TEST(OutlierModelTest, PooledGaussianHasTheMixtureMomentsAndDensity) {
   EXPECT_THROW(OutlierModel(Eigen::VectorXd::Zero(2), cov, 0.1), std::invalid_argument);
 }
 
+TEST(SpeedMixtureTest, SkippedDensitiesAreExactlyTheOnesBelowTheThreshold) {
+  const Gmm g = LineJointGmm(0);
+  const SpeedMixture mix(g, 1.0, 99.0, SpeedMixtureParams{});
+  const Eigen::VectorXd live = Eigen::VectorXd::Zero(mix.hypotheses());
+  Eigen::VectorXd exact(mix.hypotheses()), skipped(mix.hypotheses());
+  Eigen::VectorXd scratch(mix.ScratchSize());
+  // Half way along the motion the hypotheses' phases spread over the line, so a threshold at
+  // the median density splits them.
+  const Eigen::VectorXd q = Posture(0, 0.5);
+  mix.LogDensities(1.6, q, live, exact, scratch);
+  std::vector<double> sorted(exact.data(), exact.data() + exact.size());
+  std::sort(sorted.begin(), sorted.end());
+  const double threshold = sorted[sorted.size() / 2];
+  mix.LogDensities(1.6, q, live, skipped, scratch, threshold);
+  int kept = 0;
+  for (int k = 0; k < mix.hypotheses(); ++k) {
+    if (skipped(k) == -std::numeric_limits<double>::infinity()) {
+      EXPECT_LT(exact(k), threshold) << "hypothesis " << k << " was skipped";
+    } else {
+      EXPECT_EQ(skipped(k), exact(k)) << "hypothesis " << k;
+      ++kept;
+    }
+  }
+  EXPECT_GE(kept, mix.hypotheses() / 2) << "every density at or above the threshold is kept";
+  // A posture far from every component: all are skipped at once, the live mask respected.
+  Eigen::VectorXd far = Eigen::VectorXd::Zero(kDof);
+  far(1) = 30.0;
+  Eigen::VectorXd some_live = live;
+  some_live(0) = -std::numeric_limits<double>::infinity();
+  skipped(0) = 7.0;
+  mix.LogDensities(1.6, far, live, exact, scratch);
+  mix.LogDensities(1.6, far, some_live, skipped, scratch, exact.maxCoeff() + 1.0);
+  EXPECT_EQ(skipped(0), 7.0) << "a pruned hypothesis is left untouched";
+  for (int k = 1; k < mix.hypotheses(); ++k) {
+    EXPECT_EQ(skipped(k), -std::numeric_limits<double>::infinity());
+  }
+}
+
+TEST(ClassifierTest, PerHypothesisOutliersFloorEverySpeedsDensity) {
+  // With the outlier model applied per hypothesis and no pruning, a class's score is the
+  // Bayesian average over the speeds of the summed floored densities
+  // max(log p_k(x) + log(1 - w), log(w p_bg(x) / phase_end)), and one glitch does not decide.
+  constexpr double kWeight = 1e-3;
+  const Gmm g0 = LineJointGmm(0), g1 = LineJointGmm(1);
+  SpeedMixtureParams p;
+  p.prune_nats = 1e9;
+  auto robust = std::make_shared<ClassifierModel>(*TwoMixtures(p));
+  robust->outliers = {OutlierModel::Pooled({&g0, &g1}, kWeight)};
+  robust->outlier_per_hypothesis = true;
+  Eigen::VectorXd glitch = Eigen::VectorXd::Zero(kDof);
+  glitch(1) = 30.0;
+  std::vector<Eigen::VectorXd> seen;
+  std::vector<double> times;
+  for (int i = 0; i < 20; ++i) {
+    seen.push_back(Posture(0, i / 99.0));
+    times.push_back(i / 30.0);
+    if (i == 15) {
+      seen.push_back(glitch);
+      times.push_back((i + 0.5) / 30.0);
+    }
+  }
+  MotionClassifier c(robust);
+  for (size_t i = 0; i < seen.size(); ++i) c.Update(times[i], seen[i]);
+  EXPECT_GT(c.scores()(0), c.scores()(1)) << "the motion decides, not the glitch";
+  const OutlierModel& bg = robust->outliers.front();
+  for (int cls = 0; cls < 2; ++cls) {
+    const SpeedMixture& mix = robust->mixtures[cls];
+    Eigen::VectorXd total = mix.log_prior();
+    const Eigen::VectorXd live = Eigen::VectorXd::Zero(mix.hypotheses());
+    Eigen::VectorXd d(mix.hypotheses()), scratch(mix.ScratchSize());
+    for (size_t i = 0; i < seen.size(); ++i) {
+      mix.LogDensities(times[i], seen[i], live, d, scratch);
+      const double level = std::log(kWeight) + bg.LogDensity(seen[i]) - std::log(99.0);
+      for (int k = 0; k < mix.hypotheses(); ++k) {
+        total(k) += std::max(d(k) + std::log1p(-kWeight), level);
+      }
+    }
+    const double m = total.maxCoeff();
+    EXPECT_NEAR(c.scores()(cls), m + std::log((total.array() - m).exp().sum()), 1e-8)
+        << "class " << cls;
+  }
+}
+
 TEST(ClassifierTest, OutlierModelBoundsWhatOneWildPostureCosts) {
   constexpr double kWeight = 1e-3;
   const Gmm g0 = LineJointGmm(0), g1 = LineJointGmm(1);
