@@ -45,9 +45,9 @@ std::vector<Gmm> ClassGmms() {
   return gmms;
 }
 
-// The production classifier: a speed mixture (default hypotheses) per class. cpu_dispatch
-// false: the portable whitening kernel even where the CPU has AVX2 and FMA. outlier_weight > 0:
-// an outlier model pooled over the classes, applied per hypothesis or per class.
+// A speed mixture (default hypotheses) per class. cpu_dispatch false: the portable whitening
+// kernel even where the CPU has AVX2 and FMA. outlier_weight > 0: an outlier model pooled over
+// the classes, applied per hypothesis or per class.
 std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true, double outlier_weight = 0.0,
                                              bool per_hypothesis = true) {
   const std::vector<Gmm> gmms = ClassGmms();
@@ -142,7 +142,7 @@ void UpdateLoop(benchmark::State& state, const std::shared_ptr<const ClassifierM
   state.SetItemsProcessed(state.iterations());
 }
 
-// Arg 0: random postures; 1: a class-0 motion.
+// Without the outlier model. Arg 0: random postures; 1: a class-0 motion.
 void BM_ClassifierUpdate(benchmark::State& state) { UpdateLoop(state, Model()); }
 BENCHMARK(BM_ClassifierUpdate)->Arg(0)->Arg(1);
 
@@ -150,8 +150,8 @@ BENCHMARK(BM_ClassifierUpdate)->Arg(0)->Arg(1);
 void BM_ClassifierUpdatePortable(benchmark::State& state) { UpdateLoop(state, Model(false)); }
 BENCHMARK(BM_ClassifierUpdatePortable)->Arg(0)->Arg(1);
 
-// With the outlier model at 1e-8, per speed hypothesis (the densities it floors are skipped)
-// and per class.
+// With the outlier model at 1e-8: per speed hypothesis (the production default; the densities
+// it floors are skipped), and per class.
 void BM_ClassifierUpdateWithOutliers(benchmark::State& state) {
   UpdateLoop(state, Model(true, 1e-8, true));
 }
