@@ -73,8 +73,8 @@ struct ClassifierSettings {
   // 89/90.5/91.5/92.5 (1.33x the duration: 87/-/88/87 -> 90/90/91/90.5; 0.75x: 87/-/90/90.5 ->
   // 89.5/90.5/91/91.5), iros8 95.5/95.5/97/97.5 -> 95.5/95.5/97/98. It costs the synthetic
   // library (Gaussian sensor noise and no glitches, so a wrong class's far postures are real
-  // evidence there) 0.5 at 80% and 2 at 100% (93 -> 91); 1e-12 costs it nothing but gives back
-  // 0.5-1 point on rafi8, 1e-10 is no better than either.
+  // evidence there) 0.5 at 80% and 2 at 100% (93 -> 91); 1e-12 costs it 1 point at 90% only
+  // but gives back 0.5-1 point on rafi8; 1e-10 is no better than either.
   double outlier_weight = 1e-8;
   // One outlier Gaussian per class (pooled over that class's classifier GMM) instead of one
   // pooled over every class.
