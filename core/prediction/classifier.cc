@@ -262,6 +262,7 @@ SpeedMixture::SpeedMixture(const Gmm& joint, double phase_per_index, double phas
   }
   dof_ = joint.dim() - 1;
   phase_end_ = phase_end;
+  log_phase_end_ = std::log(phase_end);
   prune_nats_ = params.prune_nats;
 #if FORESIGHT_X86_DISPATCH
   avx2_ = params.cpu_dispatch && CpuHasAvx2Fma();
@@ -646,10 +647,12 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
     const int h = mix.hypotheses();
     Eigen::VectorXd& ll = speed_ll_[c];
     Eigen::Ref<Eigen::VectorXd> dens = speed_new_.head(h);
+    // The outlier level of the joint [phase, q] density: the outlier Gaussian spread uniformly
+    // over the phase.
+    const double log_inlier = robust ? inlier_log_(outlier_of(c)) : 0.0;
+    const double log_outlier = robust ? outlier_log_(outlier_of(c)) - mix.log_phase_end() : kNegInf;
     if (per_hypothesis) {
       // Densities below the outlier level are floored there: they need not be computed.
-      const double log_inlier = inlier_log_(outlier_of(c));
-      const double log_outlier = outlier_log_(outlier_of(c)) - std::log(mix.phase_end());
       mix.LogDensities(elapsed, x, ll, dens, speed_scratch_, log_outlier - log_inlier);
       for (int k = 0; k < h; ++k) dens(k) = RobustLogDensity(dens(k), log_inlier, log_outlier);
     } else {
@@ -664,9 +667,7 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
     const double previous = speed_scores_(c);
     if (best == kNegInf) {
       speed_scores_(c) = kNegInf;
-      if (robust && !per_hypothesis) {
-        robust_speed_(c) += outlier_log_(outlier_of(c)) - std::log(mix.phase_end());
-      }
+      if (robust && !per_hypothesis) robust_speed_(c) += log_outlier;
       continue;
     }
     // Bayesian model average over the speed hypotheses (prior in ll); drop the hopeless ones.
@@ -686,9 +687,7 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
       // (and the per-posture cost) is unchanged.
       const double increment =
           previous == kNegInf ? kNegInf : speed_scores_(c) - previous;
-      robust_speed_(c) += RobustLogDensity(
-          increment, inlier_log_(outlier_of(c)),
-          outlier_log_(outlier_of(c)) - std::log(mix.phase_end()));
+      robust_speed_(c) += RobustLogDensity(increment, log_inlier, log_outlier);
     }
   }
   scores_.setZero();

@@ -118,6 +118,7 @@ class SpeedMixture {
   // Phase feature units per second of each hypothesis, size hypotheses(), increasing.
   const Eigen::VectorXd& phase_rates() const { return phase_rates_; }
   double phase_end() const { return phase_end_; }
+  double log_phase_end() const { return log_phase_end_; }
   // Hypotheses this far (nats) below the best are dropped.
   double prune_nats() const { return prune_nats_; }
   // True when LogDensities runs the AVX2 + FMA whitening kernel.
@@ -145,6 +146,7 @@ class SpeedMixture {
   int padded_ = 0;  // components rounded up to a multiple of 4 (the SIMD lane layout below)
   bool avx2_ = false;
   double phase_end_ = 0.0;
+  double log_phase_end_ = 0.0;
   double prune_nats_ = 30.0;
   Eigen::VectorXd phase_rates_;  // per hypothesis
   Eigen::VectorXd log_prior_;    // per hypothesis
