@@ -17,6 +17,11 @@ constexpr double kAccelerationStencil[5] = {-1.0 / 12.0, 16.0 / 12.0, -30.0 / 12
                                             -1.0 / 12.0};
 constexpr int kPad = 2;  // stencil half-width: the padding that holds the fixed outside values
 constexpr double kProbabilityEpsilon = 1e-8;
+// Rollouts whose noise is drawn and multiplied between two polls of the termination (some 20 ms
+// at 7 joints x 1000 waypoints). A multiple of every height of Eigen's row kernels (3 packets of 2,
+// 4 or 8 doubles) so that each row of a chunk's product is computed exactly as in one product over
+// all rollouts: chunking leaves the noise bit for bit as it was.
+constexpr int kNoiseChunk = 24;
 
 [[noreturn]] void Invalid(const std::string& what) {
   throw std::invalid_argument("StompParams: " + what);
@@ -55,9 +60,15 @@ const char* ToString(StompStatus status) {
   return "unknown";
 }
 
-Termination::Reason Termination::Check(int iterations_done) const {
+Termination::Reason Termination::CheckInterrupt() const {
   if (cancel != nullptr && cancel->load(std::memory_order_relaxed)) return Reason::kCancelled;
   if (deadline && std::chrono::steady_clock::now() >= *deadline) return Reason::kDeadline;
+  return Reason::kContinue;
+}
+
+Termination::Reason Termination::Check(int iterations_done) const {
+  const Reason interrupt = CheckInterrupt();
+  if (interrupt != Reason::kContinue) return interrupt;
   if (iterations_done >= max_iterations) return Reason::kIterationCap;
   return Reason::kContinue;
 }
@@ -226,18 +237,26 @@ void Stomp::SampleNoise(std::mt19937_64& rng, double scale, Eigen::Ref<Eigen::Ma
   noise.col(noise.cols() - 1).setZero();
 }
 
-void Stomp::SampleRolloutNoise(StompWorkspace& ws, double scale, int count) const {
+Termination::Reason Stomp::SampleRolloutNoise(StompWorkspace& ws, double scale, int count,
+                                              const Termination& termination) const {
   const int dof = num_joints();
   const int n = params_.waypoints;
-  const Eigen::Index rows = static_cast<Eigen::Index>(count) * dof;
-  // Same draw order as `count` SampleNoise calls: rollout, then waypoint, then joint.
-  for (int k = 0; k < count; ++k) {
-    for (int t = 0; t < n; ++t) {
-      for (int d = 0; d < dof; ++d) ws.z_all_(k * dof + d, t) = ws.normal_(ws.rng_);
+  // Same draw order as `count` SampleNoise calls: rollout, then waypoint, then joint; the polls
+  // between chunks draw nothing.
+  for (int first = 0; first < count; first += kNoiseChunk) {
+    const int last = std::min(first + kNoiseChunk, count);
+    for (int k = first; k < last; ++k) {
+      for (int t = 0; t < n; ++t) {
+        for (int d = 0; d < dof; ++d) ws.z_all_(k * dof + d, t) = ws.normal_(ws.rng_);
+      }
     }
+    const Eigen::Index row = static_cast<Eigen::Index>(first) * dof;
+    const Eigen::Index rows = static_cast<Eigen::Index>(last - first) * dof;
+    ws.noise_all_.middleRows(row, rows).noalias() =
+        ws.z_all_.middleRows(row, rows) * L_transpose_.triangularView<Eigen::Upper>();
+    const Termination::Reason reason = termination.CheckInterrupt();
+    if (reason != Termination::Reason::kContinue) return reason;
   }
-  ws.noise_all_.topRows(rows).noalias() =
-      ws.z_all_.topRows(rows) * L_transpose_.triangularView<Eigen::Upper>();
   for (int k = 0; k < count; ++k) {
     Eigen::MatrixXd& noise = ws.noise_[k];
     for (int d = 0; d < dof; ++d) {
@@ -246,6 +265,7 @@ void Stomp::SampleRolloutNoise(StompWorkspace& ws, double scale, int count) cons
     noise.col(0).setZero();
     noise.col(n - 1).setZero();
   }
+  return Termination::Reason::kContinue;
 }
 
 void Stomp::ComputeProbabilities(const Eigen::Ref<const Eigen::MatrixXd>& costs, double h,
@@ -387,6 +407,9 @@ void Stomp::SolveInto(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& 
   bool converged = false;
   int calm_iterations = 0;
   double scale = 1.0;
+  // Set when the deadline or cancel cut an iteration short: its rollout evaluations done and due.
+  int cut_evaluations = -1;
+  int due_evaluations = 0;
   int it = 0;
   for (;; ++it) {
     if (it >= cap) break;
@@ -396,25 +419,41 @@ void Stomp::SolveInto(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& 
       break;
     }
 
+    // Until the update below, an iteration writes only rollout scratch (params_, noise_, costs_):
+    // the mean, best, lowest, kept rollouts and history are those of the last completed one, so
+    // an interrupted iteration is dropped by leaving the loop.
     int active = 0;
-    SampleRolloutNoise(ws, scale, new_rollouts);
-    for (int r = 0; r < new_rollouts; ++r, ++active) {
+    int evaluations = 0;
+    Termination::Reason interrupt = SampleRolloutNoise(ws, scale, new_rollouts, termination);
+    for (int r = 0; r < new_rollouts && interrupt == Termination::Reason::kContinue;
+         ++r, ++active) {
       Eigen::MatrixXd& noise = ws.noise_[active];
       Eigen::MatrixXd& rollout = ws.params_[active];
       rollout = ws.mean_ + noise;
       ClampInterior(rollout, lower_, upper_, ws.mean_);
       noise = rollout - ws.mean_;  // the clamped noise is what the update averages
       cost.Evaluate(rollout, dt, ws.costs_.col(active));
+      ++evaluations;
+      interrupt = termination.CheckInterrupt();
     }
-    for (int s = 0; s < ws.num_stored_; ++s, ++active) {
+    for (int s = 0; s < ws.num_stored_ && interrupt == Termination::Reason::kContinue;
+         ++s, ++active) {
       Eigen::MatrixXd& rollout = ws.params_[active];
       rollout = ws.stored_params_[s];
       ws.noise_[active] = rollout - ws.mean_;
       if (recost) {
         cost.Evaluate(rollout, dt, ws.costs_.col(active));
+        ++evaluations;
+        interrupt = termination.CheckInterrupt();
       } else {
         ws.costs_.col(active) = ws.stored_costs_.col(s);
       }
+    }
+    if (interrupt != Termination::Reason::kContinue) {
+      stop = interrupt;
+      cut_evaluations = evaluations;
+      due_evaluations = new_rollouts + (recost ? ws.num_stored_ : 0);
+      break;
     }
     // The current mean takes part as a zero-noise rollout: "stay" is always an option.
     ws.params_[active] = ws.mean_;
@@ -506,6 +545,15 @@ void Stomp::SolveInto(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& 
       msg << (out.valid ? "solved" : "no valid trajectory") << " after " << it << " iterations"
           << (converged ? " (converged)" : "");
       break;
+  }
+  if (cut_evaluations >= 0) {
+    msg << " (iteration " << it + 1 << " was cut short ";
+    if (cut_evaluations == 0) {
+      msg << "while drawing its noise";
+    } else {
+      msg << "after " << cut_evaluations << " of its " << due_evaluations << " rollout evaluations";
+    }
+    msg << " and discarded)";
   }
   msg << "; cost " << out.cost << (out.valid ? " (valid)" : " (invalid)") << ", seed cost "
       << out.seed_cost << (out.seed_valid ? " (valid)" : " (invalid)") << ", rng seed " << rng_seed;

@@ -48,15 +48,22 @@ struct StompParams {
 enum class StompStatus {
   kSolved,        // a valid (collision-free, within limits) trajectory is returned
   kInfeasible,    // iterations exhausted without a valid trajectory; the least-cost one is returned
-  kCancelled,     // the cancel flag was raised; the best trajectory so far is returned
-  kOutOfTime,     // the deadline passed; the best trajectory so far is returned
+  kCancelled,     // the cancel flag was raised; the best of the completed iterations is returned
+  kOutOfTime,     // the deadline passed; the best of the completed iterations is returned
   kInvalidInput,  // NaN, or start/goal outside the joint limits; the seed is returned
   kStartInCollision,  // the start configuration penetrates an obstacle; the seed is returned
   kGoalInCollision,   // the goal configuration penetrates an obstacle; the seed is returned
 };
 [[nodiscard]] const char* ToString(StompStatus status);
 
-// When to stop, polled once per iteration (before it starts). A default object never stops.
+// When to stop. Stomp polls it before each iteration, and the deadline and the cancel flag also
+// within one: after the noise of every 24 rollouts and after every rollout cost evaluation (new
+// and re-costed kept rollouts), so a stop overshoots by about one StompCost::Evaluate (or some
+// 20 ms of noise sampling at 7 joints x 1000 waypoints), not by a whole iteration. An iteration
+// cut short is discarded whole: the result is that of the completed iterations. Not interrupted:
+// the seed's evaluation and an iteration's update (one more Evaluate). Polling consumes no random
+// numbers and allocates nothing, so a solve that is not stopped is bit for bit the same. A
+// default object never stops.
 struct Termination {
   std::optional<std::chrono::steady_clock::time_point> deadline;  // stop at or after this time
   const std::atomic<bool>* cancel = nullptr;  // stop when it reads true (not owned)
@@ -66,6 +73,9 @@ struct Termination {
   // Why to stop before starting iteration `iterations_done` (0-based); cancel wins over the
   // deadline, which wins over the cap.
   [[nodiscard]] Reason Check(int iterations_done) const;
+  // The cancel flag and the deadline only (kContinue, kCancelled or kDeadline, cancel first): the
+  // poll inside an iteration. One relaxed atomic load and one steady_clock::now(); no allocation.
+  [[nodiscard]] Reason CheckInterrupt() const;
 };
 
 // What STOMP optimises: per-waypoint state costs of a trajectory. One object per thread; it
@@ -106,11 +116,11 @@ struct StompResult {
   double cost = 0.0;                 // sum of the state costs of `trajectory`
   double seed_cost = 0.0;            // sum of the state costs of the (clamped) seed
   bool seed_valid = false;           // the seed was valid
-  int iterations = 0;                // iterations run
+  int iterations = 0;                // iterations completed (one cut short is not counted)
   int best_iteration = -1;           // iteration that produced `trajectory` (-1: the seed)
   uint64_t rng_seed = 0;             // the noise seed used (echo for replay)
   double dt = 0.0;                   // time between waypoints the cost was evaluated with, s
-  std::vector<double> cost_history;  // the mean's cost after each iteration
+  std::vector<double> cost_history;  // the mean's cost after each completed iteration
 };
 
 // Per-instance (per-thread) scratch of Stomp::Solve: rollouts, noise, costs, the RNG. Sized
@@ -173,7 +183,10 @@ class Stomp {
   // Optimises `seed` (rows = DoF, cols = N; column 0 is the start, column N-1 the goal, both
   // kept bit for bit) against `cost`. Evaluates the seed first and never returns a trajectory
   // worse than a valid seed. Deterministic for a noise seed (options.rng_seed, else
-  // params().seed). Throws std::invalid_argument only for a shape mismatch (seed or cost DoF) or
+  // params().seed). The deadline and cancel flag of `termination` are honoured within an
+  // iteration too (see Termination): a solve they stop after k completed iterations returns the
+  // trajectory of a solve capped at k iterations (Termination::max_iterations) with the same noise
+  // seed. Throws std::invalid_argument only for a shape mismatch (seed or cost DoF) or
   // a non-positive duration override; every other problem is a status in the result.
   [[nodiscard]] StompResult Solve(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& cost,
                                   const Termination& termination, StompWorkspace& ws,
@@ -196,8 +209,11 @@ class Stomp {
                                    Eigen::Ref<Eigen::MatrixXd> probabilities);
 
  private:
-  // Noise of the first `count` rollouts of ws (as `count` SampleNoise calls, in one product).
-  void SampleRolloutNoise(StompWorkspace& ws, double scale, int count) const;
+  // Noise of the first `count` rollouts of ws (as `count` SampleNoise calls, in products of a
+  // few rollouts). Polls termination.CheckInterrupt() between them and returns its reason when
+  // it fires (the noise is then incomplete), else kContinue.
+  [[nodiscard]] Termination::Reason SampleRolloutNoise(StompWorkspace& ws, double scale, int count,
+                                                       const Termination& termination) const;
 
   StompParams params_;
   Eigen::VectorXd lower_, upper_, stddev_;

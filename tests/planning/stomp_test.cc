@@ -14,6 +14,7 @@
 #include <memory>
 #include <random>
 #include <stdexcept>
+#include <string>
 #include <thread>
 #include <vector>
 
@@ -45,7 +46,10 @@ class DiscCost final : public StompCost {
   double worst_limit_violation = 0.0;  // over every trajectory STOMP evaluated
   long evaluations = 0;
   std::atomic<bool>* cancel = nullptr;
-  long cancel_at = -1;
+  long cancel_at = -1;  // raise *cancel during this evaluation (1-based)
+  // Move expire->deadline to "now" during evaluation expire_at: from then on it has passed.
+  Termination* expire = nullptr;
+  long expire_at = -1;
   bool return_nan = false;
   bool stationary = false;  // what IsStationary reports
 
@@ -56,6 +60,9 @@ class DiscCost final : public StompCost {
                 Eigen::Ref<Eigen::VectorXd> costs) override {
     ++evaluations;
     if (cancel != nullptr && evaluations == cancel_at) cancel->store(true);
+    if (expire != nullptr && evaluations == expire_at) {
+      expire->deadline = std::chrono::steady_clock::now();
+    }
     bool valid = true;
     const Eigen::Index n = traj.cols();
     for (Eigen::Index t = 0; t < n; ++t) {
@@ -368,16 +375,171 @@ TEST(StompTest, CancelIsHonouredBetweenIterations) {
   EXPECT_EQ(r.trajectory, seed);
   EXPECT_THAT(r.message, HasSubstr("cancelled"));
 
-  // Raised during the second iteration (evaluations: 1 seed, 11 in the first iteration, 16 in
-  // each later one): the solve stops before the third.
+  // Raised in the last evaluation of the second iteration, its updated mean's (evaluations: 1
+  // seed, 11 in the first iteration, 16 in each later one): that iteration completes and the
+  // solve stops before the third.
   cancel = false;
   cost.evaluations = 0;
   cost.cancel = &cancel;
-  cost.cancel_at = 20;
+  cost.cancel_at = 1 + 11 + 16;
   r = stomp.Solve(seed, cost, termination, ws);
   EXPECT_EQ(r.status, StompStatus::kCancelled);
   EXPECT_EQ(r.iterations, 2);
   EXPECT_EQ(cost.evaluations, 1 + 11 + 16);
+  EXPECT_THAT(r.message, HasSubstr("cancelled after 2 iterations;"));
+}
+
+// Evaluations before iteration k (0-based) of a TwoDParams-shaped solve with `rollouts` new
+// rollouts and 5 kept ones: the seed, then rollouts + 1 in the first iteration (the updated mean
+// is the + 1) and rollouts + 5 + 1 in each later one.
+long EvaluationsBefore(int k, int rollouts) {
+  return k == 0 ? 1 : 1 + (rollouts + 1) + static_cast<long>(k - 1) * (rollouts + 6);
+}
+
+// What the flag or the deadline may stop must look exactly like a solve capped at the
+// iterations it completed.
+void ExpectSameAsCapped(const StompResult& r, const StompResult& capped) {
+  EXPECT_EQ(r.trajectory, capped.trajectory);
+  EXPECT_EQ(r.cost, capped.cost);
+  EXPECT_EQ(r.valid, capped.valid);
+  EXPECT_EQ(r.best_iteration, capped.best_iteration);
+  EXPECT_EQ(r.cost_history, capped.cost_history);
+  EXPECT_EQ(r.seed_cost, capped.seed_cost);
+}
+
+TEST(StompTest, CancelInsideAnIterationDiscardsItAndStopsAtOnce) {
+  const Eigen::MatrixXd seed =
+      TwoDStomp().StraightLine(Eigen::Vector2d(0.0, 0.5), Eigen::Vector2d(1.0, 0.5));
+  // 100 rollouts: the noise comes in several chunks.
+  for (int rollouts : {10, 100}) {
+    StompParams p = TwoDParams();
+    p.rollouts = rollouts;
+    const Stomp stomp = TwoDStomp(p);
+    for (int k : {0, 1, 6, 40}) {
+      // The flag goes up in the 3rd new rollout's evaluation, in the last new one's, or (after
+      // the first iteration) in the 2nd re-costed kept rollout's.
+      for (int j : {3, rollouts, rollouts + 2}) {
+        if (k == 0 && j > rollouts) continue;
+        SCOPED_TRACE(::testing::Message() << rollouts << " rollouts, k = " << k << ", j = " << j);
+        std::atomic<bool> cancel{false};
+        Termination termination;
+        termination.cancel = &cancel;
+        DiscCost cost = OneDisc();
+        cost.cancel = &cancel;
+        cost.cancel_at = EvaluationsBefore(k, rollouts) + j;
+        StompWorkspace ws;
+        const StompResult r = stomp.Solve(seed, cost, termination, ws);
+        EXPECT_EQ(r.status, StompStatus::kCancelled);
+        EXPECT_EQ(r.iterations, k);
+        // Not one evaluation after the one that raised the flag (a whole iteration is 16 or 106).
+        EXPECT_EQ(cost.evaluations, cost.cancel_at);
+        const int due = k == 0 ? rollouts : rollouts + 5;
+        EXPECT_THAT(
+            r.message,
+            HasSubstr("cancelled after " + std::to_string(k) + " iterations (iteration " +
+                      std::to_string(k + 1) + " was cut short after " + std::to_string(j) +
+                      " of its " + std::to_string(due) + " rollout evaluations and discarded)"));
+
+        Termination cap;
+        cap.max_iterations = k;
+        DiscCost fresh = OneDisc();
+        StompWorkspace capped_ws;
+        const StompResult capped = stomp.Solve(seed, fresh, cap, capped_ws);
+        EXPECT_EQ(capped.iterations, k);
+        ExpectSameAsCapped(r, capped);
+        if (k == 40) {
+          EXPECT_TRUE(r.valid);  // the best valid trajectory so far, not the seed
+        }
+      }
+    }
+  }
+}
+
+TEST(StompTest, DeadlinePassingInsideAnIterationDiscardsIt) {
+  const Stomp stomp = TwoDStomp();
+  const Eigen::MatrixXd seed =
+      stomp.StraightLine(Eigen::Vector2d(0.0, 0.5), Eigen::Vector2d(1.0, 0.5));
+  for (int k : {0, 5, 30}) {
+    for (int j : {1, 12}) {  // a new rollout, a re-costed kept one
+      if (k == 0 && j > 10) continue;
+      SCOPED_TRACE(::testing::Message() << "k = " << k << ", j = " << j);
+      // The deadline starts an hour away; the cost moves it to "now" mid-iteration.
+      Termination termination;
+      termination.deadline = std::chrono::steady_clock::now() + std::chrono::hours(1);
+      DiscCost cost = OneDisc();
+      cost.expire = &termination;
+      cost.expire_at = EvaluationsBefore(k, 10) + j;
+      StompWorkspace ws;
+      const StompResult r = stomp.Solve(seed, cost, termination, ws, SolveOptions{11, {}});
+      EXPECT_EQ(r.status, StompStatus::kOutOfTime);
+      EXPECT_EQ(r.iterations, k);
+      EXPECT_EQ(cost.evaluations, cost.expire_at);
+      EXPECT_THAT(r.message,
+                  HasSubstr("deadline reached after " + std::to_string(k) +
+                            " iterations (iteration " + std::to_string(k + 1) + " was cut short"));
+      Termination cap;
+      cap.max_iterations = k;
+      DiscCost fresh = OneDisc();
+      StompWorkspace capped_ws;
+      ExpectSameAsCapped(r, stomp.Solve(seed, fresh, cap, capped_ws, SolveOptions{11, {}}));
+    }
+  }
+}
+
+TEST(StompTest, AWorkspaceCutShortMidIterationLeavesTheNextSolveUnchanged) {
+  // MultiTaskReplanner reuses a task's workspace every tick and seeds it with the last result.
+  const Stomp stomp = TwoDStomp();
+  const Eigen::MatrixXd seed =
+      stomp.StraightLine(Eigen::Vector2d(0.0, 0.5), Eigen::Vector2d(1.0, 0.5));
+  std::atomic<bool> cancel{false};
+  Termination termination;
+  termination.cancel = &cancel;
+  DiscCost cost = OneDisc();
+  cost.cancel = &cancel;
+  cost.cancel_at = EvaluationsBefore(8, 10) + 13;  // among the re-costed kept rollouts
+  StompWorkspace ws;
+  const StompResult cut = stomp.Solve(seed, cost, termination, ws);
+  ASSERT_EQ(cut.status, StompStatus::kCancelled);
+  ASSERT_EQ(cut.iterations, 8);
+
+  // The warm start: the cut result seeds the next solve in the same workspace.
+  DiscCost again = OneDisc();
+  const StompResult next = stomp.Solve(cut.trajectory, again, Termination{}, ws);
+  DiscCost fresh_cost = OneDisc();
+  StompWorkspace fresh_ws;
+  const StompResult reference = stomp.Solve(cut.trajectory, fresh_cost, Termination{}, fresh_ws);
+  EXPECT_EQ(next.status, StompStatus::kSolved);
+  EXPECT_EQ(next.trajectory, reference.trajectory);
+  EXPECT_EQ(next.cost_history, reference.cost_history);
+  EXPECT_EQ(again.evaluations, fresh_cost.evaluations);
+}
+
+TEST(StompTest, PollingTheTerminationChangesNoResult) {
+  // A cancel flag that stays down and a far deadline are polled throughout, and must not move a
+  // bit of the result (no random numbers drawn, no order changed), chunked noise included.
+  for (int rollouts : {10, 24, 25, 100}) {
+    StompParams p = TwoDParams();
+    p.rollouts = rollouts;
+    p.iterations = 40;
+    const Stomp stomp = TwoDStomp(p);
+    const Eigen::MatrixXd seed =
+        stomp.StraightLine(Eigen::Vector2d(0.0, 0.5), Eigen::Vector2d(1.0, 0.5));
+    std::atomic<bool> cancel{false};
+    Termination polled;
+    polled.cancel = &cancel;
+    polled.deadline = std::chrono::steady_clock::now() + std::chrono::hours(1);
+    DiscCost c1 = OneDisc();
+    DiscCost c2 = OneDisc();
+    StompWorkspace w1, w2;
+    const StompResult a = stomp.Solve(seed, c1, Termination{}, w1);
+    const StompResult b = stomp.Solve(seed, c2, polled, w2);
+    EXPECT_EQ(b.status, a.status) << rollouts << " rollouts";
+    EXPECT_EQ(b.iterations, 40);
+    EXPECT_EQ(b.trajectory, a.trajectory) << rollouts << " rollouts";
+    EXPECT_EQ(b.cost_history, a.cost_history) << rollouts << " rollouts";
+    EXPECT_EQ(c1.evaluations, c2.evaluations);
+    EXPECT_EQ(b.message, a.message);
+  }
 }
 
 TEST(StompTest, DeadlineIsHonoured) {
@@ -518,27 +680,35 @@ TEST(StompTest, IterationsAllocateNothing) {
   StompParams p = TwoDParams();
   const Eigen::MatrixXd seed =
       TwoDStomp(p).StraightLine(Eigen::Vector2d(0.0, 0.5), Eigen::Vector2d(1.0, 0.5));
-  long allocations[2] = {0, 0};
-  int index = 0;
-  for (int iterations : {5, 60}) {
-    p.iterations = iterations;
-    const Stomp stomp = TwoDStomp(p);
-    DiscCost cost = OneDisc();
-    StompWorkspace ws;
-    StompResult result;
-    stomp.SolveInto(seed, cost, Termination{}, ws, SolveOptions{}, &result);  // sizes everything
-    {
-      testing::MallocCounter counter;
-      Eigen::internal::set_is_malloc_allowed(false);
-      stomp.SolveInto(seed, cost, Termination{}, ws, SolveOptions{}, &result);
-      Eigen::internal::set_is_malloc_allowed(true);
-      allocations[index++] = counter.count();
+  // Also with a cancel flag and a deadline polled inside every iteration (neither fires).
+  std::atomic<bool> cancel{false};
+  Termination polled;
+  polled.cancel = &cancel;
+  polled.deadline = std::chrono::steady_clock::now() + std::chrono::hours(1);
+  const Termination none;
+  for (const Termination* termination : {&none, static_cast<const Termination*>(&polled)}) {
+    long allocations[2] = {0, 0};
+    int index = 0;
+    for (int iterations : {5, 60}) {
+      p.iterations = iterations;
+      const Stomp stomp = TwoDStomp(p);
+      DiscCost cost = OneDisc();
+      StompWorkspace ws;
+      StompResult result;
+      stomp.SolveInto(seed, cost, *termination, ws, SolveOptions{}, &result);  // sizes everything
+      {
+        testing::MallocCounter counter;
+        Eigen::internal::set_is_malloc_allowed(false);
+        stomp.SolveInto(seed, cost, *termination, ws, SolveOptions{}, &result);
+        Eigen::internal::set_is_malloc_allowed(true);
+        allocations[index++] = counter.count();
+      }
+      EXPECT_EQ(result.iterations, iterations);
     }
-    EXPECT_EQ(result.iterations, iterations);
-  }
-  // Only the closing message allocates, the same amount however many iterations ran.
-  if (testing::MallocCounter::supported()) {
-    EXPECT_EQ(allocations[0], allocations[1]);
+    // Only the closing message allocates, the same amount however many iterations ran.
+    if (testing::MallocCounter::supported()) {
+      EXPECT_EQ(allocations[0], allocations[1]);
+    }
   }
 }
 
