@@ -28,6 +28,7 @@ struct EvalOptions {
   double time_warp = 1.0;
   int components = 20;
   uint64_t seed = 1;
+  int seeds = 1;
   int states = 25;
   // The sample index itself (the paper's time feature); measured 2-4 points better than the
   // automatic scale on rafi8 and iros8 leave-one-out for both scorers.
@@ -79,11 +80,21 @@ void Report(const eval::EvalResult& r, const EvalOptions& o, const std::string& 
   }
   std::cout << title << ": " << r.trajectories << " trajectories, " << r.classes << " classes, "
             << std::fixed << std::setprecision(2) << r.seconds << " s\n";
-  std::cout << "fraction  recognition  ece     brier   nll\n";
+  const bool spread = !r.rows.empty() && r.rows.front().seeds > 1;
+  if (spread) {
+    std::cout << "mean over " << r.rows.front().seeds << " EM seeds; recognition spread as sd "
+              << "[lowest, highest]\n";
+  }
+  std::cout << "fraction  recognition  ece     brier   nll" << (spread ? "     spread" : "") << "\n";
   for (const eval::FractionMetrics& m : r.rows) {
     std::cout << std::setprecision(2) << "  " << m.fraction << "     " << std::setprecision(1)
               << std::setw(5) << 100 * m.recognition << "%    " << std::setprecision(3)
-              << m.ece << "   " << m.brier << "   " << m.nll << "\n";
+              << m.ece << "   " << m.brier << "   " << m.nll;
+    if (spread) {
+      std::cout << std::setprecision(1) << "   " << 100 * m.recognition_sd << " ["
+                << 100 * m.recognition_min << ", " << 100 * m.recognition_max << "]";
+    }
+    std::cout << "\n";
   }
   const prediction::Calibration& cal = r.calibration;
   std::cout << "calibration: p = (1 - e(n)) softmax(scores * a(n)) + e(n) / C, n = "
@@ -125,12 +136,25 @@ int RunLoo(const EvalOptions& o) {
   p.outlier_per_hypothesis = o.outlier_per_hypothesis;
   p.calibration_key = o.calibration_key == "postures" ? prediction::CalibrationKey::kDistinctPostures
                                                       : prediction::CalibrationKey::kProgress;
-  ProgressBar bar("leave-one-out");
-  const eval::EvalResult r = eval::RunLeaveOneOut(
-      library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); });
-  bar.Finish();
+  if (o.seeds > 1 && !o.calibrate.empty()) {
+    throw std::invalid_argument(
+        "--calibrate stores one evaluation's calibration; run it with --seeds 1 (got --seeds " +
+        std::to_string(o.seeds) + ")");
+  }
+  std::vector<eval::EvalResult> runs;
+  for (int k = 0; k < o.seeds; ++k) {
+    p.gmm.seed = o.seed + static_cast<uint64_t>(k);
+    ProgressBar bar(o.seeds > 1 ? "leave-one-out, seed " + std::to_string(p.gmm.seed) + " (" +
+                                      std::to_string(k + 1) + "/" + std::to_string(o.seeds) + ")"
+                                : std::string("leave-one-out"));
+    runs.push_back(eval::RunLeaveOneOut(
+        library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); }));
+    bar.Finish();
+  }
+  const eval::EvalResult r = eval::CombineSeeds(runs);
   std::ostringstream title;
   title << "leave-one-out, " << o.library << ", time warp " << o.time_warp;
+  if (o.seeds > 1) title << ", seeds " << o.seed << ".." << o.seed + static_cast<uint64_t>(o.seeds - 1);
   Report(r, o, title.str());
   if (!o.calibrate.empty()) {
     const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.calibrate);
@@ -179,7 +203,8 @@ void CommonOptions(CLI::App* cmd, EvalOptions* o) {
       ->required()->check(CLI::ExistingDirectory);
   cmd->add_option("--out", o->out,
                   "CSV to write: fraction,recognition,ece,brier,nll,mean_confidence,trajectories,"
-                  "ece_floor (one row per observed fraction 0.05..1.00)")
+                  "ece_floor,recognition_sd,recognition_min,recognition_max,seeds (one row per "
+                  "observed fraction 0.05..1.00)")
       ->required();
   cmd->add_option("--plot", o->plot, "Also draw recognition and ECE vs fraction to this SVG");
   cmd->add_option("--time-warp", o->time_warp,
@@ -208,6 +233,11 @@ CommandRunner RegisterEval(CLI::App& app) {
   loo->add_option("--components", o->components, "Gaussians per class")
       ->capture_default_str()->check(CLI::Range(1, 1000));
   loo->add_option("--seed", o->seed, "Seed of the k-means++ initialisation")->capture_default_str();
+  loo->add_option("--seeds", o->seeds,
+                  "Repeat the evaluation with this many EM seeds (--seed, --seed + 1, ...) and "
+                  "report the mean, with the recognition's sd, lowest and highest per fraction "
+                  "(the curve moves by 1-3 points with the seed)")
+      ->capture_default_str()->check(CLI::Range(1, 100));
   loo->add_option("--states", o->states, "Phase states per class chain")
       ->capture_default_str()->check(CLI::Range(2, 1000));
   loo->add_option("--time-scale", o->time_scale,

@@ -294,6 +294,8 @@ FractionMetrics ComputeMetrics(const Eigen::Ref<const Eigen::MatrixXd>& posterio
   }
   const double dn = static_cast<double>(n);
   m.recognition = correct / dn;
+  m.recognition_min = m.recognition;
+  m.recognition_max = m.recognition;
   m.brier /= dn;
   m.nll /= dn;
   m.mean_confidence /= dn;
@@ -608,18 +610,77 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   return result;
 }
 
+EvalResult CombineSeeds(const std::vector<EvalResult>& runs) {
+  if (runs.empty()) throw std::invalid_argument("CombineSeeds: no evaluations to combine");
+  const EvalResult& first = runs.front();
+  for (size_t i = 1; i < runs.size(); ++i) {
+    const EvalResult& r = runs[i];
+    if (r.rows.size() != first.rows.size() || r.trajectories != first.trajectories ||
+        r.classes != first.classes) {
+      throw std::invalid_argument(
+          "CombineSeeds: evaluation " + std::to_string(i) + " has " +
+          std::to_string(r.rows.size()) + " fractions, " + std::to_string(r.trajectories) +
+          " trajectories and " + std::to_string(r.classes) + " classes, the first " +
+          std::to_string(first.rows.size()) + ", " + std::to_string(first.trajectories) +
+          " and " + std::to_string(first.classes));
+    }
+    for (size_t f = 0; f < r.rows.size(); ++f) {
+      if (r.rows[f].fraction != first.rows[f].fraction) {
+        throw std::invalid_argument("CombineSeeds: evaluation " + std::to_string(i) +
+                                    " reports fraction " + std::to_string(r.rows[f].fraction) +
+                                    " where the first reports " +
+                                    std::to_string(first.rows[f].fraction));
+      }
+    }
+  }
+  EvalResult out = first;
+  out.seconds = 0.0;
+  for (const EvalResult& r : runs) out.seconds += r.seconds;
+  const double n = static_cast<double>(runs.size());
+  for (size_t f = 0; f < out.rows.size(); ++f) {
+    FractionMetrics& m = out.rows[f];
+    m = FractionMetrics{};
+    m.fraction = first.rows[f].fraction;
+    m.trajectories = first.rows[f].trajectories;
+    m.seeds = 0;
+    m.recognition_min = std::numeric_limits<double>::infinity();
+    m.recognition_max = -std::numeric_limits<double>::infinity();
+    for (const EvalResult& r : runs) {
+      const FractionMetrics& x = r.rows[f];
+      m.recognition += x.recognition / n;
+      m.ece += x.ece / n;
+      m.brier += x.brier / n;
+      m.nll += x.nll / n;
+      m.mean_confidence += x.mean_confidence / n;
+      m.ece_floor += x.ece_floor / n;
+      m.seeds += x.seeds;
+      m.recognition_min = std::min(m.recognition_min, x.recognition_min);
+      m.recognition_max = std::max(m.recognition_max, x.recognition_max);
+    }
+    double squares = 0.0;
+    for (const EvalResult& r : runs) {
+      squares += (r.rows[f].recognition - m.recognition) * (r.rows[f].recognition - m.recognition);
+    }
+    m.recognition_sd = runs.size() > 1 ? std::sqrt(squares / (n - 1.0)) : first.rows[f].recognition_sd;
+  }
+  return out;
+}
+
 void WriteCsv(const EvalResult& result, std::ostream& out) {
-  out << "fraction,recognition,ece,brier,nll,mean_confidence,trajectories,ece_floor\n";
+  out << "fraction,recognition,ece,brier,nll,mean_confidence,trajectories,ece_floor,"
+         "recognition_sd,recognition_min,recognition_max,seeds\n";
   for (const FractionMetrics& r : result.rows) {
     out << std::fixed << std::setprecision(2) << r.fraction << std::setprecision(4) << ','
         << r.recognition << ',' << r.ece << ',' << r.brier << ',' << r.nll << ','
-        << r.mean_confidence << ',' << r.trajectories << ',' << r.ece_floor << '\n';
+        << r.mean_confidence << ',' << r.trajectories << ',' << r.ece_floor << ','
+        << r.recognition_sd << ',' << r.recognition_min << ',' << r.recognition_max << ','
+        << r.seeds << '\n';
   }
 }
 
 void WriteSvg(const EvalResult& result, const std::string& title,
               const std::vector<ReferenceCurve>& references, std::ostream& out) {
-  constexpr double kW = 720, kH = 460, kL = 70, kR = 180, kT = 50, kB = 60;
+  constexpr double kW = 760, kH = 460, kL = 70, kR = 220, kT = 50, kB = 60;
   const double pw = kW - kL - kR, ph = kH - kT - kB;
   auto x = [&](double f) { return kL + f * pw; };
   auto y = [&](double v) { return kT + (1.0 - v) * ph; };
@@ -668,9 +729,22 @@ void WriteSvg(const EvalResult& result, const std::string& title,
     }
   };
   std::vector<std::pair<double, double>> rec, ece;
+  int seeds = 1;
   for (const FractionMetrics& r : result.rows) {
     rec.emplace_back(r.fraction, r.recognition);
     ece.emplace_back(r.fraction, r.ece);
+    seeds = std::max(seeds, r.seeds);
+  }
+  if (seeds > 1) {
+    // The seeds' spread: up along the highest recognition, back along the lowest.
+    out << "<polygon fill=\"#1f77b4\" fill-opacity=\"0.18\" stroke=\"none\" points=\"";
+    for (const FractionMetrics& r : result.rows) {
+      out << x(r.fraction) << ',' << y(std::clamp(r.recognition_max, 0.0, 1.0)) << ' ';
+    }
+    for (auto r = result.rows.rbegin(); r != result.rows.rend(); ++r) {
+      out << x(r->fraction) << ',' << y(std::clamp(r->recognition_min, 0.0, 1.0)) << ' ';
+    }
+    out << "\"/>\n";
   }
   polyline(rec, "#1f77b4", "");
   polyline(ece, "#d62728", "5,3");
@@ -687,7 +761,9 @@ void WriteSvg(const EvalResult& result, const std::string& title,
     }
     out << "<text x=\"" << kL + pw + 36 << "\" y=\"" << ly + 4 << "\">" << esc(label) << "</text>\n";
   };
-  legend_entry("recognition", "#1f77b4", false);
+  legend_entry(seeds > 1 ? "recognition, mean of " + std::to_string(seeds) + " seeds" : "recognition",
+               "#1f77b4", false);
+  if (seeds > 1) legend_entry("lowest to highest seed", "#a8c8e4", true);
   legend_entry("ECE (10 bins)", "#d62728", false);
   for (size_t r = 0; r < references.size(); ++r) {
     const std::string color = colors[r % 4];

@@ -32,6 +32,13 @@ struct FractionMetrics {
   // Expected ECE of these same posteriors if they were perfectly calibrated (labels drawn from
   // them; seeded Monte Carlo): the part of `ece` that is sampling noise of the finite test set.
   double ece_floor = 0.0;
+  // Evaluations this row averages (CombineSeeds); 1 for a single run, whose spread is 0 and
+  // whose min and max equal `recognition`.
+  int seeds = 1;
+  // Sample standard deviation, minimum and maximum of `recognition` over those evaluations.
+  double recognition_sd = 0.0;
+  double recognition_min = 0.0;
+  double recognition_max = 0.0;
 };
 
 // Recognition, ECE, Brier and NLL of posteriors (rows = samples, cols = classes; rows sum to 1)
@@ -155,8 +162,16 @@ using EvalProgress = std::function<void(int done, int total)>;
                                     const motion::MotionLibrary& library, const EvalParams& params,
                                     const EvalProgress& progress = nullptr);
 
-// Writes "fraction,recognition,ece,brier,nll,mean_confidence,trajectories,ece_floor" and one row
-// per fraction.
+// The mean of evaluations that differ only in the EM seed (GmmFitParams::seed): every metric of
+// a row is the mean over `runs`, and recognition_sd / _min / _max say how far the seeds spread;
+// the calibration, settings and counts are the first run's, seconds their sum. One leave-one-out
+// curve moves by 1-3 points with the seed on 200 trajectories, so a comparison between variants
+// (or with a peer) smaller than that needs several seeds. Throws std::invalid_argument for no
+// runs, or runs with different fractions, trajectory counts or classes.
+[[nodiscard]] EvalResult CombineSeeds(const std::vector<EvalResult>& runs);
+
+// Writes "fraction,recognition,ece,brier,nll,mean_confidence,trajectories,ece_floor,
+// recognition_sd,recognition_min,recognition_max,seeds" and one row per fraction.
 void WriteCsv(const EvalResult& result, std::ostream& out);
 
 // Optional reference curve drawn on the chart (e.g. the peer's published points).
@@ -167,7 +182,8 @@ struct ReferenceCurve {
 };
 
 // Writes an SVG line chart: recognition and ECE vs observed fraction, with axes, grid, labels
-// and legend, plus the reference curves as markers.
+// and legend, plus the reference curves as markers; rows that average several seeds also get
+// a shaded band from the lowest to the highest seed's recognition.
 void WriteSvg(const EvalResult& result, const std::string& title,
               const std::vector<ReferenceCurve>& references, std::ostream& out);
 

@@ -153,6 +153,74 @@ TEST(LeaveOneOut, RecognisesSeparableClassesAndWritesTheTable) {
   EXPECT_NE(svg.str().find("polyline"), std::string::npos);
 }
 
+TEST(CombineSeeds, AveragesTheMetricsAndReportsTheRecognitionSpread) {
+  const auto run = [](std::vector<double> recognition, double ece, double seconds) {
+    EvalResult r;
+    r.trajectories = 10;
+    r.classes = 2;
+    r.seconds = seconds;
+    r.calibration.fitted_samples = static_cast<int>(seconds);
+    for (size_t f = 0; f < recognition.size(); ++f) {
+      FractionMetrics m;
+      m.fraction = 0.5 * static_cast<double>(f + 1);
+      m.recognition = m.recognition_min = m.recognition_max = recognition[f];
+      m.ece = ece;
+      m.brier = 2.0 * ece;
+      m.trajectories = 10;
+      r.rows.push_back(m);
+    }
+    return r;
+  };
+  const EvalResult one = CombineSeeds({run({0.5, 0.9}, 0.1, 1.0)});
+  EXPECT_EQ(one.rows[0].seeds, 1);
+  EXPECT_DOUBLE_EQ(one.rows[0].recognition_sd, 0.0);
+  EXPECT_DOUBLE_EQ(one.rows[1].recognition_max, 0.9);
+
+  const EvalResult c =
+      CombineSeeds({run({0.5, 0.9}, 0.1, 1.0), run({0.7, 0.9}, 0.3, 2.0), run({0.6, 0.6}, 0.2, 4.0)});
+  ASSERT_EQ(c.rows.size(), 2u);
+  EXPECT_NEAR(c.rows[0].recognition, 0.6, 1e-12);
+  EXPECT_NEAR(c.rows[0].recognition_sd, 0.1, 1e-12);
+  EXPECT_DOUBLE_EQ(c.rows[0].recognition_min, 0.5);
+  EXPECT_DOUBLE_EQ(c.rows[0].recognition_max, 0.7);
+  EXPECT_NEAR(c.rows[1].recognition, 0.8, 1e-12);
+  EXPECT_NEAR(c.rows[1].recognition_sd, std::sqrt(0.03), 1e-12);  // (0.01 + 0.01 + 0.04) / 2
+  EXPECT_DOUBLE_EQ(c.rows[1].recognition_min, 0.6);
+  EXPECT_NEAR(c.rows[1].ece, 0.2, 1e-12);
+  EXPECT_NEAR(c.rows[1].brier, 0.4, 1e-12);
+  EXPECT_EQ(c.rows[1].seeds, 3);
+  EXPECT_EQ(c.rows[1].trajectories, 10);
+  EXPECT_DOUBLE_EQ(c.seconds, 7.0);
+  EXPECT_EQ(c.calibration.fitted_samples, 1) << "the first run's calibration";
+
+  std::ostringstream csv;
+  WriteCsv(c, csv);
+  std::istringstream lines(csv.str());
+  std::string header, row;
+  std::getline(lines, header);
+  std::getline(lines, row);
+  EXPECT_EQ(header.substr(header.rfind("ece_floor")),
+            "ece_floor,recognition_sd,recognition_min,recognition_max,seeds");
+  EXPECT_EQ(row.substr(row.size() - 22), "0.1000,0.5000,0.7000,3");
+  std::ostringstream svg;
+  WriteSvg(c, "three seeds", {}, svg);
+  EXPECT_NE(svg.str().find("<polygon"), std::string::npos) << "the seeds' band";
+  EXPECT_NE(svg.str().find("mean of 3 seeds"), std::string::npos);
+  std::ostringstream single;
+  WriteSvg(one, "one seed", {}, single);
+  EXPECT_EQ(single.str().find("<polygon"), std::string::npos);
+
+  EXPECT_THROW((void)CombineSeeds({}), std::invalid_argument);
+  EvalResult other = run({0.5, 0.9}, 0.1, 1.0);
+  other.trajectories = 11;
+  EXPECT_THROW((void)CombineSeeds({run({0.5, 0.9}, 0.1, 1.0), other}), std::invalid_argument);
+  EXPECT_THROW((void)CombineSeeds({run({0.5, 0.9}, 0.1, 1.0), run({0.5}, 0.1, 1.0)}),
+               std::invalid_argument);
+  EvalResult shifted = run({0.5, 0.9}, 0.1, 1.0);
+  shifted.rows[1].fraction = 0.8;
+  EXPECT_THROW((void)CombineSeeds({run({0.5, 0.9}, 0.1, 1.0), shifted}), std::invalid_argument);
+}
+
 TEST(LeaveOneOut, DeterministicAcrossThreadCounts) {
   const motion::MotionLibrary lib = SmallLibrary(4);
   EvalParams one = SmallParams();
