@@ -17,11 +17,22 @@ constexpr double kAccelerationStencil[5] = {-1.0 / 12.0, 16.0 / 12.0, -30.0 / 12
                                             -1.0 / 12.0};
 constexpr int kPad = 2;  // stencil half-width: the padding that holds the fixed outside values
 constexpr double kProbabilityEpsilon = 1e-8;
-// Rollouts whose noise is drawn and multiplied between two polls of the termination (some 20 ms
-// at 7 joints x 1000 waypoints). A multiple of every height of Eigen's row kernels (3 packets of 2,
-// 4 or 8 doubles) so that each row of a chunk's product is computed exactly as in one product over
-// all rollouts: chunking leaves the noise bit for bit as it was.
-constexpr int kNoiseChunk = 24;
+// Rollouts whose noise is drawn and multiplied between two polls of the termination (some 15 ms
+// at 7 joints x 1000 waypoints). Each row of MultiplyUpperTriangular's result is summed over the
+// columns in order whatever other rows are in the block, so the chunking does not change the
+// noise, and a rollout's noise equals what SampleNoise gives for the same draws.
+constexpr int kNoiseChunk = 8;
+
+// out = z * U for U upper triangular (N x N), one matrix-vector product per column of out:
+// column t is z's first t + 1 columns times U's column t. Unlike Eigen's triangular
+// matrix-matrix product, whose blocking buffer goes to the heap once N reaches about 128, this
+// allocates nothing at any size, so that sampling noise in a STOMP iteration never does.
+void MultiplyUpperTriangular(const Eigen::Ref<const Eigen::MatrixXd>& z,
+                             const Eigen::MatrixXd& U, Eigen::Ref<Eigen::MatrixXd> out) {
+  for (Eigen::Index t = 0; t < U.cols(); ++t) {
+    out.col(t).noalias() = z.leftCols(t + 1) * U.col(t).head(t + 1);
+  }
+}
 
 [[noreturn]] void Invalid(const std::string& what) {
   throw std::invalid_argument("StompParams: " + what);
@@ -231,7 +242,7 @@ void Stomp::SampleNoise(std::mt19937_64& rng, double scale, Eigen::Ref<Eigen::Ma
     for (Eigen::Index d = 0; d < z.rows(); ++d) z(d, t) = normal(rng);
   }
   // Row d of noise = (L z_d)^T = z_d^T L^T.
-  noise.noalias() = z * L_transpose_.triangularView<Eigen::Upper>();
+  MultiplyUpperTriangular(z, L_transpose_, noise);
   for (Eigen::Index d = 0; d < noise.rows(); ++d) noise.row(d) *= scale * stddev_[d];
   noise.col(0).setZero();
   noise.col(noise.cols() - 1).setZero();
@@ -252,8 +263,8 @@ Termination::Reason Stomp::SampleRolloutNoise(StompWorkspace& ws, double scale, 
     }
     const Eigen::Index row = static_cast<Eigen::Index>(first) * dof;
     const Eigen::Index rows = static_cast<Eigen::Index>(last - first) * dof;
-    ws.noise_all_.middleRows(row, rows).noalias() =
-        ws.z_all_.middleRows(row, rows) * L_transpose_.triangularView<Eigen::Upper>();
+    MultiplyUpperTriangular(ws.z_all_.middleRows(row, rows), L_transpose_,
+                            ws.noise_all_.middleRows(row, rows));
     const Termination::Reason reason = termination.CheckInterrupt();
     if (reason != Termination::Reason::kContinue) return reason;
   }

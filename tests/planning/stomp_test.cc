@@ -648,31 +648,36 @@ TEST(StompTest, RobotCostIsStationaryAndItsSolveIterationsAllocateNothing) {
   const TrajectoryCost cost(robot, sdf, CostParams{}, field);
   RobotStompCost adapter(cost);
   EXPECT_TRUE(adapter.IsStationary());
-  StompParams params;
   const Eigen::VectorXd goal = robot->UnwrapNear(scene.goals[1].configuration, scene.start);
-  long allocations[2] = {0, 0};
-  int index = 0;
-  for (int iterations : {3, 30}) {
-    params.iterations = iterations;
-    const Stomp stomp(params, robot->lower_limits(), robot->upper_limits());
-    const Eigen::MatrixXd seed = stomp.StraightLine(scene.start, goal);
-    StompWorkspace ws;
-    StompResult result;
-    stomp.SolveInto(seed, adapter, Termination{}, ws, SolveOptions{}, &result);  // sizes all
-    {
-      testing::MallocCounter counter;
-      Eigen::internal::set_is_malloc_allowed(false);
-      stomp.SolveInto(seed, adapter, Termination{}, ws, SolveOptions{}, &result);
-      Eigen::internal::set_is_malloc_allowed(true);
-      allocations[index++] = counter.count();
+  // The waypoint counts of `foresight bench tick`: 32 (the default), 64 and 128.
+  for (int waypoints : {32, 64, 128}) {
+    SCOPED_TRACE("waypoints " + std::to_string(waypoints));
+    StompParams params;
+    params.waypoints = waypoints;
+    long allocations[2] = {0, 0};
+    int index = 0;
+    for (int iterations : {3, 30}) {
+      params.iterations = iterations;
+      const Stomp stomp(params, robot->lower_limits(), robot->upper_limits());
+      const Eigen::MatrixXd seed = stomp.StraightLine(scene.start, goal);
+      StompWorkspace ws;
+      StompResult result;
+      stomp.SolveInto(seed, adapter, Termination{}, ws, SolveOptions{}, &result);  // sizes all
+      {
+        testing::MallocCounter counter;
+        Eigen::internal::set_is_malloc_allowed(false);
+        stomp.SolveInto(seed, adapter, Termination{}, ws, SolveOptions{}, &result);
+        Eigen::internal::set_is_malloc_allowed(true);
+        allocations[index++] = counter.count();
+      }
+      EXPECT_EQ(result.iterations, iterations);
+      EXPECT_GT(adapter.last_breakdown().total, 0.0);
     }
-    EXPECT_EQ(result.iterations, iterations);
-    EXPECT_GT(adapter.last_breakdown().total, 0.0);
-  }
-  // Only the closing message allocates, the same amount however many iterations (each 11 cost
-  // evaluations of the 7-DoF arm against the distance field and the human field) ran.
-  if (testing::MallocCounter::supported()) {
-    EXPECT_EQ(allocations[0], allocations[1]);
+    // Only the closing message allocates, the same amount however many iterations (each 11 cost
+    // evaluations of the 7-DoF arm against the distance field and the human field) ran.
+    if (testing::MallocCounter::supported()) {
+      EXPECT_EQ(allocations[0], allocations[1]);
+    }
   }
 }
 
