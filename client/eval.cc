@@ -85,7 +85,8 @@ void Report(const eval::EvalResult& r, const EvalOptions& o, const std::string& 
     std::cout << "mean over " << r.rows.front().seeds << " EM seeds; recognition spread as sd "
               << "[lowest, highest]\n";
   }
-  std::cout << "fraction  recognition  ece     brier   nll" << (spread ? "     spread" : "") << "\n";
+  std::cout << "fraction  recognition  ece     brier   nll" << (spread ? "     spread" : "")
+            << "\n";
   for (const eval::FractionMetrics& m : r.rows) {
     std::cout << std::setprecision(2) << "  " << m.fraction << "     " << std::setprecision(1)
               << std::setw(5) << 100 * m.recognition << "%    " << std::setprecision(3)
@@ -154,7 +155,9 @@ int RunLoo(const EvalOptions& o) {
   const eval::EvalResult r = eval::CombineSeeds(runs);
   std::ostringstream title;
   title << "leave-one-out, " << o.library << ", time warp " << o.time_warp;
-  if (o.seeds > 1) title << ", seeds " << o.seed << ".." << o.seed + static_cast<uint64_t>(o.seeds - 1);
+  if (o.seeds > 1) {
+    title << ", seeds " << o.seed << ".." << o.seed + static_cast<uint64_t>(o.seeds - 1);
+  }
   Report(r, o, title.str());
   if (!o.calibrate.empty()) {
     const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.calibrate);

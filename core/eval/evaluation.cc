@@ -661,7 +661,8 @@ EvalResult CombineSeeds(const std::vector<EvalResult>& runs) {
     for (const EvalResult& r : runs) {
       squares += (r.rows[f].recognition - m.recognition) * (r.rows[f].recognition - m.recognition);
     }
-    m.recognition_sd = runs.size() > 1 ? std::sqrt(squares / (n - 1.0)) : first.rows[f].recognition_sd;
+    m.recognition_sd =
+        runs.size() > 1 ? std::sqrt(squares / (n - 1.0)) : first.rows[f].recognition_sd;
   }
   return out;
 }
@@ -761,8 +762,9 @@ void WriteSvg(const EvalResult& result, const std::string& title,
     }
     out << "<text x=\"" << kL + pw + 36 << "\" y=\"" << ly + 4 << "\">" << esc(label) << "</text>\n";
   };
-  legend_entry(seeds > 1 ? "recognition, mean of " + std::to_string(seeds) + " seeds" : "recognition",
-               "#1f77b4", false);
+  legend_entry(
+      seeds > 1 ? "recognition, mean of " + std::to_string(seeds) + " seeds" : "recognition",
+      "#1f77b4", false);
   if (seeds > 1) legend_entry("lowest to highest seed", "#a8c8e4", true);
   legend_entry("ECE (10 bins)", "#d62728", false);
   for (size_t r = 0; r < references.size(); ++r) {

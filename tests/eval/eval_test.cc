@@ -176,8 +176,8 @@ TEST(CombineSeeds, AveragesTheMetricsAndReportsTheRecognitionSpread) {
   EXPECT_DOUBLE_EQ(one.rows[0].recognition_sd, 0.0);
   EXPECT_DOUBLE_EQ(one.rows[1].recognition_max, 0.9);
 
-  const EvalResult c =
-      CombineSeeds({run({0.5, 0.9}, 0.1, 1.0), run({0.7, 0.9}, 0.3, 2.0), run({0.6, 0.6}, 0.2, 4.0)});
+  const EvalResult c = CombineSeeds(
+      {run({0.5, 0.9}, 0.1, 1.0), run({0.7, 0.9}, 0.3, 2.0), run({0.6, 0.6}, 0.2, 4.0)});
   ASSERT_EQ(c.rows.size(), 2u);
   EXPECT_NEAR(c.rows[0].recognition, 0.6, 1e-12);
   EXPECT_NEAR(c.rows[0].recognition_sd, 0.1, 1e-12);
