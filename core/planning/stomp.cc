@@ -19,8 +19,8 @@ constexpr int kPad = 2;  // stencil half-width: the padding that holds the fixed
 constexpr double kProbabilityEpsilon = 1e-8;
 // Rollouts whose noise is drawn and multiplied between two polls of the termination (some 15 ms
 // at 7 joints x 1000 waypoints). Each row of MultiplyUpperTriangular's result is summed over the
-// columns in order whatever other rows are in the block, so the chunking does not change the
-// noise, and a rollout's noise equals what SampleNoise gives for the same draws.
+// columns in the same order whatever other rows are in the block, so the chunking does not
+// change the noise.
 constexpr int kNoiseChunk = 8;
 
 // out = z * U for U upper triangular (N x N), one matrix-vector product per column of out:
