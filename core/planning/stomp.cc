@@ -17,8 +17,8 @@ constexpr double kAccelerationStencil[5] = {-1.0 / 12.0, 16.0 / 12.0, -30.0 / 12
                                             -1.0 / 12.0};
 constexpr int kPad = 2;  // stencil half-width: the padding that holds the fixed outside values
 constexpr double kProbabilityEpsilon = 1e-8;
-// Rollouts whose noise is drawn and multiplied between two polls of the termination (some 15 ms
-// at 7 joints x 1000 waypoints). Each row of MultiplyUpperTriangular's result is summed over the
+// Rollouts whose noise is drawn and multiplied between two polls of the termination (a few ms at
+// 7 joints x 1000 waypoints: a 0.2 s deadline there is overrun by 2-5 ms). Each row of MultiplyUpperTriangular's result is summed over the
 // columns in the same order whatever other rows are in the block, so the chunking does not
 // change the noise.
 constexpr int kNoiseChunk = 8;

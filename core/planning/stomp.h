@@ -58,8 +58,8 @@ enum class StompStatus {
 
 // When to stop. Stomp polls it before each iteration, and the deadline and the cancel flag also
 // within one: after the noise of every 8 rollouts and after every rollout cost evaluation (new
-// and re-costed kept rollouts), so a stop overshoots by about one StompCost::Evaluate (or some
-// 15 ms of noise sampling at 7 joints x 1000 waypoints), not by a whole iteration. An iteration
+// and re-costed kept rollouts), so a stop overshoots by about one StompCost::Evaluate (or a few
+// ms of noise sampling at 7 joints x 1000 waypoints), not by a whole iteration. An iteration
 // cut short is discarded whole: the result is that of the completed iterations. Not interrupted:
 // the seed's evaluation and an iteration's update (one more Evaluate). Polling consumes no random
 // numbers and allocates nothing, so a solve that is not stopped is bit for bit the same. A

@@ -650,7 +650,8 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
     // The outlier level of the joint [phase, q] density: the outlier Gaussian spread uniformly
     // over the phase.
     const double log_inlier = robust ? inlier_log_(outlier_of(c)) : 0.0;
-    const double log_outlier = robust ? outlier_log_(outlier_of(c)) - mix.log_phase_end() : kNegInf;
+    const double log_outlier =
+        robust ? outlier_log_(outlier_of(c)) - mix.log_phase_end() : kNegInf;
     if (per_hypothesis) {
       // Densities below the outlier level are floored there: they need not be computed.
       mix.LogDensities(elapsed, x, ll, dens, speed_scratch_, log_outlier - log_inlier);
