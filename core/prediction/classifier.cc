@@ -11,6 +11,8 @@
 #include <Eigen/Cholesky>
 
 #include "core/common/demand.h"
+#include "core/motion/human_model.h"
+#include "core/motion/trajectory.h"
 #include "core/prediction/gmr.h"
 
 #if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
@@ -457,6 +459,48 @@ double OutlierModel::LogDensity(const Eigen::Ref<const Eigen::VectorXd>& q) cons
   return log_norm_ - 0.5 * sq;
 }
 
+Eigen::Vector3d HandDisplacement(const Eigen::Vector3d& hand, const Eigen::Vector3d& hand_first,
+                                 double heading_first) {
+  const Eigen::Vector3d d = hand - hand_first;
+  const double c = std::cos(heading_first);
+  const double s = std::sin(heading_first);
+  return Eigen::Vector3d(c * d.x() + s * d.y(), -s * d.x() + c * d.y(), d.z());
+}
+
+namespace {
+
+// The human model hand-displacement features are computed with (its default parameters).
+const motion::HumanModel& FeatureHuman() {
+  static const motion::HumanModel human;
+  return human;
+}
+
+}  // namespace
+
+Eigen::Vector3d HandDisplacementFeature(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                        const Eigen::Ref<const Eigen::VectorXd>& q_first) {
+  const motion::HumanModel& human = FeatureHuman();
+  const Eigen::Vector3d hand = human.HandPosition(q);
+  return HandDisplacement(hand, human.HandPosition(q_first),
+                          q_first(static_cast<int>(motion::HumanDof::kPelvisRotZ)));
+}
+
+MotionClassifier::Companion::Companion() = default;
+MotionClassifier::Companion::Companion(const Companion& other)
+    : classifier(other.classifier ? std::make_unique<MotionClassifier>(*other.classifier)
+                                  : nullptr) {}
+MotionClassifier::Companion& MotionClassifier::Companion::operator=(const Companion& other) {
+  if (this != &other) {
+    classifier =
+        other.classifier ? std::make_unique<MotionClassifier>(*other.classifier) : nullptr;
+  }
+  return *this;
+}
+MotionClassifier::Companion::Companion(Companion&& other) noexcept = default;
+MotionClassifier::Companion& MotionClassifier::Companion::operator=(Companion&& other) noexcept =
+    default;
+MotionClassifier::Companion::~Companion() = default;
+
 MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
     : model_(std::move(model)) {
   if (!model_) throw std::invalid_argument("MotionClassifier: null model");
@@ -532,8 +576,40 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
     }
     inlier_log_(static_cast<Eigen::Index>(i)) = std::log1p(-m.outliers[i].weight());
   }
-  last_q_.resize(d);
-  first_q_ = Eigen::VectorXd::Zero(d);
+  const bool hand = m.features == FeatureKind::kHandDisplacement;
+  if (hand && (d != 3 || !m.relative_dofs.empty())) {
+    throw std::invalid_argument(
+        "MotionClassifier: hand-displacement features need experts of dof 3 and no relative "
+        "DoF; the experts have dof " + std::to_string(d) + " and " +
+        std::to_string(m.relative_dofs.size()) + " relative DoF are listed");
+  }
+  const int posture_dof = hand ? motion::kHumanDof : d;
+  if (m.companion) {
+    if (m.companion->companion) {
+      throw std::invalid_argument("MotionClassifier: the companion model has a companion itself");
+    }
+    if (!(m.companion_weight > 0.0) || !std::isfinite(m.companion_weight)) {
+      std::ostringstream msg;
+      msg << "MotionClassifier: companion weight " << m.companion_weight
+          << " is not finite and > 0";
+      throw std::invalid_argument(msg.str());
+    }
+    try {
+      companion_.classifier = std::make_unique<MotionClassifier>(m.companion);
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string("companion model: ") + e.what());
+    }
+    const MotionClassifier& other = *companion_.classifier;
+    if (other.num_classes() != num_classes_ || other.posture_dof() != posture_dof) {
+      throw std::invalid_argument(
+          "MotionClassifier: the companion model has " + std::to_string(other.num_classes()) +
+          " classes and postures of " + std::to_string(other.posture_dof()) +
+          " DoF, this one " + std::to_string(num_classes_) + " and " +
+          std::to_string(posture_dof));
+    }
+  }
+  last_q_.resize(posture_dof);
+  first_q_ = Eigen::VectorXd::Zero(posture_dof);
   feature_.resize(d);
   Reset();
 }
@@ -550,6 +626,8 @@ void MotionClassifier::Reset() {
   reach_ = 0.0;
   postures_ = 0;
   distinct_ = 0;
+  hand_first_.setZero();
+  if (companion_.classifier) companion_.classifier->Reset();
 }
 
 bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q) {
@@ -579,7 +657,8 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
         << last_time_ << " s)";
     throw std::invalid_argument(msg.str());
   }
-  // Validated: from here on nothing throws.
+  // Validated: from here on nothing throws (the companion checks the same).
+  if (companion_.classifier) companion_.classifier->Update(time_s, q);
   const bool repeat = postures_ > 0 && q == last_q_;
   if (postures_ == 0) first_time_ = time_s;
   ++postures_;
@@ -588,13 +667,20 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
   last_q_ = q;
   const bool first = distinct_ == 0;
   ++distinct_;
+  const bool hand = model_->features == FeatureKind::kHandDisplacement;
   if (first) {
     first_q_ = q;
+    if (hand) hand_first_ = FeatureHuman().HandPosition(q);
   } else {
     reach_ = std::max(reach_, (q - first_q_).norm());
   }
-  feature_ = q;
-  for (const int r : model_->relative_dofs) feature_(r) -= first_q_(r);
+  if (hand) {
+    const double heading = first_q_(static_cast<int>(motion::HumanDof::kPelvisRotZ));
+    feature_ = HandDisplacement(FeatureHuman().HandPosition(q), hand_first_, heading);
+  } else {
+    feature_ = q;
+    for (const int r : model_->relative_dofs) feature_(r) -= first_q_(r);
+  }
   const Eigen::VectorXd& x = feature_;
   const std::vector<OutlierModel>& outliers = model_->outliers;
   const bool robust = !outliers.empty();
@@ -694,6 +780,7 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
   scores_.setZero();
   if (!model_->chains.empty()) scores_ += chain_scores_;
   if (!model_->mixtures.empty()) scores_ += robust && !per_hypothesis ? robust_speed_ : speed_scores_;
+  if (companion_.classifier) scores_ += model_->companion_weight * companion_.classifier->scores();
   return true;
 }
 

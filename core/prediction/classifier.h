@@ -206,6 +206,32 @@ class OutlierModel {
   double log_norm_ = 0.0;
 };
 
+// What a ClassifierModel's experts score.
+enum class FeatureKind {
+  // The posture itself (dof values), with ClassifierModel::relative_dofs made relative to the
+  // motion's first posture.
+  kPosture,
+  // Where the right hand has moved since the motion's first posture: HandDisplacement of the
+  // 12-DoF human posture (motion::HumanModel with its default parameters), 3 values, m. The
+  // experts have dof 3; postures still have the 12 DoF.
+  kHandDisplacement,
+};
+
+// The right-hand tip's displacement from hand_first (its world position at the motion's first
+// posture) to hand (its world position now), rotated about the vertical by -heading_first (the
+// first posture's PelvisRotZ, rad) into the frame the person faced at the start: x forward,
+// y left, z up, m. Zero at the first posture; independent of where the person stands and faces.
+[[nodiscard]] Eigen::Vector3d HandDisplacement(const Eigen::Vector3d& hand,
+                                               const Eigen::Vector3d& hand_first,
+                                               double heading_first);
+
+// The hand-displacement feature of posture q in a motion that started at posture q_first (both
+// 12-DoF human postures): HandDisplacement of the default motion::HumanModel's hand positions
+// and q_first's heading; what a kHandDisplacement model's experts are trained on. Throws
+// std::invalid_argument for a posture that is not 12 finite values.
+[[nodiscard]] Eigen::Vector3d HandDisplacementFeature(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                                      const Eigen::Ref<const Eigen::VectorXd>& q_first);
+
 // What the classifier needs, shared between all tracked people, and the calibration of the
 // posterior. A class's score is the sum of the scores of the experts present: the phase chain
 // (if `chains` is non-empty) and the speed mixture (if `mixtures` is non-empty); when both are
@@ -234,6 +260,16 @@ struct ClassifierModel {
   // per-posture increment (the hypotheses are scored and pruned as without it); true = to every
   // speed hypothesis's per-posture density.
   bool outlier_per_hypothesis = false;
+  // What the experts score. kHandDisplacement needs experts of dof 3 and no relative_dofs.
+  FeatureKind features = FeatureKind::kPosture;
+  // A second model scoring the same postures with its own experts and features (e.g. the hand
+  // displacement), for as many classes: a class's score is its experts' sum plus
+  // companion_weight times the companion's score for that class (a product of experts, the
+  // companion's tempered by the weight). Its calibration is not used (this model's applies to
+  // the sum) and it must have no companion itself. Null = none.
+  std::shared_ptr<const ClassifierModel> companion;
+  // Weight of the companion's scores, finite and > 0 when there is a companion.
+  double companion_weight = 0.0;
 };
 
 // Online motion classifier for one tracked person. Feed postures one at a time with Update. The
@@ -241,8 +277,10 @@ struct ClassifierModel {
 // the class's phase chain (log-sum-exp over the current phase) and/or (b) the speed-marginalised
 // joint log-likelihood log (1/H) sum_k exp(sum_i log p(t_k(time_i), q_i)) (Bayesian averaging over
 // H speed hypotheses; running sums per hypothesis). Both are updated in O(1) per posture whatever
-// the history length. Neither the motion's total duration nor its observed fraction is needed:
-// the chain infers the phase, the mixture maps elapsed seconds to phase under each speed.
+// the history length. With a companion model, its scores for the same postures are added,
+// times ClassifierModel::companion_weight. Neither the motion's total duration nor its observed
+// fraction is needed: the chain infers the phase, the mixture maps elapsed seconds to phase
+// under each speed.
 // Exact repeats of the previous posture (a sensor frame saved twice) carry no information and
 // leave the scores unchanged (they do advance time). With the model's outlier models each
 // posture's per-expert density is mixed with its class's outlier Gaussian (OutlierModel).
@@ -259,9 +297,15 @@ class MotionClassifier {
   // Throws std::invalid_argument for a null model, no experts, experts of different dof, an
   // outlier model of another dof, a number of outlier models other than 0, 1 or the classes,
   // chains and mixtures for different numbers of classes, relative_dofs that are not
-  // increasing indices in [0, dof), a negative or non-finite progress_step, or a calibration
-  // keyed on progress without a progress_step > 0.
+  // increasing indices in [0, dof), a negative or non-finite progress_step, a calibration
+  // keyed on progress without a progress_step > 0, hand-displacement features with experts of a
+  // dof other than 3 or with relative_dofs, or a companion that is itself invalid, has another
+  // number of classes or another posture size, has a companion of its own, or comes with a
+  // weight that is not finite and > 0.
   explicit MotionClassifier(std::shared_ptr<const ClassifierModel> model);
+
+  // DoF of the postures Update takes: the experts' dof, or 12 for hand-displacement features.
+  int posture_dof() const { return static_cast<int>(last_q_.size()); }
 
   // Adds one posture (size dof, DoF units) observed at time_s (seconds, any origin).
   // Throws std::invalid_argument, leaving the state unchanged, when q has the wrong size or a
@@ -286,8 +330,8 @@ class MotionClassifier {
   // The knot coordinate the calibrated posterior uses (progress() or distinct_postures(), as
   // the model's calibration is keyed).
   double calibration_coordinate() const;
-  // Raw per-class scores (nats): the sum of the experts' log-likelihoods, size C; all 0 before
-  // any posture.
+  // Raw per-class scores (nats): the sum of the experts' log-likelihoods (plus the weighted
+  // companion's scores), size C; all 0 before any posture.
   const Eigen::VectorXd& scores() const { return scores_; }
   // Calibrated posterior over classes (size C, sums to 1) at calibration_coordinate(); uniform
   // before any posture.
@@ -316,6 +360,19 @@ class MotionClassifier {
   Eigen::VectorXd next_;      // scratch, size max J
   Eigen::VectorXd outlier_log_;  // scratch: log(w) + log p_bg(x) per outlier model
   Eigen::VectorXd inlier_log_;   // log(1 - w) per outlier model
+  Eigen::Vector3d hand_first_ = Eigen::Vector3d::Zero();  // hand at the first posture (world, m)
+  // The companion model's classifier, owned and copied with this one (its state is this
+  // motion's).
+  struct Companion {
+    Companion();
+    Companion(const Companion& other);
+    Companion& operator=(const Companion& other);
+    Companion(Companion&& other) noexcept;
+    Companion& operator=(Companion&& other) noexcept;
+    ~Companion();
+    std::unique_ptr<MotionClassifier> classifier;
+  };
+  Companion companion_;
   double last_time_ = 0.0;
   int postures_ = 0;
   int distinct_ = 0;

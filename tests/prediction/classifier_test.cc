@@ -10,6 +10,7 @@
 #include <Eigen/Core>
 #include <gtest/gtest.h>
 
+#include "core/motion/trajectory.h"
 #include "core/prediction/calibration.h"
 #include "core/prediction/classifier.h"
 
@@ -339,17 +340,17 @@ TEST(CalibrationTest, RejectsBadSamples) {
                std::invalid_argument);
 }
 
-// A joint [phase, q] GMM whose components lie along DoF `axis` (q_axis = phase / 99), the shape
-// of a trained class model.
-Gmm LineJointGmm(int axis) {
+// A joint [phase, q] GMM over `dof` DoF whose components lie along DoF `axis` (q_axis =
+// phase / 99), the shape of a trained class model.
+Gmm LineJointGmm(int axis, int dof = kDof) {
   constexpr int kComponents = 8;
   Eigen::VectorXd w = Eigen::VectorXd::Constant(kComponents, 1.0 / kComponents);
-  Eigen::MatrixXd mu = Eigen::MatrixXd::Zero(1 + kDof, kComponents);
+  Eigen::MatrixXd mu = Eigen::MatrixXd::Zero(1 + dof, kComponents);
   std::vector<Eigen::MatrixXd> cov;
   for (int m = 0; m < kComponents; ++m) {
     mu(0, m) = 99.0 * m / (kComponents - 1);
     mu(1 + axis, m) = mu(0, m) / 99.0;
-    Eigen::MatrixXd s = 0.002 * Eigen::MatrixXd::Identity(1 + kDof, 1 + kDof);
+    Eigen::MatrixXd s = 0.002 * Eigen::MatrixXd::Identity(1 + dof, 1 + dof);
     s(0, 0) = 60.0;
     s(0, 1 + axis) = s(1 + axis, 0) = 60.0 / 99.0 * 0.9;  // q follows the phase inside a component
     s(1 + axis, 1 + axis) = 60.0 / (99.0 * 99.0) + 0.002;
@@ -723,6 +724,191 @@ TEST(ClassifierTest, OutlierModelBoundsWhatOneWildPostureCosts) {
     if (i == 15) chain.Update(0.02 * i + 0.01, glitch);
   }
   EXPECT_GT(chain.scores()(0), chain.scores()(1));
+}
+
+// A 12-DoF human posture of a reach: the right arm raised and bent by s in [0, 1] along one of
+// two directions (direction 0: shoulder Z and elbow; 1: shoulder X), standing at (x, y) facing
+// `heading`.
+Eigen::VectorXd Reach(int direction, double s, double x = 0.0, double y = 0.0,
+                      double heading = 0.0) {
+  Eigen::VectorXd q = Eigen::VectorXd::Zero(motion::kHumanDof);
+  auto at = [&q](motion::HumanDof d) -> double& { return q(static_cast<int>(d)); };
+  at(motion::HumanDof::kPelvisTransX) = x;
+  at(motion::HumanDof::kPelvisTransY) = y;
+  at(motion::HumanDof::kPelvisTransZ) = 1.0;
+  at(motion::HumanDof::kPelvisRotZ) = heading;
+  at(motion::HumanDof::kTorsoY) = 0.1 * s;
+  if (direction == 0) {
+    at(motion::HumanDof::kShoulderZ) = 0.9 * s;
+    at(motion::HumanDof::kElbowZ) = 0.6 * s;
+  } else {
+    at(motion::HumanDof::kShoulderX) = -0.8 * s;
+  }
+  return q;
+}
+
+TEST(HandDisplacementTest, IsZeroAtTheStartAndIndependentOfWhereThePersonStandsAndFaces) {
+  const Eigen::VectorXd first = Reach(0, 0.0);
+  EXPECT_EQ(HandDisplacementFeature(first, first), Eigen::Vector3d::Zero());
+  for (const double s : {0.3, 1.0}) {
+    const Eigen::Vector3d d = HandDisplacementFeature(Reach(0, s), first);
+    EXPECT_GT(d.norm(), 0.05) << "the hand moves by some centimetres at s = " << s;
+    // The same motion elsewhere in the room, facing 0.7 rad to the left: the whole body moved
+    // rigidly (pelvis positions rotated about the vertical and shifted, headings turned).
+    const double turn = 0.7;
+    const Eigen::Vector2d shift(1.5, -2.0);
+    const Eigen::Vector3d moved = HandDisplacementFeature(
+        Reach(0, s, shift.x(), shift.y(), turn), Reach(0, 0.0, shift.x(), shift.y(), turn));
+    EXPECT_LT((moved - d).norm(), 1e-12) << "s = " << s;
+  }
+  // A step of 0.2 m straight ahead (the person faces `heading`) with the arm still is a
+  // displacement of 0.2 m forward in the frame the person started in.
+  const double heading = -1.1;
+  const Eigen::Vector3d step = HandDisplacementFeature(
+      Reach(1, 0.0, 0.2 * std::cos(heading), 0.2 * std::sin(heading), heading),
+      Reach(1, 0.0, 0.0, 0.0, heading));
+  EXPECT_LT((step - Eigen::Vector3d(0.2, 0.0, 0.0)).norm(), 1e-12) << step.transpose();
+  EXPECT_THROW(static_cast<void>(HandDisplacementFeature(Eigen::VectorXd::Zero(3), first)),
+               std::invalid_argument);
+}
+
+// Posture experts over the 12 DoF (class c along DoF 8 + c) with a hand-displacement companion
+// (class c along axis c of the displacement) of weight `weight`; null companion when 0.
+std::shared_ptr<const ClassifierModel> PostureWithHand(double weight) {
+  auto hand = std::make_shared<ClassifierModel>();
+  hand->features = FeatureKind::kHandDisplacement;
+  auto m = std::make_shared<ClassifierModel>();
+  for (int c = 0; c < 2; ++c) {
+    m->mixtures.emplace_back(LineJointGmm(8 + c, motion::kHumanDof), 1.0, 99.0,
+                             SpeedMixtureParams{});
+    hand->mixtures.emplace_back(LineJointGmm(c), 1.0, 99.0, SpeedMixtureParams{});
+  }
+  if (weight > 0.0) {
+    m->companion = hand;
+    m->companion_weight = weight;
+  }
+  return m;
+}
+
+std::shared_ptr<const ClassifierModel> HandOnly() {
+  return PostureWithHand(1.0)->companion;
+}
+
+TEST(ClassifierTest, CompanionScoresAddWeightedToTheClassScores) {
+  constexpr double kWeight = 0.7;
+  MotionClassifier both(PostureWithHand(kWeight));
+  MotionClassifier posture(PostureWithHand(0.0));
+  MotionClassifier hand(HandOnly());
+  EXPECT_EQ(both.posture_dof(), motion::kHumanDof);
+  EXPECT_EQ(hand.posture_dof(), motion::kHumanDof);
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  for (int i = 0; i < 40; ++i) {
+    Eigen::VectorXd q = Reach(i % 2, i / 39.0);
+    for (Eigen::Index d = 3; d < q.size(); ++d) q(d) += noise(rng);
+    const double t = i / 30.0;
+    EXPECT_TRUE(both.Update(t, q));
+    posture.Update(t, q);
+    hand.Update(t, q);
+    const Eigen::VectorXd expected = posture.scores() + kWeight * hand.scores();
+    EXPECT_LT((both.scores() - expected).cwiseAbs().maxCoeff(), 1e-9) << "posture " << i;
+    EXPECT_NE(hand.scores()(0), 0.0) << "the hand expert must score something";
+    if (i == 20) {
+      // An exact repeat changes neither part.
+      const Eigen::VectorXd before = both.scores();
+      EXPECT_FALSE(both.Update(t + 0.01, q));
+      EXPECT_EQ(both.scores(), before);
+      posture.Update(t + 0.01, q);
+      hand.Update(t + 0.01, q);
+    }
+  }
+  // The calibrated posterior is taken of the sum.
+  EXPECT_EQ(both.Posterior(), CalibratedPosterior(Calibration{}, both.scores(), 1.0));
+  both.Reset();
+  EXPECT_EQ(both.scores(), Eigen::VectorXd::Zero(2));
+}
+
+TEST(ClassifierTest, CompanionModelsAreValidated) {
+  auto expect_rejected = [](std::shared_ptr<const ClassifierModel> m, const std::string& needle) {
+    try {
+      MotionClassifier c(std::move(m));
+      ADD_FAILURE() << "expected std::invalid_argument for " << needle;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  for (const double w : {0.0, -1.0, std::numeric_limits<double>::quiet_NaN(),
+                         std::numeric_limits<double>::infinity()}) {
+    auto m = std::make_shared<ClassifierModel>(*PostureWithHand(1.0));
+    m->companion_weight = w;
+    expect_rejected(m, "companion weight");
+  }
+  auto nested = std::make_shared<ClassifierModel>(*PostureWithHand(1.0));
+  auto inner = std::make_shared<ClassifierModel>(*HandOnly());
+  inner->companion = HandOnly();
+  inner->companion_weight = 1.0;
+  nested->companion = inner;
+  expect_rejected(nested, "has a companion itself");
+  auto three = std::make_shared<ClassifierModel>(*PostureWithHand(1.0));
+  auto hand3 = std::make_shared<ClassifierModel>(*HandOnly());
+  hand3->mixtures.emplace_back(LineJointGmm(2), 1.0, 99.0, SpeedMixtureParams{});
+  three->companion = hand3;
+  expect_rejected(three, "3 classes");
+  // Posture features of dof 3 cannot score 12-DoF postures.
+  auto small = std::make_shared<ClassifierModel>(*PostureWithHand(1.0));
+  auto plain3 = std::make_shared<ClassifierModel>(*HandOnly());
+  plain3->features = FeatureKind::kPosture;
+  small->companion = plain3;
+  expect_rejected(small, "postures of 3 DoF");
+  // Hand features need dof-3 experts and no relative DoF; a bad companion says so.
+  auto wide = std::make_shared<ClassifierModel>(*PostureWithHand(0.0));
+  wide->features = FeatureKind::kHandDisplacement;
+  expect_rejected(wide, "dof 3");
+  auto relative = std::make_shared<ClassifierModel>(*HandOnly());
+  relative->relative_dofs = {0};
+  expect_rejected(relative, "relative DoF");
+  auto bad_companion = std::make_shared<ClassifierModel>(*PostureWithHand(1.0));
+  bad_companion->companion = relative;
+  expect_rejected(bad_companion, "companion model: ");
+}
+
+TEST(ClassifierTest, BadInputLeavesTheCompanionUnchanged) {
+  MotionClassifier a(PostureWithHand(0.5)), b(PostureWithHand(0.5));
+  for (int i = 0; i < 10; ++i) {
+    a.Update(i / 30.0, Reach(0, i / 19.0));
+    b.Update(i / 30.0, Reach(0, i / 19.0));
+  }
+  Eigen::VectorXd nan = Reach(0, 0.6);
+  nan(5) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THROW(a.Update(0.4, nan), std::invalid_argument);
+  EXPECT_THROW(a.Update(0.1, Reach(0, 0.6)), std::invalid_argument);
+  EXPECT_THROW(a.Update(0.4, Eigen::VectorXd::Zero(3)), std::invalid_argument);
+  EXPECT_EQ(a.scores(), b.scores());
+  for (int i = 10; i < 20; ++i) {
+    a.Update(i / 30.0, Reach(0, i / 19.0));
+    b.Update(i / 30.0, Reach(0, i / 19.0));
+  }
+  EXPECT_EQ(a.scores(), b.scores()) << "the rejected postures left no trace in either part";
+}
+
+TEST(ClassifierTest, CopiesOwnTheirCompanionState) {
+  MotionClassifier original(PostureWithHand(0.5));
+  for (int i = 0; i < 10; ++i) original.Update(i / 30.0, Reach(0, i / 19.0));
+  MotionClassifier copy = original;
+  MotionClassifier reference(PostureWithHand(0.5));
+  for (int i = 0; i < 10; ++i) reference.Update(i / 30.0, Reach(0, i / 19.0));
+  for (int i = 10; i < 20; ++i) {
+    original.Update(i / 30.0, Reach(0, i / 19.0));
+    copy.Update(i / 30.0, Reach(1, i / 19.0));
+    reference.Update(i / 30.0, Reach(1, i / 19.0));
+  }
+  EXPECT_EQ(copy.scores(), reference.scores());
+  EXPECT_NE(copy.scores(), original.scores());
+  MotionClassifier assigned(PostureWithHand(0.5));
+  assigned = copy;
+  assigned.Update(1.0, Reach(1, 1.0));
+  copy.Update(1.0, Reach(1, 1.0));
+  EXPECT_EQ(assigned.scores(), copy.scores());
 }
 
 }  // namespace
