@@ -1,6 +1,6 @@
 // Online classifier update per posture (8 classes, speed mixtures / phase chains of 20-component
-// [t, q] GMMs)
-// against a from-scratch rescoring of the whole prefix (the baseline, same run).
+// [t, q] GMMs, with and without the hand-displacement companion; random models and models
+// trained on the synthetic library) against a from-scratch rescoring of the whole prefix (the baseline, same run).
 #include <algorithm>
 #include <cmath>
 #include <memory>
@@ -10,6 +10,9 @@
 #include <Eigen/Core>
 #include <benchmark/benchmark.h>
 
+#include "core/eval/evaluation.h"
+#include "core/model/training.h"
+#include "core/motion/synth.h"
 #include "core/prediction/classifier.h"
 #include "core/prediction/gmm.h"
 
@@ -20,17 +23,18 @@ constexpr int kClasses = 8;
 constexpr int kComponents = 20;
 constexpr int kDof = 12;
 
-// A random 20-component GMM over [phase, 12 DoF] localised along the phase, as trained ones are.
-Gmm RandomJointGmm(std::mt19937_64& rng) {
+// A random 20-component GMM over [phase, dof features] localised along the phase, as trained
+// ones are.
+Gmm RandomJointGmm(std::mt19937_64& rng, int dof = kDof) {
   std::normal_distribution<double> n01(0.0, 1.0);
   Eigen::VectorXd w = Eigen::VectorXd::Constant(kComponents, 1.0 / kComponents);
-  Eigen::MatrixXd mu(1 + kDof, kComponents);
+  Eigen::MatrixXd mu(1 + dof, kComponents);
   std::vector<Eigen::MatrixXd> cov;
   for (int k = 0; k < kComponents; ++k) {
     mu(0, k) = 99.0 * k / (kComponents - 1);
-    for (int d = 1; d <= kDof; ++d) mu(d, k) = 0.3 * n01(rng);
-    Eigen::MatrixXd a = Eigen::MatrixXd::Random(1 + kDof, 1 + kDof) * 0.05;
-    Eigen::MatrixXd s = a * a.transpose() + 1e-3 * Eigen::MatrixXd::Identity(1 + kDof, 1 + kDof);
+    for (int d = 1; d <= dof; ++d) mu(d, k) = 0.3 * n01(rng);
+    Eigen::MatrixXd a = Eigen::MatrixXd::Random(1 + dof, 1 + dof) * 0.05;
+    Eigen::MatrixXd s = a * a.transpose() + 1e-3 * Eigen::MatrixXd::Identity(1 + dof, 1 + dof);
     s(0, 0) += 20.0;
     cov.push_back(s);
   }
@@ -47,9 +51,11 @@ std::vector<Gmm> ClassGmms() {
 
 // A speed mixture (default hypotheses) per class. cpu_dispatch false: the portable whitening
 // kernel even where the CPU has AVX2 and FMA. outlier_weight > 0: an outlier model pooled over
-// the classes, applied per hypothesis or per class.
+// the classes, applied per hypothesis or per class. hand_weight > 0: with a hand-displacement
+// companion of that weight (a 20-component [phase, 3] speed mixture per class, the same
+// outlier settings), as `foresight train` builds by default.
 std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true, double outlier_weight = 0.0,
-                                             bool per_hypothesis = true) {
+                                             bool per_hypothesis = true, double hand_weight = 0.0) {
   const std::vector<Gmm> gmms = ClassGmms();
   auto m = std::make_shared<ClassifierModel>();
   SpeedMixtureParams p;
@@ -61,6 +67,22 @@ std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true, double ou
   }
   if (outlier_weight > 0.0) m->outliers = {OutlierModel::Pooled(joints, outlier_weight)};
   m->outlier_per_hypothesis = per_hypothesis;
+  if (hand_weight > 0.0) {
+    std::mt19937_64 rng(5);
+    std::vector<Gmm> hand_gmms;
+    for (int c = 0; c < kClasses; ++c) hand_gmms.push_back(RandomJointGmm(rng, 3));
+    auto hand = std::make_shared<ClassifierModel>();
+    hand->features = FeatureKind::kHandDisplacement;
+    std::vector<const Gmm*> hand_joints;
+    for (const Gmm& g : hand_gmms) {
+      hand->mixtures.emplace_back(g, 1.0, 99.0, p);
+      hand_joints.push_back(&g);
+    }
+    if (outlier_weight > 0.0) hand->outliers = {OutlierModel::Pooled(hand_joints, outlier_weight)};
+    hand->outlier_per_hypothesis = per_hypothesis;
+    m->companion = hand;
+    m->companion_weight = hand_weight;
+  }
   return m;
 }
 
@@ -160,6 +182,55 @@ void BM_ClassifierUpdateWithOutliersPerClass(benchmark::State& state) {
   UpdateLoop(state, Model(true, 1e-8, false));
 }
 BENCHMARK(BM_ClassifierUpdateWithOutliersPerClass)->Arg(0)->Arg(1);
+// The served default: outliers per hypothesis and the hand-displacement companion at 0.5.
+void BM_ClassifierUpdateWithHand(benchmark::State& state) {
+  UpdateLoop(state, Model(true, 1e-8, true, 0.5));
+}
+BENCHMARK(BM_ClassifierUpdateWithHand)->Arg(0)->Arg(1);
+
+// Models trained the way `foresight train` does (20 components, relative pelvis features,
+// outliers per hypothesis) on the synthetic library, without (index 0) and with (index 1) the
+// hand-displacement companion at its default weight: the update as served, on postures that
+// fit the models as a live person's do.
+struct Trained {
+  motion::MotionLibrary library;
+  std::shared_ptr<const prediction::ClassifierModel> models[2];
+};
+const Trained& TrainedModels() {
+  static const Trained trained = [] {
+    Trained t;
+    t.library = motion::SynthesizeLibrary(motion::SynthParams{});
+    for (int hand = 0; hand < 2; ++hand) {
+      model::TrainingParams tp;
+      tp.threads = 2;
+      if (hand == 0) tp.classifier_hand_weight = 0.0;
+      t.models[hand] = eval::ClassifierFromModel(*model::TrainMotionModel(t.library, tp));
+    }
+    return t;
+  }();
+  return trained;
+}
+
+// Arg: 0 = posture experts only, 1 = with the hand companion. Streams every motion of class 3
+// at its recorded timestamps.
+void BM_TrainedClassifierUpdate(benchmark::State& state) {
+  const Trained& t = TrainedModels();
+  const std::vector<motion::Trajectory>& motions = t.library.classes[3].trajectories;
+  MotionClassifier c(t.models[state.range(0)]);
+  size_t m = 0;
+  int i = 0;
+  for (auto _ : state) {
+    if (i == motions[m].size()) {
+      c.Reset();
+      i = 0;
+      m = (m + 1) % motions.size();
+    }
+    benchmark::DoNotOptimize(c.Update(motions[m].time(i), motions[m].q.col(i)));
+    ++i;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_TrainedClassifierUpdate)->Arg(0)->Arg(1);
 
 // The same with round 1's phase chains.
 void BM_ChainUpdate(benchmark::State& state) {

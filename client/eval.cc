@@ -52,6 +52,8 @@ struct EvalOptions {
   double outlier_weight = model::ClassifierSettings().outlier_weight;
   bool outlier_per_class = model::ClassifierSettings().outlier_per_class;
   bool outlier_per_hypothesis = model::ClassifierSettings().outlier_per_hypothesis;
+  double hand_weight = model::TrainingParams().classifier_hand_weight;
+  int hand_components = model::TrainingParams().classifier_hand_components;
 };
 
 motion::MotionLibrary Load(const std::string& dir) {
@@ -135,12 +137,26 @@ int RunLoo(const EvalOptions& o) {
   p.outlier_weight = o.outlier_weight;
   p.outlier_per_class = o.outlier_per_class;
   p.outlier_per_hypothesis = o.outlier_per_hypothesis;
+  p.hand_weight = o.hand_weight;
+  p.hand_components = o.hand_components;
   p.calibration_key = o.calibration_key == "postures" ? prediction::CalibrationKey::kDistinctPostures
                                                       : prediction::CalibrationKey::kProgress;
   if (o.seeds > 1 && !o.calibrate.empty()) {
     throw std::invalid_argument(
         "--calibrate stores one evaluation's calibration; run it with --seeds 1 (got --seeds " +
         std::to_string(o.seeds) + ")");
+  }
+  if (o.hand_weight > 0.0 && !o.calibrate.empty()) {
+    // Refuse before any work: the stored calibration would be for an expert the bundle lacks.
+    const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.calibrate);
+    for (const model::ClassModel& c : m->classes()) {
+      if (!c.hand_gmm) {
+        throw std::invalid_argument(
+            o.calibrate + " has no hand GMM in class '" + c.name +
+            "' (trained with --hand-weight 0 or before the hand expert): run --calibrate with "
+            "--hand-weight 0, or retrain it");
+      }
+    }
   }
   std::vector<eval::EvalResult> runs;
   for (int k = 0; k < o.seeds; ++k) {
@@ -168,12 +184,19 @@ int RunLoo(const EvalOptions& o) {
       std::cerr << "warning: " << o.calibrate
                 << " scores other relative DoF than this evaluation; the calibration may not fit\n";
     }
-    info.classifier = model::ClassifierSettings{r.chain,         r.calibration,
-                                                r.scorer,        r.speed,
-                                                stored.relative_dofs, stored.time_scale,
-                                                r.progress_step,   r.outlier_weight,
-                                                r.outlier_per_class,
-                                                r.outlier_per_hypothesis};
+    model::ClassifierSettings updated_settings;
+    updated_settings.chain = r.chain;
+    updated_settings.calibration = r.calibration;
+    updated_settings.scorer = r.scorer;
+    updated_settings.speed = r.speed;
+    updated_settings.relative_dofs = stored.relative_dofs;
+    updated_settings.time_scale = stored.time_scale;
+    updated_settings.progress_step = r.progress_step;
+    updated_settings.outlier_weight = r.outlier_weight;
+    updated_settings.outlier_per_class = r.outlier_per_class;
+    updated_settings.outlier_per_hypothesis = r.outlier_per_hypothesis;
+    updated_settings.hand_weight = r.hand_weight;
+    info.classifier = updated_settings;
     const model::MotionModel updated(info, m->human_model().params(), m->grid(), m->classes());
     model::WriteBundleFile(updated, o.calibrate);
     std::cout << "stored the classifier settings and calibration in " << o.calibrate << "\n";
@@ -286,6 +309,13 @@ CommandRunner RegisterEval(CLI::App& app) {
                   "true: apply the outlier model to every speed hypothesis's density; false: to "
                   "each class's speed-averaged density")
       ->capture_default_str();
+  loo->add_option("--hand-weight", o->hand_weight,
+                  "Weight of a second expert per class scoring the hand's displacement since the "
+                  "motion's first posture (a speed mixture over [phase, hand], fitted like the "
+                  "posture GMM), added to each class's score; 0 = off")
+      ->capture_default_str()->check(CLI::Range(0.0, 100.0));
+  loo->add_option("--hand-components", o->hand_components, "Gaussians per class of the hand expert")
+      ->capture_default_str()->check(CLI::Range(1, 1000));
   loo->add_option("--calibration-knots", o->calibration_knots,
                   "Knots of the piecewise posterior calibration (over --calibration-key)")
       ->capture_default_str()->check(CLI::Range(1, 50));

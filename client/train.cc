@@ -31,6 +31,8 @@ struct TrainOptions {
   std::vector<int> grid_dims;
   double surface_step = 0.02;
   bool calibrate = true;
+  double hand_weight = model::TrainingParams().classifier_hand_weight;
+  int hand_components = model::TrainingParams().classifier_hand_components;
 };
 
 // Creates the directory `file` goes in (so a long training never ends in a failed write).
@@ -69,6 +71,8 @@ int RunTrain(const TrainOptions& o) {
   if (!o.grid_min.empty()) params.grid.origin = Eigen::Vector3d(o.grid_min[0], o.grid_min[1], o.grid_min[2]);
   if (!o.grid_dims.empty()) params.grid.dims = Eigen::Vector3i(o.grid_dims[0], o.grid_dims[1], o.grid_dims[2]);
   params.swept.surface_step = o.surface_step;
+  params.classifier_hand_weight = o.hand_weight;
+  params.classifier_hand_components = o.hand_components;
 
   ProgressBar bar("training " + std::to_string(library.classes.size()) + " classes");
   const std::shared_ptr<const model::MotionModel> trained = model::TrainMotionModel(
@@ -126,6 +130,12 @@ CommandRunner RegisterTrain(CLI::App& app) {
       ->expected(3)->check(CLI::Range(1, 4096));
   cmd->add_option("--surface-step", o->surface_step, "Human surface sampling step, m")
       ->capture_default_str()->check(CLI::Range(0.002, 0.5));
+  cmd->add_option("--hand-weight", o->hand_weight,
+                  "Weight of the classifier's second expert per class, which scores the hand's "
+                  "displacement since the motion's first posture (0 = posture GMM only)")
+      ->capture_default_str()->check(CLI::Range(0.0, 100.0));
+  cmd->add_option("--hand-components", o->hand_components, "Gaussians per class of the hand expert")
+      ->capture_default_str()->check(CLI::Range(1, 1000));
   cmd->add_flag("!--no-calibrate", o->calibrate,
                 "Skip fitting the classifier's posterior calibration (approximate leave-one-out "
                 "on the library); the bundle's posterior is then the uncalibrated softmax");

@@ -49,6 +49,14 @@ void CheckParams(const EvalParams& p) {
   if (!(p.frame_period > 0.0)) {
     throw std::invalid_argument("frame period must be > 0 s, got " + std::to_string(p.frame_period));
   }
+  if (!(p.hand_weight >= 0.0) || !std::isfinite(p.hand_weight)) {
+    throw std::invalid_argument("hand weight must be finite and >= 0, got " +
+                                std::to_string(p.hand_weight));
+  }
+  if (p.hand_components < 1) {
+    throw std::invalid_argument("hand components must be >= 1, got " +
+                                std::to_string(p.hand_components));
+  }
   if (p.calibration_folds < 2) {
     throw std::invalid_argument("calibration folds must be >= 2, got " +
                                 std::to_string(p.calibration_folds));
@@ -172,6 +180,37 @@ std::vector<prediction::OutlierModel> Outliers(const std::vector<const predictio
   std::vector<prediction::OutlierModel> out;
   for (const prediction::Gmm* g : joints) out.push_back(prediction::OutlierModel::Pooled({g}, weight));
   return out;
+}
+
+// The hand-displacement companion over the classes' hand GMMs (`gmms`, class order): one speed
+// mixture each, with the posture experts' speed range, prior and floors and their outlier
+// settings.
+std::shared_ptr<const prediction::ClassifierModel> HandCompanion(
+    const std::vector<const prediction::Gmm*>& gmms, const prediction::SpeedMixtureParams& speed,
+    double time_scale, double phase_end, double outlier_weight, bool outlier_per_class,
+    bool outlier_per_hypothesis) {
+  auto companion = std::make_shared<prediction::ClassifierModel>();
+  companion->features = prediction::FeatureKind::kHandDisplacement;
+  // Half the posture experts' speed hypotheses over the same range: the hand's 3-D path varies
+  // slowly enough in phase that 7 hypotheses recognise as well as 13 (leave-one-out on rafi8
+  // and iros8 within 0.2 points at every fraction) at half the cost.
+  prediction::SpeedMixtureParams hs = speed;
+  hs.hypotheses = (speed.hypotheses + 1) / 2;
+  for (const prediction::Gmm* g : gmms) {
+    AddExperts(*g, prediction::ScorerKind::kSpeedMixture, prediction::PhaseChainParams{}, hs,
+               time_scale, phase_end, companion.get());
+  }
+  if (outlier_weight > 0.0) {
+    companion->outliers = Outliers(gmms, outlier_weight, outlier_per_class);
+    companion->outlier_per_hypothesis = outlier_per_hypothesis;
+  }
+  return companion;
+}
+
+// The EM settings of the hand GMMs: the posture GMMs' with their own component count.
+prediction::GmmFitParams HandFitParams(prediction::GmmFitParams p, int components) {
+  p.components = components;
+  return p;
 }
 
 // One test trajectory: class `label`, trajectory `index` of that class.
@@ -395,6 +434,7 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   result.outlier_weight = params.outlier_weight;
   result.outlier_per_class = params.outlier_per_class;
   result.outlier_per_hypothesis = params.outlier_per_hypothesis;
+  result.hand_weight = params.hand_weight;
   const double phase_end = ts * (spt - 1);
 
   // Full-library fit of every class (the other classes' models in every fold).
@@ -411,6 +451,27 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   full_model.progress_step = result.progress_step;
   for (int c = 0; c < classes; ++c) {
     AddExperts(*full[c], result.scorer, result.chain, result.speed, ts, phase_end, &full_model);
+  }
+  // The hand-displacement companion, fitted the same way.
+  const bool hand = params.hand_weight > 0.0;
+  std::vector<std::shared_ptr<const prediction::Gmm>> full_hand(hand ? classes : 0);
+  ParallelFor(static_cast<int>(full_hand.size()), params.threads, nullptr, [&](int c) {
+    const prediction::UniqueColumns u =
+        prediction::DeduplicateColumns(model::HandTrainingData(library.classes[c], spt, ts));
+    full_hand[c] = std::make_shared<const prediction::Gmm>(
+        prediction::FitGmm(u.data, u.counts, HandFitParams(params.gmm, params.hand_components)).gmm);
+  });
+  // The companion of a fold whose held-out class `label` has the refitted hand GMM `refit`
+  // (label -1: every class's full fit).
+  auto hand_companion = [&](int label, const prediction::Gmm* refit) {
+    std::vector<const prediction::Gmm*> gmms;
+    for (int c = 0; c < classes; ++c) gmms.push_back(c == label ? refit : full_hand[c].get());
+    return HandCompanion(gmms, result.speed, ts, phase_end, params.outlier_weight,
+                         params.outlier_per_class, params.outlier_per_hypothesis);
+  };
+  if (hand) {
+    full_model.companion = hand_companion(-1, nullptr);
+    full_model.companion_weight = params.hand_weight;
   }
 
   const std::vector<Task> tasks = EveryTrajectory(library);
@@ -437,6 +498,13 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
       for (int c = 0; c < classes; ++c) joints.push_back(c == task.label ? &refit : full[c].get());
       cm->outliers = Outliers(joints, params.outlier_weight, params.outlier_per_class);
       cm->outlier_per_hypothesis = params.outlier_per_hypothesis;
+    }
+    if (hand) {
+      const prediction::UniqueColumns uh =
+          prediction::DeduplicateColumns(model::HandTrainingData(rest, spt, ts));
+      const prediction::Gmm hand_refit =
+          prediction::RefineGmm(*full_hand[task.label], uh.data, uh.counts, params.gmm).gmm;
+      cm->companion = hand_companion(task.label, &hand_refit);
     }
     const motion::Trajectory& test = cls.trajectories[task.index];
     TestOutcome& out = tests[k];
@@ -491,6 +559,16 @@ std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(
     throw std::invalid_argument("ClassifierFromModel: relative DoF without classifier GMMs");
   }
   cm->relative_dofs = settings.relative_dofs;
+  if (info.classifier && settings.hand_weight > 0.0) {
+    // MotionModel guarantees a hand GMM in every class; it shares the classifier GMM's phase.
+    std::vector<const prediction::Gmm*> gmms;
+    for (const model::ClassModel& c : model.classes()) gmms.push_back(c.hand_gmm.get());
+    const double ts = settings.time_scale > 0.0 ? settings.time_scale : info.time_scale;
+    cm->companion = HandCompanion(gmms, settings.speed, ts, ts * (info.samples_per_trajectory - 1),
+                                  settings.outlier_weight, settings.outlier_per_class,
+                                  settings.outlier_per_hypothesis);
+    cm->companion_weight = settings.hand_weight;
+  }
   return cm;
 }
 
@@ -519,43 +597,62 @@ model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
   const double ts = own && settings.time_scale > 0.0 ? settings.time_scale : model.info().time_scale;
   const std::vector<int> relative = own ? settings.relative_dofs : std::vector<int>{};
 
+  // A class GMM with the data it was fitted on and its responsibilities there: what removing one
+  // trajectory's moments from it needs.
   struct ClassData {
+    const prediction::Gmm* gmm = nullptr;
     Eigen::MatrixXd data;
     Eigen::MatrixXd resp;
     Moments all;
-  };
-  std::vector<ClassData> per_class(classes);
-  ParallelFor(classes, params.threads, nullptr, [&](int c) {
-    const prediction::Gmm& g =
-        own ? *model.classes()[c].classifier_gmm : *model.classes()[c].gmm;
-    ClassData& d = per_class[c];
-    d.data = model::ClassTrainingData(library.classes[c], spt, ts, relative);
-    d.resp = g.ComponentLogDensities(d.data);
-    for (Eigen::Index n = 0; n < d.resp.cols(); ++n) {
-      const double top = d.resp.col(n).maxCoeff();
-      d.resp.col(n) = (d.resp.col(n).array() - top).exp().matrix();
-      d.resp.col(n) /= d.resp.col(n).sum();
+
+    void Prepare(const prediction::Gmm& g, Eigen::MatrixXd d) {
+      gmm = &g;
+      data = std::move(d);
+      resp = g.ComponentLogDensities(data);
+      for (Eigen::Index n = 0; n < resp.cols(); ++n) {
+        const double top = resp.col(n).maxCoeff();
+        resp.col(n) = (resp.col(n).array() - top).exp().matrix();
+        resp.col(n) /= resp.col(n).sum();
+      }
+      all = ComponentMoments(resp, data);
     }
-    d.all = ComponentMoments(d.resp, d.data);
+    // The GMM without trajectory `index` (spt columns from index * spt).
+    prediction::Gmm WithoutTrajectory(int index, int spt) const {
+      const Eigen::Index begin = static_cast<Eigen::Index>(index) * spt;
+      const Moments held =
+          ComponentMoments(resp.middleCols(begin, spt), data.middleCols(begin, spt));
+      return Downdate(*gmm, all, held, static_cast<double>(data.cols()), static_cast<double>(spt));
+    }
+  };
+  const bool hand = full->companion != nullptr;
+  std::vector<ClassData> per_class(classes), per_class_hand(hand ? classes : 0);
+  ParallelFor(classes, params.threads, nullptr, [&](int c) {
+    const model::ClassModel& cls = model.classes()[c];
+    per_class[c].Prepare(own ? *cls.classifier_gmm : *cls.gmm,
+                         model::ClassTrainingData(library.classes[c], spt, ts, relative));
+    if (hand) per_class_hand[c].Prepare(*cls.hand_gmm, model::HandTrainingData(library.classes[c], spt, ts));
   });
 
   const std::vector<Task> tasks = EveryTrajectory(library);
   std::vector<TestOutcome> tests(tasks.size());
   ParallelFor(static_cast<int>(tasks.size()), params.threads, nullptr, [&](int k) {
     const Task& task = tasks[k];
-    const ClassData& d = per_class[task.label];
-    const Eigen::Index begin = static_cast<Eigen::Index>(task.index) * spt;
-    const Moments held =
-        ComponentMoments(d.resp.middleCols(begin, spt), d.data.middleCols(begin, spt));
-    const prediction::Gmm& g = own ? *model.classes()[task.label].classifier_gmm
-                                   : *model.classes()[task.label].gmm;
-    const prediction::Gmm loo =
-        Downdate(g, d.all, held, static_cast<double>(d.data.cols()), static_cast<double>(spt));
+    const prediction::Gmm loo = per_class[task.label].WithoutTrajectory(task.index, spt);
     auto cm = std::make_shared<prediction::ClassifierModel>(*full);
     prediction::ClassifierModel mine;
     AddExperts(loo, settings.scorer, settings.chain, settings.speed, ts, ts * (spt - 1), &mine);
     if (!mine.chains.empty()) cm->chains[task.label] = mine.chains.front();
     if (!mine.mixtures.empty()) cm->mixtures[task.label] = mine.mixtures.front();
+    if (hand) {
+      // As for the posture experts: the held-out class's expert refitted, the outliers kept.
+      auto companion = std::make_shared<prediction::ClassifierModel>(*full->companion);
+      prediction::ClassifierModel hand_mine;
+      AddExperts(per_class_hand[task.label].WithoutTrajectory(task.index, spt),
+                 prediction::ScorerKind::kSpeedMixture, settings.chain, settings.speed, ts,
+                 ts * (spt - 1), &hand_mine);
+      companion->mixtures[task.label] = hand_mine.mixtures.front();
+      cm->companion = std::move(companion);
+    }
     tests[k].label = task.label;
     tests[k].plain = Stream(cm, library.classes[task.label].trajectories[task.index],
                             params.fractions, params.frame_period);
@@ -601,6 +698,7 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   result.outlier_weight = settings.outlier_weight;
   result.outlier_per_class = settings.outlier_per_class;
   result.outlier_per_hypothesis = settings.outlier_per_hypothesis;
+  result.hand_weight = cm->companion ? cm->companion_weight : 0.0;
   result.time_scale = model.info().time_scale;
   result.classes = model.num_classes();
   result.rows = Tabulate(tests, params.fractions, result.classes,

@@ -95,6 +95,14 @@ struct EvalParams {
   bool outlier_per_class = model::ClassifierSettings().outlier_per_class;
   // Apply it per speed hypothesis (ClassifierModel::outlier_per_hypothesis).
   bool outlier_per_hypothesis = model::ClassifierSettings().outlier_per_hypothesis;
+  // Weight of the hand-displacement companion (prediction::ClassifierModel::companion), >= 0;
+  // 0 = off. Each class also gets a speed mixture over [phase, HandDisplacementFeature] fitted
+  // on the fold's trajectories like its posture GMM (same floors, speeds and
+  // outlier settings), and its score adds this weight times that expert's: the hand's path
+  // since the motion began, which the joint-angle GMM sees only through a linearisation.
+  double hand_weight = model::TrainingParams().classifier_hand_weight;
+  // Components of each class's hand GMM, >= 1.
+  int hand_components = model::TrainingParams().classifier_hand_components;
   // Knots of the piecewise calibration (prediction::FitCalibration), >= 1.
   int calibration_knots = 7;
   // What the calibration's knots are placed on: the motion's progress (distance reached from the
@@ -115,6 +123,7 @@ struct EvalResult {
   double outlier_weight = 0.0;           // as used (EvalParams::outlier_weight)
   bool outlier_per_class = false;        // as used (EvalParams::outlier_per_class)
   bool outlier_per_hypothesis = false;   // as used (EvalParams::outlier_per_hypothesis)
+  double hand_weight = 0.0;              // as used (EvalParams::hand_weight)
   double time_scale = 0.0;
   int classes = 0;
   int trajectories = 0;

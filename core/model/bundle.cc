@@ -280,7 +280,8 @@ json ClassifierToJson(const ClassifierSettings& c) {
               {"progress_step", c.progress_step},
               {"outlier_weight", c.outlier_weight},
               {"outlier_per_class", c.outlier_per_class},
-              {"outlier_per_hypothesis", c.outlier_per_hypothesis}};
+              {"outlier_per_hypothesis", c.outlier_per_hypothesis},
+              {"hand_weight", c.hand_weight}};
 }
 
 std::vector<double> ReadNumbers(const Reader& r) {
@@ -381,6 +382,14 @@ ClassifierSettings ReadClassifier(const Reader& r) {
   c.outlier_per_class = r.Has("outlier_per_class") && r.At("outlier_per_class").Bool();
   c.outlier_per_hypothesis =
       r.Has("outlier_per_hypothesis") && r.At("outlier_per_hypothesis").Bool();
+  // Optional: bundles from before the hand expert score without it.
+  c.hand_weight = 0.0;
+  if (r.Has("hand_weight")) {
+    c.hand_weight = r.At("hand_weight").Number();
+    if (!(c.hand_weight >= 0.0) || !std::isfinite(c.hand_weight)) {
+      r.At("hand_weight").Fail("must be finite and >= 0");
+    }
+  }
   if (c.calibration.calibrated && c.calibration.key == prediction::CalibrationKey::kProgress &&
       !(c.progress_step > 0.0)) {
     r.At("calibration_key").Fail("a progress key needs progress_step > 0");
@@ -407,6 +416,7 @@ std::string SerializeBundle(const MotionModel& model) {
                            {"stats", StatsToJson(c.stats)}});
     // Optional (bundles from before it score with "gmm").
     if (c.classifier_gmm) classes.back()["classifier_gmm"] = GmmToJson(*c.classifier_gmm);
+    if (c.hand_gmm) classes.back()["hand_gmm"] = GmmToJson(*c.hand_gmm);
   }
   json doc{{"info",
                   {{"library_path", info.library_path},
@@ -504,6 +514,7 @@ std::shared_ptr<const MotionModel> ParseBundle(const std::string& bytes, const s
       }
       cm.stats = ReadStats(c.At("stats"));
       if (c.Has("classifier_gmm")) cm.classifier_gmm = ReadGmm(c.At("classifier_gmm"));
+      if (c.Has("hand_gmm")) cm.hand_gmm = ReadGmm(c.At("hand_gmm"));
       classes.push_back(std::move(cm));
     }
     return std::make_shared<const MotionModel>(std::move(info), human, grid, std::move(classes));

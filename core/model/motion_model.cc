@@ -21,6 +21,16 @@ MotionModel::MotionModel(ModelInfo info, motion::HumanModelParams human, occupan
       throw std::invalid_argument("class '" + c.name + "': classifier GMM must have 13 dims, got " +
                                   std::to_string(c.classifier_gmm->dim()));
     }
+    if (c.hand_gmm && c.hand_gmm->dim() != 4) {
+      throw std::invalid_argument("class '" + c.name +
+                                  "': hand GMM must be over [time, hand displacement] (4 dims), "
+                                  "got " + std::to_string(c.hand_gmm->dim()));
+    }
+    if (info_.classifier && info_.classifier->hand_weight > 0.0 && !c.hand_gmm) {
+      throw std::invalid_argument("class '" + c.name +
+                                  "': the classifier weighs a hand expert but the class has no "
+                                  "hand GMM");
+    }
     if (info_.classifier && !info_.classifier->relative_dofs.empty() && !c.classifier_gmm) {
       throw std::invalid_argument("class '" + c.name +
                                   "': the classifier uses relative DoF but the class has no "

@@ -43,6 +43,10 @@ struct ClassModel {
   // ClassifierSettings::relative_dofs are relative to each trajectory's first posture; null =
   // the classifier scores with `gmm` (no relative DoF; bundles from before the features).
   std::shared_ptr<const prediction::Gmm> classifier_gmm;
+  // GMM of the classifier's hand-displacement companion, over [scaled phase (as
+  // classifier_gmm's), prediction::HandDisplacementFeature] (4 dims); null = none (bundles from
+  // before it, or trained with ClassifierSettings::hand_weight 0).
+  std::shared_ptr<const prediction::Gmm> hand_gmm;
 };
 
 // Settings of the online classifier (core/prediction/classifier.h) of a model: measured by
@@ -84,6 +88,12 @@ struct ClassifierSettings {
   // class's hypotheses, and most of the gain is lost: rafi8 88/90/90.5 at 60/80/100% at 1e-12).
   // (prediction::ClassifierModel::outlier_per_hypothesis.)
   bool outlier_per_hypothesis = true;
+  // Weight of the hand-displacement companion expert (prediction::ClassifierModel::companion:
+  // a speed mixture per class over [phase, HandDisplacementFeature] from ClassModel::hand_gmm,
+  // with the outlier settings above), finite and >= 0; 0 = off, what bundles from before it
+  // read as; > 0 needs a hand_gmm in every class. TrainingParams::classifier_hand_weight says
+  // why and how much.
+  double hand_weight = 0.0;
 };
 
 // Provenance and settings of a trained model, stored in the bundle.

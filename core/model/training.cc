@@ -11,6 +11,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "core/prediction/classifier.h"
 #include "core/prediction/gmr.h"
 
 namespace foresight::model {
@@ -52,6 +53,14 @@ void ValidateParams(const TrainingParams& p) {
                                 std::to_string(p.classifier_covariance_floor) +
                                 " and frame period " + std::to_string(p.frame_period) +
                                 " must be finite and > 0");
+  }
+  if (!(p.classifier_hand_weight >= 0.0) || !std::isfinite(p.classifier_hand_weight)) {
+    throw std::invalid_argument("classifier hand weight must be finite and >= 0, got " +
+                                std::to_string(p.classifier_hand_weight));
+  }
+  if (p.classifier_hand_components < 1) {
+    throw std::invalid_argument("classifier hand components must be >= 1, got " +
+                                std::to_string(p.classifier_hand_components));
   }
   for (const int r : p.classifier_relative_dofs) {
     if (r < 0 || r >= motion::kHumanDof) {
@@ -105,8 +114,29 @@ ClassModel TrainClass(const motion::MotionClass& c, int skipped, const TrainingP
     gp.covariance_floor = params.classifier_covariance_floor;
     out.classifier_gmm = std::make_shared<const prediction::Gmm>(
         prediction::FitGmm(features.data, features.counts, gp).gmm);
+    if (params.classifier_hand_weight > 0.0) {
+      const prediction::UniqueColumns hand = prediction::DeduplicateColumns(
+          HandTrainingData(c, spt, params.classifier_time_scale));
+      prediction::GmmFitParams hp = gp;
+      hp.components = params.classifier_hand_components;
+      out.hand_gmm = std::make_shared<const prediction::Gmm>(
+          prediction::FitGmm(hand.data, hand.counts, hp).gmm);
+    }
   }
   return out;
+}
+
+// Calls fn with every trajectory of the class as training sees it: resampled to spt samples,
+// unless it is untimed with spt samples already.
+template <typename Fn>
+void ForEachTrainingTrajectory(const motion::MotionClass& motion_class, int spt, const Fn& fn) {
+  for (const motion::Trajectory& t : motion_class.trajectories) {
+    if (!t.timed && t.size() == spt) {
+      fn(t);
+    } else {
+      fn(motion::ResampleUniform(t, spt));
+    }
+  }
 }
 
 }  // namespace
@@ -122,15 +152,27 @@ Eigen::MatrixXd ClassTrainingData(const motion::MotionClass& motion_class, int s
   const int spt = samples_per_trajectory;
   Eigen::MatrixXd data(1 + motion::kHumanDof, spt * static_cast<Eigen::Index>(motion_class.trajectories.size()));
   Eigen::Index col = 0;
-  for (const motion::Trajectory& t : motion_class.trajectories) {
-    const bool as_is = !t.timed && t.size() == spt;
-    const motion::Trajectory r = as_is ? t : motion::ResampleUniform(t, spt);
+  ForEachTrainingTrajectory(motion_class, spt, [&](const motion::Trajectory& r) {
     for (int i = 0; i < spt; ++i, ++col) {
       data(0, col) = time_scale * i;
       data.block(1, col, motion::kHumanDof, 1) = r.q.col(i);
       for (const int d : relative_dofs) data(1 + d, col) -= r.q(d, 0);
     }
-  }
+  });
+  return data;
+}
+
+Eigen::MatrixXd HandTrainingData(const motion::MotionClass& motion_class, int samples_per_trajectory,
+                                 double time_scale) {
+  const int spt = samples_per_trajectory;
+  Eigen::MatrixXd data(4, spt * static_cast<Eigen::Index>(motion_class.trajectories.size()));
+  Eigen::Index col = 0;
+  ForEachTrainingTrajectory(motion_class, spt, [&](const motion::Trajectory& r) {
+    for (int i = 0; i < spt; ++i, ++col) {
+      data(0, col) = time_scale * i;
+      data.block<3, 1>(1, col) = prediction::HandDisplacementFeature(r.q.col(i), r.q.col(0));
+    }
+  });
   return data;
 }
 
@@ -297,6 +339,7 @@ std::shared_ptr<const MotionModel> TrainMotionModel(const motion::MotionLibrary&
         MeasureClassifierSettings(library, params.samples_per_trajectory, params.frame_period);
     settings.relative_dofs = params.classifier_relative_dofs;
     settings.time_scale = params.classifier_time_scale;
+    settings.hand_weight = params.classifier_hand_weight;
     info.classifier = settings;
   }
   info.training_seconds = Seconds(start);

@@ -1,5 +1,6 @@
 // Evaluation metrics, time warp, leave-one-out and holdout, bundle calibration storage.
 #include <cmath>
+#include <limits>
 #include <random>
 #include <sstream>
 #include <stdexcept>
@@ -244,9 +245,39 @@ TEST(LeaveOneOut, RejectsBadParamsAndLibraries) {
   p = SmallParams();
   p.outlier_weight = 1.0;
   EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument);
+  for (const double bad : {-0.1, std::numeric_limits<double>::quiet_NaN(),
+                           std::numeric_limits<double>::infinity()}) {
+    p = SmallParams();
+    p.hand_weight = bad;
+    EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument) << bad;
+  }
+  p = SmallParams();
+  p.hand_components = 0;
+  EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument);
   motion::MotionLibrary one = lib;
   one.classes.resize(1);
   EXPECT_THROW((void)RunLeaveOneOut(one, SmallParams()), std::invalid_argument);
+}
+
+// The hand companion takes part in every fold (the scores change) without hurting separable
+// classes, and its weight is reported.
+TEST(LeaveOneOut, HandCompanionScoresEveryFold) {
+  const motion::MotionLibrary lib = SmallLibrary(5);
+  EvalParams off = SmallParams();
+  off.hand_weight = 0.0;
+  EvalParams on = SmallParams();
+  on.hand_weight = 0.5;
+  on.hand_components = 3;
+  const EvalResult a = RunLeaveOneOut(lib, off);
+  const EvalResult b = RunLeaveOneOut(lib, on);
+  EXPECT_EQ(a.hand_weight, 0.0);
+  EXPECT_EQ(b.hand_weight, 0.5);
+  double brier_change = 0.0;
+  for (size_t f = 0; f < a.rows.size(); ++f) {
+    brier_change = std::max(brier_change, std::abs(a.rows[f].brier - b.rows[f].brier));
+  }
+  EXPECT_GT(brier_change, 1e-6) << "the hand expert must change the posteriors";
+  EXPECT_GE(b.rows.back().recognition, 0.9);
 }
 
 TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
@@ -329,6 +360,10 @@ TEST(CalibrateClassifier, ApproximateLeaveOneOutMatchesTheExactOne) {
   tp.gmm.components = 4;
   tp.gmm.seed = 2;
   tp.threads = 2;
+  // As few hand Gaussians as posture ones for 8 motions a class: with 10-20 of them each one
+  // rests on a trajectory or two, and removing one trajectory's moments (the approximation)
+  // no longer resembles refitting without it.
+  tp.classifier_hand_components = 4;
   const std::shared_ptr<const model::MotionModel> m = model::TrainMotionModel(lib, tp);
   ASSERT_TRUE(m->info().classifier.has_value());
   EXPECT_EQ(m->info().classifier->relative_dofs, model::DefaultRelativeDofs());
@@ -336,6 +371,8 @@ TEST(CalibrateClassifier, ApproximateLeaveOneOutMatchesTheExactOne) {
   EXPECT_NEAR(m->info().classifier->speed.index_rate, 30.0, 1e-9)
       << "index-only motions of 100 samples at the nominal 30 Hz";
   EvalParams p = SmallParams();
+  p.hand_weight = tp.classifier_hand_weight;
+  p.hand_components = tp.classifier_hand_components;
   p.gmm.covariance_floor = tp.classifier_covariance_floor;
   p.time_scale = tp.classifier_time_scale;
   // Knot scales are compared at posture counts (a progress key places its knots differently on
@@ -366,6 +403,17 @@ TEST(CalibrateClassifier, ApproximateLeaveOneOutMatchesTheExactOne) {
   const auto cm = ClassifierFromModel(*back);
   EXPECT_EQ(cm->relative_dofs, model::DefaultRelativeDofs());
   EXPECT_EQ(cm->calibration.knot_scales, fast.calibration.knot_scales);
+  // The hand expert of the trained bundle is served as the classifier's companion.
+  ASSERT_TRUE(cm->companion);
+  EXPECT_DOUBLE_EQ(cm->companion_weight, tp.classifier_hand_weight);
+  EXPECT_EQ(cm->companion->features, prediction::FeatureKind::kHandDisplacement);
+  ASSERT_EQ(cm->companion->mixtures.size(), 3u);
+  EXPECT_FALSE(cm->companion->outliers.empty()) << "with the posture experts' outlier model";
+  model::ModelInfo without_hand = back->info();
+  without_hand.classifier->hand_weight = 0.0;
+  EXPECT_FALSE(ClassifierFromModel(model::MotionModel(without_hand, m->human_model().params(),
+                                                      m->grid(), m->classes()))
+                   ->companion);
   const EvalResult holdout = RunHoldout(*back, lib, SmallParams());
   EXPECT_GE(holdout.rows.back().recognition, 0.9);
 }

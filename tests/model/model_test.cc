@@ -3,6 +3,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <random>
 #include <stdexcept>
 
@@ -14,6 +15,7 @@
 #include "core/model/bundle.h"
 #include "core/model/training.h"
 #include "core/motion/library.h"
+#include "core/prediction/classifier.h"
 #include "tests/testing/temp_dir.h"
 
 namespace foresight::model {
@@ -179,10 +181,14 @@ TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
   nlohmann::json doc = nlohmann::json::from_cbor(bytes.begin() + 24, bytes.end());
   for (const char* key : {"knot_postures", "knot_scales", "knot_mixes", "relative_dofs",
                           "classifier_time_scale", "calibration_key", "progress_step",
-                          "outlier_weight", "outlier_per_class", "outlier_per_hypothesis"}) {
+                          "outlier_weight", "outlier_per_class", "outlier_per_hypothesis",
+                          "hand_weight"}) {
     ASSERT_EQ(doc["info"]["classifier"].erase(key), 1u) << key;
   }
-  for (nlohmann::json& c : doc["classes"]) ASSERT_EQ(c.erase("classifier_gmm"), 1u);
+  for (nlohmann::json& c : doc["classes"]) {
+    ASSERT_EQ(c.erase("classifier_gmm"), 1u);
+    ASSERT_EQ(c.erase("hand_gmm"), 1u);
+  }
   const std::vector<uint8_t> payload = nlohmann::json::to_cbor(doc);
   std::string old = bytes.substr(0, 24);
   for (int i = 0; i < 8; ++i) old[12 + i] = static_cast<char>((payload.size() >> (8 * i)) & 0xff);
@@ -202,6 +208,77 @@ TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
   EXPECT_FALSE(back->info().classifier->outlier_per_class);
   EXPECT_FALSE(back->info().classifier->outlier_per_hypothesis);
   EXPECT_FALSE(back->classes()[0].classifier_gmm);
+  EXPECT_EQ(back->info().classifier->hand_weight, 0.0) << "scored as before: no hand expert";
+  EXPECT_FALSE(back->classes()[0].hand_gmm);
+}
+
+TEST_F(BundleTest, StoresTheHandExpert) {
+  const TrainingParams defaults;
+  ASSERT_GT(defaults.classifier_hand_weight, 0.0) << "trained bundles carry the hand expert";
+  EXPECT_DOUBLE_EQ(model_->info().classifier->hand_weight, defaults.classifier_hand_weight);
+  const std::shared_ptr<const MotionModel> back = ParseBundle(SerializeBundle(*model_));
+  EXPECT_DOUBLE_EQ(back->info().classifier->hand_weight, defaults.classifier_hand_weight);
+  for (int c = 0; c < 2; ++c) {
+    ASSERT_TRUE(model_->classes()[c].hand_gmm);
+    EXPECT_EQ(model_->classes()[c].hand_gmm->dim(), 4);
+    EXPECT_EQ(model_->classes()[c].hand_gmm->components(), defaults.classifier_hand_components);
+    ASSERT_TRUE(back->classes()[c].hand_gmm);
+    EXPECT_EQ(back->classes()[c].hand_gmm->means(), model_->classes()[c].hand_gmm->means());
+    EXPECT_EQ(back->classes()[c].hand_gmm->covariances(),
+              model_->classes()[c].hand_gmm->covariances());
+  }
+  // A weight without a hand GMM in every class, or a hand GMM of the wrong shape, is refused.
+  std::vector<ClassModel> classes = model_->classes();
+  classes[1].hand_gmm = nullptr;
+  try {
+    MotionModel(model_->info(), model_->human_model().params(), model_->grid(), classes);
+    ADD_FAILURE() << "a hand weight without hand GMMs must be refused";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("no hand GMM"), std::string::npos) << e.what();
+  }
+  ModelInfo off = model_->info();
+  off.classifier->hand_weight = 0.0;
+  EXPECT_NO_THROW(MotionModel(off, model_->human_model().params(), model_->grid(), classes));
+  classes[1].hand_gmm = model_->classes()[1].classifier_gmm;
+  EXPECT_THROW(MotionModel(off, model_->human_model().params(), model_->grid(), classes),
+               std::invalid_argument);
+}
+
+TEST(Training, HandExpertIsOptionalAndValidated) {
+  const motion::MotionLibrary lib = TinyLibrary(3);
+  TrainingParams p = SmallParams();
+  p.classifier_hand_weight = 0.0;
+  const std::shared_ptr<const MotionModel> without = TrainMotionModel(lib, p);
+  EXPECT_EQ(without->info().classifier->hand_weight, 0.0);
+  EXPECT_FALSE(without->classes()[0].hand_gmm);
+  for (const double bad : {-0.5, std::numeric_limits<double>::quiet_NaN(),
+                           std::numeric_limits<double>::infinity()}) {
+    p.classifier_hand_weight = bad;
+    EXPECT_THROW((void)TrainMotionModel(lib, p), std::invalid_argument) << bad;
+  }
+  p = SmallParams();
+  p.classifier_hand_components = 0;
+  EXPECT_THROW((void)TrainMotionModel(lib, p), std::invalid_argument);
+}
+
+TEST(Training, HandTrainingDataIsTheHandDisplacementOfEveryResampledPosture) {
+  const motion::MotionLibrary lib = TinyLibrary(3);
+  const Eigen::MatrixXd plain = ClassTrainingData(lib.classes[0], 100, 1.0);
+  const Eigen::MatrixXd hand = HandTrainingData(lib.classes[0], 100, 2.0);
+  ASSERT_EQ(hand.rows(), 4);
+  ASSERT_EQ(hand.cols(), plain.cols());
+  for (int t = 0; t < 3; ++t) {
+    const Eigen::Vector3d first = hand.block(1, t * 100, 3, 1);
+    EXPECT_EQ(first, Eigen::Vector3d::Zero()) << "trajectory " << t;
+    for (const int i : {0, 37, 99}) {
+      const int col = t * 100 + i;
+      EXPECT_DOUBLE_EQ(hand(0, col), 2.0 * i);
+      const Eigen::Vector3d expected = prediction::HandDisplacementFeature(
+          plain.block(1, col, motion::kHumanDof, 1), plain.block(1, t * 100, motion::kHumanDof, 1));
+      const Eigen::Vector3d got = hand.block(1, col, 3, 1);
+      EXPECT_EQ(got, expected) << "column " << col;
+    }
+  }
 }
 
 TEST(Training, RelativeFeaturesStartAtZero) {
