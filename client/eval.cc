@@ -10,6 +10,7 @@
 
 #include "client/command.h"
 #include "client/progress.h"
+#include "client/summary.h"
 #include "core/eval/evaluation.h"
 #include "core/model/bundle.h"
 #include "core/model/training.h"
@@ -99,17 +100,7 @@ void Report(const eval::EvalResult& r, const EvalOptions& o, const std::string& 
     }
     std::cout << "\n";
   }
-  const prediction::Calibration& cal = r.calibration;
-  std::cout << "calibration: p = (1 - e(n)) softmax(scores * a(n)) + e(n) / C, n = "
-            << (cal.key == prediction::CalibrationKey::kProgress ? "progress (reach)"
-                                                                  : "distinct postures")
-            << ", a and e piecewise linear in log n through (n, a, e):";
-  for (size_t j = 0; j < cal.knot_postures.size(); ++j) {
-    std::cout << " (" << std::setprecision(0) << cal.knot_postures[j] << ", "
-              << std::setprecision(5) << cal.knot_scales[j] << ", " << std::setprecision(3)
-              << (j < cal.knot_mixes.size() ? cal.knot_mixes[j] : cal.uniform_mix) << ")";
-  }
-  std::cout << "\n";
+  PrintCalibration(r.calibration, std::cout);
   std::cout << "wrote " << o.out << (o.plot.empty() ? "" : " and " + o.plot) << "\n";
 }
 

@@ -2,6 +2,8 @@
 
 #include <cstdarg>
 #include <cstdio>
+#include <iomanip>
+#include <sstream>
 #include <string>
 
 namespace foresight::client {
@@ -35,6 +37,23 @@ void PrintModelSummary(const model::MotionModel& model, std::ostream& out) {
                 "surface step %.3f m\n",
                 g.dims.x(), g.dims.y(), g.dims.z(), g.voxel_size, g.origin.x(), hi.x(), g.origin.y(),
                 hi.y(), g.origin.z(), hi.z(), info.surface_step);
+  if (info.classifier) {
+    const model::ClassifierSettings& c = *info.classifier;
+    const model::ClassModel& first = model.classes().front();
+    out << "classifier: " << (first.classifier_gmm ? first.classifier_gmm->components() : 0)
+        << " Gaussians per class over [phase, joint angles]";
+    if (c.hand_weight > 0.0 && first.hand_gmm) {
+      out << Format(" and %d over [phase, hand displacement] at weight %.3g",
+                    first.hand_gmm->components(), c.hand_weight);
+    }
+    out << Format("; %d speed hypotheses over %.3g..%.3gx; outlier weight %.3g\n",
+                  c.speed.hypotheses, c.speed.min_speed, c.speed.max_speed, c.outlier_weight);
+    if (c.calibration.calibrated) {
+      PrintCalibration(c.calibration, out);
+    } else {
+      out << "calibration: none (the posterior is the softmax of the raw scores)\n";
+    }
+  }
   out << Format("%-10s %6s %7s %10s %6s %9s %12s %10s\n", "class", "used", "skipped", "components",
                 "iters", "converged", "mean LL", "voxels");
   for (const model::ClassModel& c : model.classes()) {
@@ -43,6 +62,20 @@ void PrintModelSummary(const model::MotionModel& model, std::ostream& out) {
                   s.trajectories_skipped, c.gmm->components(), s.em_iterations,
                   s.converged ? "yes" : "no", s.mean_log_likelihood, c.swept_volume->indices().size());
   }
+}
+
+void PrintCalibration(const prediction::Calibration& cal, std::ostream& out) {
+  std::ostringstream line;
+  line << std::fixed << "calibration: p = (1 - e(n)) softmax(scores * a(n)) + e(n) / C, n = "
+       << (cal.key == prediction::CalibrationKey::kProgress ? "progress (reach)"
+                                                             : "distinct postures")
+       << ", a and e piecewise linear in log n through (n, a, e):";
+  for (size_t j = 0; j < cal.knot_postures.size(); ++j) {
+    line << " (" << std::setprecision(0) << cal.knot_postures[j] << ", " << std::setprecision(5)
+         << cal.knot_scales[j] << ", " << std::setprecision(3)
+         << (j < cal.knot_mixes.size() ? cal.knot_mixes[j] : cal.uniform_mix) << ")";
+  }
+  out << line.str() << "\n";
 }
 
 }  // namespace foresight::client

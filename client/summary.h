@@ -3,11 +3,16 @@
 #include <ostream>
 
 #include "core/model/motion_model.h"
+#include "core/prediction/calibration.h"
 
 namespace foresight::client {
 
-// Prints a model's provenance, grid and one row per class (trajectories used and skipped,
-// components, EM iterations, final mean log-likelihood, swept-volume voxels).
+// Prints a model's provenance, grid, classifier (experts and calibration) and one row per class
+// (trajectories used and skipped, components, EM iterations, final mean log-likelihood,
+// swept-volume voxels).
 void PrintModelSummary(const model::MotionModel& model, std::ostream& out);
+
+// Prints a posterior calibration as one line: its formula, key and knots (n, a, e).
+void PrintCalibration(const prediction::Calibration& calibration, std::ostream& out);
 
 }  // namespace foresight::client

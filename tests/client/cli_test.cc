@@ -2,6 +2,7 @@
 
 #include <array>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -50,6 +51,32 @@ TEST(Cli, UsageErrorsExitNonZero) {
   EXPECT_EQ(Foresight("frobnicate").exit_code, 2);
 }
 
+// eval loo writes its table and refuses to store a calibration for an expert the bundle lacks
+// before any work.
+TEST(Cli, EvalLooCalibratesOnlyTheExpertsTheBundleHas) {
+  TempDir dir;
+  ASSERT_EQ(Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5")
+                .exit_code,
+            0);
+  const CliRun t = Foresight("train --library " + dir.File("lib/compound") + " --out " +
+                             dir.File("plain.fsb") + " --components 3 --hand-weight 0");
+  ASSERT_EQ(t.exit_code, 0) << t.out;
+  const std::string loo = "eval loo --library " + dir.File("lib/compound") +
+                          " --components 3 --hand-components 3 --out " + dir.File("r.csv") +
+                          " --calibrate " + dir.File("plain.fsb");
+  const CliRun refused = Foresight(loo);
+  EXPECT_EQ(refused.exit_code, 1);
+  EXPECT_THAT(refused.out, HasSubstr("has no hand GMM in class 'class_0'"));
+  EXPECT_FALSE(std::filesystem::exists(dir.File("r.csv"))) << "refused before any work";
+  const CliRun stored = Foresight(loo + " --hand-weight 0");
+  ASSERT_EQ(stored.exit_code, 0) << stored.out;
+  EXPECT_THAT(stored.out, HasSubstr("stored the classifier settings and calibration"));
+  std::ifstream csv(dir.File("r.csv"));
+  int lines = 0;
+  for (std::string line; std::getline(csv, line);) ++lines;
+  EXPECT_EQ(lines, 21) << "a header and one row per observed fraction";
+}
+
 TEST(Cli, SynthTrainInspectRoundTrip) {
   TempDir dir;
   const CliRun s = Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5");
@@ -62,12 +89,17 @@ TEST(Cli, SynthTrainInspectRoundTrip) {
   const CliRun i = Foresight("inspect " + dir.File("m.fsb"));
   ASSERT_EQ(i.exit_code, 0) << i.out;
   EXPECT_THAT(i.out, HasSubstr("3 classes, 3 Gaussians per class"));
-  // The raw layout trains too, into a directory that does not exist yet.
+  EXPECT_THAT(i.out, HasSubstr("and 10 over [phase, hand displacement] at weight 0.5"));
+  // The raw layout trains too, into a directory that does not exist yet; without the hand
+  // expert when asked.
   EXPECT_EQ(Foresight("train --library " + dir.File("lib/raw") + " --out " + dir.File("new/dir/r.fsb") +
-                      " --components 3")
+                      " --components 3 --hand-weight 0")
                 .exit_code,
             0);
-  EXPECT_EQ(Foresight("inspect " + dir.File("new/dir/r.fsb")).exit_code, 0);
+  const CliRun r = Foresight("inspect " + dir.File("new/dir/r.fsb"));
+  EXPECT_EQ(r.exit_code, 0);
+  EXPECT_THAT(r.out, HasSubstr("over [phase, joint angles]; "));
+  EXPECT_THAT(r.out, Not(HasSubstr("hand displacement")));
   // An output directory that cannot be created is refused before any training.
   const CliRun bad = Foresight("train --library " + dir.File("lib/compound") + " --out " +
                                dir.File("m.fsb") + "/sub/x.fsb --components 3");
