@@ -182,23 +182,28 @@ std::vector<prediction::OutlierModel> Outliers(const std::vector<const predictio
   return out;
 }
 
-// The hand-displacement companion over the classes' hand GMMs (`gmms`, class order): one speed
-// mixture each, with the posture experts' speed range, prior and floors and their outlier
-// settings.
+// The speed mixture of a hand expert: the posture experts' speed range, prior and floors with
+// half their hypotheses. The hand's 3-D path varies slowly enough in phase that 7 hypotheses
+// recognise as well as 13 (leave-one-out on rafi8 and iros8 within 0.2 points at every
+// fraction) at half the cost.
+prediction::SpeedMixture HandMixture(const prediction::Gmm& gmm,
+                                     const prediction::SpeedMixtureParams& speed, double time_scale,
+                                     double phase_end) {
+  prediction::SpeedMixtureParams hs = speed;
+  hs.hypotheses = (speed.hypotheses + 1) / 2;
+  return prediction::SpeedMixture(gmm, time_scale, phase_end, hs);
+}
+
+// The hand-displacement companion over the classes' hand GMMs (`gmms`, class order): a
+// HandMixture each, with the posture experts' outlier settings.
 std::shared_ptr<const prediction::ClassifierModel> HandCompanion(
     const std::vector<const prediction::Gmm*>& gmms, const prediction::SpeedMixtureParams& speed,
     double time_scale, double phase_end, double outlier_weight, bool outlier_per_class,
     bool outlier_per_hypothesis) {
   auto companion = std::make_shared<prediction::ClassifierModel>();
   companion->features = prediction::FeatureKind::kHandDisplacement;
-  // Half the posture experts' speed hypotheses over the same range: the hand's 3-D path varies
-  // slowly enough in phase that 7 hypotheses recognise as well as 13 (leave-one-out on rafi8
-  // and iros8 within 0.2 points at every fraction) at half the cost.
-  prediction::SpeedMixtureParams hs = speed;
-  hs.hypotheses = (speed.hypotheses + 1) / 2;
   for (const prediction::Gmm* g : gmms) {
-    AddExperts(*g, prediction::ScorerKind::kSpeedMixture, prediction::PhaseChainParams{}, hs,
-               time_scale, phase_end, companion.get());
+    companion->mixtures.push_back(HandMixture(*g, speed, time_scale, phase_end));
   }
   if (outlier_weight > 0.0) {
     companion->outliers = Outliers(gmms, outlier_weight, outlier_per_class);
@@ -646,11 +651,9 @@ model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
     if (hand) {
       // As for the posture experts: the held-out class's expert refitted, the outliers kept.
       auto companion = std::make_shared<prediction::ClassifierModel>(*full->companion);
-      prediction::ClassifierModel hand_mine;
-      AddExperts(per_class_hand[task.label].WithoutTrajectory(task.index, spt),
-                 prediction::ScorerKind::kSpeedMixture, settings.chain, settings.speed, ts,
-                 ts * (spt - 1), &hand_mine);
-      companion->mixtures[task.label] = hand_mine.mixtures.front();
+      companion->mixtures[task.label] =
+          HandMixture(per_class_hand[task.label].WithoutTrajectory(task.index, spt),
+                      settings.speed, ts, ts * (spt - 1));
       cm->companion = std::move(companion);
     }
     tests[k].label = task.label;

@@ -408,6 +408,9 @@ TEST(CalibrateClassifier, ApproximateLeaveOneOutMatchesTheExactOne) {
   EXPECT_DOUBLE_EQ(cm->companion_weight, tp.classifier_hand_weight);
   EXPECT_EQ(cm->companion->features, prediction::FeatureKind::kHandDisplacement);
   ASSERT_EQ(cm->companion->mixtures.size(), 3u);
+  for (const prediction::SpeedMixture& mix : cm->companion->mixtures) {
+    EXPECT_EQ(mix.hypotheses(), (fast.speed.hypotheses + 1) / 2) << "half the speed grid";
+  }
   EXPECT_FALSE(cm->companion->outliers.empty()) << "with the posture experts' outlier model";
   model::ModelInfo without_hand = back->info();
   without_hand.classifier->hand_weight = 0.0;
