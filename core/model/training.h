@@ -61,18 +61,19 @@ struct TrainingParams {
   double classifier_covariance_floor = 1e-4;
   // Weight of the classifier's hand-displacement expert (ClassifierSettings::hand_weight), >= 0;
   // > 0 (with classifier_gmm) also fits ClassModel::hand_gmm per class, like the classifier GMM
-  // (same floor and phase feature). The joint-angle GMM sees where the hand goes
-  // only through Gaussians in angle space; the hand's own path since the motion began adds that
-  // evidence. Its score is tempered because it summarises the same postures rather than adding
-  // independent ones. Leave-one-out recognition, mean over EM seeds (rafi8 8, iros8 4), 0 -> 0.5
-  // at 30/50/60/80/90/100% observed: rafi8 40.1/83.9/88.7/91.1/91.8/90.8 ->
+  // (same floor and phase feature). The joint-angle GMM sees where the hand goes only through
+  // Gaussians in angle space; the hand's own path since the motion began adds that evidence.
+  // Its score is tempered because it summarises the same postures rather than adding independent
+  // ones. Leave-one-out recognition, mean over EM seeds (rafi8 8, iros8 4), 0 -> 0.5 at
+  // 30/50/60/80/90/100% observed: rafi8 40.1/83.9/88.7/91.1/91.8/90.8 ->
   // 42.0/85.1/89.0/91.5/92.4/92.8, iros8 87.0/94.1/95.4/96.9/97.5/97.9 ->
-  // 87.5/94.8/96.0/97.5/97.9/98.2. Weights 0.25-0.75 measured alike; 1 costs rafi8 0.5-1 point at
-  // 60-75%. (`foresight eval loo --hand-weight W --seeds N`.)
+  // 87.5/94.8/96.0/97.5/97.9/98.2 (`foresight eval loo --hand-weight W --seeds N`). On dumped
+  // leave-one-out scores (4 seeds) weights 0.25-0.75 measured alike and 1 cost rafi8 0.5-1 point
+  // at 60-75%.
   double classifier_hand_weight = 0.5;
   // Components of each class's hand GMM, >= 1: a path in 3-D needs fewer than a posture in
-  // 12-D. 6, 10 and 20 recognise alike on rafi8 and iros8 (within 0.5 points from 40% observed,
-  // 4 seeds); 10 adds about half the posture experts' update cost (classifier_bench).
+  // 12-D. 6, 10 and 20 recognise alike on rafi8 and iros8 (within 1 point from 40% observed,
+  // 4 seeds).
   int classifier_hand_components = 10;
   // Nominal frame period of untimed (index-only) trajectories, s, > 0: how long a training
   // motion lasts when measuring the classifier's speed index rate.
