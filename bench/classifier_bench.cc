@@ -1,6 +1,7 @@
 // Online classifier update per posture (8 classes, speed mixtures / phase chains of 20-component
 // [t, q] GMMs, with and without the hand-displacement companion; random models and models
-// trained on the synthetic library) against a from-scratch rescoring of the whole prefix (the baseline, same run).
+// trained on the synthetic library) against a from-scratch rescoring of the whole prefix (the
+// baseline, same run).
 #include <algorithm>
 #include <cmath>
 #include <memory>

@@ -463,8 +463,9 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   ParallelFor(static_cast<int>(full_hand.size()), params.threads, nullptr, [&](int c) {
     const prediction::UniqueColumns u =
         prediction::DeduplicateColumns(model::HandTrainingData(library.classes[c], spt, ts));
+    const prediction::GmmFitParams fit = HandFitParams(params.gmm, params.hand_components);
     full_hand[c] = std::make_shared<const prediction::Gmm>(
-        prediction::FitGmm(u.data, u.counts, HandFitParams(params.gmm, params.hand_components)).gmm);
+        prediction::FitGmm(u.data, u.counts, fit).gmm);
   });
   // The companion of a fold whose held-out class `label` has the refitted hand GMM `refit`
   // (label -1: every class's full fit).
@@ -635,7 +636,9 @@ model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
     const model::ClassModel& cls = model.classes()[c];
     per_class[c].Prepare(own ? *cls.classifier_gmm : *cls.gmm,
                          model::ClassTrainingData(library.classes[c], spt, ts, relative));
-    if (hand) per_class_hand[c].Prepare(*cls.hand_gmm, model::HandTrainingData(library.classes[c], spt, ts));
+    if (hand) {
+      per_class_hand[c].Prepare(*cls.hand_gmm, model::HandTrainingData(library.classes[c], spt, ts));
+    }
   });
 
   const std::vector<Task> tasks = EveryTrajectory(library);

@@ -96,10 +96,11 @@ struct EvalParams {
   // Apply it per speed hypothesis (ClassifierModel::outlier_per_hypothesis).
   bool outlier_per_hypothesis = model::ClassifierSettings().outlier_per_hypothesis;
   // Weight of the hand-displacement companion (prediction::ClassifierModel::companion), >= 0;
-  // 0 = off. Each class also gets a speed mixture over [phase, HandDisplacementFeature] fitted
-  // on the fold's trajectories like its posture GMM (same floors, speeds and
-  // outlier settings), and its score adds this weight times that expert's: the hand's path
-  // since the motion began, which the joint-angle GMM sees only through a linearisation.
+  // 0 = off. Each class also gets a speed mixture over [phase, HandDisplacementFeature], fitted
+  // on the fold's trajectories like its posture GMM (same floors, speed range and outlier
+  // settings, half the speed hypotheses), and its score adds this weight times that expert's:
+  // the hand's path since the motion began, which the joint-angle GMM sees only through
+  // Gaussians in angle space (model::TrainingParams::classifier_hand_weight).
   double hand_weight = model::TrainingParams().classifier_hand_weight;
   // Components of each class's hand GMM, >= 1.
   int hand_components = model::TrainingParams().classifier_hand_components;

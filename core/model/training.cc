@@ -162,8 +162,8 @@ Eigen::MatrixXd ClassTrainingData(const motion::MotionClass& motion_class, int s
   return data;
 }
 
-Eigen::MatrixXd HandTrainingData(const motion::MotionClass& motion_class, int samples_per_trajectory,
-                                 double time_scale) {
+Eigen::MatrixXd HandTrainingData(const motion::MotionClass& motion_class,
+                                 int samples_per_trajectory, double time_scale) {
   const int spt = samples_per_trajectory;
   Eigen::MatrixXd data(4, spt * static_cast<Eigen::Index>(motion_class.trajectories.size()));
   Eigen::Index col = 0;

@@ -229,8 +229,8 @@ enum class FeatureKind {
 // 12-DoF human postures): HandDisplacement of the default motion::HumanModel's hand positions
 // and q_first's heading; what a kHandDisplacement model's experts are trained on. Throws
 // std::invalid_argument for a posture that is not 12 finite values.
-[[nodiscard]] Eigen::Vector3d HandDisplacementFeature(const Eigen::Ref<const Eigen::VectorXd>& q,
-                                                      const Eigen::Ref<const Eigen::VectorXd>& q_first);
+[[nodiscard]] Eigen::Vector3d HandDisplacementFeature(
+    const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::VectorXd>& q_first);
 
 // What the classifier needs, shared between all tracked people, and the calibration of the
 // posterior. A class's score is the sum of the scores of the experts present: the phase chain
