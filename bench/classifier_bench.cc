@@ -24,15 +24,14 @@ constexpr int kClasses = 8;
 constexpr int kComponents = 20;
 constexpr int kDof = 12;
 
-// A random 20-component GMM over [phase, dof features] localised along the phase, as trained
-// ones are.
-Gmm RandomJointGmm(std::mt19937_64& rng, int dof = kDof) {
+// A random GMM over [phase, dof features] localised along the phase, as trained ones are.
+Gmm RandomJointGmm(std::mt19937_64& rng, int dof = kDof, int components = kComponents) {
   std::normal_distribution<double> n01(0.0, 1.0);
-  Eigen::VectorXd w = Eigen::VectorXd::Constant(kComponents, 1.0 / kComponents);
-  Eigen::MatrixXd mu(1 + dof, kComponents);
+  Eigen::VectorXd w = Eigen::VectorXd::Constant(components, 1.0 / components);
+  Eigen::MatrixXd mu(1 + dof, components);
   std::vector<Eigen::MatrixXd> cov;
-  for (int k = 0; k < kComponents; ++k) {
-    mu(0, k) = 99.0 * k / (kComponents - 1);
+  for (int k = 0; k < components; ++k) {
+    mu(0, k) = 99.0 * k / (components - 1);
     for (int d = 1; d <= dof; ++d) mu(d, k) = 0.3 * n01(rng);
     Eigen::MatrixXd a = Eigen::MatrixXd::Random(1 + dof, 1 + dof) * 0.05;
     Eigen::MatrixXd s = a * a.transpose() + 1e-3 * Eigen::MatrixXd::Identity(1 + dof, 1 + dof);
@@ -53,8 +52,9 @@ std::vector<Gmm> ClassGmms() {
 // A speed mixture (default hypotheses) per class. cpu_dispatch false: the portable whitening
 // kernel even where the CPU has AVX2 and FMA. outlier_weight > 0: an outlier model pooled over
 // the classes, applied per hypothesis or per class. hand_weight > 0: with a hand-displacement
-// companion of that weight (a 20-component [phase, 3] speed mixture per class, the same
-// outlier settings), as `foresight train` builds by default.
+// companion of that weight shaped as `foresight train` builds it by default (a 10-component
+// [phase, 3] speed mixture per class over half the speed hypotheses, the same outlier
+// settings).
 std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true, double outlier_weight = 0.0,
                                              bool per_hypothesis = true, double hand_weight = 0.0) {
   const std::vector<Gmm> gmms = ClassGmms();
@@ -71,12 +71,16 @@ std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true, double ou
   if (hand_weight > 0.0) {
     std::mt19937_64 rng(5);
     std::vector<Gmm> hand_gmms;
-    for (int c = 0; c < kClasses; ++c) hand_gmms.push_back(RandomJointGmm(rng, 3));
+    for (int c = 0; c < kClasses; ++c) {
+      hand_gmms.push_back(RandomJointGmm(rng, 3, model::TrainingParams().classifier_hand_components));
+    }
     auto hand = std::make_shared<ClassifierModel>();
     hand->features = FeatureKind::kHandDisplacement;
+    SpeedMixtureParams hp = p;
+    hp.hypotheses = (p.hypotheses + 1) / 2;
     std::vector<const Gmm*> hand_joints;
     for (const Gmm& g : hand_gmms) {
-      hand->mixtures.emplace_back(g, 1.0, 99.0, p);
+      hand->mixtures.emplace_back(g, 1.0, 99.0, hp);
       hand_joints.push_back(&g);
     }
     if (outlier_weight > 0.0) hand->outliers = {OutlierModel::Pooled(hand_joints, outlier_weight)};
