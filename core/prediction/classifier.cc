@@ -657,8 +657,12 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
         << last_time_ << " s)";
     throw std::invalid_argument(msg.str());
   }
-  // Validated: from here on nothing throws (the companion checks the same).
-  if (companion_.classifier) companion_.classifier->Update(time_s, q);
+  return Accept(time_s, q);
+}
+
+bool MotionClassifier::Accept(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q) {
+  // The companion takes the same postures at the same times, so it needs no checks of its own.
+  if (companion_.classifier) companion_.classifier->Accept(time_s, q);
   const bool repeat = postures_ > 0 && q == last_q_;
   if (postures_ == 0) first_time_ = time_s;
   ++postures_;
@@ -670,13 +674,14 @@ bool MotionClassifier::Update(double time_s, const Eigen::Ref<const Eigen::Vecto
   const bool hand = model_->features == FeatureKind::kHandDisplacement;
   if (first) {
     first_q_ = q;
-    if (hand) hand_first_ = FeatureHuman().HandPosition(q);
   } else {
     reach_ = std::max(reach_, (q - first_q_).norm());
   }
   if (hand) {
+    const Eigen::Vector3d hand_now = FeatureHuman().HandPosition(q);
+    if (first) hand_first_ = hand_now;
     const double heading = first_q_(static_cast<int>(motion::HumanDof::kPelvisRotZ));
-    feature_ = HandDisplacement(FeatureHuman().HandPosition(q), hand_first_, heading);
+    feature_ = HandDisplacement(hand_now, hand_first_, heading);
   } else {
     feature_ = q;
     for (const int r : model_->relative_dofs) feature_(r) -= first_q_(r);

@@ -341,6 +341,9 @@ class MotionClassifier {
   [[nodiscard]] Eigen::VectorXd PhaseEstimate() const;
 
  private:
+  // Update after its checks passed: never throws.
+  bool Accept(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q);
+
   std::shared_ptr<const ClassifierModel> model_;
   int num_classes_ = 0;
   std::vector<Eigen::VectorXd> alpha_;  // per class: log forward variables, size J
