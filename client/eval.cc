@@ -25,6 +25,7 @@ struct EvalOptions {
   std::string model;
   std::string out;
   std::string plot;
+  std::string outcomes;
   std::string calibrate;
   double time_warp = 1.0;
   int components = 20;
@@ -66,11 +67,19 @@ motion::MotionLibrary Load(const std::string& dir) {
   return library;
 }
 
-void Report(const eval::EvalResult& r, const EvalOptions& o, const std::string& title) {
+// runs: the evaluations r combines (one per seed), whose outcomes --outcomes writes.
+void Report(const eval::EvalResult& r, const std::vector<eval::EvalResult>& runs,
+            const EvalOptions& o, const std::string& title) {
   std::ofstream csv(o.out);
   if (!csv) throw std::runtime_error(o.out + ": cannot open for writing");
   eval::WriteCsv(r, csv);
   if (!csv) throw std::runtime_error(o.out + ": write failed");
+  if (!o.outcomes.empty()) {
+    std::ofstream outcomes(o.outcomes);
+    if (!outcomes) throw std::runtime_error(o.outcomes + ": cannot open for writing");
+    eval::WriteOutcomesCsv(runs, outcomes);
+    if (!outcomes) throw std::runtime_error(o.outcomes + ": write failed");
+  }
   if (!o.plot.empty()) {
     std::ofstream svg(o.plot);
     if (!svg) throw std::runtime_error(o.plot + ": cannot open for writing");
@@ -101,7 +110,8 @@ void Report(const eval::EvalResult& r, const EvalOptions& o, const std::string& 
     std::cout << "\n";
   }
   PrintCalibration(r.calibration, std::cout);
-  std::cout << "wrote " << o.out << (o.plot.empty() ? "" : " and " + o.plot) << "\n";
+  std::cout << "wrote " << o.out << (o.plot.empty() ? "" : ", " + o.plot)
+            << (o.outcomes.empty() ? "" : ", " + o.outcomes) << "\n";
 }
 
 int RunLoo(const EvalOptions& o) {
@@ -165,7 +175,7 @@ int RunLoo(const EvalOptions& o) {
   if (o.seeds > 1) {
     title << ", seeds " << o.seed << ".." << o.seed + static_cast<uint64_t>(o.seeds - 1);
   }
-  Report(r, o, title.str());
+  Report(r, runs, o, title.str());
   if (!o.calibrate.empty()) {
     const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.calibrate);
     model::ModelInfo info = m->info();
@@ -211,7 +221,7 @@ int RunHoldoutCmd(const EvalOptions& o) {
   const eval::EvalResult r =
       eval::RunHoldout(*m, library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); });
   bar.Finish();
-  Report(r, o, "holdout, " + o.model + " on " + o.library);
+  Report(r, {r}, o, "holdout, " + o.model + " on " + o.library);
   return kExitOk;
 }
 
@@ -224,6 +234,11 @@ void CommonOptions(CLI::App* cmd, EvalOptions* o) {
                   "observed fraction 0.05..1.00)")
       ->required();
   cmd->add_option("--plot", o->plot, "Also draw recognition and ECE vs fraction to this SVG");
+  cmd->add_option("--outcomes", o->outcomes,
+                  "Also write what every test trajectory showed at every fraction to this CSV: "
+                  "seed,class,trajectory,index,fraction,predicted,correct,confidence,p_true and "
+                  "the posterior of each class (p_<class>): which motions the errors come from, "
+                  "mistaken for which class, how confidently");
   cmd->add_option("--time-warp", o->time_warp,
                   "Play every test trajectory F times slower (F < 1: faster), resampled at the "
                   "same frame rate, against models trained at normal speed")

@@ -13,6 +13,7 @@
 
 #include <Eigen/Cholesky>
 
+#include "core/common/csv.h"
 #include "core/common/demand.h"
 #include "core/common/parallel_for.h"
 #include "core/model/training.h"
@@ -36,6 +37,8 @@ struct StreamScores {
 // One test trajectory's outcome.
 struct TestOutcome {
   int label = 0;
+  int index = 0;       // within its class
+  std::string source;  // the trajectory's
   int fold = 0;  // calibration fold
   StreamScores plain;   // as recorded (what calibration is fitted on)
   StreamScores warped;  // with the time warp (== plain when the warp is 1)
@@ -121,42 +124,55 @@ std::vector<prediction::CalibrationSample> Samples(const std::vector<TestOutcome
   return out;
 }
 
-// Metrics per fraction of the warped streams, each calibrated by `calibration_of(test)`.
+// The strict argmax of raw scores: the class scoring above every other, -1 for a tie.
+int StrictArgmax(const Eigen::VectorXd& s) {
+  Eigen::Index top = 0;
+  for (Eigen::Index c = 1; c < s.size(); ++c) {
+    if (s(c) > s(top)) top = c;
+  }
+  for (Eigen::Index c = 0; c < s.size(); ++c) {
+    if (c != top && !(s(top) > s(c))) return -1;
+  }
+  return static_cast<int>(top);
+}
+
+// Metrics per fraction of the warped streams, each calibrated by `calibration_of(test)`, into
+// result->rows, and what each test showed into result->outcomes.
 template <typename CalibrationOf>
-std::vector<FractionMetrics> Tabulate(const std::vector<TestOutcome>& tests,
-                                      const std::vector<double>& fractions, int classes,
-                                      const CalibrationOf& calibration_of) {
-  std::vector<FractionMetrics> rows;
+void Tabulate(const std::vector<TestOutcome>& tests, const std::vector<double>& fractions,
+              int classes, const CalibrationOf& calibration_of, EvalResult* result) {
   std::vector<int> labels;
-  for (const TestOutcome& t : tests) labels.push_back(t.label);
+  result->outcomes.assign(tests.size(), TrajectoryOutcome{});
+  for (size_t i = 0; i < tests.size(); ++i) {
+    labels.push_back(tests[i].label);
+    TrajectoryOutcome& o = result->outcomes[i];
+    o.label = tests[i].label;
+    o.index = tests[i].index;
+    o.source = tests[i].source;
+    o.predicted.resize(fractions.size());
+    o.posterior.resize(fractions.size());
+  }
+  result->rows.clear();
+  result->fractions = fractions;
   for (size_t f = 0; f < fractions.size(); ++f) {
     Eigen::MatrixXd post(static_cast<Eigen::Index>(tests.size()), classes);
     for (size_t i = 0; i < tests.size(); ++i) {
       const prediction::Calibration& cal = calibration_of(tests[i]);
-      post.row(static_cast<Eigen::Index>(i)) =
-          prediction::CalibratedPosterior(cal, tests[i].warped.scores[f],
-                                          tests[i].warped.Coordinate(f, cal.key))
-              .transpose();
+      TrajectoryOutcome& o = result->outcomes[i];
+      o.posterior[f] = prediction::CalibratedPosterior(cal, tests[i].warped.scores[f],
+                                                       tests[i].warped.Coordinate(f, cal.key));
+      // Recognition is a strict argmax of the raw scores (ties are errors), independent of the
+      // calibration (a monotone map per sample, but it could merge near-ties numerically).
+      o.predicted[f] = StrictArgmax(tests[i].warped.scores[f]);
+      post.row(static_cast<Eigen::Index>(i)) = o.posterior[f].transpose();
     }
     FractionMetrics m = ComputeMetrics(post, labels);
     m.fraction = fractions[f];
-    rows.push_back(m);
-  }
-  // Recognition is a strict argmax of the raw scores (ties are errors), independent of the
-  // calibration (a monotone map per sample, but it could merge near-ties numerically).
-  for (size_t f = 0; f < fractions.size(); ++f) {
     int correct = 0;
-    for (const TestOutcome& t : tests) {
-      const Eigen::VectorXd& s = t.warped.scores[f];
-      bool win = true;
-      for (Eigen::Index c = 0; c < s.size(); ++c) {
-        if (c != t.label && !(s(t.label) > s(c))) win = false;
-      }
-      correct += win ? 1 : 0;
-    }
-    rows[f].recognition = static_cast<double>(correct) / static_cast<double>(tests.size());
+    for (const TrajectoryOutcome& o : result->outcomes) correct += o.predicted[f] == o.label;
+    m.recognition = static_cast<double>(correct) / static_cast<double>(tests.size());
+    result->rows.push_back(m);
   }
-  return rows;
 }
 
 // Appends class `g`'s experts to `cm` (index per class = order of calls).
@@ -515,6 +531,8 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
     const motion::Trajectory& test = cls.trajectories[task.index];
     TestOutcome& out = tests[k];
     out.label = task.label;
+    out.index = task.index;
+    out.source = test.source;
     out.fold = task.index % params.calibration_folds;
     out.plain = Stream(cm, test, params.fractions, params.frame_period);
     out.warped = params.time_warp == 1.0
@@ -531,8 +549,10 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   }
   result.calibration = prediction::FitCalibration(
       Samples(tests, -1, params.calibration_key), params.calibration_knots, params.calibration_key);
-  result.rows = Tabulate(tests, params.fractions, classes,
-                         [&](const TestOutcome& t) { return fold_calibration[t.fold]; });
+  Tabulate(tests, params.fractions, classes,
+           [&](const TestOutcome& t) { return fold_calibration[t.fold]; }, &result);
+  for (const motion::MotionClass& c : library.classes) result.class_names.push_back(c.name);
+  result.seed = params.gmm.seed;
   result.trajectories = static_cast<int>(tests.size());
   result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   return result;
@@ -681,16 +701,16 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
                                 " classes, the library " + std::to_string(library.classes.size()));
   }
   const std::shared_ptr<const prediction::ClassifierModel> cm = ClassifierFromModel(model);
-  std::vector<std::pair<int, const motion::Trajectory*>> tasks;
-  for (int c = 0; c < model.num_classes(); ++c) {
-    for (const motion::Trajectory& t : library.classes[c].trajectories) tasks.emplace_back(c, &t);
-  }
+  const std::vector<Task> tasks = EveryTrajectory(library);
   if (tasks.empty()) throw std::invalid_argument("the library holds no trajectories");
   std::vector<TestOutcome> tests(tasks.size());
   ParallelFor(static_cast<int>(tasks.size()), params.threads, progress, [&](int k) {
-    tests[k].label = tasks[k].first;
-    tests[k].warped = Stream(cm, TimeWarp(*tasks[k].second, params.time_warp), params.fractions,
-                             params.frame_period);
+    const motion::Trajectory& t = library.classes[tasks[k].label].trajectories[tasks[k].index];
+    tests[k].label = tasks[k].label;
+    tests[k].index = tasks[k].index;
+    tests[k].source = t.source;
+    tests[k].warped =
+        Stream(cm, TimeWarp(t, params.time_warp), params.fractions, params.frame_period);
   });
   EvalResult result;
   result.calibration = cm->calibration;
@@ -707,8 +727,10 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   result.hand_weight = cm->companion ? cm->companion_weight : 0.0;
   result.time_scale = model.info().time_scale;
   result.classes = model.num_classes();
-  result.rows = Tabulate(tests, params.fractions, result.classes,
-                         [&](const TestOutcome&) { return cm->calibration; });
+  Tabulate(tests, params.fractions, result.classes,
+           [&](const TestOutcome&) { return cm->calibration; }, &result);
+  for (const model::ClassModel& c : model.classes()) result.class_names.push_back(c.name);
+  result.seed = model.info().seed;
   result.trajectories = static_cast<int>(tests.size());
   result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   return result;
@@ -780,6 +802,39 @@ void WriteCsv(const EvalResult& result, std::ostream& out) {
         << r.mean_confidence << ',' << r.trajectories << ',' << r.ece_floor << ','
         << r.recognition_sd << ',' << r.recognition_min << ',' << r.recognition_max << ','
         << r.seeds << '\n';
+  }
+}
+
+void WriteOutcomesCsv(const std::vector<EvalResult>& runs, std::ostream& out) {
+  if (runs.empty()) throw std::invalid_argument("WriteOutcomesCsv: no evaluations");
+  const EvalResult& first = runs.front();
+  for (const EvalResult& r : runs) {
+    if (r.class_names != first.class_names || r.fractions != first.fractions) {
+      throw std::invalid_argument(
+          "WriteOutcomesCsv: the evaluations have different classes or fractions");
+    }
+  }
+  using common::CsvField;
+  const std::vector<std::string>& names = first.class_names;
+  out << "seed,class,trajectory,index,fraction,predicted,correct,confidence,p_true";
+  for (const std::string& name : names) out << ',' << CsvField("p_" + name);
+  out << '\n';
+  for (const EvalResult& r : runs) {
+    for (const TrajectoryOutcome& o : r.outcomes) {
+      const std::string trajectory =
+          o.source.empty() ? "trajectory " + std::to_string(o.index) : o.source;
+      for (size_t f = 0; f < r.fractions.size(); ++f) {
+        const Eigen::VectorXd& p = o.posterior[f];
+        const int predicted = o.predicted[f];
+        out << r.seed << ',' << CsvField(names[o.label]) << ',' << CsvField(trajectory) << ','
+            << o.index << ',' << std::fixed << std::setprecision(2) << r.fractions[f] << ','
+            << (predicted < 0 ? std::string("tie") : CsvField(names[predicted])) << ','
+            << (predicted == o.label ? 1 : 0) << std::setprecision(6) << ',' << p.maxCoeff()
+            << ',' << p(o.label);
+        for (Eigen::Index c = 0; c < p.size(); ++c) out << ',' << p(c);
+        out << '\n';
+      }
+    }
   }
 }
 

@@ -111,9 +111,25 @@ struct EvalParams {
   prediction::CalibrationKey calibration_key = prediction::CalibrationKey::kProgress;
 };
 
+// What one test trajectory's stream showed at every reported fraction.
+struct TrajectoryOutcome {
+  int label = 0;       // true class
+  int index = 0;       // trajectory index within its class
+  std::string source;  // motion::Trajectory::source (may be empty)
+  // Per fraction: the strict argmax of the raw scores (-1 for a tie, which recognition counts
+  // as an error), and the calibrated posterior the metrics were computed from (size classes).
+  std::vector<int> predicted;
+  std::vector<Eigen::VectorXd> posterior;
+};
+
 // The result of an evaluation.
 struct EvalResult {
   std::vector<FractionMetrics> rows;  // one per fraction
+  std::vector<double> fractions;      // the rows' observed fractions
+  // One per test trajectory, class by class in library order: what FractionMetrics summarise.
+  std::vector<TrajectoryOutcome> outcomes;
+  std::vector<std::string> class_names;  // the library's, in class order
+  uint64_t seed = 0;  // EM seed of the class models (leave-one-out) or of the bundle (holdout)
   // Calibration fitted on all unwarped leave-one-out scores (what a bundle should store).
   prediction::Calibration calibration;
   prediction::PhaseChainParams chain;  // as used (nominal_postures filled in)
@@ -183,6 +199,13 @@ using EvalProgress = std::function<void(int done, int total)>;
 // Writes "fraction,recognition,ece,brier,nll,mean_confidence,trajectories,ece_floor,
 // recognition_sd,recognition_min,recognition_max,seeds" and one row per fraction.
 void WriteCsv(const EvalResult& result, std::ostream& out);
+
+// Writes "seed,class,trajectory,index,fraction,predicted,correct,confidence,p_true" and one
+// p_<class> column per class, then one row per run, test trajectory and fraction in that order:
+// where the curve's errors come from (which trajectories, confused with which class, and how
+// confidently). predicted is a class name, "tie" for a tie. Throws std::invalid_argument for
+// runs with different classes or fractions.
+void WriteOutcomesCsv(const std::vector<EvalResult>& runs, std::ostream& out);
 
 // Optional reference curve drawn on the chart (e.g. the peer's published points).
 struct ReferenceCurve {

@@ -7,16 +7,10 @@
 #include <sstream>
 #include <vector>
 
+#include "core/common/csv.h"
+
 namespace foresight::experiment {
 namespace {
-
-// Quotes a CSV field when it holds a separator or a quote.
-std::string Field(const std::string& s) {
-  if (s.find_first_of(",\"\n") == std::string::npos) return s;
-  std::string q = "\"";
-  for (const char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
-  return q + "\"";
-}
 
 std::string Xml(const std::string& s) {
   std::string out;
@@ -90,11 +84,11 @@ void WriteInterferenceCsv(const InterferenceResult& result, std::ostream& out) {
          "predicted_sd,predicted_min,predicted_max,ratio,reached_goal,final_class\n";
   out << std::setprecision(9);
   for (const InterferenceTrajectory& t : result.trajectories) {
-    out << Field(t.name) << ',' << Field(t.class_name) << ',' << t.conflict << ',' << t.naive_mean
+    out << common::CsvField(t.name) << ',' << common::CsvField(t.class_name) << ',' << t.conflict << ',' << t.naive_mean
         << ',' << t.naive_sd << ',' << t.naive_min << ',' << t.naive_max << ','
         << t.predicted_mean << ',' << t.predicted_sd << ',' << t.predicted_min << ','
         << t.predicted_max << ',' << t.ratio << ',' << (t.reached_goal ? 1 : 0) << ','
-        << Field(t.final_class_name) << '\n';
+        << common::CsvField(t.final_class_name) << '\n';
   }
 }
 
@@ -103,7 +97,7 @@ void WriteInterferenceRunsCsv(const InterferenceResult& result, std::ostream& ou
          "naive_arrival,predicted_arrival,naive_distance,predicted_distance\n";
   out << std::setprecision(9);
   for (const InterferenceRun& r : result.runs) {
-    out << Field(result.trajectories[static_cast<size_t>(r.trajectory)].name) << ',' << r.run
+    out << common::CsvField(result.trajectories[static_cast<size_t>(r.trajectory)].name) << ',' << r.run
         << ',' << r.seed << ',' << r.naive_cost << ',' << r.predicted_cost << ','
         << (r.naive_reached ? 1 : 0) << ',' << (r.predicted_reached ? 1 : 0) << ','
         << r.naive_arrival << ',' << r.predicted_arrival << ',' << r.naive_distance << ','
@@ -195,21 +189,21 @@ void WriteSwitchCsv(const SwitchResult& result, std::ostream& out) {
   out << "trajectory,cup,class,mode,switch_step,first_task,arrived_task,arrival_step\n";
   for (const SwitchRun& r : result.runs) {
     const CupClass& cup = result.cups[static_cast<size_t>(r.cup)];
-    out << Field(r.trajectory) << ',' << Field(cup.goal) << ',' << Field(cup.class_name) << ','
+    out << common::CsvField(r.trajectory) << ',' << common::CsvField(cup.goal) << ',' << common::CsvField(cup.class_name) << ','
         << planning::ToString(r.mode) << ',' << r.switch_step << ','
-        << (r.first_task >= 0 ? Field(result.tasks[static_cast<size_t>(r.first_task)]) : "none")
+        << (r.first_task >= 0 ? common::CsvField(result.tasks[static_cast<size_t>(r.first_task)]) : "none")
         << ','
-        << (r.arrived_task >= 0 ? Field(result.tasks[static_cast<size_t>(r.arrived_task)]) : "none")
+        << (r.arrived_task >= 0 ? common::CsvField(result.tasks[static_cast<size_t>(r.arrived_task)]) : "none")
         << ',' << r.arrival_step << '\n';
   }
 }
 
 void WriteSwitchStepsCsv(const SwitchResult& result, std::ostream& out) {
   out << "trajectory,mode,step";
-  for (const std::string& task : result.tasks) out << ",cost_" << Field(task);
+  for (const std::string& task : result.tasks) out << ",cost_" << common::CsvField(task);
   out << ",winner";
-  for (const std::string& task : result.tasks) out << ",interference_" << Field(task);
-  for (const std::string& c : result.classes) out << ",p_" << Field(c);
+  for (const std::string& task : result.tasks) out << ",interference_" << common::CsvField(task);
+  for (const std::string& c : result.classes) out << ",p_" << common::CsvField(c);
   out << '\n' << std::setprecision(9);
   // An empty field for a value that is not finite or not recorded.
   const auto value = [&out](const Eigen::MatrixXd& m, Eigen::Index row, Eigen::Index col) {
@@ -218,10 +212,10 @@ void WriteSwitchStepsCsv(const SwitchResult& result, std::ostream& out) {
   };
   for (const SwitchRun& r : result.runs) {
     for (Eigen::Index i = 0; i < r.costs.cols(); ++i) {
-      out << Field(r.trajectory) << ',' << planning::ToString(r.mode) << ',' << i + 1;
+      out << common::CsvField(r.trajectory) << ',' << planning::ToString(r.mode) << ',' << i + 1;
       for (Eigen::Index k = 0; k < r.costs.rows(); ++k) value(r.costs, k, i);
       const int w = r.winners[static_cast<size_t>(i)];
-      out << ',' << (w >= 0 ? Field(result.tasks[static_cast<size_t>(w)]) : "none");
+      out << ',' << (w >= 0 ? common::CsvField(result.tasks[static_cast<size_t>(w)]) : "none");
       for (Eigen::Index k = 0; k < r.costs.rows(); ++k) value(r.interference, k, i);
       for (size_t c = 0; c < result.classes.size(); ++c) {
         value(r.posteriors, static_cast<Eigen::Index>(c), i);

@@ -68,13 +68,22 @@ TEST(Cli, EvalLooCalibratesOnlyTheExpertsTheBundleHas) {
   EXPECT_EQ(refused.exit_code, 1);
   EXPECT_THAT(refused.out, HasSubstr("has no hand GMM in class 'class_0'"));
   EXPECT_FALSE(std::filesystem::exists(dir.File("r.csv"))) << "refused before any work";
-  const CliRun stored = Foresight(loo + " --hand-weight 0");
+  const CliRun stored =
+      Foresight(loo + " --hand-weight 0 --outcomes " + dir.File("outcomes.csv"));
   ASSERT_EQ(stored.exit_code, 0) << stored.out;
   EXPECT_THAT(stored.out, HasSubstr("stored the classifier settings and calibration"));
+  EXPECT_THAT(stored.out, HasSubstr("outcomes.csv"));
   std::ifstream csv(dir.File("r.csv"));
   int lines = 0;
   for (std::string line; std::getline(csv, line);) ++lines;
   EXPECT_EQ(lines, 21) << "a header and one row per observed fraction";
+  std::ifstream outcomes(dir.File("outcomes.csv"));
+  std::string header;
+  std::getline(outcomes, header);
+  EXPECT_EQ(header.rfind("seed,class,trajectory,index,fraction,predicted,correct", 0), 0u);
+  lines = 0;
+  for (std::string line; std::getline(outcomes, line);) ++lines;
+  EXPECT_EQ(lines, 12 * 20) << "one row per trajectory and observed fraction";
 }
 
 TEST(Cli, SynthTrainInspectRoundTrip) {

@@ -2,9 +2,12 @@
 #include <cmath>
 #include <limits>
 #include <random>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -152,6 +155,82 @@ TEST(LeaveOneOut, RecognisesSeparableClassesAndWritesTheTable) {
   EXPECT_NE(svg.str().find("<svg"), std::string::npos);
   EXPECT_NE(svg.str().find("&lt;chart&gt;"), std::string::npos);
   EXPECT_NE(svg.str().find("polyline"), std::string::npos);
+}
+
+// Every test trajectory's outcome is recorded once, and the rows are exactly what the outcomes
+// summarise; the outcomes CSV has one line per run, trajectory and fraction.
+TEST(LeaveOneOut, OutcomesAreWhatTheRowsSummarise) {
+  const motion::MotionLibrary lib = SmallLibrary();
+  const EvalResult r = RunLeaveOneOut(lib, SmallParams());
+  EXPECT_EQ(r.seed, 2u);
+  EXPECT_EQ(r.class_names, (std::vector<std::string>{"class_0", "class_1", "class_2"}));
+  ASSERT_EQ(r.fractions.size(), r.rows.size());
+  ASSERT_EQ(r.outcomes.size(), 18u);
+  std::set<std::pair<int, int>> seen;
+  for (const TrajectoryOutcome& o : r.outcomes) {
+    EXPECT_TRUE(seen.insert({o.label, o.index}).second) << "trajectory recorded twice";
+    EXPECT_EQ(o.source, lib.classes[o.label].trajectories[o.index].source);
+    ASSERT_EQ(o.predicted.size(), r.rows.size());
+    ASSERT_EQ(o.posterior.size(), r.rows.size());
+    for (const Eigen::VectorXd& p : o.posterior) {
+      ASSERT_EQ(p.size(), 3);
+      EXPECT_NEAR(p.sum(), 1.0, 1e-9);
+    }
+  }
+  int wrong = 0;
+  for (size_t f = 0; f < r.rows.size(); ++f) {
+    int correct = 0;
+    double brier = 0.0;
+    for (const TrajectoryOutcome& o : r.outcomes) {
+      correct += o.predicted[f] == o.label;
+      Eigen::VectorXd target = Eigen::VectorXd::Zero(3);
+      target(o.label) = 1.0;
+      brier += (o.posterior[f] - target).squaredNorm();
+    }
+    wrong += 18 - correct;
+    EXPECT_DOUBLE_EQ(r.rows[f].recognition, correct / 18.0) << "fraction " << r.fractions[f];
+    EXPECT_NEAR(r.rows[f].brier, brier / 18.0, 1e-12) << "fraction " << r.fractions[f];
+  }
+  EXPECT_GT(wrong, 0) << "early fractions should hold errors for the CSV to show";
+
+  EvalParams other = SmallParams();
+  other.gmm.seed = 3;
+  const EvalResult r3 = RunLeaveOneOut(lib, other);
+  std::ostringstream csv;
+  WriteOutcomesCsv({r, r3}, csv);
+  std::istringstream lines(csv.str());
+  std::string line;
+  std::getline(lines, line);
+  EXPECT_EQ(line,
+            "seed,class,trajectory,index,fraction,predicted,correct,confidence,p_true,p_class_0,"
+            "p_class_1,p_class_2");
+  int rows = 0, seed3 = 0, correct_rows = 0;
+  while (std::getline(lines, line)) {
+    ++rows;
+    seed3 += line.rfind("3,", 0) == 0;
+    std::vector<std::string> cells;
+    std::istringstream fields(line);
+    for (std::string cell; std::getline(fields, cell, ',');) cells.push_back(cell);
+    ASSERT_EQ(cells.size(), 12u) << line;
+    const bool correct = cells[5] == cells[1];
+    EXPECT_EQ(cells[6], correct ? "1" : "0") << line;
+    correct_rows += correct;
+    const int label = cells[1].back() - '0';
+    EXPECT_EQ(cells[8], cells[9 + label]) << "p_true is the true class's column: " << line;
+  }
+  EXPECT_EQ(rows, 2 * 18 * 20);
+  EXPECT_EQ(seed3, 18 * 20);
+  EXPECT_LT(correct_rows, rows);
+
+  // Names holding a comma are quoted; runs that do not match are refused.
+  EvalResult quoted = r;
+  quoted.class_names[0] = "reach, left";
+  std::ostringstream q;
+  WriteOutcomesCsv({quoted}, q);
+  EXPECT_NE(q.str().find(",\"p_reach, left\","), std::string::npos);
+  EXPECT_NE(q.str().find("\n2,\"reach, left\",class_0 #0,0,0.05,"), std::string::npos);
+  EXPECT_THROW(WriteOutcomesCsv({r, quoted}, q), std::invalid_argument);
+  EXPECT_THROW(WriteOutcomesCsv({}, q), std::invalid_argument);
 }
 
 TEST(CombineSeeds, AveragesTheMetricsAndReportsTheRecognitionSpread) {
@@ -347,6 +426,11 @@ TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
   // Holdout on its own training library uses the stored calibration.
   const EvalResult r = RunHoldout(*back, lib, SmallParams());
   EXPECT_EQ(r.trajectories, 12);
+  EXPECT_EQ(r.seed, back->info().seed);
+  ASSERT_EQ(r.outcomes.size(), 12u);
+  EXPECT_EQ(r.outcomes.back().label, 2);
+  EXPECT_EQ(r.outcomes.back().index, 3);
+  EXPECT_EQ(r.outcomes.back().source, lib.classes[2].trajectories[3].source);
   EXPECT_DOUBLE_EQ(r.calibration.log_scale, -3.25);
   EXPECT_GE(r.rows.back().recognition, 0.9);
 }
