@@ -1,3 +1,8 @@
+# Writing the commands' output files (shared with the replay report).
+add_library(foresight_client_output STATIC output.cc)
+add_library(foresight::client_output ALIAS foresight_client_output)
+target_include_directories(foresight_client_output PUBLIC ${PROJECT_SOURCE_DIR})
+
 add_executable(foresight
   main.cc
   progress.cc
@@ -9,7 +14,8 @@ add_executable(foresight
   bench_tick.cc
 )
 target_include_directories(foresight PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(foresight PRIVATE foresight::model foresight::motion foresight::eval CLI11::CLI11)
+target_link_libraries(foresight PRIVATE foresight::model foresight::motion foresight::eval
+  foresight::client_output CLI11::CLI11)
 # `foresight experiment`: the paper's experiments, with the default scenes and recordings' paths.
 target_link_libraries(foresight PRIVATE foresight::experiment)
 get_filename_component(FORESIGHT_DEFAULT_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data/mainprice2013" ABSOLUTE)
@@ -61,4 +67,5 @@ add_library(foresight_report STATIC report.cc ${_assets_cc})
 add_library(foresight::report ALIAS foresight_report)
 target_include_directories(foresight_report PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(foresight_report
-  PUBLIC foresight::planning foresight::motion nlohmann_json::nlohmann_json Eigen3::Eigen)
+  PUBLIC foresight::planning foresight::motion nlohmann_json::nlohmann_json Eigen3::Eigen
+  PRIVATE foresight::client_output)

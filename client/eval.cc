@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "client/command.h"
+#include "client/output.h"
 #include "client/progress.h"
 #include "client/summary.h"
 #include "core/eval/evaluation.h"
@@ -70,25 +71,17 @@ motion::MotionLibrary Load(const std::string& dir) {
 // runs: the evaluations r combines (one per seed), whose outcomes --outcomes writes.
 void Report(const eval::EvalResult& r, const std::vector<eval::EvalResult>& runs,
             const EvalOptions& o, const std::string& title) {
-  std::ofstream csv(o.out);
-  if (!csv) throw std::runtime_error(o.out + ": cannot open for writing");
-  eval::WriteCsv(r, csv);
-  if (!csv) throw std::runtime_error(o.out + ": write failed");
+  WriteOutputFile(o.out, [&](std::ostream& s) { eval::WriteCsv(r, s); });
   if (!o.outcomes.empty()) {
-    std::ofstream outcomes(o.outcomes);
-    if (!outcomes) throw std::runtime_error(o.outcomes + ": cannot open for writing");
-    eval::WriteOutcomesCsv(runs, outcomes);
-    if (!outcomes) throw std::runtime_error(o.outcomes + ": write failed");
+    WriteOutputFile(o.outcomes, [&](std::ostream& s) { eval::WriteOutcomesCsv(runs, s); });
   }
   if (!o.plot.empty()) {
-    std::ofstream svg(o.plot);
-    if (!svg) throw std::runtime_error(o.plot + ": cannot open for writing");
     std::vector<eval::ReferenceCurve> refs;
     if (o.peer) {
       refs.push_back({"paper (IROS'13)", {0.43, 0.60, 0.80}, {0.50, 0.80, 0.92}});
       refs.push_back({"sklearn peer, rafi8", {0.40, 0.60, 0.80}, {0.46, 0.87, 0.915}});
     }
-    eval::WriteSvg(r, title, refs, svg);
+    WriteOutputFile(o.plot, [&](std::ostream& s) { eval::WriteSvg(r, title, refs, s); });
   }
   std::cout << title << ": " << r.trajectories << " trajectories, " << r.classes << " classes, "
             << std::fixed << std::setprecision(2) << r.seconds << " s\n";
@@ -114,7 +107,15 @@ void Report(const eval::EvalResult& r, const std::vector<eval::EvalResult>& runs
             << (o.outcomes.empty() ? "" : ", " + o.outcomes) << "\n";
 }
 
+// Readies every file the evaluation writes, so that no evaluation is lost to a bad path.
+void PrepareOutputs(const EvalOptions& o) {
+  for (const std::string* file : {&o.out, &o.plot, &o.outcomes}) {
+    if (!file->empty()) PrepareOutputFile(*file);
+  }
+}
+
 int RunLoo(const EvalOptions& o) {
+  PrepareOutputs(o);
   const motion::MotionLibrary library = Load(o.library);
   eval::EvalParams p;
   p.gmm.components = o.components;
@@ -206,6 +207,7 @@ int RunLoo(const EvalOptions& o) {
 }
 
 int RunHoldoutCmd(const EvalOptions& o) {
+  PrepareOutputs(o);
   const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.model);
   if (!m->info().classifier) {
     std::cerr << "note: " << o.model

@@ -11,6 +11,7 @@
 #include <string>
 
 #include "client/command.h"
+#include "client/output.h"
 #include "client/progress.h"
 #include "core/experiment/experiment.h"
 #include "core/experiment/report.h"
@@ -109,24 +110,10 @@ experiment::CommonParams Common(const ExperimentOptions& o) {
   return p;
 }
 
-// Opens DIR/name for writing, runs `write` on it and checks the stream.
+// Writes DIR/name with `write`.
 void WriteFile(const std::string& dir, const std::string& name,
                const std::function<void(std::ostream&)>& write) {
-  const std::string path = (std::filesystem::path(dir) / name).string();
-  std::ofstream out(path);
-  if (!out) throw std::runtime_error(path + ": cannot open for writing");
-  write(out);
-  out.flush();
-  if (!out) throw std::runtime_error(path + ": write failed");
-}
-
-void MakeOutDir(const std::string& dir) {
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec || !std::filesystem::is_directory(dir)) {
-    throw std::runtime_error(dir + ": cannot create the output directory" +
-                             (ec ? " (" + ec.message() + ")" : ""));
-  }
+  WriteOutputFile((std::filesystem::path(dir) / name).string(), write);
 }
 
 experiment::ExperimentProgress Bar(ProgressBar* bar) {
@@ -134,7 +121,7 @@ experiment::ExperimentProgress Bar(ProgressBar* bar) {
 }
 
 int RunInterferenceCmd(const ExperimentOptions& o) {
-  MakeOutDir(o.out);
+  MakeOutputDirectory(o.out);
   const motion::MotionLibrary library = ChooseLibrary(o);
   const std::shared_ptr<const session::PlanningWorld> world = World(o, "pr2_two_cups.json");
   experiment::InterferenceParams p;
@@ -157,7 +144,7 @@ int RunInterferenceCmd(const ExperimentOptions& o) {
 }
 
 int RunSwitchCmd(const ExperimentOptions& o) {
-  MakeOutDir(o.out);
+  MakeOutputDirectory(o.out);
   const motion::MotionLibrary library = ChooseLibrary(o);
   const std::shared_ptr<const session::PlanningWorld> world = World(o, "pr2_two_cups_facing.json");
   experiment::SwitchParams p;

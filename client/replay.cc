@@ -25,6 +25,7 @@
 #include <nlohmann/json.hpp>
 
 #include "client/command.h"
+#include "client/output.h"
 #include "client/report.h"
 #include "core/motion/library.h"
 #include "core/planning/scene.h"
@@ -223,7 +224,7 @@ class Replay {
       : o_(o), motion_(std::move(motion)), scene_(std::move(scene)), geometry_(scene_.scene) {}
 
   int Run() {
-    std::filesystem::create_directories(o_.out);
+    MakeOutputDirectory(o_.out);
     ticks_log_.open((std::filesystem::path(o_.out) / "ticks.jsonl").string(), std::ios::trunc);
     if (!ticks_log_) throw std::runtime_error(o_.out + "/ticks.jsonl: cannot open for writing");
     const grpc::Status status = Connect();

@@ -3,11 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
 
+#include "client/output.h"
 #include "client/web/report_assets.h"
 
 namespace foresight::client {
@@ -230,15 +230,9 @@ void WriteReport(const ReportInput& input, const SceneGeometry& geometry, const 
   Fill(&page, "/*@FORESIGHT_DATA@*/", ScriptSafe(data.dump()));
   Fill(&page, "/*@FORESIGHT_APP@*/", web::kReportJs);
 
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec) throw std::runtime_error(dir + ": cannot create directory: " + ec.message());
-  const std::string path = (std::filesystem::path(dir) / "report.html").string();
-  std::ofstream out(path, std::ios::binary);
-  if (!out) throw std::runtime_error(path + ": cannot open for writing");
-  out << page;
-  out.close();
-  if (!out) throw std::runtime_error(path + ": write failed");
+  MakeOutputDirectory(dir);
+  WriteOutputFile((std::filesystem::path(dir) / "report.html").string(),
+                  [&](std::ostream& out) { out << page; });
 }
 
 const char* EmbeddedThreeVersion() { return web::kThreeVersion; }

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "client/command.h"
+#include "client/output.h"
 #include "client/progress.h"
 #include "client/summary.h"
 #include "core/eval/evaluation.h"
@@ -35,20 +36,8 @@ struct TrainOptions {
   int hand_components = model::TrainingParams().classifier_hand_components;
 };
 
-// Creates the directory `file` goes in (so a long training never ends in a failed write).
-void PrepareOutputDirectory(const std::string& file) {
-  const std::filesystem::path dir = std::filesystem::path(file).parent_path();
-  if (dir.empty()) return;
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec || !std::filesystem::is_directory(dir)) {
-    throw std::runtime_error(dir.string() + ": cannot create the output directory" +
-                             (ec ? ": " + ec.message() : std::string()));
-  }
-}
-
 int RunTrain(const TrainOptions& o) {
-  PrepareOutputDirectory(o.out);
+  PrepareOutputFile(o.out);  // a long training never ends in a failed write
   motion::LibraryLoadOptions load;
   load.refuse_corrupt = o.strict;
   const motion::MotionLibrary library = motion::LoadLibrary(o.library, load);
@@ -159,7 +148,7 @@ CommandRunner RegisterInspect(CLI::App& app) {
     std::cout << *path << "\n";
     PrintModelSummary(*m, std::cout);
     if (!octomap_dir->empty()) {
-      std::filesystem::create_directories(*octomap_dir);
+      MakeOutputDirectory(*octomap_dir);
       for (const model::ClassModel& c : m->classes()) {
         const std::string file = *octomap_dir + "/" + c.name + "." + *format;
         occupancy::WriteOctomapFile(file, *c.swept_volume);

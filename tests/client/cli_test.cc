@@ -86,6 +86,32 @@ TEST(Cli, EvalLooCalibratesOnlyTheExpertsTheBundleHas) {
   EXPECT_EQ(lines, 12 * 20) << "one row per trajectory and observed fraction";
 }
 
+// eval creates the directories its outputs go in, and refuses a path it cannot write before the
+// evaluation (which can take minutes) rather than after it.
+TEST(Cli, EvalPreparesItsOutputsBeforeAnyWork) {
+  TempDir dir;
+  ASSERT_EQ(Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5")
+                .exit_code,
+            0);
+  const std::string loo = "eval loo --library " + dir.File("lib/compound") +
+                          " --components 3 --hand-components 3 --out ";
+  const CliRun blocked = Foresight(loo + dir.File("lib/compound/compound_0.csv") + "/r.csv");
+  EXPECT_EQ(blocked.exit_code, 1);
+  EXPECT_THAT(blocked.out, HasSubstr("cannot create the output directory"));
+  EXPECT_THAT(blocked.out, Not(HasSubstr("trajectories,"))) << "refused before the evaluation";
+  const CliRun directory = Foresight(loo + dir.File("r.csv") + " --outcomes " + dir.File("lib"));
+  EXPECT_EQ(directory.exit_code, 1);
+  EXPECT_THAT(directory.out, HasSubstr("is a directory"));
+  EXPECT_FALSE(std::filesystem::exists(dir.File("r.csv")));
+  const CliRun made = Foresight(loo + dir.File("new/r.csv") + " --plot " +
+                                dir.File("new/plots/r.svg") + " --outcomes " +
+                                dir.File("other/o.csv"));
+  ASSERT_EQ(made.exit_code, 0) << made.out;
+  EXPECT_TRUE(std::filesystem::exists(dir.File("new/r.csv")));
+  EXPECT_TRUE(std::filesystem::exists(dir.File("new/plots/r.svg")));
+  EXPECT_TRUE(std::filesystem::exists(dir.File("other/o.csv")));
+}
+
 TEST(Cli, SynthTrainInspectRoundTrip) {
   TempDir dir;
   const CliRun s = Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5");
