@@ -760,6 +760,8 @@ EvalResult CombineSeeds(const std::vector<EvalResult>& runs) {
     }
   }
   EvalResult out = first;
+  // Each run's outcomes are its own seed's (WriteOutcomesCsv takes the runs); a mean has none.
+  if (runs.size() > 1) out.outcomes.clear();
   out.seconds = 0.0;
   for (const EvalResult& r : runs) out.seconds += r.seconds;
   const double n = static_cast<double>(runs.size());

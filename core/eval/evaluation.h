@@ -190,7 +190,8 @@ using EvalProgress = std::function<void(int done, int total)>;
 
 // The mean of evaluations that differ only in the EM seed (GmmFitParams::seed): every metric of
 // a row is the mean over `runs`, and recognition_sd / _min / _max say how far the seeds spread;
-// the calibration, settings and counts are the first run's, seconds their sum. One leave-one-out
+// the calibration, settings and counts are the first run's, seconds their sum; of several runs
+// the outcomes are left out (they are per seed: keep the runs for WriteOutcomesCsv). One leave-one-out
 // curve moves by 1-3 points with the seed on 200 trajectories, so a comparison between variants
 // (or with a peer) smaller than that needs several seeds. Throws std::invalid_argument for no
 // runs, or runs with different fractions, trajectory counts or classes.

@@ -196,6 +196,8 @@ TEST(LeaveOneOut, OutcomesAreWhatTheRowsSummarise) {
   EvalParams other = SmallParams();
   other.gmm.seed = 3;
   const EvalResult r3 = RunLeaveOneOut(lib, other);
+  EXPECT_EQ(CombineSeeds({r}).outcomes.size(), 18u);
+  EXPECT_TRUE(CombineSeeds({r, r3}).outcomes.empty()) << "a mean of seeds has no outcomes";
   std::ostringstream csv;
   WriteOutcomesCsv({r, r3}, csv);
   std::istringstream lines(csv.str());
