@@ -1,5 +1,4 @@
 // `foresight eval loo` and `foresight eval holdout`.
-#include <fstream>
 #include <iomanip>
 #include <iostream>
 #include <memory>

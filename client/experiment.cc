@@ -2,7 +2,6 @@
 // Fig. 9 (core/experiment/experiment.h says how each is set up).
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <functional>
 #include <iomanip>
 #include <iostream>
