@@ -153,7 +153,6 @@ void Tabulate(const std::vector<TestOutcome>& tests, const std::vector<double>& 
     o.posterior.resize(fractions.size());
   }
   result->rows.clear();
-  result->fractions = fractions;
   for (size_t f = 0; f < fractions.size(); ++f) {
     Eigen::MatrixXd post(static_cast<Eigen::Index>(tests.size()), classes);
     for (size_t i = 0; i < tests.size(); ++i) {
@@ -810,8 +809,13 @@ void WriteCsv(const EvalResult& result, std::ostream& out) {
 void WriteOutcomesCsv(const std::vector<EvalResult>& runs, std::ostream& out) {
   if (runs.empty()) throw std::invalid_argument("WriteOutcomesCsv: no evaluations");
   const EvalResult& first = runs.front();
+  const auto fractions_of = [](const EvalResult& r) {
+    std::vector<double> f;
+    for (const FractionMetrics& m : r.rows) f.push_back(m.fraction);
+    return f;
+  };
   for (const EvalResult& r : runs) {
-    if (r.class_names != first.class_names || r.fractions != first.fractions) {
+    if (r.class_names != first.class_names || fractions_of(r) != fractions_of(first)) {
       throw std::invalid_argument(
           "WriteOutcomesCsv: the evaluations have different classes or fractions");
     }
@@ -825,11 +829,11 @@ void WriteOutcomesCsv(const std::vector<EvalResult>& runs, std::ostream& out) {
     for (const TrajectoryOutcome& o : r.outcomes) {
       const std::string trajectory =
           o.source.empty() ? "trajectory " + std::to_string(o.index) : o.source;
-      for (size_t f = 0; f < r.fractions.size(); ++f) {
+      for (size_t f = 0; f < r.rows.size(); ++f) {
         const Eigen::VectorXd& p = o.posterior[f];
         const int predicted = o.predicted[f];
         out << r.seed << ',' << CsvField(names[o.label]) << ',' << CsvField(trajectory) << ','
-            << o.index << ',' << std::fixed << std::setprecision(2) << r.fractions[f] << ','
+            << o.index << ',' << std::fixed << std::setprecision(2) << r.rows[f].fraction << ','
             << (predicted < 0 ? std::string("tie") : CsvField(names[predicted])) << ','
             << (predicted == o.label ? 1 : 0) << std::setprecision(6) << ',' << p.maxCoeff()
             << ',' << p(o.label);

@@ -125,7 +125,6 @@ struct TrajectoryOutcome {
 // The result of an evaluation.
 struct EvalResult {
   std::vector<FractionMetrics> rows;  // one per fraction
-  std::vector<double> fractions;      // the rows' observed fractions
   // One per test trajectory, class by class in library order: what FractionMetrics summarise.
   std::vector<TrajectoryOutcome> outcomes;
   std::vector<std::string> class_names;  // the library's, in class order

@@ -164,7 +164,6 @@ TEST(LeaveOneOut, OutcomesAreWhatTheRowsSummarise) {
   const EvalResult r = RunLeaveOneOut(lib, SmallParams());
   EXPECT_EQ(r.seed, 2u);
   EXPECT_EQ(r.class_names, (std::vector<std::string>{"class_0", "class_1", "class_2"}));
-  ASSERT_EQ(r.fractions.size(), r.rows.size());
   ASSERT_EQ(r.outcomes.size(), 18u);
   std::set<std::pair<int, int>> seen;
   for (const TrajectoryOutcome& o : r.outcomes) {
@@ -188,8 +187,8 @@ TEST(LeaveOneOut, OutcomesAreWhatTheRowsSummarise) {
       brier += (o.posterior[f] - target).squaredNorm();
     }
     wrong += 18 - correct;
-    EXPECT_DOUBLE_EQ(r.rows[f].recognition, correct / 18.0) << "fraction " << r.fractions[f];
-    EXPECT_NEAR(r.rows[f].brier, brier / 18.0, 1e-12) << "fraction " << r.fractions[f];
+    EXPECT_DOUBLE_EQ(r.rows[f].recognition, correct / 18.0) << "fraction " << r.rows[f].fraction;
+    EXPECT_NEAR(r.rows[f].brier, brier / 18.0, 1e-12) << "fraction " << r.rows[f].fraction;
   }
   EXPECT_GT(wrong, 0) << "early fractions should hold errors for the CSV to show";
 
