@@ -1,4 +1,5 @@
 // `foresight eval loo` and `foresight eval holdout`.
+#include <cmath>
 #include <iomanip>
 #include <iostream>
 #include <memory>
@@ -67,6 +68,20 @@ motion::MotionLibrary Load(const std::string& dir) {
   return library;
 }
 
+// What the worst ECE of the curve would be if the posteriors were perfectly calibrated.
+void PrintWorstEceTest(const eval::WorstEceTest& t, int trajectories, std::ostream& out) {
+  const auto quantile = [&](double q) {
+    return t.null[static_cast<size_t>(std::lround(q * static_cast<double>(t.null.size() - 1)))];
+  };
+  out << std::setprecision(3) << "calibration test: worst ECE " << t.worst_ece << " at "
+      << std::setprecision(0) << 100 * t.fraction << "% observed; perfectly calibrated posteriors "
+      << "like these on " << trajectories << " trajectories would show a worst ECE of "
+      << std::setprecision(3) << quantile(0.5) << " (median; 5-95%: " << quantile(0.05) << "-"
+      << quantile(0.95) << ", lowest of " << t.null.size() << " draws " << t.null.front()
+      << "), at least " << t.worst_ece << " in " << std::setprecision(1) << 100 * t.p
+      << "% of draws (ece_p: the same test per fraction)\n";
+}
+
 // runs: the evaluations r combines (one per seed), whose outcomes --outcomes writes.
 void Report(const eval::EvalResult& r, const std::vector<eval::EvalResult>& runs,
             const EvalOptions& o, const std::string& title) {
@@ -89,18 +104,19 @@ void Report(const eval::EvalResult& r, const std::vector<eval::EvalResult>& runs
     std::cout << "mean over " << r.rows.front().seeds << " EM seeds; recognition spread as sd "
               << "[lowest, highest]\n";
   }
-  std::cout << "fraction  recognition  ece     brier   nll" << (spread ? "     spread" : "")
+  std::cout << "fraction  recognition  ece     ece_p   brier   nll" << (spread ? "     spread" : "")
             << "\n";
   for (const eval::FractionMetrics& m : r.rows) {
     std::cout << std::setprecision(2) << "  " << m.fraction << "     " << std::setprecision(1)
               << std::setw(5) << 100 * m.recognition << "%    " << std::setprecision(3)
-              << m.ece << "   " << m.brier << "   " << m.nll;
+              << m.ece << "   " << m.ece_p << "   " << m.brier << "   " << m.nll;
     if (spread) {
       std::cout << std::setprecision(1) << "   " << 100 * m.recognition_sd << " ["
                 << 100 * m.recognition_min << ", " << 100 * m.recognition_max << "]";
     }
     std::cout << "\n";
   }
+  PrintWorstEceTest(eval::TestWorstEce(r), r.trajectories, std::cout);
   PrintCalibration(r.calibration, std::cout);
   std::cout << "wrote " << o.out << (o.plot.empty() ? "" : ", " + o.plot)
             << (o.outcomes.empty() ? "" : ", " + o.outcomes) << "\n";
@@ -231,8 +247,10 @@ void CommonOptions(CLI::App* cmd, EvalOptions* o) {
       ->required()->check(CLI::ExistingDirectory);
   cmd->add_option("--out", o->out,
                   "CSV to write: fraction,recognition,ece,brier,nll,mean_confidence,trajectories,"
-                  "ece_floor,recognition_sd,recognition_min,recognition_max,seeds (one row per "
-                  "observed fraction 0.05..1.00)")
+                  "ece_floor,recognition_sd,recognition_min,recognition_max,seeds,ece_p (one row per "
+                  "observed fraction 0.05..1.00; ece_floor: the mean ECE of labels drawn from "
+                  "the posteriors themselves, i.e. of a perfectly calibrated predictor on as many "
+                  "trajectories; ece_p: the share of those draws with an ECE at least ece)")
       ->required();
   cmd->add_option("--plot", o->plot, "Also draw recognition and ECE vs fraction to this SVG");
   cmd->add_option("--outcomes", o->outcomes,

@@ -303,6 +303,15 @@ prediction::Gmm Downdate(const prediction::Gmm& full, const Moments& all, const 
   return prediction::Gmm(w, mu, cov);
 }
 
+// Share of `draws` at least `observed`; NaN for no draws. A relative tolerance keeps a draw that
+// equals the observed value up to rounding (its ECE summed in another order) counted.
+double ShareAtLeast(const std::vector<double>& draws, double observed) {
+  if (draws.empty()) return std::numeric_limits<double>::quiet_NaN();
+  const double bar = observed - 1e-12 * std::max(1.0, std::abs(observed));
+  const auto n = std::count_if(draws.begin(), draws.end(), [&](double d) { return d >= bar; });
+  return static_cast<double>(n) / static_cast<double>(draws.size());
+}
+
 }  // namespace
 
 std::vector<double> DefaultFractions() {
@@ -373,6 +382,7 @@ FractionMetrics ComputeMetrics(const Eigen::Ref<const Eigen::MatrixXd>& posterio
     bin_of[static_cast<size_t>(i)] =
         std::clamp(static_cast<int>(std::ceil(conf * kBins)) - 1, 0, kBins - 1);
   }
+  m.ece_null.assign(kDraws, 0.0);
   for (int draw = 0; draw < kDraws; ++draw) {
     std::vector<double> hits(kBins, 0.0);
     for (Eigen::Index i = 0; i < n; ++i) {
@@ -388,10 +398,13 @@ FractionMetrics ComputeMetrics(const Eigen::Ref<const Eigen::MatrixXd>& posterio
       }
       if (y == top_of[static_cast<size_t>(i)]) hits[bin_of[static_cast<size_t>(i)]] += 1.0;
     }
+    double& ece = m.ece_null[static_cast<size_t>(draw)];
     for (int b = 0; b < kBins; ++b) {
-      if (bin_n[b] > 0) m.ece_floor += std::abs(hits[b] - bin_conf[b]) / dn / kDraws;
+      if (bin_n[b] > 0) ece += std::abs(hits[b] - bin_conf[b]) / dn;
     }
+    m.ece_floor += ece / kDraws;
   }
+  m.ece_p = ShareAtLeast(m.ece_null, m.ece);
   return m;
 }
 
@@ -750,6 +763,12 @@ EvalResult CombineSeeds(const std::vector<EvalResult>& runs) {
           " and " + std::to_string(first.classes));
     }
     for (size_t f = 0; f < r.rows.size(); ++f) {
+      if (r.rows[f].ece_null.size() != first.rows[f].ece_null.size()) {
+        throw std::invalid_argument("CombineSeeds: evaluation " + std::to_string(i) + " has " +
+                                    std::to_string(r.rows[f].ece_null.size()) +
+                                    " calibration draws at a fraction where the first has " +
+                                    std::to_string(first.rows[f].ece_null.size()));
+      }
       if (r.rows[f].fraction != first.rows[f].fraction) {
         throw std::invalid_argument("CombineSeeds: evaluation " + std::to_string(i) +
                                     " reports fraction " + std::to_string(r.rows[f].fraction) +
@@ -770,6 +789,7 @@ EvalResult CombineSeeds(const std::vector<EvalResult>& runs) {
     m.fraction = first.rows[f].fraction;
     m.trajectories = first.rows[f].trajectories;
     m.seeds = 0;
+    m.ece_null.assign(first.rows[f].ece_null.size(), 0.0);
     m.recognition_min = std::numeric_limits<double>::infinity();
     m.recognition_max = -std::numeric_limits<double>::infinity();
     for (const EvalResult& r : runs) {
@@ -780,6 +800,7 @@ EvalResult CombineSeeds(const std::vector<EvalResult>& runs) {
       m.nll += x.nll / n;
       m.mean_confidence += x.mean_confidence / n;
       m.ece_floor += x.ece_floor / n;
+      for (size_t d = 0; d < m.ece_null.size(); ++d) m.ece_null[d] += x.ece_null[d] / n;
       m.seeds += x.seeds;
       m.recognition_min = std::min(m.recognition_min, x.recognition_min);
       m.recognition_max = std::max(m.recognition_max, x.recognition_max);
@@ -790,19 +811,45 @@ EvalResult CombineSeeds(const std::vector<EvalResult>& runs) {
     }
     m.recognition_sd =
         runs.size() > 1 ? std::sqrt(squares / (n - 1.0)) : first.rows[f].recognition_sd;
+    m.ece_p = ShareAtLeast(m.ece_null, m.ece);
   }
   return out;
 }
 
+WorstEceTest TestWorstEce(const EvalResult& result) {
+  if (result.rows.empty()) throw std::invalid_argument("TestWorstEce: no rows");
+  WorstEceTest t;
+  const size_t draws = result.rows.front().ece_null.size();
+  if (draws == 0) throw std::invalid_argument("TestWorstEce: the rows have no calibration draws");
+  t.null.assign(draws, 0.0);
+  t.worst_ece = -1.0;
+  for (const FractionMetrics& m : result.rows) {
+    if (m.ece_null.size() != draws) {
+      throw std::invalid_argument("TestWorstEce: the row at fraction " +
+                                  std::to_string(m.fraction) + " has " +
+                                  std::to_string(m.ece_null.size()) + " draws, the first " +
+                                  std::to_string(draws));
+    }
+    if (m.ece > t.worst_ece) {
+      t.worst_ece = m.ece;
+      t.fraction = m.fraction;
+    }
+    for (size_t d = 0; d < draws; ++d) t.null[d] = std::max(t.null[d], m.ece_null[d]);
+  }
+  std::sort(t.null.begin(), t.null.end());
+  t.p = ShareAtLeast(t.null, t.worst_ece);
+  return t;
+}
+
 void WriteCsv(const EvalResult& result, std::ostream& out) {
   out << "fraction,recognition,ece,brier,nll,mean_confidence,trajectories,ece_floor,"
-         "recognition_sd,recognition_min,recognition_max,seeds\n";
+         "recognition_sd,recognition_min,recognition_max,seeds,ece_p\n";
   for (const FractionMetrics& r : result.rows) {
     out << std::fixed << std::setprecision(2) << r.fraction << std::setprecision(4) << ','
         << r.recognition << ',' << r.ece << ',' << r.brier << ',' << r.nll << ','
         << r.mean_confidence << ',' << r.trajectories << ',' << r.ece_floor << ','
         << r.recognition_sd << ',' << r.recognition_min << ',' << r.recognition_max << ','
-        << r.seeds << '\n';
+        << r.seeds << ',' << r.ece_p << '\n';
   }
 }
 

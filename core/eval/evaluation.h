@@ -1,6 +1,7 @@
 #pragma once
 
 #include <functional>
+#include <limits>
 #include <memory>
 #include <ostream>
 #include <string>
@@ -32,6 +33,13 @@ struct FractionMetrics {
   // Expected ECE of these same posteriors if they were perfectly calibrated (labels drawn from
   // them; seeded Monte Carlo): the part of `ece` that is sampling noise of the finite test set.
   double ece_floor = 0.0;
+  // The ECE of each of those draws (ece_floor is their mean). Draw d gives trajectory i the same
+  // uniform at every fraction and in every seed's evaluation, so the draws line up across rows and
+  // runs (a trajectory drawn "wrong" early tends to stay so, as a real one does).
+  std::vector<double> ece_null;
+  // A calibration test at this fraction: the share of those draws whose ECE is at least `ece`.
+  // Near 0: more miscalibration than this many trajectories explain; NaN without draws.
+  double ece_p = std::numeric_limits<double>::quiet_NaN();
   // Evaluations this row averages (CombineSeeds); 1 for a single run, whose spread is 0 and
   // whose min and max equal `recognition`.
   int seeds = 1;
@@ -190,14 +198,29 @@ using EvalProgress = std::function<void(int done, int total)>;
 // The mean of evaluations that differ only in the EM seed (GmmFitParams::seed): every metric of
 // a row is the mean over `runs`, and recognition_sd / _min / _max say how far the seeds spread;
 // the calibration, settings and counts are the first run's, seconds their sum; of several runs
-// the outcomes are left out (they are per seed: keep the runs for WriteOutcomesCsv). One leave-one-out
+// the outcomes are left out (they are per seed: keep the runs for WriteOutcomesCsv); ece_null is
+// the mean draw by draw (the draws line up across runs) and ece_p tests the mean ECE against it. One leave-one-out
 // curve moves by 1-3 points with the seed on 200 trajectories, so a comparison between variants
 // (or with a peer) smaller than that needs several seeds. Throws std::invalid_argument for no
-// runs, or runs with different fractions, trajectory counts or classes.
+// runs, or runs with different fractions, trajectory counts, classes or numbers of draws.
 [[nodiscard]] EvalResult CombineSeeds(const std::vector<EvalResult>& runs);
 
+// The calibration test of a whole curve: its worst ECE against the worst ECE over the rows of each
+// perfectly calibrated draw (FractionMetrics::ece_null). Passing every fraction's own test is not
+// the same thing: of 20 fractions one is expected below 0.05 by chance.
+struct WorstEceTest {
+  double worst_ece = 0.0;  // the largest ece of the rows
+  double fraction = 0.0;   // the row's fraction
+  std::vector<double> null;  // per draw, its largest ECE over the rows; ascending
+  double p = 0.0;          // share of `null` at least worst_ece
+};
+
+// Throws std::invalid_argument for no rows, or rows without draws or with different numbers of
+// them.
+[[nodiscard]] WorstEceTest TestWorstEce(const EvalResult& result);
+
 // Writes "fraction,recognition,ece,brier,nll,mean_confidence,trajectories,ece_floor,
-// recognition_sd,recognition_min,recognition_max,seeds" and one row per fraction.
+// recognition_sd,recognition_min,recognition_max,seeds,ece_p" and one row per fraction.
 void WriteCsv(const EvalResult& result, std::ostream& out);
 
 // Writes "seed,class,trajectory,index,fraction,predicted,correct,confidence,p_true" and one

@@ -1,4 +1,5 @@
 // Evaluation metrics, time warp, leave-one-out and holdout, bundle calibration storage.
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -102,6 +103,72 @@ TEST(Metrics, EceFloorIsTheSamplingNoiseOfACalibratedPredictor) {
   const FractionMetrics bad = ComputeMetrics(p, wrong);
   EXPECT_DOUBLE_EQ(bad.ece_floor, calibrated.ece_floor) << "the floor ignores the labels";
   EXPECT_GT(bad.ece, 5.0 * bad.ece_floor);
+
+  // The draws behind the floor make a test: labels really drawn from the posteriors are not
+  // rejected, labels half as often right as claimed are, by every draw.
+  ASSERT_EQ(calibrated.ece_null.size(), 200u);
+  double mean = 0.0;
+  for (const double d : calibrated.ece_null) mean += d / 200.0;
+  EXPECT_NEAR(mean, calibrated.ece_floor, 1e-12);
+  EXPECT_GT(calibrated.ece_p, 0.05);
+  EXPECT_LE(calibrated.ece_p, 1.0);
+  EXPECT_DOUBLE_EQ(bad.ece_p, 0.0);
+  EXPECT_EQ(bad.ece_null, calibrated.ece_null);
+}
+
+// The curve's test takes the worst fraction against the worst of each draw over the fractions,
+// the draws lining up across fractions (one uniform per trajectory and draw).
+TEST(Metrics, WorstEceIsTestedAgainstTheWorstOfEachDraw) {
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const int n = 300;
+  const auto posteriors = [&](double low, double high) {
+    Eigen::MatrixXd p(n, 2);
+    for (int i = 0; i < n; ++i) {
+      const double top = low + (high - low) * unit(rng);
+      p.row(i) << top, 1.0 - top;
+    }
+    return p;
+  };
+  const auto drawn = [&](const Eigen::MatrixXd& p) {
+    std::vector<int> y(n);
+    for (int i = 0; i < n; ++i) y[i] = unit(rng) < p(i, 0) ? 0 : 1;
+    return y;
+  };
+  const Eigen::MatrixXd early = posteriors(0.5, 0.8), late = posteriors(0.7, 1.0);
+  EvalResult r;
+  r.rows = {ComputeMetrics(early, drawn(early)), ComputeMetrics(late, drawn(late))};
+  r.rows[0].fraction = 0.5;
+  r.rows[1].fraction = 1.0;
+  const WorstEceTest calibrated = TestWorstEce(r);
+  EXPECT_DOUBLE_EQ(calibrated.worst_ece, std::max(r.rows[0].ece, r.rows[1].ece));
+  EXPECT_DOUBLE_EQ(calibrated.fraction, r.rows[0].ece > r.rows[1].ece ? 0.5 : 1.0);
+  ASSERT_EQ(calibrated.null.size(), 200u);
+  EXPECT_TRUE(std::is_sorted(calibrated.null.begin(), calibrated.null.end()));
+  for (size_t d = 0; d < 200; ++d) {
+    EXPECT_GE(calibrated.null.back(), std::max(r.rows[0].ece_null[d], r.rows[1].ece_null[d]));
+  }
+  EXPECT_GT(calibrated.null.front(), 0.0);
+  EXPECT_GT(calibrated.p, 0.05);
+  // The test is harder to pass than either fraction's own: the worst of two draws is larger.
+  double mean_worst = 0.0;
+  for (const double d : calibrated.null) mean_worst += d / 200.0;
+  EXPECT_GT(mean_worst, std::max(r.rows[0].ece_floor, r.rows[1].ece_floor));
+
+  // Late labels always wrong where the top class claims 0.7-1: rejected by every draw.
+  r.rows[1] = ComputeMetrics(late, std::vector<int>(n, 1));
+  r.rows[1].fraction = 1.0;
+  const WorstEceTest wrong = TestWorstEce(r);
+  EXPECT_DOUBLE_EQ(wrong.fraction, 1.0);
+  EXPECT_DOUBLE_EQ(wrong.p, 0.0);
+  EXPECT_EQ(wrong.null, calibrated.null) << "the draws ignore the labels";
+
+  r.rows[1].ece_null.pop_back();
+  EXPECT_THROW((void)TestWorstEce(r), std::invalid_argument);
+  EXPECT_THROW((void)TestWorstEce(EvalResult{}), std::invalid_argument);
+  r.rows[0].ece_null.clear();
+  r.rows[1].ece_null.clear();
+  EXPECT_THROW((void)TestWorstEce(r), std::invalid_argument);
 }
 
 TEST(Metrics, TiesAreErrors) {
@@ -281,8 +348,8 @@ TEST(CombineSeeds, AveragesTheMetricsAndReportsTheRecognitionSpread) {
   std::getline(lines, header);
   std::getline(lines, row);
   EXPECT_EQ(header.substr(header.rfind("ece_floor")),
-            "ece_floor,recognition_sd,recognition_min,recognition_max,seeds");
-  EXPECT_EQ(row.substr(row.size() - 22), "0.1000,0.5000,0.7000,3");
+            "ece_floor,recognition_sd,recognition_min,recognition_max,seeds,ece_p");
+  EXPECT_EQ(row.substr(row.size() - 26), "0.1000,0.5000,0.7000,3,nan") << "no draws: no test";
   std::ostringstream svg;
   WriteSvg(c, "three seeds", {}, svg);
   EXPECT_NE(svg.str().find("<polygon"), std::string::npos) << "the seeds' band";
@@ -300,6 +367,19 @@ TEST(CombineSeeds, AveragesTheMetricsAndReportsTheRecognitionSpread) {
   EvalResult shifted = run({0.5, 0.9}, 0.1, 1.0);
   shifted.rows[1].fraction = 0.8;
   EXPECT_THROW((void)CombineSeeds({run({0.5, 0.9}, 0.1, 1.0), shifted}), std::invalid_argument);
+
+  // The calibrated draws are averaged draw by draw, and the mean ECE is tested against them.
+  EvalResult a = run({0.5}, 0.1, 1.0), b = run({0.5}, 0.3, 1.0);
+  a.rows[0].ece_null = {0.05, 0.30, 0.10};
+  b.rows[0].ece_null = {0.15, 0.10, 0.30};
+  const EvalResult ab = CombineSeeds({a, b});
+  ASSERT_EQ(ab.rows[0].ece_null.size(), 3u);
+  EXPECT_NEAR(ab.rows[0].ece_null[0], 0.10, 1e-12);
+  EXPECT_NEAR(ab.rows[0].ece_null[1], 0.20, 1e-12);
+  EXPECT_NEAR(ab.rows[0].ece_null[2], 0.20, 1e-12);
+  EXPECT_NEAR(ab.rows[0].ece_p, 2.0 / 3.0, 1e-12) << "mean ECE 0.2: two of three draws reach it";
+  b.rows[0].ece_null.pop_back();
+  EXPECT_THROW((void)CombineSeeds({a, b}), std::invalid_argument);
 }
 
 TEST(LeaveOneOut, DeterministicAcrossThreadCounts) {
