@@ -959,6 +959,24 @@ void WriteSvg(const EvalResult& result, const std::string& title,
     }
     out << "\"/>\n";
   }
+  // Where a perfectly calibrated predictor's ECE would fall (5 to 95% of the draws): the red
+  // line above the band is miscalibration, inside it the test set's noise.
+  bool null_band = !result.rows.empty();
+  for (const FractionMetrics& r : result.rows) null_band = null_band && !r.ece_null.empty();
+  if (null_band) {
+    const auto quantile = [](std::vector<double> v, double q) {
+      std::sort(v.begin(), v.end());
+      return v[static_cast<size_t>(std::lround(q * static_cast<double>(v.size() - 1)))];
+    };
+    out << "<polygon fill=\"#d62728\" fill-opacity=\"0.15\" stroke=\"none\" points=\"";
+    for (const FractionMetrics& r : result.rows) {
+      out << x(r.fraction) << ',' << y(std::clamp(quantile(r.ece_null, 0.95), 0.0, 1.0)) << ' ';
+    }
+    for (auto r = result.rows.rbegin(); r != result.rows.rend(); ++r) {
+      out << x(r->fraction) << ',' << y(std::clamp(quantile(r->ece_null, 0.05), 0.0, 1.0)) << ' ';
+    }
+    out << "\"/>\n";
+  }
   polyline(rec, "#1f77b4", "");
   polyline(ece, "#d62728", "5,3");
   const char* colors[] = {"#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"};
@@ -979,6 +997,7 @@ void WriteSvg(const EvalResult& result, const std::string& title,
       "#1f77b4", false);
   if (seeds > 1) legend_entry("lowest to highest seed", "#a8c8e4", true);
   legend_entry("ECE (10 bins)", "#d62728", false);
+  if (null_band) legend_entry("ECE if calibrated, 5-95%", "#f3bebe", true);
   for (size_t r = 0; r < references.size(); ++r) {
     const std::string color = colors[r % 4];
     const ReferenceCurve& ref = references[r];

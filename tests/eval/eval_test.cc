@@ -222,6 +222,7 @@ TEST(LeaveOneOut, RecognisesSeparableClassesAndWritesTheTable) {
   EXPECT_NE(svg.str().find("<svg"), std::string::npos);
   EXPECT_NE(svg.str().find("&lt;chart&gt;"), std::string::npos);
   EXPECT_NE(svg.str().find("polyline"), std::string::npos);
+  EXPECT_NE(svg.str().find("ECE if calibrated"), std::string::npos) << "the draws' band";
 }
 
 // Every test trajectory's outcome is recorded once, and the rows are exactly what the outcomes
@@ -356,7 +357,8 @@ TEST(CombineSeeds, AveragesTheMetricsAndReportsTheRecognitionSpread) {
   EXPECT_NE(svg.str().find("mean of 3 seeds"), std::string::npos);
   std::ostringstream single;
   WriteSvg(one, "one seed", {}, single);
-  EXPECT_EQ(single.str().find("<polygon"), std::string::npos);
+  EXPECT_EQ(single.str().find("<polygon"), std::string::npos) << "no seeds' band and no draws";
+  EXPECT_EQ(single.str().find("ECE if calibrated"), std::string::npos);
 
   EXPECT_THROW((void)CombineSeeds({}), std::invalid_argument);
   EvalResult other = run({0.5, 0.9}, 0.1, 1.0);
