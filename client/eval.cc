@@ -257,7 +257,10 @@ void CommonOptions(CLI::App* cmd, EvalOptions* o) {
                   "Also write what every test trajectory showed at every fraction to this CSV: "
                   "seed,class,trajectory,index,fraction,predicted,correct,confidence,p_true and "
                   "the posterior of each class (p_<class>): which motions the errors come from, "
-                  "mistaken for which class, how confidently");
+                  "mistaken for which class, how confidently; then fold (the calibration's "
+                  "cross-fit fold, -1 in a holdout), postures, progress (the calibration "
+                  "coordinates) and each class's raw score (score_<class>, summed "
+                  "log-likelihood): what a calibration is fitted on");
   cmd->add_option("--time-warp", o->time_warp,
                   "Play every test trajectory F times slower (F < 1: faster), resampled at the "
                   "same frame rate, against models trained at normal speed")

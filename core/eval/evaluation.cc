@@ -149,8 +149,12 @@ void Tabulate(const std::vector<TestOutcome>& tests, const std::vector<double>& 
     o.label = tests[i].label;
     o.index = tests[i].index;
     o.source = tests[i].source;
+    o.fold = tests[i].fold;
     o.predicted.resize(fractions.size());
     o.posterior.resize(fractions.size());
+    o.scores = tests[i].warped.scores;
+    o.postures = tests[i].warped.distinct;
+    o.progress = tests[i].warped.progress;
   }
   result->rows.clear();
   for (size_t f = 0; f < fractions.size(); ++f) {
@@ -721,6 +725,7 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
     tests[k].label = tasks[k].label;
     tests[k].index = tasks[k].index;
     tests[k].source = t.source;
+    tests[k].fold = -1;
     tests[k].warped =
         Stream(cm, TimeWarp(t, params.time_warp), params.fractions, params.frame_period);
   });
@@ -871,6 +876,8 @@ void WriteOutcomesCsv(const std::vector<EvalResult>& runs, std::ostream& out) {
   const std::vector<std::string>& names = first.class_names;
   out << "seed,class,trajectory,index,fraction,predicted,correct,confidence,p_true";
   for (const std::string& name : names) out << ',' << CsvField("p_" + name);
+  out << ",fold,postures,progress";
+  for (const std::string& name : names) out << ',' << CsvField("score_" + name);
   out << '\n';
   for (const EvalResult& r : runs) {
     for (const TrajectoryOutcome& o : r.outcomes) {
@@ -882,9 +889,12 @@ void WriteOutcomesCsv(const std::vector<EvalResult>& runs, std::ostream& out) {
         out << r.seed << ',' << CsvField(names[o.label]) << ',' << CsvField(trajectory) << ','
             << o.index << ',' << std::fixed << std::setprecision(2) << r.rows[f].fraction << ','
             << (predicted < 0 ? std::string("tie") : CsvField(names[predicted])) << ','
-            << (predicted == o.label ? 1 : 0) << std::setprecision(6) << ',' << p.maxCoeff()
-            << ',' << p(o.label);
+            << (predicted == o.label ? 1 : 0) << std::defaultfloat << std::setprecision(6)
+            << ',' << p.maxCoeff() << ',' << p(o.label);
         for (Eigen::Index c = 0; c < p.size(); ++c) out << ',' << p(c);
+        out << ',' << o.fold << ',' << o.postures[f] << ',' << o.progress[f]
+            << std::setprecision(10);
+        for (Eigen::Index c = 0; c < o.scores[f].size(); ++c) out << ',' << o.scores[f](c);
         out << '\n';
       }
     }

@@ -128,6 +128,15 @@ struct TrajectoryOutcome {
   // as an error), and the calibrated posterior the metrics were computed from (size classes).
   std::vector<int> predicted;
   std::vector<Eigen::VectorXd> posterior;
+  // What that posterior was calibrated from, per fraction: the raw class scores (summed
+  // log-likelihoods, nats; -inf for a class that ruled itself out), the distinct postures seen
+  // and the motion's progress (the two calibration coordinates, prediction::CalibrationKey).
+  std::vector<Eigen::VectorXd> scores;
+  std::vector<int> postures;
+  std::vector<double> progress;
+  // Leave-one-out: the cross-fit fold whose calibration (fitted without it) made the posterior;
+  // -1 in a holdout, whose calibration is the bundle's.
+  int fold = -1;
 };
 
 // The result of an evaluation.
@@ -223,10 +232,12 @@ struct WorstEceTest {
 // recognition_sd,recognition_min,recognition_max,seeds,ece_p" and one row per fraction.
 void WriteCsv(const EvalResult& result, std::ostream& out);
 
-// Writes "seed,class,trajectory,index,fraction,predicted,correct,confidence,p_true" and one
-// p_<class> column per class, then one row per run, test trajectory and fraction in that order:
-// where the curve's errors come from (which trajectories, confused with which class, and how
-// confidently). predicted is a class name, "tie" for a tie. Throws std::invalid_argument for
+// Writes "seed,class,trajectory,index,fraction,predicted,correct,confidence,p_true", one
+// p_<class> column per class, "fold,postures,progress" and one score_<class> column per class,
+// then one row per run, test trajectory and fraction in that order: where the curve's errors
+// come from (which trajectories, confused with which class, and how confidently), and the raw
+// scores and coordinates a calibration is fitted on. predicted is a class name, "tie" for a tie;
+// probabilities have 6 significant digits, scores 10. Throws std::invalid_argument for
 // runs with different classes or fractions.
 void WriteOutcomesCsv(const std::vector<EvalResult>& runs, std::ostream& out);
 

@@ -243,6 +243,26 @@ TEST(LeaveOneOut, OutcomesAreWhatTheRowsSummarise) {
       ASSERT_EQ(p.size(), 3);
       EXPECT_NEAR(p.sum(), 1.0, 1e-9);
     }
+    // The raw scores the posterior came from: the prediction is their strict argmax, and the
+    // calibration coordinates only grow as more of the motion is seen.
+    EXPECT_GE(o.fold, 0);
+    EXPECT_LT(o.fold, 3);
+    ASSERT_EQ(o.scores.size(), r.rows.size());
+    ASSERT_EQ(o.postures.size(), r.rows.size());
+    ASSERT_EQ(o.progress.size(), r.rows.size());
+    for (size_t f = 0; f < r.rows.size(); ++f) {
+      ASSERT_EQ(o.scores[f].size(), 3);
+      Eigen::Index top = 0;
+      const double best = o.scores[f].maxCoeff(&top);
+      const bool tie = (o.scores[f].array() == best).count() > 1;
+      EXPECT_EQ(o.predicted[f], tie ? -1 : static_cast<int>(top));
+      EXPECT_GE(o.postures[f], 1);
+      EXPECT_GE(o.progress[f], 1.0);
+      if (f > 0) {
+        EXPECT_GE(o.postures[f], o.postures[f - 1]);
+        EXPECT_GE(o.progress[f], o.progress[f - 1]);
+      }
+    }
   }
   int wrong = 0;
   for (size_t f = 0; f < r.rows.size(); ++f) {
@@ -272,7 +292,7 @@ TEST(LeaveOneOut, OutcomesAreWhatTheRowsSummarise) {
   std::getline(lines, line);
   EXPECT_EQ(line,
             "seed,class,trajectory,index,fraction,predicted,correct,confidence,p_true,p_class_0,"
-            "p_class_1,p_class_2");
+            "p_class_1,p_class_2,fold,postures,progress,score_class_0,score_class_1,score_class_2");
   int rows = 0, seed3 = 0, correct_rows = 0;
   while (std::getline(lines, line)) {
     ++rows;
@@ -280,7 +300,7 @@ TEST(LeaveOneOut, OutcomesAreWhatTheRowsSummarise) {
     std::vector<std::string> cells;
     std::istringstream fields(line);
     for (std::string cell; std::getline(fields, cell, ',');) cells.push_back(cell);
-    ASSERT_EQ(cells.size(), 12u) << line;
+    ASSERT_EQ(cells.size(), 18u) << line;
     const bool correct = cells[5] == cells[1];
     EXPECT_EQ(cells[6], correct ? "1" : "0") << line;
     correct_rows += correct;
