@@ -52,6 +52,7 @@ struct EvalOptions {
   bool absolute = false;
   int calibration_knots = 7;
   std::string calibration_key = "progress";
+  std::string calibration_loss = "log";
   double outlier_weight = model::ClassifierSettings().outlier_weight;
   bool outlier_per_class = model::ClassifierSettings().outlier_per_class;
   bool outlier_per_hypothesis = model::ClassifierSettings().outlier_per_hypothesis;
@@ -156,6 +157,8 @@ int RunLoo(const EvalOptions& o) {
   p.outlier_per_hypothesis = o.outlier_per_hypothesis;
   p.hand_weight = o.hand_weight;
   p.hand_components = o.hand_components;
+  p.calibration_loss = o.calibration_loss == "log" ? prediction::CalibrationLoss::kLog
+                                                   : prediction::CalibrationLoss::kBrier;
   p.calibration_key = o.calibration_key == "postures" ? prediction::CalibrationKey::kDistinctPostures
                                                       : prediction::CalibrationKey::kProgress;
   if (o.seeds > 1 && !o.calibrate.empty()) {
@@ -351,6 +354,11 @@ CommandRunner RegisterEval(CLI::App& app) {
                   "What the calibration knots are placed on: progress (distance reached, robust to a "
                   "slower motion) or postures (distinct postures seen)")
       ->capture_default_str()->check(CLI::IsMember({"progress", "postures"}));
+  loo->add_option("--calibration-loss", o->calibration_loss,
+                  "What the calibration fit minimises: brier (the Brier score, bounded: a few "
+                  "prefixes that confidently look like another class weigh like any error) or log "
+                  "(the negative log-likelihood, which those few dominate)")
+      ->capture_default_str()->check(CLI::IsMember({"brier", "log"}));
   loo->add_option("--calibrate", o->calibrate,
                   "Store the fitted calibration and chain settings in this model bundle (rewritten "
                   "in place; train it on the same library)")

@@ -561,10 +561,12 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   std::vector<prediction::Calibration> fold_calibration(params.calibration_folds);
   for (int f = 0; f < params.calibration_folds; ++f) {
     fold_calibration[f] = prediction::FitCalibration(
-        Samples(tests, f, params.calibration_key), params.calibration_knots, params.calibration_key);
+        Samples(tests, f, params.calibration_key), params.calibration_knots, params.calibration_key,
+        params.calibration_loss);
   }
   result.calibration = prediction::FitCalibration(
-      Samples(tests, -1, params.calibration_key), params.calibration_knots, params.calibration_key);
+      Samples(tests, -1, params.calibration_key), params.calibration_knots, params.calibration_key,
+      params.calibration_loss);
   Tabulate(tests, params.fractions, classes,
            [&](const TestOutcome& t) { return fold_calibration[t.fold]; }, &result);
   for (const motion::MotionClass& c : library.classes) result.class_names.push_back(c.name);
@@ -704,7 +706,8 @@ model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
                                              ? params.calibration_key
                                              : prediction::CalibrationKey::kDistinctPostures;
   settings.calibration =
-      prediction::FitCalibration(Samples(tests, -1, key), params.calibration_knots, key);
+      prediction::FitCalibration(Samples(tests, -1, key), params.calibration_knots, key,
+                                 params.calibration_loss);
   return settings;
 }
 

@@ -117,6 +117,8 @@ struct EvalParams {
   // What the calibration's knots are placed on: the motion's progress (distance reached from the
   // first posture, which a slower motion does not inflate) or the distinct-posture count.
   prediction::CalibrationKey calibration_key = prediction::CalibrationKey::kProgress;
+  // What the calibration fit minimises (prediction::CalibrationLoss).
+  prediction::CalibrationLoss calibration_loss = prediction::CalibrationLoss::kLog;
 };
 
 // What one test trajectory's stream showed at every reported fraction.

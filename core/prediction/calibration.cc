@@ -142,6 +142,37 @@ SampleTerm Term(const Eigen::VectorXd& centred, int label, double a, double e) {
   return t;
 }
 
+// The Brier score sum_c (q_c - [c = label])^2 of one sample, q = (1 - e) softmax(a s) + e / C,
+// with its gradient and Gauss-Newton Hessian in (a, e): the residuals' own curvature is left
+// out, which keeps the Hessian positive semi-definite for the damped Newton step.
+SampleTerm BrierTerm(const Eigen::VectorXd& centred, int label, double a, double e) {
+  double z = 0.0, m1 = 0.0;
+  for (Eigen::Index c = 0; c < centred.size(); ++c) {
+    const double s = centred(c);
+    if (!std::isfinite(s)) continue;
+    const double x = std::exp(a * s);
+    z += x;
+    m1 += x * s;
+  }
+  const double mean = m1 / z;
+  const double uniform = 1.0 / static_cast<double>(centred.size());
+  SampleTerm t;
+  for (Eigen::Index c = 0; c < centred.size(); ++c) {
+    const double s = centred(c);
+    const double p = std::isfinite(s) ? std::exp(a * s) / z : 0.0;
+    const double qa = std::isfinite(s) ? (1.0 - e) * p * (s - mean) : 0.0;
+    const double qe = uniform - p;
+    const double r = (1.0 - e) * p + e * uniform - (c == label ? 1.0 : 0.0);
+    t.f += r * r;
+    t.fa += 2.0 * r * qa;
+    t.fe += 2.0 * r * qe;
+    t.faa += 2.0 * qa * qa;
+    t.fae += 2.0 * qa * qe;
+    t.fee += 2.0 * qe * qe;
+  }
+  return t;
+}
+
 // A sample prepared for fitting: centred scores and its knot interpolation weight.
 struct Prepared {
   Eigen::VectorXd centred;
@@ -150,8 +181,8 @@ struct Prepared {
 };
 
 // Parameters x = [a_0 .. a_{J-1}, e_0 .. e_{J-1}].
-double Objective(const std::vector<Prepared>& data, const Eigen::VectorXd& x, Eigen::VectorXd* grad,
-                 Eigen::MatrixXd* hess) {
+double Objective(const std::vector<Prepared>& data, CalibrationLoss loss, const Eigen::VectorXd& x,
+                 Eigen::VectorXd* grad, Eigen::MatrixXd* hess) {
   const int j_count = static_cast<int>(x.size() / 2);
   if (grad) grad->setZero(x.size());
   if (hess) hess->setZero(x.size(), x.size());
@@ -162,7 +193,8 @@ double Objective(const std::vector<Prepared>& data, const Eigen::VectorXd& x, Ei
     const double w1 = j_count == 1 ? 0.0 : p.k.w;
     const double a = w0 * x(j0) + w1 * x(j1);
     const double e = w0 * x(j_count + j0) + w1 * x(j_count + j1);
-    const SampleTerm t = Term(p.centred, p.label, a, e);
+    const SampleTerm t = loss == CalibrationLoss::kBrier ? BrierTerm(p.centred, p.label, a, e)
+                                                         : Term(p.centred, p.label, a, e);
     total += t.f;
     const int idx[4] = {j0, j1, j_count + j0, j_count + j1};
     const double w[4] = {w0, w1, w0, w1};
@@ -191,28 +223,45 @@ constexpr double kMinScale = 1e-9;
 constexpr double kMaxMix = 0.9;
 
 // Levenberg-Marquardt-damped Newton on the knot scales and mixes (projected onto their ranges).
-// Stops when a lightly damped step gains less than 1e-10 nats, or the damping exceeds 1e12.
-Eigen::VectorXd FitKnots(const std::vector<Prepared>& data, Eigen::VectorXd x, double* value) {
+// Stops when a lightly damped step gains less than 1e-10 (of the loss), or the damping exceeds
+// 1e12.
+Eigen::VectorXd FitKnots(const std::vector<Prepared>& data, CalibrationLoss loss, Eigen::VectorXd x,
+                         double* value) {
   const int j_count = static_cast<int>(x.size() / 2);
   Eigen::VectorXd g;
   Eigen::MatrixXd h;
-  double f = Objective(data, x, &g, &h);
+  double f = Objective(data, loss, x, &g, &h);
   double lambda = 1e-4;
   for (int iter = 0; iter < 300 && lambda < 1e12; ++iter) {
     Eigen::MatrixXd damped = h;
     for (Eigen::Index i = 0; i < x.size(); ++i) damped(i, i) += lambda * std::abs(h(i, i)) + 1e-12;
-    const Eigen::VectorXd step = -damped.ldlt().solve(g);
+    // A parameter held at its bound by a gradient pushing past it stays there: the step is
+    // taken in the others only (projecting a full step instead distorts it, and the damping
+    // then grows until the steps are too small to finish).
+    Eigen::VectorXd free_g = g;
+    for (int i = 0; i < 2 * j_count; ++i) {
+      const bool scale = i < j_count;
+      const double lo = scale ? kMinScale : 0.0;
+      const double hi = scale ? std::numeric_limits<double>::infinity() : kMaxMix;
+      if ((x(i) <= lo && g(i) > 0.0) || (x(i) >= hi && g(i) < 0.0)) {
+        damped.row(i).setZero();
+        damped.col(i).setZero();
+        damped(i, i) = 1.0;
+        free_g(i) = 0.0;
+      }
+    }
+    const Eigen::VectorXd step = -damped.ldlt().solve(free_g);
     Eigen::VectorXd trial = x + step;
     for (int j = 0; j < j_count; ++j) {
       trial(j) = std::max(kMinScale, trial(j));
       trial(j_count + j) = std::clamp(trial(j_count + j), 0.0, kMaxMix);
     }
-    const double ft = trial.allFinite() ? Objective(data, trial, nullptr, nullptr)
+    const double ft = trial.allFinite() ? Objective(data, loss, trial, nullptr, nullptr)
                                         : std::numeric_limits<double>::infinity();
     if (ft < f) {
       const double gain = f - ft;
       x = trial;
-      f = Objective(data, x, &g, &h);
+      f = Objective(data, loss, x, &g, &h);
       if (gain < 1e-10 && lambda <= 1e-3) break;
       lambda = std::max(1e-6, lambda / 4.0);
     } else {
@@ -270,8 +319,18 @@ double CalibrationNll(const Calibration& calibration, const std::vector<Calibrat
   return total / static_cast<double>(samples.size());
 }
 
+const char* ToString(CalibrationLoss loss) {
+  switch (loss) {
+    case CalibrationLoss::kBrier:
+      return "brier";
+    case CalibrationLoss::kLog:
+      return "log";
+  }
+  return "unknown";
+}
+
 Calibration FitCalibration(const std::vector<CalibrationSample>& samples, int knots,
-                           CalibrationKey key) {
+                           CalibrationKey key, CalibrationLoss loss) {
   CheckSamples(samples);
   if (knots < 1) {
     throw std::invalid_argument("FitCalibration: knots must be >= 1, got " + std::to_string(knots));
@@ -330,6 +389,8 @@ Calibration FitCalibration(const std::vector<CalibrationSample>& samples, int kn
   }
   Calibration best;
   best.key = key;
+  Eigen::VectorXd best_x;
+  double best_value = std::numeric_limits<double>::infinity();
   for (int start = 0; start < 6; ++start) {
     const double mix = start % 3 == 0 ? 0.02 : start % 3 == 1 ? 0.1 : 0.3;
     Eigen::VectorXd x(2 * j_count);
@@ -339,16 +400,20 @@ Calibration FitCalibration(const std::vector<CalibrationSample>& samples, int kn
       x(j_count + j) = mix;
     }
     double value = 0.0;
-    x = FitKnots(data, x, &value);
-    if (!best.calibrated || value < best.fitted_nll) {
+    x = FitKnots(data, loss, x, &value);
+    if (!best.calibrated || value < best_value) {
       best.calibrated = true;
       best.knot_postures = knot_at;
       best.knot_scales.assign(x.data(), x.data() + j_count);
       best.knot_mixes.assign(x.data() + j_count, x.data() + 2 * j_count);
       best.uniform_mix = x.tail(j_count).mean();
-      best.fitted_nll = value;
+      best_x = x;
+      best_value = value;
     }
   }
+  best.fitted_nll = loss == CalibrationLoss::kLog
+                        ? best_value
+                        : Objective(data, CalibrationLoss::kLog, best_x, nullptr, nullptr);
   best.fitted_samples = static_cast<int>(samples.size());
   return best;
 }

@@ -81,16 +81,32 @@ struct CalibrationSample {
   int label = 0;
 };
 
+// What a calibration fit minimises over its samples.
+enum class CalibrationLoss {
+  // The multi-class Brier score sum_c (p_c - [c = true])^2: bounded, so the few prefixes that
+  // look confidently like another class (a person starting a motion the way another class
+  // does) cost at most 2 each; the fit keeps the temperature sharp and hedges with the uniform
+  // mix. On the recordings' leave-one-out folds it gives a lower held-out ECE than the log
+  // loss, and on iros8 a lower held-out negative log-likelihood as well.
+  kBrier,
+  // The negative log-likelihood of the true class: a confident error costs more the sharper
+  // the softmax, without bound, so those few soften the temperature for every prefix and the
+  // rest come out underconfident.
+  kLog,
+};
+[[nodiscard]] const char* ToString(CalibrationLoss loss);
+
 // Fits the piecewise form (up to `knots` knots at quantiles 0 .. 0.95 of the samples' knot
 // coordinates, >= 1; a scale and a mix per knot; the returned key is `key`, which must be what the samples'
-// distinct_postures hold) by minimising the mean negative log-likelihood of
-// the true class over `samples` (scores from leave-one-out folds, so that they are
-// out-of-sample), with damped Newton steps from a few fixed starts. Deterministic.
-// Throws std::invalid_argument for no samples, mismatched score sizes, a label outside
-// [0, C) or a sample Calibration would reject.
+// distinct_postures hold) by minimising `loss` averaged over `samples` (scores from
+// leave-one-out folds, so that they are out-of-sample), with damped Newton steps (Gauss-Newton
+// for the Brier score) from a few fixed starts. fitted_nll is the fit's mean negative
+// log-likelihood whichever the loss. Deterministic. Throws std::invalid_argument for no
+// samples, mismatched score sizes, a label outside [0, C) or a sample Calibration would reject.
 [[nodiscard]] Calibration FitCalibration(
     const std::vector<CalibrationSample>& samples, int knots = 7,
-    CalibrationKey key = CalibrationKey::kDistinctPostures);
+    CalibrationKey key = CalibrationKey::kDistinctPostures,
+    CalibrationLoss loss = CalibrationLoss::kLog);
 
 // Mean negative log-likelihood (nats) of the true class under `calibration`; throws like
 // FitCalibration.

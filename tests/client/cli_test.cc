@@ -103,10 +103,12 @@ TEST(Cli, EvalPreparesItsOutputsBeforeAnyWork) {
   EXPECT_EQ(directory.exit_code, 1);
   EXPECT_THAT(directory.out, HasSubstr("is a directory"));
   EXPECT_FALSE(std::filesystem::exists(dir.File("r.csv")));
+  EXPECT_EQ(Foresight(loo + dir.File("r.csv") + " --calibration-loss median").exit_code, 2);
   const CliRun made = Foresight(loo + dir.File("new/r.csv") + " --plot " +
                                 dir.File("new/plots/r.svg") + " --outcomes " +
-                                dir.File("other/o.csv"));
+                                dir.File("other/o.csv") + " --calibration-loss log");
   ASSERT_EQ(made.exit_code, 0) << made.out;
+  EXPECT_THAT(made.out, HasSubstr("calibration test: worst ECE"));
   EXPECT_TRUE(std::filesystem::exists(dir.File("new/r.csv")));
   EXPECT_TRUE(std::filesystem::exists(dir.File("new/plots/r.svg")));
   EXPECT_TRUE(std::filesystem::exists(dir.File("other/o.csv")));

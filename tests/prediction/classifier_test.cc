@@ -1,6 +1,7 @@
 // Online phase-chain classifier and posterior calibration.
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <memory>
 #include <random>
@@ -330,6 +331,103 @@ TEST(CalibrationTest, FitDoesNotDependOnTheScaleOfTheScores) {
                 0.05 * CalibrationScale(fit_small, n))
         << "n = " << n;
   }
+}
+
+// Mean multi-class Brier score of `c` on the samples.
+double Brier(const Calibration& c, const std::vector<CalibrationSample>& samples) {
+  double total = 0.0;
+  for (const CalibrationSample& s : samples) {
+    Eigen::VectorXd p = CalibratedPosterior(c, s.scores, s.distinct_postures);
+    p(s.label) -= 1.0;
+    total += p.squaredNorm();
+  }
+  return total / static_cast<double>(samples.size());
+}
+
+// Expected calibration error of the top class, 10 equal-width bins.
+double Ece(const Calibration& c, const std::vector<CalibrationSample>& samples) {
+  std::vector<double> conf(10, 0.0), hits(10, 0.0);
+  for (const CalibrationSample& s : samples) {
+    const Eigen::VectorXd p = CalibratedPosterior(c, s.scores, s.distinct_postures);
+    Eigen::Index top = 0;
+    const double q = p.maxCoeff(&top);
+    const int b = std::clamp(static_cast<int>(std::ceil(q * 10)) - 1, 0, 9);
+    conf[b] += q;
+    hits[b] += top == s.label ? 1.0 : 0.0;
+  }
+  double e = 0.0;
+  for (int b = 0; b < 10; ++b) e += std::abs(hits[b] - conf[b]);
+  return e / static_cast<double>(samples.size());
+}
+
+// Samples whose labels follow softmax(0.3 S) except for a few prefixes that look confidently
+// like another class than their own (a person starting one motion the way another class does).
+std::vector<CalibrationSample> WithConfidentErrors(double error_share, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::vector<CalibrationSample> samples;
+  for (int i = 0; i < 4000; ++i) {
+    CalibrationSample s;
+    s.distinct_postures = 5 + i % 40;
+    s.scores.resize(4);
+    for (int c = 0; c < 4; ++c) s.scores(c) = 6.0 * noise(rng);
+    s.label = DrawFromSoftmax(0.3, s.scores, &rng);
+    if (unit(rng) < error_share) {
+      Eigen::Index top = 0;
+      s.scores.maxCoeff(&top);
+      s.scores(top) += 12.0;  // well ahead of the rest
+      s.label = static_cast<int>((top + 1) % 4);
+    }
+    samples.push_back(s);
+  }
+  return samples;
+}
+
+TEST(CalibrationTest, EachLossReachesItsOwnOptimum) {
+  const std::vector<CalibrationSample> samples = WithConfidentErrors(0.05, 31);
+  const Calibration brier = FitCalibration(samples, 3, CalibrationKey::kDistinctPostures,
+                                           CalibrationLoss::kBrier);
+  const Calibration log = FitCalibration(samples, 3, CalibrationKey::kDistinctPostures,
+                                         CalibrationLoss::kLog);
+  EXPECT_LE(Brier(brier, samples), Brier(log, samples) + 1e-9);
+  EXPECT_LE(CalibrationNll(log, samples), CalibrationNll(brier, samples) + 1e-9);
+  EXPECT_NEAR(brier.fitted_nll, CalibrationNll(brier, samples), 1e-9) << "the NLL, not the Brier";
+  EXPECT_NEAR(log.fitted_nll, CalibrationNll(log, samples), 1e-9);
+  // A minimum: no single knot's scale or mix moved a little (within its range) does better.
+  const double best = Brier(brier, samples);
+  for (size_t j = 0; j < brier.knot_postures.size(); ++j) {
+    for (const double step : {-1e-3, 1e-3}) {
+      Calibration moved = brier;
+      moved.knot_scales[j] = std::max(1e-9, moved.knot_scales[j] * (1.0 + step));
+      EXPECT_GE(Brier(moved, samples), best - 1e-9) << "knot " << j << " scale " << step;
+      moved = brier;
+      moved.knot_mixes[j] = std::clamp(moved.knot_mixes[j] + step, 0.0, 0.9);
+      EXPECT_GE(Brier(moved, samples), best - 1e-9) << "knot " << j << " mix " << step;
+    }
+  }
+}
+
+TEST(CalibrationTest, BrierFitIsNotRuledByAFewConfidentErrors) {
+  // 8% of the prefixes are confidently wrong. Their log loss grows without bound with the
+  // sharpness of the softmax, so the log fit softens the temperature for every prefix and the
+  // other 92% come out underconfident; the Brier score pays at most 2 per error, keeps the
+  // temperature sharp and hedges with the uniform mix: a lower ECE and Brier score, on the
+  // fitted samples and on new ones.
+  const std::vector<CalibrationSample> fit_on = WithConfidentErrors(0.08, 41);
+  const std::vector<CalibrationSample> test_on = WithConfidentErrors(0.08, 42);
+  const Calibration brier = FitCalibration(fit_on, 3, CalibrationKey::kDistinctPostures,
+                                           CalibrationLoss::kBrier);
+  const Calibration log = FitCalibration(fit_on, 3, CalibrationKey::kDistinctPostures,
+                                         CalibrationLoss::kLog);
+  for (const double n : {5.0, 20.0, 44.0}) {
+    EXPECT_GT(CalibrationScale(brier, n), CalibrationScale(log, n)) << "n = " << n;
+  }
+  EXPECT_LT(Ece(brier, fit_on), Ece(log, fit_on));
+  EXPECT_LT(Ece(brier, test_on), Ece(log, test_on));
+  EXPECT_LT(Brier(brier, test_on), Brier(log, test_on));
+  EXPECT_STREQ(ToString(CalibrationLoss::kBrier), "brier");
+  EXPECT_STREQ(ToString(CalibrationLoss::kLog), "log");
 }
 
 TEST(CalibrationTest, RejectsBadSamples) {
