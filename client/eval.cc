@@ -52,7 +52,7 @@ struct EvalOptions {
   bool absolute = false;
   int calibration_knots = 7;
   std::string calibration_key = "progress";
-  std::string calibration_loss = "log";
+  std::string calibration_loss = "brier";
   double outlier_weight = model::ClassifierSettings().outlier_weight;
   bool outlier_per_class = model::ClassifierSettings().outlier_per_class;
   bool outlier_per_hypothesis = model::ClassifierSettings().outlier_per_hypothesis;

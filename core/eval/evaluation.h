@@ -118,7 +118,7 @@ struct EvalParams {
   // first posture, which a slower motion does not inflate) or the distinct-posture count.
   prediction::CalibrationKey calibration_key = prediction::CalibrationKey::kProgress;
   // What the calibration fit minimises (prediction::CalibrationLoss).
-  prediction::CalibrationLoss calibration_loss = prediction::CalibrationLoss::kLog;
+  prediction::CalibrationLoss calibration_loss = prediction::CalibrationLoss::kBrier;
 };
 
 // What one test trajectory's stream showed at every reported fraction.

@@ -106,7 +106,7 @@ enum class CalibrationLoss {
 [[nodiscard]] Calibration FitCalibration(
     const std::vector<CalibrationSample>& samples, int knots = 7,
     CalibrationKey key = CalibrationKey::kDistinctPostures,
-    CalibrationLoss loss = CalibrationLoss::kLog);
+    CalibrationLoss loss = CalibrationLoss::kBrier);
 
 // Mean negative log-likelihood (nats) of the true class under `calibration`; throws like
 // FitCalibration.
