@@ -104,16 +104,22 @@ void CheckSamples(const std::vector<CalibrationSample>& samples) {
   }
 }
 
-// -log p_label of one sample at score multiplier a and uniform mix e, with its gradient and
-// Hessian in (a, e).
+// One sample's loss at score multiplier a and uniform mix e, with its gradient and Hessian in
+// (a, e).
 struct SampleTerm {
   double f = 0.0;
   double fa = 0.0, fe = 0.0;
   double faa = 0.0, fae = 0.0, fee = 0.0;
 };
 
-// centred: scores minus their maximum (-inf allowed), label: the true class.
-SampleTerm Term(const Eigen::VectorXd& centred, int label, double a, double e) {
+// Normaliser, mean and variance of the centred scores under softmax(a * centred): what the
+// derivatives of a softmax probability in a are made of.
+struct SoftmaxMoments {
+  double z = 0.0, mean = 0.0, var = 0.0;
+};
+
+// centred: scores minus their maximum (-inf allowed, skipped).
+SoftmaxMoments Moments(const Eigen::VectorXd& centred, double a) {
   double z = 0.0, m1 = 0.0, m2 = 0.0;
   for (Eigen::Index c = 0; c < centred.size(); ++c) {
     const double s = centred(c);
@@ -124,7 +130,13 @@ SampleTerm Term(const Eigen::VectorXd& centred, int label, double a, double e) {
     m2 += x * s * s;
   }
   const double mean = m1 / z;
-  const double var = std::max(0.0, m2 / z - mean * mean);
+  return {z, mean, std::max(0.0, m2 / z - mean * mean)};
+}
+
+// -log p_label of one sample. centred: scores minus their maximum (-inf allowed), label: the
+// true class.
+SampleTerm LogTerm(const Eigen::VectorXd& centred, int label, double a, double e) {
+  const auto [z, mean, var] = Moments(centred, a);
   const double own = centred(label);
   const double uniform = 1.0 / static_cast<double>(centred.size());
   const double p = std::isfinite(own) ? std::exp(a * own) / z : 0.0;
@@ -146,15 +158,8 @@ SampleTerm Term(const Eigen::VectorXd& centred, int label, double a, double e) {
 // with its gradient and Gauss-Newton Hessian in (a, e): the residuals' own curvature is left
 // out, which keeps the Hessian positive semi-definite for the damped Newton step.
 SampleTerm BrierTerm(const Eigen::VectorXd& centred, int label, double a, double e) {
-  double z = 0.0, m1 = 0.0;
-  for (Eigen::Index c = 0; c < centred.size(); ++c) {
-    const double s = centred(c);
-    if (!std::isfinite(s)) continue;
-    const double x = std::exp(a * s);
-    z += x;
-    m1 += x * s;
-  }
-  const double mean = m1 / z;
+  const SoftmaxMoments m = Moments(centred, a);
+  const double z = m.z, mean = m.mean;
   const double uniform = 1.0 / static_cast<double>(centred.size());
   SampleTerm t;
   for (Eigen::Index c = 0; c < centred.size(); ++c) {
@@ -194,7 +199,7 @@ double Objective(const std::vector<Prepared>& data, CalibrationLoss loss, const 
     const double a = w0 * x(j0) + w1 * x(j1);
     const double e = w0 * x(j_count + j0) + w1 * x(j_count + j1);
     const SampleTerm t = loss == CalibrationLoss::kBrier ? BrierTerm(p.centred, p.label, a, e)
-                                                         : Term(p.centred, p.label, a, e);
+                                                         : LogTerm(p.centred, p.label, a, e);
     total += t.f;
     const int idx[4] = {j0, j1, j_count + j0, j_count + j1};
     const double w[4] = {w0, w1, w0, w1};
