@@ -884,6 +884,17 @@ void WriteOutcomesCsv(const std::vector<EvalResult>& runs, std::ostream& out) {
   out << '\n';
   for (const EvalResult& r : runs) {
     for (const TrajectoryOutcome& o : r.outcomes) {
+      const size_t f_count = r.rows.size();
+      if (o.predicted.size() != f_count || o.posterior.size() != f_count ||
+          o.scores.size() != f_count || o.postures.size() != f_count ||
+          o.progress.size() != f_count || o.label < 0 ||
+          o.label >= static_cast<int>(names.size())) {
+        throw std::invalid_argument("WriteOutcomesCsv: the outcome of trajectory " +
+                                    std::to_string(o.index) + " of class " +
+                                    std::to_string(o.label) + " does not match its " +
+                                    std::to_string(f_count) + " fractions and " +
+                                    std::to_string(names.size()) + " classes");
+      }
       const std::string trajectory =
           o.source.empty() ? "trajectory " + std::to_string(o.index) : o.source;
       for (size_t f = 0; f < r.rows.size(); ++f) {

@@ -319,6 +319,9 @@ TEST(LeaveOneOut, OutcomesAreWhatTheRowsSummarise) {
   EXPECT_NE(q.str().find(",\"p_reach, left\","), std::string::npos);
   EXPECT_NE(q.str().find("\n2,\"reach, left\",class_0 #0,0,0.05,"), std::string::npos);
   EXPECT_THROW(WriteOutcomesCsv({r, quoted}, q), std::invalid_argument);
+  EvalResult truncated = quoted;
+  truncated.outcomes.front().scores.pop_back();
+  EXPECT_THROW(WriteOutcomesCsv({truncated}, q), std::invalid_argument);
   EXPECT_THROW(WriteOutcomesCsv({}, q), std::invalid_argument);
 }
 
