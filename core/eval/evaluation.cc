@@ -985,8 +985,9 @@ void WriteSvg(const EvalResult& result, const std::string& title,
   }
   // Where a perfectly calibrated predictor's ECE would fall (5 to 95% of the draws): the red
   // line above the band is miscalibration, inside it the test set's noise.
-  bool null_band = !result.rows.empty();
-  for (const FractionMetrics& r : result.rows) null_band = null_band && !r.ece_null.empty();
+  const auto has_draws = [](const FractionMetrics& r) { return !r.ece_null.empty(); };
+  const bool null_band = !result.rows.empty() &&
+                         std::all_of(result.rows.begin(), result.rows.end(), has_draws);
   if (null_band) {
     const auto quantile = [](std::vector<double> v, double q) {
       std::sort(v.begin(), v.end());
