@@ -25,6 +25,7 @@ struct ExperimentOptions {
   std::string library;
   bool synthetic = false;
   bool uncalibrated = false;
+  bool relative = false;
   uint64_t synth_seed = 1;
   std::string scene;
   std::string out;
@@ -106,6 +107,7 @@ experiment::CommonParams Common(const ExperimentOptions& o) {
   p.frame_period = o.frame_period;
   p.threads = o.threads;
   p.calibrate = !o.uncalibrated;
+  if (o.relative) p.training.classifier_relative_dofs = model::DefaultRelativeDofs();
   return p;
 }
 
@@ -207,6 +209,10 @@ void CommonOptions(CLI::App* cmd, ExperimentOptions* o) {
   cmd->add_flag("--uncalibrated", o->uncalibrated,
                 "Use the plain (uncalibrated) classifier posterior instead of calibrating it on "
                 "the training motions as `foresight train` does");
+  cmd->add_flag("--relative", o->relative,
+                "Classify with the pelvis translation relative to the motion's first posture, as "
+                "`foresight train` does by default, instead of absolute postures as the paper "
+                "does: where the person stands then no longer counts as evidence of the motion");
 }
 
 }  // namespace

@@ -6,6 +6,8 @@
 #include <sstream>
 #include <string>
 
+#include "core/motion/trajectory.h"
+
 namespace foresight::client {
 namespace {
 
@@ -41,7 +43,10 @@ void PrintModelSummary(const model::MotionModel& model, std::ostream& out) {
     const model::ClassifierSettings& c = *info.classifier;
     const model::ClassModel& first = model.classes().front();
     out << "classifier: " << (first.classifier_gmm ? first.classifier_gmm->components() : 0)
-        << " Gaussians per class over [phase, joint angles]";
+        << " Gaussians per class over [phase, joint angles]"
+        << (c.relative_dofs.empty()
+                ? std::string(" (absolute postures)")
+                : " (" + motion::JoinDofNames(c.relative_dofs) + " relative to the first posture)");
     if (c.hand_weight > 0.0 && first.hand_gmm) {
       out << Format(" and %d over [phase, hand displacement] at weight %.3g",
                     first.hand_gmm->components(), c.hand_weight);

@@ -32,6 +32,7 @@ struct TrainOptions {
   std::vector<int> grid_dims;
   double surface_step = 0.02;
   bool calibrate = true;
+  bool absolute = false;
   double hand_weight = model::TrainingParams().classifier_hand_weight;
   int hand_components = model::TrainingParams().classifier_hand_components;
 };
@@ -62,6 +63,7 @@ int RunTrain(const TrainOptions& o) {
   params.swept.surface_step = o.surface_step;
   params.classifier_hand_weight = o.hand_weight;
   params.classifier_hand_components = o.hand_components;
+  if (o.absolute) params.classifier_relative_dofs.clear();
 
   ProgressBar bar("training " + std::to_string(library.classes.size()) + " classes");
   const std::shared_ptr<const model::MotionModel> trained = model::TrainMotionModel(
@@ -125,6 +127,12 @@ CommandRunner RegisterTrain(CLI::App& app) {
       ->capture_default_str()->check(CLI::Range(0.0, 100.0));
   cmd->add_option("--hand-components", o->hand_components, "Gaussians per class of the hand expert")
       ->capture_default_str()->check(CLI::Range(1, 1000));
+  cmd->add_flag("--absolute", o->absolute,
+                "Fit the classifier on absolute postures, as the paper does, instead of the "
+                "pelvis translation relative to the motion's first posture. Where the person "
+                "stands then counts as evidence: when each class was recorded from its own "
+                "standing place, that recognises the library's motions earlier, and misleads "
+                "once people stand elsewhere");
   cmd->add_flag("!--no-calibrate", o->calibrate,
                 "Skip fitting the classifier's posterior calibration (approximate leave-one-out "
                 "on the library); the bundle's posterior is then the uncalibrated softmax");

@@ -107,6 +107,11 @@ std::shared_ptr<const model::MotionModel> Train(const motion::MotionLibrary& tra
                                                     trained->grid(), trained->classes());
 }
 
+// The DoF the model's classifier takes relative to the motion's first posture.
+std::vector<int> ClassifierRelativeDofs(const model::MotionModel& model) {
+  return model.info().classifier ? model.info().classifier->relative_dofs : std::vector<int>{};
+}
+
 occupancy::GridSpec WorldGrid(const occupancy::GridSpec& recording, const planning::Scene& scene) {
   occupancy::GridSpec g = recording;
   g.origin += Eigen::Vector3d(scene.human_frame.x, scene.human_frame.y, scene.human_frame.z);
@@ -335,6 +340,7 @@ model::TrainingParams DefaultTraining() {
   p.time_scale = 1.0;
   p.threads = 2;
   p.human.hand_radius = 0.15;
+  p.classifier_relative_dofs.clear();
   return p;
 }
 
@@ -506,6 +512,7 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
 
   if (progress) progress(0, 1, "training");
   const std::shared_ptr<const model::MotionModel> model = Train(Without(library, held), p);
+  result.relative_dofs = ClassifierRelativeDofs(*model);
   if (progress) progress(1, 1, "training");
 
   const int num_held = static_cast<int>(held.size());
@@ -672,6 +679,7 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
   }
   if (progress) progress(0, 1, "training");
   const std::shared_ptr<const model::MotionModel> model = Train(Without(library, held), p);
+  result.relative_dofs = ClassifierRelativeDofs(*model);
   if (progress) progress(1, 1, "training");
 
   // The robot's start for each cup: on its naive path there, at least `approach` of the way

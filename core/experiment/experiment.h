@@ -85,7 +85,16 @@ using ExperimentProgress = std::function<void(int done, int total, const std::st
 // 0.15 m radius: the authors' March-2013 human carried a 0.15 m "sweeping_sphere" on the hand
 // for the swept volumes (reference/models.md 2.3). Without it the recorded hands, which end on
 // the table top, stay 0.1 m below a gripper above a cup, and the person reaching for the
-// robot's cup would never interfere with the robot there.
+// robot's cup would never interfere with the robot there. The classifier scores absolute
+// postures, as the authors' classifier does, where `foresight train` takes the pelvis
+// translation relative to the motion's first posture: where the person stands then counts as
+// evidence. On iros8 the classes were recorded from their own standing places (class mean start
+// positions up to 17 cm apart; class_1 and class_3, the facing scene's cup classes, 4.6 cm
+// apart, with a standard deviation of 1-2 cm within each), so absolute postures recognise its
+// motions earlier: the task switch met the 3x goal for 10 of 10 held-out motions at seeds 1-5,
+// against 8 or 9 of 10 with relative ones, and the interference ratio was 0.04% against 0.08%
+// (seed 1). Set training.classifier_relative_dofs = model::DefaultRelativeDofs() for the served
+// model's features.
 [[nodiscard]] model::TrainingParams DefaultTraining();
 
 // Planner settings of the experiments: 64 waypoints and 50 STOMP iterations per tick (the
@@ -152,6 +161,9 @@ struct InterferenceTrajectory {
 struct InterferenceResult {
   std::string scene;
   std::string goal;                          // the robot's task (a candidate goal's name)
+  // DoF the trained classifier takes relative to the motion's first posture (empty: absolute
+  // postures), as the model was trained (CommonParams::training.classifier_relative_dofs).
+  std::vector<int> relative_dofs;
   Eigen::VectorXd goal_configuration;        // its goal, rad
   int eligible = 0;                          // motions eligible for that goal
   int conflicting = 0;                       // of which conflict with its naive path
@@ -221,6 +233,7 @@ struct SwitchResult {
   std::vector<std::string> tasks;  // task names (scene goals) in task order
   std::vector<CupClass> cups;      // in task order
   std::vector<std::string> classes;  // model class names, in model class order
+  std::vector<int> relative_dofs;    // as InterferenceResult::relative_dofs
   // rows = tasks, cols = classes: robot interference points at the task's goal configuration
   // that lie in the class's swept volume, i.e. the predicted occupancy a robot at that goal
   // carries per unit of the class's posterior and per waypoint (which classes' predicted

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "core/common/csv.h"
+#include "core/motion/trajectory.h"
 
 namespace foresight::experiment {
 namespace {
@@ -54,6 +55,18 @@ struct Frame {
   [[nodiscard]] double PlotW() const { return width - left - right; }
   [[nodiscard]] double PlotH() const { return height - top - bottom; }
 };
+
+// What the classifier scores, for the markdown reports.
+std::string FeaturesSentence(const std::vector<int>& relative_dofs) {
+  if (relative_dofs.empty()) {
+    return "Classifier features: absolute postures, as the paper's (where the person stands "
+           "counts as evidence; --relative takes the pelvis translation relative to the motion's "
+           "first posture).\n";
+  }
+  return "Classifier features: postures with " + motion::JoinDofNames(relative_dofs) +
+         " relative to the motion's first posture, as `foresight train` does (where the person "
+         "stands does not count as evidence).\n";
+}
 
 void Open(const Frame& f, const std::string& title, std::ostream& out) {
   out << "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"" << f.width << "\" height=\""
@@ -116,6 +129,7 @@ void WriteInterferenceMarkdown(const InterferenceResult& result, const std::stri
       << " motions that leave its start and goal clear; the " << result.trajectories.size()
       << " most conflicting, from as many classes as conflict, are held out of training, " << runs
       << " planner seeds each.\n"
+      << FeaturesSentence(result.relative_dofs)
       << "Cost: integral over the executed robot motion of the final prediction's occupancy at "
          "the robot's interference points (occupancy x point x s).\n\n"
       << "| held-out motion | predicted class | naive cost (mean ± sd, min–max) | predicted cost "
@@ -238,7 +252,9 @@ void WriteSwitchMarkdown(const SwitchResult& result, const std::string& title, s
     out << " `" << c.goal << "` " << Fixed(100.0 * c.start_share, 0) << "% ("
         << Fixed(c.start_margin, 2) << " rad)";
   }
-  out << ".\nSwitch step: first replanning step (1-based) from which the robot's winning task "
+  out << ".\n"
+      << FeaturesSentence(result.relative_dofs)
+      << "Switch step: first replanning step (1-based) from which the robot's winning task "
          "is the cup the person does not reach for, to the end (never: -1).\n\n"
       << "| held-out motion | person's cup | current: first task | current: switch step | "
          "predicted: first task | predicted: switch step | current / predicted |\n"

@@ -13,6 +13,17 @@ const std::array<std::string_view, kHumanDof>& HumanDofNames() {
   return kNames;
 }
 
+std::string JoinDofNames(const std::vector<int>& dofs) {
+  std::string names;
+  for (size_t i = 0; i < dofs.size(); ++i) {
+    if (i > 0) names += ", ";
+    const int d = dofs[i];
+    names += d >= 0 && d < kHumanDof ? std::string(HumanDofNames()[static_cast<size_t>(d)])
+                                     : "DoF " + std::to_string(d);
+  }
+  return names;
+}
+
 bool IsAngleDof(int dof) {
   return dof >= static_cast<int>(HumanDof::kPelvisRotZ) && dof != static_cast<int>(HumanDof::kArmTrans) &&
          dof < kHumanDof;

@@ -31,6 +31,9 @@ enum class HumanDof : int {
 // Names as they appear in the headers of raw recordings (e.g. "rShoulderX").
 const std::array<std::string_view, kHumanDof>& HumanDofNames();
 
+// The names of `dofs` joined by ", " ("DoF <i>" for an index outside [0, kHumanDof)).
+std::string JoinDofNames(const std::vector<int>& dofs);
+
 // True for the revolute DoFs (angles that may wrap at +-pi and are unwrapped on load).
 bool IsAngleDof(int dof);
 

@@ -127,15 +127,17 @@ TEST(Cli, SynthTrainInspectRoundTrip) {
   ASSERT_EQ(i.exit_code, 0) << i.out;
   EXPECT_THAT(i.out, HasSubstr("3 classes, 3 Gaussians per class"));
   EXPECT_THAT(i.out, HasSubstr("and 10 over [phase, hand displacement] at weight 0.5"));
+  EXPECT_THAT(i.out, HasSubstr("over [phase, joint angles] (PelvisTransX, PelvisTransY, "
+                               "PelvisTransZ relative to the first posture)"));
   // The raw layout trains too, into a directory that does not exist yet; without the hand
-  // expert when asked.
+  // expert and on absolute postures when asked.
   EXPECT_EQ(Foresight("train --library " + dir.File("lib/raw") + " --out " + dir.File("new/dir/r.fsb") +
-                      " --components 3 --hand-weight 0")
+                      " --components 3 --hand-weight 0 --absolute")
                 .exit_code,
             0);
   const CliRun r = Foresight("inspect " + dir.File("new/dir/r.fsb"));
   EXPECT_EQ(r.exit_code, 0);
-  EXPECT_THAT(r.out, HasSubstr("over [phase, joint angles]; "));
+  EXPECT_THAT(r.out, HasSubstr("over [phase, joint angles] (absolute postures); "));
   EXPECT_THAT(r.out, Not(HasSubstr("hand displacement")));
   // An output directory that cannot be created is refused before any training.
   const CliRun bad = Foresight("train --library " + dir.File("lib/compound") + " --out " +

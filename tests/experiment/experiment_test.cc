@@ -6,6 +6,7 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <memory>
 #include <sstream>
 #include <stdexcept>
@@ -13,6 +14,8 @@
 #include <vector>
 
 #include "core/experiment/report.h"
+#include "core/model/training.h"
+#include "core/motion/trajectory.h"
 #include "core/motion/synth.h"
 #include "core/planning/scene.h"
 #include "tests/testing/run_command.h"
@@ -268,6 +271,46 @@ TEST(Switch, RecordsThePosteriorAndInterferenceEachTickPlannedWith) {
   EXPECT_NE(md.str().find("inside each class's swept volume"), std::string::npos);
 }
 
+TEST(Switch, OnlyAbsoluteFeaturesTakeWhereThePersonStandsAsEvidence) {
+  // class_5 recorded 0.25 m further along x: a standing place, not a motion. The served
+  // model's features (pelvis translation relative to the first posture) cannot see it, so the
+  // posterior every tick plans with is the unshifted library's; the experiments' default
+  // absolute features (the paper's) see it.
+  motion::MotionLibrary shifted = Shared().library;
+  for (motion::Trajectory& t : shifted.classes[5].trajectories) {
+    t.q.row(static_cast<int>(motion::HumanDof::kPelvisTransX)).array() += 0.25;
+  }
+  SwitchParams relative_params = SmallSwitch();
+  relative_params.common.training.classifier_relative_dofs = model::DefaultRelativeDofs();
+  const SwitchResult relative = RunSwitch(Shared().library, Shared().facing, relative_params);
+  const SwitchResult relative_shifted = RunSwitch(shifted, Shared().facing, relative_params);
+  const SwitchResult& absolute = Switch();  // the experiments' default, as the paper
+  const SwitchResult absolute_shifted = RunSwitch(shifted, Shared().facing, SmallSwitch());
+  EXPECT_EQ(relative.relative_dofs, model::DefaultRelativeDofs());
+  EXPECT_TRUE(absolute.relative_dofs.empty());
+  ASSERT_EQ(relative_shifted.runs.size(), relative.runs.size());
+  ASSERT_EQ(absolute_shifted.runs.size(), absolute.runs.size());
+  double relative_change = 0.0, absolute_change = 0.0;
+  for (size_t i = 0; i < relative.runs.size(); ++i) {
+    relative_change = std::max(
+        relative_change,
+        (relative_shifted.runs[i].posteriors - relative.runs[i].posteriors).cwiseAbs().maxCoeff());
+    absolute_change = std::max(
+        absolute_change,
+        (absolute_shifted.runs[i].posteriors - absolute.runs[i].posteriors).cwiseAbs().maxCoeff());
+  }
+  EXPECT_LT(relative_change, 1e-6);
+  EXPECT_GT(absolute_change, 0.05);
+  std::ostringstream relative_md, absolute_md;
+  WriteSwitchMarkdown(relative, "t", relative_md);
+  WriteSwitchMarkdown(absolute, "t", absolute_md);
+  EXPECT_NE(
+      relative_md.str().find("PelvisTransX, PelvisTransY, PelvisTransZ relative to the motion"),
+      std::string::npos)
+      << relative_md.str();
+  EXPECT_NE(absolute_md.str().find("absolute postures"), std::string::npos) << absolute_md.str();
+}
+
 TEST(Switch, TheRobotFirstGoesForThePersonsCupAndCanStillLeaveIt) {
   const SwitchResult& r = Switch();
   for (const SwitchRun& run : r.runs) {
@@ -369,9 +412,24 @@ TEST(ExperimentCli, BadInputGivesAClearErrorAndExitCode) {
                                    dir.File("out"));
   EXPECT_EQ(unknown.exit_code, 1) << unknown.out;
   EXPECT_NE(unknown.out.find("unknown class 'teapot'"), std::string::npos) << unknown.out;
+  // The classifier's features: absolute postures (the paper's) unless --relative; the report
+  // says which.
+  const std::string tiny = "experiment switch --library " + dir.File("lib/compound") +
+                           " --cup-class class_0 --cup-class class_1 --held-out 1 --components 2"
+                           " --waypoints 16 --iterations 3 --steps 3 --out ";
+  const CliRun absolute = Foresight(tiny + dir.File("absolute"));
+  ASSERT_EQ(absolute.exit_code, 0) << absolute.out;
+  EXPECT_NE(absolute.out.find("Classifier features: absolute postures"), std::string::npos)
+      << absolute.out;
+  const CliRun relative = Foresight(tiny + dir.File("relative") + " --relative");
+  ASSERT_EQ(relative.exit_code, 0) << relative.out;
+  EXPECT_NE(relative.out.find("PelvisTransZ relative to the motion's first"), std::string::npos)
+      << relative.out;
+  EXPECT_TRUE(std::filesystem::exists(dir.File("relative/switch.md")));
   const CliRun help = Foresight("experiment interference --help");
   EXPECT_EQ(help.exit_code, 0);
   EXPECT_NE(help.out.find("--runs"), std::string::npos) << help.out;
+  EXPECT_NE(help.out.find("--relative"), std::string::npos) << help.out;
 }
 
 }  // namespace
