@@ -49,9 +49,9 @@ double OtherCost(const SwitchRun& run, int step) {
   return best;
 }
 
-// Plot frame shared by the two charts.
+// Plot frame shared by the two charts: the title, then up to two legend rows above the plot.
 struct Frame {
-  double width = 760, height = 420, left = 70, right = 20, top = 48, bottom = 70;
+  double width = 760, height = 440, left = 70, right = 20, top = 72, bottom = 70;
   [[nodiscard]] double PlotW() const { return width - left - right; }
   [[nodiscard]] double PlotH() const { return height - top - bottom; }
 };
@@ -76,17 +76,24 @@ void Open(const Frame& f, const std::string& title, std::ostream& out) {
       << Xml(title) << "</text>\n";
 }
 
+// The legend between the title and the plot, in rows that stay within the plot's width (an
+// entry is estimated at 7 px per character of 12 px text).
 void Legend(const Frame& f, const std::vector<std::pair<std::string, std::string>>& items,
             const std::vector<std::string>& dashes, std::ostream& out) {
-  double x = f.left + 10;
-  const double y = f.top + 12;
+  double x = f.left;
+  double y = 42;
   for (size_t i = 0; i < items.size(); ++i) {
+    const double w = 40 + 7.0 * static_cast<double>(items[i].first.size());
+    if (x > f.left && x + w > f.left + f.PlotW()) {
+      x = f.left;
+      y += 16;
+    }
     out << "<line x1=\"" << x << "\" y1=\"" << y << "\" x2=\"" << x + 22 << "\" y2=\"" << y
         << "\" stroke=\"" << items[i].second << "\" stroke-width=\"4\""
         << (i < dashes.size() && !dashes[i].empty() ? " stroke-dasharray=\"" + dashes[i] + "\"" : "")
         << "/>\n<text x=\"" << x + 27 << "\" y=\"" << y + 4 << "\">" << Xml(items[i].first)
         << "</text>\n";
-    x += 40 + 7.0 * static_cast<double>(items[i].first.size());
+    x += w;
   }
 }
 
@@ -152,7 +159,10 @@ void WriteInterferenceMarkdown(const InterferenceResult& result, const std::stri
 
 void WriteInterferenceSvg(const InterferenceResult& result, const std::string& title,
                           std::ostream& out) {
-  const Frame f;
+  Frame f;
+  // Room for the motion names on two lines under the axis.
+  f.bottom = 84;
+  f.height = 454;
   Open(f, title, out);
   double top = 0.0;
   for (const InterferenceTrajectory& t : result.trajectories) {
@@ -184,8 +194,15 @@ void WriteInterferenceSvg(const InterferenceResult& result, const std::string& t
           << x + bar * 0.45 << "\" y=\"" << y(bars[b].hi) - 4 << "\" text-anchor=\"middle\" "
           << "font-size=\"10\">" << Fixed(bars[b].mean, b == 0 ? 1 : 2) << "</text>\n";
     }
-    out << "<text x=\"" << x0 + bar << "\" y=\"" << f.top + f.PlotH() + 16
-        << "\" text-anchor=\"middle\" font-size=\"10\">" << Xml(t.name) << "</text>\n";
+    // "class_6/compound_6.csv trajectory 9": the file over the rest, to fit the bar's slot.
+    const size_t space = t.name.find(' ');
+    const double lx = x0 + bar;
+    out << "<text x=\"" << lx << "\" y=\"" << f.top + f.PlotH() + 16
+        << "\" text-anchor=\"middle\" font-size=\"10\">" << Xml(t.name.substr(0, space));
+    if (space != std::string::npos) {
+      out << "<tspan x=\"" << lx << "\" dy=\"12\">" << Xml(t.name.substr(space + 1)) << "</tspan>";
+    }
+    out << "</text>\n";
   }
   out << "<line x1=\"" << f.left << "\" y1=\"" << y(0.0) << "\" x2=\"" << f.left + f.PlotW()
       << "\" y2=\"" << y(0.0) << "\" stroke=\"black\"/>\n<text x=\"18\" y=\""

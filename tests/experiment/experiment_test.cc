@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <limits>
 #include <memory>
 #include <sstream>
 #include <stdexcept>
@@ -114,6 +115,38 @@ void ExpectColumns(const std::string& csv, const std::vector<std::string>& wante
 
 int Lines(const std::string& s) { return static_cast<int>(std::count(s.begin(), s.end(), '\n')); }
 
+// The number after `key="` in `element`.
+double Attribute(const std::string& element, const std::string& key) {
+  const size_t at = element.find(key + "=\"");
+  return at == std::string::npos ? std::nan("") : std::stod(element.substr(at + key.size() + 2));
+}
+
+// The legend swatches (4 px lines) sit between the title and the topmost grid line, inside the
+// picture: the legend covers no data and is not cut off.
+void ExpectLegendOutsideThePlot(const std::string& svg, int entries) {
+  const double width = Attribute(svg.substr(0, svg.find('>')), "width");
+  double plot_top = std::numeric_limits<double>::infinity();
+  std::vector<std::string> swatches;
+  for (size_t at = svg.find("<line"); at != std::string::npos; at = svg.find("<line", at + 1)) {
+    const std::string line = svg.substr(at, svg.find('>', at) - at);
+    if (line.find("stroke=\"#ddd\"") != std::string::npos) {
+      plot_top = std::min(plot_top, Attribute(line, "y1"));
+    }
+    if (line.find("stroke-width=\"4\"") != std::string::npos) swatches.push_back(line);
+  }
+  ASSERT_EQ(static_cast<int>(swatches.size()), entries);
+  for (const std::string& s : swatches) {
+    EXPECT_GT(Attribute(s, "y1"), 24.0) << s;  // below the title
+    EXPECT_LT(Attribute(s, "y1"), plot_top - 8.0) << s;
+    EXPECT_GE(Attribute(s, "x1"), 0.0) << s;
+    // The swatch and ~7 px per character of its label fit the picture.
+    const size_t text = svg.find("<text", svg.find(s));
+    const size_t begin = svg.find('>', text) + 1;
+    const double label = static_cast<double>(svg.find('<', begin) - begin);
+    EXPECT_LE(Attribute(s, "x2") + 5.0 + 7.0 * label, width) << s;
+  }
+}
+
 TEST(Interference, EveryRunReachesItsGoalAndPredictionInterferesLess) {
   const InterferenceResult& r = Interference();
   ASSERT_EQ(r.trajectories.size(), 2u);
@@ -151,6 +184,7 @@ TEST(Interference, CsvHasTheColumnsAndOneRowPerMotion) {
   EXPECT_NE(md.str().find("| held-out motion"), std::string::npos);
   EXPECT_EQ(svg.str().rfind("<svg", 0), 0u);
   EXPECT_NE(svg.str().find("</svg>"), std::string::npos);
+  ExpectLegendOutsideThePlot(svg.str(), 2);
 }
 
 TEST(Interference, DeterministicForASeed) {
@@ -225,6 +259,7 @@ TEST(Switch, OneRowPerMotionAndModeWithValidSteps) {
   ExpectColumns(steps.str(), {"trajectory", "mode", "step", "cost_cup1", "cost_cup2", "winner"});
   EXPECT_EQ(Lines(steps.str()), 1 + 4 * 8);
   EXPECT_NE(svg.str().find("</svg>"), std::string::npos);
+  ExpectLegendOutsideThePlot(svg.str(), 4);
 }
 
 TEST(Switch, RecordsThePosteriorAndInterferenceEachTickPlannedWith) {
