@@ -32,6 +32,7 @@ struct EvalOptions {
   int components = 20;
   uint64_t seed = 1;
   int seeds = 1;
+  int em_restarts = 1;
   int states = 25;
   // The sample index itself (the paper's time feature); measured 2-4 points better than the
   // automatic scale on rafi8 and iros8 leave-one-out for both scorers.
@@ -136,6 +137,7 @@ int RunLoo(const EvalOptions& o) {
   eval::EvalParams p;
   p.gmm.components = o.components;
   p.gmm.seed = o.seed;
+  p.gmm.restarts = o.em_restarts;
   p.gmm.covariance_floor = o.gmm_floor;
   p.chain.states = o.states;
   p.chain.covariance_floor = o.chain_floor;
@@ -290,6 +292,10 @@ CommandRunner RegisterEval(CLI::App& app) {
   loo->add_option("--components", o->components, "Gaussians per class")
       ->capture_default_str()->check(CLI::Range(1, 1000));
   loo->add_option("--seed", o->seed, "Seed of the k-means++ initialisation")->capture_default_str();
+  loo->add_option("--em-restarts", o->em_restarts,
+                  "EM fits per class from successive k-means++ seedings; the one of the highest "
+                  "log-likelihood is kept")
+      ->capture_default_str()->check(CLI::Range(1, 100));
   loo->add_option("--seeds", o->seeds,
                   "Repeat the evaluation with this many EM seeds (--seed, --seed + 1, ...) and "
                   "report the mean, with the recognition's sd, lowest and highest per fraction "

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <limits>
 #include <numeric>
+#include <optional>
 #include <random>
 #include <stdexcept>
 #include <string>
@@ -280,6 +281,7 @@ void ValidateParams(const GmmFitParams& p, bool use_k) {
   }
   if (p.kmeans_iterations < 0) fail("kmeans_iterations", Str(p.kmeans_iterations), "must be >= 0");
   if (p.max_reseeds < 0) fail("max_reseeds", Str(p.max_reseeds), "must be >= 0");
+  if (use_k && p.restarts < 1) fail("restarts", Str(p.restarts), "must be >= 1");
   if (!(p.responsibility_cutoff >= 0.0 && p.responsibility_cutoff <= 1e-6)) {
     fail("responsibility_cutoff", Fmt(p.responsibility_cutoff), "must be in [0, 1e-6]");
   }
@@ -778,9 +780,14 @@ GmmFitResult FitGmm(const Eigen::Ref<const Eigen::MatrixXd>& data,
                                 Str(prepared.x.cols()) + " distinct samples");
   }
   std::mt19937_64 rng(params.seed);
-  EmFitter fitter(prepared.x, prepared.w, params.components, params);
-  fitter.InitKMeans(&rng);
-  return fitter.Run();
+  std::optional<GmmFitResult> best;
+  for (int r = 0; r < params.restarts; ++r) {
+    EmFitter fitter(prepared.x, prepared.w, params.components, params);
+    fitter.InitKMeans(&rng);
+    GmmFitResult fit = fitter.Run();
+    if (!best || fit.mean_log_likelihood > best->mean_log_likelihood) best = std::move(fit);
+  }
+  return std::move(*best);
 }
 
 GmmFitResult FitGmm(const Eigen::Ref<const Eigen::MatrixXd>& data, const GmmFitParams& params) {

@@ -94,6 +94,13 @@ struct GmmFitParams {
   bool deduplicate = true;
   // Seed of the std::mt19937_64 that drives k-means++; the same seed gives the same fit.
   std::uint64_t seed = 0;
+  // FitGmm runs EM from this many k-means++ seedings (drawn one after the other from the one
+  // generator, so 1 is the single fit of `seed`) and keeps the fit of the highest mean
+  // log-likelihood, >= 1 (sklearn's n_init). RefineGmm ignores it. Leave-one-out recognition
+  // over 8 EM seeds, 3 restarts against 1 (`foresight eval loo --seeds 8 --em-restarts 3`):
+  // rafi8 +0.4 to +1.1 points at 30-80% observed, iros8 within 0.5 points, about the seed noise;
+  // so the default stays 1.
+  int restarts = 1;
 };
 
 // Why EM stopped.

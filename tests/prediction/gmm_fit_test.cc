@@ -303,6 +303,26 @@ TEST(FitGmmTest, SameSeedSameFitOtherSeedOtherStart) {
   EXPECT_NE(a.history.front(), c.history.front());
 }
 
+TEST(FitGmmTest, RestartsKeepTheMostLikelyOfSuccessiveSeedings) {
+  // Three clusters fitted with eight components: how the surplus components split the clusters
+  // depends on the seeding, and so does the local optimum EM ends in.
+  const Eigen::MatrixXd x = testing::SampleMixture(SeparatedMixture(4), 1000, 12).data;
+  int improved = 0;
+  for (std::uint64_t seed = 1; seed <= 12; ++seed) {
+    GmmFitParams p;
+    p.components = 8;
+    p.seed = seed;
+    const GmmFitResult once = FitGmm(x, p);
+    p.restarts = 4;
+    const GmmFitResult best = FitGmm(x, p);
+    // The first seeding is the single fit's, so the best of four is never worse.
+    EXPECT_GE(best.mean_log_likelihood, once.mean_log_likelihood) << "seed " << seed;
+    ExpectSameFit(FitGmm(x, p), best, 0.0);
+    if (best.mean_log_likelihood > once.mean_log_likelihood + 1e-6) ++improved;
+  }
+  EXPECT_GT(improved, 0) << "no seed's single fit was a local optimum; the data test nothing";
+}
+
 TEST(FitGmmTest, ConcurrentFitsMatchSequentialOnes) {
   // FitGmm keeps no shared state: fits on two threads equal the same fits run one by one.
   std::vector<Eigen::MatrixXd> data;
@@ -442,6 +462,8 @@ TEST(FitGmmTest, RejectsBadParams) {
               HasSubstr("GmmFitParams.min_component_weight = 0.5 must be in [0, 1/K) for K = 2"));
   EXPECT_THAT(message([](GmmFitParams* p) { p->max_reseeds = -1; }),
               HasSubstr("GmmFitParams.max_reseeds = -1"));
+  EXPECT_THAT(message([](GmmFitParams* p) { p->restarts = 0; }),
+              HasSubstr("GmmFitParams.restarts = 0 must be >= 1"));
   EXPECT_THAT(message([](GmmFitParams* p) { p->responsibility_cutoff = 0.1; }),
               HasSubstr("GmmFitParams.responsibility_cutoff = 0.1"));
 }
