@@ -91,9 +91,9 @@ using ExperimentProgress = std::function<void(int done, int total, const std::st
 // evidence. On iros8 the classes were recorded from their own standing places (class mean start
 // positions up to 17 cm apart; class_1 and class_3, the facing scene's cup classes, 4.6 cm
 // apart, with a standard deviation of 1-2 cm within each), so absolute postures recognise its
-// motions earlier: the task switch met the 3x goal for 10 of 10 held-out motions at seeds 1-5,
-// against 8 or 9 of 10 with relative ones, and the interference ratio was 0.04% against 0.08%
-// (seed 1). Set training.classifier_relative_dofs = model::DefaultRelativeDofs() for the served
+// motions earlier: the task switch met the 3x goal for 10 of 10 held-out motions at 9 of seeds
+// 1-10 (9 of 10 at seed 7), against 8 or 9 of 10 with relative ones (seeds 1-5), and the
+// interference ratio was 0.04% against 0.08% (seed 1). Set training.classifier_relative_dofs = model::DefaultRelativeDofs() for the served
 // model's features.
 [[nodiscard]] model::TrainingParams DefaultTraining();
 
