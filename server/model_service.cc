@@ -11,6 +11,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "core/common/demand.h"
 #include "core/model/bundle.h"
 #include "core/model/training.h"
 #include "server/bidi_stream.h"
@@ -310,6 +311,10 @@ grpc::Status ModelServiceImpl::Upload(const v1::UploadModelRequest& request,
   std::shared_ptr<const model::MotionModel> parsed;
   try {
     parsed = model::ParseBundle(request.bundle(), "bundle");
+  } catch (const InternalError& e) {
+    spdlog::error("event=upload_internal_error model_id={} error={}", LogValue(request.model_id()),
+                  LogValue(e.what()));
+    return grpc::Status(grpc::StatusCode::INTERNAL, std::string("bundle check failed: ") + e.what());
   } catch (const std::exception& e) {
     return InvalidField("bundle", e.what());
   }

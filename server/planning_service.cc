@@ -14,6 +14,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "core/common/demand.h"
 #include "core/occupancy/occupancy_predictor.h"
 #include "core/occupancy/octomap_export.h"
 #include "core/session/session.h"
@@ -404,6 +405,12 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     try {
       world = by_id ? service_->scenes_->FromId(s.scene_id)
                     : service_->scenes_->FromJson(s.scene_json, "start.scene_json");
+    } catch (const InternalError& e) {  // a bug met while building the scene, not bad input
+      spdlog::error("event=session_internal_error session_id={} stage=scene error={}",
+                    LogValue(id_or_none()), LogValue(e.what()));
+      return Fail(grpc::Status(grpc::StatusCode::INTERNAL,
+                               "session " + id_or_none() + ": the scene could not be built: " +
+                                   e.what()));
     } catch (const std::exception& e) {  // LoadScene/ParseScene: invalid_argument; I/O: others
       return Fail(InvalidField(by_id ? "start.scene_id" : "start.scene_json", e.what()));
     }

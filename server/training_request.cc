@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include "core/common/demand.h"
+#include "core/motion/library.h"
 #include "core/motion/trajectory.h"
 #include "server/convert.h"
 #include "server/errors.h"
@@ -20,6 +21,9 @@ namespace {
 constexpr size_t kMaxNameBytes = 256;
 constexpr size_t kMaxLabelBytes = 1024;
 constexpr int kMaxClasses = 1000;
+// Largest |time| of a posture, s (about 116 days): far beyond any recording, and small enough
+// that the phase normalisation cannot overflow.
+constexpr double kMaxAbsTime = 1e7;
 
 std::string Num(double v) {
   char buf[32];
@@ -151,14 +155,21 @@ grpc::Status TrainingRequest::Add(const v1::TrainingTrajectory& t) {
       break;  // one is enough to reject the message
     }
   }
+  if (violations.empty()) {
+    const std::string implausible = motion::ImplausibleReason(
+        Eigen::Map<const Eigen::MatrixXd>(t.positions().data(), motion::kHumanDof, n));
+    if (!implausible.empty()) violations.Add("trajectory.positions", implausible);
+  }
   if (t.times_size() != 0) {
     if (t.times_size() != n) {
       violations.Add("trajectory.times", "must be empty or hold one time per posture (" +
                                              std::to_string(n) + "), got " + std::to_string(t.times_size()));
     } else {
       for (int i = 0; i < n; ++i) {
-        if (!std::isfinite(t.times(i))) {
-          violations.Add("trajectory.times[" + std::to_string(i) + "]", "not finite");
+        if (!(std::abs(t.times(i)) <= kMaxAbsTime)) {
+          violations.Add("trajectory.times[" + std::to_string(i) + "]",
+                         "must be finite and within +-" + Num(kMaxAbsTime) + " s, got " +
+                             Num(t.times(i)));
           break;
         }
         if (i > 0 && t.times(i) < t.times(i - 1)) {

@@ -87,10 +87,11 @@ double ParseNumber(std::string_view field, const std::string& file, int line, in
   return value;
 }
 
-// Physical plausibility of a trajectory under the human model's joint ranges (models.md: pelvis
-// x/y within +-10 m, z within +-2.5 m, rArmTrans within +-0.5 m; angles within a few turns).
-// Returns an empty string when plausible, else the reason.
-std::string ImplausibleReason(const Eigen::MatrixXd& q) {
+std::string BaseName(const std::string& path) { return fs::path(path).filename().string(); }
+
+}  // namespace
+
+std::string ImplausibleReason(const Eigen::Ref<const Eigen::MatrixXd>& q) {
   static const double kLimit[kHumanDof] = {10.0, 10.0, 2.5, 8 * M_PI, 8 * M_PI, 8 * M_PI,
                                            8 * M_PI, 8 * M_PI, 8 * M_PI, 8 * M_PI, 0.5, 8 * M_PI};
   for (int i = 0; i < q.cols(); ++i) {
@@ -111,10 +112,6 @@ std::string ImplausibleReason(const Eigen::MatrixXd& q) {
   }
   return {};
 }
-
-std::string BaseName(const std::string& path) { return fs::path(path).filename().string(); }
-
-}  // namespace
 
 int MotionLibrary::total_trajectories() const {
   int n = 0;

@@ -19,6 +19,13 @@ struct LibraryLoadOptions {
   bool unwrap_angles = true;
 };
 
+// Why the postures q (rows = the kHumanDof DoF, cols = postures; m, rad) are physically
+// implausible under the human model's joint ranges (reference/models.md: pelvis x/y within
+// +-10 m, z within +-2.5 m, rArmTrans within +-0.5 m, angles within four turns), or that they are
+// denormal; empty when plausible. Every input path bounds magnitudes with it: values far outside
+// these ranges overflow the GMM's squared distances. Requires q.rows() == kHumanDof.
+[[nodiscard]] std::string ImplausibleReason(const Eigen::Ref<const Eigen::MatrixXd>& q);
+
 // A trajectory the loader left out, and why.
 struct SkippedTrajectory {
   std::string file;

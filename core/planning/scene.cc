@@ -362,7 +362,8 @@ Scene ParseScene(const std::string& json_text, const std::string& source,
     }
     Eigen::Isometry3d X_FS = Eigen::Isometry3d::Identity();
     X_FS.translation() = r.Vec3("position");
-    if (r.Has("rpy")) X_FS.linear() = RotationFromRpy(r.Vec3("rpy"));
+    // Spheres take no "rpy" (ObjectReader refused it above): they have no orientation.
+    if (type != "sphere" && r.Has("rpy")) X_FS.linear() = RotationFromRpy(r.Vec3("rpy"));
     const Eigen::Isometry3d X_WS = X_WF * X_FS;
 
     if (type == "octree") {

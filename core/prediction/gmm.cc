@@ -681,7 +681,12 @@ class EmFitter {
       average += nk_(k) * covs_[k];
       healthy += nk_(k);
     }
-    FORESIGHT_DEMAND(healthy > 0.0);
+    if (!(healthy > 0.0)) {
+      // Every component collapsed at once: the data's spread is beyond double precision.
+      throw std::invalid_argument(
+          "FitGmm: every mixture component collapsed; the samples' magnitudes (or their spread) "
+          "are too large for double precision");
+    }
     average /= healthy;
     std::vector<bool> used(n_, false);
     for (int k : collapsed) {

@@ -152,6 +152,30 @@ TEST(SceneTest, DistanceFieldSeesTheTable) {
   EXPECT_TRUE(sdf.bounds().contains(robot.ReachBoxW().intersection(scene.workspace).center()));
 }
 
+TEST(SceneTest, SphereObstaclesLoadWhereTheyArePlacedAndRefuseAnOrientation) {
+  nlohmann::json j = SceneJson();
+  j["obstacles"].push_back(
+      {{"name", "ball"}, {"type", "sphere"}, {"position", {2, 2, 2}}, {"radius", 0.05}});
+  j["obstacles"].push_back({{"name", "knob"},
+                            {"type", "sphere"},
+                            {"frame", "robot_base"},
+                            {"position", {0.1, 0.0, 0.3}},
+                            {"radius", 0.02}});
+  const Scene scene = ParseScene(j.dump(), "edited.json");
+  const Primitive& ball = scene.obstacles[scene.obstacles.size() - 2];
+  EXPECT_EQ(ball.name, "ball");
+  EXPECT_EQ(ball.type, ShapeType::kSphere);
+  EXPECT_DOUBLE_EQ(ball.radius, 0.05);
+  EXPECT_TRUE(ball.X_WS.translation().isApprox(Eigen::Vector3d(2, 2, 2)));
+  EXPECT_TRUE(ball.X_WS.linear().isIdentity());
+  const Primitive& knob = scene.obstacles.back();
+  const Eigen::Vector3d p_WK = MakeRobotModel(scene).X_WB() * Eigen::Vector3d(0.1, 0.0, 0.3);
+  EXPECT_TRUE(knob.X_WS.translation().isApprox(p_WK));
+
+  j["obstacles"].back()["rpy"] = {0, 0, 1};
+  EXPECT_THAT(ErrorOf(j), AllOf(HasSubstr("/obstacles/7/rpy"), HasSubstr("unknown key 'rpy'")));
+}
+
 TEST(SceneTest, RejectsUnknownKeysWithTheirPath) {
   nlohmann::json j = SceneJson();
   j["colour"] = "red";

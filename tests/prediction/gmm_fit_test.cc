@@ -220,6 +220,16 @@ TEST(FitGmmTest, AllIdenticalSamplesFitWithoutNan) {
               HasSubstr("K = 3 components but only 1 distinct samples"));
 }
 
+TEST(FitGmmTest, SamplesBeyondDoublePrecisionAreRefusedNotAnInternalError) {
+  // One value of 1e200 squares to infinity: every component collapses at once. That is bad data
+  // (std::invalid_argument), where it once failed an internal invariant.
+  Eigen::MatrixXd x = testing::SampleMixture(SeparatedMixture(3), 200, 5).data;
+  x(1, 17) = 1e200;
+  GmmFitParams p;
+  p.components = 3;
+  EXPECT_THAT(InvalidArgumentMessage([&] { (void)FitGmm(x, p); }), HasSubstr("collapsed"));
+}
+
 // Distinct columns with integer counts, and the same data with the copies written out.
 struct WeightedAndDuplicated {
   Eigen::MatrixXd unique;

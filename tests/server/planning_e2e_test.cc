@@ -612,6 +612,45 @@ TEST(PlanningE2e, ScenesComeFromTheScenesDirectoryOrInline) {
   ExpectCleanExit(server);
 }
 
+// A sphere obstacle, inline or from the scenes directory, once aborted the whole server (the
+// obstacle loop asked the sphere for an orientation it may not have).
+TEST(PlanningE2e, SphereObstaclesPlanAndLeaveOtherSessionsRunning) {
+  Models models;
+  std::string scene = testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+  const std::string anchor = "\"obstacles\": [";
+  ASSERT_NE(scene.find(anchor), std::string::npos);
+  scene.insert(scene.find(anchor) + anchor.size(),
+               "\n    {\"name\": \"ball\", \"type\": \"sphere\", \"position\": [2, 2, 2], "
+               "\"radius\": 0.05},");
+  TempDir scenes;
+  scenes.Write("ball.json", scene);
+  ServerProcess server(models.dir.path(), {"--scenes", scenes.path()});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+
+  SessionClient bystander(server.NewChannel());
+  v1::SessionStart plain = SmallStart(v1::TICK_MODE_CLIENT);
+  plain.set_scene_json(testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json"));
+  ASSERT_TRUE(bystander.Start(plain)) << bystander.Drain().error_message();
+
+  v1::SessionStart by_id = SmallStart(v1::TICK_MODE_CLIENT);
+  by_id.set_scene_id("ball");
+  v1::SessionStart inline_scene = SmallStart(v1::TICK_MODE_CLIENT);
+  inline_scene.set_scene_json(scene);
+  for (const v1::SessionStart& start : {by_id, inline_scene}) {
+    SessionClient c(server.channel());
+    ASSERT_TRUE(c.Start(start)) << c.Drain().error_message();
+    v1::TickUpdate t;
+    ASSERT_TRUE(c.Tick(&t, 0.0));
+    EXPECT_EQ(t.task_costs_size(), 2);
+    EXPECT_TRUE(c.Close().ok());
+  }
+  v1::TickUpdate t;
+  ASSERT_TRUE(bystander.Tick(&t, 0.0)) << server.log();
+  EXPECT_EQ(t.tick(), 1u);
+  EXPECT_TRUE(bystander.Close().ok());
+  ExpectCleanExit(server);
+}
+
 // One session that sends `messages` (after a valid start unless `no_start`), then half-closes;
 // returns how the server ended it.
 grpc::Status RunBadSession(const std::shared_ptr<grpc::Channel>& channel,

@@ -431,6 +431,20 @@ TEST(ServerE2e, TrainModelRejectsMalformedAndOutOfOrderStreams) {
     EXPECT_THAT(ViolationFields(r.status), ElementsAre("trajectory.positions[30]"));
     EXPECT_THAT(r.status.error_message(), HasSubstr("TorsoZ"));
   }
+  // Finite values beyond any human posture: 1e200 once made every GMM component collapse and the
+  // failed invariant abort the whole server. Every magnitude from 1e160 up is refused by field.
+  for (const double huge : {1e160, 1e200, -1e300, std::numeric_limits<double>::max()}) {
+    v1::TrainModelRequest bad = good[1];
+    bad.mutable_trajectory()->set_positions(14, huge);
+    const TrainOutcome r = Train(ch, {good[0], bad});
+    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << huge;
+    EXPECT_THAT(ViolationFields(r.status), ElementsAre("trajectory.positions")) << huge;
+    EXPECT_THAT(r.status.error_message(), HasSubstr("outside the human model's range")) << huge;
+    v1::TrainModelRequest late = good[1];
+    late.mutable_trajectory()->set_times(2, huge);
+    const TrainOutcome t = Train(ch, {good[0], late});
+    EXPECT_THAT(ViolationFields(t.status), ElementsAre("trajectory.times[2]")) << huge;
+  }
   {  // Unknown class, times going backwards.
     v1::TrainModelRequest bad = good[1];
     bad.mutable_trajectory()->set_class_index(5);

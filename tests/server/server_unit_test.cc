@@ -194,7 +194,8 @@ v1::TrainingTrajectory Traj(int class_index, int postures) {
   v1::TrainingTrajectory t;
   t.set_class_index(class_index);
   for (int n = 0; n < postures; ++n) {
-    for (int d = 0; d < 12; ++d) t.add_positions(0.01 * n + d);
+    // Within every DoF's range of the human model (rArmTrans, DoF 10, within +-0.5 m).
+    for (int d = 0; d < 12; ++d) t.add_positions(0.01 * n + 0.04 * d);
     t.add_times(0.1 * n);
   }
   return t;
@@ -215,7 +216,7 @@ TEST(TrainingRequest, FillsDefaultsAndBuildsTheLibrary) {
   const motion::Trajectory& t = r.library().classes[0].trajectories[0];
   ASSERT_EQ(t.q.rows(), 12);
   ASSERT_EQ(t.q.cols(), 5);
-  EXPECT_DOUBLE_EQ(t.q(3, 2), 0.02 + 3);  // posture-major positions[12 n + d] -> q(d, n)
+  EXPECT_DOUBLE_EQ(t.q(3, 2), 0.02 + 0.04 * 3);  // posture-major positions[12 n + d] -> q(d, n)
   EXPECT_TRUE(t.timed);
   EXPECT_DOUBLE_EQ(t.time(4), 0.4);
   EXPECT_EQ(r.postures(), 9);
@@ -258,6 +259,12 @@ TEST(TrainingRequest, RejectsMalformedTrajectories) {
   v1::TrainingTrajectory times = Traj(0, 3);
   times.mutable_times()->RemoveLast();
   EXPECT_THAT(Fields(r.Add(times)), ElementsAre("trajectory.times"));
+  v1::TrainingTrajectory far = Traj(0, 3);
+  far.set_positions(12 + 10, 0.6);  // rArmTrans beyond +-0.5 m
+  EXPECT_THAT(Fields(r.Add(far)), ElementsAre("trajectory.positions"));
+  v1::TrainingTrajectory late = Traj(0, 3);
+  late.set_times(1, 1e300);
+  EXPECT_THAT(Fields(r.Add(late)), ElementsAre("trajectory.times[1]"));
   EXPECT_EQ(r.trajectories(), 0);
 }
 
