@@ -2,14 +2,14 @@
 // [t, q] GMMs, with and without the hand-displacement companion; random models and models
 // trained on the synthetic library) against a from-scratch rescoring of the whole prefix (the
 // baseline, same run).
+#include <benchmark/benchmark.h>
+
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <memory>
 #include <random>
 #include <vector>
-
-#include <Eigen/Core>
-#include <benchmark/benchmark.h>
 
 #include "core/eval/evaluation.h"
 #include "core/model/training.h"
@@ -72,7 +72,8 @@ std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true, double ou
     std::mt19937_64 rng(5);
     std::vector<Gmm> hand_gmms;
     for (int c = 0; c < kClasses; ++c) {
-      hand_gmms.push_back(RandomJointGmm(rng, 3, model::TrainingParams().classifier_hand_components));
+      hand_gmms.push_back(
+          RandomJointGmm(rng, 3, model::TrainingParams().classifier_hand_components));
     }
     auto hand = std::make_shared<ClassifierModel>();
     hand->features = FeatureKind::kHandDisplacement;
@@ -137,9 +138,9 @@ void BM_FromScratchJointDensity(benchmark::State& state) {
     double sum = 0.0;
     for (int c = 0; c < kClasses; ++c) {
       for (int k = 0; k < p.hypotheses; ++k) {
-        const double s = std::exp(std::log(p.min_speed) +
-                                  (std::log(p.max_speed) - std::log(p.min_speed)) * k /
-                                      (p.hypotheses - 1.0));
+        const double s =
+            std::exp(std::log(p.min_speed) +
+                     (std::log(p.max_speed) - std::log(p.min_speed)) * k / (p.hypotheses - 1.0));
         x(0) = std::min(99.0, s * i);
         x.tail(kDof) = q.col(i);
         sum += gmms[c].LogDensity(x);

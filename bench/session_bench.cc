@@ -15,6 +15,9 @@
 // to it through real TCP loopback channels. The model is trained at start on a synthetic library.
 //
 //   cmake --build <dir> --target session_bench && <dir>/bench/session_bench [--ticks 200]
+#include <grpcpp/grpcpp.h>
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -25,9 +28,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <grpcpp/grpcpp.h>
-#include <spdlog/spdlog.h>
 
 #include "core/model/bundle.h"
 #include "core/model/training.h"
@@ -45,8 +45,8 @@ namespace {
 using Clock = std::chrono::steady_clock;
 
 struct Options {
-  int ticks = 200;          // ticks of the latency comparison
-  int waypoints = 32;       // planner settings of every session
+  int ticks = 200;     // ticks of the latency comparison
+  int waypoints = 32;  // planner settings of every session
   int iterations = 10;
   int rollouts = 10;
   double tick_period = 0.1;  // s, both parts
@@ -61,7 +61,8 @@ double Millis(Clock::duration d) { return std::chrono::duration<double, std::mil
 double Percentile(std::vector<double> v, double q) {
   if (v.empty()) return 0.0;
   std::sort(v.begin(), v.end());
-  const size_t i = std::min(v.size() - 1, static_cast<size_t>(q * static_cast<double>(v.size() - 1) + 0.5));
+  const size_t i =
+      std::min(v.size() - 1, static_cast<size_t>(q * static_cast<double>(v.size() - 1) + 0.5));
   return v[i];
 }
 
@@ -117,9 +118,10 @@ class LocalRun {
     config.planner = server::ToReplannerParams(settings);
     // The server lends a lone session's tick its idle planning workers (one per core by
     // default): the in-process run gets as many threads.
-    config.planner.threads = o.planning_threads > 0
-                                 ? o.planning_threads
-                                 : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    config.planner.threads =
+        o.planning_threads > 0
+            ? o.planning_threads
+            : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
     session_ = std::make_unique<session::PlanningSession>(config);
   }
   // Tick i (poses up to its time, then the tick); returns its ms.
@@ -144,14 +146,16 @@ class LocalRun {
 class RemoteRun {
  public:
   RemoteRun(const Options& o, const std::string& address)
-      : o_(o), stub_(v1::PlanningService::NewStub(
-                   grpc::CreateChannel(address, grpc::InsecureChannelCredentials()))) {
+      : o_(o),
+        stub_(v1::PlanningService::NewStub(
+            grpc::CreateChannel(address, grpc::InsecureChannelCredentials()))) {
     stream_ = stub_->Session(&ctx_);
     v1::SessionRequest start;
     *start.mutable_start() = Start(o, v1::TICK_MODE_CLIENT);
     v1::SessionResponse r;
     if (!stream_->Write(start) || !stream_->Read(&r) || !r.has_started()) {
-      std::fprintf(stderr, "session did not start: %s\n", stream_->Finish().error_message().c_str());
+      std::fprintf(stderr, "session did not start: %s\n",
+                   stream_->Finish().error_message().c_str());
       std::exit(1);
     }
   }
@@ -220,8 +224,8 @@ TimedResult Timed(const Options& o, const std::string& address, const Stream& po
       for (int i = 0; i < count; ++i) (void)stream->Write(Pose(poses.time[i], poses.q[i]));
       std::vector<double> mine;
       uint64_t overruns = 0, skipped = 0;
-      const Clock::time_point end = Clock::now() + std::chrono::milliseconds(
-          static_cast<int>(o.timed_seconds * 1000));
+      const Clock::time_point end =
+          Clock::now() + std::chrono::milliseconds(static_cast<int>(o.timed_seconds * 1000));
       while (Clock::now() < end && stream->Read(&r)) {
         if (!r.has_tick()) continue;
         const v1::TickTimings& t = r.tick().timings();
@@ -253,19 +257,29 @@ int Main(int argc, char** argv) {
   Options o;
   for (int i = 1; i < argc; ++i) {
     double v = 0.0;
-    if (ParseFlag(&i, argc, argv, "--ticks", &v)) o.ticks = static_cast<int>(v);
-    else if (ParseFlag(&i, argc, argv, "--waypoints", &v)) o.waypoints = static_cast<int>(v);
-    else if (ParseFlag(&i, argc, argv, "--iterations", &v)) o.iterations = static_cast<int>(v);
-    else if (ParseFlag(&i, argc, argv, "--rollouts", &v)) o.rollouts = static_cast<int>(v);
-    else if (ParseFlag(&i, argc, argv, "--timed-seconds", &v)) o.timed_seconds = v;
-    else if (ParseFlag(&i, argc, argv, "--timed-period", &v)) o.tick_period = v;
-    else if (ParseFlag(&i, argc, argv, "--budget-ms", &v)) o.budget_ms = v;
-    else if (ParseFlag(&i, argc, argv, "--max-timed", &v)) o.max_timed = static_cast<int>(v);
-    else if (ParseFlag(&i, argc, argv, "--planning-threads", &v)) o.planning_threads = static_cast<int>(v);
+    if (ParseFlag(&i, argc, argv, "--ticks", &v))
+      o.ticks = static_cast<int>(v);
+    else if (ParseFlag(&i, argc, argv, "--waypoints", &v))
+      o.waypoints = static_cast<int>(v);
+    else if (ParseFlag(&i, argc, argv, "--iterations", &v))
+      o.iterations = static_cast<int>(v);
+    else if (ParseFlag(&i, argc, argv, "--rollouts", &v))
+      o.rollouts = static_cast<int>(v);
+    else if (ParseFlag(&i, argc, argv, "--timed-seconds", &v))
+      o.timed_seconds = v;
+    else if (ParseFlag(&i, argc, argv, "--timed-period", &v))
+      o.tick_period = v;
+    else if (ParseFlag(&i, argc, argv, "--budget-ms", &v))
+      o.budget_ms = v;
+    else if (ParseFlag(&i, argc, argv, "--max-timed", &v))
+      o.max_timed = static_cast<int>(v);
+    else if (ParseFlag(&i, argc, argv, "--planning-threads", &v))
+      o.planning_threads = static_cast<int>(v);
     else {
-      std::fprintf(stderr, "usage: session_bench [--ticks N] [--waypoints N] [--iterations N] "
-                           "[--rollouts N] [--timed-seconds S] [--timed-period S] [--budget-ms MS] "
-                           "[--max-timed N] [--planning-threads N]\n");
+      std::fprintf(stderr,
+                   "usage: session_bench [--ticks N] [--waypoints N] [--iterations N] "
+                   "[--rollouts N] [--timed-seconds S] [--timed-period S] [--budget-ms MS] "
+                   "[--max-timed N] [--planning-threads N]\n");
       return 2;
     }
   }
@@ -296,9 +310,10 @@ int Main(int argc, char** argv) {
   if (!srv.LoadModels()) return 1;
   const std::string address = "127.0.0.1:" + std::to_string(srv.port());
 
-  std::printf("session_bench: model 4 synthetic classes, scene pr2_two_cups (K = 2 tasks), "
-              "planner %d waypoints x %d iterations x %d rollouts, %u cores\n",
-              o.waypoints, o.iterations, o.rollouts, std::thread::hardware_concurrency());
+  std::printf(
+      "session_bench: model 4 synthetic classes, scene pr2_two_cups (K = 2 tasks), "
+      "planner %d waypoints x %d iterations x %d rollouts, %u cores\n",
+      o.waypoints, o.iterations, o.rollouts, std::thread::hardware_concurrency());
   {  // warm-up: the server's scene cache, the connection
     RemoteRun warm(o, address);
     for (int i = 0; i < 5; ++i) (void)warm.Step(i, poses);
@@ -337,10 +352,11 @@ int Main(int argc, char** argv) {
     const TimedResult r = Timed(o, address, poses, n);
     const double p99 = Percentile(r.latency_ms, 0.99);
     const bool ok = r.failed == 0 && p99 <= o.budget_ms && r.overruns == 0;
-    std::printf("  N=%3d  ticks=%5zu  median=%6.2f ms  p99=%7.2f ms  overruns=%llu  skipped=%llu%s\n",
-                n, r.latency_ms.size(), Percentile(r.latency_ms, 0.5), p99,
-                static_cast<unsigned long long>(r.overruns),
-                static_cast<unsigned long long>(r.skipped), ok ? "" : "  (over budget)");
+    std::printf(
+        "  N=%3d  ticks=%5zu  median=%6.2f ms  p99=%7.2f ms  overruns=%llu  skipped=%llu%s\n", n,
+        r.latency_ms.size(), Percentile(r.latency_ms, 0.5), p99,
+        static_cast<unsigned long long>(r.overruns), static_cast<unsigned long long>(r.skipped),
+        ok ? "" : "  (over budget)");
     if (!ok) break;
     held = n;
   }

@@ -84,7 +84,8 @@ std::shared_ptr<const model::MotionModel> DefaultModel(const motion::MotionLibra
   tp.threads = 2;
   ProgressBar bar("training a small synthetic model");
   auto trained = model::TrainMotionModel(
-      library, tp, [&](int done, int total, const std::string& what) { bar.Update(done, total, what); });
+      library, tp,
+      [&](int done, int total, const std::string& what) { bar.Update(done, total, what); });
   bar.Finish();
   return trained;
 }
@@ -113,8 +114,8 @@ std::vector<planning::ReplannerTask> MakeTasks(const session::PlanningWorld& wor
     const Eigen::Isometry3d X_WT =
         robot.FramePose(goal.configuration, planning::ArmFrame::kToolFrame);
     planning::IkTarget target;
-    target.p_W = X_WT.translation() +
-                 0.05 * Eigen::Vector3d(std::cos(angle), std::sin(angle), 0.3 * ((variant % 2) ? 1 : -1));
+    target.p_W = X_WT.translation() + 0.05 * Eigen::Vector3d(std::cos(angle), std::sin(angle),
+                                                             0.3 * ((variant % 2) ? 1 : -1));
     target.tool_axis_W = Eigen::Vector3d(X_WT.linear().col(0));
     planning::IkParams ik;
     ik.seed = static_cast<uint64_t>(k) + 1;
@@ -283,8 +284,7 @@ int RunBenchTick(const BenchTickOptions& o) {
     << ", \"hardware_threads\": " << std::thread::hardware_concurrency()
     << ", \"ticks\": " << s.wall.size() << ", \"warmup\": " << o.warmup
     << ", \"episodes\": " << s.episodes << ", \"valid_ticks\": " << s.valid_ticks
-    << ", \"pose_ticks\": " << s.pose_ticks
-    << ", \"median_ms\": " << num(Percentile(s.wall, 0.5))
+    << ", \"pose_ticks\": " << s.pose_ticks << ", \"median_ms\": " << num(Percentile(s.wall, 0.5))
     << ", \"p99_ms\": " << num(Percentile(s.wall, 0.99)) << ", \"mean_ms\": " << num(Mean(s.wall))
     << ", \"min_ms\": " << num(Percentile(s.wall, 0.0))
     << ", \"max_ms\": " << num(Percentile(s.wall, 1.0))
@@ -295,16 +295,15 @@ int RunBenchTick(const BenchTickOptions& o) {
     << ", \"prediction_mean_ms\": " << num(Mean(s.prediction))
     << ", \"occupancy_median_ms\": " << num(Percentile(s.occupancy, 0.5))
     << ", \"planning_median_ms\": " << num(Percentile(s.planning, 0.5))
-    << ", \"planning_p99_ms\": " << num(Percentile(s.planning, 0.99))
-    << ", \"load_average\": [" << num(load[0]) << ", " << num(load[1]) << ", " << num(load[2])
-    << "]}";
+    << ", \"planning_p99_ms\": " << num(Percentile(s.planning, 0.99)) << ", \"load_average\": ["
+    << num(load[0]) << ", " << num(load[1]) << ", " << num(load[2]) << "]}";
   if (o.json) {
     std::cout << j.str() << "\n";
   } else {
     std::cout << "tick: median " << num(Percentile(s.wall, 0.5)) << " ms, p99 "
-              << num(Percentile(s.wall, 0.99)) << " ms, cpu median "
-              << num(Percentile(s.cpu, 0.5)) << " ms over " << s.wall.size() << " ticks (K="
-              << o.tasks << ", N=" << o.iterations << ", W=" << o.waypoints << ")\n";
+              << num(Percentile(s.wall, 0.99)) << " ms, cpu median " << num(Percentile(s.cpu, 0.5))
+              << " ms over " << s.wall.size() << " ticks (K=" << o.tasks << ", N=" << o.iterations
+              << ", W=" << o.waypoints << ")\n";
   }
   return kExitOk;
 }
@@ -324,21 +323,29 @@ CommandRunner RegisterBenchTick(CLI::App& app) {
       "stderr; with --json one JSON object (median_ms, p99_ms, cpu_*_ms, per-stage medians) on "
       "stdout.");
   cmd->add_option("--tasks", o->tasks, "K: tasks (STOMPs) per tick")
-      ->capture_default_str()->check(CLI::Range(1, 64));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 64));
   cmd->add_option("--iterations", o->iterations, "N: STOMP iterations per task per tick")
-      ->capture_default_str()->check(CLI::Range(0, 10000));
+      ->capture_default_str()
+      ->check(CLI::Range(0, 10000));
   cmd->add_option("--waypoints", o->waypoints, "W: waypoints per trajectory")
-      ->capture_default_str()->check(CLI::Range(7, 4096));
+      ->capture_default_str()
+      ->check(CLI::Range(7, 4096));
   cmd->add_option("--ticks", o->ticks, "T: timed ticks")
-      ->capture_default_str()->check(CLI::Range(1, 1000000));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000000));
   cmd->add_option("--warmup", o->warmup, "Untimed ticks first")
-      ->capture_default_str()->check(CLI::Range(0, 1000000));
+      ->capture_default_str()
+      ->check(CLI::Range(0, 1000000));
   cmd->add_option("--threads", o->threads, "Threads running the K STOMPs")
-      ->capture_default_str()->check(CLI::Range(1, 256));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 256));
   cmd->add_option("--episode-ticks", o->episode_ticks,
                   "Ticks per session before a fresh one starts (also ends at the goal)")
-      ->capture_default_str()->check(CLI::Range(1, 1000000));
-  cmd->add_option("--seed", o->seed, "Seed of the planner and the synthetic data")->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000000));
+  cmd->add_option("--seed", o->seed, "Seed of the planner and the synthetic data")
+      ->capture_default_str();
   cmd->add_option("--scene", o->scene, "Scene file (default scenes/pr2_two_cups.json)")
       ->check(CLI::ExistingFile);
   cmd->add_option("--model", o->model, "Model bundle (default: a small synthetic one trained now)")

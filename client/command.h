@@ -1,10 +1,9 @@
 #pragma once
 
+#include <CLI/CLI.hpp>
 #include <functional>
 #include <stdexcept>
 #include <string>
-
-#include <CLI/CLI.hpp>
 
 namespace foresight::client {
 
@@ -13,7 +12,8 @@ inline constexpr int kExitOk = 0;
 inline constexpr int kExitFailure = 1;  // bad input data or a failed operation (message on stderr)
 inline constexpr int kExitUsage = 2;    // bad command line (CLI11's own)
 inline constexpr int kExitUnavailable = 3;  // RPC: server unreachable or UNAVAILABLE after retries
-inline constexpr int kExitServerError = 4;  // RPC: the server refused or ended the call with an error
+inline constexpr int kExitServerError =
+    4;  // RPC: the server refused or ended the call with an error
 
 // A subcommand adds itself to `app` and returns the function that runs it once parsed. The
 // function's exceptions become a one-line "error: ..." and kExitFailure.
@@ -27,8 +27,9 @@ CommandRunner RegisterSynth(CLI::App& app);
 // RPC commands (probe.cc), built with FORESIGHT_BUILD_SERVER (FORESIGHT_HAVE_GRPC defined).
 CommandRunner RegisterProbe(CLI::App& app);
 CommandRunner RegisterReplay(CLI::App& app);  // replay.cc: `replay`
-CommandRunner RegisterEval(CLI::App& app);  // eval.cc: `eval loo`, `eval holdout`
-CommandRunner RegisterExperiment(CLI::App& app);  // experiment.cc: `experiment interference`, `experiment switch`
+CommandRunner RegisterEval(CLI::App& app);    // eval.cc: `eval loo`, `eval holdout`
+CommandRunner RegisterExperiment(
+    CLI::App& app);  // experiment.cc: `experiment interference`, `experiment switch`
 CommandRunner RegisterBenchTick(CLI::App& app);  // bench_tick.cc: `bench tick`
 
 }  // namespace foresight::client

@@ -110,8 +110,8 @@ void Report(const eval::EvalResult& r, const std::vector<eval::EvalResult>& runs
             << "\n";
   for (const eval::FractionMetrics& m : r.rows) {
     std::cout << std::setprecision(2) << "  " << m.fraction << "     " << std::setprecision(1)
-              << std::setw(5) << 100 * m.recognition << "%    " << std::setprecision(3)
-              << m.ece << "   " << m.ece_p << "   " << m.brier << "   " << m.nll;
+              << std::setw(5) << 100 * m.recognition << "%    " << std::setprecision(3) << m.ece
+              << "   " << m.ece_p << "   " << m.brier << "   " << m.nll;
     if (spread) {
       std::cout << std::setprecision(1) << "   " << 100 * m.recognition_sd << " ["
                 << 100 * m.recognition_min << ", " << 100 * m.recognition_max << "]";
@@ -141,7 +141,7 @@ int RunLoo(const EvalOptions& o) {
   p.gmm.covariance_floor = o.gmm_floor;
   p.chain.states = o.states;
   p.chain.covariance_floor = o.chain_floor;
-  p.scorer = o.scorer == "chain"   ? prediction::ScorerKind::kPhaseChain
+  p.scorer = o.scorer == "chain"  ? prediction::ScorerKind::kPhaseChain
              : o.scorer == "both" ? prediction::ScorerKind::kBoth
                                   : prediction::ScorerKind::kSpeedMixture;
   p.speed.hypotheses = o.speeds;
@@ -161,8 +161,9 @@ int RunLoo(const EvalOptions& o) {
   p.hand_components = o.hand_components;
   p.calibration_loss = o.calibration_loss == "log" ? prediction::CalibrationLoss::kLog
                                                    : prediction::CalibrationLoss::kBrier;
-  p.calibration_key = o.calibration_key == "postures" ? prediction::CalibrationKey::kDistinctPostures
-                                                      : prediction::CalibrationKey::kProgress;
+  p.calibration_key = o.calibration_key == "postures"
+                          ? prediction::CalibrationKey::kDistinctPostures
+                          : prediction::CalibrationKey::kProgress;
   if (o.seeds > 1 && !o.calibrate.empty()) {
     throw std::invalid_argument(
         "--calibrate stores one evaluation's calibration; run it with --seeds 1 (got --seeds " +
@@ -240,8 +241,8 @@ int RunHoldoutCmd(const EvalOptions& o) {
   p.time_warp = o.time_warp;
   p.threads = o.threads;
   ProgressBar bar("holdout");
-  const eval::EvalResult r =
-      eval::RunHoldout(*m, library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); });
+  const eval::EvalResult r = eval::RunHoldout(
+      *m, library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); });
   bar.Finish();
   Report(r, {r}, o, "holdout, " + o.model + " on " + o.library);
   return kExitOk;
@@ -249,13 +250,15 @@ int RunHoldoutCmd(const EvalOptions& o) {
 
 void CommonOptions(CLI::App* cmd, EvalOptions* o) {
   cmd->add_option("--library", o->library, "Motion library directory (compound or raw layout)")
-      ->required()->check(CLI::ExistingDirectory);
-  cmd->add_option("--out", o->out,
-                  "CSV to write: fraction,recognition,ece,brier,nll,mean_confidence,trajectories,"
-                  "ece_floor,recognition_sd,recognition_min,recognition_max,seeds,ece_p (one row per "
-                  "observed fraction 0.05..1.00; ece_floor: the mean ECE of labels drawn from "
-                  "the posteriors themselves, i.e. of a perfectly calibrated predictor on as many "
-                  "trajectories; ece_p: the share of those draws with an ECE at least ece)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd->add_option(
+         "--out", o->out,
+         "CSV to write: fraction,recognition,ece,brier,nll,mean_confidence,trajectories,"
+         "ece_floor,recognition_sd,recognition_min,recognition_max,seeds,ece_p (one row per "
+         "observed fraction 0.05..1.00; ece_floor: the mean ECE of labels drawn from "
+         "the posteriors themselves, i.e. of a perfectly calibrated predictor on as many "
+         "trajectories; ece_p: the share of those draws with an ECE at least ece)")
       ->required();
   cmd->add_option("--plot", o->plot, "Also draw recognition and ECE vs fraction to this SVG");
   cmd->add_option("--outcomes", o->outcomes,
@@ -269,9 +272,13 @@ void CommonOptions(CLI::App* cmd, EvalOptions* o) {
   cmd->add_option("--time-warp", o->time_warp,
                   "Play every test trajectory F times slower (F < 1: faster), resampled at the "
                   "same frame rate, against models trained at normal speed")
-      ->capture_default_str()->check(CLI::Range(0.1, 10.0));
-  cmd->add_option("--threads", o->threads, "Worker threads")->capture_default_str()->check(CLI::Range(1, 256));
-  cmd->add_flag("!--no-reference", o->peer, "Do not draw the paper's and the peer's points on the plot");
+      ->capture_default_str()
+      ->check(CLI::Range(0.1, 10.0));
+  cmd->add_option("--threads", o->threads, "Worker threads")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 256));
+  cmd->add_flag("!--no-reference", o->peer,
+                "Do not draw the paper's and the peer's points on the plot");
 }
 
 }  // namespace
@@ -290,45 +297,60 @@ CommandRunner RegisterEval(CLI::App& app) {
       "online classifier, which never learns its length. Also fits the posterior calibration.");
   CommonOptions(loo, o.get());
   loo->add_option("--components", o->components, "Gaussians per class")
-      ->capture_default_str()->check(CLI::Range(1, 1000));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000));
   loo->add_option("--seed", o->seed, "Seed of the k-means++ initialisation")->capture_default_str();
   loo->add_option("--em-restarts", o->em_restarts,
                   "EM fits per class from successive k-means++ seedings; the one of the highest "
                   "log-likelihood is kept")
-      ->capture_default_str()->check(CLI::Range(1, 100));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 100));
   loo->add_option("--seeds", o->seeds,
                   "Repeat the evaluation with this many EM seeds (--seed, --seed + 1, ...) and "
                   "report the mean, with the recognition's sd, lowest and highest per fraction "
                   "(the curve moves by 1-3 points with the seed)")
-      ->capture_default_str()->check(CLI::Range(1, 100));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 100));
   loo->add_option("--states", o->states, "Phase states per class chain")
-      ->capture_default_str()->check(CLI::Range(2, 1000));
+      ->capture_default_str()
+      ->check(CLI::Range(2, 1000));
   loo->add_option("--time-scale", o->time_scale,
                   "Multiplier of the sample index in the GMM's phase feature (0 = automatic, as "
                   "`foresight train` uses)")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   loo->add_option("--chain-floor", o->chain_floor,
                   "Added to the diagonal of every phase state's covariance, rad^2 / m^2")
-      ->capture_default_str()->check(CLI::PositiveNumber);
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   loo->add_option("--scorer", o->scorer,
                   "Per-class experts: speed (joint [t, q] GMM averaged over speed hypotheses), "
                   "chain (phase chain) or both (sum of the two)")
-      ->capture_default_str()->check(CLI::IsMember({"speed", "chain", "both"}));
+      ->capture_default_str()
+      ->check(CLI::IsMember({"speed", "chain", "both"}));
   loo->add_option("--gmm-floor", o->gmm_floor,
                   "Added to every GMM covariance's diagonal in every EM step, squared data units")
-      ->capture_default_str()->check(CLI::PositiveNumber);
-  loo->add_option("--speeds", o->speeds, "Speed hypotheses of the speed mixture (log-spaced, --speed-min..--speed-max)")
-      ->capture_default_str()->check(CLI::Range(1, 101));
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  loo->add_option("--speeds", o->speeds,
+                  "Speed hypotheses of the speed mixture (log-spaced, --speed-min..--speed-max)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 101));
   loo->add_option("--speed-min", o->speed_min, "Slowest speed hypothesis (x nominal)")
-      ->capture_default_str()->check(CLI::PositiveNumber);
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   loo->add_option("--speed-max", o->speed_max, "Fastest speed hypothesis (x nominal)")
-      ->capture_default_str()->check(CLI::PositiveNumber);
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   loo->add_option("--speed-prior", o->speed_prior,
                   "Std dev of log(speed) of the log-normal speed prior (0 = uniform)")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
-  loo->add_option("--speed-floor", o->speed_floor,
-                  "Added to the diagonal of the speed mixture's conditional covariances, rad^2 / m^2")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  loo->add_option(
+         "--speed-floor", o->speed_floor,
+         "Added to the diagonal of the speed mixture's conditional covariances, rad^2 / m^2")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   loo->add_option("--relative-dofs", o->relative_dofs,
                   "DoF indices the classifier takes relative to the motion's first posture "
                   "(default: the pelvis translation, 0 1 2)")
@@ -337,7 +359,8 @@ CommandRunner RegisterEval(CLI::App& app) {
   loo->add_option("--outlier-weight", o->outlier_weight,
                   "Weight of the library-wide outlier Gaussian in every class's per-posture "
                   "likelihood (bounds what one unusual posture costs a class), 0 = off")
-      ->capture_default_str()->check(CLI::Range(0.0, 0.999));
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 0.999));
   loo->add_option("--outlier-per-class", o->outlier_per_class,
                   "true: one outlier Gaussian per class (its own spread); false: one pooled over "
                   "every class")
@@ -350,30 +373,38 @@ CommandRunner RegisterEval(CLI::App& app) {
                   "Weight of a second expert per class scoring the hand's displacement since the "
                   "motion's first posture (a speed mixture over [phase, hand], fitted like the "
                   "posture GMM), added to each class's score; 0 = off")
-      ->capture_default_str()->check(CLI::Range(0.0, 100.0));
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 100.0));
   loo->add_option("--hand-components", o->hand_components, "Gaussians per class of the hand expert")
-      ->capture_default_str()->check(CLI::Range(1, 1000));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000));
   loo->add_option("--calibration-knots", o->calibration_knots,
                   "Knots of the piecewise posterior calibration (over --calibration-key)")
-      ->capture_default_str()->check(CLI::Range(1, 50));
-  loo->add_option("--calibration-key", o->calibration_key,
-                  "What the calibration knots are placed on: progress (distance reached, robust to a "
-                  "slower motion) or postures (distinct postures seen)")
-      ->capture_default_str()->check(CLI::IsMember({"progress", "postures"}));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 50));
+  loo->add_option(
+         "--calibration-key", o->calibration_key,
+         "What the calibration knots are placed on: progress (distance reached, robust to a "
+         "slower motion) or postures (distinct postures seen)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"progress", "postures"}));
   loo->add_option("--calibration-loss", o->calibration_loss,
                   "What the calibration fit minimises: brier (the Brier score, bounded: a few "
                   "prefixes that confidently look like another class weigh like any error) or log "
                   "(the negative log-likelihood, which those few dominate)")
-      ->capture_default_str()->check(CLI::IsMember({"brier", "log"}));
+      ->capture_default_str()
+      ->check(CLI::IsMember({"brier", "log"}));
   loo->add_option("--calibrate", o->calibrate,
                   "Store the fitted calibration and chain settings in this model bundle (rewritten "
                   "in place; train it on the same library)")
       ->check(CLI::ExistingFile);
   CLI::App* holdout = cmd->add_subcommand(
-      "holdout", "Evaluate a trained model bundle (and its stored calibration) on another library "
-                 "with the same classes in the same order.");
+      "holdout",
+      "Evaluate a trained model bundle (and its stored calibration) on another library "
+      "with the same classes in the same order.");
   holdout->add_option("--model", o->model, "Model bundle from `foresight train`")
-      ->required()->check(CLI::ExistingFile);
+      ->required()
+      ->check(CLI::ExistingFile);
   CommonOptions(holdout, o.get());
   return [o, loo] { return loo->parsed() ? RunLoo(*o) : RunHoldoutCmd(*o); };
 }

@@ -1,5 +1,7 @@
 // `foresight experiment interference` and `foresight experiment switch`: the paper's Table I and
 // Fig. 9 (core/experiment/experiment.h says how each is set up).
+#include "core/experiment/experiment.h"
+
 #include <cstdlib>
 #include <filesystem>
 #include <functional>
@@ -12,7 +14,6 @@
 #include "client/command.h"
 #include "client/output.h"
 #include "client/progress.h"
-#include "core/experiment/experiment.h"
 #include "core/experiment/report.h"
 #include "core/motion/library.h"
 #include "core/motion/synth.h"
@@ -131,12 +132,15 @@ int RunInterferenceCmd(const ExperimentOptions& o) {
   p.substeps = o.substeps;
   p.goal = o.goal;
   ProgressBar bar("interference");
-  const experiment::InterferenceResult r = experiment::RunInterference(library, world, p, Bar(&bar));
+  const experiment::InterferenceResult r =
+      experiment::RunInterference(library, world, p, Bar(&bar));
   bar.Finish();
   const std::string title = "Interference (Table I): " + r.scene + ", task " + r.goal;
   WriteFile(o.out, "interference.csv", [&](std::ostream& s) { WriteInterferenceCsv(r, s); });
-  WriteFile(o.out, "interference_runs.csv", [&](std::ostream& s) { WriteInterferenceRunsCsv(r, s); });
-  WriteFile(o.out, "interference.md", [&](std::ostream& s) { WriteInterferenceMarkdown(r, title, s); });
+  WriteFile(o.out, "interference_runs.csv",
+            [&](std::ostream& s) { WriteInterferenceRunsCsv(r, s); });
+  WriteFile(o.out, "interference.md",
+            [&](std::ostream& s) { WriteInterferenceMarkdown(r, title, s); });
   WriteFile(o.out, "interference.svg", [&](std::ostream& s) { WriteInterferenceSvg(r, title, s); });
   WriteInterferenceMarkdown(r, title, std::cout);
   std::cout << std::fixed << std::setprecision(1) << r.seconds << " s; wrote interference.csv, "
@@ -186,26 +190,36 @@ void CommonOptions(CLI::App* cmd, ExperimentOptions* o) {
   cmd->add_option("--scene", o->scene, "Scene file (default: see the command's description)")
       ->check(CLI::ExistingFile);
   cmd->add_option("--steps", o->steps, "Replanning steps (ticks) per run")
-      ->capture_default_str()->check(CLI::Range(1, 1000));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000));
   cmd->add_option("--held-out", o->held_out,
                   "Held-out motions, left out of training (switch: per cup class)")
-      ->capture_default_str()->check(CLI::Range(1, 1000));
-  cmd->add_option("--seed", o->seed, "Base seed of the planner noise and of EM")->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000));
+  cmd->add_option("--seed", o->seed, "Base seed of the planner noise and of EM")
+      ->capture_default_str();
   cmd->add_option("--threads", o->threads, "Sessions (and training classes) run concurrently")
-      ->capture_default_str()->check(CLI::Range(1, 256));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 256));
   cmd->add_option("--components", o->components, "Gaussians per class of the motion model")
-      ->capture_default_str()->check(CLI::Range(1, 1000));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000));
   cmd->add_option("--waypoints", o->waypoints, "STOMP waypoints per plan")
-      ->capture_default_str()->check(CLI::Range(7, 10000));
+      ->capture_default_str()
+      ->check(CLI::Range(7, 10000));
   cmd->add_option("--iterations", o->iterations, "STOMP iterations per task and tick")
-      ->capture_default_str()->check(CLI::Range(0, 100000));
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100000));
   cmd->add_option("--tick", o->tick, "Robot motion executed per replanning step, s")
-      ->capture_default_str()->check(CLI::Range(1e-3, 60.0));
+      ->capture_default_str()
+      ->check(CLI::Range(1e-3, 60.0));
   cmd->add_option("--duration", o->duration, "Nominal start-to-goal time of a plan, s")
-      ->capture_default_str()->check(CLI::Range(1e-3, 600.0));
+      ->capture_default_str()
+      ->check(CLI::Range(1e-3, 600.0));
   cmd->add_option("--frame-period", o->frame_period,
                   "Time between samples when the library is index-timed (compound files), s")
-      ->capture_default_str()->check(CLI::Range(1e-4, 10.0));
+      ->capture_default_str()
+      ->check(CLI::Range(1e-4, 10.0));
   cmd->add_flag("--uncalibrated", o->uncalibrated,
                 "Use the plain (uncalibrated) classifier posterior instead of calibrating it on "
                 "the training motions as `foresight train` does");
@@ -241,10 +255,13 @@ CommandRunner RegisterExperiment(CLI::App& app) {
       "interference.md and interference.svg.");
   CommonOptions(interference, o.get());
   interference->add_option("--runs", o->runs, "Planner seeds per held-out motion and mode")
-      ->capture_default_str()->check(CLI::Range(1, 10000));
-  interference->add_option("--substeps", o->substeps,
-                           "Samples of the executed motion per tick in the cost integral")
-      ->capture_default_str()->check(CLI::Range(1, 1000));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 10000));
+  interference
+      ->add_option("--substeps", o->substeps,
+                   "Samples of the executed motion per tick in the cost integral")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000));
   interference->add_option("--goal", o->goal,
                            "Candidate goal the robot reaches for: a scene goal or above_<class> "
                            "(default: the most conflicting)");
@@ -262,14 +279,17 @@ CommandRunner RegisterExperiment(CLI::App& app) {
   CommonOptions(sw, o.get());
   sw->add_option("--approach", o->approach,
                  "Share of the way to the person's cup the robot has already gone at the start")
-      ->capture_default_str()->check(CLI::Range(0.0, 0.99));
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 0.99));
   sw->add_option("--start-margin", o->start_margin,
                  "The robot starts (at least --approach of the way along) where the person's cup "
                  "is nearer than the other cup by this joint-space distance, rad")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   sw->add_option("--max-cup-distance", o->max_cup_distance,
                  "Largest horizontal distance of a class's mean final hand position to its cup, m")
-      ->capture_default_str()->check(CLI::PositiveNumber);
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   sw->add_option("--cup-class", o->cup_classes,
                  "Class (name or 0-based index) reaching each scene goal, in goal order, instead "
                  "of the nearest (repeat once per goal)");

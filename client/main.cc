@@ -1,9 +1,8 @@
 // foresight: the command-line client and offline tool.
+#include <CLI/CLI.hpp>
 #include <exception>
 #include <iostream>
 #include <vector>
-
-#include <CLI/CLI.hpp>
 
 #include "client/command.h"
 
@@ -18,7 +17,7 @@ int Main(int argc, char** argv) {
   app.set_help_all_flag("--help-all", "Print the help of every subcommand");
 
   std::vector<CommandRegistrar> registrars = {RegisterSynth, RegisterTrain, RegisterInspect,
-                                            RegisterEval, RegisterExperiment};
+                                              RegisterEval, RegisterExperiment};
   registrars.push_back(RegisterBenchTick);
 #ifdef FORESIGHT_HAVE_GRPC
   registrars.push_back(RegisterProbe);

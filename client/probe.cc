@@ -1,10 +1,10 @@
 // `foresight probe`: a gRPC health check (the container's HEALTHCHECK).
+#include <grpcpp/grpcpp.h>
+
 #include <chrono>
 #include <iostream>
 #include <memory>
 #include <string>
-
-#include <grpcpp/grpcpp.h>
 
 #include "client/command.h"
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -14,7 +14,7 @@ namespace {
 
 struct ProbeOptions {
   std::string server = "127.0.0.1:50051";
-  std::string service;  // "" = the whole server
+  std::string service;   // "" = the whole server
   double timeout = 2.0;  // s
 };
 
@@ -34,7 +34,8 @@ const char* StatusName(grpc::health::v1::HealthCheckResponse::ServingStatus s) {
 int RunProbe(const ProbeOptions& o) {
   const std::shared_ptr<grpc::Channel> channel =
       grpc::CreateChannel(o.server, grpc::InsecureChannelCredentials());
-  const std::unique_ptr<grpc::health::v1::Health::Stub> stub = grpc::health::v1::Health::NewStub(channel);
+  const std::unique_ptr<grpc::health::v1::Health::Stub> stub =
+      grpc::health::v1::Health::NewStub(channel);
   grpc::ClientContext context;
   context.set_deadline(std::chrono::system_clock::now() +
                        std::chrono::microseconds(static_cast<int64_t>(o.timeout * 1e6)));
@@ -44,14 +45,16 @@ int RunProbe(const ProbeOptions& o) {
   const grpc::Status status = stub->Check(&context, request, &response);
   const std::string what = o.service.empty() ? o.server : o.server + " " + o.service;
   if (!status.ok()) {
-    std::cout << what << ": " << (status.error_code() == grpc::StatusCode::NOT_FOUND
-                                      ? std::string("SERVICE_UNKNOWN")
-                                      : "unreachable (" + status.error_message() + ")")
+    std::cout << what << ": "
+              << (status.error_code() == grpc::StatusCode::NOT_FOUND
+                      ? std::string("SERVICE_UNKNOWN")
+                      : "unreachable (" + status.error_message() + ")")
               << "\n";
     return kExitFailure;
   }
   std::cout << what << ": " << StatusName(response.status()) << "\n";
-  return response.status() == grpc::health::v1::HealthCheckResponse::SERVING ? kExitOk : kExitFailure;
+  return response.status() == grpc::health::v1::HealthCheckResponse::SERVING ? kExitOk
+                                                                             : kExitFailure;
 }
 
 }  // namespace
@@ -66,7 +69,8 @@ CommandRunner RegisterProbe(CLI::App& app) {
   cmd->add_option("--service", o->service,
                   "Service to check, e.g. foresight.v1.ModelService (default: the whole server)");
   cmd->add_option("--timeout", o->timeout, "Seconds to wait for the answer")
-      ->capture_default_str()->check(CLI::Range(0.01, 600.0));
+      ->capture_default_str()
+      ->check(CLI::Range(0.01, 600.0));
   return [o] { return RunProbe(*o); };
 }
 

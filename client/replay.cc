@@ -1,5 +1,8 @@
 // `foresight replay`: streams a recorded human motion through a PlanningService session and
 // writes the ticks (ticks.jsonl), a summary (summary.json) and a visual report (report.html).
+#include <google/protobuf/util/json_util.h>
+#include <grpcpp/grpcpp.h>
+
 #include <algorithm>
 #include <atomic>
 #include <cctype>
@@ -13,16 +16,13 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <sstream>
 #include <stdexcept>
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <google/protobuf/util/json_util.h>
-#include <grpcpp/grpcpp.h>
-#include <nlohmann/json.hpp>
 
 #include "client/command.h"
 #include "client/output.h"
@@ -49,12 +49,12 @@ struct ReplayOptions {
   std::string speed = "1";
   uint64_t seed = 1;
   std::string out = "replay";
-  double tick_period = 0.1;    // s
-  double tail = 1.0;           // s of ticks after the last pose
+  double tick_period = 0.1;     // s
+  double tail = 1.0;            // s of ticks after the last pose
   double sample_period = 0.02;  // s between the postures of an index-timed library trajectory
   int tries = 5;
-  double backoff = 0.25;       // s before the second try; doubles per try
-  int waypoints = 0;           // 0 = server default
+  double backoff = 0.25;  // s before the second try; doubles per try
+  int waypoints = 0;      // 0 = server default
   int iterations = 0;
   int rollouts = 0;
   bool report = true;
@@ -133,8 +133,9 @@ SceneChoice ResolveScene(const ReplayOptions& o) {
   }
   const std::string path = (std::filesystem::path(o.scenes_dir) / (o.scene + ".json")).string();
   if (!std::filesystem::is_regular_file(path, ec)) {
-    throw std::invalid_argument("--scene " + o.scene + ": neither a scene file nor " + path +
-                                " (the report needs the scene's geometry; --scenes-dir sets where ids are looked up)");
+    throw std::invalid_argument(
+        "--scene " + o.scene + ": neither a scene file nor " + path +
+        " (the report needs the scene's geometry; --scenes-dir sets where ids are looked up)");
   }
   c.scene = planning::LoadScene(path);
   c.id = o.scene;
@@ -163,7 +164,9 @@ class HeldOccupancy {
     version_ = u.version();
     return true;
   }
-  std::vector<std::pair<uint32_t, float>> Voxels() const { return {voxels_.begin(), voxels_.end()}; }
+  std::vector<std::pair<uint32_t, float>> Voxels() const {
+    return {voxels_.begin(), voxels_.end()};
+  }
 
  private:
   std::map<uint32_t, float> voxels_;
@@ -182,15 +185,28 @@ struct Received {
   v1::TickUpdate tick;
   std::vector<v1::Diagnostic> diagnostics;  // received since the previous tick
   Clock::time_point when;
-  double latency = 0.0;  // s
+  double latency = 0.0;    // s
   uint64_t first_seq = 1;  // inputs folded in: seqs [first_seq, tick.last_seq]
 };
 
 std::string CodeName(int code) {
-  static const char* const kNames[] = {
-      "OK", "CANCELLED", "UNKNOWN", "INVALID_ARGUMENT", "DEADLINE_EXCEEDED", "NOT_FOUND",
-      "ALREADY_EXISTS", "PERMISSION_DENIED", "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION", "ABORTED",
-      "OUT_OF_RANGE", "UNIMPLEMENTED", "INTERNAL", "UNAVAILABLE", "DATA_LOSS", "UNAUTHENTICATED"};
+  static const char* const kNames[] = {"OK",
+                                       "CANCELLED",
+                                       "UNKNOWN",
+                                       "INVALID_ARGUMENT",
+                                       "DEADLINE_EXCEEDED",
+                                       "NOT_FOUND",
+                                       "ALREADY_EXISTS",
+                                       "PERMISSION_DENIED",
+                                       "RESOURCE_EXHAUSTED",
+                                       "FAILED_PRECONDITION",
+                                       "ABORTED",
+                                       "OUT_OF_RANGE",
+                                       "UNIMPLEMENTED",
+                                       "INTERNAL",
+                                       "UNAVAILABLE",
+                                       "DATA_LOSS",
+                                       "UNAUTHENTICATED"};
   return code >= 0 && code <= 16 ? kNames[code] : "code " + std::to_string(code);
 }
 
@@ -230,7 +246,8 @@ class Replay {
     const grpc::Status status = Connect();
     int code = kExitOk;
     if (!status.ok()) {
-      code = status.error_code() == grpc::StatusCode::UNAVAILABLE ? kExitUnavailable : kExitServerError;
+      code = status.error_code() == grpc::StatusCode::UNAVAILABLE ? kExitUnavailable
+                                                                  : kExitServerError;
       std::cerr << "error: " << (started_ ? "the server ended the session: " : "session refused: ")
                 << DescribeStatus(status) << "\n";
     }
@@ -285,7 +302,8 @@ class Replay {
       if (ok) {
         context_->TryCancel();
         (void)stream_->Finish();
-        return grpc::Status(grpc::StatusCode::INTERNAL, "the server's first message is not `started`");
+        return grpc::Status(grpc::StatusCode::INTERNAL,
+                            "the server's first message is not `started`");
       }
       const grpc::Status status = stream_->Finish();
       if (status.error_code() != grpc::StatusCode::UNAVAILABLE || attempt >= o_.tries) {
@@ -304,7 +322,8 @@ class Replay {
       std::cout << "session " << started_msg_.session_id() << ": model " << o_.model << ", scene "
                 << started_msg_.scene_name() << ", " << started_msg_.tasks_size() << " tasks, "
                 << (client_mode() ? "client-ticked (deterministic)" : "timed, real-time")
-                << ", tick " << started_msg_.tick_period() << " s, seed " << started_msg_.seed() << "\n";
+                << ", tick " << started_msg_.tick_period() << " s, seed " << started_msg_.seed()
+                << "\n";
     }
     if (client_mode()) {
       StreamLockstep();
@@ -338,7 +357,8 @@ class Replay {
   // then wait for its tick.
   void StreamLockstep() {
     const double t0 = motion_.time(0);
-    const double period = started_msg_.tick_period() > 0 ? started_msg_.tick_period() : o_.tick_period;
+    const double period =
+        started_msg_.tick_period() > 0 ? started_msg_.tick_period() : o_.tick_period;
     int next_pose = 0;
     for (int k = 1;; ++k) {
       const double t = t0 + k * period;
@@ -379,12 +399,14 @@ class Replay {
     // Sleeps until `t` unless the call ends first (false).
     const auto sleep_until = [&ended](Clock::time_point t) {
       while (!ended && Clock::now() < t) {
-        std::this_thread::sleep_for(std::min<Clock::duration>(t - Clock::now(), std::chrono::milliseconds(20)));
+        std::this_thread::sleep_for(
+            std::min<Clock::duration>(t - Clock::now(), std::chrono::milliseconds(20)));
       }
       return !ended;
     };
     const auto at = [](Clock::time_point start, double seconds) {
-      return start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
+      return start +
+             std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
     };
     std::thread writer([&] {
       const double t0 = motion_.time(0);
@@ -501,7 +523,8 @@ class Replay {
           rt.best_trajectory.resize(planning::kArmDof, 0);
           break;
         }
-        for (int j = 0; j < planning::kArmDof; ++j) rt.best_trajectory(j, c) = points[c].positions(j);
+        for (int j = 0; j < planning::kArmDof; ++j)
+          rt.best_trajectory(j, c) = points[c].positions(j);
       }
     }
     rt.task_costs.assign(static_cast<size_t>(started_msg_.tasks_size()), std::nan(""));
@@ -517,8 +540,9 @@ class Replay {
   }
 
   std::string ClassName(int k) const {
-    return k >= 0 && k < started_msg_.model().classes_size() ? started_msg_.model().classes(k).name()
-                                                              : "class " + std::to_string(k);
+    return k >= 0 && k < started_msg_.model().classes_size()
+               ? started_msg_.model().classes(k).name()
+               : "class " + std::to_string(k);
   }
   std::string TaskName(int k) const {
     return k >= 0 && k < started_msg_.tasks_size() ? started_msg_.tasks(k).name() : "none";
@@ -536,7 +560,8 @@ class Replay {
     const double cost = rt.best_task >= 0 && rt.best_task < static_cast<int>(rt.task_costs.size())
                             ? rt.task_costs[static_cast<size_t>(rt.best_task)]
                             : std::nan("");
-    std::snprintf(line, sizeof line, "tick %4d  t %6.2f s  %-10s %5.3f  best %-8s cost %10.4g  latency %7.1f ms%s",
+    std::snprintf(line, sizeof line,
+                  "tick %4d  t %6.2f s  %-10s %5.3f  best %-8s cost %10.4g  latency %7.1f ms%s",
                   rt.tick, rt.time, top >= 0 ? ClassName(top).c_str() : "-",
                   top >= 0 ? rt.class_probabilities[static_cast<size_t>(top)] : 0.0,
                   TaskName(rt.best_task).c_str(), cost, 1e3 * rec.latency,
@@ -602,7 +627,8 @@ class Replay {
     s["task_switches"] = switches;
     s["interference"] = {
         {"best_occupancy_cost_sum", occupancy_cost},
-        {"min_clearance_m", std::isfinite(min_clearance) ? nlohmann::json(min_clearance) : nlohmann::json()},
+        {"min_clearance_m",
+         std::isfinite(min_clearance) ? nlohmann::json(min_clearance) : nlohmann::json()},
         {"ticks_in_contact", contact_ticks}};
     s["latency_ms"] = {{"p50", Percentile(latencies, 0.5)},
                        {"p90", Percentile(latencies, 0.9)},
@@ -614,7 +640,9 @@ class Replay {
       for (int k = 0; k < last.class_probabilities_size(); ++k) {
         if (top < 0 || last.class_probabilities(k) > last.class_probabilities(top)) top = k;
       }
-      if (top >= 0) s["final_class"] = {{"name", ClassName(top)}, {"probability", last.class_probabilities(top)}};
+      if (top >= 0)
+        s["final_class"] = {{"name", ClassName(top)},
+                            {"probability", last.class_probabilities(top)}};
       s["skipped_ticks"] = last.skipped_ticks();
       s["overrun_ticks"] = last.overrun_ticks();
       if (last.has_occupancy()) s["occupancy_threshold"] = last.occupancy().threshold();
@@ -631,9 +659,10 @@ class Replay {
     if (!out) throw std::runtime_error(path + ": write failed");
     if (!o_.quiet) {
       char line[200];
-      std::snprintf(line, sizeof line, "task chosen: %s (since tick %d), latency p50 %.1f ms, p99 %.1f ms",
-                    summary_["task_chosen"].get<std::string>().c_str(), summary_["switch_tick"].get<int>(),
-                    summary_["latency_ms"]["p50"].get<double>(), summary_["latency_ms"]["p99"].get<double>());
+      std::snprintf(
+          line, sizeof line, "task chosen: %s (since tick %d), latency p50 %.1f ms, p99 %.1f ms",
+          summary_["task_chosen"].get<std::string>().c_str(), summary_["switch_tick"].get<int>(),
+          summary_["latency_ms"]["p50"].get<double>(), summary_["latency_ms"]["p99"].get<double>());
       std::cout << line << "\n";
       std::cout << "wrote " << o_.out << "/ticks.jsonl and " << o_.out << "/summary.json\n";
     }
@@ -641,8 +670,8 @@ class Replay {
 
   void WriteHtml() {
     ReportInput in;
-    in.title = "Foresight replay: " + std::filesystem::path(o_.motion).filename().string() + " / model " +
-               o_.model + " / " + started_msg_.scene_name();
+    in.title = "Foresight replay: " + std::filesystem::path(o_.motion).filename().string() +
+               " / model " + o_.model + " / " + started_msg_.scene_name();
     const v1::GridSpec& g = started_msg_.model().grid();
     in.grid.origin = Eigen::Vector3d(g.origin().x(), g.origin().y(), g.origin().z());
     in.grid.dims = Eigen::Vector3i(g.nx(), g.ny(), g.nz());
@@ -714,33 +743,46 @@ CommandRunner RegisterReplay(CLI::App& app) {
       ->required();
   cmd->add_option("--trajectory", o->trajectory,
                   "Trajectory of a compound file to play, 0-based (raw files: 0)")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--scene", o->scene,
                   "Scene: a scene JSON file (sent inline) or the id of <scenes-dir>/<id>.json "
                   "(sent as an id; the server must hold it too)")
       ->capture_default_str();
   cmd->add_option("--scenes-dir", o->scenes_dir, "Where scene ids are looked up locally")
-      ->envname("FORESIGHT_SCENES")->capture_default_str();
-  cmd->add_option("--speed", o->speed, "1: real time (TICK_MODE_TIMED); max: client-ticked, as fast as the server plans")
-      ->capture_default_str()->check(CLI::IsMember({"1", "max"}));
+      ->envname("FORESIGHT_SCENES")
+      ->capture_default_str();
+  cmd->add_option("--speed", o->speed,
+                  "1: real time (TICK_MODE_TIMED); max: client-ticked, as fast as the server plans")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"1", "max"}));
   cmd->add_option("--seed", o->seed, "Seed of the session's random draws")->capture_default_str();
   cmd->add_option("--out", o->out, "Output directory")->capture_default_str();
   cmd->add_option("--tick-period", o->tick_period, "Replanning period, s")
-      ->capture_default_str()->check(CLI::Range(0.001, 10.0));
+      ->capture_default_str()
+      ->check(CLI::Range(0.001, 10.0));
   cmd->add_option("--tail", o->tail, "Keep replanning this long after the last pose, s")
-      ->capture_default_str()->check(CLI::Range(0.0, 60.0));
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 60.0));
   cmd->add_option("--sample-period", o->sample_period,
                   "Seconds between the postures of a compound-file trajectory (index-timed)")
-      ->capture_default_str()->check(CLI::Range(0.001, 1.0));
-  cmd->add_option("--tries", o->tries, "Attempts to open the session while the server is UNAVAILABLE")
-      ->capture_default_str()->check(CLI::Range(1, 20));
-  cmd->add_option("--backoff", o->backoff, "Wait before the second attempt, s (doubles per attempt, at most 8 s)")
-      ->capture_default_str()->check(CLI::Range(0.0, 10.0));
+      ->capture_default_str()
+      ->check(CLI::Range(0.001, 1.0));
+  cmd->add_option("--tries", o->tries,
+                  "Attempts to open the session while the server is UNAVAILABLE")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 20));
+  cmd->add_option("--backoff", o->backoff,
+                  "Wait before the second attempt, s (doubles per attempt, at most 8 s)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 10.0));
   cmd->add_option("--waypoints", o->waypoints, "Planner waypoints (0: the server's default)")
       ->check(CLI::Range(0, 1000));
-  cmd->add_option("--iterations", o->iterations, "Planner iterations per task per tick (0: the server's default)")
+  cmd->add_option("--iterations", o->iterations,
+                  "Planner iterations per task per tick (0: the server's default)")
       ->check(CLI::Range(0, 10000));
-  cmd->add_option("--rollouts", o->rollouts, "Planner rollouts per iteration (0: the server's default)")
+  cmd->add_option("--rollouts", o->rollouts,
+                  "Planner rollouts per iteration (0: the server's default)")
       ->check(CLI::Range(0, 1000));
   cmd->add_flag("!--no-report", o->report, "Do not write report.html");
   cmd->add_flag("--quiet", o->quiet, "No per-tick lines");

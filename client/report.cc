@@ -36,7 +36,8 @@ nlohmann::json Matrix(const Eigen::Isometry3d& X) {
 }
 
 // Distance from point p to the segment [a, b].
-double SegmentDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+double SegmentDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                       const Eigen::Vector3d& b) {
   const Eigen::Vector3d ab = b - a;
   const double len2 = ab.squaredNorm();
   const double s = len2 > 0.0 ? std::clamp((p - a).dot(ab) / len2, 0.0, 1.0) : 0.0;
@@ -47,7 +48,8 @@ double SegmentDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const
 nlohmann::json SceneJson(const planning::Scene& scene) {
   nlohmann::json obstacles = nlohmann::json::array();
   for (const planning::Primitive& p : scene.obstacles) {
-    nlohmann::json o = {{"name", p.name}, {"type", planning::ToString(p.type)}, {"matrix", Matrix(p.X_WS)}};
+    nlohmann::json o = {
+        {"name", p.name}, {"type", planning::ToString(p.type)}, {"matrix", Matrix(p.X_WS)}};
     switch (p.type) {
       case planning::ShapeType::kBox:
         o["size"] = Vec3(p.size);
@@ -62,15 +64,18 @@ nlohmann::json SceneJson(const planning::Scene& scene) {
     }
     obstacles.push_back(std::move(o));
   }
-  return {{"name", scene.name},
-          {"obstacles", std::move(obstacles)},
-          {"workspace", {{"min", Vec3(scene.workspace.min())}, {"max", Vec3(scene.workspace.max())}}}};
+  return {
+      {"name", scene.name},
+      {"obstacles", std::move(obstacles)},
+      {"workspace", {{"min", Vec3(scene.workspace.min())}, {"max", Vec3(scene.workspace.max())}}}};
 }
 
 nlohmann::json TickJson(const ReportTick& t, const ReportInput& input, const SceneGeometry& g) {
   const std::string where = "report tick " + std::to_string(t.tick) + ": ";
-  nlohmann::json j = {{"tick", t.tick}, {"time", Round(t.time, 1e6)},
-                      {"latency_ms", Round(t.latency * 1e3, 1e3)}, {"best", t.best_task}};
+  nlohmann::json j = {{"tick", t.tick},
+                      {"time", Round(t.time, 1e6)},
+                      {"latency_ms", Round(t.latency * 1e3, 1e3)},
+                      {"best", t.best_task}};
   j["spheres"] = Flat(g.SphereCentres(t.robot));
   j["links"] = Flat(g.FrameOrigins(t.robot));
   nlohmann::json tool = nlohmann::json::array();
@@ -219,7 +224,8 @@ void WriteReport(const ReportInput& input, const SceneGeometry& geometry, const 
   data["classes"] = input.class_names;
   data["tasks"] = input.task_names;
   nlohmann::json radii = nlohmann::json::array();
-  for (const planning::CollisionSphere& s : geometry.robot().spheres()) radii.push_back(Round(s.radius));
+  for (const planning::CollisionSphere& s : geometry.robot().spheres())
+    radii.push_back(Round(s.radius));
   data["sphere_radii"] = std::move(radii);
   nlohmann::json ticks = nlohmann::json::array();
   for (const ReportTick& t : input.ticks) ticks.push_back(TickJson(t, input, geometry));

@@ -3,11 +3,10 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <cstdint>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "core/motion/human_model.h"
 #include "core/occupancy/grid_spec.h"
@@ -22,8 +21,7 @@ namespace foresight::client {
 class SceneGeometry {
  public:
   // Throws std::invalid_argument for a scene whose robot placement is invalid.
-  explicit SceneGeometry(const planning::Scene& scene,
-                         const motion::HumanModelParams& human = {});
+  explicit SceneGeometry(const planning::Scene& scene, const motion::HumanModelParams& human = {});
 
   [[nodiscard]] const planning::Scene& scene() const { return scene_; }
   [[nodiscard]] const planning::RobotModel& robot() const { return robot_; }
@@ -57,17 +55,17 @@ class SceneGeometry {
 
 // One replanning tick as the report shows it.
 struct ReportTick {
-  int tick = 0;                      // server tick number (1 = first)
-  double time = 0.0;                 // session-clock time the tick planned from, s
-  Eigen::VectorXd pose;              // latest human pose folded in, 12 DoF, frame R (empty: none)
-  Eigen::VectorXd robot;             // robot joint positions at `time`, rad (kArmDof)
-  Eigen::MatrixXd best_trajectory;   // best plan, rows = joints, cols = waypoints (0 cols: none)
-  int best_task = -1;                // index into ReportInput::task_names; -1: no usable plan
-  std::vector<double> task_costs;    // total cost per task, task order (NaN: no plan)
+  int tick = 0;                     // server tick number (1 = first)
+  double time = 0.0;                // session-clock time the tick planned from, s
+  Eigen::VectorXd pose;             // latest human pose folded in, 12 DoF, frame R (empty: none)
+  Eigen::VectorXd robot;            // robot joint positions at `time`, rad (kArmDof)
+  Eigen::MatrixXd best_trajectory;  // best plan, rows = joints, cols = waypoints (0 cols: none)
+  int best_task = -1;               // index into ReportInput::task_names; -1: no usable plan
+  std::vector<double> task_costs;   // total cost per task, task order (NaN: no plan)
   std::vector<double> class_probabilities;  // posterior, model class order
   // The occupancy set held after this tick: (linear voxel index on the model grid, probability).
   std::vector<std::pair<uint32_t, float>> voxels;
-  double latency = 0.0;              // client-measured latency of this tick, s
+  double latency = 0.0;  // client-measured latency of this tick, s
 };
 
 // Everything report.html draws.

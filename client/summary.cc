@@ -27,18 +27,19 @@ void PrintModelSummary(const model::MotionModel& model, std::ostream& out) {
   const model::ModelInfo& info = model.info();
   const occupancy::GridSpec& g = model.grid();
   out << "model: " << model.num_classes() << " classes, " << info.components
-      << " Gaussians per class over [time, 12 DoF]" << (info.synthetic ? " (trained on SYNTHETIC data)" : "")
-      << "\n";
+      << " Gaussians per class over [time, 12 DoF]"
+      << (info.synthetic ? " (trained on SYNTHETIC data)" : "") << "\n";
   out << "library: " << info.library_path << "\n";
   out << "created: " << info.created_utc << Format(", training took %.3f s", info.training_seconds)
       << ", seed " << info.seed << "\n";
   out << Format("time feature: sample index 0..%d x %.6g; covariance floor %.3g\n",
                 info.samples_per_trajectory - 1, info.time_scale, info.covariance_floor);
   const Eigen::Vector3d hi = g.max_corner();
-  out << Format("grid: %d x %d x %d voxels of %.3f m over [%.2f, %.2f] x [%.2f, %.2f] x [%.2f, %.2f] m; "
-                "surface step %.3f m\n",
-                g.dims.x(), g.dims.y(), g.dims.z(), g.voxel_size, g.origin.x(), hi.x(), g.origin.y(),
-                hi.y(), g.origin.z(), hi.z(), info.surface_step);
+  out << Format(
+      "grid: %d x %d x %d voxels of %.3f m over [%.2f, %.2f] x [%.2f, %.2f] x [%.2f, %.2f] m; "
+      "surface step %.3f m\n",
+      g.dims.x(), g.dims.y(), g.dims.z(), g.voxel_size, g.origin.x(), hi.x(), g.origin.y(), hi.y(),
+      g.origin.z(), hi.z(), info.surface_step);
   if (info.classifier) {
     const model::ClassifierSettings& c = *info.classifier;
     const model::ClassModel& first = model.classes().front();
@@ -65,7 +66,8 @@ void PrintModelSummary(const model::MotionModel& model, std::ostream& out) {
     const model::ClassTrainingStats& s = c.stats;
     out << Format("%-10s %6d %7d %10d %6d %9s %12.4f %10zu\n", c.name.c_str(), s.trajectories_used,
                   s.trajectories_skipped, c.gmm->components(), s.em_iterations,
-                  s.converged ? "yes" : "no", s.mean_log_likelihood, c.swept_volume->indices().size());
+                  s.converged ? "yes" : "no", s.mean_log_likelihood,
+                  c.swept_volume->indices().size());
   }
 }
 
@@ -73,7 +75,7 @@ void PrintCalibration(const prediction::Calibration& cal, std::ostream& out) {
   std::ostringstream line;
   line << std::fixed << "calibration: p = (1 - e(n)) softmax(scores * a(n)) + e(n) / C, n = "
        << (cal.key == prediction::CalibrationKey::kProgress ? "progress (reach)"
-                                                             : "distinct postures")
+                                                            : "distinct postures")
        << ", a and e piecewise linear in log n through (n, a, e):";
   for (size_t j = 0; j < cal.knot_postures.size(); ++j) {
     line << " (" << std::setprecision(0) << cal.knot_postures[j] << ", " << std::setprecision(5)

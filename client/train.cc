@@ -56,10 +56,13 @@ int RunTrain(const TrainOptions& o) {
   params.grid.voxel_size = o.voxel_size;
   params.auto_grid = o.grid_min.empty() && o.grid_dims.empty();
   if (!params.auto_grid && (o.grid_min.empty() || o.grid_dims.empty())) {
-    throw std::invalid_argument("--grid-min and --grid-dims go together (neither: a grid fitted to the library)");
+    throw std::invalid_argument(
+        "--grid-min and --grid-dims go together (neither: a grid fitted to the library)");
   }
-  if (!o.grid_min.empty()) params.grid.origin = Eigen::Vector3d(o.grid_min[0], o.grid_min[1], o.grid_min[2]);
-  if (!o.grid_dims.empty()) params.grid.dims = Eigen::Vector3i(o.grid_dims[0], o.grid_dims[1], o.grid_dims[2]);
+  if (!o.grid_min.empty())
+    params.grid.origin = Eigen::Vector3d(o.grid_min[0], o.grid_min[1], o.grid_min[2]);
+  if (!o.grid_dims.empty())
+    params.grid.dims = Eigen::Vector3i(o.grid_dims[0], o.grid_dims[1], o.grid_dims[2]);
   params.swept.surface_step = o.surface_step;
   params.classifier_hand_weight = o.hand_weight;
   params.classifier_hand_components = o.hand_components;
@@ -67,7 +70,8 @@ int RunTrain(const TrainOptions& o) {
 
   ProgressBar bar("training " + std::to_string(library.classes.size()) + " classes");
   const std::shared_ptr<const model::MotionModel> trained = model::TrainMotionModel(
-      library, params, [&](int done, int total, const std::string& what) { bar.Update(done, total, what); });
+      library, params,
+      [&](int done, int total, const std::string& what) { bar.Update(done, total, what); });
   bar.Finish();
   std::shared_ptr<const model::MotionModel> out = trained;
   if (o.calibrate) {
@@ -102,31 +106,44 @@ CommandRunner RegisterTrain(CLI::App& app) {
       "class on the pelvis translation relative to the first posture, its posterior calibrated "
       "by approximate leave-one-out) and write a model bundle.");
   cmd->add_option("--library", o->library, "Motion library directory (compound or raw layout)")
-      ->required()->check(CLI::ExistingDirectory);
-  cmd->add_option("--out", o->out, "Model bundle file to write (atomically; missing directories are created)")->required();
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd->add_option("--out", o->out,
+                  "Model bundle file to write (atomically; missing directories are created)")
+      ->required();
   cmd->add_option("--components", o->components, "Gaussians per class")
-      ->capture_default_str()->check(CLI::Range(1, 1000));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000));
   cmd->add_option("--seed", o->seed, "Seed of the k-means++ initialisation")->capture_default_str();
   cmd->add_option("--covariance-floor", o->covariance_floor,
                   "Added to every covariance diagonal, squared data units (default 1e-5)")
       ->check(CLI::NonNegativeNumber);
   cmd->add_option("--threads", o->threads, "Worker threads (0 = one per core)")
-      ->capture_default_str()->check(CLI::Range(0, 256));
-  cmd->add_flag("--strict", o->strict, "Refuse a library holding corrupt trajectories instead of skipping them");
+      ->capture_default_str()
+      ->check(CLI::Range(0, 256));
+  cmd->add_flag("--strict", o->strict,
+                "Refuse a library holding corrupt trajectories instead of skipping them");
   cmd->add_option("--voxel-size", o->voxel_size, "Swept-volume voxel edge, m")
-      ->capture_default_str()->check(CLI::Range(0.005, 1.0));
-  cmd->add_option("--grid-min", o->grid_min, "Grid min corner x y z, m, in the library's frame (default: fitted to the library's postures)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.005, 1.0));
+  cmd->add_option("--grid-min", o->grid_min,
+                  "Grid min corner x y z, m, in the library's frame (default: fitted to the "
+                  "library's postures)")
       ->expected(3);
   cmd->add_option("--grid-dims", o->grid_dims, "Grid voxels along x y z (with --grid-min)")
-      ->expected(3)->check(CLI::Range(1, 4096));
+      ->expected(3)
+      ->check(CLI::Range(1, 4096));
   cmd->add_option("--surface-step", o->surface_step, "Human surface sampling step, m")
-      ->capture_default_str()->check(CLI::Range(0.002, 0.5));
+      ->capture_default_str()
+      ->check(CLI::Range(0.002, 0.5));
   cmd->add_option("--hand-weight", o->hand_weight,
                   "Weight of the classifier's second expert per class, which scores the hand's "
                   "displacement since the motion's first posture (0 = posture GMM only)")
-      ->capture_default_str()->check(CLI::Range(0.0, 100.0));
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 100.0));
   cmd->add_option("--hand-components", o->hand_components, "Gaussians per class of the hand expert")
-      ->capture_default_str()->check(CLI::Range(1, 1000));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000));
   cmd->add_flag("--absolute", o->absolute,
                 "Fit the classifier on absolute postures, as the paper does, instead of the "
                 "pelvis translation relative to the motion's first posture. Where the person "
@@ -144,13 +161,16 @@ CommandRunner RegisterInspect(CLI::App& app) {
   auto octomap_dir = std::make_shared<std::string>();
   auto format = std::make_shared<std::string>("bt");
   CLI::App* cmd = app.add_subcommand(
-      "inspect", "Print a model bundle's summary; exit 1 with the reason if it is not a valid bundle.");
+      "inspect",
+      "Print a model bundle's summary; exit 1 with the reason if it is not a valid bundle.");
   cmd->add_option("file", *path, "Model bundle file")->required();
   cmd->add_option("--octomap", *octomap_dir,
                   "Also write each class's swept volume as an OctoMap file DIR/<class>.<format> "
                   "(view with octovis)");
-  cmd->add_option("--format", *format, "OctoMap format: bt (binary occupancy) or ot (full probabilities)")
-      ->capture_default_str()->check(CLI::IsMember({"bt", "ot"}));
+  cmd->add_option("--format", *format,
+                  "OctoMap format: bt (binary occupancy) or ot (full probabilities)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"bt", "ot"}));
   return [path, octomap_dir, format] {
     const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(*path);
     std::cout << *path << "\n";

@@ -1,12 +1,12 @@
 #pragma once
 
+#include <grpcpp/grpcpp.h>
+
 #include <deque>
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <utility>
-
-#include <grpcpp/grpcpp.h>
 
 namespace foresight::server {
 

@@ -15,7 +15,9 @@ class CallCounter {
   class Scope {
    public:
     Scope() = default;
-    explicit Scope(std::shared_ptr<std::atomic<int>> count) : count_(std::move(count)) { ++*count_; }
+    explicit Scope(std::shared_ptr<std::atomic<int>> count) : count_(std::move(count)) {
+      ++*count_;
+    }
     Scope(Scope&& other) noexcept = default;
     Scope& operator=(Scope&& other) noexcept {
       Release();
@@ -43,8 +45,8 @@ class CallCounter {
 
 // One of at most `max` slots counted by `count`: a handle whose last copy gives the slot back (it
 // holds the counter, not its owner), or null when all are taken. Thread-safe.
-[[nodiscard]] inline std::shared_ptr<void> AcquireSlot(const std::shared_ptr<std::atomic<int>>& count,
-                                                       int max) {
+[[nodiscard]] inline std::shared_ptr<void> AcquireSlot(
+    const std::shared_ptr<std::atomic<int>>& count, int max) {
   int current = count->load();
   do {
     if (current >= max) return nullptr;

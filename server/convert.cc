@@ -1,9 +1,9 @@
 #include "server/convert.h"
 
+#include <google/protobuf/util/time_util.h>
+
 #include <cmath>
 #include <string>
-
-#include <google/protobuf/util/time_util.h>
 
 #include "core/model/bundle.h"
 #include "core/motion/trajectory.h"
@@ -37,7 +37,8 @@ std::optional<occupancy::GridSpec> FromProto(const v1::GridSpec& grid, const std
     }
   }
   if (!(std::isfinite(grid.voxel_size()) && grid.voxel_size() > 0.0)) {
-    violations->Add(field + ".voxel_size", "must be finite and > 0 m, got " + std::to_string(grid.voxel_size()));
+    violations->Add(field + ".voxel_size",
+                    "must be finite and > 0 m, got " + std::to_string(grid.voxel_size()));
   }
   if (violations->size() != before) return std::nullopt;
   occupancy::GridSpec out;

@@ -20,8 +20,8 @@ void ToProto(const occupancy::GridSpec& grid, v1::GridSpec* out);
 // "start.options.grid") for a missing origin, non-finite values, non-positive sizes or more than
 // 2^31 voxels.
 [[nodiscard]] std::optional<occupancy::GridSpec> FromProto(const v1::GridSpec& grid,
-                                                          const std::string& field,
-                                                          FieldViolations* violations);
+                                                           const std::string& field,
+                                                           FieldViolations* violations);
 
 // Everything the API says about a stored model.
 void ToProto(const StoredModel& stored, v1::Model* out);

@@ -1,8 +1,8 @@
 #include "server/errors.h"
 
-#include <utility>
-
 #include <grpcpp/support/error_details.h>
+
+#include <utility>
 
 #include "core/common/demand.h"
 #include "google/rpc/error_details.pb.h"

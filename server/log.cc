@@ -1,10 +1,9 @@
 #include "server/log.h"
 
 #include <grpc/support/log.h>
+#include <spdlog/sinks/stdout_sinks.h>
 
 #include <stdexcept>
-
-#include <spdlog/sinks/stdout_sinks.h>
 
 namespace foresight::server {
 namespace {

@@ -1,7 +1,9 @@
 // foresight-server: the Foresight gRPC service.
 #include <pthread.h>
 #include <signal.h>
+#include <spdlog/spdlog.h>
 
+#include <CLI/CLI.hpp>
 #include <atomic>
 #include <cstdlib>
 #include <ctime>
@@ -10,9 +12,6 @@
 #include <iostream>
 #include <string>
 #include <thread>
-
-#include <CLI/CLI.hpp>
-#include <spdlog/spdlog.h>
 
 #include "server/log.h"
 #include "server/server.h"
@@ -65,65 +64,96 @@ int Main(int argc, char** argv) {
   std::string log_level = "info";
   CLI::App app{
       "foresight-server: the Foresight planning service (gRPC).\n"
-      "Serves foresight.v1.ModelService (list, describe, train, upload and delete the human-motion\n"
+      "Serves foresight.v1.ModelService (list, describe, train, upload and delete the "
+      "human-motion\n"
       "models in --models), foresight.v1.PlanningService (online planning sessions over those\n"
-      "models and the scenes in --scenes) plus gRPC health (grpc.health.v1: NOT_SERVING until the models are\n"
+      "models and the scenes in --scenes) plus gRPC health (grpc.health.v1: NOT_SERVING until the "
+      "models are\n"
       "loaded) and reflection. SIGTERM or SIGINT shut it down gracefully (exit 0 within 5 s).\n"
       "Every option can also be set by the environment variable shown beside it."};
   app.get_formatter()->column_width(40);
   app.add_option("--models", o.models_dir,
                  "Directory of model bundles: every <id>.fsb in it is loaded at start (a corrupt "
                  "one is logged and skipped); trained and uploaded models are written there")
-      ->envname("FORESIGHT_MODELS")->required()->check(CLI::ExistingDirectory);
+      ->envname("FORESIGHT_MODELS")
+      ->required()
+      ->check(CLI::ExistingDirectory);
   o.scenes_dir = DefaultScenesDir();
   app.add_option("--scenes", o.scenes_dir,
                  "Directory of scene files: a session's scene_id names <id>.json in it (default: "
                  "the source tree's scenes/, else /usr/share/foresight/scenes)")
-      ->envname("FORESIGHT_SCENES")->capture_default_str()->check(CLI::ExistingDirectory);
+      ->envname("FORESIGHT_SCENES")
+      ->capture_default_str()
+      ->check(CLI::ExistingDirectory);
   app.add_option("--listen", o.listen, "Address to serve on, HOST:PORT (PORT 0 = any free port)")
-      ->envname("FORESIGHT_LISTEN")->capture_default_str();
+      ->envname("FORESIGHT_LISTEN")
+      ->capture_default_str();
   app.add_option("--port-file", o.port_file,
                  "Write the bound port to this file once listening (useful with PORT 0)")
       ->envname("FORESIGHT_PORT_FILE");
   app.add_option("--max-sessions", o.max_sessions,
                  "Concurrent planning sessions; more get RESOURCE_EXHAUSTED")
-      ->envname("FORESIGHT_MAX_SESSIONS")->capture_default_str()->check(CLI::Range(1, 10000));
-  app.add_option("--planning-threads", o.planning_threads, "Planning worker threads (0 = one per core)")
-      ->envname("FORESIGHT_PLANNING_THREADS")->capture_default_str()->check(CLI::Range(0, 1024));
+      ->envname("FORESIGHT_MAX_SESSIONS")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 10000));
+  app.add_option("--planning-threads", o.planning_threads,
+                 "Planning worker threads (0 = one per core)")
+      ->envname("FORESIGHT_PLANNING_THREADS")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 1024));
   app.add_option("--max-tick-time", o.max_tick_time,
                  "Seconds of planning one session's tick may take at most: a session asking for "
                  "a larger planner.time_limit is refused, so no client holds a shared planning "
                  "worker longer")
-      ->envname("FORESIGHT_MAX_TICK_TIME")->capture_default_str()->check(CLI::Range(0.001, 60.0));
+      ->envname("FORESIGHT_MAX_TICK_TIME")
+      ->capture_default_str()
+      ->check(CLI::Range(0.001, 60.0));
   app.add_option("--max-trainings", o.max_trainings,
                  "Concurrent TrainModel calls; more get RESOURCE_EXHAUSTED")
-      ->envname("FORESIGHT_MAX_TRAININGS")->capture_default_str()->check(CLI::Range(1, 64));
+      ->envname("FORESIGHT_MAX_TRAININGS")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 64));
   app.add_option("--training-threads", o.training_threads, "Threads of one training run")
-      ->envname("FORESIGHT_TRAINING_THREADS")->capture_default_str()->check(CLI::Range(1, 256));
+      ->envname("FORESIGHT_TRAINING_THREADS")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 256));
   app.add_option("--max-training-postures", o.max_training_postures,
                  "Postures one TrainModel call may stream (all trajectories together)")
-      ->envname("FORESIGHT_MAX_TRAINING_POSTURES")->capture_default_str()
+      ->envname("FORESIGHT_MAX_TRAINING_POSTURES")
+      ->capture_default_str()
       ->check(CLI::Range(int64_t{2}, int64_t{100000000}));
   app.add_option("--max-message-size", o.max_message_bytes,
                  "Largest message received or sent, bytes (uploads are one message)")
-      ->envname("FORESIGHT_MAX_MESSAGE_SIZE")->capture_default_str()
+      ->envname("FORESIGHT_MAX_MESSAGE_SIZE")
+      ->capture_default_str()
       ->check(CLI::Range(1024, 1 << 30));
-  app.add_option("--keepalive-time", o.keepalive_time, "Seconds between keepalive pings to a client")
-      ->envname("FORESIGHT_KEEPALIVE_TIME")->capture_default_str()->check(CLI::Range(1.0, 7200.0));
+  app.add_option("--keepalive-time", o.keepalive_time,
+                 "Seconds between keepalive pings to a client")
+      ->envname("FORESIGHT_KEEPALIVE_TIME")
+      ->capture_default_str()
+      ->check(CLI::Range(1.0, 7200.0));
   app.add_option("--keepalive-timeout", o.keepalive_timeout,
                  "Seconds a ping may go unanswered before the connection is dropped")
-      ->envname("FORESIGHT_KEEPALIVE_TIMEOUT")->capture_default_str()->check(CLI::Range(1.0, 600.0));
+      ->envname("FORESIGHT_KEEPALIVE_TIMEOUT")
+      ->capture_default_str()
+      ->check(CLI::Range(1.0, 600.0));
   app.add_option("--shutdown-grace", o.shutdown_grace,
                  "Seconds live calls get to end after SIGTERM before they are cancelled")
-      ->envname("FORESIGHT_SHUTDOWN_GRACE")->capture_default_str()->check(CLI::Range(0.0, 4.0));
+      ->envname("FORESIGHT_SHUTDOWN_GRACE")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 4.0));
   app.add_flag("--reflection,!--no-reflection", o.reflection,
                "Serve gRPC reflection (grpc.reflection.v1alpha, for grpcurl and friends)")
-      ->envname("FORESIGHT_REFLECTION")->capture_default_str();
-  app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off (stderr, one line per event)")
-      ->envname("FORESIGHT_LOG_LEVEL")->capture_default_str();
+      ->envname("FORESIGHT_REFLECTION")
+      ->capture_default_str();
+  app.add_option("--log-level", log_level,
+                 "trace, debug, info, warn, error or off (stderr, one line per event)")
+      ->envname("FORESIGHT_LOG_LEVEL")
+      ->capture_default_str();
   // Testing aid, not shown in --help.
   app.add_option("--load-gate", o.load_gate, "Load the models only once this file exists")
-      ->envname("FORESIGHT_LOAD_GATE")->group("");
+      ->envname("FORESIGHT_LOAD_GATE")
+      ->group("");
 
   try {
     app.parse(argc, argv);
@@ -148,7 +178,8 @@ int Main(int argc, char** argv) {
     try {
       server.LoadModels();
     } catch (const std::exception& e) {
-      spdlog::critical("event=load_failed models={} error={}", LogValue(o.models_dir), LogValue(e.what()));
+      spdlog::critical("event=load_failed models={} error={}", LogValue(o.models_dir),
+                       LogValue(e.what()));
       code = kExitFailure;
       server.Shutdown();
     }

@@ -1,5 +1,7 @@
 #include "server/model_service.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -8,8 +10,6 @@
 #include <stdexcept>
 #include <string>
 #include <utility>
-
-#include <spdlog/spdlog.h>
 
 #include "core/common/demand.h"
 #include "core/model/bundle.h"
@@ -70,8 +70,11 @@ void LogCall(const char* method, const grpc::Status& status, Clock::time_point s
 class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainModelResponse> {
  public:
   TrainStream(grpc::CallbackServerContext* context, ModelServiceImpl* service)
-      : BidiStream(context), service_(service), call_(service->calls_.Enter()),
-        request_(service->options_.training), start_(Clock::now()) {}
+      : BidiStream(context),
+        service_(service),
+        call_(service->calls_.Enter()),
+        request_(service->options_.training),
+        start_(Clock::now()) {}
 
   void Fail(const grpc::Status& status) {
     // Before the client sees the status, so that it may start again at once.
@@ -92,8 +95,9 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
         return OnStart(message.start());
       case v1::TrainModelRequest::kTrajectory: {
         if (!request_.started()) {
-          return Fail(grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
-                                   "trajectory before start: the first TrainModel message must be start"));
+          return Fail(
+              grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
+                           "trajectory before start: the first TrainModel message must be start"));
         }
         const grpc::Status added = request_.Add(message.trajectory());
         if (!added.ok()) Fail(added);
@@ -127,8 +131,9 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
     ack.mutable_progress()->set_stage(v1::TRAINING_STAGE_RECEIVING);
     ack.mutable_progress()->set_classes_total(static_cast<int>(request_.library().classes.size()));
     SendReliable(std::move(ack));
-    spdlog::info("event=train_started model_id={} classes={} peer={}", LogValue(request_.model_id()),
-                 request_.library().classes.size(), LogValue(context()->peer()));
+    spdlog::info("event=train_started model_id={} classes={} peer={}",
+                 LogValue(request_.model_id()), request_.library().classes.size(),
+                 LogValue(context()->peer()));
   }
 
   void OnReadsDone() override {
@@ -141,7 +146,8 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
     v1::TrainModelResponse progress;
     progress.mutable_progress()->set_stage(v1::TRAINING_STAGE_FITTING);
     progress.mutable_progress()->set_trajectories_received(request_.trajectories());
-    progress.mutable_progress()->set_classes_total(static_cast<int>(request_.library().classes.size()));
+    progress.mutable_progress()->set_classes_total(
+        static_cast<int>(request_.library().classes.size()));
     SendLatest(std::move(progress));
     std::shared_ptr<TrainStream> self = std::static_pointer_cast<TrainStream>(shared_from_this());
     if (!service_->training_pool_->TrySubmit([self] { self->Train(); })) {
@@ -162,27 +168,29 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
     const int total = static_cast<int>(request_.library().classes.size());
     std::shared_ptr<const model::MotionModel> trained;
     try {
-      trained = model::TrainMotionModel(
-          request_.library(), request_.params(), [this](int done, int all, const std::string& what) {
-            v1::TrainModelResponse progress;
-            v1::TrainingProgress* p = progress.mutable_progress();
-            p->set_stage(v1::TRAINING_STAGE_FITTING);
-            p->set_trajectories_received(request_.trajectories());
-            p->set_classes_done(done);
-            p->set_classes_total(all);
-            p->set_last_class(what);
-            SendLatest(std::move(progress));
-          });
+      trained = model::TrainMotionModel(request_.library(), request_.params(),
+                                        [this](int done, int all, const std::string& what) {
+                                          v1::TrainModelResponse progress;
+                                          v1::TrainingProgress* p = progress.mutable_progress();
+                                          p->set_stage(v1::TRAINING_STAGE_FITTING);
+                                          p->set_trajectories_received(request_.trajectories());
+                                          p->set_classes_done(done);
+                                          p->set_classes_total(all);
+                                          p->set_last_class(what);
+                                          SendLatest(std::move(progress));
+                                        });
     } catch (const std::invalid_argument& e) {
       return Fail(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
                                std::string("the library cannot be trained: ") + e.what()));
     } catch (const std::exception& e) {
       spdlog::error("event=train_internal_error model_id={} seed={} error={}",
                     LogValue(request_.model_id()), request_.params().gmm.seed, LogValue(e.what()));
-      return Fail(grpc::Status(grpc::StatusCode::INTERNAL, std::string("training failed: ") + e.what()));
+      return Fail(
+          grpc::Status(grpc::StatusCode::INTERNAL, std::string("training failed: ") + e.what()));
     }
     if (cancelled_ || finishing()) {
-      spdlog::info("event=train_discarded model_id={} reason=call_ended", LogValue(request_.model_id()));
+      spdlog::info("event=train_discarded model_id={} reason=call_ended",
+                   LogValue(request_.model_id()));
       return;
     }
     v1::TrainModelResponse saving;
@@ -200,7 +208,8 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
     ReleaseSlot();
     if (stored.status != StoreStatus::kOk) {
       if (stored.status == StoreStatus::kIoError) {
-        spdlog::error("event=store_failed model_id={} error={}", LogValue(id), LogValue(stored.message));
+        spdlog::error("event=store_failed model_id={} error={}", LogValue(id),
+                      LogValue(stored.message));
       }
       return Fail(FromStoreResult(stored));
     }
@@ -208,9 +217,11 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
     ToProto(*stored.model, done.mutable_model());
     SendReliable(std::move(done));
     FinishWith(grpc::Status::OK, /*flush=*/true);
-    spdlog::info("event=model_trained model_id={} classes={} trajectories={} postures={} seed={} ms={:.0f} file={}",
-                 LogValue(id), total, request_.trajectories(), request_.postures(),
-                 request_.params().gmm.seed, MillisSince(start_), LogValue(stored.model->path));
+    spdlog::info(
+        "event=model_trained model_id={} classes={} trajectories={} postures={} seed={} ms={:.0f} "
+        "file={}",
+        LogValue(id), total, request_.trajectories(), request_.postures(),
+        request_.params().gmm.seed, MillisSince(start_), LogValue(stored.model->path));
   }
 
   // Gives the training slot back (idempotent; the call's threads and the training run may both
@@ -225,9 +236,12 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
   std::atomic<bool> cancelled_{false};
 };
 
-ModelServiceImpl::ModelServiceImpl(ModelStore* store, WorkerPool* io_pool, WorkerPool* training_pool,
-                                   ModelServiceOptions options)
-    : store_(store), io_pool_(io_pool), training_pool_(training_pool), options_(std::move(options)) {}
+ModelServiceImpl::ModelServiceImpl(ModelStore* store, WorkerPool* io_pool,
+                                   WorkerPool* training_pool, ModelServiceOptions options)
+    : store_(store),
+      io_pool_(io_pool),
+      training_pool_(training_pool),
+      options_(std::move(options)) {}
 
 ModelServiceImpl::~ModelServiceImpl() = default;
 
@@ -284,7 +298,8 @@ grpc::ServerUnaryReactor* ModelServiceImpl::GetModel(grpc::CallbackServerContext
     if (m) {
       ToProto(*m, response->mutable_model());
     } else {
-      status = grpc::Status(grpc::StatusCode::NOT_FOUND, "model '" + request->model_id() + "' not found");
+      status = grpc::Status(grpc::StatusCode::NOT_FOUND,
+                            "model '" + request->model_id() + "' not found");
     }
   }
   LogCall("GetModel", status, start, request->model_id());
@@ -292,8 +307,8 @@ grpc::ServerUnaryReactor* ModelServiceImpl::GetModel(grpc::CallbackServerContext
   return reactor;
 }
 
-grpc::ServerBidiReactor<v1::TrainModelRequest, v1::TrainModelResponse>* ModelServiceImpl::TrainModel(
-    grpc::CallbackServerContext* context) {
+grpc::ServerBidiReactor<v1::TrainModelRequest, v1::TrainModelResponse>*
+ModelServiceImpl::TrainModel(grpc::CallbackServerContext* context) {
   auto stream = std::make_shared<TrainStream>(context, this);
   {
     std::lock_guard<std::mutex> lock(streams_mutex_);
@@ -302,7 +317,8 @@ grpc::ServerBidiReactor<v1::TrainModelRequest, v1::TrainModelResponse>* ModelSer
                    streams_.end());
     streams_.push_back(stream);
   }
-  if (shutting_down_) stream->Fail(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down"));
+  if (shutting_down_)
+    stream->Fail(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down"));
   return BidiStream<v1::TrainModelRequest, v1::TrainModelResponse>::Start(std::move(stream));
 }
 
@@ -314,7 +330,8 @@ grpc::Status ModelServiceImpl::Upload(const v1::UploadModelRequest& request,
   } catch (const InternalError& e) {
     spdlog::error("event=upload_internal_error model_id={} error={}", LogValue(request.model_id()),
                   LogValue(e.what()));
-    return grpc::Status(grpc::StatusCode::INTERNAL, std::string("bundle check failed: ") + e.what());
+    return grpc::Status(grpc::StatusCode::INTERNAL,
+                        std::string("bundle check failed: ") + e.what());
   } catch (const std::exception& e) {
     return InvalidField("bundle", e.what());
   }
@@ -323,7 +340,8 @@ grpc::Status ModelServiceImpl::Upload(const v1::UploadModelRequest& request,
   const StoreResult stored = store_->Add(id, std::move(parsed));
   if (stored.status != StoreStatus::kOk) {
     if (stored.status == StoreStatus::kIoError) {
-      spdlog::error("event=store_failed model_id={} error={}", LogValue(id), LogValue(stored.message));
+      spdlog::error("event=store_failed model_id={} error={}", LogValue(id),
+                    LogValue(stored.message));
     }
     return FromStoreResult(stored);
   }
@@ -340,10 +358,12 @@ grpc::ServerUnaryReactor* ModelServiceImpl::UploadModel(grpc::CallbackServerCont
   CallCounter::Scope call = calls_.Enter();
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
   grpc::Status status = Availability();
-  if (status.ok() && !request->model_id().empty()) status = CheckId(request->model_id(), "model_id");
+  if (status.ok() && !request->model_id().empty())
+    status = CheckId(request->model_id(), "model_id");
   if (status.ok() && request->bundle().empty()) status = InvalidField("bundle", "required");
   if (status.ok() && !request->model_id().empty() && store_->Contains(request->model_id())) {
-    status = grpc::Status(grpc::StatusCode::ALREADY_EXISTS, "model '" + request->model_id() + "' already exists");
+    status = grpc::Status(grpc::StatusCode::ALREADY_EXISTS,
+                          "model '" + request->model_id() + "' already exists");
   }
   if (!status.ok()) {
     LogCall("UploadModel", status, start, request->model_id());
@@ -358,7 +378,8 @@ grpc::ServerUnaryReactor* ModelServiceImpl::UploadModel(grpc::CallbackServerCont
     reactor->Finish(result);
   });
   if (!queued) {
-    status = grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "server busy: too many uploads in progress");
+    status = grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                          "server busy: too many uploads in progress");
     LogCall("UploadModel", status, start, request->model_id());
     reactor->Finish(status);
   }

@@ -17,7 +17,7 @@ class TrainStream;
 
 // Settings of the ModelService.
 struct ModelServiceOptions {
-  int max_trainings = 1;   // TrainModel calls holding a training slot at once (>= 1)
+  int max_trainings = 1;    // TrainModel calls holding a training slot at once (>= 1)
   TrainingLimits training;  // per-call library bounds and training threads
 };
 

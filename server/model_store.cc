@@ -23,7 +23,8 @@ bool IsIdChar(char c, bool first) {
 
 // ".<name>.fsb.tmp.<pid>", what model::WriteBundleFile leaves behind if it is interrupted.
 bool IsBundleTemporary(const std::string& name) {
-  return name.size() > 1 && name[0] == '.' && name.find(std::string(kExtension) + ".tmp.") != std::string::npos;
+  return name.size() > 1 && name[0] == '.' &&
+         name.find(std::string(kExtension) + ".tmp.") != std::string::npos;
 }
 
 }  // namespace
@@ -50,7 +51,8 @@ LoadReport ModelStore::LoadAll() {
       if (!ec) report.removed_temporaries.push_back(entry.path().string());
       continue;
     }
-    if (entry.path().extension() == kExtension && entry.is_regular_file()) files.push_back(entry.path());
+    if (entry.path().extension() == kExtension && entry.is_regular_file())
+      files.push_back(entry.path());
   }
   std::sort(files.begin(), files.end());
 
@@ -103,7 +105,8 @@ size_t ModelStore::size() const {
   return models_.size();
 }
 
-StoreResult ModelStore::Add(const std::string& id, std::shared_ptr<const model::MotionModel> model) {
+StoreResult ModelStore::Add(const std::string& id,
+                            std::shared_ptr<const model::MotionModel> model) {
   FORESIGHT_DEMAND(IsValidId(id) && model != nullptr);
   const std::string path = PathOf(id);
   {
@@ -142,7 +145,8 @@ StoreResult ModelStore::Add(const std::string& id, std::shared_ptr<const model::
 StoreResult ModelStore::Remove(const std::string& id) {
   std::lock_guard<std::mutex> lock(mutex_);
   const auto it = models_.find(id);
-  if (it == models_.end()) return {StoreStatus::kNotFound, std::nullopt, "model '" + id + "' not found"};
+  if (it == models_.end())
+    return {StoreStatus::kNotFound, std::nullopt, "model '" + id + "' not found"};
   std::error_code ec;
   fs::remove(it->second.path, ec);
   if (ec) {

@@ -29,8 +29,8 @@ struct SkippedBundle {
 
 // What LoadAll found.
 struct LoadReport {
-  std::vector<std::string> loaded;      // model ids, in load order (sorted by file name)
-  std::vector<SkippedBundle> skipped;   // corrupt bundles and files whose name is not an id
+  std::vector<std::string> loaded;     // model ids, in load order (sorted by file name)
+  std::vector<SkippedBundle> skipped;  // corrupt bundles and files whose name is not an id
   std::vector<std::string> removed_temporaries;  // leftovers of interrupted writes, deleted
 };
 
@@ -73,7 +73,8 @@ class ModelStore {
   [[nodiscard]] size_t size() const;
 
   // Writes `model` to <dir>/<id>.fsb and adds it. Requires IsValidId(id).
-  [[nodiscard]] StoreResult Add(const std::string& id, std::shared_ptr<const model::MotionModel> model);
+  [[nodiscard]] StoreResult Add(const std::string& id,
+                                std::shared_ptr<const model::MotionModel> model);
   // Deletes the file of `id` and removes the model.
   [[nodiscard]] StoreResult Remove(const std::string& id);
 

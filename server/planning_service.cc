@@ -1,18 +1,18 @@
 #include "server/planning_service.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <deque>
 #include <exception>
-#include <cstdio>
 #include <optional>
 #include <random>
 #include <sstream>
 #include <stdexcept>
 #include <utility>
 #include <vector>
-
-#include <spdlog/spdlog.h>
 
 #include "core/common/demand.h"
 #include "core/occupancy/occupancy_predictor.h"
@@ -183,7 +183,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
       }
       case v1::SessionRequest::kTick: {
         if (settings_.tick_mode != v1::TICK_MODE_CLIENT) {
-          return Fail(Precondition("tick needs TICK_MODE_CLIENT (this session ticks on the server's clock)"));
+          return Fail(Precondition(
+              "tick needs TICK_MODE_CLIENT (this session ticks on the server's clock)"));
         }
         if (message.tick().has_time()) {
           if (!std::isfinite(message.tick().time())) {
@@ -207,7 +208,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
 
   void OnStart(const v1::SessionStart& start) {
     SessionSettings settings;
-    const grpc::Status valid = ParseSessionStart(start, &settings, service_->options_.max_tick_time);
+    const grpc::Status valid =
+        ParseSessionStart(start, &settings, service_->options_.max_tick_time);
     if (!valid.ok()) return Fail(valid);
     std::optional<StoredModel> model = service_->models_->Find(settings.model_id);
     if (!model) {
@@ -281,7 +283,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     }
     if (overflow) {
       return Fail(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                               "more than " + std::to_string(service_->options_.max_pending_messages) +
+                               "more than " +
+                                   std::to_string(service_->options_.max_pending_messages) +
                                    " messages wait to be folded in: the client sends faster than "
                                    "the session plans"));
     }
@@ -302,8 +305,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
   void Diagnose(uint64_t seq, grpc::StatusCode code, const std::string& message,
                 const std::string& field) {
     if (diagnostics_.fetch_add(1) >= kMaxDiagnostics) {
-      spdlog::debug("event=diagnostic_dropped session_id={} seq={} error={}", LogValue(id_or_none()),
-                    seq, LogValue(message));
+      spdlog::debug("event=diagnostic_dropped session_id={} seq={} error={}",
+                    LogValue(id_or_none()), seq, LogValue(message));
       return;
     }
     v1::SessionResponse r;
@@ -368,13 +371,15 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
       } catch (const std::exception& ex) {
         spdlog::error("event=session_internal_error session_id={} seed={} error={}",
                       LogValue(id_or_none()), settings_.seed, LogValue(ex.what()));
-        Fail(grpc::Status(grpc::StatusCode::INTERNAL, std::string("planner failure: ") + ex.what()));
+        Fail(
+            grpc::Status(grpc::StatusCode::INTERNAL, std::string("planner failure: ") + ex.what()));
         continue;  // finishing now: clears the queue above
       }
       if (e.kind == EventKind::kTick) {
         std::lock_guard<std::mutex> lock(mutex_);
-        tick_pending_ = std::any_of(events_.begin(), events_.end(),
-                                    [](const Event& later) { return later.kind == EventKind::kTick; });
+        tick_pending_ = std::any_of(events_.begin(), events_.end(), [](const Event& later) {
+          return later.kind == EventKind::kTick;
+        });
         ticked = true;
       }
     }
@@ -408,9 +413,9 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     } catch (const InternalError& e) {  // a bug met while building the scene, not bad input
       spdlog::error("event=session_internal_error session_id={} stage=scene error={}",
                     LogValue(id_or_none()), LogValue(e.what()));
-      return Fail(grpc::Status(grpc::StatusCode::INTERNAL,
-                               "session " + id_or_none() + ": the scene could not be built: " +
-                                   e.what()));
+      return Fail(
+          grpc::Status(grpc::StatusCode::INTERNAL,
+                       "session " + id_or_none() + ": the scene could not be built: " + e.what()));
     } catch (const std::exception& e) {  // LoadScene/ParseScene: invalid_argument; I/O: others
       return Fail(InvalidField(by_id ? "start.scene_id" : "start.scene_json", e.what()));
     }
@@ -476,16 +481,15 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
 
     service_->Register(id_, std::static_pointer_cast<SessionStream>(shared_from_this()));
     if (!SendReliable(std::move(r))) return;
-    spdlog::info("event=session_started session_id={} model_id={} scene={} tick_mode={} "
-                 "execution={} seed={} tasks={} waypoints={} iterations={} label={}",
-                 LogValue(id_), LogValue(s.model_id), LogValue(scene_name_),
-                 TickModeName(s.tick_mode),
-                 s.execution == session::Execution::kReported ? "reported" : "simulated", s.seed,
-                 session_->tasks().size(), s.planner.waypoints, s.planner.iterations,
-                 LogValue(s.label));
+    spdlog::info(
+        "event=session_started session_id={} model_id={} scene={} tick_mode={} "
+        "execution={} seed={} tasks={} waypoints={} iterations={} label={}",
+        LogValue(id_), LogValue(s.model_id), LogValue(scene_name_), TickModeName(s.tick_mode),
+        s.execution == session::Execution::kReported ? "reported" : "simulated", s.seed,
+        session_->tasks().size(), s.planner.waypoints, s.planner.iterations, LogValue(s.label));
     if (s.tick_mode == v1::TICK_MODE_TIMED) {
-      const auto period = std::chrono::duration_cast<Clock::duration>(
-          std::chrono::duration<double>(s.tick_period));
+      const auto period =
+          std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s.tick_period));
       service_->ticker_.Schedule(Clock::now() + period,
                                  std::static_pointer_cast<SessionStream>(shared_from_this()));
     }
@@ -523,7 +527,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     std::optional<double> time = e.time;
     if (e.timed_index >= 0) {
       if (first_timed_index_ >= 0) {
-        time = timed_origin_ + static_cast<double>(e.timed_index - first_timed_index_) * s.tick_period;
+        time =
+            timed_origin_ + static_cast<double>(e.timed_index - first_timed_index_) * s.tick_period;
       }
     }
     session::SessionTick tick;
@@ -545,7 +550,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
         session_->occupancy().Snapshot(s.threshold));
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      export_ = OccupancyExport{static_cast<uint64_t>(tick.tick), session_->model().grid(), snapshot};
+      export_ =
+          OccupancyExport{static_cast<uint64_t>(tick.tick), session_->model().grid(), snapshot};
     }
     const double snapshot_seconds = SecondsBetween(occupancy_start, Clock::now());
 
@@ -565,7 +571,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
       FillOccupancy(tick_number, *snapshot, replacing, tu->mutable_occupancy());
       tu->set_skipped_ticks(skipped_ticks_.load());
       const Clock::time_point end = Clock::now();
-      tu->mutable_timings()->set_occupancy(tu->timings().occupancy() + SecondsBetween(delta_start, end));
+      tu->mutable_timings()->set_occupancy(tu->timings().occupancy() +
+                                           SecondsBetween(delta_start, end));
       tu->mutable_timings()->set_compute(SecondsBetween(start, end));
     });
   }
@@ -577,7 +584,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     u->set_time(tick.time);
     u->set_last_seq(last_seq_);
     u->set_poses_received(poses_received_);
-    for (Eigen::Index c = 0; c < tick.posterior.size(); ++c) u->add_class_probabilities(tick.posterior[c]);
+    for (Eigen::Index c = 0; c < tick.posterior.size(); ++c)
+      u->add_class_probabilities(tick.posterior[c]);
     const planning::TickResult& plan = tick.plan;
     for (size_t k = 0; k < plan.tasks.size(); ++k) {
       const planning::TaskPlan& p = plan.tasks[k];
@@ -597,7 +605,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
       const Eigen::MatrixXd& q = p.result.trajectory;
       if (q.cols() >= 2) {
         double dt = p.duration > 0.0 ? p.duration / static_cast<double>(q.cols() - 1) : p.result.dt;
-        if (!(dt > 0.0)) dt = settings_.planner.trajectory_duration / static_cast<double>(q.cols() - 1);
+        if (!(dt > 0.0))
+          dt = settings_.planner.trajectory_duration / static_cast<double>(q.cols() - 1);
         v1::TaskPlan* best = u->mutable_best();
         best->set_task_index(plan.best_task);
         best->set_task_name(p.name);
@@ -630,8 +639,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     }
     before_last_ = held_;
     has_before_last_ = has_held_;
-    const bool keyframe = !has_held_ || force_keyframe_ ||
-                          tick - last_keyframe_tick_ >= settings_.keyframe_interval;
+    const bool keyframe =
+        !has_held_ || force_keyframe_ || tick - last_keyframe_tick_ >= settings_.keyframe_interval;
     out->set_threshold(snapshot.threshold);
     if (keyframe) {
       out->set_keyframe(true);
@@ -756,7 +765,10 @@ void Ticker::Run() {
 PlanningServiceImpl::PlanningServiceImpl(ModelStore* models, SceneStore* scenes,
                                          WorkerPool* planning_pool, WorkerPool* io_pool,
                                          PlanningServiceOptions options)
-    : models_(models), scenes_(scenes), planning_pool_(planning_pool), io_pool_(io_pool),
+    : models_(models),
+      scenes_(scenes),
+      planning_pool_(planning_pool),
+      io_pool_(io_pool),
       options_(options) {
   std::random_device rd;
   id_salt_ = (static_cast<uint64_t>(rd()) << 32) ^ rd();
@@ -833,7 +845,8 @@ grpc::ServerBidiReactor<v1::SessionRequest, v1::SessionResponse>* PlanningServic
     std::lock_guard<std::mutex> lock(mutex_);
     live_[stream.get()] = stream;
   }
-  if (shutting_down_) stream->Fail(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down"));
+  if (shutting_down_)
+    stream->Fail(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down"));
   return BidiStream<v1::SessionRequest, v1::SessionResponse>::Start(std::move(stream));
 }
 
@@ -862,7 +875,8 @@ grpc::ServerUnaryReactor* PlanningServiceImpl::GetOccupancy(grpc::CallbackServer
     }
     const float threshold = request->occupancy_threshold();
     if (threshold != 0.f) {
-      if (!(std::isfinite(threshold) && threshold > params.clamping_min && threshold < params.clamping_max)) {
+      if (!(std::isfinite(threshold) && threshold > params.clamping_min &&
+            threshold < params.clamping_max)) {
         v.Add("occupancy_threshold", "must be in (0, 1), got " + std::to_string(threshold));
       } else {
         params.occupancy_threshold = threshold;
@@ -878,7 +892,8 @@ grpc::ServerUnaryReactor* PlanningServiceImpl::GetOccupancy(grpc::CallbackServer
                             "no live session '" + request->session_id() + "'");
     } else {
       current = session->CurrentOccupancy();
-      if (!current) status = Precondition("session '" + request->session_id() + "' has not ticked yet");
+      if (!current)
+        status = Precondition("session '" + request->session_id() + "' has not ticked yet");
     }
   }
   if (!status.ok()) {
@@ -886,20 +901,22 @@ grpc::ServerUnaryReactor* PlanningServiceImpl::GetOccupancy(grpc::CallbackServer
     return reactor;
   }
   auto held = std::make_shared<CallCounter::Scope>(std::move(call));
-  const bool queued = io_pool_->TrySubmit([reactor, response, current, format, format_proto, params, held] {
-    grpc::Status result;
-    try {
-      response->set_octomap(occupancy::SerializeOctomap(current->grid, current->snapshot->voxels,
-                                                        format, params));
-      response->set_format(format_proto);
-      response->set_tick(current->tick);
-      ToProto(current->grid, response->mutable_grid());
-      response->set_voxel_count(static_cast<int64_t>(current->snapshot->voxels.size()));
-    } catch (const std::exception& e) {
-      result = grpc::Status(grpc::StatusCode::INTERNAL, std::string("octomap export failed: ") + e.what());
-    }
-    reactor->Finish(result);
-  });
+  const bool queued =
+      io_pool_->TrySubmit([reactor, response, current, format, format_proto, params, held] {
+        grpc::Status result;
+        try {
+          response->set_octomap(occupancy::SerializeOctomap(
+              current->grid, current->snapshot->voxels, format, params));
+          response->set_format(format_proto);
+          response->set_tick(current->tick);
+          ToProto(current->grid, response->mutable_grid());
+          response->set_voxel_count(static_cast<int64_t>(current->snapshot->voxels.size()));
+        } catch (const std::exception& e) {
+          result = grpc::Status(grpc::StatusCode::INTERNAL,
+                                std::string("octomap export failed: ") + e.what());
+        }
+        reactor->Finish(result);
+      });
   if (!queued) {
     reactor->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
                                  "server busy: too many uploads or exports in progress"));

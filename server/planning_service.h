@@ -105,7 +105,7 @@ class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
   std::shared_ptr<std::atomic<int>> sessions_ = std::make_shared<std::atomic<int>>(0);
   Ticker ticker_;
   std::mutex mutex_;
-  std::map<std::string, std::weak_ptr<SessionStream>> by_id_;  // started sessions
+  std::map<std::string, std::weak_ptr<SessionStream>> by_id_;    // started sessions
   std::map<SessionStream*, std::weak_ptr<SessionStream>> live_;  // every live Session call
   uint64_t id_counter_ = 0;
   uint64_t id_salt_ = 0;

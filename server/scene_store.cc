@@ -59,7 +59,8 @@ std::shared_ptr<const session::PlanningWorld> SceneStore::GetOrBuild(const std::
 
 std::shared_ptr<const session::PlanningWorld> SceneStore::FromId(const std::string& id) {
   if (!ModelStore::IsValidId(id)) {
-    throw std::invalid_argument("'" + id + "' is not a valid scene id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
+    throw std::invalid_argument("'" + id +
+                                "' is not a valid scene id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
   }
   if (dir_.empty()) {
     throw std::invalid_argument("the server has no scenes directory (--scenes): send scene_json");

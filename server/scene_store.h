@@ -31,7 +31,7 @@ class SceneStore {
   // The world of a whole scene file's JSON text. Throws std::invalid_argument as ParseScene and
   // BuildPlanningWorld do; `source` names the scene in messages.
   [[nodiscard]] std::shared_ptr<const session::PlanningWorld> FromJson(const std::string& json,
-                                                                     const std::string& source);
+                                                                       const std::string& source);
 
  private:
   // One cache slot: built once under its own mutex.

@@ -1,5 +1,9 @@
 #include "server/server.h"
 
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -10,10 +14,6 @@
 #include <system_error>
 #include <thread>
 #include <utility>
-
-#include <grpcpp/ext/proto_server_reflection_plugin.h>
-#include <grpcpp/health_check_service_interface.h>
-#include <spdlog/spdlog.h>
 
 #include "foresight/v1/model_service.grpc.pb.h"
 #include "foresight/v1/planning_service.grpc.pb.h"
@@ -48,13 +48,17 @@ void ServerOptions::Validate() const {
   if (models_dir.empty()) fail("--models is required");
   if (listen.empty()) fail("--listen must be HOST:PORT");
   if (max_sessions < 1) fail("--max-sessions must be >= 1, got " + std::to_string(max_sessions));
-  if (planning_threads < 0) fail("--planning-threads must be >= 0, got " + std::to_string(planning_threads));
+  if (planning_threads < 0)
+    fail("--planning-threads must be >= 0, got " + std::to_string(planning_threads));
   if (max_trainings < 1) fail("--max-trainings must be >= 1, got " + std::to_string(max_trainings));
-  if (training_threads < 1) fail("--training-threads must be >= 1, got " + std::to_string(training_threads));
+  if (training_threads < 1)
+    fail("--training-threads must be >= 1, got " + std::to_string(training_threads));
   if (max_training_postures < 2) fail("--max-training-postures must be >= 2");
   if (max_message_bytes < 1024) fail("--max-message-size must be >= 1024 bytes");
-  if (!(keepalive_time >= 1.0 && keepalive_time <= 7200.0)) fail("--keepalive-time must be in [1, 7200] s");
-  if (!(keepalive_timeout >= 1.0 && keepalive_timeout <= 600.0)) fail("--keepalive-timeout must be in [1, 600] s");
+  if (!(keepalive_time >= 1.0 && keepalive_time <= 7200.0))
+    fail("--keepalive-time must be in [1, 7200] s");
+  if (!(keepalive_timeout >= 1.0 && keepalive_timeout <= 600.0))
+    fail("--keepalive-timeout must be in [1, 600] s");
   if (!(max_tick_time > 0.0 && max_tick_time <= 60.0)) fail("--max-tick-time must be in (0, 60] s");
   if (!(shutdown_grace >= 0.0 && shutdown_grace <= 4.0)) {
     fail("--shutdown-grace must be in [0, 4] s (SIGTERM must end the server within 5 s)");
@@ -68,19 +72,21 @@ ForesightServer::ForesightServer(ServerOptions options)
   io_pool_ = std::make_unique<WorkerPool>("io", 2, 16);
   // A training gives its slot back just before its pool task returns, so the next slot holder
   // may find every thread still busy for a moment: it waits in the queue (bounded by the cap).
-  training_pool_ = std::make_unique<WorkerPool>("training", options_.max_trainings,
-                                                options_.max_trainings);
+  training_pool_ =
+      std::make_unique<WorkerPool>("training", options_.max_trainings, options_.max_trainings);
   ModelServiceOptions m;
   m.max_trainings = options_.max_trainings;
   m.training.max_postures = options_.max_training_postures;
   m.training.threads = options_.training_threads;
-  model_service_ = std::make_unique<ModelServiceImpl>(&store_, io_pool_.get(), training_pool_.get(), m);
+  model_service_ =
+      std::make_unique<ModelServiceImpl>(&store_, io_pool_.get(), training_pool_.get(), m);
   const int planning_threads =
       options_.planning_threads > 0
           ? options_.planning_threads
           : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
   // Every session has at most one task queued or running, plus one being requeued.
-  planning_pool_ = std::make_unique<WorkerPool>("planning", planning_threads, 2 * options_.max_sessions);
+  planning_pool_ =
+      std::make_unique<WorkerPool>("planning", planning_threads, 2 * options_.max_sessions);
   PlanningServiceOptions p;
   p.max_sessions = options_.max_sessions;
   p.max_tick_time = options_.max_tick_time;
@@ -118,11 +124,12 @@ void ForesightServer::Start() {
                              " (address in use, not an address of this host, or malformed)");
   }
   SetServing(false);
-  spdlog::info("event=listening address={} port={} reflection={} max_message_bytes={} "
-               "keepalive_s={} max_sessions={} planning_threads={} max_trainings={} scenes={}",
-               LogValue(options_.listen), port_, options_.reflection, options_.max_message_bytes,
-               options_.keepalive_time, options_.max_sessions, planning_pool_->threads(),
-               options_.max_trainings, LogValue(options_.scenes_dir));
+  spdlog::info(
+      "event=listening address={} port={} reflection={} max_message_bytes={} "
+      "keepalive_s={} max_sessions={} planning_threads={} max_trainings={} scenes={}",
+      LogValue(options_.listen), port_, options_.reflection, options_.max_message_bytes,
+      options_.keepalive_time, options_.max_sessions, planning_pool_->threads(),
+      options_.max_trainings, LogValue(options_.scenes_dir));
   if (!options_.port_file.empty()) WritePortFile(options_.port_file, port_);
 }
 
@@ -184,7 +191,9 @@ void ForesightServer::Shutdown() {
   spdlog::info("event=shutdown_started grace_s={}", options_.shutdown_grace);
   model_service_->BeginShutdown();
   planning_service_->BeginShutdown();
-  const auto active = [this] { return model_service_->active_calls() + planning_service_->active_calls(); };
+  const auto active = [this] {
+    return model_service_->active_calls() + planning_service_->active_calls();
+  };
   if (server_) {
     // Live calls get the grace period to end. gRPC's own Shutdown would also wait that long for
     // idle client connections to go away, so wait for the server's calls here and then give gRPC

@@ -1,5 +1,7 @@
 #pragma once
 
+#include <grpcpp/grpcpp.h>
+
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -7,8 +9,6 @@
 #include <memory>
 #include <mutex>
 #include <string>
-
-#include <grpcpp/grpcpp.h>
 
 #include "server/model_service.h"
 #include "server/model_store.h"
@@ -21,21 +21,21 @@ namespace foresight::server {
 // Settings of foresight-server (each is also a command-line flag and an environment variable,
 // see main.cc).
 struct ServerOptions {
-  std::string models_dir;               // directory of <id>.fsb model bundles (required)
-  std::string scenes_dir;               // directory of <id>.json scene files ("" = inline only)
+  std::string models_dir;                  // directory of <id>.fsb model bundles (required)
+  std::string scenes_dir;                  // directory of <id>.json scene files ("" = inline only)
   std::string listen = "127.0.0.1:50051";  // HOST:PORT; port 0 picks a free one (see port_file)
-  std::string port_file;                // if set, the bound port is written here once listening
-  int max_sessions = 8;                 // concurrent planning sessions (RESOURCE_EXHAUSTED past it)
-  int planning_threads = 0;             // planning workers; 0 = one per core
-  int max_trainings = 1;                // concurrent TrainModel calls
-  int training_threads = 1;             // threads of one training run
+  std::string port_file;                   // if set, the bound port is written here once listening
+  int max_sessions = 8;      // concurrent planning sessions (RESOURCE_EXHAUSTED past it)
+  int planning_threads = 0;  // planning workers; 0 = one per core
+  int max_trainings = 1;     // concurrent TrainModel calls
+  int training_threads = 1;  // threads of one training run
   int64_t max_training_postures = 1000000;  // postures one TrainModel call may send
-  int max_message_bytes = 64 << 20;     // largest message received or sent, bytes
-  double keepalive_time = 20.0;         // s between server keepalive pings on a connection
-  double keepalive_timeout = 10.0;      // s to wait for a ping's answer before dropping it
-  double shutdown_grace = 3.0;          // s live calls get to end after SIGTERM, then cancelled
-  double max_tick_time = 10.0;          // s, cap on one tick's planning budget, (0, 60]
-  bool reflection = true;               // serve grpc.reflection.v1alpha
+  int max_message_bytes = 64 << 20;         // largest message received or sent, bytes
+  double keepalive_time = 20.0;             // s between server keepalive pings on a connection
+  double keepalive_timeout = 10.0;          // s to wait for a ping's answer before dropping it
+  double shutdown_grace = 3.0;              // s live calls get to end after SIGTERM, then cancelled
+  double max_tick_time = 10.0;              // s, cap on one tick's planning budget, (0, 60]
+  bool reflection = true;                   // serve grpc.reflection.v1alpha
   // Testing aid: load the models only once this file exists (the server stays NOT_SERVING
   // until then), so readiness can be observed deterministically.
   std::string load_gate;
@@ -45,8 +45,9 @@ struct ServerOptions {
 };
 
 // The gRPC server: ModelService over the model store, PlanningService over the models and the
-// scenes, health, reflection, keepalive and message limits, and graceful shutdown. Lifecycle: Start (listening, NOT_SERVING), LoadModels (SERVING),
-// Shutdown (from another thread, e.g. on SIGTERM), Wait.
+// scenes, health, reflection, keepalive and message limits, and graceful shutdown. Lifecycle: Start
+// (listening, NOT_SERVING), LoadModels (SERVING), Shutdown (from another thread, e.g. on SIGTERM),
+// Wait.
 class ForesightServer {
  public:
   // Validates the options and opens the model directory. Throws std::invalid_argument.

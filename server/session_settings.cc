@@ -108,8 +108,10 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
     const v1::RobotTask& t = start.tasks(k);
     const std::string field = "start.tasks[" + std::to_string(k) + "]";
     if (t.name().empty()) v.Add(field + ".name", "required");
-    if (!names.insert(t.name()).second) v.Add(field + ".name", "duplicate task name '" + t.name() + "'");
-    if (t.goal_positions_size() > 0) CheckVector(t.goal_positions(), planning::kArmDof, field + ".goal_positions", &v);
+    if (!names.insert(t.name()).second)
+      v.Add(field + ".name", "duplicate task name '" + t.name() + "'");
+    if (t.goal_positions_size() > 0)
+      CheckVector(t.goal_positions(), planning::kArmDof, field + ".goal_positions", &v);
     s.tasks.push_back(planning::ReplannerTask{t.name(), ToVector(t.goal_positions())});
   }
 
@@ -119,7 +121,9 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
     if (st.velocities_size() != 0) {
       v.Add("start.start_state.velocities", "must be empty: a session starts at rest");
     }
-    if (st.joint_names_size() != 0 && std::vector<std::string>(st.joint_names().begin(), st.joint_names().end()) != RobotJointNames()) {
+    if (st.joint_names_size() != 0 &&
+        std::vector<std::string>(st.joint_names().begin(), st.joint_names().end()) !=
+            RobotJointNames()) {
       v.Add("start.start_state.joint_names", "must be empty or the robot's joint names in order");
     }
     s.start_state = ToVector(st.positions());
@@ -149,7 +153,8 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
   }
 
   if (start.tick_period() != 0.0) {
-    CheckDouble(true, start.tick_period(), 0.0, false, 10.0, "start.tick_period", &s.tick_period, &v);
+    CheckDouble(true, start.tick_period(), 0.0, false, 10.0, "start.tick_period", &s.tick_period,
+                &v);
   }
   s.seed = start.seed();
 
@@ -183,7 +188,8 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
   const v1::PlannerParameters& p = start.planner();
   PlannerSettings& ps = s.planner;
   CheckInt(p.has_waypoints(), p.waypoints(), 7, 1000, "start.planner.waypoints", &ps.waypoints, &v);
-  CheckInt(p.has_iterations(), p.iterations(), 1, 10000, "start.planner.iterations", &ps.iterations, &v);
+  CheckInt(p.has_iterations(), p.iterations(), 1, 10000, "start.planner.iterations", &ps.iterations,
+           &v);
   CheckInt(p.has_rollouts(), p.rollouts(), 1, 1000, "start.planner.rollouts", &ps.rollouts, &v);
   CheckDouble(p.has_trajectory_duration(), p.trajectory_duration(), 0.0, false, 600.0,
               "start.planner.trajectory_duration", &ps.trajectory_duration, &v);
@@ -276,14 +282,17 @@ v1::PlanStatus ToPlanStatus(planning::StompStatus status) {
 
 grpc::Status CheckPose(const v1::HumanPose& pose, const std::string& field) {
   FieldViolations v;
-  if (!std::isfinite(pose.time())) v.Add(field + ".time", "must be finite, got " + Str(pose.time()));
+  if (!std::isfinite(pose.time()))
+    v.Add(field + ".time", "must be finite, got " + Str(pose.time()));
   if (pose.positions_size() != motion::kHumanDof) {
-    v.Add(field + ".positions", "must hold the 12 DoF, got " + std::to_string(pose.positions_size()) + " values");
+    v.Add(field + ".positions",
+          "must hold the 12 DoF, got " + std::to_string(pose.positions_size()) + " values");
   } else {
     for (int d = 0; d < motion::kHumanDof; ++d) {
       if (!std::isfinite(pose.positions(d))) {
         v.Add(field + ".positions[" + std::to_string(d) + "]",
-              std::string(motion::HumanDofNames()[d]) + " must be finite, got " + Str(pose.positions(d)));
+              std::string(motion::HumanDofNames()[d]) + " must be finite, got " +
+                  Str(pose.positions(d)));
       }
     }
   }
@@ -292,11 +301,14 @@ grpc::Status CheckPose(const v1::HumanPose& pose, const std::string& field) {
 
 grpc::Status CheckRobotState(const v1::RobotState& state, const std::string& field) {
   FieldViolations v;
-  if (!std::isfinite(state.time())) v.Add(field + ".time", "must be finite, got " + Str(state.time()));
+  if (!std::isfinite(state.time()))
+    v.Add(field + ".time", "must be finite, got " + Str(state.time()));
   CheckVector(state.positions(), planning::kArmDof, field + ".positions", &v);
-  if (state.velocities_size() != 0) CheckVector(state.velocities(), planning::kArmDof, field + ".velocities", &v);
+  if (state.velocities_size() != 0)
+    CheckVector(state.velocities(), planning::kArmDof, field + ".velocities", &v);
   if (state.joint_names_size() != 0 &&
-      std::vector<std::string>(state.joint_names().begin(), state.joint_names().end()) != RobotJointNames()) {
+      std::vector<std::string>(state.joint_names().begin(), state.joint_names().end()) !=
+          RobotJointNames()) {
     v.Add(field + ".joint_names", "must be empty or the robot's joint names in order");
   }
   return v.empty() ? grpc::Status::OK : v.ToStatus();

@@ -1,12 +1,12 @@
 #pragma once
 
+#include <grpcpp/support/status.h>
+
 #include <Eigen/Core>
 #include <cstdint>
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <grpcpp/support/status.h>
 
 #include "core/planning/replanner.h"
 #include "core/planning/stomp.h"
@@ -32,19 +32,19 @@ struct PlannerSettings {
 // A validated SessionStart with every default filled in.
 struct SessionSettings {
   std::string model_id;
-  std::string scene_id;    // exactly one of scene_id and scene_json is set
+  std::string scene_id;  // exactly one of scene_id and scene_json is set
   std::string scene_json;
   std::vector<planning::ReplannerTask> tasks;  // empty goal = the scene's goal of that name
   Eigen::VectorXd start_state;                 // empty = the scene's start, rad
   PlannerSettings planner;
   v1::TickMode tick_mode = v1::TICK_MODE_TIMED;
-  double tick_period = 0.1;       // s, (0, 10]
+  double tick_period = 0.1;  // s, (0, 10]
   uint64_t seed = 0;
-  float threshold = 0.05f;        // occupancy stream threshold, (0, 1]
-  float epsilon = 0.01f;          // resend when changed by more than this, [0, 1)
-  int keyframe_interval = 50;     // ticks between unrequested keyframes, [1, 100000]
+  float threshold = 0.05f;     // occupancy stream threshold, (0, 1]
+  float epsilon = 0.01f;       // resend when changed by more than this, [0, 1)
+  int keyframe_interval = 50;  // ticks between unrequested keyframes, [1, 100000]
   session::Execution execution = session::Execution::kSimulated;
-  std::string label;              // <= 128 bytes
+  std::string label;  // <= 128 bytes
 };
 
 // Default planning budget of a tick when the client sets none: the tick period in

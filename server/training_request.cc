@@ -1,12 +1,11 @@
 #include "server/training_request.h"
 
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <set>
 #include <string>
-
-#include <Eigen/Core>
 
 #include "core/common/demand.h"
 #include "core/motion/library.h"
@@ -37,14 +36,15 @@ int CountOrDefault(int value, int fallback, int lo, int hi, const std::string& f
   if (value == 0) return fallback;
   if (value < lo || value > hi) {
     violations->Add(field, "must be in " + std::to_string(lo) + ".." + std::to_string(hi) +
-                               " (0 = " + std::to_string(fallback) + "), got " + std::to_string(value));
+                               " (0 = " + std::to_string(fallback) + "), got " +
+                               std::to_string(value));
   }
   return value;
 }
 
 // A zero length means `fallback`; otherwise it must be finite and lie in [lo, hi].
-double LengthOrDefault(double value, double fallback, double lo, double hi, const std::string& field,
-                       FieldViolations* violations) {
+double LengthOrDefault(double value, double fallback, double lo, double hi,
+                       const std::string& field, FieldViolations* violations) {
   if (value == 0.0) return fallback;
   if (!(std::isfinite(value) && value >= lo && value <= hi)) {
     violations->Add(field, "must be in [" + Num(lo) + ", " + Num(hi) + "] (0 = " + Num(fallback) +
@@ -59,11 +59,12 @@ grpc::Status TrainingRequest::Start(const v1::TrainModelStart& start) {
   FORESIGHT_DEMAND(!started_);
   FieldViolations violations;
   if (!start.model_id().empty() && !ModelStore::IsValidId(start.model_id())) {
-    violations.Add("start.model_id",
-                   "'" + start.model_id() + "' is not a valid id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
+    violations.Add("start.model_id", "'" + start.model_id() +
+                                         "' is not a valid id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
   }
   if (start.class_names_size() < 2 || start.class_names_size() > kMaxClasses) {
-    violations.Add("start.class_names", "needs 2.." + std::to_string(kMaxClasses) + " classes, got " +
+    violations.Add("start.class_names", "needs 2.." + std::to_string(kMaxClasses) +
+                                            " classes, got " +
                                             std::to_string(start.class_names_size()));
   }
   std::set<std::string> seen;
@@ -77,7 +78,8 @@ grpc::Status TrainingRequest::Start(const v1::TrainModelStart& start) {
     }
   }
   if (start.library_name().size() > kMaxLabelBytes) {
-    violations.Add("start.library_name", "must be at most " + std::to_string(kMaxLabelBytes) + " bytes");
+    violations.Add("start.library_name",
+                   "must be at most " + std::to_string(kMaxLabelBytes) + " bytes");
   }
 
   const v1::TrainingOptions& o = start.options();
@@ -87,8 +89,8 @@ grpc::Status TrainingRequest::Start(const v1::TrainModelStart& start) {
   p.gmm.seed = o.seed();
   if (o.covariance_floor() != 0.0) {
     if (!(std::isfinite(o.covariance_floor()) && o.covariance_floor() > 0.0)) {
-      violations.Add(opt + "covariance_floor", "must be finite and > 0 (0 = default), got " +
-                                                   Num(o.covariance_floor()));
+      violations.Add(opt + "covariance_floor",
+                     "must be finite and > 0 (0 = default), got " + Num(o.covariance_floor()));
     }
     p.gmm.covariance_floor = o.covariance_floor();
   }
@@ -98,7 +100,8 @@ grpc::Status TrainingRequest::Start(const v1::TrainModelStart& start) {
   p.samples_per_trajectory = CountOrDefault(o.samples_per_trajectory(), 100, 2, 10000,
                                             opt + "samples_per_trajectory", &violations);
   if (!(std::isfinite(o.time_scale()) && o.time_scale() >= 0.0)) {
-    violations.Add(opt + "time_scale", "must be finite and >= 0 (0 = automatic), got " + Num(o.time_scale()));
+    violations.Add(opt + "time_scale",
+                   "must be finite and >= 0 (0 = automatic), got " + Num(o.time_scale()));
   }
   p.time_scale = o.time_scale();
   p.regression_samples = CountOrDefault(o.regression_samples(), 100, 2, 10000,
@@ -109,7 +112,8 @@ grpc::Status TrainingRequest::Start(const v1::TrainModelStart& start) {
     p.auto_grid = false;
   } else {
     p.auto_grid = true;
-    p.grid.voxel_size = LengthOrDefault(o.voxel_size(), 0.05, 0.005, 1.0, opt + "voxel_size", &violations);
+    p.grid.voxel_size =
+        LengthOrDefault(o.voxel_size(), 0.05, 0.005, 1.0, opt + "voxel_size", &violations);
     if (o.has_grid_margin()) {
       if (!(std::isfinite(o.grid_margin()) && o.grid_margin() >= 0.0 && o.grid_margin() <= 10.0)) {
         violations.Add(opt + "grid_margin", "must be in [0, 10] m, got " + Num(o.grid_margin()));
@@ -117,7 +121,8 @@ grpc::Status TrainingRequest::Start(const v1::TrainModelStart& start) {
       p.auto_grid_margin = o.grid_margin();
     }
   }
-  p.swept.surface_step = LengthOrDefault(o.surface_step(), 0.02, 0.002, 0.5, opt + "surface_step", &violations);
+  p.swept.surface_step =
+      LengthOrDefault(o.surface_step(), 0.02, 0.002, 0.5, opt + "surface_step", &violations);
   p.threads = limits_.threads;
   if (!violations.empty()) return violations.ToStatus();
 
@@ -138,12 +143,13 @@ grpc::Status TrainingRequest::Add(const v1::TrainingTrajectory& t) {
   const int classes = static_cast<int>(library_.classes.size());
   if (t.class_index() < 0 || t.class_index() >= classes) {
     violations.Add("trajectory.class_index", "must be in 0.." + std::to_string(classes - 1) +
-                                                 " (start.class_names), got " + std::to_string(t.class_index()));
+                                                 " (start.class_names), got " +
+                                                 std::to_string(t.class_index()));
   }
   const int size = t.positions_size();
   if (size % motion::kHumanDof != 0 || size < 2 * motion::kHumanDof) {
-    violations.Add("trajectory.positions",
-                   "size must be 12 DoF x N postures with N >= 2, got " + std::to_string(size) + " values");
+    violations.Add("trajectory.positions", "size must be 12 DoF x N postures with N >= 2, got " +
+                                               std::to_string(size) + " values");
     return violations.ToStatus();
   }
   const int n = size / motion::kHumanDof;
@@ -163,25 +169,28 @@ grpc::Status TrainingRequest::Add(const v1::TrainingTrajectory& t) {
   if (t.times_size() != 0) {
     if (t.times_size() != n) {
       violations.Add("trajectory.times", "must be empty or hold one time per posture (" +
-                                             std::to_string(n) + "), got " + std::to_string(t.times_size()));
+                                             std::to_string(n) + "), got " +
+                                             std::to_string(t.times_size()));
     } else {
       for (int i = 0; i < n; ++i) {
         if (!(std::abs(t.times(i)) <= kMaxAbsTime)) {
-          violations.Add("trajectory.times[" + std::to_string(i) + "]",
-                         "must be finite and within +-" + Num(kMaxAbsTime) + " s, got " +
-                             Num(t.times(i)));
+          violations.Add(
+              "trajectory.times[" + std::to_string(i) + "]",
+              "must be finite and within +-" + Num(kMaxAbsTime) + " s, got " + Num(t.times(i)));
           break;
         }
         if (i > 0 && t.times(i) < t.times(i - 1)) {
-          violations.Add("trajectory.times[" + std::to_string(i) + "]",
-                         "goes back in time: " + Num(t.times(i)) + " s after " + Num(t.times(i - 1)) + " s");
+          violations.Add(
+              "trajectory.times[" + std::to_string(i) + "]",
+              "goes back in time: " + Num(t.times(i)) + " s after " + Num(t.times(i - 1)) + " s");
           break;
         }
       }
     }
   }
   if (t.source().size() > kMaxLabelBytes) {
-    violations.Add("trajectory.source", "must be at most " + std::to_string(kMaxLabelBytes) + " bytes");
+    violations.Add("trajectory.source",
+                   "must be at most " + std::to_string(kMaxLabelBytes) + " bytes");
   }
   if (!violations.empty()) return violations.ToStatus();
   if (trajectories_ + 1 > limits_.max_trajectories || postures_ + n > limits_.max_postures) {

@@ -1,12 +1,12 @@
 #include "server/worker_pool.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <atomic>
 #include <exception>
 #include <memory>
 #include <utility>
-
-#include <spdlog/spdlog.h>
 
 #include "core/common/demand.h"
 #include "server/log.h"

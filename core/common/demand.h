@@ -20,9 +20,9 @@ class InternalError : public std::logic_error {
 
 // FORESIGHT_DEMAND(cond): an internal invariant that is always checked, in every build type. A
 // failure throws foresight::InternalError naming the file, the line and the condition.
-#define FORESIGHT_DEMAND(cond)                                   \
-  do {                                                           \
-    if (!(cond)) {                                               \
+#define FORESIGHT_DEMAND(cond)                                     \
+  do {                                                             \
+    if (!(cond)) {                                                 \
       throw ::foresight::InternalError(__FILE__, __LINE__, #cond); \
-    }                                                            \
+    }                                                              \
   } while (false)

@@ -1,5 +1,6 @@
 #include "core/eval/evaluation.h"
 
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -10,8 +11,6 @@
 #include <stdexcept>
 #include <string>
 #include <utility>
-
-#include <Eigen/Cholesky>
 
 #include "core/common/csv.h"
 #include "core/common/demand.h"
@@ -37,9 +36,9 @@ struct StreamScores {
 // One test trajectory's outcome.
 struct TestOutcome {
   int label = 0;
-  int index = 0;       // within its class
-  std::string source;  // the trajectory's
-  int fold = 0;  // calibration fold
+  int index = 0;        // within its class
+  std::string source;   // the trajectory's
+  int fold = 0;         // calibration fold
   StreamScores plain;   // as recorded (what calibration is fitted on)
   StreamScores warped;  // with the time warp (== plain when the warp is 1)
 };
@@ -50,7 +49,8 @@ void CheckParams(const EvalParams& p) {
                                 std::to_string(p.time_warp));
   }
   if (!(p.frame_period > 0.0)) {
-    throw std::invalid_argument("frame period must be > 0 s, got " + std::to_string(p.frame_period));
+    throw std::invalid_argument("frame period must be > 0 s, got " +
+                                std::to_string(p.frame_period));
   }
   if (!(p.hand_weight >= 0.0) || !std::isfinite(p.hand_weight)) {
     throw std::invalid_argument("hand weight must be finite and >= 0, got " +
@@ -64,7 +64,8 @@ void CheckParams(const EvalParams& p) {
     throw std::invalid_argument("calibration folds must be >= 2, got " +
                                 std::to_string(p.calibration_folds));
   }
-  if (p.threads < 1) throw std::invalid_argument("threads must be >= 1, got " + std::to_string(p.threads));
+  if (p.threads < 1)
+    throw std::invalid_argument("threads must be >= 1, got " + std::to_string(p.threads));
   if (p.samples_per_trajectory < 2) {
     throw std::invalid_argument("samples per trajectory must be >= 2, got " +
                                 std::to_string(p.samples_per_trajectory));
@@ -113,7 +114,8 @@ StreamScores Stream(const std::shared_ptr<const prediction::ClassifierModel>& mo
 using common::ParallelFor;
 
 std::vector<prediction::CalibrationSample> Samples(const std::vector<TestOutcome>& tests,
-                                                   int exclude_fold, prediction::CalibrationKey key) {
+                                                   int exclude_fold,
+                                                   prediction::CalibrationKey key) {
   std::vector<prediction::CalibrationSample> out;
   for (const TestOutcome& t : tests) {
     if (t.fold == exclude_fold) continue;
@@ -197,7 +199,8 @@ std::vector<prediction::OutlierModel> Outliers(const std::vector<const predictio
                                                double weight, bool per_class) {
   if (!per_class) return {prediction::OutlierModel::Pooled(joints, weight)};
   std::vector<prediction::OutlierModel> out;
-  for (const prediction::Gmm* g : joints) out.push_back(prediction::OutlierModel::Pooled({g}, weight));
+  for (const prediction::Gmm* g : joints)
+    out.push_back(prediction::OutlierModel::Pooled({g}, weight));
   return out;
 }
 
@@ -294,8 +297,7 @@ prediction::Gmm Downdate(const prediction::Gmm& full, const Moments& all, const 
     const Eigen::VectorXd m_all = all.s1.col(k) / n_all;
     const Eigen::VectorXd m_rest = (all.s1.col(k) - held.s1.col(k)) / n_rest;
     const Eigen::MatrixXd c_all = all.s2[k] / n_all - m_all * m_all.transpose();
-    const Eigen::MatrixXd c_rest =
-        (all.s2[k] - held.s2[k]) / n_rest - m_rest * m_rest.transpose();
+    const Eigen::MatrixXd c_rest = (all.s2[k] - held.s2[k]) / n_rest - m_rest * m_rest.transpose();
     Eigen::MatrixXd c = cov[k] + (c_rest - c_all);
     c = 0.5 * (c + c.transpose());
     if (Eigen::LLT<Eigen::MatrixXd>(c).info() != Eigen::Success) continue;  // keep the full one
@@ -420,9 +422,9 @@ motion::Trajectory TimeWarp(const motion::Trajectory& in, double factor) {
   if (factor == 1.0) return in;
   const int n = static_cast<int>(std::lround(in.size() * factor));
   if (n < 2 || in.size() < 2) {
-    throw std::invalid_argument("TimeWarp: " + std::to_string(in.size()) +
-                                " postures warped by " + std::to_string(factor) + " leave " +
-                                std::to_string(n) + " (need >= 2)");
+    throw std::invalid_argument("TimeWarp: " + std::to_string(in.size()) + " postures warped by " +
+                                std::to_string(factor) + " leave " + std::to_string(n) +
+                                " (need >= 2)");
   }
   motion::Trajectory out = motion::ResampleUniform(in, n);
   // Same nominal frame rate: the warped motion lasts `factor` times longer.
@@ -496,8 +498,8 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
     const prediction::UniqueColumns u =
         prediction::DeduplicateColumns(model::HandTrainingData(library.classes[c], spt, ts));
     const prediction::GmmFitParams fit = HandFitParams(params.gmm, params.hand_components);
-    full_hand[c] = std::make_shared<const prediction::Gmm>(
-        prediction::FitGmm(u.data, u.counts, fit).gmm);
+    full_hand[c] =
+        std::make_shared<const prediction::Gmm>(prediction::FitGmm(u.data, u.counts, fit).gmm);
   });
   // The companion of a fold whose held-out class `label` has the refitted hand GMM `refit`
   // (label -1: every class's full fit).
@@ -524,8 +526,8 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
     }
     const Eigen::MatrixXd data = model::ClassTrainingData(rest, spt, ts, params.relative_dofs);
     const prediction::UniqueColumns u = prediction::DeduplicateColumns(data);
-    const prediction::Gmm refit = prediction::RefineGmm(*full[task.label], u.data, u.counts,
-                                                        params.gmm).gmm;
+    const prediction::Gmm refit =
+        prediction::RefineGmm(*full[task.label], u.data, u.counts, params.gmm).gmm;
     auto cm = std::make_shared<prediction::ClassifierModel>(full_model);
     prediction::ClassifierModel own;
     AddExperts(refit, result.scorer, result.chain, result.speed, ts, phase_end, &own);
@@ -551,10 +553,9 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
     out.source = test.source;
     out.fold = task.index % params.calibration_folds;
     out.plain = Stream(cm, test, params.fractions, params.frame_period);
-    out.warped = params.time_warp == 1.0
-                     ? out.plain
-                     : Stream(cm, TimeWarp(test, params.time_warp), params.fractions,
-                              params.frame_period);
+    out.warped = params.time_warp == 1.0 ? out.plain
+                                         : Stream(cm, TimeWarp(test, params.time_warp),
+                                                  params.fractions, params.frame_period);
   });
 
   // Cross-fitted calibration: each test's posterior uses parameters fitted without its fold.
@@ -564,11 +565,12 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
         Samples(tests, f, params.calibration_key), params.calibration_knots, params.calibration_key,
         params.calibration_loss);
   }
-  result.calibration = prediction::FitCalibration(
-      Samples(tests, -1, params.calibration_key), params.calibration_knots, params.calibration_key,
-      params.calibration_loss);
-  Tabulate(tests, params.fractions, classes,
-           [&](const TestOutcome& t) { return fold_calibration[t.fold]; }, &result);
+  result.calibration = prediction::FitCalibration(Samples(tests, -1, params.calibration_key),
+                                                  params.calibration_knots, params.calibration_key,
+                                                  params.calibration_loss);
+  Tabulate(
+      tests, params.fractions, classes,
+      [&](const TestOutcome& t) { return fold_calibration[t.fold]; }, &result);
   for (const motion::MotionClass& c : library.classes) result.class_names.push_back(c.name);
   result.seed = params.gmm.seed;
   result.trajectories = static_cast<int>(tests.size());
@@ -622,8 +624,8 @@ model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
   CheckParams(params);
   const int classes = model.num_classes();
   if (static_cast<int>(library.classes.size()) != classes) {
-    throw std::invalid_argument("the model has " + std::to_string(classes) + " classes, the library " +
-                                std::to_string(library.classes.size()));
+    throw std::invalid_argument("the model has " + std::to_string(classes) +
+                                " classes, the library " + std::to_string(library.classes.size()));
   }
   if (!model.info().classifier) {
     throw std::invalid_argument("CalibrateClassifier: the model holds no classifier settings");
@@ -638,7 +640,8 @@ model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
   const std::shared_ptr<const prediction::ClassifierModel> full = ClassifierFromModel(model);
   const int spt = model.info().samples_per_trajectory;
   const bool own = model.classes().front().classifier_gmm != nullptr;
-  const double ts = own && settings.time_scale > 0.0 ? settings.time_scale : model.info().time_scale;
+  const double ts =
+      own && settings.time_scale > 0.0 ? settings.time_scale : model.info().time_scale;
   const std::vector<int> relative = own ? settings.relative_dofs : std::vector<int>{};
 
   // A class GMM with the data it was fitted on and its responsibilities there: what removing one
@@ -675,7 +678,8 @@ model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
     per_class[c].Prepare(own ? *cls.classifier_gmm : *cls.gmm,
                          model::ClassTrainingData(library.classes[c], spt, ts, relative));
     if (hand) {
-      per_class_hand[c].Prepare(*cls.hand_gmm, model::HandTrainingData(library.classes[c], spt, ts));
+      per_class_hand[c].Prepare(*cls.hand_gmm,
+                                model::HandTrainingData(library.classes[c], spt, ts));
     }
   });
 
@@ -693,8 +697,8 @@ model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
       // As for the posture experts: the held-out class's expert refitted, the outliers kept.
       auto companion = std::make_shared<prediction::ClassifierModel>(*full->companion);
       companion->mixtures[task.label] =
-          HandMixture(per_class_hand[task.label].WithoutTrajectory(task.index, spt),
-                      settings.speed, ts, ts * (spt - 1));
+          HandMixture(per_class_hand[task.label].WithoutTrajectory(task.index, spt), settings.speed,
+                      ts, ts * (spt - 1));
       cm->companion = std::move(companion);
     }
     tests[k].label = task.label;
@@ -705,9 +709,8 @@ model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
   const prediction::CalibrationKey key = settings.progress_step > 0.0
                                              ? params.calibration_key
                                              : prediction::CalibrationKey::kDistinctPostures;
-  settings.calibration =
-      prediction::FitCalibration(Samples(tests, -1, key), params.calibration_knots, key,
-                                 params.calibration_loss);
+  settings.calibration = prediction::FitCalibration(
+      Samples(tests, -1, key), params.calibration_knots, key, params.calibration_loss);
   return settings;
 }
 
@@ -747,8 +750,9 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   result.hand_weight = cm->companion ? cm->companion_weight : 0.0;
   result.time_scale = model.info().time_scale;
   result.classes = model.num_classes();
-  Tabulate(tests, params.fractions, result.classes,
-           [&](const TestOutcome&) { return cm->calibration; }, &result);
+  Tabulate(
+      tests, params.fractions, result.classes, [&](const TestOutcome&) { return cm->calibration; },
+      &result);
   for (const model::ClassModel& c : model.classes()) result.class_names.push_back(c.name);
   result.seed = model.info().seed;
   result.trajectories = static_cast<int>(tests.size());
@@ -767,8 +771,8 @@ EvalResult CombineSeeds(const std::vector<EvalResult>& runs) {
           "CombineSeeds: evaluation " + std::to_string(i) + " has " +
           std::to_string(r.rows.size()) + " fractions, " + std::to_string(r.trajectories) +
           " trajectories and " + std::to_string(r.classes) + " classes, the first " +
-          std::to_string(first.rows.size()) + ", " + std::to_string(first.trajectories) +
-          " and " + std::to_string(first.classes));
+          std::to_string(first.rows.size()) + ", " + std::to_string(first.trajectories) + " and " +
+          std::to_string(first.classes));
     }
     for (size_t f = 0; f < r.rows.size(); ++f) {
       if (r.rows[f].ece_null.size() != first.rows[f].ece_null.size()) {
@@ -833,10 +837,9 @@ WorstEceTest TestWorstEce(const EvalResult& result) {
   t.worst_ece = -1.0;
   for (const FractionMetrics& m : result.rows) {
     if (m.ece_null.size() != draws) {
-      throw std::invalid_argument("TestWorstEce: the row at fraction " +
-                                  std::to_string(m.fraction) + " has " +
-                                  std::to_string(m.ece_null.size()) + " draws, the first " +
-                                  std::to_string(draws));
+      throw std::invalid_argument(
+          "TestWorstEce: the row at fraction " + std::to_string(m.fraction) + " has " +
+          std::to_string(m.ece_null.size()) + " draws, the first " + std::to_string(draws));
     }
     if (m.ece > t.worst_ece) {
       t.worst_ece = m.ece;
@@ -903,8 +906,8 @@ void WriteOutcomesCsv(const std::vector<EvalResult>& runs, std::ostream& out) {
         out << r.seed << ',' << CsvField(names[o.label]) << ',' << CsvField(trajectory) << ','
             << o.index << ',' << std::fixed << std::setprecision(2) << r.rows[f].fraction << ','
             << (predicted < 0 ? std::string("tie") : CsvField(names[predicted])) << ','
-            << (predicted == o.label ? 1 : 0) << std::defaultfloat << std::setprecision(6)
-            << ',' << p.maxCoeff() << ',' << p(o.label);
+            << (predicted == o.label ? 1 : 0) << std::defaultfloat << std::setprecision(6) << ','
+            << p.maxCoeff() << ',' << p(o.label);
         for (Eigen::Index c = 0; c < p.size(); ++c) out << ',' << p(c);
         out << ',' << o.fold << ',' << o.postures[f] << ',' << o.progress[f]
             << std::setprecision(10);
@@ -924,10 +927,14 @@ void WriteSvg(const EvalResult& result, const std::string& title,
   auto esc = [](const std::string& s) {
     std::string o;
     for (char ch : s) {
-      if (ch == '<') o += "&lt;";
-      else if (ch == '>') o += "&gt;";
-      else if (ch == '&') o += "&amp;";
-      else o += ch;
+      if (ch == '<')
+        o += "&lt;";
+      else if (ch == '>')
+        o += "&gt;";
+      else if (ch == '&')
+        o += "&amp;";
+      else
+        o += ch;
     }
     return o;
   };
@@ -986,8 +993,8 @@ void WriteSvg(const EvalResult& result, const std::string& title,
   // Where a perfectly calibrated predictor's ECE would fall (5 to 95% of the draws): the red
   // line above the band is miscalibration, inside it the test set's noise.
   const auto has_draws = [](const FractionMetrics& r) { return !r.ece_null.empty(); };
-  const bool null_band = !result.rows.empty() &&
-                         std::all_of(result.rows.begin(), result.rows.end(), has_draws);
+  const bool null_band =
+      !result.rows.empty() && std::all_of(result.rows.begin(), result.rows.end(), has_draws);
   if (null_band) {
     const auto quantile = [](std::vector<double> v, double q) {
       std::sort(v.begin(), v.end());
@@ -1009,13 +1016,14 @@ void WriteSvg(const EvalResult& result, const std::string& title,
   auto legend_entry = [&](const std::string& label, const std::string& color, bool marker_only) {
     const double ly = kT + 10 + 20 * legend++;
     if (marker_only) {
-      out << "<rect x=\"" << kL + pw + 14 << "\" y=\"" << ly - 5 << "\" width=\"10\" height=\"10\" fill=\""
-          << color << "\"/>\n";
+      out << "<rect x=\"" << kL + pw + 14 << "\" y=\"" << ly - 5
+          << "\" width=\"10\" height=\"10\" fill=\"" << color << "\"/>\n";
     } else {
       out << "<line x1=\"" << kL + pw + 10 << "\" y1=\"" << ly << "\" x2=\"" << kL + pw + 30
           << "\" y2=\"" << ly << "\" stroke=\"" << color << "\" stroke-width=\"2\"/>\n";
     }
-    out << "<text x=\"" << kL + pw + 36 << "\" y=\"" << ly + 4 << "\">" << esc(label) << "</text>\n";
+    out << "<text x=\"" << kL + pw + 36 << "\" y=\"" << ly + 4 << "\">" << esc(label)
+        << "</text>\n";
   };
   legend_entry(
       seeds > 1 ? "recognition, mean of " + std::to_string(seeds) + " seeds" : "recognition",

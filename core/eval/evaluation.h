@@ -1,13 +1,12 @@
 #pragma once
 
+#include <Eigen/Core>
 #include <functional>
 #include <limits>
 #include <memory>
 #include <ostream>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/model/motion_model.h"
 #include "core/model/training.h"
@@ -25,9 +24,9 @@ namespace foresight::eval {
 struct FractionMetrics {
   double fraction = 0.0;     // observed fraction of each test trajectory (evaluator-only knowledge)
   double recognition = 0.0;  // strict argmax accuracy in [0, 1] (ties count as errors)
-  double ece = 0.0;          // expected calibration error, 10 equal-width bins of the top probability
-  double brier = 0.0;        // multi-class Brier score, sum_c (p_c - 1[c = true])^2, averaged
-  double nll = 0.0;          // mean -log p(true class), nats
+  double ece = 0.0;    // expected calibration error, 10 equal-width bins of the top probability
+  double brier = 0.0;  // multi-class Brier score, sum_c (p_c - 1[c = true])^2, averaged
+  double nll = 0.0;    // mean -log p(true class), nats
   double mean_confidence = 0.0;  // mean top-class probability
   int trajectories = 0;
   // Expected ECE of these same posteriors if they were perfectly calibrated (labels drawn from
@@ -210,20 +209,21 @@ using EvalProgress = std::function<void(int done, int total)>;
 // a row is the mean over `runs`, and recognition_sd / _min / _max say how far the seeds spread;
 // the calibration, settings and counts are the first run's, seconds their sum; of several runs
 // the outcomes are left out (they are per seed: keep the runs for WriteOutcomesCsv); ece_null is
-// the mean draw by draw (the draws line up across runs) and ece_p tests the mean ECE against it. One leave-one-out
-// curve moves by 1-3 points with the seed on 200 trajectories, so a comparison between variants
-// (or with a peer) smaller than that needs several seeds. Throws std::invalid_argument for no
-// runs, or runs with different fractions, trajectory counts, classes or numbers of draws.
+// the mean draw by draw (the draws line up across runs) and ece_p tests the mean ECE against it.
+// One leave-one-out curve moves by 1-3 points with the seed on 200 trajectories, so a comparison
+// between variants (or with a peer) smaller than that needs several seeds. Throws
+// std::invalid_argument for no runs, or runs with different fractions, trajectory counts, classes
+// or numbers of draws.
 [[nodiscard]] EvalResult CombineSeeds(const std::vector<EvalResult>& runs);
 
 // The calibration test of a whole curve: its worst ECE against the worst ECE over the rows of each
 // perfectly calibrated draw (FractionMetrics::ece_null). Passing every fraction's own test is not
 // the same thing: of 20 fractions one is expected below 0.05 by chance.
 struct WorstEceTest {
-  double worst_ece = 0.0;  // the largest ece of the rows
-  double fraction = 0.0;   // the row's fraction
+  double worst_ece = 0.0;    // the largest ece of the rows
+  double fraction = 0.0;     // the row's fraction
   std::vector<double> null;  // per draw, its largest ECE over the rows; ascending
-  double p = 0.0;          // share of `null` at least worst_ece
+  double p = 0.0;            // share of `null` at least worst_ece
 };
 
 // Throws std::invalid_argument for no rows, or rows without draws or with different numbers of

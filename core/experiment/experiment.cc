@@ -47,11 +47,14 @@ void ParallelFor(int count, int threads, const std::function<void(int)>& progres
 
 void CheckCommon(const CommonParams& p, const planning::Scene& scene) {
   std::ostringstream msg;
-  if (p.steps < 1) msg << "steps must be >= 1, got " << p.steps;
-  else if (p.held_out < 1) msg << "held_out must be >= 1, got " << p.held_out;
+  if (p.steps < 1)
+    msg << "steps must be >= 1, got " << p.steps;
+  else if (p.held_out < 1)
+    msg << "held_out must be >= 1, got " << p.held_out;
   else if (!(p.frame_period > 0.0 && std::isfinite(p.frame_period)))
     msg << "frame_period must be positive and finite, got " << p.frame_period << " s";
-  else if (p.threads < 1) msg << "threads must be >= 1, got " << p.threads;
+  else if (p.threads < 1)
+    msg << "threads must be >= 1, got " << p.threads;
   else if (std::abs(scene.human_frame.yaw) > 1e-9)
     msg << "scene '" << scene.name << "': human_frame yaw " << scene.human_frame.yaw
         << " rad is not supported (the model's voxel grid is axis-aligned)";
@@ -132,8 +135,8 @@ planning::TrajectoryCost InterferenceOnly(const session::PlanningWorld& world,
 }
 
 // Interference integral of a path whose columns are dt seconds apart (rectangle rule).
-double PathIntegral(const planning::TrajectoryCost& cost, const Eigen::Ref<const Eigen::MatrixXd>& path,
-                    double dt) {
+double PathIntegral(const planning::TrajectoryCost& cost,
+                    const Eigen::Ref<const Eigen::MatrixXd>& path, double dt) {
   planning::CostWorkspace ws;
   bool collides = false;
   double penetration = 0.0;
@@ -158,7 +161,8 @@ struct Plan {
   double dt = 0.0;       // s between columns
 };
 Plan NaivePlan(const session::PlanningWorld& world, const Eigen::VectorXd& start,
-               const Eigen::VectorXd& goal, const planning::ReplannerParams& planner, uint64_t seed) {
+               const Eigen::VectorXd& goal, const planning::ReplannerParams& planner,
+               uint64_t seed) {
   planning::ReplannerParams p = planner;
   p.mode = planning::InterferenceMode::kNaive;
   p.seed = seed;
@@ -177,7 +181,8 @@ struct FinalPrediction {
 FinalPrediction PredictAtEnd(const model::MotionModel& model, const motion::Trajectory& t,
                              const planning::Scene& scene, double frame_period) {
   prediction::MotionClassifier classifier(eval::ClassifierFromModel(model));
-  for (int i = 0; i < t.size(); ++i) (void)classifier.Update(SampleTime(t, i, frame_period), t.q.col(i));
+  for (int i = 0; i < t.size(); ++i)
+    (void)classifier.Update(SampleTime(t, i, frame_period), t.q.col(i));
   const Eigen::VectorXd posterior = classifier.Posterior();
   std::vector<std::shared_ptr<const occupancy::SweptVolume>> volumes;
   for (const model::ClassModel& c : model.classes()) volumes.push_back(c.swept_volume);
@@ -325,7 +330,8 @@ std::vector<Eigen::Vector3d> MeanFinalHands(const motion::MotionLibrary& library
   return hands;
 }
 
-std::function<void(int)> Stage(const ExperimentProgress& progress, int total, const std::string& what) {
+std::function<void(int)> Stage(const ExperimentProgress& progress, int total,
+                               const std::string& what) {
   if (!progress) return nullptr;
   progress(0, total, what);
   return [progress, total, what](int done) { progress(done, total, what); };
@@ -370,10 +376,9 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
   // Every motion's swept volume, placed in the scene, on the grid training would choose.
   const motion::HumanModel human(p.training.human);
   const occupancy::GridSpec grid =
-      p.training.auto_grid
-          ? model::AutomaticGrid(library, human, p.training.grid.voxel_size,
-                                 p.training.auto_grid_margin)
-          : p.training.grid;
+      p.training.auto_grid ? model::AutomaticGrid(library, human, p.training.grid.voxel_size,
+                                                  p.training.auto_grid_margin)
+                           : p.training.grid;
   std::vector<std::pair<int, int>> motions;
   for (size_t c = 0; c < library.classes.size(); ++c) {
     for (size_t j = 0; j < library.classes[c].trajectories.size(); ++j) {
@@ -394,7 +399,8 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
 
   // Candidate goals: the scene's, and one above each class's mean final hand position.
   std::vector<planning::ReplannerTask> candidates;
-  for (const planning::TaskGoal& goal : scene.goals) candidates.push_back({goal.name, goal.configuration});
+  for (const planning::TaskGoal& goal : scene.goals)
+    candidates.push_back({goal.name, goal.configuration});
   if (params.reach_goal_clearance >= 0.0) {
     const planning::TrajectoryCost static_cost(world->robot, world->sdf, p.planner.cost, nullptr);
     const auto obstacle_free = [&](const Eigen::VectorXd& q) {
@@ -405,8 +411,9 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
     const std::vector<Eigen::Vector3d> hands = MeanFinalHands(library, human, scene);
     for (size_t c = 0; c < hands.size(); ++c) {
       planning::IkTarget target;
-      target.p_W = hands[c] + Eigen::Vector3d(0.0, 0.0, p.training.human.hand_radius +
-                                                            params.reach_goal_clearance);
+      target.p_W =
+          hands[c] +
+          Eigen::Vector3d(0.0, 0.0, p.training.human.hand_radius + params.reach_goal_clearance);
       planning::IkParams ik;
       ik.seed = p.seed;
       const planning::IkResult solved =
@@ -414,7 +421,8 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
       if (solved.success) candidates.push_back({"above_" + library.classes[c].name, solved.q});
     }
   }
-  if (candidates.empty()) Invalid("scene '" + scene.name + "' has no goals and no reach goal was found");
+  if (candidates.empty())
+    Invalid("scene '" + scene.name + "' has no goals and no reach goal was found");
   if (!params.goal.empty()) {
     std::ostringstream known;
     for (size_t g = 0; g < candidates.size(); ++g) {
@@ -482,8 +490,8 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
   result.conflicting = static_cast<int>(order.size());
   if (result.conflicting < p.held_out) {
     std::ostringstream msg;
-    msg << "scene '" << scene.name << "', goal '" << result.goal << "': only "
-        << result.conflicting << " of " << num_motions
+    msg << "scene '" << scene.name << "', goal '" << result.goal << "': only " << result.conflicting
+        << " of " << num_motions
         << " motions cross the robot's path with its start and goal clear, " << p.held_out
         << " are needed (another scene or goal, or fewer held-out motions)";
     Invalid(msg.str());
@@ -498,7 +506,8 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
     std::vector<int> round_classes;
     for (size_t i = 0; i < order.size() && static_cast<int>(picked.size()) < p.held_out; ++i) {
       const int c = motions[order[i]].first;
-      if (used[i] || std::find(round_classes.begin(), round_classes.end(), c) != round_classes.end()) {
+      if (used[i] ||
+          std::find(round_classes.begin(), round_classes.end(), c) != round_classes.end()) {
         continue;
       }
       used[i] = 1;
@@ -542,13 +551,15 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
         model, world, tasks, scene.start,
         predicted ? planning::InterferenceMode::kPredicted : planning::InterferenceMode::kNaive,
         run.seed, t, p, params.substeps);
-    const double cost = PathIntegral(InterferenceOnly(*world, finals[h].field), trace.executed,
-                                     trace.sample_dt);
+    const double cost =
+        PathIntegral(InterferenceOnly(*world, finals[h].field), trace.executed, trace.sample_dt);
     // The two modes of a run write different fields of it.
     (predicted ? run.predicted_cost : run.naive_cost) = cost;
     (predicted ? run.predicted_reached : run.naive_reached) = trace.final_task == 0;
     (predicted ? run.predicted_distance : run.naive_distance) =
-        (trace.ticks.back().executed_to - world->robot->UnwrapNear(tasks[0].goal, trace.ticks.back().executed_to)).norm();
+        (trace.ticks.back().executed_to -
+         world->robot->UnwrapNear(tasks[0].goal, trace.ticks.back().executed_to))
+            .norm();
     (predicted ? run.predicted_arrival : run.naive_arrival) = trace.first_arrival;
   });
 
@@ -615,9 +626,8 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
   const motion::HumanModel human(p.training.human);
   const std::vector<Eigen::Vector3d> hand_W = MeanFinalHands(library, human, scene);
   if (!params.cup_classes.empty() && params.cup_classes.size() != scene.goals.size()) {
-    Invalid("cup_classes names " + std::to_string(params.cup_classes.size()) +
-            " classes, scene '" + scene.name + "' has " + std::to_string(scene.goals.size()) +
-            " goals");
+    Invalid("cup_classes names " + std::to_string(params.cup_classes.size()) + " classes, scene '" +
+            scene.name + "' has " + std::to_string(scene.goals.size()) + " goals");
   }
   SwitchResult result;
   result.scene = scene.name;
@@ -645,8 +655,8 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
       cup.distance = (hand_W[cup.class_index] - *goal.tool_position_W).head<2>().norm();
     } else if (!(cup.distance <= params.max_cup_distance)) {
       std::ostringstream msg;
-      msg << "no class reaches goal '" << goal.name << "' of scene '" << scene.name
-          << "' within " << params.max_cup_distance
+      msg << "no class reaches goal '" << goal.name << "' of scene '" << scene.name << "' within "
+          << params.max_cup_distance
           << " m (horizontal distance of each class's mean final hand position, m: " << seen.str()
           << ")";
       Invalid(msg.str());
@@ -685,21 +695,23 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
   // The robot's start for each cup: on its naive path there, at least `approach` of the way
   // and far enough that the cup is the nearer task by start_margin (see the header).
   std::vector<planning::ReplannerTask> tasks;
-  for (const planning::TaskGoal& goal : scene.goals) tasks.push_back({goal.name, goal.configuration});
+  for (const planning::TaskGoal& goal : scene.goals)
+    tasks.push_back({goal.name, goal.configuration});
   std::vector<Eigen::VectorXd> starts;
   const planning::TrajectoryCost static_cost(world->robot, world->sdf, p.planner.cost, nullptr);
   for (size_t k = 0; k < result.cups.size(); ++k) {
-    const Plan plan = NaivePlan(*world, scene.start, scene.goals[k].configuration, p.planner, p.seed);
+    const Plan plan =
+        NaivePlan(*world, scene.start, scene.goals[k].configuration, p.planner, p.seed);
     constexpr int kSamples = 201;
     const Eigen::MatrixXd even = planning::ResampleByArcLength(plan.path, kSamples);
     const auto margin_at = [&](Eigen::Index i) {
       const Eigen::VectorXd q = even.col(i);
-      const double own =
-          (world->robot->UnwrapNear(scene.goals[k].configuration, q) - q).norm();
+      const double own = (world->robot->UnwrapNear(scene.goals[k].configuration, q) - q).norm();
       double other = std::numeric_limits<double>::infinity();
       for (size_t g = 0; g < scene.goals.size(); ++g) {
         if (g == k) continue;
-        other = std::min(other, (world->robot->UnwrapNear(scene.goals[g].configuration, q) - q).norm());
+        other =
+            std::min(other, (world->robot->UnwrapNear(scene.goals[g].configuration, q) - q).norm());
       }
       return other - own;
     };
@@ -744,8 +756,8 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
   const int jobs = 2 * num_held;
   ParallelFor(jobs, p.threads, Stage(progress, jobs, "sessions"), [&](int job) {
     const int h = job / 2;
-    const planning::InterferenceMode mode =
-        job % 2 == 0 ? planning::InterferenceMode::kCurrent : planning::InterferenceMode::kPredicted;
+    const planning::InterferenceMode mode = job % 2 == 0 ? planning::InterferenceMode::kCurrent
+                                                         : planning::InterferenceMode::kPredicted;
     const motion::Trajectory& t = library.classes[held[h].first].trajectories[held[h].second];
     const int cup = held_cup[h];
     const Trace trace = RunSession(model, world, tasks, starts[cup], mode,

@@ -93,8 +93,8 @@ using ExperimentProgress = std::function<void(int done, int total, const std::st
 // apart, with a standard deviation of 1-2 cm within each), so absolute postures recognise its
 // motions earlier: the task switch met the 3x goal for 10 of 10 held-out motions at 9 of seeds
 // 1-10 (9 of 10 at seed 7), against 8 or 9 of 10 with relative ones (seeds 1-5), and the
-// interference ratio was 0.04% against 0.08% (seed 1). Set training.classifier_relative_dofs = model::DefaultRelativeDofs() for the served
-// model's features.
+// interference ratio was 0.04% against 0.08% (seed 1). Set training.classifier_relative_dofs =
+// model::DefaultRelativeDofs() for the served model's features.
 [[nodiscard]] model::TrainingParams DefaultTraining();
 
 // Planner settings of the experiments: 64 waypoints and 50 STOMP iterations per tick (the
@@ -104,13 +104,13 @@ using ExperimentProgress = std::function<void(int done, int total, const std::st
 
 // Settings shared by both experiments.
 struct CommonParams {
-  model::TrainingParams training = DefaultTraining();  // motion model (trained without held-out)
+  model::TrainingParams training = DefaultTraining();    // motion model (trained without held-out)
   planning::ReplannerParams planner = DefaultPlanner();  // mode and seed are set per run
-  int steps = 20;                   // replanning ticks per run, >= 1
-  int held_out = 5;                 // held-out motions (interference: total; switch: per cup class)
-  uint64_t seed = 1;                // base seed of the planner noise (runs mix it with their index)
+  int steps = 20;                                        // replanning ticks per run, >= 1
+  int held_out = 5;   // held-out motions (interference: total; switch: per cup class)
+  uint64_t seed = 1;  // base seed of the planner noise (runs mix it with their index)
   double frame_period = 1.0 / 30.0;  // s per sample when the library is index-timed (> 0)
-  int threads = 2;                  // independent sessions run concurrently, >= 1
+  int threads = 2;                   // independent sessions run concurrently, >= 1
   // Calibrate the classifier's posterior on the training library (approximate leave-one-out,
   // eval::CalibrateClassifier), as `foresight train` does for the served model. Uncalibrated,
   // the posterior after a few postures is a plain softmax of summed log-likelihoods: a wrong
@@ -133,21 +133,21 @@ struct InterferenceParams {
 struct InterferenceRun {
   int trajectory = 0;  // index into InterferenceResult::trajectories
   int run = 0;
-  uint64_t seed = 0;   // planner seed of both modes
+  uint64_t seed = 0;            // planner seed of both modes
   double naive_cost = 0.0;      // interference integral of the executed motion, naive mode
   double predicted_cost = 0.0;  // same, predicted mode
   bool naive_reached = false;   // the robot is at its goal after the last tick
   bool predicted_reached = false;
-  double naive_distance = 0.0;      // joint-space distance from the goal at the end, rad
+  double naive_distance = 0.0;  // joint-space distance from the goal at the end, rad
   double predicted_distance = 0.0;
-  int naive_arrival = -1;      // first tick (1-based) that ended at the goal; -1 = none
+  int naive_arrival = -1;  // first tick (1-based) that ended at the goal; -1 = none
   int predicted_arrival = -1;
 };
 
 // One held-out motion: what was selected and the spread of its runs.
 struct InterferenceTrajectory {
-  std::string name;       // "<class name>/<source>"
-  int class_index = 0;    // its class in the library (and the model)
+  std::string name;     // "<class name>/<source>"
+  int class_index = 0;  // its class in the library (and the model)
   std::string class_name;
   double conflict = 0.0;  // interference integral of the selection's naive path with its volume
   double naive_mean = 0.0, naive_sd = 0.0, naive_min = 0.0, naive_max = 0.0;
@@ -160,33 +160,32 @@ struct InterferenceTrajectory {
 
 struct InterferenceResult {
   std::string scene;
-  std::string goal;                          // the robot's task (a candidate goal's name)
+  std::string goal;  // the robot's task (a candidate goal's name)
   // DoF the trained classifier takes relative to the motion's first posture (empty: absolute
   // postures), as the model was trained (CommonParams::training.classifier_relative_dofs).
   std::vector<int> relative_dofs;
-  Eigen::VectorXd goal_configuration;        // its goal, rad
-  int eligible = 0;                          // motions eligible for that goal
-  int conflicting = 0;                       // of which conflict with its naive path
+  Eigen::VectorXd goal_configuration;  // its goal, rad
+  int eligible = 0;                    // motions eligible for that goal
+  int conflicting = 0;                 // of which conflict with its naive path
   std::vector<InterferenceTrajectory> trajectories;
-  std::vector<InterferenceRun> runs;         // trajectory-major, then run
-  double mean_naive = 0.0;                   // over every run
+  std::vector<InterferenceRun> runs;  // trajectory-major, then run
+  double mean_naive = 0.0;            // over every run
   double mean_predicted = 0.0;
-  double mean_ratio = 0.0;                   // mean of the per-trajectory ratios
+  double mean_ratio = 0.0;  // mean of the per-trajectory ratios
   bool all_reached = false;
-  double seconds = 0.0;                      // wall time
+  double seconds = 0.0;  // wall time
 };
 
 // Runs the interference experiment on `library` in `world`. Throws std::invalid_argument for
 // invalid params, an unknown goal, a library the model cannot be trained on, or a scene where
 // fewer than `held_out` motions conflict with the robot's path.
-[[nodiscard]] InterferenceResult RunInterference(const motion::MotionLibrary& library,
-                                                 std::shared_ptr<const session::PlanningWorld> world,
-                                                 const InterferenceParams& params,
-                                                 const ExperimentProgress& progress = nullptr);
+[[nodiscard]] InterferenceResult RunInterference(
+    const motion::MotionLibrary& library, std::shared_ptr<const session::PlanningWorld> world,
+    const InterferenceParams& params, const ExperimentProgress& progress = nullptr);
 
 struct SwitchParams {
   CommonParams common;
-  double approach = 0.3;          // least share of the naive path to the person's cup done, [0, 1)
+  double approach = 0.3;  // least share of the naive path to the person's cup done, [0, 1)
   // The robot starts where the person's cup is nearer (joint-space distance) than every other cup
   // by at least this, rad (>= 0): the first such point of its naive path from `approach` on.
   double start_margin = 0.5;
@@ -200,11 +199,11 @@ struct SwitchParams {
 
 // A class reaching a cup.
 struct CupClass {
-  std::string goal;        // scene goal (cup)
-  int class_index = 0;     // library class
+  std::string goal;     // scene goal (cup)
+  int class_index = 0;  // library class
   std::string class_name;
-  double distance = 0.0;   // horizontal distance of its mean final hand position to the cup, m
-  double start_share = 0.0;  // share of the naive path to the cup at which the robot starts
+  double distance = 0.0;      // horizontal distance of its mean final hand position to the cup, m
+  double start_share = 0.0;   // share of the naive path to the cup at which the robot starts
   double start_margin = 0.0;  // there, distance to the nearest other cup minus to this one, rad
 };
 
@@ -213,8 +212,8 @@ struct SwitchRun {
   std::string trajectory;  // "<class name>/<source>"
   int cup = 0;             // index into SwitchResult::cups: the cup the person reaches for
   planning::InterferenceMode mode = planning::InterferenceMode::kPredicted;
-  int switch_step = -1;    // 1-based; -1 = never settles on the other cup
-  int first_task = -1;     // winner of the first tick (task index)
+  int switch_step = -1;  // 1-based; -1 = never settles on the other cup
+  int first_task = -1;   // winner of the first tick (task index)
   // rows = tasks, cols = steps: each task's plan cost per tick.
   Eigen::MatrixXd costs;
   // rows = tasks, cols = steps: the interference term of that cost (0 throughout when the field
@@ -230,8 +229,8 @@ struct SwitchRun {
 
 struct SwitchResult {
   std::string scene;
-  std::vector<std::string> tasks;  // task names (scene goals) in task order
-  std::vector<CupClass> cups;      // in task order
+  std::vector<std::string> tasks;    // task names (scene goals) in task order
+  std::vector<CupClass> cups;        // in task order
   std::vector<std::string> classes;  // model class names, in model class order
   std::vector<int> relative_dofs;    // as InterferenceResult::relative_dofs
   // rows = tasks, cols = classes: robot interference points at the task's goal configuration
@@ -239,7 +238,7 @@ struct SwitchResult {
   // carries per unit of the class's posterior and per waypoint (which classes' predicted
   // volumes hold each cup).
   Eigen::MatrixXd goal_occupancy;
-  std::vector<SwitchRun> runs;     // per held-out motion: current, then predicted
+  std::vector<SwitchRun> runs;  // per held-out motion: current, then predicted
   double seconds = 0.0;
 };
 

@@ -17,11 +17,20 @@ std::string Xml(const std::string& s) {
   std::string out;
   for (const char c : s) {
     switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      default:
+        out += c;
     }
   }
   return out;
@@ -90,7 +99,8 @@ void Legend(const Frame& f, const std::vector<std::pair<std::string, std::string
     }
     out << "<line x1=\"" << x << "\" y1=\"" << y << "\" x2=\"" << x + 22 << "\" y2=\"" << y
         << "\" stroke=\"" << items[i].second << "\" stroke-width=\"4\""
-        << (i < dashes.size() && !dashes[i].empty() ? " stroke-dasharray=\"" + dashes[i] + "\"" : "")
+        << (i < dashes.size() && !dashes[i].empty() ? " stroke-dasharray=\"" + dashes[i] + "\""
+                                                    : "")
         << "/>\n<text x=\"" << x + 27 << "\" y=\"" << y + 4 << "\">" << Xml(items[i].first)
         << "</text>\n";
     x += w;
@@ -104,9 +114,9 @@ void WriteInterferenceCsv(const InterferenceResult& result, std::ostream& out) {
          "predicted_sd,predicted_min,predicted_max,ratio,reached_goal,final_class\n";
   out << std::setprecision(9);
   for (const InterferenceTrajectory& t : result.trajectories) {
-    out << common::CsvField(t.name) << ',' << common::CsvField(t.class_name) << ',' << t.conflict << ',' << t.naive_mean
-        << ',' << t.naive_sd << ',' << t.naive_min << ',' << t.naive_max << ','
-        << t.predicted_mean << ',' << t.predicted_sd << ',' << t.predicted_min << ','
+    out << common::CsvField(t.name) << ',' << common::CsvField(t.class_name) << ',' << t.conflict
+        << ',' << t.naive_mean << ',' << t.naive_sd << ',' << t.naive_min << ',' << t.naive_max
+        << ',' << t.predicted_mean << ',' << t.predicted_sd << ',' << t.predicted_min << ','
         << t.predicted_max << ',' << t.ratio << ',' << (t.reached_goal ? 1 : 0) << ','
         << common::CsvField(t.final_class_name) << '\n';
   }
@@ -117,8 +127,8 @@ void WriteInterferenceRunsCsv(const InterferenceResult& result, std::ostream& ou
          "naive_arrival,predicted_arrival,naive_distance,predicted_distance\n";
   out << std::setprecision(9);
   for (const InterferenceRun& r : result.runs) {
-    out << common::CsvField(result.trajectories[static_cast<size_t>(r.trajectory)].name) << ',' << r.run
-        << ',' << r.seed << ',' << r.naive_cost << ',' << r.predicted_cost << ','
+    out << common::CsvField(result.trajectories[static_cast<size_t>(r.trajectory)].name) << ','
+        << r.run << ',' << r.seed << ',' << r.naive_cost << ',' << r.predicted_cost << ','
         << (r.naive_reached ? 1 : 0) << ',' << (r.predicted_reached ? 1 : 0) << ','
         << r.naive_arrival << ',' << r.predicted_arrival << ',' << r.naive_distance << ','
         << r.predicted_distance << '\n';
@@ -127,9 +137,8 @@ void WriteInterferenceRunsCsv(const InterferenceResult& result, std::ostream& ou
 
 void WriteInterferenceMarkdown(const InterferenceResult& result, const std::string& title,
                                std::ostream& out) {
-  const size_t runs = result.trajectories.empty()
-                          ? 0
-                          : result.runs.size() / result.trajectories.size();
+  const size_t runs =
+      result.trajectories.empty() ? 0 : result.runs.size() / result.trajectories.size();
   out << "# " << title << "\n\n"
       << "Scene `" << result.scene << "`, robot task `" << result.goal << "`: its naive path "
       << "crosses " << result.conflicting << " of the " << result.eligible
@@ -143,12 +152,12 @@ void WriteInterferenceMarkdown(const InterferenceResult& result, const std::stri
          "(mean ± sd, min–max) | predicted / naive | reached goal |\n"
       << "|---|---|---|---|---|---|\n";
   for (const InterferenceTrajectory& t : result.trajectories) {
-    out << "| " << t.name << " | " << t.final_class_name << " | " << Fixed(t.naive_mean, 2)
-        << " ± " << Fixed(t.naive_sd, 2) << " (" << Fixed(t.naive_min, 2) << "–"
-        << Fixed(t.naive_max, 2) << ") | " << Fixed(t.predicted_mean, 3) << " ± "
-        << Fixed(t.predicted_sd, 3) << " (" << Fixed(t.predicted_min, 3) << "–"
-        << Fixed(t.predicted_max, 3) << ") | " << Fixed(100.0 * t.ratio, 2) << "% | "
-        << (t.reached_goal ? "all runs" : "NOT all") << " |\n";
+    out << "| " << t.name << " | " << t.final_class_name << " | " << Fixed(t.naive_mean, 2) << " ± "
+        << Fixed(t.naive_sd, 2) << " (" << Fixed(t.naive_min, 2) << "–" << Fixed(t.naive_max, 2)
+        << ") | " << Fixed(t.predicted_mean, 3) << " ± " << Fixed(t.predicted_sd, 3) << " ("
+        << Fixed(t.predicted_min, 3) << "–" << Fixed(t.predicted_max, 3) << ") | "
+        << Fixed(100.0 * t.ratio, 2) << "% | " << (t.reached_goal ? "all runs" : "NOT all")
+        << " |\n";
   }
   out << "| **mean** | | " << Fixed(result.mean_naive, 2) << " | "
       << Fixed(result.mean_predicted, 3) << " | " << Fixed(100.0 * result.mean_ratio, 2) << "% | "
@@ -182,9 +191,11 @@ void WriteInterferenceSvg(const InterferenceResult& result, const std::string& t
   for (size_t i = 0; i < result.trajectories.size(); ++i) {
     const InterferenceTrajectory& t = result.trajectories[i];
     const double x0 = f.left + slot * static_cast<double>(i) + slot * 0.16;
-    const struct { double mean, lo, hi; const char* colour; } bars[2] = {
-        {t.naive_mean, t.naive_min, t.naive_max, "#d62728"},
-        {t.predicted_mean, t.predicted_min, t.predicted_max, "#1f77b4"}};
+    const struct {
+      double mean, lo, hi;
+      const char* colour;
+    } bars[2] = {{t.naive_mean, t.naive_min, t.naive_max, "#d62728"},
+                 {t.predicted_mean, t.predicted_min, t.predicted_max, "#1f77b4"}};
     for (int b = 0; b < 2; ++b) {
       const double x = x0 + b * bar;
       out << "<rect x=\"" << x << "\" y=\"" << y(bars[b].mean) << "\" width=\"" << bar * 0.9
@@ -220,11 +231,15 @@ void WriteSwitchCsv(const SwitchResult& result, std::ostream& out) {
   out << "trajectory,cup,class,mode,switch_step,first_task,arrived_task,arrival_step\n";
   for (const SwitchRun& r : result.runs) {
     const CupClass& cup = result.cups[static_cast<size_t>(r.cup)];
-    out << common::CsvField(r.trajectory) << ',' << common::CsvField(cup.goal) << ',' << common::CsvField(cup.class_name) << ','
-        << planning::ToString(r.mode) << ',' << r.switch_step << ','
-        << (r.first_task >= 0 ? common::CsvField(result.tasks[static_cast<size_t>(r.first_task)]) : "none")
+    out << common::CsvField(r.trajectory) << ',' << common::CsvField(cup.goal) << ','
+        << common::CsvField(cup.class_name) << ',' << planning::ToString(r.mode) << ','
+        << r.switch_step << ','
+        << (r.first_task >= 0 ? common::CsvField(result.tasks[static_cast<size_t>(r.first_task)])
+                              : "none")
         << ','
-        << (r.arrived_task >= 0 ? common::CsvField(result.tasks[static_cast<size_t>(r.arrived_task)]) : "none")
+        << (r.arrived_task >= 0
+                ? common::CsvField(result.tasks[static_cast<size_t>(r.arrived_task)])
+                : "none")
         << ',' << r.arrival_step << '\n';
   }
 }
@@ -296,7 +311,9 @@ void WriteSwitchMarkdown(const SwitchResult& result, const std::string& title, s
       ++measurable;
       measurable_met += ok ? 1 : 0;
     }
-    const auto task = [&](int k) { return k >= 0 ? result.tasks[static_cast<size_t>(k)] : std::string("none"); };
+    const auto task = [&](int k) {
+      return k >= 0 ? result.tasks[static_cast<size_t>(k)] : std::string("none");
+    };
     out << "| " << c.trajectory << " | " << result.cups[static_cast<size_t>(c.cup)].goal << " | "
         << task(c.first_task) << " | " << c.switch_step << " | " << task(p.first_task) << " | "
         << p.switch_step << " | " << ratio << " |\n";
@@ -342,7 +359,8 @@ void WriteSwitchSvg(const SwitchResult& result, const std::string& title, std::o
       if (r.switch_step > 0) switches[m].push_back(r.switch_step);
       for (int i = 0; i < steps && i < r.costs.cols(); ++i) {
         // Runs that reached a goal stop planning: no cost after that.
-        if (std::isfinite(r.costs(r.cup, i))) series[m][0][static_cast<size_t>(i)].push_back(r.costs(r.cup, i));
+        if (std::isfinite(r.costs(r.cup, i)))
+          series[m][0][static_cast<size_t>(i)].push_back(r.costs(r.cup, i));
         const double other = OtherCost(r, i);
         if (std::isfinite(other)) series[m][1][static_cast<size_t>(i)].push_back(other);
       }

@@ -8,10 +8,9 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <stdexcept>
-
-#include <nlohmann/json.hpp>
 
 namespace foresight::model {
 namespace {
@@ -170,10 +169,11 @@ occupancy::GridSpec ReadGrid(const Reader& r) {
 
 // Every field of HumanModelParams, so a model trained with other body sizes reloads as trained.
 #define FORESIGHT_HUMAN_VEC_FIELDS(X) X(p_PL) X(p_PN) X(p_PS) X(p_PE) X(p_PW)
-#define FORESIGHT_HUMAN_NUM_FIELDS(X)                                                        \
-  X(hand_length) X(pelvis_radius) X(torso_radius) X(chest_radius) X(neck_radius)            \
-  X(head_radius) X(upper_arm_radius) X(forearm_radius) X(hand_radius) X(left_shoulder_down) \
-  X(left_elbow_flexion) X(left_arm_trans) X(sampling_arm_trans_max)
+#define FORESIGHT_HUMAN_NUM_FIELDS(X)                                            \
+  X(hand_length)                                                                 \
+  X(pelvis_radius) X(torso_radius) X(chest_radius) X(neck_radius) X(head_radius) \
+      X(upper_arm_radius) X(forearm_radius) X(hand_radius) X(left_shoulder_down) \
+          X(left_elbow_flexion) X(left_arm_trans) X(sampling_arm_trans_max)
 
 json HumanToJson(const motion::HumanModelParams& h) {
   json j;
@@ -203,7 +203,8 @@ motion::HumanModelParams ReadHuman(const Reader& r) {
 json GmmToJson(const prediction::Gmm& g) {
   json covs = json::array();
   for (const Eigen::MatrixXd& c : g.covariances()) covs.push_back(MatrixToJson(c));
-  return json{{"weights", MatrixToJson(g.weights())}, {"means", MatrixToJson(g.means())},
+  return json{{"weights", MatrixToJson(g.weights())},
+              {"means", MatrixToJson(g.means())},
               {"covariances", covs}};
 }
 std::shared_ptr<const prediction::Gmm> ReadGmm(const Reader& r) {
@@ -274,9 +275,9 @@ json ClassifierToJson(const ClassifierSettings& c) {
               {"knot_mixes", c.calibration.knot_mixes},
               {"relative_dofs", c.relative_dofs},
               {"classifier_time_scale", c.time_scale},
-              {"calibration_key",
-               c.calibration.key == prediction::CalibrationKey::kProgress ? "progress"
-                                                                         : "distinct_postures"},
+              {"calibration_key", c.calibration.key == prediction::CalibrationKey::kProgress
+                                      ? "progress"
+                                      : "distinct_postures"},
               {"progress_step", c.progress_step},
               {"outlier_weight", c.outlier_weight},
               {"outlier_per_class", c.outlier_per_class},
@@ -419,19 +420,19 @@ std::string SerializeBundle(const MotionModel& model) {
     if (c.hand_gmm) classes.back()["hand_gmm"] = GmmToJson(*c.hand_gmm);
   }
   json doc{{"info",
-                  {{"library_path", info.library_path},
-                   {"synthetic", info.synthetic},
-                   {"seed", info.seed},
-                   {"components", info.components},
-                   {"covariance_floor", info.covariance_floor},
-                   {"samples_per_trajectory", info.samples_per_trajectory},
-                   {"time_scale", info.time_scale},
-                   {"surface_step", info.surface_step},
-                   {"created_utc", info.created_utc},
-                   {"training_seconds", info.training_seconds}}},
-                 {"human", HumanToJson(model.human_model().params())},
-                 {"grid", GridToJson(model.grid())},
-                 {"classes", classes}};
+            {{"library_path", info.library_path},
+             {"synthetic", info.synthetic},
+             {"seed", info.seed},
+             {"components", info.components},
+             {"covariance_floor", info.covariance_floor},
+             {"samples_per_trajectory", info.samples_per_trajectory},
+             {"time_scale", info.time_scale},
+             {"surface_step", info.surface_step},
+             {"created_utc", info.created_utc},
+             {"training_seconds", info.training_seconds}}},
+           {"human", HumanToJson(model.human_model().params())},
+           {"grid", GridToJson(model.grid())},
+           {"classes", classes}};
   // Optional (a bundle without it reads as uncalibrated), so the format version stays 1.
   if (info.classifier) doc["info"]["classifier"] = ClassifierToJson(*info.classifier);
   const std::vector<uint8_t> payload = json::to_cbor(doc);
@@ -453,11 +454,12 @@ std::shared_ptr<const MotionModel> ParseBundle(const std::string& bytes, const s
   if (bytes.size() < sizeof(kMagic) || std::memcmp(bytes.data(), kMagic, sizeof(kMagic)) != 0) {
     fail("not a Foresight model bundle (bad magic)");
   }
-  if (bytes.size() < kHeaderSize) fail("truncated header (" + std::to_string(bytes.size()) + " bytes)");
+  if (bytes.size() < kHeaderSize)
+    fail("truncated header (" + std::to_string(bytes.size()) + " bytes)");
   const uint32_t version = static_cast<uint32_t>(GetLE(bytes, 8, 4));
   if (version != kBundleFormatVersion) {
-    fail("bundle format version " + std::to_string(version) + " is not supported (this build reads " +
-         std::to_string(kBundleFormatVersion) + ")");
+    fail("bundle format version " + std::to_string(version) +
+         " is not supported (this build reads " + std::to_string(kBundleFormatVersion) + ")");
   }
   const uint64_t length = GetLE(bytes, 12, 8);
   if (bytes.size() - kHeaderSize < length) {
@@ -487,13 +489,15 @@ std::shared_ptr<const MotionModel> ParseBundle(const std::string& bytes, const s
     info.seed = ri.At("seed").Unsigned();
     info.components = static_cast<int>(ri.At("components").Integer(1, 10000));
     info.covariance_floor = ri.At("covariance_floor").Number();
-    info.samples_per_trajectory = static_cast<int>(ri.At("samples_per_trajectory").Integer(2, 1 << 20));
+    info.samples_per_trajectory =
+        static_cast<int>(ri.At("samples_per_trajectory").Integer(2, 1 << 20));
     info.time_scale = ri.At("time_scale").Number();
     if (!(info.time_scale > 0.0)) ri.At("time_scale").Fail("must be positive");
     info.surface_step = ri.At("surface_step").Number();
     info.created_utc = ri.At("created_utc").String();
     info.training_seconds = ri.At("training_seconds").Number();
-    if (doc.at("info").contains("classifier")) info.classifier = ReadClassifier(ri.At("classifier"));
+    if (doc.at("info").contains("classifier"))
+      info.classifier = ReadClassifier(ri.At("classifier"));
 
     const motion::HumanModelParams human = ReadHuman(root.At("human"));
     const occupancy::GridSpec grid = ReadGrid(root.At("grid"));
@@ -528,7 +532,8 @@ void WriteBundleFile(const MotionModel& model, const std::string& path) {
   const std::string bytes = SerializeBundle(model);
   const fs::path target(path);
   const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
-  const fs::path tmp = dir / ("." + target.filename().string() + ".tmp." + std::to_string(getpid()));
+  const fs::path tmp =
+      dir / ("." + target.filename().string() + ".tmp." + std::to_string(getpid()));
   FILE* f = std::fopen(tmp.c_str(), "wb");
   if (!f) throw std::runtime_error(tmp.string() + ": cannot create: " + std::strerror(errno));
   const bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size() &&

@@ -14,7 +14,8 @@ MotionModel::MotionModel(ModelInfo info, motion::HumanModelParams human, occupan
   }
   for (const ClassModel& c : classes_) {
     if (!c.gmm || c.gmm->dim() != 1 + motion::kHumanDof) {
-      throw std::invalid_argument("class '" + c.name + "': GMM must be over [time, 12 DoF] (13 dims), got " +
+      throw std::invalid_argument("class '" + c.name +
+                                  "': GMM must be over [time, 12 DoF] (13 dims), got " +
                                   std::to_string(c.gmm ? c.gmm->dim() : 0));
     }
     if (c.classifier_gmm && c.classifier_gmm->dim() != 1 + motion::kHumanDof) {
@@ -24,7 +25,8 @@ MotionModel::MotionModel(ModelInfo info, motion::HumanModelParams human, occupan
     if (c.hand_gmm && c.hand_gmm->dim() != 4) {
       throw std::invalid_argument("class '" + c.name +
                                   "': hand GMM must be over [time, hand displacement] (4 dims), "
-                                  "got " + std::to_string(c.hand_gmm->dim()));
+                                  "got " +
+                                  std::to_string(c.hand_gmm->dim()));
     }
     if (info_.classifier && info_.classifier->hand_weight > 0.0 && !c.hand_gmm) {
       throw std::invalid_argument("class '" + c.name +
@@ -37,12 +39,13 @@ MotionModel::MotionModel(ModelInfo info, motion::HumanModelParams human, occupan
                                   "classifier GMM");
     }
     if (c.regressed_q.rows() != motion::kHumanDof || c.regressed_q.cols() < 2) {
-      throw std::invalid_argument("class '" + c.name + "': regressed motion must be 12 x >=2, got " +
-                                  std::to_string(c.regressed_q.rows()) + " x " +
-                                  std::to_string(c.regressed_q.cols()));
+      throw std::invalid_argument(
+          "class '" + c.name + "': regressed motion must be 12 x >=2, got " +
+          std::to_string(c.regressed_q.rows()) + " x " + std::to_string(c.regressed_q.cols()));
     }
     if (!c.swept_volume || !(c.swept_volume->grid() == grid_)) {
-      throw std::invalid_argument("class '" + c.name + "': swept volume is not on the model's grid");
+      throw std::invalid_argument("class '" + c.name +
+                                  "': swept volume is not on the model's grid");
     }
   }
 }

@@ -1,11 +1,10 @@
 #pragma once
 
+#include <Eigen/Core>
 #include <memory>
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/motion/human_model.h"
 #include "core/occupancy/grid_spec.h"
@@ -23,7 +22,7 @@ struct ClassTrainingStats {
   int samples = 0;               // postures fitted (before duplicate collapsing)
   int unique_samples = 0;        // distinct postures after collapsing exact repeats
   int em_iterations = 0;
-  bool converged = false;        // EM stopped on the tolerance, not the iteration cap
+  bool converged = false;  // EM stopped on the tolerance, not the iteration cap
   // Mean log-likelihood per posture of the training data, in [sample index 0..S-1, 12 DoF]
   // units (nats), comparable across time scalings.
   double mean_log_likelihood = 0.0;
@@ -98,10 +97,10 @@ struct ClassifierSettings {
 
 // Provenance and settings of a trained model, stored in the bundle.
 struct ModelInfo {
-  std::string library_path;   // where the training library was read from
-  bool synthetic = false;     // trained on a `foresight synth` library
-  uint64_t seed = 0;          // EM seed
-  int components = 0;         // Gaussians per class
+  std::string library_path;  // where the training library was read from
+  bool synthetic = false;    // trained on a `foresight synth` library
+  uint64_t seed = 0;         // EM seed
+  int components = 0;        // Gaussians per class
   double covariance_floor = 0.0;
   int samples_per_trajectory = 0;  // postures per trajectory after resampling (time index range)
   // Time feature = sample index (0..samples_per_trajectory-1) * time_scale.

@@ -45,14 +45,14 @@ void ValidateParams(const TrainingParams& p) {
     throw std::invalid_argument("time_scale must be >= 0 (0 = automatic), got " +
                                 std::to_string(p.time_scale));
   }
-  if (p.threads < 0) throw std::invalid_argument("threads must be >= 0, got " + std::to_string(p.threads));
+  if (p.threads < 0)
+    throw std::invalid_argument("threads must be >= 0, got " + std::to_string(p.threads));
   if (!(p.classifier_time_scale > 0.0) || !std::isfinite(p.classifier_time_scale) ||
       !(p.classifier_covariance_floor > 0.0) || !(p.frame_period > 0.0)) {
-    throw std::invalid_argument("classifier time scale " + std::to_string(p.classifier_time_scale) +
-                                ", covariance floor " +
-                                std::to_string(p.classifier_covariance_floor) +
-                                " and frame period " + std::to_string(p.frame_period) +
-                                " must be finite and > 0");
+    throw std::invalid_argument(
+        "classifier time scale " + std::to_string(p.classifier_time_scale) + ", covariance floor " +
+        std::to_string(p.classifier_covariance_floor) + " and frame period " +
+        std::to_string(p.frame_period) + " must be finite and > 0");
   }
   if (!(p.classifier_hand_weight >= 0.0) || !std::isfinite(p.classifier_hand_weight)) {
     throw std::invalid_argument("classifier hand weight must be finite and >= 0, got " +
@@ -100,7 +100,8 @@ ClassModel TrainClass(const motion::MotionClass& c, int skipped, const TrainingP
 
   Eigen::MatrixXd inputs(1, params.regression_samples);
   for (int i = 0; i < params.regression_samples; ++i) {
-    inputs(0, i) = time_scale * (spt - 1) * static_cast<double>(i) / (params.regression_samples - 1);
+    inputs(0, i) =
+        time_scale * (spt - 1) * static_cast<double>(i) / (params.regression_samples - 1);
   }
   out.regressed_q = prediction::Gmr(*out.gmm, {0}).PredictMean(inputs);
 
@@ -108,15 +109,15 @@ ClassModel TrainClass(const motion::MotionClass& c, int skipped, const TrainingP
       occupancy::ComputeSweptVolume(human, out.regressed_q, params.grid, params.swept));
 
   if (params.classifier_gmm) {
-    const prediction::UniqueColumns features = prediction::DeduplicateColumns(ClassTrainingData(
-        c, spt, params.classifier_time_scale, params.classifier_relative_dofs));
+    const prediction::UniqueColumns features = prediction::DeduplicateColumns(
+        ClassTrainingData(c, spt, params.classifier_time_scale, params.classifier_relative_dofs));
     prediction::GmmFitParams gp = params.gmm;
     gp.covariance_floor = params.classifier_covariance_floor;
     out.classifier_gmm = std::make_shared<const prediction::Gmm>(
         prediction::FitGmm(features.data, features.counts, gp).gmm);
     if (params.classifier_hand_weight > 0.0) {
-      const prediction::UniqueColumns hand = prediction::DeduplicateColumns(
-          HandTrainingData(c, spt, params.classifier_time_scale));
+      const prediction::UniqueColumns hand =
+          prediction::DeduplicateColumns(HandTrainingData(c, spt, params.classifier_time_scale));
       prediction::GmmFitParams hp = gp;
       hp.components = params.classifier_hand_components;
       out.hand_gmm = std::make_shared<const prediction::Gmm>(
@@ -147,10 +148,12 @@ std::vector<int> DefaultRelativeDofs() {
           static_cast<int>(motion::HumanDof::kPelvisTransZ)};
 }
 
-Eigen::MatrixXd ClassTrainingData(const motion::MotionClass& motion_class, int samples_per_trajectory,
-                                  double time_scale, const std::vector<int>& relative_dofs) {
+Eigen::MatrixXd ClassTrainingData(const motion::MotionClass& motion_class,
+                                  int samples_per_trajectory, double time_scale,
+                                  const std::vector<int>& relative_dofs) {
   const int spt = samples_per_trajectory;
-  Eigen::MatrixXd data(1 + motion::kHumanDof, spt * static_cast<Eigen::Index>(motion_class.trajectories.size()));
+  Eigen::MatrixXd data(1 + motion::kHumanDof,
+                       spt * static_cast<Eigen::Index>(motion_class.trajectories.size()));
   Eigen::Index col = 0;
   ForEachTrainingTrajectory(motion_class, spt, [&](const motion::Trajectory& r) {
     for (int i = 0; i < spt; ++i, ++col) {
@@ -176,8 +179,9 @@ Eigen::MatrixXd HandTrainingData(const motion::MotionClass& motion_class,
   return data;
 }
 
-occupancy::GridSpec AutomaticGrid(const motion::MotionLibrary& library, const motion::HumanModel& human,
-                                  double voxel_size, double margin) {
+occupancy::GridSpec AutomaticGrid(const motion::MotionLibrary& library,
+                                  const motion::HumanModel& human, double voxel_size,
+                                  double margin) {
   if (!(voxel_size > 0.0) || !(margin >= 0.0)) {
     throw std::invalid_argument("AutomaticGrid: voxel size must be > 0 and margin >= 0");
   }
@@ -235,9 +239,8 @@ ClassifierSettings MeasureClassifierSettings(const motion::MotionLibrary& librar
   s.chain.nominal_postures = distinct / count;
   s.speed.index_rate = (spt - 1) / (seconds / count);
   // Reach per posture such that a mean motion ends at progress = its mean distinct postures.
-  s.progress_step = s.chain.nominal_postures > 1.0
-                        ? reach / count / (s.chain.nominal_postures - 1.0)
-                        : 0.0;
+  s.progress_step =
+      s.chain.nominal_postures > 1.0 ? reach / count / (s.chain.nominal_postures - 1.0) : 0.0;
   return s;
 }
 
@@ -343,7 +346,8 @@ std::shared_ptr<const MotionModel> TrainMotionModel(const motion::MotionLibrary&
     info.classifier = settings;
   }
   info.training_seconds = Seconds(start);
-  return std::make_shared<const MotionModel>(std::move(info), params.human, resolved.grid, std::move(classes));
+  return std::make_shared<const MotionModel>(std::move(info), params.human, resolved.grid,
+                                             std::move(classes));
 }
 
 }  // namespace foresight::model

@@ -122,6 +122,7 @@ using TrainingProgress = std::function<void(int done, int total, const std::stri
                                                 double margin);
 
 // The automatic time scale of TrainingParams::time_scale == 0 for `library`.
-[[nodiscard]] double AutomaticTimeScale(const motion::MotionLibrary& library, int samples_per_trajectory);
+[[nodiscard]] double AutomaticTimeScale(const motion::MotionLibrary& library,
+                                        int samples_per_trajectory);
 
 }  // namespace foresight::model

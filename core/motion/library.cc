@@ -92,8 +92,9 @@ std::string BaseName(const std::string& path) { return fs::path(path).filename()
 }  // namespace
 
 std::string ImplausibleReason(const Eigen::Ref<const Eigen::MatrixXd>& q) {
-  static const double kLimit[kHumanDof] = {10.0, 10.0, 2.5, 8 * M_PI, 8 * M_PI, 8 * M_PI,
-                                           8 * M_PI, 8 * M_PI, 8 * M_PI, 8 * M_PI, 0.5, 8 * M_PI};
+  static const double kLimit[kHumanDof] = {10.0,     10.0,     2.5,      8 * M_PI,
+                                           8 * M_PI, 8 * M_PI, 8 * M_PI, 8 * M_PI,
+                                           8 * M_PI, 8 * M_PI, 0.5,      8 * M_PI};
   for (int i = 0; i < q.cols(); ++i) {
     for (int d = 0; d < kHumanDof; ++d) {
       const double v = q(d, i);
@@ -139,7 +140,8 @@ std::vector<Trajectory> LoadCompoundFile(const std::string& path, const LibraryL
     const std::string reason = ImplausibleReason(current.q);
     if (!reason.empty()) {
       if (options.refuse_corrupt) {
-        Fail(path, first_line, 0, "trajectory " + std::to_string(traj_index) + " is corrupt: " + reason);
+        Fail(path, first_line, 0,
+             "trajectory " + std::to_string(traj_index) + " is corrupt: " + reason);
       }
       if (skipped) skipped->push_back({path, traj_index, first_line, reason});
     } else {
@@ -246,7 +248,8 @@ Trajectory LoadRawFile(const std::string& path, const LibraryLoadOptions& option
   Trajectory traj;
   traj.timed = true;
   traj.source = BaseName(path);
-  traj.time = Eigen::Map<const Eigen::VectorXd>(times.data(), static_cast<Eigen::Index>(times.size()));
+  traj.time =
+      Eigen::Map<const Eigen::VectorXd>(times.data(), static_cast<Eigen::Index>(times.size()));
   traj.q = Eigen::Map<const Eigen::MatrixXd>(values.data(), kHumanDof,
                                              static_cast<Eigen::Index>(times.size()));
   const std::string reason = ImplausibleReason(traj.q);
@@ -265,8 +268,10 @@ int CompoundClassIndex(const std::string& name) {
       name.compare(name.size() - suffix.size(), suffix.size(), suffix) != 0) {
     return -1;
   }
-  const std::string digits = name.substr(prefix.size(), name.size() - prefix.size() - suffix.size());
-  if (digits.size() > 6 || !std::all_of(digits.begin(), digits.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+  const std::string digits =
+      name.substr(prefix.size(), name.size() - prefix.size() - suffix.size());
+  if (digits.size() > 6 ||
+      !std::all_of(digits.begin(), digits.end(), [](char c) { return c >= '0' && c <= '9'; })) {
     return -1;
   }
   return std::stoi(digits);
@@ -310,7 +315,8 @@ MotionLibrary LoadRawLibrary(const fs::path& dir, const LibraryLoadOptions& opti
     if (header[c] == "class") class_col = static_cast<int>(c);
     if (header[c] == "file") file_col = static_cast<int>(c);
   }
-  if (class_col < 0 || file_col < 0) Fail(labels_path, 1, 0, "header needs 'class' and 'file' columns");
+  if (class_col < 0 || file_col < 0)
+    Fail(labels_path, 1, 0, "header needs 'class' and 'file' columns");
 
   std::map<int, MotionClass> by_class;
   for (size_t li = 1; li < lines.size(); ++li) {
@@ -322,15 +328,18 @@ MotionLibrary LoadRawLibrary(const fs::path& dir, const LibraryLoadOptions& opti
     const std::vector<std::string_view> fields = SplitFields(lines[li]);
     if (fields.size() != header.size()) {
       Fail(labels_path, line_no, 0,
-           "expected " + std::to_string(header.size()) + " columns, found " + std::to_string(fields.size()));
+           "expected " + std::to_string(header.size()) + " columns, found " +
+               std::to_string(fields.size()));
     }
     const double cls = ParseNumber(fields[class_col], labels_path, line_no, class_col + 1);
     if (cls < 0 || cls != std::floor(cls) || cls > 10000) {
       Fail(labels_path, line_no, class_col + 1, "class must be a non-negative integer");
     }
     const std::string file(fields[file_col]);
-    if (file.empty() || file.find('/') != std::string::npos || file.find("..") != std::string::npos) {
-      Fail(labels_path, line_no, file_col + 1, "file must be a plain file name in the same directory");
+    if (file.empty() || file.find('/') != std::string::npos ||
+        file.find("..") != std::string::npos) {
+      Fail(labels_path, line_no, file_col + 1,
+           "file must be a plain file name in the same directory");
     }
     MotionClass& c = by_class[static_cast<int>(cls)];
     c.trajectories.push_back(LoadRawFile((dir / file).string(), options));

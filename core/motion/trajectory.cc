@@ -25,8 +25,8 @@ std::string JoinDofNames(const std::vector<int>& dofs) {
 }
 
 bool IsAngleDof(int dof) {
-  return dof >= static_cast<int>(HumanDof::kPelvisRotZ) && dof != static_cast<int>(HumanDof::kArmTrans) &&
-         dof < kHumanDof;
+  return dof >= static_cast<int>(HumanDof::kPelvisRotZ) &&
+         dof != static_cast<int>(HumanDof::kArmTrans) && dof < kHumanDof;
 }
 
 Trajectory ResampleUniform(const Trajectory& in, int samples) {

@@ -18,17 +18,17 @@ constexpr double kAccelerationStencil[5] = {-1.0 / 12.0, 16.0 / 12.0, -30.0 / 12
 constexpr int kPad = 2;  // stencil half-width: the padding that holds the fixed outside values
 constexpr double kProbabilityEpsilon = 1e-8;
 // Rollouts whose noise is drawn and multiplied between two polls of the termination (a few ms at
-// 7 joints x 1000 waypoints: a 0.2 s deadline there is overrun by 2-5 ms). Each row of MultiplyUpperTriangular's result is summed over the
-// columns in the same order whatever other rows are in the block, so the chunking does not
-// change the noise.
+// 7 joints x 1000 waypoints: a 0.2 s deadline there is overrun by 2-5 ms). Each row of
+// MultiplyUpperTriangular's result is summed over the columns in the same order whatever other rows
+// are in the block, so the chunking does not change the noise.
 constexpr int kNoiseChunk = 8;
 
 // out = z * U for U upper triangular (N x N), one matrix-vector product per column of out:
 // column t is z's first t + 1 columns times U's column t. Unlike Eigen's triangular
 // matrix-matrix product, whose blocking buffer goes to the heap once N reaches about 128, this
 // allocates nothing at any size, so that sampling noise in a STOMP iteration never does.
-void MultiplyUpperTriangular(const Eigen::Ref<const Eigen::MatrixXd>& z,
-                             const Eigen::MatrixXd& U, Eigen::Ref<Eigen::MatrixXd> out) {
+void MultiplyUpperTriangular(const Eigen::Ref<const Eigen::MatrixXd>& z, const Eigen::MatrixXd& U,
+                             Eigen::Ref<Eigen::MatrixXd> out) {
   for (Eigen::Index t = 0; t < U.cols(); ++t) {
     out.col(t).noalias() = z.leftCols(t + 1) * U.col(t).head(t + 1);
   }

@@ -83,7 +83,8 @@ class TrajectoryCost {
   // Evaluates `trajectory` (rows = kArmDof joints, cols = N >= 2 waypoints, rad) sampled every
   // dt seconds. Writes the per-waypoint state cost (obstacle + interference + smoothness of the
   // acceleration at that waypoint, endpoints carrying no smoothness, + half the length term of
-  // each segment the waypoint ends) into state_costs (size N) and returns the totals. Throws std::invalid_argument on a shape mismatch or a non-positive dt.
+  // each segment the waypoint ends) into state_costs (size N) and returns the totals. Throws
+  // std::invalid_argument on a shape mismatch or a non-positive dt.
   CostBreakdown Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
                          CostWorkspace& ws, Eigen::Ref<Eigen::VectorXd> state_costs) const;
 

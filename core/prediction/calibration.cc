@@ -1,12 +1,11 @@
 #include "core/prediction/calibration.h"
 
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
 #include <string>
-
-#include <Eigen/Cholesky>
 
 namespace foresight::prediction {
 namespace {
@@ -314,7 +313,8 @@ Eigen::VectorXd CalibratedPosterior(const Calibration& calibration,
   return p;
 }
 
-double CalibrationNll(const Calibration& calibration, const std::vector<CalibrationSample>& samples) {
+double CalibrationNll(const Calibration& calibration,
+                      const std::vector<CalibrationSample>& samples) {
   CheckSamples(samples);
   double total = 0.0;
   for (const CalibrationSample& s : samples) {

@@ -1,8 +1,7 @@
 #pragma once
 
-#include <vector>
-
 #include <Eigen/Core>
+#include <vector>
 
 namespace foresight::prediction {
 
@@ -97,16 +96,16 @@ enum class CalibrationLoss {
 [[nodiscard]] const char* ToString(CalibrationLoss loss);
 
 // Fits the piecewise form (up to `knots` knots at quantiles 0 .. 0.95 of the samples' knot
-// coordinates, >= 1; a scale and a mix per knot; the returned key is `key`, which must be what the samples'
-// distinct_postures hold) by minimising `loss` averaged over `samples` (scores from
+// coordinates, >= 1; a scale and a mix per knot; the returned key is `key`, which must be what the
+// samples' distinct_postures hold) by minimising `loss` averaged over `samples` (scores from
 // leave-one-out folds, so that they are out-of-sample), with damped Newton steps (Gauss-Newton
 // for the Brier score) from a few fixed starts. fitted_nll is the fit's mean negative
 // log-likelihood whichever the loss. Deterministic. Throws std::invalid_argument for no
 // samples, mismatched score sizes, a label outside [0, C) or a sample Calibration would reject.
-[[nodiscard]] Calibration FitCalibration(
-    const std::vector<CalibrationSample>& samples, int knots = 7,
-    CalibrationKey key = CalibrationKey::kDistinctPostures,
-    CalibrationLoss loss = CalibrationLoss::kBrier);
+[[nodiscard]] Calibration FitCalibration(const std::vector<CalibrationSample>& samples,
+                                         int knots = 7,
+                                         CalibrationKey key = CalibrationKey::kDistinctPostures,
+                                         CalibrationLoss loss = CalibrationLoss::kBrier);
 
 // Mean negative log-likelihood (nats) of the true class under `calibration`; throws like
 // FitCalibration.

@@ -1,5 +1,6 @@
 #include "core/prediction/classifier.h"
 
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -7,8 +8,6 @@
 #include <stdexcept>
 #include <string>
 #include <utility>
-
-#include <Eigen/Cholesky>
 
 #include "core/common/demand.h"
 #include "core/motion/human_model.h"
@@ -124,8 +123,8 @@ void PhaseChain::Build(const std::vector<Eigen::MatrixXd>& covariances,
     log_norm_(j) = -0.5 * d * std::log(2.0 * M_PI) - l.diagonal().array().log().sum();
   }
   const double r = std::clamp((j_count - 1.0) / params.nominal_postures, 0.02, 0.9);
-  log_transitions_ = Eigen::Vector3d(std::log(1.0 - 0.85 * r), std::log(0.7 * r),
-                                     std::log(0.15 * r));
+  log_transitions_ =
+      Eigen::Vector3d(std::log(1.0 - 0.85 * r), std::log(0.7 * r), std::log(0.15 * r));
 }
 
 void PhaseChain::EmissionLogDensities(const Eigen::Ref<const Eigen::VectorXd>& q,
@@ -156,8 +155,9 @@ void CheckSpeedParams(const SpeedMixtureParams& p) {
                                 std::to_string(p.index_rate));
   }
   if (!(p.covariance_floor >= 0.0) || !std::isfinite(p.covariance_floor)) {
-    throw std::invalid_argument("SpeedMixtureParams.covariance_floor must be finite and >= 0, got " +
-                                std::to_string(p.covariance_floor));
+    throw std::invalid_argument(
+        "SpeedMixtureParams.covariance_floor must be finite and >= 0, got " +
+        std::to_string(p.covariance_floor));
   }
   if (!(p.prior_log_sd >= 0.0) || !std::isfinite(p.prior_log_sd)) {
     throw std::invalid_argument("SpeedMixtureParams.prior_log_sd must be finite and >= 0, got " +
@@ -170,7 +170,8 @@ void CheckSpeedParams(const SpeedMixtureParams& p) {
 }
 
 // The component-interleaved whitening of SpeedMixture (see its members): lane m of entry e of
-// tri is entry e of L_m^-1, lane m of row r of offset / gain is (L_m^-1 mu_q,m)(r) / (L_m^-1 g_m)(r).
+// tri is entry e of L_m^-1, lane m of row r of offset / gain is (L_m^-1 mu_q,m)(r) / (L_m^-1
+// g_m)(r).
 struct WhitenedLanes {
   const double* tri;
   const double* offset;
@@ -216,7 +217,8 @@ __attribute__((target("avx2,fma"))) inline void WhitenBlocksAvx2(const WhitenedL
   for (int r = 0; r < w.dof; ++r) {
     const double* offset = w.offset + static_cast<std::ptrdiff_t>(r) * P + first;
     const double* gain = w.gain + static_cast<std::ptrdiff_t>(r) * P + first;
-    for (int b = 0; b < B; ++b) z[b] = _mm256_sub_pd(_mm256_setzero_pd(), _mm256_loadu_pd(offset + 4 * b));
+    for (int b = 0; b < B; ++b)
+      z[b] = _mm256_sub_pd(_mm256_setzero_pd(), _mm256_loadu_pd(offset + 4 * b));
     for (int c = 0; c <= r; ++c, tri += P) {
       const __m256d qc = _mm256_broadcast_sd(q + c);
       for (int b = 0; b < B; ++b) z[b] = _mm256_fmadd_pd(_mm256_loadu_pd(tri + 4 * b), qc, z[b]);
@@ -398,8 +400,8 @@ OutlierModel::OutlierModel(const Eigen::Ref<const Eigen::VectorXd>& mean,
   }
   const Eigen::Index d = mean.size();
   if (d == 0 || covariance.rows() != d || covariance.cols() != d) {
-    throw std::invalid_argument("OutlierModel: mean of size " + std::to_string(d) +
-                                " with a " + std::to_string(covariance.rows()) + " x " +
+    throw std::invalid_argument("OutlierModel: mean of size " + std::to_string(d) + " with a " +
+                                std::to_string(covariance.rows()) + " x " +
                                 std::to_string(covariance.cols()) + " covariance");
   }
   if (!mean.allFinite() || !covariance.allFinite()) {
@@ -414,8 +416,8 @@ OutlierModel::OutlierModel(const Eigen::Ref<const Eigen::VectorXd>& mean,
   weight_ = weight;
   mean_ = mean;
   whiten_ = l.triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(d, d));
-  log_norm_ = -0.5 * static_cast<double>(d) * std::log(2.0 * M_PI) -
-              l.diagonal().array().log().sum();
+  log_norm_ =
+      -0.5 * static_cast<double>(d) * std::log(2.0 * M_PI) - l.diagonal().array().log().sum();
 }
 
 OutlierModel OutlierModel::Pooled(const std::vector<const Gmm*>& joints, double weight) {
@@ -491,8 +493,7 @@ MotionClassifier::Companion::Companion(const Companion& other)
                                   : nullptr) {}
 MotionClassifier::Companion& MotionClassifier::Companion::operator=(const Companion& other) {
   if (this != &other) {
-    classifier =
-        other.classifier ? std::make_unique<MotionClassifier>(*other.classifier) : nullptr;
+    classifier = other.classifier ? std::make_unique<MotionClassifier>(*other.classifier) : nullptr;
   }
   return *this;
 }
@@ -546,8 +547,7 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
     if (r < 0 || r >= d || (i > 0 && r <= m.relative_dofs[i - 1])) {
       throw std::invalid_argument("MotionClassifier: relative DoF " + std::to_string(r) +
                                   " (entry " + std::to_string(i) +
-                                  ") is not an increasing index in [0, " + std::to_string(d) +
-                                  ")");
+                                  ") is not an increasing index in [0, " + std::to_string(d) + ")");
     }
   }
   if (!(m.progress_step >= 0.0) || !std::isfinite(m.progress_step)) {
@@ -563,16 +563,15 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
   }
   if (m.outliers.size() > 1 && static_cast<int>(m.outliers.size()) != num_classes_) {
     throw std::invalid_argument("MotionClassifier: " + std::to_string(m.outliers.size()) +
-                                " outlier models for " + std::to_string(num_classes_) +
-                                " classes");
+                                " outlier models for " + std::to_string(num_classes_) + " classes");
   }
   inlier_log_.resize(static_cast<Eigen::Index>(m.outliers.size()));
   outlier_log_.resize(static_cast<Eigen::Index>(m.outliers.size()));
   for (size_t i = 0; i < m.outliers.size(); ++i) {
     if (m.outliers[i].dof() != d) {
-      throw std::invalid_argument("MotionClassifier: outlier model " + std::to_string(i) +
-                                  " has " + std::to_string(m.outliers[i].dof()) +
-                                  " DoF, the experts " + std::to_string(d));
+      throw std::invalid_argument("MotionClassifier: outlier model " + std::to_string(i) + " has " +
+                                  std::to_string(m.outliers[i].dof()) + " DoF, the experts " +
+                                  std::to_string(d));
     }
     inlier_log_(static_cast<Eigen::Index>(i)) = std::log1p(-m.outliers[i].weight());
   }
@@ -580,8 +579,9 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
   if (hand && (d != 3 || !m.relative_dofs.empty())) {
     throw std::invalid_argument(
         "MotionClassifier: hand-displacement features need experts of dof 3 and no relative "
-        "DoF; the experts have dof " + std::to_string(d) + " and " +
-        std::to_string(m.relative_dofs.size()) + " relative DoF are listed");
+        "DoF; the experts have dof " +
+        std::to_string(d) + " and " + std::to_string(m.relative_dofs.size()) +
+        " relative DoF are listed");
   }
   const int posture_dof = hand ? motion::kHumanDof : d;
   if (m.companion) {
@@ -603,9 +603,8 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
     if (other.num_classes() != num_classes_ || other.posture_dof() != posture_dof) {
       throw std::invalid_argument(
           "MotionClassifier: the companion model has " + std::to_string(other.num_classes()) +
-          " classes and postures of " + std::to_string(other.posture_dof()) +
-          " DoF, this one " + std::to_string(num_classes_) + " and " +
-          std::to_string(posture_dof));
+          " classes and postures of " + std::to_string(other.posture_dof()) + " DoF, this one " +
+          std::to_string(num_classes_) + " and " + std::to_string(posture_dof));
     }
   }
   last_q_.resize(posture_dof);
@@ -741,8 +740,7 @@ bool MotionClassifier::Accept(double time_s, const Eigen::Ref<const Eigen::Vecto
     // The outlier level of the joint [phase, q] density: the outlier Gaussian spread uniformly
     // over the phase.
     const double log_inlier = robust ? inlier_log_(outlier_of(c)) : 0.0;
-    const double log_outlier =
-        robust ? outlier_log_(outlier_of(c)) - mix.log_phase_end() : kNegInf;
+    const double log_outlier = robust ? outlier_log_(outlier_of(c)) - mix.log_phase_end() : kNegInf;
     if (per_hypothesis) {
       // Densities below the outlier level are floored there: they need not be computed.
       mix.LogDensities(elapsed, x, ll, dens, speed_scratch_, log_outlier - log_inlier);
@@ -777,14 +775,14 @@ bool MotionClassifier::Accept(double time_s, const Eigen::Ref<const Eigen::Vecto
       // The posture's predictive density under the class (the speed-averaged increment) mixed
       // with the outlier Gaussian; the hypotheses themselves are scored as before, so pruning
       // (and the per-posture cost) is unchanged.
-      const double increment =
-          previous == kNegInf ? kNegInf : speed_scores_(c) - previous;
+      const double increment = previous == kNegInf ? kNegInf : speed_scores_(c) - previous;
       robust_speed_(c) += RobustLogDensity(increment, log_inlier, log_outlier);
     }
   }
   scores_.setZero();
   if (!model_->chains.empty()) scores_ += chain_scores_;
-  if (!model_->mixtures.empty()) scores_ += robust && !per_hypothesis ? robust_speed_ : speed_scores_;
+  if (!model_->mixtures.empty())
+    scores_ += robust && !per_hypothesis ? robust_speed_ : speed_scores_;
   if (companion_.classifier) scores_ += model_->companion_weight * companion_.classifier->scores();
   return true;
 }
@@ -796,8 +794,7 @@ double MotionClassifier::progress() const {
 }
 
 double MotionClassifier::calibration_coordinate() const {
-  return model_->calibration.key == CalibrationKey::kProgress ? progress()
-                                                               : std::max(1, distinct_);
+  return model_->calibration.key == CalibrationKey::kProgress ? progress() : std::max(1, distinct_);
 }
 
 Eigen::VectorXd MotionClassifier::Posterior() const {

@@ -1,10 +1,9 @@
 #pragma once
 
+#include <Eigen/Core>
 #include <limits>
 #include <memory>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/prediction/calibration.h"
 #include "core/prediction/gmm.h"
@@ -34,7 +33,8 @@ class PhaseChain {
   // the phase feature's range over a training motion (e.g. 0 and 99 * time_scale).
   // Throws std::invalid_argument for a joint of dimension < 2, phase_end <= phase_begin,
   // non-finite inputs or invalid params.
-  PhaseChain(const Gmm& joint, double phase_begin, double phase_end, const PhaseChainParams& params);
+  PhaseChain(const Gmm& joint, double phase_begin, double phase_end,
+             const PhaseChainParams& params);
 
   // Directly from per-state means (dof x J) and covariances (J of dof x dof, SPD; the floor is
   // NOT added). Throws std::invalid_argument for bad shapes or a non-SPD covariance.
@@ -156,9 +156,9 @@ class SpeedMixture {
   // Component-interleaved ("structure of arrays") whitening: entry (r, c <= r) of every
   // component's lower-triangular L_m^-1 stored contiguously over m, so that one posture costs
   // dof (dof + 1) / 2 vectorised multiply-adds over the components.
-  Eigen::VectorXd tri_;          // (dof (dof + 1) / 2) x padded
-  Eigen::VectorXd offset_;       // dof x padded: (L_m^-1 mu_q,m)(r)
-  Eigen::VectorXd gain_;         // dof x padded: (L_m^-1 g_m)(r), g = Sigma_qt / var_t
+  Eigen::VectorXd tri_;     // (dof (dof + 1) / 2) x padded
+  Eigen::VectorXd offset_;  // dof x padded: (L_m^-1 mu_q,m)(r)
+  Eigen::VectorXd gain_;    // dof x padded: (L_m^-1 g_m)(r), g = Sigma_qt / var_t
 };
 
 // Which experts score a class.
@@ -347,8 +347,9 @@ class MotionClassifier {
   std::shared_ptr<const ClassifierModel> model_;
   int num_classes_ = 0;
   std::vector<Eigen::VectorXd> alpha_;  // per class: log forward variables, size J
-  std::vector<Eigen::VectorXd> speed_ll_;  // per class: running log-lik per hypothesis (-inf: pruned)
-  Eigen::VectorXd speed_new_;   // scratch, size max hypotheses
+  std::vector<Eigen::VectorXd>
+      speed_ll_;                   // per class: running log-lik per hypothesis (-inf: pruned)
+  Eigen::VectorXd speed_new_;      // scratch, size max hypotheses
   Eigen::VectorXd speed_scratch_;  // scratch of SpeedMixture::LogDensities
   Eigen::VectorXd chain_scores_;
   Eigen::VectorXd speed_scores_;
@@ -356,11 +357,11 @@ class MotionClassifier {
   Eigen::VectorXd scores_;
   double first_time_ = 0.0;
   Eigen::VectorXd last_q_;
-  double reach_ = 0.0;        // largest distance from first_q_ so far, DoF units
-  Eigen::VectorXd first_q_;   // the motion's first posture (reference of relative_dofs)
-  Eigen::VectorXd feature_;   // scratch: q with relative_dofs made relative
-  Eigen::VectorXd emission_;  // scratch, size max J
-  Eigen::VectorXd next_;      // scratch, size max J
+  double reach_ = 0.0;           // largest distance from first_q_ so far, DoF units
+  Eigen::VectorXd first_q_;      // the motion's first posture (reference of relative_dofs)
+  Eigen::VectorXd feature_;      // scratch: q with relative_dofs made relative
+  Eigen::VectorXd emission_;     // scratch, size max J
+  Eigen::VectorXd next_;         // scratch, size max J
   Eigen::VectorXd outlier_log_;  // scratch: log(w) + log p_bg(x) per outlier model
   Eigen::VectorXd inlier_log_;   // log(1 - w) per outlier model
   Eigen::Vector3d hand_first_ = Eigen::Vector3d::Zero();  // hand at the first posture (world, m)

@@ -45,7 +45,8 @@ std::vector<planning::ReplannerTask> ResolveTasks(const SessionConfig& config) {
   const planning::Scene& scene = config.world->scene;
   std::vector<planning::ReplannerTask> tasks;
   if (config.tasks.empty()) {
-    if (scene.goals.empty()) Invalid("scene '" + scene.name + "' has no goals and no task was given");
+    if (scene.goals.empty())
+      Invalid("scene '" + scene.name + "' has no goals and no task was given");
     for (const planning::TaskGoal& goal : scene.goals) {
       tasks.push_back(planning::ReplannerTask{goal.name, goal.configuration});
     }
@@ -93,12 +94,11 @@ PlanningSession::PlanningSession(SessionConfig config)
   const Eigen::VectorXd start = config_.start.size() == 0 ? scene.start : config_.start;
   const planning::TrajectoryCost cost(config_.world->robot, config_.world->sdf,
                                       config_.planner.cost, nullptr);
-  replanner_ =
-      std::make_unique<planning::MultiTaskReplanner>(cost, tasks_, start, config_.planner,
-                                                     config_.task_runner);
+  replanner_ = std::make_unique<planning::MultiTaskReplanner>(cost, tasks_, start, config_.planner,
+                                                              config_.task_runner);
   world_grid_ = config_.model->grid();
-  world_grid_.origin += Eigen::Vector3d(scene.human_frame.x, scene.human_frame.y,
-                                        scene.human_frame.z);
+  world_grid_.origin +=
+      Eigen::Vector3d(scene.human_frame.x, scene.human_frame.y, scene.human_frame.z);
 }
 
 bool PlanningSession::AddPose(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q) {
@@ -114,8 +114,9 @@ bool PlanningSession::AddPose(double time_s, const Eigen::Ref<const Eigen::Vecto
 
 void PlanningSession::ReportRobotState(const Eigen::Ref<const Eigen::VectorXd>& configuration) {
   if (config_.execution != Execution::kReported) {
-    Invalid("robot state reports need the reported execution mode (the session simulates the "
-            "robot)");
+    Invalid(
+        "robot state reports need the reported execution mode (the session simulates the "
+        "robot)");
   }
   replanner_->SetConfiguration(configuration);
 }
@@ -163,15 +164,15 @@ SessionTick PlanningSession::Tick(std::optional<double> time_s,
     case planning::InterferenceMode::kNaive:
       break;
     case planning::InterferenceMode::kPredicted:
-      field = std::make_shared<const planning::InterferenceField>(world_grid_,
-                                                                  predictor_->values());
+      field =
+          std::make_shared<const planning::InterferenceField>(world_grid_, predictor_->values());
       break;
     case planning::InterferenceMode::kCurrent: {
       Eigen::VectorXf values = Eigen::VectorXf::Zero(world_grid_.size());
       if (last_pose_.size() > 0) {
-        const occupancy::SweptVolume body = occupancy::CurrentOccupancy(
-            config_.model->human_model(), last_pose_, config_.model->grid(),
-            config_.current_occupancy);
+        const occupancy::SweptVolume body =
+            occupancy::CurrentOccupancy(config_.model->human_model(), last_pose_,
+                                        config_.model->grid(), config_.current_occupancy);
         for (const int64_t index : body.indices()) values[static_cast<Eigen::Index>(index)] = 1.f;
       }
       field = std::make_shared<const planning::InterferenceField>(world_grid_, std::move(values));

@@ -59,13 +59,13 @@ struct SessionConfig {
 
 // What one session tick computed.
 struct SessionTick {
-  int tick = 0;             // 1 for the first tick
-  double time = 0.0;        // session-clock time the tick planned from, s
-  int poses = 0;            // human poses accepted so far
+  int tick = 0;               // 1 for the first tick
+  double time = 0.0;          // session-clock time the tick planned from, s
+  int poses = 0;              // human poses accepted so far
   Eigen::VectorXd posterior;  // p(class | poses so far), model class order, sums to 1
   // Version of occupancy() after this tick's update (OccupancyPredictor::version()).
   uint64_t occupancy_version = 0;
-  planning::TickResult plan;  // every task's plan, the winner, the executed configuration
+  planning::TickResult plan;        // every task's plan, the winner, the executed configuration
   double prediction_seconds = 0.0;  // wall time of the classifier updates since the last tick
   double occupancy_seconds = 0.0;   // wall time of the occupancy refresh and field build
   double planning_seconds = 0.0;    // wall time of the K STOMPs
@@ -116,9 +116,7 @@ class PlanningSession {
   // Ticks computed so far.
   [[nodiscard]] int ticks() const { return replanner_->tick(); }
   // The robot's configuration now (where the next tick plans from).
-  [[nodiscard]] const Eigen::VectorXd& configuration() const {
-    return replanner_->configuration();
-  }
+  [[nodiscard]] const Eigen::VectorXd& configuration() const { return replanner_->configuration(); }
   // The latest accepted pose (empty before any).
   [[nodiscard]] const Eigen::VectorXd& last_pose() const { return last_pose_; }
 

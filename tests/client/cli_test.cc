@@ -1,5 +1,8 @@
 // Runs the real `foresight` binary the way a user does and checks what they see.
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include <array>
 #include <cstdio>
 #include <filesystem>
@@ -7,18 +10,15 @@
 #include <sstream>
 #include <string>
 
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-
 #include "tests/testing/run_command.h"
 #include "tests/testing/temp_dir.h"
 
 namespace {
 
-using ::testing::HasSubstr;
-using ::testing::Not;
 using foresight::testing::DataDir;
 using foresight::testing::TempDir;
+using ::testing::HasSubstr;
+using ::testing::Not;
 
 using CliRun = foresight::testing::CommandRun;
 using foresight::testing::RunCommand;
@@ -55,9 +55,9 @@ TEST(Cli, UsageErrorsExitNonZero) {
 // before any work.
 TEST(Cli, EvalLooCalibratesOnlyTheExpertsTheBundleHas) {
   TempDir dir;
-  ASSERT_EQ(Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5")
-                .exit_code,
-            0);
+  ASSERT_EQ(
+      Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5").exit_code,
+      0);
   const CliRun t = Foresight("train --library " + dir.File("lib/compound") + " --out " +
                              dir.File("plain.fsb") + " --components 3 --hand-weight 0");
   ASSERT_EQ(t.exit_code, 0) << t.out;
@@ -68,8 +68,7 @@ TEST(Cli, EvalLooCalibratesOnlyTheExpertsTheBundleHas) {
   EXPECT_EQ(refused.exit_code, 1);
   EXPECT_THAT(refused.out, HasSubstr("has no hand GMM in class 'class_0'"));
   EXPECT_FALSE(std::filesystem::exists(dir.File("r.csv"))) << "refused before any work";
-  const CliRun stored =
-      Foresight(loo + " --hand-weight 0 --outcomes " + dir.File("outcomes.csv"));
+  const CliRun stored = Foresight(loo + " --hand-weight 0 --outcomes " + dir.File("outcomes.csv"));
   ASSERT_EQ(stored.exit_code, 0) << stored.out;
   EXPECT_THAT(stored.out, HasSubstr("stored the classifier settings and calibration"));
   EXPECT_THAT(stored.out, HasSubstr("outcomes.csv"));
@@ -90,9 +89,9 @@ TEST(Cli, EvalLooCalibratesOnlyTheExpertsTheBundleHas) {
 // evaluation (which can take minutes) rather than after it.
 TEST(Cli, EvalPreparesItsOutputsBeforeAnyWork) {
   TempDir dir;
-  ASSERT_EQ(Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5")
-                .exit_code,
-            0);
+  ASSERT_EQ(
+      Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5").exit_code,
+      0);
   const std::string loo = "eval loo --library " + dir.File("lib/compound") +
                           " --components 3 --hand-components 3 --out ";
   const CliRun blocked = Foresight(loo + dir.File("lib/compound/compound_0.csv") + "/r.csv");
@@ -104,9 +103,9 @@ TEST(Cli, EvalPreparesItsOutputsBeforeAnyWork) {
   EXPECT_THAT(directory.out, HasSubstr("is a directory"));
   EXPECT_FALSE(std::filesystem::exists(dir.File("r.csv")));
   EXPECT_EQ(Foresight(loo + dir.File("r.csv") + " --calibration-loss median").exit_code, 2);
-  const CliRun made = Foresight(loo + dir.File("new/r.csv") + " --plot " +
-                                dir.File("new/plots/r.svg") + " --outcomes " +
-                                dir.File("other/o.csv") + " --calibration-loss log");
+  const CliRun made =
+      Foresight(loo + dir.File("new/r.csv") + " --plot " + dir.File("new/plots/r.svg") +
+                " --outcomes " + dir.File("other/o.csv") + " --calibration-loss log");
   ASSERT_EQ(made.exit_code, 0) << made.out;
   EXPECT_THAT(made.out, HasSubstr("calibration test: worst ECE"));
   EXPECT_TRUE(std::filesystem::exists(dir.File("new/r.csv")));
@@ -116,10 +115,11 @@ TEST(Cli, EvalPreparesItsOutputsBeforeAnyWork) {
 
 TEST(Cli, SynthTrainInspectRoundTrip) {
   TempDir dir;
-  const CliRun s = Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5");
+  const CliRun s =
+      Foresight("synth --out " + dir.File("lib") + " --classes 3 --per-class 4 --seed 5");
   ASSERT_EQ(s.exit_code, 0) << s.out;
-  const CliRun t = Foresight("train --library " + dir.File("lib/compound") + " --out " + dir.File("m.fsb") +
-                          " --components 3 --seed 2");
+  const CliRun t = Foresight("train --library " + dir.File("lib/compound") + " --out " +
+                             dir.File("m.fsb") + " --components 3 --seed 2");
   ASSERT_EQ(t.exit_code, 0) << t.out;
   EXPECT_THAT(t.out, HasSubstr("SYNTHETIC"));
   EXPECT_THAT(t.out, HasSubstr("class_2"));
@@ -131,8 +131,8 @@ TEST(Cli, SynthTrainInspectRoundTrip) {
                                "PelvisTransZ relative to the first posture)"));
   // The raw layout trains too, into a directory that does not exist yet; without the hand
   // expert and on absolute postures when asked.
-  EXPECT_EQ(Foresight("train --library " + dir.File("lib/raw") + " --out " + dir.File("new/dir/r.fsb") +
-                      " --components 3 --hand-weight 0 --absolute")
+  EXPECT_EQ(Foresight("train --library " + dir.File("lib/raw") + " --out " +
+                      dir.File("new/dir/r.fsb") + " --components 3 --hand-weight 0 --absolute")
                 .exit_code,
             0);
   const CliRun r = Foresight("inspect " + dir.File("new/dir/r.fsb"));
@@ -149,9 +149,10 @@ TEST(Cli, SynthTrainInspectRoundTrip) {
 
 TEST(Cli, InspectRefusesATruncatedBundleWithOneLine) {
   TempDir dir;
-  ASSERT_EQ(Foresight("synth --out " + dir.File("lib") + " --classes 2 --per-class 3").exit_code, 0);
-  ASSERT_EQ(Foresight("train --library " + dir.File("lib/compound") + " --out " + dir.File("m.fsb") +
-                      " --components 2")
+  ASSERT_EQ(Foresight("synth --out " + dir.File("lib") + " --classes 2 --per-class 3").exit_code,
+            0);
+  ASSERT_EQ(Foresight("train --library " + dir.File("lib/compound") + " --out " +
+                      dir.File("m.fsb") + " --components 2")
                 .exit_code,
             0);
   std::ifstream in(dir.File("m.fsb"), std::ios::binary);
@@ -178,7 +179,8 @@ TEST(Cli, TrainOnRafi8NamesTheCorruptTrajectory) {
   EXPECT_THAT(r.out, HasSubstr("skipped corrupt trajectory 0 of "));
   EXPECT_THAT(r.out, HasSubstr("compound_6.csv (line 1)"));
   EXPECT_THAT(r.out, HasSubstr("class_7"));
-  const CliRun strict = Foresight("train --strict --library " + lib + " --out " + dir.File("s.fsb"));
+  const CliRun strict =
+      Foresight("train --strict --library " + lib + " --out " + dir.File("s.fsb"));
   EXPECT_EQ(strict.exit_code, 1);
   EXPECT_THAT(strict.out, HasSubstr("compound_6.csv:1: trajectory 0 is corrupt"));
 }

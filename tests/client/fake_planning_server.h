@@ -4,6 +4,8 @@
 // real planner: it follows the protocol (started, ticks in both tick modes, keyframe + deltas,
 // rich errors) and computes every tick deterministically from the inputs folded in and the seed.
 
+#include <grpcpp/grpcpp.h>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -14,8 +16,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <grpcpp/grpcpp.h>
 
 #include "core/planning/scene.h"
 #include "foresight/v1/planning_service.grpc.pb.h"
@@ -55,12 +55,13 @@ class FakePlanningService final : public foresight::v1::PlanningService::Service
       details.set_code(static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));
       details.set_message("unknown model");
       details.add_details()->PackFrom(bad);
-      return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "unknown model", details.SerializeAsString());
+      return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "unknown model",
+                          details.SerializeAsString());
     }
     planning::Scene scene = start.has_scene_json()
                                 ? planning::ParseScene(start.scene_json(), "inline")
-                                : planning::LoadScene(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/" +
-                                                      start.scene_id() + ".json");
+                                : planning::LoadScene(std::string(FORESIGHT_SOURCE_DIR) +
+                                                      "/scenes/" + start.scene_id() + ".json");
     State st;
     st.seed = start.seed();
     st.period = start.tick_period() > 0 ? start.tick_period() : 0.1;
@@ -71,7 +72,8 @@ class FakePlanningService final : public foresight::v1::PlanningService::Service
     auto* s = r.mutable_started();
     s->set_session_id("fake-" + std::to_string(sessions.load()));
     s->mutable_model()->set_model_id(start.model_id());
-    for (int k = 0; k < 3; ++k) s->mutable_model()->add_classes()->set_name("class_" + std::to_string(k));
+    for (int k = 0; k < 3; ++k)
+      s->mutable_model()->add_classes()->set_name("class_" + std::to_string(k));
     auto* grid = s->mutable_model()->mutable_grid();
     grid->mutable_origin()->set_x(-0.6);
     grid->mutable_origin()->set_y(-2.2);
@@ -82,8 +84,9 @@ class FakePlanningService final : public foresight::v1::PlanningService::Service
     grid->set_voxel_size(0.08);
     s->set_scene_name(scene.name);
     for (const auto& g : scene.goals) s->add_tasks()->set_name(g.name);
-    s->set_tick_mode(start.tick_mode() == foresight::v1::TICK_MODE_CLIENT ? foresight::v1::TICK_MODE_CLIENT
-                                                                          : foresight::v1::TICK_MODE_TIMED);
+    s->set_tick_mode(start.tick_mode() == foresight::v1::TICK_MODE_CLIENT
+                         ? foresight::v1::TICK_MODE_CLIENT
+                         : foresight::v1::TICK_MODE_TIMED);
     s->set_tick_period(st.period);
     s->set_seed(start.seed());
     if (!stream->Write(r)) return grpc::Status::OK;
@@ -98,7 +101,9 @@ class FakePlanningService final : public foresight::v1::PlanningService::Service
           st.last_seq = std::max(st.last_seq, q.seq());
         } else if (q.has_tick()) {
           st.last_seq = std::max(st.last_seq, q.seq());
-          if (!stream->Write(Tick(&st, q.tick().has_time() ? q.tick().time() : st.time + st.period))) break;
+          if (!stream->Write(
+                  Tick(&st, q.tick().has_time() ? q.tick().time() : st.time + st.period)))
+            break;
         }
       }
       return grpc::Status::OK;
@@ -212,7 +217,8 @@ class FakePlanningService final : public foresight::v1::PlanningService::Service
       c->set_task_name("task" + std::to_string(k));
       c->set_status(foresight::v1::PLAN_STATUS_SOLVED);
       const double d = (st->goals[k] - st->robot).norm();
-      c->set_occupancy(static_cast<int>(k) == best ? 0.1 : 1.0 + 1e-3 * static_cast<double>(st->seed % 7));
+      c->set_occupancy(
+          static_cast<int>(k) == best ? 0.1 : 1.0 + 1e-3 * static_cast<double>(st->seed % 7));
       c->set_smoothness(d);
       c->set_total(c->occupancy() + c->smoothness());
     }
@@ -244,7 +250,9 @@ class FakePlanningServer {
     b.RegisterService(&service_);
     server_ = b.BuildAndStart();
   }
-  ~FakePlanningServer() { server_->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2)); }
+  ~FakePlanningServer() {
+    server_->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
+  }
   FakePlanningServer(const FakePlanningServer&) = delete;
   FakePlanningServer& operator=(const FakePlanningServer&) = delete;
 

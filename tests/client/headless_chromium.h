@@ -15,9 +15,9 @@ namespace foresight::testing {
 inline constexpr char kChromium[] = "/usr/bin/chromium";
 
 struct ChromiumRun {
-  bool ok = false;   // chromium exited 0
-  std::string dom;   // --dump-dom output
-  std::string log;   // its stderr (console messages are logged as INFO:CONSOLE)
+  bool ok = false;  // chromium exited 0
+  std::string dom;  // --dump-dom output
+  std::string log;  // its stderr (console messages are logged as INFO:CONSOLE)
 };
 
 // Runs chromium on file://`page` with software WebGL; scratch files go into `scratch_dir`.
@@ -27,7 +27,8 @@ inline ChromiumRun DumpDom(const std::string& page, const std::string& scratch_d
   const std::string cmd = std::string(kChromium) +
                           " --headless --disable-gpu --no-sandbox --use-angle=swiftshader"
                           " --enable-unsafe-swiftshader --enable-logging=stderr --v=0"
-                          " --window-size=1280,1000 --user-data-dir=" + scratch_dir + "/profile" +
+                          " --window-size=1280,1000 --user-data-dir=" +
+                          scratch_dir + "/profile" +
                           " --virtual-time-budget=5000 --dump-dom file://" + page + " > " + dom +
                           " 2> " + log;
   const int status = std::system(cmd.c_str());
@@ -42,7 +43,8 @@ inline ChromiumRun DumpDom(const std::string& page, const std::string& scratch_d
 
 // The value of attribute `name` in the first <tag ...> of `dom`, or "" when absent. (Plain string
 // search: GCC 12's std::regex trips -Wmaybe-uninitialized under the sanitizers.)
-inline std::string Attribute(const std::string& dom, const std::string& tag, const std::string& name) {
+inline std::string Attribute(const std::string& dom, const std::string& tag,
+                             const std::string& name) {
   size_t open = 0;
   for (;;) {
     open = dom.find("<" + tag, open);
@@ -52,7 +54,8 @@ inline std::string Attribute(const std::string& dom, const std::string& tag, con
     ++open;
   }
   const size_t close = dom.find('>', open);
-  const std::string attrs = dom.substr(open, close == std::string::npos ? std::string::npos : close - open);
+  const std::string attrs =
+      dom.substr(open, close == std::string::npos ? std::string::npos : close - open);
   const std::string key = " " + name + "=\"";
   const size_t at = attrs.find(key);
   if (at == std::string::npos) return "";

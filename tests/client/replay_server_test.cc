@@ -2,19 +2,19 @@
 // library, a held-out synthetic motion (another seed), client-ticked replays compared tick by
 // tick, the report, and the server's rich error for an unknown model.
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include <array>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 #include "tests/client/headless_chromium.h"
 #include "tests/client/replay_testing.h"
@@ -23,7 +23,6 @@
 
 namespace {
 
-using ::testing::HasSubstr;
 using foresight::testing::Attribute;
 using foresight::testing::CliRun;
 using foresight::testing::Foresight;
@@ -31,6 +30,7 @@ using foresight::testing::ReadJsonLines;
 using foresight::testing::Slurp;
 using foresight::testing::TempDir;
 using foresight::testing::WithoutTiming;
+using ::testing::HasSubstr;
 
 // foresight-server on 127.0.0.1 with a port of its choosing, stopped on destruction.
 using Server = foresight::testing::ServerProcess;
@@ -41,14 +41,16 @@ class ReplayServerTest : public ::testing::Test {
   static void SetUpTestSuite() {
     dir_ = new TempDir;
     std::filesystem::create_directories(dir_->File("models"));
-    setup_ = Foresight("synth --out " + dir_->File("train") + " --classes 3 --per-class 4 --seed 11");
+    setup_ =
+        Foresight("synth --out " + dir_->File("train") + " --classes 3 --per-class 4 --seed 11");
     if (setup_.exit_code != 0) return;
     setup_ = Foresight("train --library " + dir_->File("train/compound") + " --out " +
                        dir_->File("models/small.fsb") +
                        " --components 2 --seed 1 --voxel-size 0.1 --surface-step 0.05 --threads 2");
     if (setup_.exit_code != 0) return;
     // Held out: same classes, another seed, never trained on.
-    setup_ = Foresight("synth --out " + dir_->File("held") + " --classes 3 --per-class 1 --seed 12");
+    setup_ =
+        Foresight("synth --out " + dir_->File("held") + " --classes 3 --per-class 1 --seed 12");
     if (setup_.exit_code != 0) return;
     server_ = new Server(dir_->File("models"), {"--scenes", FORESIGHT_SOURCE_DIR "/scenes"});
   }
@@ -58,8 +60,9 @@ class ReplayServerTest : public ::testing::Test {
   }
 
   static std::string Replay(const std::string& out, const std::string& extra) {
-    return "replay --server " + server_->address() + " --motion " + dir_->File("held/raw/motion_001.csv") +
-           " --scene pr2_two_cups --scenes-dir " + FORESIGHT_SOURCE_DIR + "/scenes --out " + dir_->File(out) +
+    return "replay --server " + server_->address() + " --motion " +
+           dir_->File("held/raw/motion_001.csv") + " --scene pr2_two_cups --scenes-dir " +
+           FORESIGHT_SOURCE_DIR + "/scenes --out " + dir_->File(out) +
            " --waypoints 16 --iterations 4 --rollouts 4 --tick-period 0.2 --tail 0.2 " + extra;
   }
 
@@ -86,13 +89,15 @@ TEST_F(ReplayServerTest, ClientTickedReplaysOfAHeldOutMotionAreIdentical) {
   const std::vector<nlohmann::json> lb = ReadJsonLines(dir_->File("b/ticks.jsonl"));
   ASSERT_GT(la.size(), 3u);
   ASSERT_EQ(la.size(), lb.size());
-  for (size_t i = 0; i < la.size(); ++i) EXPECT_EQ(WithoutTiming(la[i]), WithoutTiming(lb[i])) << "line " << i;
+  for (size_t i = 0; i < la.size(); ++i)
+    EXPECT_EQ(WithoutTiming(la[i]), WithoutTiming(lb[i])) << "line " << i;
   // The first tick carries an occupancy keyframe, and the plan reaches one of the scene's tasks.
   EXPECT_EQ(la.front()["tick"]["occupancy"]["keyframe"], true);
   const nlohmann::json s = nlohmann::json::parse(Slurp(dir_->File("a/summary.json")));
   EXPECT_EQ(s["model"], "small");
   EXPECT_EQ(s["seed"], 9);
-  EXPECT_THAT(std::vector<std::string>({"cup1", "cup2"}), ::testing::Contains(s["task_chosen"].get<std::string>()));
+  EXPECT_THAT(std::vector<std::string>({"cup1", "cup2"}),
+              ::testing::Contains(s["task_chosen"].get<std::string>()));
   EXPECT_EQ(s["ticks"].get<size_t>(), la.size());
   EXPECT_THAT(Slurp(dir_->File("a/report.html")), HasSubstr("\"tasks\":[\"cup1\",\"cup2\"]"));
 }
@@ -100,7 +105,8 @@ TEST_F(ReplayServerTest, ClientTickedReplaysOfAHeldOutMotionAreIdentical) {
 // The report of a real replay, loaded in headless Chromium: no console errors, and the page drew
 // the voxels the server predicted and every robot sphere.
 TEST_F(ReplayServerTest, ReportOfARealReplayRendersInHeadlessChromium) {
-  if (!std::filesystem::exists(foresight::testing::kChromium)) GTEST_SKIP() << "chromium not installed";
+  if (!std::filesystem::exists(foresight::testing::kChromium))
+    GTEST_SKIP() << "chromium not installed";
   const CliRun r = Foresight(Replay("r", "--model small --speed max --quiet"));
   ASSERT_EQ(r.exit_code, 0) << r.out;
   const std::string page = dir_->File("r/report.html");

@@ -1,17 +1,16 @@
 // `foresight replay` (the real binary) against an in-process fake PlanningService: the protocol in
 // both tick modes, the outputs, determinism, and the exit codes of bad input and failing servers.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 
 #include <array>
 #include <cstdio>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 #include "core/motion/synth.h"
 #include "tests/client/fake_planning_server.h"
@@ -20,14 +19,14 @@
 
 namespace {
 
-using ::testing::HasSubstr;
-using foresight::testing::FakePlanningServer;
 using foresight::testing::CliRun;
+using foresight::testing::FakePlanningServer;
 using foresight::testing::Foresight;
 using foresight::testing::ReadJsonLines;
 using foresight::testing::Slurp;
 using foresight::testing::TempDir;
 using foresight::testing::WithoutTiming;
+using ::testing::HasSubstr;
 
 // A tick log line without the fields that measure time (they differ between runs).
 class ReplayTest : public ::testing::Test {
@@ -37,7 +36,8 @@ class ReplayTest : public ::testing::Test {
     p.classes = 2;
     p.per_class = 1;
     p.seed = 7;
-    foresight::motion::WriteSyntheticLibrary(foresight::motion::SynthesizeLibrary(p), dir_.File("lib"));
+    foresight::motion::WriteSyntheticLibrary(foresight::motion::SynthesizeLibrary(p),
+                                             dir_.File("lib"));
     motion_ = dir_.File("lib/raw/motion_000.csv");
     ASSERT_TRUE(std::ifstream(motion_).good());
   }
@@ -78,10 +78,12 @@ TEST_F(ReplayTest, ClientTickedReplayIsDeterministicApartFromTiming) {
     }
   }
   ASSERT_EQ(static_cast<int>(times.size()), motion.size());
-  for (int i = 0; i < motion.size(); ++i) EXPECT_DOUBLE_EQ(times[static_cast<size_t>(i)], motion.time(i));
+  for (int i = 0; i < motion.size(); ++i)
+    EXPECT_DOUBLE_EQ(times[static_cast<size_t>(i)], motion.time(i));
   // Another seed gives other ticks (the seed reaches the server).
   ASSERT_EQ(Foresight(Args(dir_.File("c"), "--speed max --seed 4")).exit_code, 0);
-  EXPECT_NE(WithoutTiming(ReadJsonLines(dir_.File("c/ticks.jsonl")).back()), WithoutTiming(la.back()));
+  EXPECT_NE(WithoutTiming(ReadJsonLines(dir_.File("c/ticks.jsonl")).back()),
+            WithoutTiming(la.back()));
 }
 
 TEST_F(ReplayTest, WritesSummaryAndReport) {
@@ -116,8 +118,9 @@ TEST_F(ReplayTest, TimedReplaySendsEveryPoseAndLogsEveryTick) {
 
 TEST_F(ReplayTest, CompoundFileTrajectoryIsPlayable) {
   const std::string compound = dir_.File("lib/compound/compound_1.csv");
-  const CliRun r = Foresight("replay --server " + server_.address() + " --model fake --motion " + compound +
-                             " --trajectory 0 --speed max --quiet --no-report --out " + dir_.File("c"));
+  const CliRun r =
+      Foresight("replay --server " + server_.address() + " --model fake --motion " + compound +
+                " --trajectory 0 --speed max --quiet --no-report --out " + dir_.File("c"));
   ASSERT_EQ(r.exit_code, 0) << r.out;
   EXPECT_EQ(server_.service().poses.load(), 100);
   const CliRun bad = Foresight("replay --server " + server_.address() + " --model fake --motion " +
@@ -127,13 +130,14 @@ TEST_F(ReplayTest, CompoundFileTrajectoryIsPlayable) {
 }
 
 TEST_F(ReplayTest, MissingOrMalformedMotionFileExitsOne) {
-  const CliRun missing = Foresight("replay --server " + server_.address() + " --model fake --motion " +
-                                   dir_.File("nope.csv") + " --out " + dir_.File("m"));
+  const CliRun missing =
+      Foresight("replay --server " + server_.address() + " --model fake --motion " +
+                dir_.File("nope.csv") + " --out " + dir_.File("m"));
   EXPECT_EQ(missing.exit_code, 1) << missing.out;
   EXPECT_THAT(missing.out, HasSubstr("nope.csv: cannot open the motion file"));
   const std::string bad = dir_.Write("bad.csv", "t,dt,PelvisTransX\n0,0,1\n");
-  const CliRun malformed = Foresight("replay --server " + server_.address() + " --model fake --motion " +
-                                     bad + " --out " + dir_.File("m2"));
+  const CliRun malformed = Foresight("replay --server " + server_.address() +
+                                     " --model fake --motion " + bad + " --out " + dir_.File("m2"));
   EXPECT_EQ(malformed.exit_code, 1) << malformed.out;
   EXPECT_THAT(malformed.out, HasSubstr("motion file:"));
   EXPECT_THAT(malformed.out, HasSubstr("PelvisTransY"));
@@ -142,7 +146,8 @@ TEST_F(ReplayTest, MissingOrMalformedMotionFileExitsOne) {
 
 TEST_F(ReplayTest, ServerErrorPrintsStatusAndFieldViolations) {
   const std::string args = Args(dir_.File("e"), "--speed max");
-  const CliRun r = Foresight(std::string(args).replace(args.find("--model fake"), 12, "--model nope"));
+  const CliRun r =
+      Foresight(std::string(args).replace(args.find("--model fake"), 12, "--model nope"));
   EXPECT_EQ(r.exit_code, 4) << r.out;
   EXPECT_THAT(r.out, HasSubstr("INVALID_ARGUMENT: unknown model"));
   EXPECT_THAT(r.out, HasSubstr("start.model_id: unknown model 'nope'"));
@@ -151,7 +156,8 @@ TEST_F(ReplayTest, ServerErrorPrintsStatusAndFieldViolations) {
 
 TEST_F(ReplayTest, UnavailableIsRetriedWithBackoff) {
   server_.service().unavailable_first = 2;
-  const CliRun r = Foresight(Args(dir_.File("u"), "--speed max --quiet --no-report --backoff 0.01"));
+  const CliRun r =
+      Foresight(Args(dir_.File("u"), "--speed max --quiet --no-report --backoff 0.01"));
   EXPECT_EQ(r.exit_code, 0) << r.out;
   EXPECT_THAT(r.out, HasSubstr("try 2/5"));
   EXPECT_THAT(r.out, HasSubstr("try 3/5"));
@@ -169,8 +175,8 @@ TEST_F(ReplayTest, UnreachableServerExitsThreeAfterBoundedTries) {
     b.BuildAndStart()->Shutdown();
   }
   const std::string args = Args(dir_.File("x"), "--speed max --tries 3 --backoff 0.01");
-  const CliRun r = Foresight(std::string(args).replace(args.find(server_.address()), server_.address().size(),
-                                                       "127.0.0.1:" + std::to_string(port)));
+  const CliRun r = Foresight(std::string(args).replace(
+      args.find(server_.address()), server_.address().size(), "127.0.0.1:" + std::to_string(port)));
   EXPECT_EQ(r.exit_code, 3) << r.out;
   EXPECT_THAT(r.out, HasSubstr("unavailable after 3 tries"));
   EXPECT_THAT(r.out, HasSubstr("UNAVAILABLE"));

@@ -1,5 +1,9 @@
 // The replay report: world-frame geometry (SceneGeometry) and report.html, loaded in headless
 // Chromium to check that the page renders the scene without console errors.
+#include "client/report.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 
 #include <array>
@@ -11,10 +15,6 @@
 #include <sstream>
 #include <string>
 
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-
-#include "client/report.h"
 #include "core/motion/synth.h"
 #include "core/planning/scene.h"
 #include "tests/client/headless_chromium.h"
@@ -30,7 +30,8 @@ using foresight::testing::TempDir;
 using ::testing::HasSubstr;
 
 foresight::planning::Scene TwoCups() {
-  return foresight::planning::LoadScene(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+  return foresight::planning::LoadScene(std::string(FORESIGHT_SOURCE_DIR) +
+                                        "/scenes/pr2_two_cups.json");
 }
 
 Eigen::VectorXd RestPose() {
@@ -62,8 +63,9 @@ ReportInput SyntheticInput(const foresight::planning::Scene& scene) {
     t.task_costs = {1.0 + i, i == 3 ? std::numeric_limits<double>::quiet_NaN() : 5.0 - 0.2 * i};
     t.class_probabilities = {1.0 - 0.1 * i, 0.1 * i};
     for (int v = 0; v < 10 * (i + 1); ++v) {
-      t.voxels.emplace_back(static_cast<uint32_t>(2 + v % 8 + 12 * (2 + (v / 8) % 8) + 144 * (2 + v / 64)),
-                            static_cast<float>(0.1 + 0.009 * v));
+      t.voxels.emplace_back(
+          static_cast<uint32_t>(2 + v % 8 + 12 * (2 + (v / 8) % 8) + 144 * (2 + v / 64)),
+          static_cast<float>(0.1 + 0.009 * v));
     }
     t.latency = 0.01;
     in.ticks.push_back(std::move(t));
@@ -84,9 +86,11 @@ TEST(SceneGeometry, ToolPositionOfAGoalIsWhereTheSceneSaysItIs) {
   const SceneGeometry g(scene);
   for (const auto& goal : scene.goals) {
     ASSERT_TRUE(goal.tool_position_W.has_value());
-    EXPECT_LT((g.ToolPosition(goal.configuration) - *goal.tool_position_W).norm(), 0.01) << goal.name;
+    EXPECT_LT((g.ToolPosition(goal.configuration) - *goal.tool_position_W).norm(), 0.01)
+        << goal.name;
   }
-  EXPECT_EQ(g.SphereCentres(scene.start).cols(), static_cast<Eigen::Index>(g.robot().spheres().size()));
+  EXPECT_EQ(g.SphereCentres(scene.start).cols(),
+            static_cast<Eigen::Index>(g.robot().spheres().size()));
   EXPECT_EQ(g.FrameOrigins(scene.start).cols(), foresight::planning::kNumArmFrames);
   EXPECT_THROW((void)g.ToolPosition(Eigen::VectorXd::Zero(3)), std::invalid_argument);
 }
@@ -137,7 +141,8 @@ TEST(Report, IsOneSelfContainedFile) {
 // Loads the report in headless Chromium (Debian package chromium) and reads what the page says
 // it drew from the dumped DOM.
 TEST(Report, RendersInHeadlessChromiumWithoutConsoleErrors) {
-  if (!std::filesystem::exists(foresight::testing::kChromium)) GTEST_SKIP() << "chromium not installed (scripts/install-deps.sh)";
+  if (!std::filesystem::exists(foresight::testing::kChromium))
+    GTEST_SKIP() << "chromium not installed (scripts/install-deps.sh)";
   if (std::string(foresight::client::EmbeddedThreeVersion()).empty()) {
     GTEST_SKIP() << "built without three.js (no npm)";
   }
@@ -146,7 +151,8 @@ TEST(Report, RendersInHeadlessChromiumWithoutConsoleErrors) {
   TempDir dir;
   const ReportInput in = SyntheticInput(scene);
   foresight::client::WriteReport(in, geometry, dir.path());
-  const foresight::testing::ChromiumRun run = foresight::testing::DumpDom(dir.File("report.html"), dir.path());
+  const foresight::testing::ChromiumRun run =
+      foresight::testing::DumpDom(dir.File("report.html"), dir.path());
   ASSERT_TRUE(run.ok) << run.log;
   const std::string& dom = run.dom;
   const std::string& log = run.log;
@@ -158,7 +164,8 @@ TEST(Report, RendersInHeadlessChromiumWithoutConsoleErrors) {
   EXPECT_EQ(Attribute(dom, "body", "data-ticks"), "10");
   // The first view is the tick with the most voxels (the last: 100).
   EXPECT_EQ(Attribute(dom, "body", "data-voxels"), "100");
-  EXPECT_EQ(Attribute(dom, "body", "data-spheres"), std::to_string(geometry.robot().spheres().size()));
+  EXPECT_EQ(Attribute(dom, "body", "data-spheres"),
+            std::to_string(geometry.robot().spheres().size()));
   EXPECT_EQ(Attribute(dom, "body", "data-capsules"),
             std::to_string(geometry.HumanCapsules(RestPose()).size()));
   const std::string painted = Attribute(dom, "body", "data-painted");

@@ -1,4 +1,6 @@
 // Evaluation metrics, time warp, leave-one-out and holdout, bundle calibration storage.
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -9,8 +11,6 @@
 #include <string>
 #include <utility>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "core/eval/evaluation.h"
 #include "core/model/bundle.h"
@@ -29,7 +29,8 @@ motion::MotionLibrary SmallLibrary(int per_class = 6, uint64_t seed = 5) {
   motion::MotionLibrary lib;
   lib.path = "small";
   const Eigen::VectorXd rest = (Eigen::VectorXd(12) << -0.18, -1.83, 0.76, 1.25, 0.1, 0.03, 0.0,
-                                1.33, -0.18, -0.37, 0.1, 0.4).finished();
+                                1.33, -0.18, -0.37, 0.1, 0.4)
+                                   .finished();
   for (int c = 0; c < 3; ++c) {
     motion::MotionClass mc;
     mc.name = "class_" + std::to_string(c);
@@ -430,8 +431,8 @@ TEST(LeaveOneOut, RejectsBadParamsAndLibraries) {
   p = SmallParams();
   p.outlier_weight = 1.0;
   EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument);
-  for (const double bad : {-0.1, std::numeric_limits<double>::quiet_NaN(),
-                           std::numeric_limits<double>::infinity()}) {
+  for (const double bad :
+       {-0.1, std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
     p = SmallParams();
     p.hand_weight = bad;
     EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument) << bad;

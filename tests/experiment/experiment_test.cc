@@ -16,8 +16,8 @@
 
 #include "core/experiment/report.h"
 #include "core/model/training.h"
-#include "core/motion/trajectory.h"
 #include "core/motion/synth.h"
+#include "core/motion/trajectory.h"
 #include "core/planning/scene.h"
 #include "tests/testing/run_command.h"
 #include "tests/testing/temp_dir.h"
@@ -154,9 +154,9 @@ TEST(Interference, EveryRunReachesItsGoalAndPredictionInterferesLess) {
   EXPECT_GE(r.conflicting, 2);
   for (const InterferenceRun& run : r.runs) {
     EXPECT_TRUE(run.naive_reached) << "run " << run.run << " of motion " << run.trajectory;
-    EXPECT_TRUE(run.predicted_reached) << "run " << run.run << " of motion " << run.trajectory
-                                       << " arrival " << run.predicted_arrival << " distance "
-                                       << run.predicted_distance;
+    EXPECT_TRUE(run.predicted_reached)
+        << "run " << run.run << " of motion " << run.trajectory << " arrival "
+        << run.predicted_arrival << " distance " << run.predicted_distance;
   }
   EXPECT_TRUE(r.all_reached);
   // The selection guarantees the naive robot crosses the person's motion.
@@ -399,8 +399,7 @@ TEST(Switch, RejectsBadInput) {
   EXPECT_THROW((void)RunSwitch(Shared().library, Shared().facing, margin), std::invalid_argument);
   SwitchParams approach = SmallSwitch();
   approach.approach = 1.0;
-  EXPECT_THROW((void)RunSwitch(Shared().library, Shared().facing, approach),
-               std::invalid_argument);
+  EXPECT_THROW((void)RunSwitch(Shared().library, Shared().facing, approach), std::invalid_argument);
   // Without names, a cup no class reaches within a millimetre is an error naming the distances.
   SwitchParams far = SmallSwitch();
   far.cup_classes.clear();
@@ -442,9 +441,9 @@ TEST(ExperimentCli, BadInputGivesAClearErrorAndExitCode) {
   sp.classes = 2;
   sp.per_class = 4;
   motion::WriteSyntheticLibrary(motion::SynthesizeLibrary(sp), dir.File("lib"));
-  const CliRun unknown = Foresight("experiment switch --library " + dir.File("lib/compound") +
-                                   " --cup-class class_0 --cup-class teapot --out " +
-                                   dir.File("out"));
+  const CliRun unknown =
+      Foresight("experiment switch --library " + dir.File("lib/compound") +
+                " --cup-class class_0 --cup-class teapot --out " + dir.File("out"));
   EXPECT_EQ(unknown.exit_code, 1) << unknown.out;
   EXPECT_NE(unknown.out.find("unknown class 'teapot'"), std::string::npos) << unknown.out;
   // The classifier's features: absolute postures (the paper's) unless --relative; the report

@@ -1,16 +1,15 @@
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
 #include <sys/stat.h>
+#include <zlib.h>
 
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <nlohmann/json.hpp>
 #include <random>
 #include <stdexcept>
-
-#include <gmock/gmock.h>
-#include <nlohmann/json.hpp>
-#include <zlib.h>
-#include <gtest/gtest.h>
 
 #include "core/model/bundle.h"
 #include "core/model/training.h"
@@ -21,9 +20,9 @@
 namespace foresight::model {
 namespace {
 
-using ::testing::HasSubstr;
 using foresight::testing::DataDir;
 using foresight::testing::TempDir;
+using ::testing::HasSubstr;
 
 // A small two-class library: the right arm swings forward (class 0) or sideways (class 1) from a
 // common rest posture, with trial-to-trial noise.
@@ -33,7 +32,8 @@ motion::MotionLibrary TinyLibrary(int per_class = 6, uint64_t seed = 3) {
   motion::MotionLibrary lib;
   lib.path = "tiny";
   const Eigen::VectorXd rest = (Eigen::VectorXd(12) << -0.18, -1.83, 0.76, 1.25, 0.1, 0.03, 0.0,
-                                1.33, -0.18, -0.37, 0.1, 0.4).finished();
+                                1.33, -0.18, -0.37, 0.1, 0.4)
+                                   .finished();
   for (int c = 0; c < 2; ++c) {
     motion::MotionClass mc;
     mc.name = "class_" + std::to_string(c);
@@ -45,9 +45,9 @@ motion::MotionLibrary TinyLibrary(int per_class = 6, uint64_t seed = 3) {
         const double s = i / 99.0;
         const double phase = s * s * s * (10 - 15 * s + 6 * s * s);  // minimum jerk
         Eigen::VectorXd q = rest;
-        q(7) -= 0.8 * phase;                        // shoulder X: raise the arm
-        q(8) += (c == 0 ? 0.6 : -0.4) * phase;      // shoulder Z: forward or sideways
-        q(11) += 0.5 * phase;                       // elbow
+        q(7) -= 0.8 * phase;                    // shoulder X: raise the arm
+        q(8) += (c == 0 ? 0.6 : -0.4) * phase;  // shoulder Z: forward or sideways
+        q(11) += 0.5 * phase;                   // elbow
         for (int d = 0; d < 12; ++d) q(d) += noise(rng);
         t.q.col(i) = q;
       }
@@ -87,7 +87,9 @@ TEST(Training, ProducesOneConsistentModelPerClass) {
       mean_end += t.q.col(99) / 6.0;
     }
     EXPECT_LT((cm.regressed_q.col(0) - mean_start).cwiseAbs().maxCoeff(), 0.05) << c;
-    EXPECT_LT((cm.regressed_q.col(cm.regressed_q.cols() - 1) - mean_end).cwiseAbs().maxCoeff(), 0.05) << c;
+    EXPECT_LT((cm.regressed_q.col(cm.regressed_q.cols() - 1) - mean_end).cwiseAbs().maxCoeff(),
+              0.05)
+        << c;
   }
   // Forward and sideways reaches sweep different voxels.
   EXPECT_NE(*m->classes()[0].swept_volume, *m->classes()[1].swept_volume);
@@ -157,9 +159,11 @@ TEST_F(BundleTest, StoresTheClassifierGmmsAndSettings) {
   EXPECT_EQ(back->info().classifier->relative_dofs, DefaultRelativeDofs());
   EXPECT_DOUBLE_EQ(back->info().classifier->time_scale, 1.0);
   EXPECT_GT(model_->info().classifier->progress_step, 0.0) << "measured on the library";
-  EXPECT_DOUBLE_EQ(back->info().classifier->progress_step, model_->info().classifier->progress_step);
+  EXPECT_DOUBLE_EQ(back->info().classifier->progress_step,
+                   model_->info().classifier->progress_step);
   EXPECT_DOUBLE_EQ(back->info().classifier->outlier_weight, ClassifierSettings().outlier_weight);
-  EXPECT_GT(back->info().classifier->outlier_weight, 0.0) << "trained bundles use the outlier model";
+  EXPECT_GT(back->info().classifier->outlier_weight, 0.0)
+      << "trained bundles use the outlier model";
   EXPECT_TRUE(back->info().classifier->outlier_per_hypothesis);
   EXPECT_FALSE(back->info().classifier->outlier_per_class);
   for (int c = 0; c < 2; ++c) {
@@ -179,10 +183,10 @@ TEST_F(BundleTest, StoresTheClassifierGmmsAndSettings) {
 TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
   const std::string bytes = SerializeBundle(*model_);
   nlohmann::json doc = nlohmann::json::from_cbor(bytes.begin() + 24, bytes.end());
-  for (const char* key : {"knot_postures", "knot_scales", "knot_mixes", "relative_dofs",
-                          "classifier_time_scale", "calibration_key", "progress_step",
-                          "outlier_weight", "outlier_per_class", "outlier_per_hypothesis",
-                          "hand_weight"}) {
+  for (const char* key :
+       {"knot_postures", "knot_scales", "knot_mixes", "relative_dofs", "classifier_time_scale",
+        "calibration_key", "progress_step", "outlier_weight", "outlier_per_class",
+        "outlier_per_hypothesis", "hand_weight"}) {
     ASSERT_EQ(doc["info"]["classifier"].erase(key), 1u) << key;
   }
   for (nlohmann::json& c : doc["classes"]) {
@@ -251,8 +255,8 @@ TEST(Training, HandExpertIsOptionalAndValidated) {
   const std::shared_ptr<const MotionModel> without = TrainMotionModel(lib, p);
   EXPECT_EQ(without->info().classifier->hand_weight, 0.0);
   EXPECT_FALSE(without->classes()[0].hand_gmm);
-  for (const double bad : {-0.5, std::numeric_limits<double>::quiet_NaN(),
-                           std::numeric_limits<double>::infinity()}) {
+  for (const double bad :
+       {-0.5, std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
     p.classifier_hand_weight = bad;
     EXPECT_THROW((void)TrainMotionModel(lib, p), std::invalid_argument) << bad;
   }

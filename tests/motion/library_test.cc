@@ -1,21 +1,21 @@
 #include "core/motion/library.h"
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
 #include <string>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "tests/testing/temp_dir.h"
 
 namespace foresight::motion {
 namespace {
 
-using ::testing::HasSubstr;
 using foresight::testing::DataDir;
 using foresight::testing::TempDir;
+using ::testing::HasSubstr;
 
 // A compound file of `trajectories` trajectories of `rows` rows; value(t, i, d) gives DoF d.
 template <typename Fn>
@@ -90,8 +90,8 @@ TEST(CompoundFile, NonNumericNamesLineAndColumn) {
 
 TEST(CompoundFile, NonFiniteIsRefused) {
   TempDir dir;
-  const std::string path =
-      dir.Write("c.csv", Compound(1, 4, [](int, int i, int d) { return i == 2 && d == 4 ? NAN : 0.5; }));
+  const std::string path = dir.Write(
+      "c.csv", Compound(1, 4, [](int, int i, int d) { return i == 2 && d == 4 ? NAN : 0.5; }));
   EXPECT_THAT(ErrorOf([&] { (void)LoadCompoundFile(path, Rows(4), nullptr); }),
               HasSubstr("c.csv:3:6: non-finite value"));
   const std::string inf = dir.Write("i.csv", "0,inf,0,0,0,0,0,0,0,0,0,0,0\n");
@@ -122,9 +122,10 @@ TEST(CompoundFile, TruncatedTrajectoryIsRefused) {
 
 TEST(CompoundFile, CorruptTrajectoryIsSkippedOrRefused) {
   TempDir dir;
-  const std::string path = dir.Write("c.csv", Compound(3, 4, [](int t, int i, int d) {
-    return t == 1 && i == 2 && d == 9 ? 2.42092e-322 : Plain(t, i, d);
-  }));
+  const std::string path =
+      dir.Write("c.csv", Compound(3, 4, [](int t, int i, int d) {
+                  return t == 1 && i == 2 && d == 9 ? 2.42092e-322 : Plain(t, i, d);
+                }));
   std::vector<SkippedTrajectory> skipped;
   const std::vector<Trajectory> trajs = LoadCompoundFile(path, Rows(4), &skipped);
   EXPECT_EQ(trajs.size(), 2u);
@@ -142,8 +143,8 @@ TEST(CompoundFile, CorruptTrajectoryIsSkippedOrRefused) {
 
 TEST(CompoundFile, ImplausiblePositionIsCorrupt) {
   TempDir dir;
-  const std::string path =
-      dir.Write("c.csv", Compound(2, 4, [](int t, int, int d) { return t == 0 && d == 0 ? 37.5 : 0.1; }));
+  const std::string path = dir.Write(
+      "c.csv", Compound(2, 4, [](int t, int, int d) { return t == 0 && d == 0 ? 37.5 : 0.1; }));
   std::vector<SkippedTrajectory> skipped;
   EXPECT_EQ(LoadCompoundFile(path, Rows(4), &skipped).size(), 1u);
   ASSERT_EQ(skipped.size(), 1u);
@@ -167,9 +168,9 @@ TEST(CompoundFile, AnglesAreUnwrappedAlongTrajectory) {
 
 TEST(Unwrap, LeavesTranslationsAlone) {
   Eigen::MatrixXd q = Eigen::MatrixXd::Zero(kHumanDof, 2);
-  q(0, 1) = 7.0;                                       // PelvisTransX jump: not an angle
-  q(static_cast<int>(HumanDof::kArmTrans), 1) = 4.0;   // prismatic
-  q(static_cast<int>(HumanDof::kElbowZ), 1) = 6.0;     // angle: 6 - 2pi
+  q(0, 1) = 7.0;                                      // PelvisTransX jump: not an angle
+  q(static_cast<int>(HumanDof::kArmTrans), 1) = 4.0;  // prismatic
+  q(static_cast<int>(HumanDof::kElbowZ), 1) = 6.0;    // angle: 6 - 2pi
   UnwrapAngles(&q);
   EXPECT_EQ(q(0, 1), 7.0);
   EXPECT_EQ(q(static_cast<int>(HumanDof::kArmTrans), 1), 4.0);
@@ -226,10 +227,12 @@ TEST(Library, DetectsLayoutAndRejectsOtherDirectories) {
   EXPECT_EQ(lib.total_trajectories(), 4);
   EXPECT_FALSE(lib.synthetic);
   dir.Write("b/readme.txt", "nothing");
-  EXPECT_THAT(ErrorOf([&] { (void)LoadLibrary(dir.File("b")); }), HasSubstr("not a motion library"));
+  EXPECT_THAT(ErrorOf([&] { (void)LoadLibrary(dir.File("b")); }),
+              HasSubstr("not a motion library"));
   dir.Write("c/compound_0.csv", Compound(1, 100, Plain));
   dir.Write("c/compound_2.csv", Compound(1, 100, Plain));
-  EXPECT_THAT(ErrorOf([&] { (void)LoadLibrary(dir.File("c")); }), HasSubstr("compound_1.csv is missing"));
+  EXPECT_THAT(ErrorOf([&] { (void)LoadLibrary(dir.File("c")); }),
+              HasSubstr("compound_1.csv is missing"));
 }
 
 TEST(RealData, Rafi8SkipsTheCorruptTrajectoryOfClass6) {
@@ -252,7 +255,8 @@ TEST(RealData, Rafi8SkipsTheCorruptTrajectoryOfClass6) {
   }
   LibraryLoadOptions strict;
   strict.refuse_corrupt = true;
-  EXPECT_THAT(ErrorOf([&] { (void)LoadLibrary(dir, strict); }), HasSubstr("compound_6.csv:1: trajectory 0 is corrupt"));
+  EXPECT_THAT(ErrorOf([&] { (void)LoadLibrary(dir, strict); }),
+              HasSubstr("compound_6.csv:1: trajectory 0 is corrupt"));
 }
 
 TEST(RealData, Iros8RawHasTimedMotionsPerLabel) {

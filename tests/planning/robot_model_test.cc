@@ -120,8 +120,17 @@ TEST(RobotModelTest, BatchedSinCosIsAccurateAndHandlesEveryRange) {
   std::vector<double> x(203);
   for (double& v : x) v = u(rng);
   // Quadrant boundaries, signed zeros, the slow path (|x| >= 1e5, infinities) and NaN.
-  const std::vector<double> special = {0.0,  -0.0, kPi / 4, -kPi / 4, kPi / 2, -kPi / 2, kPi,
-                                       -kPi, 1e5,  -2e7,    std::numeric_limits<double>::infinity(),
+  const std::vector<double> special = {0.0,
+                                       -0.0,
+                                       kPi / 4,
+                                       -kPi / 4,
+                                       kPi / 2,
+                                       -kPi / 2,
+                                       kPi,
+                                       -kPi,
+                                       1e5,
+                                       -2e7,
+                                       std::numeric_limits<double>::infinity(),
                                        std::numeric_limits<double>::quiet_NaN()};
   x.insert(x.begin() + 5, special.begin(), special.end());
   std::vector<double> s(x.size()), c(x.size());

@@ -629,7 +629,7 @@ TEST(StompTest, AStationaryCostIsNotRecostedAndGivesTheSameResult) {
   EXPECT_EQ(a.trajectory, b.trajectory);
   EXPECT_EQ(a.cost_history, b.cost_history);
   EXPECT_EQ(changing.evaluations, 1 + 150 * 11 + 149 * 5);  // kept rollouts re-costed
-  EXPECT_EQ(fixed.evaluations, 1 + 150 * 11);              // kept rollouts reuse their costs
+  EXPECT_EQ(fixed.evaluations, 1 + 150 * 11);               // kept rollouts reuse their costs
 }
 
 TEST(StompTest, RobotCostIsStationaryAndItsSolveIterationsAllocateNothing) {

@@ -1,4 +1,9 @@
 // Online phase-chain classifier and posterior calibration.
+#include "core/prediction/classifier.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -8,12 +13,8 @@
 #include <stdexcept>
 #include <vector>
 
-#include <Eigen/Core>
-#include <gtest/gtest.h>
-
 #include "core/motion/trajectory.h"
 #include "core/prediction/calibration.h"
-#include "core/prediction/classifier.h"
 
 namespace foresight::prediction {
 namespace {
@@ -216,7 +217,8 @@ TEST(CalibrationTest, TemperatureTamesAnOverconfidentScore) {
   EXPECT_TRUE(fit.calibrated);
   EXPECT_LT(CalibrationNll(fit, samples), 0.7 * CalibrationNll(none, samples));
   EXPECT_LT(fit.fitted_nll, std::log(4.0));  // better than uniform
-  const Eigen::VectorXd p = CalibratedPosterior(fit, samples[0].scores, samples[0].distinct_postures);
+  const Eigen::VectorXd p =
+      CalibratedPosterior(fit, samples[0].scores, samples[0].distinct_postures);
   EXPECT_NEAR(p.sum(), 1.0, 1e-12);
 }
 
@@ -386,10 +388,10 @@ std::vector<CalibrationSample> WithConfidentErrors(double error_share, uint64_t 
 
 TEST(CalibrationTest, EachLossReachesItsOwnOptimum) {
   const std::vector<CalibrationSample> samples = WithConfidentErrors(0.05, 31);
-  const Calibration brier = FitCalibration(samples, 3, CalibrationKey::kDistinctPostures,
-                                           CalibrationLoss::kBrier);
-  const Calibration log = FitCalibration(samples, 3, CalibrationKey::kDistinctPostures,
-                                         CalibrationLoss::kLog);
+  const Calibration brier =
+      FitCalibration(samples, 3, CalibrationKey::kDistinctPostures, CalibrationLoss::kBrier);
+  const Calibration log =
+      FitCalibration(samples, 3, CalibrationKey::kDistinctPostures, CalibrationLoss::kLog);
   EXPECT_LE(Brier(brier, samples), Brier(log, samples) + 1e-9);
   EXPECT_LE(CalibrationNll(log, samples), CalibrationNll(brier, samples) + 1e-9);
   EXPECT_NEAR(brier.fitted_nll, CalibrationNll(brier, samples), 1e-9) << "the NLL, not the Brier";
@@ -416,10 +418,10 @@ TEST(CalibrationTest, BrierFitIsNotRuledByAFewConfidentErrors) {
   // fitted samples and on new ones.
   const std::vector<CalibrationSample> fit_on = WithConfidentErrors(0.08, 41);
   const std::vector<CalibrationSample> test_on = WithConfidentErrors(0.08, 42);
-  const Calibration brier = FitCalibration(fit_on, 3, CalibrationKey::kDistinctPostures,
-                                           CalibrationLoss::kBrier);
-  const Calibration log = FitCalibration(fit_on, 3, CalibrationKey::kDistinctPostures,
-                                         CalibrationLoss::kLog);
+  const Calibration brier =
+      FitCalibration(fit_on, 3, CalibrationKey::kDistinctPostures, CalibrationLoss::kBrier);
+  const Calibration log =
+      FitCalibration(fit_on, 3, CalibrationKey::kDistinctPostures, CalibrationLoss::kLog);
   for (const double n : {5.0, 20.0, 44.0}) {
     EXPECT_GT(CalibrationScale(brier, n), CalibrationScale(log, n)) << "n = " << n;
   }
@@ -670,7 +672,8 @@ TEST(OutlierModelTest, PooledGaussianHasTheMixtureMomentsAndDensity) {
   EXPECT_THROW(OutlierModel::Pooled({}, 0.1), std::invalid_argument);
   const Gmm g4 = LineJointGmm(0);  // dimension 4 as well: accepted
   EXPECT_NO_THROW((void)OutlierModel::Pooled({&g1, &g4}, 0.1));
-  const Gmm g2d(Eigen::VectorXd::Ones(1), Eigen::MatrixXd::Zero(2, 1), {Eigen::MatrixXd::Identity(2, 2)});
+  const Gmm g2d(Eigen::VectorXd::Ones(1), Eigen::MatrixXd::Zero(2, 1),
+                {Eigen::MatrixXd::Identity(2, 2)});
   EXPECT_THROW(OutlierModel::Pooled({&g1, &g2d}, 0.1), std::invalid_argument);
   Eigen::Matrix3d singular = Eigen::Matrix3d::Zero();
   singular(0, 0) = 1.0;
@@ -805,13 +808,15 @@ TEST(ClassifierTest, OutlierModelBoundsWhatOneWildPostureCosts) {
   EXPECT_EQ(step.PhaseEstimate(), step_plain.PhaseEstimate());
   // One outlier model per class is accepted; other counts and DoF are refused.
   auto per_class = std::make_shared<ClassifierModel>(*plain);
-  per_class->outliers = {OutlierModel::Pooled({&g0}, kWeight), OutlierModel::Pooled({&g1}, kWeight)};
+  per_class->outliers = {OutlierModel::Pooled({&g0}, kWeight),
+                         OutlierModel::Pooled({&g1}, kWeight)};
   EXPECT_NO_THROW(MotionClassifier{per_class});
   auto three = std::make_shared<ClassifierModel>(*per_class);
   three->outliers.push_back(three->outliers.front());
   EXPECT_THROW(MotionClassifier{three}, std::invalid_argument);
   auto wrong_dof = std::make_shared<ClassifierModel>(*plain);
-  wrong_dof->outliers = {OutlierModel(Eigen::VectorXd::Zero(2), Eigen::MatrixXd::Identity(2, 2), kWeight)};
+  wrong_dof->outliers = {
+      OutlierModel(Eigen::VectorXd::Zero(2), Eigen::MatrixXd::Identity(2, 2), kWeight)};
   EXPECT_THROW(MotionClassifier{wrong_dof}, std::invalid_argument);
   // The chain's emissions get the same bound.
   auto chains = std::make_shared<ClassifierModel>(*TwoLines());
@@ -888,9 +893,7 @@ std::shared_ptr<const ClassifierModel> PostureWithHand(double weight) {
   return m;
 }
 
-std::shared_ptr<const ClassifierModel> HandOnly() {
-  return PostureWithHand(1.0)->companion;
-}
+std::shared_ptr<const ClassifierModel> HandOnly() { return PostureWithHand(1.0)->companion; }
 
 TEST(ClassifierTest, CompanionScoresAddWeightedToTheClassScores) {
   constexpr double kWeight = 0.7;

@@ -17,9 +17,8 @@
 #include "core/prediction/gmm.h"
 #include "core/prediction/gmr.h"
 #include "tests/prediction/sampling.h"
-#include "tests/testing/temp_dir.h"
-
 #include "tests/testing/errors.h"
+#include "tests/testing/temp_dir.h"
 
 namespace foresight::prediction {
 namespace {

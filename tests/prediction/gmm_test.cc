@@ -12,7 +12,6 @@
 #include <vector>
 
 #include "tests/prediction/sampling.h"
-
 #include "tests/testing/errors.h"
 
 namespace foresight::prediction {

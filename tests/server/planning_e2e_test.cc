@@ -1,5 +1,12 @@
 // End-to-end tests of foresight.v1.PlanningService: every test starts the real foresight-server
 // process on a loopback port, runs planning sessions over gRPC and stops it with SIGTERM.
+#include <gmock/gmock.h>
+#include <google/protobuf/util/message_differencer.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+#include <octomap/AbstractOcTree.h>
+#include <octomap/OcTree.h>
+
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -11,14 +18,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <octomap/AbstractOcTree.h>
-#include <octomap/OcTree.h>
-
-#include <gmock/gmock.h>
-#include <google/protobuf/util/message_differencer.h>
-#include <gtest/gtest.h>
-#include <grpcpp/grpcpp.h>
 
 #include "core/model/bundle.h"
 #include "core/model/training.h"
@@ -35,9 +34,9 @@ namespace foresight {
 namespace {
 
 using ::testing::ElementsAre;
+using testing::ErrorReason;
 using ::testing::HasSubstr;
 using ::testing::IsSupersetOf;
-using testing::ErrorReason;
 using testing::ServerProcess;
 using testing::TempDir;
 using testing::ViolationFields;
@@ -371,8 +370,9 @@ TEST(PlanningE2e, ClientModeSessionStreamsConsistentTicksAndOccupancy) {
 
   // Before the first tick there is no occupancy to serve.
   v1::GetOccupancyResponse served;
-  EXPECT_EQ(GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &served).error_code(),
-            grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_EQ(
+      GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &served).error_code(),
+      grpc::StatusCode::FAILED_PRECONDITION);
 
   HeldOccupancy held;
   int next = 0;
@@ -405,7 +405,8 @@ TEST(PlanningE2e, ClientModeSessionStreamsConsistentTicksAndOccupancy) {
     EXPECT_FLOAT_EQ(t.occupancy().threshold(), 0.05f);
 
     // The client's patched set is the server's current occupancy (within epsilon).
-    ASSERT_TRUE(GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &served).ok());
+    ASSERT_TRUE(
+        GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &served).ok());
     EXPECT_EQ(served.tick(), t.tick());
     EXPECT_EQ(served.format(), v1::OCTOMAP_FORMAT_FULL);
     ExpectHeldMatchesServer(held, served, started.occupancy().epsilon());
@@ -416,7 +417,9 @@ TEST(PlanningE2e, ClientModeSessionStreamsConsistentTicksAndOccupancy) {
   EXPECT_TRUE(c.diagnostics.empty()) << c.diagnostics.front().message();
 
   // The .bt export is an OctoMap binary tree.
-  ASSERT_TRUE(GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_UNSPECIFIED, &served, 0.3f).ok());
+  ASSERT_TRUE(
+      GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_UNSPECIFIED, &served, 0.3f)
+          .ok());
   EXPECT_EQ(served.format(), v1::OCTOMAP_FORMAT_BINARY);
   EXPECT_THAT(served.octomap(), HasSubstr("# Octomap OcTree binary file"));
 
@@ -424,8 +427,9 @@ TEST(PlanningE2e, ClientModeSessionStreamsConsistentTicksAndOccupancy) {
   EXPECT_TRUE(c.Close(&rest).ok());
   EXPECT_TRUE(rest.empty());
   // An ended session is gone.
-  EXPECT_EQ(GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &served).error_code(),
-            grpc::StatusCode::NOT_FOUND);
+  EXPECT_EQ(
+      GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &served).error_code(),
+      grpc::StatusCode::NOT_FOUND);
   EXPECT_THAT(server.log(), HasSubstr("event=session_started session_id=" + c.session_id));
   ExpectCleanExit(server);
 }
@@ -476,7 +480,8 @@ TEST(PlanningE2e, SameSeedAndMessagesGiveIdenticalTicks) {
     std::string diff;
     google::protobuf::util::MessageDifferencer d;
     d.ReportDifferencesToString(&diff);
-    EXPECT_TRUE(d.Compare(WithoutTimings(a[i]), WithoutTimings(b[i]))) << "tick " << i + 1 << ": " << diff;
+    EXPECT_TRUE(d.Compare(WithoutTimings(a[i]), WithoutTimings(b[i])))
+        << "tick " << i + 1 << ": " << diff;
     EXPECT_DOUBLE_EQ(a[i].time(), 0.2 * static_cast<double>(i));
     if (a[i].has_best() && c[i].has_best() &&
         !google::protobuf::util::MessageDifferencer::Equals(a[i].best(), c[i].best())) {
@@ -498,7 +503,8 @@ TEST(PlanningE2e, TimedSessionTicksOnTheServerClock) {
   ASSERT_TRUE(c.Start(SmallStart(v1::TICK_MODE_TIMED), &started)) << server.log();
   EXPECT_EQ(started.tick_mode(), v1::TICK_MODE_TIMED);
   EXPECT_DOUBLE_EQ(started.planner().time_limit(), 0.1);  // the tick period
-  for (int i = 0; i < motion.size(); ++i) ASSERT_TRUE(c.Send(PoseRequest(motion.time[i], motion.q.col(i))));
+  for (int i = 0; i < motion.size(); ++i)
+    ASSERT_TRUE(c.Send(PoseRequest(motion.time[i], motion.q.col(i))));
 
   HeldOccupancy held;
   std::vector<v1::TickUpdate> ticks;
@@ -508,7 +514,8 @@ TEST(PlanningE2e, TimedSessionTicksOnTheServerClock) {
     ExpectWellFormed(t, started);
     ASSERT_TRUE(held.Apply(t.occupancy())) << "tick " << t.tick();
     ticks.push_back(t);
-    if (ticks.size() == 3) std::this_thread::sleep_for(std::chrono::milliseconds(400));  // a slow read
+    if (ticks.size() == 3)
+      std::this_thread::sleep_for(std::chrono::milliseconds(400));  // a slow read
   }
   for (size_t i = 1; i < ticks.size(); ++i) {
     EXPECT_GT(ticks[i].tick(), ticks[i - 1].tick());
@@ -539,8 +546,8 @@ TEST(PlanningE2e, WholeIros8RawMotionSession) {
   const motion::MotionLibrary lib = motion::LoadLibrary(dir);
   ASSERT_EQ(lib.classes.size(), 8u);
   TempDir models;
-  models.Write("iros8.fsb",
-               model::SerializeBundle(*model::TrainMotionModel(lib, FastTraining(4, 40, 30, 0.08))));
+  models.Write("iros8.fsb", model::SerializeBundle(
+                                *model::TrainMotionModel(lib, FastTraining(4, 40, 30, 0.08))));
   ServerProcess server(models.path());
   ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
 
@@ -581,7 +588,8 @@ TEST(PlanningE2e, WholeIros8RawMotionSession) {
 
 TEST(PlanningE2e, ScenesComeFromTheScenesDirectoryOrInline) {
   Models models;
-  const std::string scene = testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+  const std::string scene =
+      testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
   ASSERT_FALSE(scene.empty());
   TempDir scenes;
   scenes.Write("cell7.json", scene);
@@ -616,7 +624,8 @@ TEST(PlanningE2e, ScenesComeFromTheScenesDirectoryOrInline) {
 // obstacle loop asked the sphere for an orientation it may not have).
 TEST(PlanningE2e, SphereObstaclesPlanAndLeaveOtherSessionsRunning) {
   Models models;
-  std::string scene = testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+  std::string scene =
+      testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
   const std::string anchor = "\"obstacles\": [";
   ASSERT_NE(scene.find(anchor), std::string::npos);
   scene.insert(scene.find(anchor) + anchor.size(),
@@ -629,7 +638,8 @@ TEST(PlanningE2e, SphereObstaclesPlanAndLeaveOtherSessionsRunning) {
 
   SessionClient bystander(server.NewChannel());
   v1::SessionStart plain = SmallStart(v1::TICK_MODE_CLIENT);
-  plain.set_scene_json(testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json"));
+  plain.set_scene_json(
+      testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json"));
   ASSERT_TRUE(bystander.Start(plain)) << bystander.Drain().error_message();
 
   v1::SessionStart by_id = SmallStart(v1::TICK_MODE_CLIENT);
@@ -677,53 +687,87 @@ TEST(PlanningE2e, MalformedAndOutOfOrderMessagesEndTheStream) {
   };
   std::vector<Case> cases;
   cases.push_back({"nothing", {}, grpc::StatusCode::FAILED_PRECONDITION, {}});
-  cases.push_back({"pose before start", {PoseRequest(0.0, q)}, grpc::StatusCode::FAILED_PRECONDITION, {}});
-  cases.push_back({"second start", {StartRequest(good), StartRequest(good)}, grpc::StatusCode::FAILED_PRECONDITION, {}});
+  cases.push_back(
+      {"pose before start", {PoseRequest(0.0, q)}, grpc::StatusCode::FAILED_PRECONDITION, {}});
+  cases.push_back({"second start",
+                   {StartRequest(good), StartRequest(good)},
+                   grpc::StatusCode::FAILED_PRECONDITION,
+                   {}});
   {
     v1::SessionStart timed = SmallStart(v1::TICK_MODE_TIMED);
-    cases.push_back({"tick in timed mode", {StartRequest(timed), TickRequest()}, grpc::StatusCode::FAILED_PRECONDITION, {}});
+    cases.push_back({"tick in timed mode",
+                     {StartRequest(timed), TickRequest()},
+                     grpc::StatusCode::FAILED_PRECONDITION,
+                     {}});
   }
   {
     v1::SessionRequest rs;
     for (int j = 0; j < 7; ++j) rs.mutable_robot_state()->add_positions(0.0);
-    cases.push_back({"robot state when simulated", {StartRequest(good), rs}, grpc::StatusCode::FAILED_PRECONDITION, {}});
+    cases.push_back({"robot state when simulated",
+                     {StartRequest(good), rs},
+                     grpc::StatusCode::FAILED_PRECONDITION,
+                     {}});
     v1::SessionStart reported = good;
     reported.set_execution(v1::EXECUTION_MODE_REPORTED);
     rs.mutable_robot_state()->add_positions(0.0);
-    cases.push_back({"robot state with 8 joints", {StartRequest(reported), rs}, grpc::StatusCode::INVALID_ARGUMENT,
+    cases.push_back({"robot state with 8 joints",
+                     {StartRequest(reported), rs},
+                     grpc::StatusCode::INVALID_ARGUMENT,
                      {"robot_state.positions"}});
   }
   {
     v1::SessionStart s = good;
     s.set_model_id("nope");
-    cases.push_back({"unknown model", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.model_id"}});
+    cases.push_back({"unknown model",
+                     {StartRequest(s)},
+                     grpc::StatusCode::INVALID_ARGUMENT,
+                     {"start.model_id"}});
   }
   {
     v1::SessionStart s = good;
     s.set_scene_id("no_such_scene");
-    cases.push_back({"unknown scene", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene_id"}});
+    cases.push_back({"unknown scene",
+                     {StartRequest(s)},
+                     grpc::StatusCode::INVALID_ARGUMENT,
+                     {"start.scene_id"}});
     s.set_scene_id("../etc/passwd");
-    cases.push_back({"scene id with a path", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene_id"}});
+    cases.push_back({"scene id with a path",
+                     {StartRequest(s)},
+                     grpc::StatusCode::INVALID_ARGUMENT,
+                     {"start.scene_id"}});
     s.set_scene_json("{\"format\": \"foresight-scene\", \"version\": 1}");
-    cases.push_back({"incomplete inline scene", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene_json"}});
+    cases.push_back({"incomplete inline scene",
+                     {StartRequest(s)},
+                     grpc::StatusCode::INVALID_ARGUMENT,
+                     {"start.scene_json"}});
     // A valid scene whose 1 cm distance field (millions of nodes) is more than a client may ask
     // the server to build.
-    std::string fine = testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+    std::string fine =
+        testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
     const std::string coarse = "\"resolution\": 0.03";
     ASSERT_NE(fine.find(coarse), std::string::npos);
     fine.replace(fine.find(coarse), coarse.size(), "\"resolution\": 0.01");
     s.set_scene_json(fine);
-    cases.push_back({"inline scene too fine", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene_json"}});
+    cases.push_back({"inline scene too fine",
+                     {StartRequest(s)},
+                     grpc::StatusCode::INVALID_ARGUMENT,
+                     {"start.scene_json"}});
     s.clear_scene_json();
-    cases.push_back({"no scene", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene"}});
+    cases.push_back(
+        {"no scene", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.scene"}});
   }
   {
     v1::SessionStart s = good;
     s.add_tasks()->set_name("cup9");
-    cases.push_back({"unknown task", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT, {"start.tasks[0].name"}});
+    cases.push_back({"unknown task",
+                     {StartRequest(s)},
+                     grpc::StatusCode::INVALID_ARGUMENT,
+                     {"start.tasks[0].name"}});
     s.mutable_tasks(0)->set_name("far");
     for (int j = 0; j < 7; ++j) s.mutable_tasks(0)->add_goal_positions(j == 1 ? 5.0 : 0.0);
-    cases.push_back({"goal outside the limits", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT,
+    cases.push_back({"goal outside the limits",
+                     {StartRequest(s)},
+                     grpc::StatusCode::INVALID_ARGUMENT,
                      {"start.tasks[0].goal_positions"}});
   }
   {
@@ -734,24 +778,34 @@ TEST(PlanningE2e, MalformedAndOutOfOrderMessagesEndTheStream) {
     s.set_tick_period(-0.5);
     s.mutable_occupancy()->set_threshold(2.f);
     s.mutable_occupancy()->set_keyframe_interval(-3);
-    cases.push_back({"bad parameters", {StartRequest(s)}, grpc::StatusCode::INVALID_ARGUMENT,
-                     {"start.planner.waypoints", "start.planner.iterations", "start.planner.time_limit",
-                      "start.tick_period", "start.occupancy.threshold",
-                      "start.occupancy.keyframe_interval"}});
+    cases.push_back(
+        {"bad parameters",
+         {StartRequest(s)},
+         grpc::StatusCode::INVALID_ARGUMENT,
+         {"start.planner.waypoints", "start.planner.iterations", "start.planner.time_limit",
+          "start.tick_period", "start.occupancy.threshold", "start.occupancy.keyframe_interval"}});
     v1::SessionStart t = SmallStart(v1::TICK_MODE_TIMED);
     t.mutable_planner()->set_time_limit(0.5);  // longer than the tick period
-    cases.push_back({"time limit above the period", {StartRequest(t)}, grpc::StatusCode::INVALID_ARGUMENT,
+    cases.push_back({"time limit above the period",
+                     {StartRequest(t)},
+                     grpc::StatusCode::INVALID_ARGUMENT,
                      {"start.planner.time_limit"}});
   }
   {
-    cases.push_back({"11 DoF", {StartRequest(good), PoseRequest(0.0, q.head(11))},
-                     grpc::StatusCode::INVALID_ARGUMENT, {"pose.positions"}});
+    cases.push_back({"11 DoF",
+                     {StartRequest(good), PoseRequest(0.0, q.head(11))},
+                     grpc::StatusCode::INVALID_ARGUMENT,
+                     {"pose.positions"}});
     Eigen::VectorXd nan = q;
     nan[3] = std::numeric_limits<double>::quiet_NaN();
-    cases.push_back({"NaN", {StartRequest(good), PoseRequest(0.0, nan)}, grpc::StatusCode::INVALID_ARGUMENT,
+    cases.push_back({"NaN",
+                     {StartRequest(good), PoseRequest(0.0, nan)},
+                     grpc::StatusCode::INVALID_ARGUMENT,
                      {"pose.positions[3]"}});
-    cases.push_back({"infinite time", {StartRequest(good), PoseRequest(INFINITY, q)},
-                     grpc::StatusCode::INVALID_ARGUMENT, {"pose.time"}});
+    cases.push_back({"infinite time",
+                     {StartRequest(good), PoseRequest(INFINITY, q)},
+                     grpc::StatusCode::INVALID_ARGUMENT,
+                     {"pose.time"}});
   }
   for (const Case& k : cases) {
     SCOPED_TRACE(k.name);
@@ -766,14 +820,14 @@ TEST(PlanningE2e, MalformedAndOutOfOrderMessagesEndTheStream) {
   SessionClient c(ch);
   ASSERT_TRUE(c.Start(good));
   ASSERT_TRUE(c.Send(PoseRequest(1.0, q, 5)));
-  ASSERT_TRUE(c.Send(PoseRequest(0.5, q, 6)));   // back in time: ignored
-  ASSERT_TRUE(c.Send(PoseRequest(1.1, q, 4)));   // seq not increasing: ignored
-  ASSERT_TRUE(c.Send(v1::SessionRequest()));     // empty envelope: ignored
+  ASSERT_TRUE(c.Send(PoseRequest(0.5, q, 6)));  // back in time: ignored
+  ASSERT_TRUE(c.Send(PoseRequest(1.1, q, 4)));  // seq not increasing: ignored
+  ASSERT_TRUE(c.Send(v1::SessionRequest()));    // empty envelope: ignored
   v1::TickUpdate t;
   ASSERT_TRUE(c.Tick(&t, 2.0, 9));
   EXPECT_EQ(t.poses_received(), 1u);
   EXPECT_EQ(t.last_seq(), 9u);
-  ASSERT_TRUE(c.Send(TickRequest(1.0, 10)));    // before the previous tick: ignored
+  ASSERT_TRUE(c.Send(TickRequest(1.0, 10)));  // before the previous tick: ignored
   ASSERT_TRUE(c.Tick(&t, 3.0, 11));
   EXPECT_EQ(t.tick(), 2u);
   EXPECT_EQ(t.last_seq(), 11u);
@@ -790,7 +844,8 @@ TEST(PlanningE2e, MalformedAndOutOfOrderMessagesEndTheStream) {
   v1::GetOccupancyResponse r;
   EXPECT_EQ(GetOccupancy(ch, "s-0000000000000000", v1::OCTOMAP_FORMAT_FULL, &r).error_code(),
             grpc::StatusCode::NOT_FOUND);
-  EXPECT_THAT(ViolationFields(GetOccupancy(ch, "", v1::OCTOMAP_FORMAT_FULL, &r)), ElementsAre("session_id"));
+  EXPECT_THAT(ViolationFields(GetOccupancy(ch, "", v1::OCTOMAP_FORMAT_FULL, &r)),
+              ElementsAre("session_id"));
   EXPECT_THAT(ViolationFields(GetOccupancy(ch, "x", v1::OCTOMAP_FORMAT_FULL, &r, 1.5f)),
               ElementsAre("occupancy_threshold"));
   ExpectCleanExit(server);

@@ -1,5 +1,10 @@
 // End-to-end tests of foresight-server: every test starts the real server process on a loopback
 // port, talks to it over gRPC and stops it with SIGTERM.
+#include <gmock/gmock.h>
+#include <google/protobuf/util/message_differencer.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -12,11 +17,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <google/protobuf/util/message_differencer.h>
-#include <gtest/gtest.h>
-#include <grpcpp/grpcpp.h>
 
 #include "core/model/bundle.h"
 #include "core/model/training.h"
@@ -35,13 +35,13 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::Contains;
 using ::testing::ElementsAre;
+using testing::ErrorReason;
 using ::testing::HasSubstr;
 using ::testing::Not;
-using ::testing::UnorderedElementsAre;
-using testing::ErrorReason;
 using testing::ServerProcess;
-using testing::ViolationFields;
 using testing::TempDir;
+using ::testing::UnorderedElementsAre;
+using testing::ViolationFields;
 using HealthStatus = grpc::health::v1::HealthCheckResponse;
 
 constexpr char kModelService[] = "foresight.v1.ModelService";
@@ -54,7 +54,8 @@ motion::MotionLibrary TinyLibrary(int per_class = 5, int postures = 30, uint64_t
   motion::MotionLibrary lib;
   lib.path = "tiny";
   const Eigen::VectorXd rest = (Eigen::VectorXd(12) << -0.18, -1.83, 0.76, 1.25, 0.1, 0.03, 0.0,
-                                1.33, -0.18, -0.37, 0.1, 0.4).finished();
+                                1.33, -0.18, -0.37, 0.1, 0.4)
+                                   .finished();
   for (int c = 0; c < 2; ++c) {
     motion::MotionClass mc;
     mc.name = c == 0 ? "forward" : "sideways";
@@ -184,7 +185,8 @@ grpc::Status ListIds(const std::shared_ptr<grpc::Channel>& channel, std::vector<
   return s;
 }
 
-grpc::Status Get(const std::shared_ptr<grpc::Channel>& channel, const std::string& id, v1::Model* out) {
+grpc::Status Get(const std::shared_ptr<grpc::Channel>& channel, const std::string& id,
+                 v1::Model* out) {
   auto stub = v1::ModelService::NewStub(channel);
   v1::GetModelRequest req;
   req.set_model_id(id);
@@ -401,7 +403,8 @@ TEST(ServerE2e, TrainModelRejectsMalformedAndOutOfOrderStreams) {
 
   {  // A trajectory before start.
     const TrainOutcome r = Train(ch, {good[1]});
-    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << r.status.error_message();
+    EXPECT_EQ(r.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION)
+        << r.status.error_message();
   }
   {  // Two starts.
     const TrainOutcome r = Train(ch, {good[0], good[0]});
@@ -466,8 +469,8 @@ TEST(ServerE2e, TrainModelRejectsMalformedAndOutOfOrderStreams) {
     bad.mutable_start()->mutable_options()->mutable_grid()->set_nx(-4);
     const TrainOutcome r = Train(ch, {bad});
     EXPECT_THAT(ViolationFields(r.status),
-                ::testing::IsSupersetOf({"start.class_names", "start.options.components",
-                                         "start.options.grid.nx"}));
+                ::testing::IsSupersetOf(
+                    {"start.class_names", "start.options.components", "start.options.grid.nx"}));
   }
   {  // An id that is taken.
     std::vector<v1::TrainModelRequest> taken = good;
@@ -593,8 +596,9 @@ TEST(ServerE2e, SecondServerOnTheSamePortFailsLoudly) {
   ServerProcess first(models.path());
   ASSERT_TRUE(first.WaitServing()) << first.log();
   TempDir dir;
-  const pid_t pid = testing::Spawn(
-      FORESIGHT_SERVER_BIN, {"--models", models.path(), "--listen", first.address()}, dir.File("log"));
+  const pid_t pid =
+      testing::Spawn(FORESIGHT_SERVER_BIN, {"--models", models.path(), "--listen", first.address()},
+                     dir.File("log"));
   const testing::ProcessExit e = testing::WaitExit(pid, std::chrono::seconds(60));
   EXPECT_TRUE(e.exited);
   EXPECT_EQ(e.code, 1);
@@ -636,7 +640,8 @@ TEST(ServerE2e, ConcurrentClientsSeeAConsistentStore) {
       for (int i = 0; i < kRounds; ++i) {
         std::vector<std::string> ids;
         v1::Model m;
-        if (!ListIds(ch, &ids).ok() || !Get(ch, "base", &m).ok() || m.classes_size() != 2) ++failures;
+        if (!ListIds(ch, &ids).ok() || !Get(ch, "base", &m).ok() || m.classes_size() != 2)
+          ++failures;
         if (std::find(ids.begin(), ids.end(), "base") == ids.end()) ++failures;
       }
     });

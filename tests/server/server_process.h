@@ -1,6 +1,7 @@
 #pragma once
 
 #include <fcntl.h>
+#include <grpcpp/grpcpp.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -14,8 +15,6 @@
 #include <thread>
 #include <vector>
 
-#include <grpcpp/grpcpp.h>
-
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "tests/testing/temp_dir.h"
 
@@ -23,7 +22,7 @@ namespace foresight::testing {
 
 // The exit of a child process: its exit code, or the signal that killed it.
 struct ProcessExit {
-  bool exited = false;   // true: ended by exit(code); false: killed by `signal` (or still running)
+  bool exited = false;  // true: ended by exit(code); false: killed by `signal` (or still running)
   int code = -1;
   int signal = 0;
   double seconds = 0.0;  // from the request to stop until the exit was seen (Terminate only)
@@ -97,7 +96,7 @@ class ServerProcess {
 
   ServerProcess(const std::string& models_dir, const std::vector<std::string>& extra_args = {})
       : log_path_(dir_.File("server.log")), port_file_(dir_.File("port")) {
-    std::vector<std::string> args = {"--models", models_dir, "--listen", "127.0.0.1:0",
+    std::vector<std::string> args = {"--models",    models_dir, "--listen",    "127.0.0.1:0",
                                      "--port-file", port_file_, "--log-level", "debug"};
     args.insert(args.end(), extra_args.begin(), extra_args.end());
     pid_ = Spawn(FORESIGHT_SERVER_BIN, args, log_path_);

@@ -1,5 +1,8 @@
 // Unit tests of the server's pieces that need no network: the model store, the TrainModel
 // request assembly and the worker pool.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -14,9 +17,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "core/model/bundle.h"
 #include "core/model/training.h"
@@ -133,7 +133,8 @@ TEST(ModelStore, LoadAllSkipsCorruptBundlesAndCleansTemporaries) {
   EXPECT_THAT(report.skipped[0].reason, HasSubstr("bad magic"));
   EXPECT_THAT(report.removed_temporaries, ElementsAre(dir.File(".x.fsb.tmp.99")));
   ASSERT_TRUE(store.Find("good").has_value());
-  EXPECT_EQ(store.Find("good")->bundle_size, static_cast<int64_t>(fs::file_size(dir.File("good.fsb"))));
+  EXPECT_EQ(store.Find("good")->bundle_size,
+            static_cast<int64_t>(fs::file_size(dir.File("good.fsb"))));
   EXPECT_FALSE(store.Find("bad").has_value());
 }
 
@@ -226,8 +227,8 @@ TEST(TrainingRequest, UnwrapsAngles) {
   TrainingRequest r(TrainingLimits{});
   ASSERT_TRUE(r.Start(Start()).ok());
   v1::TrainingTrajectory t = Traj(0, 3);
-  t.set_positions(12 + 3, 3.1);    // PelvisRotZ of posture 1
-  t.set_positions(24 + 3, -3.1);   // jumps by ~2 pi to posture 2
+  t.set_positions(12 + 3, 3.1);   // PelvisRotZ of posture 1
+  t.set_positions(24 + 3, -3.1);  // jumps by ~2 pi to posture 2
   ASSERT_TRUE(r.Add(t).ok());
   EXPECT_NEAR(r.library().classes[0].trajectories[0].q(3, 2), 2 * M_PI - 3.1, 1e-12);
 }

@@ -40,7 +40,8 @@ const Fixture& Shared() {
   return *fixture;
 }
 
-SessionConfig SmallConfig(planning::InterferenceMode mode = planning::InterferenceMode::kPredicted) {
+SessionConfig SmallConfig(
+    planning::InterferenceMode mode = planning::InterferenceMode::kPredicted) {
   SessionConfig config;
   config.model = Shared().model;
   config.world = Shared().world;
@@ -102,7 +103,8 @@ TEST(PlanningSession, DeterministicForTheSameCalls) {
     for (int i = 0; i < 4; ++i) {
       FeedUntil(session, t, 0.25 * i, &next);
       const SessionTick tick = session.Tick(0.25 * i);
-      for (const planning::TaskPlan& plan : tick.plan.tasks) plans.push_back(plan.result.trajectory);
+      for (const planning::TaskPlan& plan : tick.plan.tasks)
+        plans.push_back(plan.result.trajectory);
     }
     return plans;
   };
