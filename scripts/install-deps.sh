@@ -10,6 +10,7 @@ packages=(
   libeigen3-dev liboctomap-dev libfcl-dev
   libprotobuf-dev protobuf-compiler libgrpc++-dev libgrpc-dev protobuf-compiler-grpc grpc-proto
   libgtest-dev libgmock-dev libbenchmark-dev
+  clang-format clang-tidy  # scripts/lint.sh
   libcli11-dev nlohmann-json3-dev
   python3 python3-numpy
   libspdlog-dev python3-grpcio python3-protobuf

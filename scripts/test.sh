@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Builds Foresight from scratch and runs every test: the unit tests, the end-to-end tests against a
-# real server process and the Python client test in a Release build, buf lint of proto/, then the
-# unit tests once more under AddressSanitizer + UndefinedBehaviorSanitizer. Installs missing Debian
-# packages first.
+# Builds Foresight from scratch and runs every test: the clang-format check, the unit tests, the
+# end-to-end tests against a real server process and the Python client test in a Release build,
+# buf lint of proto/, then the unit tests once more under AddressSanitizer +
+# UndefinedBehaviorSanitizer. Installs missing Debian packages first.
 #   scripts/test.sh              # everything (what CI runs)
 #   BUILD_DIR=... JOBS=... scripts/test.sh
 set -euo pipefail
@@ -13,6 +13,9 @@ release=${BUILD_DIR:-$root/build}
 asan=${ASAN_BUILD_DIR:-$root/build-asan}
 
 bash scripts/install-deps.sh
+
+echo "== clang-format check"
+bash scripts/lint.sh format
 
 echo "== Release build ($release)"
 cmake -S . -B "$release" -G Ninja -DCMAKE_BUILD_TYPE=Release -DFORESIGHT_BUILD_TESTS=ON \

@@ -169,11 +169,13 @@ occupancy::GridSpec ReadGrid(const Reader& r) {
 
 // Every field of HumanModelParams, so a model trained with other body sizes reloads as trained.
 #define FORESIGHT_HUMAN_VEC_FIELDS(X) X(p_PL) X(p_PN) X(p_PS) X(p_PE) X(p_PW)
-#define FORESIGHT_HUMAN_NUM_FIELDS(X)                                            \
-  X(hand_length)                                                                 \
-  X(pelvis_radius) X(torso_radius) X(chest_radius) X(neck_radius) X(head_radius) \
-      X(upper_arm_radius) X(forearm_radius) X(hand_radius) X(left_shoulder_down) \
-          X(left_elbow_flexion) X(left_arm_trans) X(sampling_arm_trans_max)
+// clang-format 14 reflows this X-macro list differently on every pass.
+// clang-format off
+#define FORESIGHT_HUMAN_NUM_FIELDS(X)                                                        \
+  X(hand_length) X(pelvis_radius) X(torso_radius) X(chest_radius) X(neck_radius)            \
+  X(head_radius) X(upper_arm_radius) X(forearm_radius) X(hand_radius) X(left_shoulder_down) \
+  X(left_elbow_flexion) X(left_arm_trans) X(sampling_arm_trans_max)
+// clang-format on
 
 json HumanToJson(const motion::HumanModelParams& h) {
   json j;
