@@ -54,6 +54,7 @@ struct ReplayOptions {
   double sample_period = 0.02;  // s between the postures of an index-timed library trajectory
   int tries = 5;
   double backoff = 0.25;  // s before the second try; doubles per try
+  int resumes = 5;        // sessions lost mid-replay that are continued on another server
   int waypoints = 0;      // 0 = server default
   int iterations = 0;
   int rollouts = 0;
@@ -243,7 +244,7 @@ class Replay {
     MakeOutputDirectory(o_.out);
     ticks_log_.open((std::filesystem::path(o_.out) / "ticks.jsonl").string(), std::ios::trunc);
     if (!ticks_log_) throw std::runtime_error(o_.out + "/ticks.jsonl: cannot open for writing");
-    const grpc::Status status = Connect();
+    const grpc::Status status = RunSessions();
     int code = kExitOk;
     if (!status.ok()) {
       code = status.error_code() == grpc::StatusCode::UNAVAILABLE ? kExitUnavailable
@@ -280,18 +281,107 @@ class Replay {
 
   bool client_mode() const { return o_.speed == "max"; }
 
-  // Opens the session, retrying UNAVAILABLE before `started` with exponential backoff, then
-  // streams the motion. Returns the call's final status.
-  grpc::Status Connect() {
-    const auto channel = grpc::CreateChannel(o_.server, grpc::InsecureChannelCredentials());
-    auto stub = v1::PlanningService::NewStub(channel);
+  // Opens the session and streams the motion; a session that the server drains or loses midway
+  // (Resumable) is continued in a new session seeded with every pose sent so far, up to
+  // --resumes times. Returns the last call's final status.
+  grpc::Status RunSessions() {
+    grpc::Status status = Open(std::nullopt);
+    if (!status.ok()) return status;
+    session_start_ = Clock::now();
+    first_session_id_ = started_msg_.session_id();
+    for (;;) {
+      if (client_mode()) {
+        StreamLockstep();
+      } else {
+        StreamTimed();
+      }
+      status = stream_->Finish();
+      if (status.ok() || !Resumable(status) || finished_) return status;
+      if (resumed_ >= o_.resumes) {
+        std::cerr << "session " << started_msg_.session_id() << " ended (" << DescribeStatus(status)
+                  << ") after " << resumed_ << " resumes; --resumes allows no more\n";
+        return status;
+      }
+      ++resumed_;
+      const Clock::time_point lost = Clock::now();
+      lost_at_ = lost;
+      std::cerr << "session " << started_msg_.session_id()
+                << " ended: " << CodeName(status.error_code()) << " (" << ResumeReason(status)
+                << "); resuming with " << PosesSent() << " poses after tick " << LastTick()
+                << " (resume " << resumed_ << "/" << o_.resumes << ")\n";
+      status = Open(MakeResume());
+      if (!status.ok()) return status;
+      resume_gaps_.push_back(Seconds(Clock::now() - lost));
+      session_ids_.push_back(started_msg_.session_id());
+    }
+  }
+
+  // Whether a session that ended with `status` can be continued elsewhere: the server drained it
+  // or let it expire (UNAVAILABLE, ErrorInfo SESSION_DRAINING / SESSION_EXPIRED), the server or
+  // the connection went away (UNAVAILABLE), or a proxy between reset the stream because the
+  // server behind it died (INTERNAL "RST_STREAM", which nginx sends; a server's own INTERNAL
+  // status is a failure of the session and is not retried).
+  static bool Resumable(const grpc::Status& status) {
+    if (status.error_code() == grpc::StatusCode::UNAVAILABLE) return true;
+    return status.error_code() == grpc::StatusCode::INTERNAL &&
+           status.error_message().find("RST_STREAM") != std::string::npos;
+  }
+
+  // The ErrorInfo reason of `status`, or its message.
+  static std::string ResumeReason(const grpc::Status& status) {
+    google::rpc::Status details;
+    if (!status.error_details().empty() && details.ParseFromString(status.error_details())) {
+      for (const google::protobuf::Any& any : details.details()) {
+        google::rpc::ErrorInfo info;
+        if (any.UnpackTo(&info)) return info.reason();
+      }
+    }
+    return status.error_message();
+  }
+
+  uint64_t LastTick() const { return received_.empty() ? 0 : received_.back().tick.tick(); }
+
+  int PosesSent() {
+    std::lock_guard<std::mutex> state(state_mutex_);
+    int n = 0;
+    for (const Sent& sent : sent_) n += sent.request.has_pose() ? 1 : 0;
+    return n;
+  }
+
+  // What the next session continues from: every pose sent, the last tick and the robot's state
+  // there.
+  v1::SessionResume MakeResume() {
+    v1::SessionResume r;
+    r.set_resume_key(started_msg_.resume_key());
+    r.set_previous_session_id(started_msg_.session_id());
+    r.set_ticks(LastTick());
+    std::lock_guard<std::mutex> state(state_mutex_);
+    for (const Sent& sent : sent_) {
+      if (sent.request.has_pose()) *r.add_poses() = sent.request.pose();
+    }
+    return r;
+  }
+
+  // Opens a session (resuming one when `resume` is set), retrying UNAVAILABLE before `started`
+  // with exponential backoff. OK once `started` arrived.
+  grpc::Status Open(const std::optional<v1::SessionResume>& resume) {
+    if (!stub_) {
+      channel_ = grpc::CreateChannel(o_.server, grpc::InsecureChannelCredentials());
+      stub_ = v1::PlanningService::NewStub(channel_);
+    }
     double wait = o_.backoff;
     for (int attempt = 1;; ++attempt) {
       stream_.reset();  // before the context it uses
       context_ = std::make_unique<grpc::ClientContext>();
-      stream_ = stub->Session(context_.get());
+      stream_ = stub_->Session(context_.get());
       v1::SessionRequest start;
       *start.mutable_start() = StartMessage();
+      if (resume) {
+        *start.mutable_start()->mutable_resume() = *resume;
+        if (!received_.empty()) {
+          *start.mutable_start()->mutable_start_state() = received_.back().tick.robot_state();
+        }
+      }
       v1::SessionResponse first;
       const bool ok = stream_->Write(start) && stream_->Read(&first);
       if (ok && first.has_started()) {
@@ -317,23 +407,22 @@ class Replay {
       std::this_thread::sleep_for(std::chrono::duration<double>(wait));
       wait = std::min(wait * 2.0, 8.0);
     }
-    session_start_ = Clock::now();
     if (!o_.quiet) {
       std::cout << "session " << started_msg_.session_id() << ": model " << o_.model << ", scene "
                 << started_msg_.scene_name() << ", " << started_msg_.tasks_size() << " tasks, "
                 << (client_mode() ? "client-ticked (deterministic)" : "timed, real-time")
-                << ", tick " << started_msg_.tick_period() << " s, seed " << started_msg_.seed()
-                << "\n";
+                << ", tick " << started_msg_.tick_period() << " s, seed " << started_msg_.seed();
+      if (started_msg_.resumed_poses() > 0) {
+        std::cout << ", resumed with " << started_msg_.resumed_poses() << " poses";
+      }
+      std::cout << "\n";
     }
-    if (client_mode()) {
-      StreamLockstep();
-    } else {
-      StreamTimed();
-    }
-    return stream_->Finish();
+    return grpc::Status::OK;
   }
 
   // Sends `r` with the next seq; false when the stream is broken.
+  // Seqs number the inputs of the whole replay, across resumed sessions (each session's are
+  // increasing, as the protocol asks). A message whose write fails is not counted as sent.
   bool Send(v1::SessionRequest r) {
     std::lock_guard<std::mutex> lock(write_mutex_);
     r.set_seq(sent_.size() + 1);
@@ -341,7 +430,10 @@ class Replay {
       std::lock_guard<std::mutex> state(state_mutex_);
       sent_.push_back({r, Clock::now()});
     }
-    return stream_->Write(r);
+    if (stream_->Write(r)) return true;
+    std::lock_guard<std::mutex> state(state_mutex_);
+    sent_.pop_back();
+    return false;
   }
 
   bool SendPose(int i) {
@@ -355,15 +447,18 @@ class Replay {
 
   // TICK_MODE_CLIENT: for every tick period of motion time, the poses up to it, a TickRequest,
   // then wait for its tick.
+  // A session resumed midway continues with the tick it was waiting for (the poses sent before
+  // are in its resume history).
   void StreamLockstep() {
     const double t0 = motion_.time(0);
     const double period =
         started_msg_.tick_period() > 0 ? started_msg_.tick_period() : o_.tick_period;
-    int next_pose = 0;
-    for (int k = 1;; ++k) {
-      const double t = t0 + k * period;
-      while (next_pose < motion_.size() && motion_.time(next_pose) <= t + 1e-9) {
-        if (!SendPose(next_pose++)) return;
+    for (;; ++next_tick_) {
+      const double t = t0 + next_tick_ * period;
+      while (next_pose_ < motion_.size() && motion_.time(next_pose_) <= t + 1e-9) {
+        // A pose whose write failed never reached the server: it goes out again.
+        if (!SendPose(next_pose_)) return;
+        ++next_pose_;
       }
       if (need_keyframe_) {
         v1::SessionRequest r;
@@ -378,6 +473,7 @@ class Replay {
       if (!ReadUntilTick(asked)) return;
       if (t >= end_time() - 1e-9) break;
     }
+    finished_ = true;
     stream_->WritesDone();
     v1::SessionResponse rest;
     while (stream_->Read(&rest)) Handle(rest, std::nullopt);
@@ -408,11 +504,15 @@ class Replay {
       return start +
              std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
     };
+    // The motion keeps its pace across resumed sessions: pose i is due at session_start_ plus its
+    // recorded time.
     std::thread writer([&] {
       const double t0 = motion_.time(0);
-      const Clock::time_point start = Clock::now();
-      for (int i = 0; i < motion_.size(); ++i) {
-        if (!sleep_until(at(start, motion_.time(i) - t0)) || !SendPose(i)) return;
+      const Clock::time_point start = session_start_;
+      for (; next_pose_ < motion_.size(); ++next_pose_) {
+        if (!sleep_until(at(start, motion_.time(next_pose_) - t0)) || !SendPose(next_pose_)) {
+          return;
+        }
         if (need_keyframe_.exchange(false)) {
           v1::SessionRequest r;
           r.mutable_keyframe();
@@ -420,6 +520,7 @@ class Replay {
         }
       }
       if (!sleep_until(at(start, end_time() - t0))) return;
+      finished_ = true;
       std::lock_guard<std::mutex> lock(write_mutex_);
       stream_->WritesDone();
     });
@@ -445,6 +546,10 @@ class Replay {
       return false;
     }
     if (!r.has_tick()) return false;
+    if (lost_at_) {
+      resume_first_ticks_.push_back(Seconds(now - *lost_at_));
+      lost_at_.reset();
+    }
     Received rec;
     rec.tick = r.tick();
     rec.when = now;
@@ -585,7 +690,7 @@ class Replay {
     s["model"] = o_.model;
     s["scene"] = started_msg_.scene_name();
     s["seed"] = started_msg_.seed();
-    s["session_id"] = started_msg_.session_id();
+    s["session_id"] = first_session_id_;
     s["mode"] = client_mode() ? "client (deterministic)" : "timed (real time)";
     s["tick_period"] = started_msg_.tick_period();
     s["motion"] = o_.motion;
@@ -647,6 +752,10 @@ class Replay {
       s["overrun_ticks"] = last.overrun_ticks();
       if (last.has_occupancy()) s["occupancy_threshold"] = last.occupancy().threshold();
     }
+    s["resumes"] = resumed_;
+    s["resumed_sessions"] = session_ids_;
+    s["resume_gaps_s"] = resume_gaps_;
+    s["resume_first_tick_s"] = resume_first_ticks_;
     s["started"] = ToJson(started_msg_);
     return s;
   }
@@ -691,6 +800,8 @@ class Replay {
   SceneGeometry geometry_;
   std::ofstream ticks_log_;
 
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::PlanningService::Stub> stub_;
   std::unique_ptr<grpc::ClientContext> context_;
   std::unique_ptr<grpc::ClientReaderWriter<v1::SessionRequest, v1::SessionResponse>> stream_;
   bool started_ = false;
@@ -701,6 +812,16 @@ class Replay {
   std::mutex state_mutex_;  // sent_ (the writer thread appends, the reader looks up)
   std::vector<Sent> sent_;
   std::atomic<bool> need_keyframe_{false};
+  // Progress through the motion, kept across resumed sessions.
+  int next_pose_ = 0;                  // next pose of motion_ to send
+  int next_tick_ = 1;                  // client mode: next tick period to ask for
+  std::atomic<bool> finished_{false};  // the whole motion was sent and the stream half-closed
+  int resumed_ = 0;
+  std::string first_session_id_;
+  std::vector<std::string> session_ids_;      // the sessions after the first, in order
+  std::vector<double> resume_gaps_;           // s from each loss to its resumed session's start
+  std::vector<double> resume_first_ticks_;    // s from each loss to the resumed session's 1st tick
+  std::optional<Clock::time_point> lost_at_;  // the last loss, until a tick arrives
   std::vector<v1::Diagnostic> pending_diagnostics_;
   std::vector<Received> received_;
   std::vector<ReportTick> report_ticks_;
@@ -776,6 +897,12 @@ CommandRunner RegisterReplay(CLI::App& app) {
                   "Wait before the second attempt, s (doubles per attempt, at most 8 s)")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 10.0));
+  cmd->add_option("--resumes", o->resumes,
+                  "Sessions the server drains or loses midway that are continued in a new "
+                  "session (through a balancer: on another replica), seeded with every pose "
+                  "sent so far; 0 = end with the error instead")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100));
   cmd->add_option("--waypoints", o->waypoints, "Planner waypoints (0: the server's default)")
       ->check(CLI::Range(0, 1000));
   cmd->add_option("--iterations", o->iterations,

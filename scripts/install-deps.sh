@@ -15,6 +15,7 @@ packages=(
   python3 python3-numpy
   libspdlog-dev python3-grpcio python3-protobuf
   chromium  # headless checks of the replay report (tests/client/report_test.cc)
+  nginx-light  # the gRPC balancer of deploy/nginx, run by tests/deploy/balancer_e2e_test.cc
 )
 
 # npm fetches three.js for the replay report at build time (client/CMakeLists.txt); Debian's npm

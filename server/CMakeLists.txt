@@ -7,9 +7,11 @@ add_library(foresight_server_lib
   log.cc
   model_service.cc
   model_store.cc
+  octomap_request.cc
   planning_service.cc
   scene_store.cc
   server.cc
+  session_resume.cc
   session_settings.cc
   training_request.cc
   worker_pool.cc

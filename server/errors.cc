@@ -42,9 +42,16 @@ grpc::Status InvalidField(std::string field, std::string description) {
 
 grpc::Status ErrorWithReason(grpc::StatusCode code, const std::string& message,
                              const std::string& reason) {
+  return ErrorWithReason(code, message, reason, {});
+}
+
+grpc::Status ErrorWithReason(grpc::StatusCode code, const std::string& message,
+                             const std::string& reason,
+                             const std::map<std::string, std::string>& metadata) {
   google::rpc::ErrorInfo info;
   info.set_reason(reason);
   info.set_domain("foresight.v1");
+  for (const auto& [key, value] : metadata) (*info.mutable_metadata())[key] = value;
   google::rpc::Status rich;
   rich.set_code(static_cast<int>(code));
   rich.set_message(message);

@@ -2,6 +2,7 @@
 
 #include <grpcpp/support/status.h>
 
+#include <map>
 #include <string>
 #include <vector>
 
@@ -36,5 +37,9 @@ class FieldViolations {
 // UPPER_SNAKE_CASE), for errors a client may want to branch on.
 [[nodiscard]] grpc::Status ErrorWithReason(grpc::StatusCode code, const std::string& message,
                                            const std::string& reason);
+// The same with ErrorInfo.metadata (what the client needs to act on the reason).
+[[nodiscard]] grpc::Status ErrorWithReason(grpc::StatusCode code, const std::string& message,
+                                           const std::string& reason,
+                                           const std::map<std::string, std::string>& metadata);
 
 }  // namespace foresight::server

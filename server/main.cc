@@ -137,6 +137,27 @@ int Main(int argc, char** argv) {
       ->envname("FORESIGHT_KEEPALIVE_TIMEOUT")
       ->capture_default_str()
       ->check(CLI::Range(1.0, 600.0));
+  app.add_option("--models-poll", o.models_poll,
+                 "Seconds between scans of --models for models other replicas (or people) added, "
+                 "replaced or deleted there, so that replicas sharing one volume agree within "
+                 "about this long; 0 = never scan (the directory is this server's alone)")
+      ->envname("FORESIGHT_MODELS_POLL")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 3600.0));
+  app.add_option("--max-resume-poses", o.max_resume_poses,
+                 "Poses a resumed session may bring from the session it continues "
+                 "(SessionStart.resume); more get RESOURCE_EXHAUSTED")
+      ->envname("FORESIGHT_MAX_RESUME_POSES")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 1000000));
+  app.add_option("--max-session-age", o.max_session_age,
+                 "Seconds after which a session is ended at a tick boundary with UNAVAILABLE and "
+                 "ErrorInfo SESSION_EXPIRED, for its client to resume it (through a balancer: on "
+                 "the least loaded replica), so long sessions rebalance; each session's limit is "
+                 "within +-10% of it; 0 = never")
+      ->envname("FORESIGHT_MAX_SESSION_AGE")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 1e7));
   app.add_option("--shutdown-grace", o.shutdown_grace,
                  "Seconds live calls get to end after SIGTERM before they are cancelled")
       ->envname("FORESIGHT_SHUTDOWN_GRACE")

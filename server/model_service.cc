@@ -113,6 +113,8 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
       return Fail(grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
                                "second start message: start comes once, first"));
     }
+    const grpc::Status writable = service_->WriteAvailability();
+    if (!writable.ok()) return Fail(writable);
     const grpc::Status valid = request_.Start(start);
     if (!valid.ok()) return Fail(valid);
     if (!request_.model_id().empty() && service_->store_->Contains(request_.model_id())) {
@@ -251,6 +253,16 @@ grpc::Status ModelServiceImpl::Availability() const {
   return grpc::Status::OK;
 }
 
+grpc::Status ModelServiceImpl::WriteAvailability() const {
+  grpc::Status status = Availability();
+  if (status.ok() && !store_readable_) {
+    status = grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                          "this server cannot read its models directory; retry (another replica "
+                          "may serve the call)");
+  }
+  return status;
+}
+
 std::shared_ptr<void> ModelServiceImpl::AcquireTrainingSlot() {
   return AcquireSlot(trainings_, options_.max_trainings);
 }
@@ -357,7 +369,7 @@ grpc::ServerUnaryReactor* ModelServiceImpl::UploadModel(grpc::CallbackServerCont
   const Clock::time_point start = Clock::now();
   CallCounter::Scope call = calls_.Enter();
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  grpc::Status status = Availability();
+  grpc::Status status = WriteAvailability();
   if (status.ok() && !request->model_id().empty())
     status = CheckId(request->model_id(), "model_id");
   if (status.ok() && request->bundle().empty()) status = InvalidField("bundle", "required");
@@ -392,7 +404,7 @@ grpc::ServerUnaryReactor* ModelServiceImpl::DeleteModel(grpc::CallbackServerCont
   const Clock::time_point start = Clock::now();
   CallCounter::Scope call = calls_.Enter();
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  grpc::Status status = Availability();
+  grpc::Status status = WriteAvailability();
   if (status.ok()) status = CheckId(request->model_id(), "model_id");
   if (status.ok()) {
     const StoreResult removed = store_->Remove(request->model_id());

@@ -33,6 +33,9 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
 
   // Whether the models are loaded; until then every call is UNAVAILABLE.
   void SetReady(bool ready) { ready_ = ready; }
+  // Whether the models directory could be read at the last scan; while it cannot, the calls that
+  // write or delete models are UNAVAILABLE (another replica may serve them), reads go on.
+  void SetStoreReadable(bool readable) { store_readable_ = readable; }
   // From now on every call is UNAVAILABLE, and live TrainModel streams end with UNAVAILABLE
   // (their training, if running, is discarded).
   void BeginShutdown();
@@ -59,6 +62,8 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
 
   // OK, or UNAVAILABLE while the models load or the server shuts down.
   [[nodiscard]] grpc::Status Availability() const;
+  // Availability(), and UNAVAILABLE while the models directory cannot be read.
+  [[nodiscard]] grpc::Status WriteAvailability() const;
   // A training slot, released when the last holder drops it; null when all are taken.
   [[nodiscard]] std::shared_ptr<void> AcquireTrainingSlot();
   grpc::Status Upload(const v1::UploadModelRequest& request, v1::UploadModelResponse* response);
@@ -69,6 +74,7 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
   const ModelServiceOptions options_;
   CallCounter calls_;
   std::atomic<bool> ready_{false};
+  std::atomic<bool> store_readable_{true};
   std::atomic<bool> shutting_down_{false};
   std::shared_ptr<std::atomic<int>> trainings_ = std::make_shared<std::atomic<int>>(0);
   std::mutex streams_mutex_;

@@ -22,6 +22,7 @@
 #include "server/convert.h"
 #include "server/errors.h"
 #include "server/log.h"
+#include "server/octomap_request.h"
 #include "server/session_settings.h"
 
 namespace foresight::server {
@@ -109,6 +110,26 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     return next;
   }
 
+  // Ends the session resumably (UNAVAILABLE + ErrorInfo `reason`) at its next tick boundary: at
+  // once when no message is being processed, else right after the running one (a tick is sent
+  // first). Queued messages are dropped: the client sends them again to the session it resumes.
+  // A session that has not started yet simply ends with UNAVAILABLE.
+  void EndAtTickBoundary(const char* reason, const std::string& message) {
+    bool now = false;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (end_reason_ != nullptr) return;
+      end_reason_ = reason;
+      end_message_ = message;
+      now = !drain_scheduled_;
+    }
+    if (!started_) return Fail(grpc::Status(grpc::StatusCode::UNAVAILABLE, message));
+    if (now) EndResumably();
+  }
+
+  // Cancels the running tick, if any; it is not sent when the session is ending resumably.
+  void CancelTick() { cancel_ = true; }
+
   // The occupancy of the latest tick; nullopt before the first.
   std::optional<OccupancyExport> CurrentOccupancy() const {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -118,7 +139,7 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
   float threshold() const { return settings_.threshold; }
 
  private:
-  enum class EventKind { kStart, kPose, kRobotState, kTick, kKeyframe };
+  enum class EventKind { kStart, kPose, kRobotState, kTick, kKeyframe, kOctomap };
   struct Event {
     EventKind kind = EventKind::kPose;
     uint64_t seq = 0;
@@ -126,6 +147,7 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     std::optional<double> time;  // pose time; tick time (CLIENT mode, when given)
     Eigen::VectorXd values;      // pose or robot configuration
     int64_t timed_index = -1;    // TIMED ticks: the tick's index on the server clock
+    OctomapChoice octomap;       // kOctomap: what to export
   };
 
   std::string id_or_none() const {
@@ -198,6 +220,14 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
       case v1::SessionRequest::kKeyframe:
         e.kind = EventKind::kKeyframe;
         break;
+      case v1::SessionRequest::kOctomap: {
+        const grpc::Status valid =
+            ParseOctomapChoice(message.octomap().format(), message.octomap().occupancy_threshold(),
+                               "octomap.", &e.octomap);
+        if (!valid.ok()) return Fail(valid);
+        e.kind = EventKind::kOctomap;
+        break;
+      }
       default:
         // A newer client's message kind, or an empty envelope: ignorable.
         return Diagnose(message.seq(), grpc::StatusCode::UNIMPLEMENTED,
@@ -215,6 +245,13 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     if (!model) {
       return Fail(InvalidField("start.model_id", "unknown model '" + settings.model_id + "'"));
     }
+    std::string key =
+        ResumeKey(model->digest, SceneIdentity(settings.scene_id, settings.scene_json));
+    if (start.has_resume()) {
+      const grpc::Status resumable =
+          CheckResume(start.resume(), key, service_->options_.max_resume_poses);
+      if (!resumable.ok()) return Fail(resumable);
+    }
     std::shared_ptr<void> slot = service_->AcquireSessionSlot();
     if (!slot) {
       return Fail(ErrorWithReason(grpc::StatusCode::RESOURCE_EXHAUSTED,
@@ -229,6 +266,10 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
       settings_ = std::move(settings);
       model_ = std::move(*model);
       id_ = service_->NewSessionId();
+      resume_key_ = std::move(key);
+      if (start.has_resume()) resume_ = start.resume();
+      started_at_ = Clock::now();
+      max_age_ = service_->SessionAgeLimit();
     }
     started_ = true;
     Event e;
@@ -349,9 +390,12 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
       Event e;
       bool idle = false;
       bool complete = false;
+      bool end = false;
       {
         std::lock_guard<std::mutex> lock(mutex_);
-        if (events_.empty()) {
+        if (end_reason_ != nullptr) {
+          end = true;
+        } else if (events_.empty()) {
           drain_scheduled_ = false;
           idle = true;
           complete = reads_done_;
@@ -361,6 +405,10 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
           e = std::move(events_.front());
           events_.pop_front();
         }
+      }
+      if (end) {
+        EndResumably();
+        continue;  // finishing now: clears the queue above
       }
       if (idle) {
         if (complete) Complete();
@@ -381,6 +429,11 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
           return later.kind == EventKind::kTick;
         });
         ticked = true;
+        if (max_age_.count() > 0 && Clock::now() - started_at_ >= max_age_ &&
+            end_reason_ == nullptr) {
+          end_reason_ = kSessionExpired;
+          end_message_ = "the session reached this server's --max-session-age; resume it";
+        }
       }
     }
     SubmitDrain();
@@ -400,6 +453,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
         force_keyframe_ = true;
         last_seq_ = std::max(last_seq_, e.seq);
         return;
+      case EventKind::kOctomap:
+        return RunOctomap(e);
     }
   }
 
@@ -459,6 +514,21 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
       return Fail(InvalidField("start", e.what()));
     }
     scene_name_ = by_id ? s.scene_id : scene.name;
+    // A resumed session: the lost one's poses first, as they were streamed.
+    const int resumed = resume_.poses_size();
+    for (int i = 0; i < resumed; ++i) {
+      const v1::HumanPose& pose = resume_.poses(i);
+      try {
+        (void)session_->AddPose(pose.time(), Eigen::Map<const Eigen::VectorXd>(
+                                                 pose.positions().data(), pose.positions_size()));
+      } catch (const std::invalid_argument& e) {
+        return Fail(InvalidField("start.resume.poses[" + std::to_string(i) + "]", e.what()));
+      }
+    }
+    poses_received_ = static_cast<uint64_t>(resumed);
+    tick_offset_ = resume_.ticks();
+    const std::string previous = resume_.previous_session_id();
+    resume_.Clear();
 
     v1::SessionResponse r;
     v1::SessionStarted* st = r.mutable_started();
@@ -478,15 +548,20 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     st->set_seed(s.seed);
     ToProto(s, st->mutable_occupancy());
     ToProto(s.planner, st->mutable_planner());
+    st->set_resume_key(resume_key_);
+    st->set_resumed_poses(static_cast<uint64_t>(resumed));
+    st->set_max_resume_poses(static_cast<uint64_t>(service_->options_.max_resume_poses));
 
     service_->Register(id_, std::static_pointer_cast<SessionStream>(shared_from_this()));
     if (!SendReliable(std::move(r))) return;
     spdlog::info(
         "event=session_started session_id={} model_id={} scene={} tick_mode={} "
-        "execution={} seed={} tasks={} waypoints={} iterations={} label={}",
+        "execution={} seed={} tasks={} waypoints={} iterations={} label={} resumed_poses={} "
+        "resumes={}",
         LogValue(id_), LogValue(s.model_id), LogValue(scene_name_), TickModeName(s.tick_mode),
         s.execution == session::Execution::kReported ? "reported" : "simulated", s.seed,
-        session_->tasks().size(), s.planner.waypoints, s.planner.iterations, LogValue(s.label));
+        session_->tasks().size(), s.planner.waypoints, s.planner.iterations, LogValue(s.label),
+        resumed, LogValue(previous.empty() ? std::string("-") : previous));
     if (s.tick_mode == v1::TICK_MODE_TIMED) {
       const auto period =
           std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s.tick_period));
@@ -538,6 +613,7 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
       return Diagnose(e.seq, grpc::StatusCode::INVALID_ARGUMENT,
                       std::string(ex.what()) + "; tick ignored", "tick.time");
     }
+    if (cancel_ && ending()) return;  // cut short by a drain: the resumed session recomputes it
     if (e.timed_index >= 0 && first_timed_index_ < 0) {
       first_timed_index_ = e.timed_index;
       timed_origin_ = tick.time;
@@ -550,8 +626,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
         session_->occupancy().Snapshot(s.threshold));
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      export_ =
-          OccupancyExport{static_cast<uint64_t>(tick.tick), session_->model().grid(), snapshot};
+      export_ = OccupancyExport{static_cast<uint64_t>(tick.tick) + tick_offset_,
+                                session_->model().grid(), snapshot};
     }
     const double snapshot_seconds = SecondsBetween(occupancy_start, Clock::now());
 
@@ -577,10 +653,52 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
     });
   }
 
+  // Whether EndAtTickBoundary was called (or the session expired).
+  bool ending() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return end_reason_ != nullptr;
+  }
+
+  // Ends the call, after what is queued for writing (the last tick), with the resumable status.
+  void EndResumably() {
+    const char* reason = nullptr;
+    std::string message;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      reason = end_reason_;
+      message = end_message_;
+    }
+    const uint64_t ticks = static_cast<uint64_t>(ticks_done_.load()) + tick_offset_;
+    if (FinishAfterPending(ResumableEnd(reason, message, id_, resume_key_, ticks))) {
+      spdlog::info("event=session_handed_off session_id={} reason={} ticks={}",
+                   LogValue(id_or_none()), reason, ticks);
+    }
+  }
+
+  // The latest tick's occupancy as an OctoMap file, on the stream.
+  void RunOctomap(const Event& e) {
+    const std::optional<OccupancyExport> current = CurrentOccupancy();
+    if (!current) {
+      return Diagnose(e.seq, grpc::StatusCode::FAILED_PRECONDITION,
+                      "no tick yet: the occupancy exists from the first tick on; request ignored",
+                      "octomap");
+    }
+    v1::SessionResponse r;
+    try {
+      ExportOctomap(current->grid, *current->snapshot, current->tick, e.octomap,
+                    r.mutable_octomap());
+    } catch (const std::exception& ex) {
+      return Diagnose(e.seq, grpc::StatusCode::INTERNAL,
+                      std::string("octomap export failed: ") + ex.what(), "octomap");
+    }
+    last_seq_ = std::max(last_seq_, e.seq);
+    (void)SendReliable(std::move(r));
+  }
+
   // Everything of a TickUpdate but the occupancy, skips and timings.
   void FillTick(const session::SessionTick& tick, v1::TickUpdate* u) const {
     const std::vector<std::string> joints = RobotJointNames();
-    u->set_tick(static_cast<uint64_t>(tick.tick));
+    u->set_tick(static_cast<uint64_t>(tick.tick) + tick_offset_);
     u->set_time(tick.time);
     u->set_last_seq(last_seq_);
     u->set_poses_received(poses_received_);
@@ -682,6 +800,11 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
   StoredModel model_;
   std::string id_;
 
+  std::string resume_key_;
+  v1::SessionResume resume_;  // until RunStart folds it in
+  Clock::time_point started_at_;
+  Clock::duration max_age_{0};  // 0 = none
+
   // gRPC threads only (reads are serialised).
   uint64_t max_seq_ = 0;
 
@@ -694,12 +817,15 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
   bool tick_pending_ = false;  // a tick is queued or running
   int64_t timed_index_ = 0;
   std::optional<OccupancyExport> export_;
+  const char* end_reason_ = nullptr;  // set by EndAtTickBoundary or the age limit
+  std::string end_message_;
 
   // The drain task only (one at a time; the queue's mutex orders them).
   std::unique_ptr<session::PlanningSession> session_;
   std::string scene_name_;
   uint64_t last_seq_ = 0;
   uint64_t poses_received_ = 0;
+  uint64_t tick_offset_ = 0;  // ticks of the session this one resumes
   int64_t first_timed_index_ = -1;
   double timed_origin_ = 0.0;
   // What the client holds (assuming the tick being written arrives) and held before that.
@@ -833,9 +959,34 @@ void PlanningServiceImpl::BeginShutdown() {
     }
   }
   for (const std::shared_ptr<SessionStream>& s : live) {
-    s->Fail(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down"));
+    s->EndAtTickBoundary(kSessionDraining,
+                         "server shutting down: resume the session (another replica takes it)");
   }
   ticker_.Stop();
+}
+
+void PlanningServiceImpl::CancelTicks() {
+  std::vector<std::shared_ptr<SessionStream>> live;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (const auto& [ptr, weak] : live_) {
+      if (std::shared_ptr<SessionStream> s = weak.lock()) live.push_back(std::move(s));
+    }
+  }
+  for (const std::shared_ptr<SessionStream>& s : live) s->CancelTick();
+  ticker_.Stop();
+}
+
+std::chrono::steady_clock::duration PlanningServiceImpl::SessionAgeLimit() {
+  if (!(options_.max_session_age > 0.0)) return Clock::duration::zero();
+  double jitter = 1.0;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    std::uniform_real_distribution<double> draw(0.9, 1.1);
+    jitter = draw(age_rng_);
+  }
+  return std::chrono::duration_cast<Clock::duration>(
+      std::chrono::duration<double>(options_.max_session_age * jitter));
 }
 
 grpc::ServerBidiReactor<v1::SessionRequest, v1::SessionResponse>* PlanningServiceImpl::Session(
@@ -856,33 +1007,11 @@ grpc::ServerUnaryReactor* PlanningServiceImpl::GetOccupancy(grpc::CallbackServer
   CallCounter::Scope call = calls_.Enter();
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
   grpc::Status status = Availability();
-  occupancy::OctomapFormat format = occupancy::OctomapFormat::kBinary;
-  v1::OctomapFormat format_proto = v1::OCTOMAP_FORMAT_BINARY;
-  occupancy::OctomapExportParams params;
+  OctomapChoice choice;
   if (status.ok()) {
-    FieldViolations v;
-    if (request->session_id().empty()) v.Add("session_id", "required");
-    switch (request->format()) {
-      case v1::OCTOMAP_FORMAT_UNSPECIFIED:
-      case v1::OCTOMAP_FORMAT_BINARY:
-        break;
-      case v1::OCTOMAP_FORMAT_FULL:
-        format = occupancy::OctomapFormat::kFull;
-        format_proto = v1::OCTOMAP_FORMAT_FULL;
-        break;
-      default:
-        v.Add("format", "unknown format " + std::to_string(request->format()));
-    }
-    const float threshold = request->occupancy_threshold();
-    if (threshold != 0.f) {
-      if (!(std::isfinite(threshold) && threshold > params.clamping_min &&
-            threshold < params.clamping_max)) {
-        v.Add("occupancy_threshold", "must be in (0, 1), got " + std::to_string(threshold));
-      } else {
-        params.occupancy_threshold = threshold;
-      }
-    }
-    if (!v.empty()) status = v.ToStatus();
+    status = ParseOctomapChoice(request->format(), request->occupancy_threshold(), "", &choice);
+    if (status.ok() && request->session_id().empty())
+      status = InvalidField("session_id", "required");
   }
   std::optional<SessionStream::OccupancyExport> current;
   if (status.ok()) {
@@ -901,22 +1030,16 @@ grpc::ServerUnaryReactor* PlanningServiceImpl::GetOccupancy(grpc::CallbackServer
     return reactor;
   }
   auto held = std::make_shared<CallCounter::Scope>(std::move(call));
-  const bool queued =
-      io_pool_->TrySubmit([reactor, response, current, format, format_proto, params, held] {
-        grpc::Status result;
-        try {
-          response->set_octomap(occupancy::SerializeOctomap(
-              current->grid, current->snapshot->voxels, format, params));
-          response->set_format(format_proto);
-          response->set_tick(current->tick);
-          ToProto(current->grid, response->mutable_grid());
-          response->set_voxel_count(static_cast<int64_t>(current->snapshot->voxels.size()));
-        } catch (const std::exception& e) {
-          result = grpc::Status(grpc::StatusCode::INTERNAL,
-                                std::string("octomap export failed: ") + e.what());
-        }
-        reactor->Finish(result);
-      });
+  const bool queued = io_pool_->TrySubmit([reactor, response, current, choice, held] {
+    grpc::Status result;
+    try {
+      ExportOctomap(current->grid, *current->snapshot, current->tick, choice, response);
+    } catch (const std::exception& e) {
+      result = grpc::Status(grpc::StatusCode::INTERNAL,
+                            std::string("octomap export failed: ") + e.what());
+    }
+    reactor->Finish(result);
+  });
   if (!queued) {
     reactor->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
                                  "server busy: too many uploads or exports in progress"));

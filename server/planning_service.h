@@ -6,6 +6,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <random>
 #include <string>
 #include <thread>
 
@@ -13,6 +14,7 @@
 #include "server/call_counter.h"
 #include "server/model_store.h"
 #include "server/scene_store.h"
+#include "server/session_resume.h"
 #include "server/session_settings.h"
 #include "server/worker_pool.h"
 
@@ -28,6 +30,12 @@ struct PlanningServiceOptions {
   int max_pending_messages = 20000;
   // Cap on one tick's planning budget, s, > 0 (see ParseSessionStart).
   double max_tick_time = kDefaultMaxTickTime;
+  // Poses a SessionStart.resume may carry (RESOURCE_EXHAUSTED past it), >= 0.
+  int max_resume_poses = kDefaultMaxResumePoses;
+  // Age after which a session is ended at a tick boundary with UNAVAILABLE + SESSION_EXPIRED
+  // (each session's limit is drawn within +-10% of it, so sessions started together do not all
+  // move at once), s; 0 = sessions never expire.
+  double max_session_age = 0.0;
 };
 
 // Wakes TICK_MODE_TIMED sessions on their tick period from one thread. Thread-safe.
@@ -66,9 +74,13 @@ class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
 
   // Whether the models are loaded; until then every call is UNAVAILABLE.
   void SetReady(bool ready) { ready_ = ready; }
-  // From now on every call is UNAVAILABLE; live sessions end with UNAVAILABLE and their running
-  // ticks are cancelled.
+  // From now on every call is UNAVAILABLE; live sessions end at their next tick boundary (the
+  // running tick, if any, is finished and sent) with UNAVAILABLE + ErrorInfo SESSION_DRAINING, so
+  // that their clients resume them elsewhere.
   void BeginShutdown();
+  // Cancels the ticks still running (a drain that cannot wait for them any longer): they are
+  // not sent, and their sessions end resumably at once.
+  void CancelTicks();
   // Calls still being handled (sessions not yet done, GetOccupancy calls not yet answered).
   [[nodiscard]] int active_calls() const { return calls_.active(); }
   // Sessions holding a slot.
@@ -93,6 +105,8 @@ class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
   void Unregister(const std::string& id);
   void UnregisterLive(SessionStream* stream);
   [[nodiscard]] std::shared_ptr<SessionStream> FindSession(const std::string& id);
+  // A new session's age limit: options_.max_session_age within +-10%; zero = none.
+  [[nodiscard]] std::chrono::steady_clock::duration SessionAgeLimit();
 
   ModelStore* const models_;
   SceneStore* const scenes_;
@@ -109,6 +123,7 @@ class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
   std::map<SessionStream*, std::weak_ptr<SessionStream>> live_;  // every live Session call
   uint64_t id_counter_ = 0;
   uint64_t id_salt_ = 0;
+  std::mt19937_64 age_rng_{std::random_device{}()};  // session age jitter (mutex_)
 };
 
 }  // namespace foresight::server

@@ -60,6 +60,11 @@ void ServerOptions::Validate() const {
   if (!(keepalive_timeout >= 1.0 && keepalive_timeout <= 600.0))
     fail("--keepalive-timeout must be in [1, 600] s");
   if (!(max_tick_time > 0.0 && max_tick_time <= 60.0)) fail("--max-tick-time must be in (0, 60] s");
+  if (!(models_poll >= 0.0 && models_poll <= 3600.0)) fail("--models-poll must be in [0, 3600] s");
+  if (max_resume_poses < 0 || max_resume_poses > 1000000)
+    fail("--max-resume-poses must be in [0, 1000000]");
+  if (!(max_session_age == 0.0 || (max_session_age >= 1.0 && max_session_age <= 1e7)))
+    fail("--max-session-age must be 0 (never) or in [1, 1e7] s");
   if (!(shutdown_grace >= 0.0 && shutdown_grace <= 4.0)) {
     fail("--shutdown-grace must be in [0, 4] s (SIGTERM must end the server within 5 s)");
   }
@@ -90,6 +95,8 @@ ForesightServer::ForesightServer(ServerOptions options)
   PlanningServiceOptions p;
   p.max_sessions = options_.max_sessions;
   p.max_tick_time = options_.max_tick_time;
+  p.max_resume_poses = options_.max_resume_poses;
+  p.max_session_age = options_.max_session_age;
   planning_service_ = std::make_unique<PlanningServiceImpl>(&store_, &scenes_, planning_pool_.get(),
                                                             io_pool_.get(), p);
 }
@@ -141,6 +148,39 @@ void ForesightServer::SetServing(bool serving) {
   health->SetServingStatus(v1::PlanningService::service_full_name(), serving);
 }
 
+void ForesightServer::LogReport(const LoadReport& report, const ModelStore& store) {
+  for (const std::string& tmp : report.removed_temporaries) {
+    spdlog::warn("event=removed_temporary file={}", LogValue(tmp));
+  }
+  for (const SkippedBundle& s : report.skipped) {
+    spdlog::error("event=model_skipped file={} error={}", LogValue(s.path), LogValue(s.reason));
+  }
+  for (const std::string& id : report.loaded) {
+    const std::optional<StoredModel> m = store.Find(id);
+    if (m) {
+      spdlog::info("event=model_loaded model_id={} classes={} file={}", LogValue(id),
+                   m->model->num_classes(), LogValue(m->path));
+    }
+  }
+  for (const std::string& id : report.removed) {
+    spdlog::info("event=model_unloaded model_id={} reason=file_removed", LogValue(id));
+  }
+}
+
+void ForesightServer::SetStoreReadable(bool readable, const std::string& error) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (readable == store_readable_) return;
+  store_readable_ = readable;
+  model_service_->SetStoreReadable(readable);
+  if (readable) {
+    spdlog::info("event=models_readable models={}", LogValue(options_.models_dir));
+  } else {
+    spdlog::error("event=models_unreadable models={} error={} serving=false",
+                  LogValue(options_.models_dir), LogValue(error));
+  }
+  if (serving_ && !shutdown_started_) SetServing(readable);
+}
+
 bool ForesightServer::LoadModels() {
   if (!options_.load_gate.empty()) {
     spdlog::info("event=waiting_for_load_gate file={}", LogValue(options_.load_gate));
@@ -152,30 +192,52 @@ bool ForesightServer::LoadModels() {
       cv_.wait_for(lock, std::chrono::milliseconds(20));
     }
   }
-  const Clock::time_point start = Clock::now();
-  const LoadReport report = store_.LoadAll();
-  for (const std::string& tmp : report.removed_temporaries) {
-    spdlog::warn("event=removed_temporary file={}", LogValue(tmp));
-  }
-  for (const SkippedBundle& s : report.skipped) {
-    spdlog::error("event=model_skipped file={} error={}", LogValue(s.path), LogValue(s.reason));
-  }
-  for (const std::string& id : report.loaded) {
-    const std::optional<StoredModel> m = store_.Find(id);
-    if (m) {
-      spdlog::info("event=model_loaded model_id={} classes={} file={}", LogValue(id),
-                   m->model->num_classes(), LogValue(m->path));
+  const auto retry = std::chrono::milliseconds(
+      options_.models_poll > 0.0 ? Millis(std::max(options_.models_poll, 0.05)) : 1000);
+  LoadReport report;
+  Clock::time_point start;
+  for (;;) {
+    start = Clock::now();
+    try {
+      report = store_.LoadAll();
+      SetStoreReadable(true, "");
+      break;
+    } catch (const std::runtime_error& e) {
+      SetStoreReadable(false, e.what());
     }
+    std::unique_lock<std::mutex> lock(mutex_);
+    if (cv_.wait_for(lock, retry, [this] { return shutdown_started_; })) return false;
   }
+  LogReport(report, store_);
   std::lock_guard<std::mutex> lock(mutex_);
   if (shutdown_started_) return false;
   model_service_->SetReady(true);
   planning_service_->SetReady(true);
+  serving_ = true;
   SetServing(true);
-  spdlog::info("event=serving models={} skipped={} load_ms={:.1f}", report.loaded.size(),
+  spdlog::info("event=serving models={} skipped={} load_ms={:.1f} poll_s={}", report.loaded.size(),
                report.skipped.size(),
-               std::chrono::duration<double, std::milli>(Clock::now() - start).count());
+               std::chrono::duration<double, std::milli>(Clock::now() - start).count(),
+               options_.models_poll);
+  if (options_.models_poll > 0.0) poller_ = std::thread([this] { PollModels(); });
   return true;
+}
+
+void ForesightServer::PollModels() {
+  const auto period = std::chrono::milliseconds(Millis(options_.models_poll));
+  for (;;) {
+    {
+      std::unique_lock<std::mutex> lock(mutex_);
+      if (cv_.wait_for(lock, period, [this] { return shutdown_started_; })) return;
+    }
+    try {
+      const LoadReport report = store_.Refresh();
+      SetStoreReadable(true, "");
+      LogReport(report, store_);
+    } catch (const std::exception& e) {
+      SetStoreReadable(false, e.what());
+    }
+  }
 }
 
 void ForesightServer::Shutdown() {
@@ -195,12 +257,22 @@ void ForesightServer::Shutdown() {
     return model_service_->active_calls() + planning_service_->active_calls();
   };
   if (server_) {
-    // Live calls get the grace period to end. gRPC's own Shutdown would also wait that long for
-    // idle client connections to go away, so wait for the server's calls here and then give gRPC
-    // only a moment: idle connections are closed, nothing that still works is cut short.
+    // Live calls get the grace period to end: sessions end at their next tick boundary, and a
+    // tick still running 0.5 s before the end of the grace is cancelled so that its session ends
+    // resumably in time. gRPC's own Shutdown would also wait that long for idle client
+    // connections to go away, so wait for the server's calls here and then give gRPC only a
+    // moment: idle connections are closed, nothing that still works is cut short.
+    const Clock::time_point start = Clock::now();
     const Clock::time_point deadline =
-        Clock::now() + std::chrono::milliseconds(Millis(options_.shutdown_grace));
+        start + std::chrono::milliseconds(Millis(options_.shutdown_grace));
+    const Clock::time_point cancel_ticks =
+        std::max(start, deadline - std::chrono::milliseconds(500));
+    bool cancelled = false;
     while (active() > 0 && Clock::now() < deadline) {
+      if (!cancelled && Clock::now() >= cancel_ticks) {
+        planning_service_->CancelTicks();
+        cancelled = true;
+      }
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
     }
     if (active() > 0) spdlog::warn("event=shutdown_cancelling_calls calls={}", active());
@@ -221,6 +293,7 @@ bool ForesightServer::Wait() {
     waited_ = true;
   }
   if (server_) server_->Wait();
+  if (poller_.joinable()) poller_.join();
   const auto left = [this] {
     const Clock::duration spent = Clock::now() - shutdown_start_;
     return spent < kShutdownBudget ? kShutdownBudget - spent : Clock::duration::zero();

@@ -9,6 +9,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <thread>
 
 #include "server/model_service.h"
 #include "server/model_store.h"
@@ -35,7 +36,16 @@ struct ServerOptions {
   double keepalive_timeout = 10.0;          // s to wait for a ping's answer before dropping it
   double shutdown_grace = 3.0;              // s live calls get to end after SIGTERM, then cancelled
   double max_tick_time = 10.0;              // s, cap on one tick's planning budget, (0, 60]
-  bool reflection = true;                   // serve grpc.reflection.v1alpha
+  // s between scans of models_dir for models other processes added, replaced or deleted (a
+  // shared volume), [0, 3600]; 0 = never (the directory is this server's alone). A poll, not
+  // inotify: inotify sees no change made through another host's mount of a network volume.
+  double models_poll = 1.0;
+  // Poses a resumed session's history may carry (SessionStart.resume), [0, 1000000].
+  int max_resume_poses = kDefaultMaxResumePoses;
+  // s after which a session is ended at a tick boundary for its client to resume elsewhere
+  // (SESSION_EXPIRED, +-10% per session), so long sessions rebalance; 0 = never, else >= 1.
+  double max_session_age = 0.0;
+  bool reflection = true;  // serve grpc.reflection.v1alpha
   // Testing aid: load the models only once this file exists (the server stays NOT_SERVING
   // until then), so readiness can be observed deterministically.
   std::string load_gate;
@@ -63,8 +73,9 @@ class ForesightServer {
   int port() const { return port_; }
 
   // Waits for the load gate (if any), loads every bundle of the models directory (a corrupt one is
-  // logged and skipped) and turns the services SERVING. Returns false when shutdown began first.
-  // Throws std::runtime_error when the directory cannot be read.
+  // logged and skipped), turns the services SERVING and starts the directory poll. While the
+  // directory cannot be read the server stays NOT_SERVING (logged) and retries every poll period
+  // (1 s without one). Returns false when shutdown began first.
   bool LoadModels();
 
   // Graceful shutdown: NOT_SERVING at once, live streams end with UNAVAILABLE, new calls are
@@ -78,6 +89,13 @@ class ForesightServer {
 
  private:
   void SetServing(bool serving);
+  // Logs what a scan of the models directory changed.
+  static void LogReport(const LoadReport& report, const ModelStore& store);
+  // The directory poll (a thread): Refresh every models_poll seconds until shutdown; an
+  // unreadable directory turns the server NOT_SERVING until it is readable again.
+  void PollModels();
+  // Records whether the last scan could read the directory (logs the changes, sets health).
+  void SetStoreReadable(bool readable, const std::string& error);
 
   const ServerOptions options_;
   ModelStore store_;
@@ -93,6 +111,9 @@ class ForesightServer {
   std::mutex mutex_;
   std::condition_variable cv_;
   bool shutdown_started_ = false;
+  bool serving_ = false;        // models loaded and the directory readable
+  bool store_readable_ = true;  // the last scan could list the directory
+  std::thread poller_;
   bool shutdown_done_ = false;
   bool waited_ = false;
   bool wait_result_ = true;

@@ -20,4 +20,5 @@ foreach(module motion occupancy prediction model planning session experiment eva
 endforeach()
 if(FORESIGHT_BUILD_SERVER)
   add_subdirectory(server)
+  add_subdirectory(deploy)
 endif()

@@ -1,5 +1,7 @@
 #include "core/model/bundle.h"
 
+#include <fcntl.h>
+#include <stdio.h>
 #include <unistd.h>
 #include <zlib.h>
 
@@ -529,29 +531,89 @@ std::shared_ptr<const MotionModel> ParseBundle(const std::string& bytes, const s
   }
 }
 
+namespace {
+
+// Writes `bytes` to a new temporary file beside `target` (created exclusively, flushed and
+// fsync'ed) and returns its path. Throws std::runtime_error.
+std::filesystem::path WriteTemporary(const std::string& bytes,
+                                     const std::filesystem::path& target) {
+  namespace fs = std::filesystem;
+  const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
+  // The pid alone is not unique on a shared volume: replicas in containers are often all pid 1.
+  std::string name =
+      (dir / ("." + target.filename().string() + ".tmp." + std::to_string(getpid()) + ".XXXXXX"))
+          .string();
+  const int fd = mkostemp(name.data(), O_CLOEXEC);
+  if (fd < 0) {
+    throw std::runtime_error(name + ": cannot create: " + std::strerror(errno));
+  }
+  size_t done = 0;
+  bool ok = true;
+  while (ok && done < bytes.size()) {
+    const ssize_t n = write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    ok = n > 0;
+    if (ok) done += static_cast<size_t>(n);
+  }
+  ok = ok && fsync(fd) == 0;
+  const int err = errno;
+  close(fd);
+  if (!ok) {
+    std::remove(name.c_str());
+    throw std::runtime_error(name + ": write failed: " + std::strerror(err));
+  }
+  return name;
+}
+
+// Makes a rename or link in `dir` durable. Best effort: some file systems refuse to fsync a
+// directory, and the file itself is already on disk.
+void SyncDirectory(const std::filesystem::path& dir) {
+  const int fd = open(dir.empty() ? "." : dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) return;
+  (void)fsync(fd);
+  close(fd);
+}
+
+}  // namespace
+
 void WriteBundleFile(const MotionModel& model, const std::string& path) {
   namespace fs = std::filesystem;
-  const std::string bytes = SerializeBundle(model);
   const fs::path target(path);
-  const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
-  const fs::path tmp =
-      dir / ("." + target.filename().string() + ".tmp." + std::to_string(getpid()));
-  FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (!f) throw std::runtime_error(tmp.string() + ": cannot create: " + std::strerror(errno));
-  const bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size() &&
-                  std::fflush(f) == 0 && fsync(fileno(f)) == 0;
-  const int err = errno;
-  std::fclose(f);
-  if (!ok) {
-    std::remove(tmp.c_str());
-    throw std::runtime_error(tmp.string() + ": write failed: " + std::strerror(err));
-  }
+  const fs::path tmp = WriteTemporary(SerializeBundle(model), target);
   std::error_code ec;
   fs::rename(tmp, target, ec);
   if (ec) {
     std::remove(tmp.c_str());
     throw std::runtime_error(path + ": cannot rename into place: " + ec.message());
   }
+  SyncDirectory(target.parent_path());
+}
+
+NewFileOutcome WriteNewBundleFile(const MotionModel& model, const std::string& path) {
+  return WriteNewBundleBytes(SerializeBundle(model), path);
+}
+
+NewFileOutcome WriteNewBundleBytes(const std::string& bytes, const std::string& path) {
+  namespace fs = std::filesystem;
+  const fs::path target(path);
+  const fs::path tmp = WriteTemporary(bytes, target);
+  int rc = renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, target.c_str(), RENAME_NOREPLACE);
+  int err = rc == 0 ? 0 : errno;
+  if (rc != 0 && (err == EINVAL || err == ENOSYS || err == ENOTSUP)) {
+    // No RENAME_NOREPLACE here (older NFS, some FUSE file systems): a hard link is just as
+    // exclusive, then the temporary name goes.
+    rc = link(tmp.c_str(), target.c_str());
+    err = rc == 0 ? 0 : errno;
+    std::remove(tmp.c_str());
+  } else if (rc != 0) {
+    std::remove(tmp.c_str());
+  }
+  if (rc != 0 && err == EEXIST) return NewFileOutcome::kExists;
+  if (rc != 0) {
+    throw std::runtime_error(path + ": cannot move into place: " + std::strerror(err));
+  }
+  SyncDirectory(target.parent_path());
+  return NewFileOutcome::kWritten;
 }
 
 std::shared_ptr<const MotionModel> ReadBundleFile(const std::string& path) {

@@ -25,9 +25,24 @@ inline constexpr uint32_t kBundleFormatVersion = 1;
 [[nodiscard]] std::shared_ptr<const MotionModel> ParseBundle(const std::string& bytes,
                                                              const std::string& what = "bundle");
 
-// Writes the bundle atomically: to a temporary file in the same directory, flushed, then renamed
-// over `path`. Throws std::runtime_error on I/O failure (the previous file, if any, is untouched).
+// Writes the bundle atomically: to a temporary file in the same directory (".<name>.tmp.<pid>."
+// and a unique suffix), flushed, then renamed over `path`. Throws std::runtime_error on I/O
+// failure (the previous file, if any, is untouched).
 void WriteBundleFile(const MotionModel& model, const std::string& path);
+
+// What WriteNewBundleFile did.
+enum class NewFileOutcome {
+  kWritten,  // `path` now holds the whole bundle
+  kExists,   // `path` already existed (possibly written a moment ago by another process): untouched
+};
+
+// As WriteBundleFile, but never replaces an existing file, also against other processes writing
+// the same directory (a shared volume): the temporary file is moved into place with
+// renameat2(RENAME_NOREPLACE), or link(2) where the file system lacks it; both fail when `path`
+// exists. The directory is fsync'ed afterwards. Throws std::runtime_error on I/O failure.
+[[nodiscard]] NewFileOutcome WriteNewBundleFile(const MotionModel& model, const std::string& path);
+// The same for bundle bytes already serialized (SerializeBundle).
+[[nodiscard]] NewFileOutcome WriteNewBundleBytes(const std::string& bytes, const std::string& path);
 
 // Reads and validates a bundle file. Throws std::invalid_argument (as ParseBundle, prefixed with
 // the path) or when the file cannot be read.

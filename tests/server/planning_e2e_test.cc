@@ -193,6 +193,19 @@ class SessionClient {
     return false;
   }
 
+  // Reads until the next octomap answer (ticks and diagnostics are kept); false at the end.
+  bool ReadOctomap(v1::GetOccupancyResponse* out) {
+    v1::SessionResponse r;
+    while (stream_->Read(&r)) {
+      if (r.has_diagnostic()) diagnostics.push_back(r.diagnostic());
+      if (r.has_octomap()) {
+        *out = r.octomap();
+        return true;
+      }
+    }
+    return false;
+  }
+
   // CLIENT mode: one tick now.
   bool Tick(v1::TickUpdate* tick, std::optional<double> time = std::nullopt, uint64_t seq = 0) {
     return Send(TickRequest(time, seq)) && ReadTick(tick);
@@ -974,14 +987,228 @@ TEST(PlanningE2e, SigtermEndsLiveSessionsWithUnavailableAndExitsZero) {
   ASSERT_TRUE(client.Send(TickRequest(0.0)));
 
   const testing::ProcessExit e = server.Terminate(std::chrono::seconds(5));
-  const grpc::Status a = timed.Drain();
+  std::vector<v1::TickUpdate> rest;
+  const grpc::Status a = timed.Drain(&rest);
   const grpc::Status b = client.Drain();
   EXPECT_EQ(a.error_code(), grpc::StatusCode::UNAVAILABLE) << a.error_message();
   EXPECT_EQ(b.error_code(), grpc::StatusCode::UNAVAILABLE) << b.error_message();
+  // Both resumable, with what a client needs to resume: the timed one at its next tick boundary,
+  // the long client-ticked one once its tick was cut short (not sent: it would differ from the
+  // tick a resumed session computes).
+  EXPECT_EQ(ErrorReason(a), "SESSION_DRAINING");
+  EXPECT_EQ(ErrorReason(b), "SESSION_DRAINING");
+  const std::map<std::string, std::string> meta = testing::ErrorMetadata(a);
+  EXPECT_EQ(meta.count("resume_key"), 1u);
+  EXPECT_EQ(meta.count("session_id") ? meta.at("session_id") : "", timed.session_id);
+  const uint64_t last = rest.empty() ? t.tick() : rest.back().tick();
+  EXPECT_EQ(meta.count("ticks") ? meta.at("ticks") : "", std::to_string(last));
+  EXPECT_EQ(testing::ErrorMetadata(b).count("ticks") ? testing::ErrorMetadata(b).at("ticks") : "",
+            "0");
   EXPECT_TRUE(e.exited) << "not exited within 5 s of SIGTERM\n" << server.log();
   EXPECT_EQ(e.code, 0) << server.log();
   RecordProperty("shutdown_seconds", std::to_string(e.seconds));
   EXPECT_THAT(server.log(), HasSubstr("event=shutdown_done"));
+}
+
+// The poses of `motion` sent before index `next`, as a resume history.
+void AddHistory(const motion::Trajectory& motion, int next, v1::SessionResume* resume) {
+  for (int i = 0; i < next; ++i) {
+    v1::HumanPose* p = resume->add_poses();
+    p->set_time(motion.time[i]);
+    for (int d = 0; d < motion::kHumanDof; ++d) p->add_positions(motion.q(d, i));
+  }
+}
+
+TEST(PlanningE2e, AResumedSessionContinuesTheLostOne) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const motion::Trajectory& motion = Shared().library.classes[1].trajectories[1];
+  const double period = 0.2;
+  constexpr int kTicks = 8;
+  constexpr int kLost = 4;  // ticks the lost session delivered
+  const auto tick_time = [&](int k) { return motion.time[0] + k * period; };
+
+  // The uninterrupted session.
+  std::vector<v1::TickUpdate> whole;
+  {
+    SessionClient c(server.NewChannel());
+    ASSERT_TRUE(c.Start(SmallStart(v1::TICK_MODE_CLIENT))) << server.log();
+    int next = 0;
+    for (int k = 1; k <= kTicks; ++k) {
+      FeedUntil(c, motion, tick_time(k), &next);
+      v1::TickUpdate u;
+      ASSERT_TRUE(c.Tick(&u, tick_time(k)));
+      whole.push_back(u);
+    }
+    ASSERT_TRUE(c.Close().ok());
+  }
+
+  // The same session lost after kLost ticks, with the poses of the next tick already sent.
+  v1::SessionStarted lost_started;
+  v1::TickUpdate last;
+  int next = 0;
+  {
+    SessionClient c(server.NewChannel());
+    ASSERT_TRUE(c.Start(SmallStart(v1::TICK_MODE_CLIENT), &lost_started));
+    EXPECT_THAT(lost_started.resume_key(), ::testing::MatchesRegex("[0-9a-f]{16}"));
+    EXPECT_EQ(lost_started.resumed_poses(), 0u);
+    for (int k = 1; k <= kLost; ++k) {
+      FeedUntil(c, motion, tick_time(k), &next);
+      ASSERT_TRUE(c.Tick(&last, tick_time(k)));
+    }
+    FeedUntil(c, motion, tick_time(kLost + 1), &next);
+    c.context().TryCancel();
+    (void)c.Drain();
+  }
+
+  // Resumed: seeded with every pose sent, from the robot state of the last tick received.
+  v1::SessionStart start = SmallStart(v1::TICK_MODE_CLIENT);
+  v1::SessionResume* resume = start.mutable_resume();
+  resume->set_resume_key(lost_started.resume_key());
+  resume->set_previous_session_id(lost_started.session_id());
+  resume->set_ticks(last.tick());
+  AddHistory(motion, next, resume);
+  *start.mutable_start_state() = last.robot_state();
+  SessionClient c(server.NewChannel());
+  v1::SessionStarted started;
+  ASSERT_TRUE(c.Start(start, &started)) << server.log();
+  EXPECT_EQ(started.resumed_poses(), static_cast<uint64_t>(next));
+  EXPECT_EQ(started.resume_key(), lost_started.resume_key());
+  EXPECT_NE(started.session_id(), lost_started.session_id());
+  for (int k = kLost + 1; k <= kTicks; ++k) {
+    FeedUntil(c, motion, tick_time(k), &next);
+    v1::TickUpdate u;
+    ASSERT_TRUE(c.Tick(&u, tick_time(k)));
+    const v1::TickUpdate& want = whole[static_cast<size_t>(k - 1)];
+    EXPECT_EQ(u.tick(), want.tick()) << "tick numbers continue the lost session's";
+    EXPECT_EQ(u.poses_received(), want.poses_received());
+    ASSERT_EQ(u.class_probabilities_size(), want.class_probabilities_size());
+    for (int m = 0; m < u.class_probabilities_size(); ++m) {
+      EXPECT_NEAR(u.class_probabilities(m), want.class_probabilities(m), 1e-12)
+          << "tick " << k << " class " << m;
+    }
+    if (k == kLost + 1) {
+      // The plans continue from where the robot was.
+      ASSERT_EQ(u.robot_state().positions_size(), last.robot_state().positions_size());
+      for (int j = 0; j < u.robot_state().positions_size(); ++j) {
+        EXPECT_DOUBLE_EQ(u.robot_state().positions(j), last.robot_state().positions(j));
+      }
+    }
+  }
+  EXPECT_TRUE(c.Close().ok());
+  EXPECT_THAT(server.log(), HasSubstr("resumes=" + lost_started.session_id()));
+}
+
+TEST(PlanningE2e, ResumeHistoryFromAnotherModelOrSceneOrOverTheCapIsRefused) {
+  Models models;
+  // Another model: the same library trained with another seed (other content, so another key).
+  model::TrainingParams other = FastTraining(2, 30, 20, 0.1);
+  other.gmm.seed = 4;
+  models.dir.Write("other.fsb",
+                   model::SerializeBundle(*model::TrainMotionModel(Shared().library, other)));
+  ServerProcess server(models.dir.path(), {"--max-resume-poses", "5"});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  v1::SessionStarted started;
+  {
+    SessionClient c(server.NewChannel());
+    ASSERT_TRUE(c.Start(SmallStart(v1::TICK_MODE_CLIENT), &started));
+    EXPECT_EQ(started.max_resume_poses(), 5u);
+    ASSERT_TRUE(c.Close().ok());
+  }
+  const motion::Trajectory& motion = Shared().library.classes[0].trajectories[0];
+  const auto refused = [&](v1::SessionStart start) {
+    SessionClient c(server.NewChannel());
+    EXPECT_FALSE(c.Start(start));
+    return c.Drain();
+  };
+  v1::SessionStart base = SmallStart(v1::TICK_MODE_CLIENT);
+  base.mutable_resume()->set_resume_key(started.resume_key());
+  AddHistory(motion, 4, base.mutable_resume());
+
+  v1::SessionStart other_model = base;
+  other_model.set_model_id("other");
+  grpc::Status s = refused(other_model);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << s.error_message();
+  EXPECT_THAT(ViolationFields(s), ElementsAre("start.resume.resume_key"));
+
+  v1::SessionStart other_scene = base;
+  other_scene.set_scene_id("pr2_two_cups_facing");
+  s = refused(other_scene);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << s.error_message();
+  EXPECT_THAT(ViolationFields(s), ElementsAre("start.resume.resume_key"));
+
+  v1::SessionStart no_key = base;
+  no_key.mutable_resume()->clear_resume_key();
+  EXPECT_THAT(ViolationFields(refused(no_key)), ElementsAre("start.resume.resume_key"));
+
+  v1::SessionStart too_long = base;
+  AddHistory(motion, 2, too_long.mutable_resume());  // 6 poses, the cap is 5
+  s = refused(too_long);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+  EXPECT_EQ(ErrorReason(s), "RESUME_HISTORY_TOO_LONG");
+
+  // The server goes on, and the valid history is taken.
+  SessionClient c(server.NewChannel());
+  v1::SessionStarted resumed;
+  ASSERT_TRUE(c.Start(base, &resumed)) << server.log();
+  EXPECT_EQ(resumed.resumed_poses(), 4u);
+  EXPECT_TRUE(c.Close().ok());
+}
+
+TEST(PlanningE2e, MaxSessionAgeEndsSessionsResumablyAtATickBoundary) {
+  Models models;
+  ServerProcess server(models.dir.path(), {"--max-session-age", "1"});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  SessionClient c(server.NewChannel());
+  ASSERT_TRUE(c.Start(SmallStart(v1::TICK_MODE_TIMED)));
+  std::vector<v1::TickUpdate> ticks;
+  const grpc::Status s = c.Drain(&ticks);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::UNAVAILABLE) << s.error_message();
+  EXPECT_EQ(ErrorReason(s), "SESSION_EXPIRED");
+  ASSERT_FALSE(ticks.empty());
+  const std::map<std::string, std::string> meta = testing::ErrorMetadata(s);
+  EXPECT_EQ(meta.count("ticks") ? meta.at("ticks") : "", std::to_string(ticks.back().tick()));
+  EXPECT_EQ(meta.count("session_id") ? meta.at("session_id") : "", c.session_id);
+  // The server keeps serving.
+  SessionClient next(server.NewChannel());
+  EXPECT_TRUE(next.Start(SmallStart(v1::TICK_MODE_CLIENT)));
+}
+
+TEST(PlanningE2e, TheSessionStreamServesItsOwnOctomap) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const motion::Trajectory& motion = Shared().library.classes[2].trajectories[0];
+  SessionClient c(server.NewChannel());
+  ASSERT_TRUE(c.Start(SmallStart(v1::TICK_MODE_CLIENT)));
+  v1::SessionRequest ask;
+  ask.mutable_octomap()->set_format(v1::OCTOMAP_FORMAT_FULL);
+  // Before the first tick: a diagnostic, and the session goes on.
+  ASSERT_TRUE(c.Send(ask));
+  int next = 0;
+  FeedUntil(c, motion, motion.time[0] + 0.4, &next);
+  v1::TickUpdate u;
+  ASSERT_TRUE(c.Tick(&u, motion.time[0] + 0.4));
+  ASSERT_EQ(c.diagnostics.size(), 1u);
+  EXPECT_EQ(c.diagnostics[0].code(), static_cast<int>(grpc::StatusCode::FAILED_PRECONDITION));
+  ASSERT_TRUE(c.Send(ask));
+  v1::GetOccupancyResponse on_stream;
+  ASSERT_TRUE(c.ReadOctomap(&on_stream));
+  v1::GetOccupancyResponse unary;
+  ASSERT_TRUE(GetOccupancy(server.channel(), c.session_id, v1::OCTOMAP_FORMAT_FULL, &unary).ok());
+  EXPECT_EQ(on_stream.tick(), u.tick());
+  EXPECT_EQ(on_stream.format(), v1::OCTOMAP_FORMAT_FULL);
+  EXPECT_EQ(on_stream.voxel_count(), unary.voxel_count());
+  EXPECT_EQ(on_stream.octomap(), unary.octomap());
+  EXPECT_GT(on_stream.voxel_count(), 0);
+  // A malformed request ends the stream like any malformed message.
+  v1::SessionRequest bad;
+  bad.mutable_octomap()->set_occupancy_threshold(2.0f);
+  ASSERT_TRUE(c.Send(bad));
+  const grpc::Status s = c.Drain();
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(ViolationFields(s), ElementsAre("octomap.occupancy_threshold"));
 }
 
 }  // namespace

@@ -2,6 +2,7 @@
 
 #include <grpcpp/support/status.h>
 
+#include <map>
 #include <string>
 #include <vector>
 
@@ -33,6 +34,17 @@ inline std::string ErrorReason(const grpc::Status& status) {
     if (any.UnpackTo(&info)) return info.reason();
   }
   return "";
+}
+
+// The google.rpc.ErrorInfo metadata of `status` (empty when it has none).
+inline std::map<std::string, std::string> ErrorMetadata(const grpc::Status& status) {
+  google::rpc::Status rich;
+  if (!rich.ParseFromString(status.error_details())) return {};
+  for (const google::protobuf::Any& any : rich.details()) {
+    google::rpc::ErrorInfo info;
+    if (any.UnpackTo(&info)) return {info.metadata().begin(), info.metadata().end()};
+  }
+  return {};
 }
 
 }  // namespace foresight::testing

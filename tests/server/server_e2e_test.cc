@@ -9,6 +9,8 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -266,6 +268,10 @@ TEST(ServerE2e, CorruptBundlesAreSkippedAndTheOthersServed) {
   models.Write("bad name.fsb", TinyBundle());  // a valid bundle, but not a valid id
   models.Write("notes.txt", "ignored");
   models.Write(".c.fsb.tmp.12345", "left over by an interrupted write");
+  fs::last_write_time(models.File(".c.fsb.tmp.12345"),
+                      fs::file_time_type::clock::now() - std::chrono::hours(1));
+  // A write in progress in another replica sharing the directory: left alone.
+  models.Write(".d.fsb.tmp.1.Xy12Zz", "being written");
 
   ServerProcess server(models.path());
   ASSERT_TRUE(server.started()) << server.log();
@@ -278,6 +284,7 @@ TEST(ServerE2e, CorruptBundlesAreSkippedAndTheOthersServed) {
   EXPECT_THAT(log, HasSubstr("event=model_skipped file=" + models.File("truncated.fsb")));
   EXPECT_THAT(log, HasSubstr("not a valid model id"));
   EXPECT_FALSE(fs::exists(models.File(".c.fsb.tmp.12345")));
+  EXPECT_TRUE(fs::exists(models.File(".d.fsb.tmp.1.Xy12Zz")));
   EXPECT_TRUE(fs::exists(models.File("garbage.fsb"))) << "skipped files are left alone";
   ExpectCleanExit(server);
 }
@@ -660,6 +667,161 @@ TEST(ServerE2e, ConcurrentClientsSeeAConsistentStore) {
   std::vector<std::string> ids;
   ASSERT_TRUE(ListIds(server.channel(), &ids).ok());
   EXPECT_THAT(ids, ElementsAre("base"));
+  ExpectCleanExit(server);
+}
+
+// Another valid bundle, different from TinyBundle in every run (another library seed).
+const std::string& OtherBundle() {
+  static const std::string bytes = model::SerializeBundle(
+      *model::TrainMotionModel(TinyLibrary(5, 30, /*seed=*/8), SmallParams()));
+  return bytes;
+}
+
+// Polls `done` every 20 ms for up to `limit`; true once it holds. Returns the seconds it took
+// through `seconds`.
+bool WaitFor(const std::function<bool()>& done, std::chrono::seconds limit,
+             double* seconds = nullptr) {
+  const auto start = std::chrono::steady_clock::now();
+  for (;;) {
+    if (done()) {
+      if (seconds)
+        *seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      return true;
+    }
+    if (std::chrono::steady_clock::now() - start > limit) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+}
+
+bool Lists(ServerProcess& server, const std::string& id) {
+  std::vector<std::string> ids;
+  return ListIds(server.channel(), &ids).ok() && std::find(ids.begin(), ids.end(), id) != ids.end();
+}
+
+TEST(ServerE2e, TwoReplicasOnOneModelsDirectorySeeEachOthersChanges) {
+  TempDir models;
+  models.Write("base.fsb", TinyBundle());
+  ServerProcess a(models.path(), {"--models-poll", "0.2"});
+  ServerProcess b(models.path(), {"--models-poll", "0.2"});
+  ASSERT_TRUE(a.WaitServing(kModelService)) << a.log();
+  ASSERT_TRUE(b.WaitServing(kModelService)) << b.log();
+  // The product promises 2 s at the default 1 s poll; the bound here is wide for a loaded
+  // machine, the measured time is recorded.
+  constexpr std::chrono::seconds kLimit{20};
+
+  ASSERT_TRUE(Upload(a.channel(), "up", TinyBundle()).ok());
+  double seconds = 0.0;
+  ASSERT_TRUE(WaitFor([&] { return Lists(b, "up"); }, kLimit, &seconds)) << b.log();
+  ::testing::Test::RecordProperty("upload_visible_seconds", std::to_string(seconds));
+  v1::Model m;
+  ASSERT_TRUE(Get(b.channel(), "up", &m).ok());
+  EXPECT_EQ(m.classes_size(), 2);
+  // The id is now taken on both.
+  EXPECT_EQ(Upload(b.channel(), "up", TinyBundle()).error_code(), grpc::StatusCode::ALREADY_EXISTS);
+
+  ASSERT_TRUE(Delete(b.channel(), "up").ok());
+  EXPECT_TRUE(WaitFor([&] { return !Lists(a, "up"); }, kLimit)) << a.log();
+  EXPECT_EQ(Delete(a.channel(), "up").error_code(), grpc::StatusCode::NOT_FOUND);
+
+  // Dropped into the directory by hand, slowly (a copy in progress must not be half-loaded), and
+  // a corrupt file beside it: both replicas load the one and skip the other.
+  {
+    std::ofstream out(models.File("dropped.fsb"), std::ios::binary);
+    out.write(TinyBundle().data(), 100);
+    out.flush();
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    out.write(TinyBundle().data() + 100, static_cast<std::streamsize>(TinyBundle().size() - 100));
+  }
+  models.Write("corrupt.fsb", "not a bundle");
+  EXPECT_TRUE(WaitFor([&] { return Lists(a, "dropped") && Lists(b, "dropped"); }, kLimit));
+  EXPECT_TRUE(WaitFor(
+      [&] {
+        return a.log().find("event=model_skipped file=" + models.File("corrupt.fsb")) !=
+                   std::string::npos &&
+               b.log().find("event=model_skipped file=" + models.File("corrupt.fsb")) !=
+                   std::string::npos;
+      },
+      kLimit));
+  EXPECT_FALSE(Lists(a, "corrupt"));
+  EXPECT_TRUE(Lists(a, "base") && Lists(b, "base")) << "the other models stay served";
+  EXPECT_EQ(a.Health(""), HealthStatus::SERVING);
+  ExpectCleanExit(a);
+  ExpectCleanExit(b);
+}
+
+TEST(ServerE2e, SimultaneousUploadsOfOneIdToTwoReplicasStoreExactlyOne) {
+  TempDir models;
+  ServerProcess a(models.path(), {"--models-poll", "0.2"});
+  ServerProcess b(models.path(), {"--models-poll", "0.2"});
+  ASSERT_TRUE(a.WaitServing(kModelService)) << a.log();
+  ASSERT_TRUE(b.WaitServing(kModelService)) << b.log();
+  // What each bundle is once stored (the store writes the parsed model).
+  const std::string stored_a = model::SerializeBundle(*model::ParseBundle(TinyBundle()));
+  const std::string stored_b = model::SerializeBundle(*model::ParseBundle(OtherBundle()));
+  ASSERT_NE(stored_a, stored_b);
+  for (int round = 0; round < 10; ++round) {
+    const std::string id = "race" + std::to_string(round);
+    grpc::Status ra;
+    grpc::Status rb;
+    std::atomic<int> ready{0};
+    auto go = [&ready] {
+      ++ready;
+      while (ready.load() < 2) std::this_thread::yield();
+    };
+    std::thread ta([&] {
+      go();
+      ra = Upload(a.channel(), id, TinyBundle());
+    });
+    std::thread tb([&] {
+      go();
+      rb = Upload(b.channel(), id, OtherBundle());
+    });
+    ta.join();
+    tb.join();
+    ASSERT_NE(ra.ok(), rb.ok()) << ra.error_message() << " / " << rb.error_message();
+    const grpc::Status& lost = ra.ok() ? rb : ra;
+    EXPECT_EQ(lost.error_code(), grpc::StatusCode::ALREADY_EXISTS) << lost.error_message();
+    EXPECT_EQ(testing::ReadFile(models.File(id + ".fsb")), ra.ok() ? stored_a : stored_b);
+  }
+  ExpectCleanExit(a);
+  ExpectCleanExit(b);
+}
+
+TEST(ServerE2e, AnUnreadableModelsDirectoryIsNotServingAndLoggedNotACrash) {
+  TempDir parent;
+  const std::string dir = parent.File("models");
+  fs::create_directory(dir);
+  TempDir gate;
+  ServerProcess server(dir, {"--models-poll", "0.2", "--load-gate", gate.File("go")});
+  ASSERT_TRUE(server.started()) << server.log();
+  // Unreadable when the server first reads it (as root, permissions do not stop a read: the
+  // directory is moved away, as a lost mount would be).
+  fs::rename(dir, parent.File("away"));
+  gate.Write("go", "");
+  ASSERT_TRUE(
+      WaitFor([&] { return server.log().find("event=models_unreadable") != std::string::npos; },
+              std::chrono::seconds(30)))
+      << server.log();
+  EXPECT_EQ(server.Health(""), HealthStatus::NOT_SERVING);
+  std::vector<std::string> ids;
+  EXPECT_EQ(ListIds(server.channel(), &ids).error_code(), grpc::StatusCode::UNAVAILABLE);
+  fs::rename(parent.File("away"), dir);
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  ASSERT_TRUE(Upload(server.channel(), "m", TinyBundle()).ok());
+
+  // Unreadable while serving: NOT_SERVING (orchestrators route elsewhere), the models held are
+  // still served, writes are UNAVAILABLE.
+  fs::rename(dir, parent.File("away"));
+  EXPECT_TRUE(WaitFor([&] { return server.Health("") == HealthStatus::NOT_SERVING; },
+                      std::chrono::seconds(30)));
+  EXPECT_TRUE(Lists(server, "m"));
+  EXPECT_EQ(Upload(server.channel(), "n", TinyBundle()).error_code(),
+            grpc::StatusCode::UNAVAILABLE);
+  fs::rename(parent.File("away"), dir);
+  EXPECT_TRUE(WaitFor([&] { return server.Health("") == HealthStatus::SERVING; },
+                      std::chrono::seconds(30)));
+  EXPECT_TRUE(Upload(server.channel(), "n", TinyBundle()).ok());
+  EXPECT_THAT(server.log(), HasSubstr("event=models_readable"));
   ExpectCleanExit(server);
 }
 

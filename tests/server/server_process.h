@@ -94,9 +94,11 @@ class ServerProcess {
  public:
   static constexpr std::chrono::seconds kStartLimit{60};
 
-  ServerProcess(const std::string& models_dir, const std::vector<std::string>& extra_args = {})
+  // `listen`: HOST:PORT, by default a free loopback port.
+  ServerProcess(const std::string& models_dir, const std::vector<std::string>& extra_args = {},
+                const std::string& listen = "127.0.0.1:0")
       : log_path_(dir_.File("server.log")), port_file_(dir_.File("port")) {
-    std::vector<std::string> args = {"--models",    models_dir, "--listen",    "127.0.0.1:0",
+    std::vector<std::string> args = {"--models",    models_dir, "--listen",    listen,
                                      "--port-file", port_file_, "--log-level", "debug"};
     args.insert(args.end(), extra_args.begin(), extra_args.end());
     pid_ = Spawn(FORESIGHT_SERVER_BIN, args, log_path_);
@@ -134,6 +136,16 @@ class ServerProcess {
   std::string log() const { return ReadFile(log_path_); }
   // The wait status of a server that exited during start.
   int exit_status() const { return exit_status_; }
+  // The process id (-1 once it has exited and been reaped).
+  pid_t pid() const { return pid_; }
+
+  // Sends SIGKILL and reaps the process.
+  void Kill() {
+    if (pid_ <= 0) return;
+    kill(pid_, SIGKILL);
+    WaitExit(pid_, std::chrono::seconds(10));
+    pid_ = -1;
+  }
 
   std::shared_ptr<grpc::Channel> NewChannel() const {
     return grpc::CreateChannel(address(), grpc::InsecureChannelCredentials());

@@ -26,9 +26,11 @@
 #include "google/rpc/status.pb.h"
 #include "server/call_counter.h"
 #include "server/model_store.h"
+#include "server/session_resume.h"
 #include "server/session_settings.h"
 #include "server/training_request.h"
 #include "server/worker_pool.h"
+#include "tests/server/rpc_errors.h"
 #include "tests/testing/temp_dir.h"
 
 namespace foresight::server {
@@ -119,11 +121,20 @@ TEST(ModelStore, RefusesAMissingDirectory) {
   EXPECT_THROW(ModelStore(dir.File("missing")), std::invalid_argument);
 }
 
-TEST(ModelStore, LoadAllSkipsCorruptBundlesAndCleansTemporaries) {
+// Sets a file's modification time `age` into the past.
+void Age(const std::string& path, std::chrono::seconds age) {
+  fs::last_write_time(path, fs::file_time_type::clock::now() - age);
+}
+
+TEST(ModelStore, LoadAllSkipsCorruptBundlesAndCleansStaleTemporaries) {
   TempDir dir;
   model::WriteBundleFile(*TinyModel(), dir.File("good.fsb"));
   dir.Write("bad.fsb", "garbage");
+  Age(dir.File("bad.fsb"), std::chrono::seconds(60));
   dir.Write(".x.fsb.tmp.99", "partial");
+  Age(dir.File(".x.fsb.tmp.99"), ModelStore::kStaleTemporaryAge + std::chrono::seconds(1));
+  // Another process sharing the directory is writing this one right now: it must survive.
+  dir.Write(".y.fsb.tmp.1.AbC123", "being written");
   dir.Write("readme.md", "not a bundle");
   ModelStore store(dir.path());
   const LoadReport report = store.LoadAll();
@@ -132,6 +143,7 @@ TEST(ModelStore, LoadAllSkipsCorruptBundlesAndCleansTemporaries) {
   EXPECT_EQ(report.skipped[0].path, dir.File("bad.fsb"));
   EXPECT_THAT(report.skipped[0].reason, HasSubstr("bad magic"));
   EXPECT_THAT(report.removed_temporaries, ElementsAre(dir.File(".x.fsb.tmp.99")));
+  EXPECT_TRUE(fs::exists(dir.File(".y.fsb.tmp.1.AbC123")));
   ASSERT_TRUE(store.Find("good").has_value());
   EXPECT_EQ(store.Find("good")->bundle_size,
             static_cast<int64_t>(fs::file_size(dir.File("good.fsb"))));
@@ -152,6 +164,179 @@ TEST(ModelStore, AddWritesTheFileAndRefusesTakenIds) {
   EXPECT_EQ(store.Add("skipped", TinyModel()).status, StoreStatus::kAlreadyExists);
   EXPECT_EQ(ReadFile(dir.File("skipped.fsb")), "garbage");
   EXPECT_EQ(store.size(), 1u);
+}
+
+TEST(ModelStore, RefreshSeesWhatAnotherStoreOnTheDirectoryAddsReplacesAndDeletes) {
+  TempDir dir;
+  ModelStore a(dir.path());
+  ModelStore b(dir.path());
+  (void)a.LoadAll();
+  (void)b.LoadAll();
+  ASSERT_EQ(a.Add("m1", TinyModel()).status, StoreStatus::kOk);
+  EXPECT_FALSE(b.Contains("m1"));
+  LoadReport r = b.Refresh();
+  EXPECT_THAT(r.loaded, ElementsAre("m1"));
+  ASSERT_TRUE(b.Find("m1").has_value());
+  EXPECT_EQ(b.Find("m1")->bundle_size, a.Find("m1")->bundle_size);
+  // Nothing changed: nothing is read again.
+  r = b.Refresh();
+  EXPECT_TRUE(r.loaded.empty() && r.removed.empty() && r.skipped.empty());
+  // b still holds m1 when a deletes it: b's Remove finds the file gone (one delete wins).
+  ASSERT_EQ(a.Remove("m1").status, StoreStatus::kOk);
+  EXPECT_EQ(b.Remove("m1").status, StoreStatus::kNotFound);
+  ASSERT_EQ(a.Add("m2", TinyModel()).status, StoreStatus::kOk);
+  (void)b.Refresh();
+  ASSERT_TRUE(b.Contains("m2"));
+  const std::shared_ptr<const model::MotionModel> held = b.Find("m2")->model;
+  // Replaced by a person (a different file under the same name): the new version is served.
+  const std::string other = dir.File("other.fsb.part");
+  model::WriteBundleFile(*TinyModel(), other);
+  fs::rename(other, dir.File("m2.fsb"));
+  r = b.Refresh();
+  EXPECT_THAT(r.loaded, ElementsAre("m2"));
+  EXPECT_NE(b.Find("m2")->model, held);
+  fs::remove(dir.File("m2.fsb"));
+  r = b.Refresh();
+  EXPECT_THAT(r.removed, ElementsAre("m2"));
+  EXPECT_EQ(b.size(), 0u);
+  EXPECT_EQ(held->num_classes(), 2) << "a holder keeps its model";
+}
+
+TEST(ModelStore, AHalfCopiedBundleIsRetriedUntilWholeAndReportedOnce) {
+  TempDir dir;
+  ModelStore store(dir.path());
+  (void)store.LoadAll();
+  const std::string bytes = model::SerializeBundle(*TinyModel());
+  // A copy in progress (young file): neither loaded nor reported yet.
+  dir.Write("copied.fsb", bytes.substr(0, bytes.size() / 2));
+  LoadReport r = store.Refresh();
+  EXPECT_TRUE(r.loaded.empty());
+  EXPECT_TRUE(r.skipped.empty());
+  // Still broken long after: reported, once.
+  Age(dir.File("copied.fsb"), std::chrono::seconds(30));
+  r = store.Refresh();
+  ASSERT_EQ(r.skipped.size(), 1u);
+  EXPECT_EQ(r.skipped[0].path, dir.File("copied.fsb"));
+  EXPECT_TRUE(store.Refresh().skipped.empty());
+  EXPECT_FALSE(store.Contains("copied"));
+  // The copy completes: loaded.
+  dir.Write("copied.fsb", bytes);
+  r = store.Refresh();
+  EXPECT_THAT(r.loaded, ElementsAre("copied"));
+  EXPECT_TRUE(store.Contains("copied"));
+}
+
+TEST(ModelStore, AnUnreadableDirectoryThrowsAndKeepsTheModelsHeld) {
+  TempDir parent;
+  const std::string path = parent.File("models");
+  fs::create_directory(path);
+  ModelStore store(path);
+  ASSERT_EQ(store.Add("m", TinyModel()).status, StoreStatus::kOk);
+  fs::rename(path, parent.File("elsewhere"));  // a lost mount, a moved directory
+  EXPECT_THROW((void)store.Refresh(), std::runtime_error);
+  EXPECT_TRUE(store.Contains("m"));
+  fs::rename(parent.File("elsewhere"), path);
+  const LoadReport r = store.Refresh();
+  EXPECT_TRUE(r.removed.empty());
+  EXPECT_TRUE(store.Contains("m"));
+}
+
+TEST(ModelStore, TwoStoresAddingOneIdOnOneDirectoryStoreItOnce) {
+  // Two stores = two replicas: neither sees the other's in-flight write, so only the file system
+  // can decide (RENAME_NOREPLACE / link). Different bundles, so a lost race that overwrote the
+  // winner's file would show.
+  TempDir dir;
+  for (int round = 0; round < 20; ++round) {
+    ModelStore a(dir.path());
+    ModelStore b(dir.path());
+    const std::string id = "same" + std::to_string(round);
+    StoreResult ra;
+    StoreResult rb;
+    std::thread ta([&] { ra = a.Add(id, TinyModel()); });
+    std::thread tb([&] { rb = b.Add(id, TinyModel()); });
+    ta.join();
+    tb.join();
+    const int wins = (ra.status == StoreStatus::kOk) + (rb.status == StoreStatus::kOk);
+    const int taken =
+        (ra.status == StoreStatus::kAlreadyExists) + (rb.status == StoreStatus::kAlreadyExists);
+    EXPECT_EQ(wins, 1) << ra.message << " / " << rb.message;
+    EXPECT_EQ(taken, 1);
+    EXPECT_EQ(model::ReadBundleFile(dir.File(id + ".fsb"))->num_classes(), 2);
+  }
+  // No temporary is left behind.
+  for (const fs::directory_entry& e : fs::directory_iterator(dir.path())) {
+    EXPECT_EQ(e.path().extension(), ".fsb") << e.path();
+  }
+}
+
+TEST(Bundle, WriteNewBundleFileNeverReplaces) {
+  TempDir dir;
+  const std::string path = dir.File("x.fsb");
+  dir.Write("x.fsb", "someone else's");
+  EXPECT_EQ(model::WriteNewBundleFile(*TinyModel(), path), model::NewFileOutcome::kExists);
+  EXPECT_EQ(ReadFile(path), "someone else's");
+  EXPECT_EQ(model::WriteNewBundleFile(*TinyModel(), dir.File("y.fsb")),
+            model::NewFileOutcome::kWritten);
+  EXPECT_EQ(model::ReadBundleFile(dir.File("y.fsb"))->num_classes(), 2);
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 2);
+}
+
+v1::HumanPose Pose(double time, double value = 0.1) {
+  v1::HumanPose p;
+  p.set_time(time);
+  for (int d = 0; d < 12; ++d) p.add_positions(value);
+  return p;
+}
+
+TEST(SessionResume, TheKeyNamesModelContentAndScene) {
+  const std::string key = ResumeKey("model-00000000000000aa", SceneIdentity("pr2_two_cups", ""));
+  EXPECT_THAT(key, ::testing::MatchesRegex("[0-9a-f]{16}"));
+  EXPECT_EQ(key, ResumeKey("model-00000000000000aa", SceneIdentity("pr2_two_cups", "")));
+  EXPECT_NE(key, ResumeKey("model-00000000000000ab", SceneIdentity("pr2_two_cups", "")));
+  EXPECT_NE(key, ResumeKey("model-00000000000000aa", SceneIdentity("other", "")));
+  // Inline scenes are named by their text.
+  EXPECT_EQ(SceneIdentity("", "{\"a\":1}"), SceneIdentity("", "{\"a\":1}"));
+  EXPECT_NE(SceneIdentity("", "{\"a\":1}"), SceneIdentity("", "{\"a\":2}"));
+  EXPECT_NE(ResumeKey("ab", "c"), ResumeKey("a", "bc"));
+}
+
+TEST(SessionResume, CheckRefusesOtherKeysLongHistoriesAndBadPoses) {
+  const std::string key = ResumeKey("m", "id:s");
+  v1::SessionResume r;
+  r.set_resume_key(key);
+  for (int i = 0; i < 5; ++i) *r.add_poses() = Pose(0.1 * i);
+  EXPECT_TRUE(CheckResume(r, key, 5).ok());
+
+  const grpc::Status cap = CheckResume(r, key, 4);
+  EXPECT_EQ(cap.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_EQ(testing::ErrorReason(cap), "RESUME_HISTORY_TOO_LONG");
+
+  const grpc::Status other = CheckResume(r, ResumeKey("m", "id:other scene"), 5);
+  EXPECT_EQ(other.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(testing::ViolationFields(other), ElementsAre("start.resume.resume_key"));
+
+  v1::SessionResume bad = r;
+  bad.mutable_poses(2)->set_positions(4, std::nan(""));
+  EXPECT_THAT(testing::ViolationFields(CheckResume(bad, key, 5)),
+              ElementsAre("start.resume.poses[2].positions[4]"));
+  bad = r;
+  bad.mutable_poses(3)->set_time(0.0);
+  EXPECT_THAT(testing::ViolationFields(CheckResume(bad, key, 5)),
+              ElementsAre("start.resume.poses[3].time"));
+  bad = r;
+  bad.mutable_poses(1)->add_positions(0.0);
+  EXPECT_THAT(testing::ViolationFields(CheckResume(bad, key, 5)),
+              ElementsAre("start.resume.poses[1].positions"));
+}
+
+TEST(SessionResume, TheEndStatusTellsWhatToResume) {
+  const grpc::Status s = ResumableEnd(kSessionDraining, "draining", "s-1", "k", 17);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::UNAVAILABLE);
+  EXPECT_EQ(testing::ErrorReason(s), "SESSION_DRAINING");
+  const std::map<std::string, std::string> m = testing::ErrorMetadata(s);
+  EXPECT_EQ(m.at("session_id"), "s-1");
+  EXPECT_EQ(m.at("resume_key"), "k");
+  EXPECT_EQ(m.at("ticks"), "17");
 }
 
 TEST(ModelStore, RemovedModelsLiveOnInTheirHolders) {

@@ -161,11 +161,16 @@ class Client:
     # Planning -------------------------------------------------------------------------------
 
     def open_session(self, start: "planning_pb.SessionStart",
-                     timeout: Optional[float] = None) -> Session:
+                     timeout: Optional[float] = None, resumes: int = 0, tries: int = 1,
+                     backoff: float = 0.25) -> Session:
         """Starts a planning session (see session_start()) and returns it once the server has
         answered with SessionStarted; raises ForesightError when it refuses the start.
-        `timeout` bounds the whole session, s (None = no deadline)."""
-        return Session(self._planning, start, timeout=timeout)
+        `timeout` bounds each session call, s (None = no deadline). `resumes`: how many times a
+        session the server drains or loses is continued in a new one (Session); `tries` and
+        `backoff`: attempts to open a session while the server is UNAVAILABLE and the first wait
+        between them, s (doubling)."""
+        return Session(self._planning, start, timeout=timeout, resumes=resumes, tries=tries,
+                       backoff=backoff)
 
     def get_occupancy(self, session_id: str, full: bool = False,
                       threshold: float = 0.0) -> "planning_pb.GetOccupancyResponse":

@@ -2,6 +2,7 @@
 
 import queue
 import threading
+import time
 from typing import Dict, Iterator, List, Optional, Sequence
 
 import grpc
@@ -56,6 +57,16 @@ class OccupancyView:
         self.version = update.version
 
 
+def resumable(error: ForesightError) -> bool:
+    """Whether a session that ended with `error` can be continued in a new one: the server drained
+    it or let it expire (UNAVAILABLE, reason SESSION_DRAINING / SESSION_EXPIRED), the server or the
+    connection went away (UNAVAILABLE), or a proxy reset the stream because the server behind it
+    died (INTERNAL "RST_STREAM", what nginx sends; a server's own INTERNAL is not retried)."""
+    if error.code == grpc.StatusCode.UNAVAILABLE:
+        return True
+    return error.code == grpc.StatusCode.INTERNAL and "RST_STREAM" in error.message
+
+
 class Session:
     """One planning session. Sends from the caller's thread; a background reader collects the
     server's messages, so a slow caller only makes the server skip ticks (latest-wins).
@@ -67,23 +78,34 @@ class Session:
 
     Every TickUpdate read is applied to `occupancy`; `diagnostics` keeps the server's
     Diagnostic messages (recoverable problems: the message was ignored).
+
+    With `resumes` > 0, a session that its server drains or loses (see `resumable`) is continued
+    by `tick` and `read_tick` in a new session, through a balancer on another replica: the new one
+    is seeded with every pose sent so far (SessionStart.resume) and starts from the last robot
+    state received, and the interrupted call is made again (`tick` asks for the same tick).
+    `session_ids` lists every session this object ran, `resumes_done` how many were continued.
+    Opening a session retries UNAVAILABLE `tries` times with exponential backoff from `backoff` s.
     """
 
     def __init__(self, stub, start: "pb.SessionStart", timeout: Optional[float] = None,
-                 started_timeout: float = 120.0):
-        self._requests: "queue.Queue" = queue.Queue()
-        self._responses: "queue.Queue" = queue.Queue()
+                 started_timeout: float = 120.0, resumes: int = 0, tries: int = 1,
+                 backoff: float = 0.25):
+        self._stub = stub
+        self._start = start
+        self._timeout = timeout
+        self._started_timeout = started_timeout
+        self._resumes = resumes
+        self._tries = max(1, tries)
+        self._backoff = backoff
         self._seq = 0
+        self._history: List["pb.HumanPose"] = []  # every pose sent, for a resumed session
+        self._last_tick: Optional["pb.TickUpdate"] = None
         self.occupancy = OccupancyView()
         self.diagnostics: List["pb.Diagnostic"] = []
         self.error: Optional[ForesightError] = None
-        self._call = stub.Session(self._request_iterator(), timeout=timeout)
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-        self._send(pb.SessionRequest(start=start))
-        message = self._next("started", started_timeout)
-        self.started: "pb.SessionStarted" = message.started
-        self.session_id: str = self.started.session_id
+        self.session_ids: List[str] = []
+        self.resumes_done = 0
+        self._open(start)
 
     def __enter__(self) -> "Session":
         return self
@@ -99,7 +121,9 @@ class Session:
     def send_pose(self, time: float, positions: Sequence[float]) -> None:
         """One observed posture: 12 values (DOF_NAMES order, m / rad, recording frame) at `time`,
         s on the session clock."""
-        self._send(pb.SessionRequest(pose=pb.HumanPose(time=time, positions=list(positions))))
+        pose = pb.HumanPose(time=time, positions=list(positions))
+        self._history.append(pose)
+        self._send(pb.SessionRequest(pose=pose))
 
     def report_robot_state(self, positions: Sequence[float], time: float = 0.0) -> None:
         """EXECUTION_MODE_REPORTED: the robot's measured joint positions, rad."""
@@ -112,15 +136,32 @@ class Session:
     def tick(self, time: Optional[float] = None, timeout: float = 120.0) -> "pb.TickUpdate":
         """TICK_MODE_CLIENT: computes one tick now (at session time `time`; None = the previous
         tick's plus tick_period) and returns it."""
-        request = pb.TickRequest()
-        if time is not None:
-            request.time = time
-        self._send(pb.SessionRequest(tick=request))
-        return self.read_tick(timeout)
+        while True:
+            request = pb.TickRequest()
+            if time is not None:
+                request.time = time
+            self._send(pb.SessionRequest(tick=request))
+            try:
+                return self._read_tick(timeout)
+            except ForesightError as error:
+                self._resume_or_raise(error)
 
     def read_tick(self, timeout: float = 120.0) -> "pb.TickUpdate":
         """The next tick the server sends (TICK_MODE_TIMED: every tick_period)."""
-        return self._next("tick", timeout).tick
+        while True:
+            try:
+                return self._read_tick(timeout)
+            except ForesightError as error:
+                self._resume_or_raise(error)
+
+    def octomap(self, full: bool = False, threshold: float = 0.0,
+                timeout: float = 120.0) -> "pb.GetOccupancyResponse":
+        """The latest tick's occupancy as an OctoMap file, asked on this session's stream (so it
+        reaches the replica holding the session through any balancer); `full`: .ot, else .bt."""
+        fmt = pb.OCTOMAP_FORMAT_FULL if full else pb.OCTOMAP_FORMAT_BINARY
+        self._send(pb.SessionRequest(octomap=pb.OctomapRequest(format=fmt,
+                                                               occupancy_threshold=threshold)))
+        return self._next("octomap", timeout).octomap
 
     def close(self, timeout: float = 120.0) -> List["pb.TickUpdate"]:
         """Half-closes the stream: the server finishes what it was sent and ends the call with OK.
@@ -144,26 +185,74 @@ class Session:
 
     # Internals --------------------------------------------------------------------------------
 
+    def _open(self, start: "pb.SessionStart") -> None:
+        """Starts a call with `start` and waits for SessionStarted, retrying UNAVAILABLE."""
+        wait = self._backoff
+        for attempt in range(1, self._tries + 1):
+            self._requests: "queue.Queue" = queue.Queue()
+            self._responses: "queue.Queue" = queue.Queue()
+            self.error = None
+            self._call = self._stub.Session(self._request_iterator(self._requests),
+                                            timeout=self._timeout)
+            self._reader = threading.Thread(target=self._read, args=(self._call, self._responses),
+                                            daemon=True)
+            self._reader.start()
+            self._send(pb.SessionRequest(start=start))
+            try:
+                message = self._next("started", self._started_timeout)
+            except ForesightError as error:
+                if error.code != grpc.StatusCode.UNAVAILABLE or attempt == self._tries:
+                    raise
+                time.sleep(wait)
+                wait = min(2 * wait, 8.0)
+                continue
+            self.started: "pb.SessionStarted" = message.started
+            self.session_id: str = self.started.session_id
+            self.session_ids.append(self.session_id)
+            return
+
+    def _resume_or_raise(self, error: ForesightError) -> None:
+        if not resumable(error) or self.resumes_done >= self._resumes:
+            raise error
+        self.resumes_done += 1
+        self._requests.put(_END)
+        start = pb.SessionStart()
+        start.CopyFrom(self._start)
+        start.resume.resume_key = self.started.resume_key
+        start.resume.previous_session_id = self.session_id
+        start.resume.poses.extend(self._history)
+        if self._last_tick is not None:
+            start.resume.ticks = self._last_tick.tick
+            start.start_state.CopyFrom(self._last_tick.robot_state)
+        self.occupancy = OccupancyView()  # the new session starts with a keyframe
+        self._open(start)
+
+    def _read_tick(self, timeout: float) -> "pb.TickUpdate":
+        tick = self._next("tick", timeout).tick
+        self._last_tick = tick
+        return tick
+
     def _send(self, request: "pb.SessionRequest") -> None:
         self._seq += 1
         request.seq = self._seq
         self._requests.put(request)
 
-    def _request_iterator(self) -> Iterator["pb.SessionRequest"]:
+    @staticmethod
+    def _request_iterator(requests: "queue.Queue") -> Iterator["pb.SessionRequest"]:
         while True:
-            request = self._requests.get()
+            request = requests.get()
             if request is _END:
                 return
             yield request
 
-    def _read(self) -> None:
+    def _read(self, call, responses: "queue.Queue") -> None:
         try:
-            for message in self._call:
-                self._responses.put(message)
+            for message in call:
+                responses.put(message)
         except grpc.RpcError as error:
             if error.code() != grpc.StatusCode.CANCELLED or self.error is None:
                 self.error = ForesightError.from_rpc_error(error)
-        self._responses.put(_END)
+        responses.put(_END)
 
     def _next(self, kind: str, timeout: float):
         while True:

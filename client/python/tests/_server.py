@@ -8,17 +8,19 @@ import signal
 import subprocess
 import tempfile
 import time
-from typing import List
+from typing import List, Optional
 
 
 class ServerProcess:
     """Starts foresight-server with an empty models directory on 127.0.0.1:<free port>; stop()
     sends SIGTERM and raises AssertionError unless the exit code is 0."""
 
-    def __init__(self, extra_args: List[str] = ()):
+    def __init__(self, extra_args: List[str] = (), models: Optional[str] = None):
+        """`models`: a models directory to share (another server's), else a new empty one."""
         self.tmp = tempfile.TemporaryDirectory()
-        self.models = os.path.join(self.tmp.name, "models")
-        os.mkdir(self.models)
+        self.models = models or os.path.join(self.tmp.name, "models")
+        if models is None:
+            os.mkdir(self.models)
         port_file = os.path.join(self.tmp.name, "port")
         self._log = open(os.path.join(self.tmp.name, "server.log"), "w+b")
         self.process = subprocess.Popen(

@@ -7,6 +7,7 @@ and the error paths a client meets.
 import os
 import subprocess
 import sys
+import time
 import unittest
 
 import grpc
@@ -29,19 +30,24 @@ def small(**kwargs):
     return session_start(MODEL, **settings)
 
 
+def serve_toy_model():
+    """A server holding the toy model (trained over the RPC), a client of it and the sideways
+    reach of the toy library."""
+    server = ServerProcess()
+    client = Client(server.address)
+    client.wait_until_serving("foresight.v1.PlanningService")
+    names, trajectories = toy_library()
+    options = model_service_pb2.TrainingOptions(
+        components=2, seed=5, samples_per_trajectory=30, regression_samples=20,
+        voxel_size=0.1, surface_step=0.05)
+    client.train_model(names, trajectories, model_id=MODEL, options=options, synthetic=True)
+    return server, client, next(t for t in trajectories if t.class_index == 1)
+
+
 class SessionTest(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
-        cls.server = ServerProcess()
-        cls.client = Client(cls.server.address)
-        cls.client.wait_until_serving("foresight.v1.PlanningService")
-        names, trajectories = toy_library()
-        options = model_service_pb2.TrainingOptions(
-            components=2, seed=5, samples_per_trajectory=30, regression_samples=20,
-            voxel_size=0.1, surface_step=0.05)
-        cls.client.train_model(names, trajectories, model_id=MODEL, options=options,
-                               synthetic=True)
-        cls.reach = next(t for t in trajectories if t.class_index == 1)
+        cls.server, cls.client, cls.reach = serve_toy_model()
 
     @classmethod
     def tearDownClass(cls):
@@ -115,6 +121,57 @@ class SessionTest(unittest.TestCase):
         self.assertEqual(run.returncode, 0, run.stderr)
         self.assertIn("tick   1", run.stdout)
         self.assertIn("session ended after", run.stdout)
+
+
+class ResumeTest(unittest.TestCase):
+    """A session its server ends (here: --max-session-age) is continued by the client in a new
+    session seeded with its poses; the ticks go on as if nothing happened."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.server, cls.client, cls.reach = serve_toy_model()
+        # A second server on the same models directory whose sessions expire after about 1 s.
+        cls.aging = ServerProcess(["--max-session-age", "1"], models=cls.server.models)
+        cls.aging_client = Client(cls.aging.address)
+        cls.aging_client.wait_until_serving("foresight.v1.PlanningService")
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.client.close()
+        cls.aging_client.close()
+        cls.aging.stop()
+        cls.server.stop()
+
+    def session(self, client, pause, resumes=0):
+        ticks = []
+        with client.open_session(small(), resumes=resumes, tries=5) as s:
+            posed = 0
+            for i in range(10):
+                time_s = 0.1 * i
+                while posed < len(self.reach.times) and self.reach.times[posed] <= time_s:
+                    s.send_pose(self.reach.times[posed], self.reach.postures[posed])
+                    posed += 1
+                ticks.append(s.tick(time_s))
+                if pause:
+                    time.sleep(pause)
+            return s, ticks
+
+    def test_an_expired_session_is_resumed_with_the_same_posterior(self):
+        _, want = self.session(self.client, pause=0)
+        s, got = self.session(self.aging_client, pause=0.3, resumes=5)
+        self.assertGreaterEqual(s.resumes_done, 1)
+        self.assertEqual(len(s.session_ids), s.resumes_done + 1)
+        self.assertEqual([t.tick for t in got], list(range(1, 11)))
+        for a, b in zip(got, want):
+            self.assertEqual(a.poses_received, b.poses_received)
+            for p, q in zip(a.class_probabilities, b.class_probabilities):
+                self.assertAlmostEqual(p, q, delta=1e-12)
+
+    def test_without_resumes_the_expiry_is_an_error_with_its_reason(self):
+        with self.assertRaises(ForesightError) as ctx:
+            self.session(self.aging_client, pause=0.3, resumes=0)
+        self.assertEqual(ctx.exception.code, grpc.StatusCode.UNAVAILABLE)
+        self.assertEqual(ctx.exception.reason, "SESSION_EXPIRED")
 
 
 if __name__ == "__main__":
