@@ -155,14 +155,20 @@ TEST_F(Balanced, ThirtySessionsSpreadOverTheThreeReplicas) {
     sessions.push_back(Open(stub.get()));
     ASSERT_TRUE(sessions.back()->first.has_started()) << "session " << i << "\n" << Logs();
   }
+  // Each replica logs a session right after it has sent `started`: wait for the last lines.
   std::array<int, kReplicas> per{};
+  const auto all_logged = [&] {
+    for (int i = 0; i < kReplicas; ++i) {
+      per[static_cast<size_t>(i)] =
+          Count(replicas_[static_cast<size_t>(i)]->log(), "event=session_started");
+    }
+    return per[0] + per[1] + per[2] == 30;
+  };
+  EXPECT_TRUE(WaitFor(all_logged, kWaitLimit)) << Logs();
   for (int i = 0; i < kReplicas; ++i) {
-    per[static_cast<size_t>(i)] =
-        Count(replicas_[static_cast<size_t>(i)]->log(), "event=session_started");
     ::testing::Test::RecordProperty("sessions_replica_" + std::to_string(i),
                                     per[static_cast<size_t>(i)]);
   }
-  EXPECT_EQ(per[0] + per[1] + per[2], 30);
   for (int n : per) {
     EXPECT_GE(n, 6) << Logs();
     EXPECT_LE(n, 14) << Logs();
