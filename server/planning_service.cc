@@ -34,6 +34,10 @@ double SecondsBetween(Clock::time_point from, Clock::time_point to) {
   return std::chrono::duration<double>(to - from).count();
 }
 
+// The message of a session ended by a drain.
+constexpr char kDrainingMessage[] =
+    "server shutting down: resume the session (another replica takes it)";
+
 // Diagnostics one session may send; later ones are only logged (a client that keeps sending
 // ignorable messages must not grow the reliable queue without bound).
 constexpr int kMaxDiagnostics = 1000;
@@ -159,7 +163,12 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
 
   void OnRequest(const v1::SessionRequest& message) override {
     const grpc::Status available = service_->Availability();
-    if (!available.ok()) return Fail(available);
+    if (!available.ok()) {
+      // A live session of a draining server ends resumably whatever arrives meanwhile (the
+      // message is dropped: its client sends it again in the resumed session's history).
+      if (started_) return EndAtTickBoundary(kSessionDraining, kDrainingMessage);
+      return Fail(available);
+    }
     const bool is_started = started_.load();
     if (message.request_case() == v1::SessionRequest::kStart) {
       if (is_started) return Fail(Precondition("second start message: start comes once, first"));
@@ -959,8 +968,7 @@ void PlanningServiceImpl::BeginShutdown() {
     }
   }
   for (const std::shared_ptr<SessionStream>& s : live) {
-    s->EndAtTickBoundary(kSessionDraining,
-                         "server shutting down: resume the session (another replica takes it)");
+    s->EndAtTickBoundary(kSessionDraining, kDrainingMessage);
   }
   ticker_.Stop();
 }

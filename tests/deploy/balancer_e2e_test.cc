@@ -254,6 +254,12 @@ class ReplayProcess {
     return e.exited ? e.code : -1;
   }
   std::string log() const { return testing::ReadFile(log_.File("replay.log")); }
+  // Ticks written so far (complete lines: the file is being written while this reads it).
+  size_t ticks_so_far() const {
+    const std::string text = testing::ReadFile(out_ + "/ticks.jsonl");
+    return static_cast<size_t>(std::count(text.begin(), text.end(), '\n'));
+  }
+  // Every tick, once the replay has exited.
   std::vector<nlohmann::json> ticks() const {
     return testing::ReadJsonLines(out_ + "/ticks.jsonl");
   }
@@ -287,7 +293,7 @@ TEST_F(Balanced, AReplicaKilledMidReplayIsResumedOnAnotherAndTheTicksMatchAnUnbr
   }
   ReplayProcess replay(nginx_->address(), out.File("balanced"), kSlowReplay);
   // Kill the replica holding the session once a few ticks have come back.
-  ASSERT_TRUE(WaitFor([&] { return replay.ticks().size() >= 3; }, kWaitLimit)) << replay.log();
+  ASSERT_TRUE(WaitFor([&] { return replay.ticks_so_far() >= 3; }, kWaitLimit)) << replay.log();
   int holder = -1;
   for (int i = 0; i < kReplicas; ++i) {
     if (Count(replicas_[static_cast<size_t>(i)]->log(), "event=session_started") >
@@ -335,7 +341,7 @@ TEST_F(Balanced, ASigtermedReplicaDrainsItsSessionsOntoTheOthers) {
       [&] {
         return std::all_of(
             replays.begin(), replays.end(),
-            [](const std::unique_ptr<ReplayProcess>& r) { return r->ticks().size() >= 2; });
+            [](const std::unique_ptr<ReplayProcess>& r) { return r->ticks_so_far() >= 2; });
       },
       kWaitLimit))
       << Logs();

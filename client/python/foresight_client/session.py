@@ -165,7 +165,9 @@ class Session:
 
     def close(self, timeout: float = 120.0) -> List["pb.TickUpdate"]:
         """Half-closes the stream: the server finishes what it was sent and ends the call with OK.
-        Returns the ticks that were still unread; raises ForesightError if the call failed."""
+        Returns the ticks that were still unread; raises ForesightError if the call failed. With
+        `resumes`, a session the server ended resumably after the last tick asked for is closed
+        without an error: there is nothing left to resume."""
         self._requests.put(_END)
         rest = []
         while True:
@@ -173,8 +175,12 @@ class Session:
                 rest.append(self._next("tick", timeout).tick)
             except _EndOfStream:
                 break
+            except ForesightError as error:
+                if self._resumes > 0 and resumable(error):
+                    break
+                raise
         self._reader.join(timeout)
-        if self.error is not None:
+        if self.error is not None and not (self._resumes > 0 and resumable(self.error)):
             raise self.error
         return rest
 
