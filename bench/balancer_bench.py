@@ -141,8 +141,17 @@ def part_latency(args, build, motion, tmp, cluster):
           f"p99 {1e3 * (percentile(paths['nginx'], 0.99) - percentile(paths['direct'], 0.99)):.3f} ms")
 
 
+def fresh_latencies(out):
+    """Latencies of the ticks that folded in a pose sent since the previous tick (in the tail
+    after the last pose a timed tick's latency only grows with the time since that pose)."""
+    with open(os.path.join(out, "ticks.jsonl")) as f:
+        lines = [json.loads(line) for line in f if line.strip()]
+    return [line["latency"] for line in lines
+            if any("pose" in i for i in line["inputs"])]
+
+
 def run_sessions(build, motion, server, n, tmp, tag):
-    realtime = ["--speed", "1", "--tick-period", "0.1", "--tail", "8"]
+    realtime = ["--speed", "1", "--tick-period", "0.1", "--tail", "0.3"]
     procs, outs = [], []
     for i in range(n):
         out = os.path.join(tmp, f"cap-{tag}-{n}-{i}")
@@ -150,18 +159,19 @@ def run_sessions(build, motion, server, n, tmp, tag):
         procs.append(subprocess.Popen(replay_cmd(build, motion, server, out, realtime),
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     codes = [p.wait() for p in procs]
-    p99s, skipped = [], 0
+    latencies, late = [], 0
     for out, code in zip(outs, codes):
         if code != 0:
             return None, None, codes
         summary = json.load(open(os.path.join(out, "summary.json")))
-        p99s.append(summary["latency_ms"]["p99"])
-        skipped += summary.get("skipped_ticks", 0) + summary.get("overrun_ticks", 0)
-    return max(p99s), skipped, codes
+        latencies += fresh_latencies(out)
+        late += summary.get("skipped_ticks", 0) + summary.get("overrun_ticks", 0)
+    return 1e3 * percentile(latencies, 0.99), late, codes
 
 
 def part_capacity(args, build, motion, tmp, cluster):
-    print("\n2. real-time 10 Hz sessions (server-default planner): worst session p99 tick latency")
+    print("\n2. real-time 10 Hz sessions (server-default planner): p99 latency of the ticks that"
+          " fold in a new pose, all sessions pooled (late = skipped + overrun ticks)")
     print(f"{'sessions':>8} {'1 replica direct':>18} {'3 replicas nginx':>18}")
     held = {"direct": 0, "nginx": 0}
     for n in range(2, args.max_sessions + 1, 2):
@@ -171,7 +181,7 @@ def part_capacity(args, build, motion, tmp, cluster):
             if worst is None:
                 row.append(f"failed {codes}")
                 continue
-            if worst <= 50.0 and held[name] == n - 2:
+            if worst <= 50.0 and skipped == 0 and held[name] == n - 2:
                 held[name] = n
             row.append(f"{worst:8.1f} ms ({skipped} late)")
         print(f"{n:8d} {row[0]:>18} {row[1]:>18}")

@@ -74,10 +74,29 @@ if [ -z "${SKIP_BUILD:-}" ]; then
   podman build --pull=never --network=host -f deploy/nginx/Containerfile -t "$nginx_image" deploy/nginx
 fi
 
-# The client, from the image (host network: it reaches the published ports on 127.0.0.1).
-fs_run() {
-  podman run --rm --network host --entrypoint /opt/foresight/bin/foresight "$image" "$@"
+# Hosts whose kernel refuses the rlimits every container gets (some sandboxes: "error setting
+# rlimit ... operation not permitted") cannot `podman run` at all; there the single-replica part
+# runs through `buildah run` (which sets none) and the compose and kube parts cannot run.
+podman_runs=1
+if ! podman run --rm --network host --entrypoint /bin/true "$image" >/dev/null 2>&1; then
+  podman_runs=0
+  echo "container-test: podman cannot start containers on this host; using buildah run for the" \
+       "single replica, and compose and kube play cannot be tested here" >&2
+fi
+run_in_image() {  # COMMAND ARGS... (the image's user, host network)
+  if [ "$podman_runs" = 1 ]; then
+    podman run --rm --network host --entrypoint "$1" "$image" "${@:2}"
+  else
+    local c
+    c=$(buildah from -q --pull-never "$image")
+    buildah run --network host --user 10001:10001 "$c" -- "$@"
+    local rc=$?
+    buildah rm "$c" >/dev/null
+    return $rc
+  fi
 }
+# The client, from the image (host network: it reaches the published ports on 127.0.0.1).
+fs_run() { run_in_image /opt/foresight/bin/foresight "$@"; }
 wait_serving() {  # ADDRESS LIMIT_S
   local i
   for i in $(seq 1 $(( $2 * 2 ))); do
@@ -94,17 +113,30 @@ replay() {  # ADDRESS
 }
 
 log "1. one replica"
-podman run -d --name fs-ctest-one --network host "$image" \
-  --models /var/lib/foresight/models --scenes /opt/foresight/share/scenes \
-  --listen "127.0.0.1:$port" >/dev/null
-wait_serving "127.0.0.1:$port" 60 || { podman logs fs-ctest-one; fail "the replica never turned SERVING"; }
-replay "127.0.0.1:$port" || { podman logs fs-ctest-one; fail "replay against one replica"; }
+server_args=(--models /var/lib/foresight/models --scenes /opt/foresight/share/scenes
+             --listen "127.0.0.1:$port")
+if [ "$podman_runs" = 1 ]; then
+  podman run -d --name fs-ctest-one --network host "$image" "${server_args[@]}" >/dev/null
+else
+  run_in_image /opt/foresight/bin/foresight-server "${server_args[@]}" >"$work/one.log" 2>&1 &
+  one_pid=$!
+fi
+one_log() { if [ "$podman_runs" = 1 ]; then podman logs fs-ctest-one; else cat "$work/one.log"; fi; }
+wait_serving "127.0.0.1:$port" 60 || { one_log; fail "the replica never turned SERVING"; }
+replay "127.0.0.1:$port" || { one_log; fail "replay against one replica"; }
 start=$(date +%s.%N)
-podman stop --time 10 fs-ctest-one >/dev/null
-code=$(podman inspect --format '{{.State.ExitCode}}' fs-ctest-one)
-[ "$code" = 0 ] || { podman logs fs-ctest-one; fail "SIGTERM exit code $code"; }
+if [ "$podman_runs" = 1 ]; then
+  podman stop --time 10 fs-ctest-one >/dev/null
+  code=$(podman inspect --format '{{.State.ExitCode}}' fs-ctest-one)
+  podman rm fs-ctest-one >/dev/null
+else
+  kill -TERM "$one_pid"  # buildah run passes the signal on to the server
+  code=0; wait "$one_pid" || code=$?
+fi
+[ "$code" = 0 ] || { one_log; fail "SIGTERM exit code $code"; }
+grep -q "event=shutdown_done" <(one_log) || { one_log; fail "no graceful shutdown after SIGTERM"; }
 echo "SIGTERM: exit 0 after $(echo "$(date +%s.%N) - $start" | bc -l | cut -c1-5) s"
-podman rm fs-ctest-one >/dev/null
+[ "$podman_runs" = 1 ] || fail "compose and kube play cannot run on this host (see above)"
 
 log "2. compose: three replicas behind nginx"
 compose="$work/compose.yaml"
