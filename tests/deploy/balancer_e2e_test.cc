@@ -211,6 +211,36 @@ TEST_F(Balanced, AModelUploadedThroughTheBalancerAppearsOnEveryReplica) {
   // And through the balancer, a second upload of the id is refused whichever replica takes it.
   grpc::ClientContext again;
   EXPECT_EQ(stub->UploadModel(&again, req, &resp).error_code(), grpc::StatusCode::ALREADY_EXISTS);
+
+  // The other calls through the balancer: health, list, get, delete (seen by every replica).
+  auto health = grpc::health::v1::Health::NewStub(nginx_->NewChannel());
+  grpc::ClientContext hc;
+  grpc::health::v1::HealthCheckRequest hreq;
+  grpc::health::v1::HealthCheckResponse hresp;
+  ASSERT_TRUE(health->Check(&hc, hreq, &hresp).ok());
+  EXPECT_EQ(hresp.status(), HealthStatus::SERVING);
+  grpc::ClientContext lc;
+  v1::ListModelsResponse list;
+  ASSERT_TRUE(stub->ListModels(&lc, v1::ListModelsRequest{}, &list).ok());
+  EXPECT_EQ(list.models_size(), 2);
+  grpc::ClientContext gc;
+  v1::GetModelRequest get;
+  get.set_model_id("uploaded");
+  v1::GetModelResponse got;
+  ASSERT_TRUE(stub->GetModel(&gc, get, &got).ok());
+  EXPECT_EQ(got.model().model_id(), "uploaded");
+  grpc::ClientContext dc;
+  v1::DeleteModelRequest del;
+  del.set_model_id("uploaded");
+  v1::DeleteModelResponse deleted;
+  ASSERT_TRUE(stub->DeleteModel(&dc, del, &deleted).ok());
+  EXPECT_TRUE(WaitFor(
+      [&] {
+        return std::none_of(replicas_.begin(), replicas_.end(),
+                            [&](const std::unique_ptr<ServerProcess>& r) { return holds(*r); });
+      },
+      kWaitLimit))
+      << Logs();
 }
 
 // A `foresight replay` child process (its output in a log file), for tests that act on the
