@@ -52,7 +52,7 @@ grpc::Status CheckResume(const v1::SessionResume& resume, const std::string& key
   }
   for (int i = 0; i < resume.poses_size(); ++i) {
     const std::string field = "start.resume.poses[" + std::to_string(i) + "]";
-    const grpc::Status valid = CheckPose(resume.poses(i), field);
+    grpc::Status valid = CheckPose(resume.poses(i), field);
     if (!valid.ok()) return valid;
     if (i > 0 && resume.poses(i).time() < resume.poses(i - 1).time()) {
       return InvalidField(field + ".time", "before the previous pose's time");

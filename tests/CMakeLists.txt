@@ -19,6 +19,14 @@ foreach(module motion occupancy prediction model planning session experiment eva
   endif()
 endforeach()
 if(FORESIGHT_BUILD_SERVER)
+  # The balancer tests (tests/deploy, and the Python client's) run Debian's nginx with the shipped
+  # deploy/nginx/ configuration; scripts/install-deps.sh installs it. Without it the scale-out
+  # promises would go untested, so its absence stops the configuration.
+  find_program(FORESIGHT_NGINX nginx PATHS /usr/sbin /usr/local/sbin)
+  if(NOT FORESIGHT_NGINX)
+    message(FATAL_ERROR "nginx not found: the balancer tests need it (scripts/install-deps.sh "
+                        "installs Debian's nginx-light)")
+  endif()
   add_subdirectory(server)
   add_subdirectory(deploy)
 endif()

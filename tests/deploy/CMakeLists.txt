@@ -1,11 +1,5 @@
 # Three foresight-server replicas behind Debian's nginx with the shipped deploy/nginx/
-# configuration (label e2e). nginx is a test dependency (scripts/install-deps.sh installs it):
-# without it the scale-out promises would go untested, so its absence stops the configuration.
-find_program(FORESIGHT_NGINX nginx PATHS /usr/sbin /usr/local/sbin)
-if(NOT FORESIGHT_NGINX)
-  message(FATAL_ERROR "nginx not found: the balancer tests need it (scripts/install-deps.sh "
-                      "installs Debian's nginx-light)")
-endif()
+# configuration (label e2e; FORESIGHT_NGINX is found in tests/CMakeLists.txt).
 add_executable(balancer_e2e_test balancer_e2e_test.cc)
 target_link_libraries(balancer_e2e_test PRIVATE foresight::proto gRPC::grpc++
   nlohmann_json::nlohmann_json GTest::gtest GTest::gtest_main GTest::gmock Threads::Threads)

@@ -34,7 +34,7 @@ if(TARGET foresight_python_stubs AND FORESIGHT_PYTHON3 AND _python_grpc_missing 
             -s ${PROJECT_SOURCE_DIR}/client/python/tests)
   set_tests_properties(python_client_e2e PROPERTIES
     LABELS e2e TIMEOUT 600
-    ENVIRONMENT "PYTHONPATH=${PROJECT_SOURCE_DIR}/client/python;FORESIGHT_PY_STUBS=${FORESIGHT_PYTHON_STUB_DIR};FORESIGHT_SERVER_BIN=$<TARGET_FILE:foresight-server>;PYTHONDONTWRITEBYTECODE=1")
+    ENVIRONMENT "PYTHONPATH=${PROJECT_SOURCE_DIR}/client/python;FORESIGHT_PY_STUBS=${FORESIGHT_PYTHON_STUB_DIR};FORESIGHT_SERVER_BIN=$<TARGET_FILE:foresight-server>;FORESIGHT_NGINX_BIN=${FORESIGHT_NGINX};PYTHONDONTWRITEBYTECODE=1")
 else()
   message(STATUS "python_client_e2e not registered: needs /usr/bin/python3 with python3-grpcio "
                  "and python3-protobuf, and grpc_python_plugin")

@@ -16,7 +16,7 @@ from foresight_client import (Client, ForesightError, model_service_pb2, plannin
                               session_start, toy_library)
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _server import ServerProcess  # noqa: E402
+from _server import NginxProcess, ServerProcess  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 EXAMPLE = os.path.join(HERE, "..", "examples", "session.py")
@@ -123,6 +123,30 @@ class SessionTest(unittest.TestCase):
         self.assertIn("session ended after", run.stdout)
 
 
+def reach_session(client, reach, resumes=0, after_tick=lambda i, s: None):
+    """Ten client-ticked ticks 0.1 s apart over `reach`, calling after_tick(i, session) after
+    tick i; returns the session and its ticks."""
+    ticks = []
+    with client.open_session(small(), resumes=resumes, tries=10, backoff=0.1) as s:
+        posed = 0
+        for i in range(10):
+            time_s = 0.1 * i
+            while posed < len(reach.times) and reach.times[posed] <= time_s:
+                s.send_pose(reach.times[posed], reach.postures[posed])
+                posed += 1
+            ticks.append(s.tick(time_s))
+            after_tick(i, s)
+        return s, ticks
+
+
+def assert_same_posteriors(test, got, want):
+    test.assertEqual([t.tick for t in got], [t.tick for t in want])
+    for a, b in zip(got, want):
+        test.assertEqual(a.poses_received, b.poses_received)
+        for p, q in zip(a.class_probabilities, b.class_probabilities):
+            test.assertAlmostEqual(p, q, delta=1e-12)
+
+
 class ResumeTest(unittest.TestCase):
     """A session its server ends (here: --max-session-age) is continued by the client in a new
     session seeded with its poses; the ticks go on as if nothing happened."""
@@ -143,18 +167,7 @@ class ResumeTest(unittest.TestCase):
         cls.server.stop()
 
     def session(self, client, pause, resumes=0):
-        ticks = []
-        with client.open_session(small(), resumes=resumes, tries=5) as s:
-            posed = 0
-            for i in range(10):
-                time_s = 0.1 * i
-                while posed < len(self.reach.times) and self.reach.times[posed] <= time_s:
-                    s.send_pose(self.reach.times[posed], self.reach.postures[posed])
-                    posed += 1
-                ticks.append(s.tick(time_s))
-                if pause:
-                    time.sleep(pause)
-            return s, ticks
+        return reach_session(client, self.reach, resumes, lambda i, s: time.sleep(pause))
 
     def test_an_expired_session_is_resumed_with_the_same_posterior(self):
         _, want = self.session(self.client, pause=0)
@@ -162,16 +175,51 @@ class ResumeTest(unittest.TestCase):
         self.assertGreaterEqual(s.resumes_done, 1)
         self.assertEqual(len(s.session_ids), s.resumes_done + 1)
         self.assertEqual([t.tick for t in got], list(range(1, 11)))
-        for a, b in zip(got, want):
-            self.assertEqual(a.poses_received, b.poses_received)
-            for p, q in zip(a.class_probabilities, b.class_probabilities):
-                self.assertAlmostEqual(p, q, delta=1e-12)
+        assert_same_posteriors(self, got, want)
 
     def test_without_resumes_the_expiry_is_an_error_with_its_reason(self):
         with self.assertRaises(ForesightError) as ctx:
             self.session(self.aging_client, pause=0.3, resumes=0)
         self.assertEqual(ctx.exception.code, grpc.StatusCode.UNAVAILABLE)
         self.assertEqual(ctx.exception.reason, "SESSION_EXPIRED")
+
+
+class BalancedResumeTest(unittest.TestCase):
+    """Through nginx in front of two replicas on one models directory: the replica holding a
+    session is killed mid-session, and the client continues it on the other."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.first, cls.first_client, cls.reach = serve_toy_model()
+        cls.second = ServerProcess(models=cls.first.models)
+        cls.nginx = NginxProcess([cls.first.address, cls.second.address])
+        cls.client = Client(cls.nginx.address)
+        cls.client.wait_until_serving("foresight.v1.PlanningService")
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.client.close()
+        cls.first_client.close()
+        cls.nginx.stop()
+        for server in (cls.second, cls.first):  # the first holds the shared models directory
+            if server.process.poll() is None:
+                server.stop()
+            else:
+                server.tmp.cleanup()
+
+    def test_a_killed_replicas_session_goes_on_on_the_other(self):
+        def kill_holder(i, session):
+            if i == 3:
+                holder = next(p for p in (self.first, self.second)
+                              if session.session_id in p.log())
+                holder.process.kill()
+                holder.process.wait()
+
+        _, want = reach_session(self.first_client, self.reach)
+        s, got = reach_session(self.client, self.reach, resumes=3, after_tick=kill_holder)
+        self.assertEqual(s.resumes_done, 1)
+        self.assertEqual([t.tick for t in got], list(range(1, 11)))
+        assert_same_posteriors(self, got, want)
 
 
 if __name__ == "__main__":
