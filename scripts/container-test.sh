@@ -130,7 +130,19 @@ if [ "$podman_runs" = 1 ]; then
   code=$(podman inspect --format '{{.State.ExitCode}}' fs-ctest-one)
   podman rm fs-ctest-one >/dev/null
 else
-  kill -TERM "$one_pid"  # buildah run passes the signal on to the server
+  # buildah run does not pass SIGTERM on (it kills the container): signal the server itself,
+  # the process below it named foresight-server (comm is cut to 15 characters).
+  server_pid=""
+  pending=("$one_pid")
+  while [ -z "$server_pid" ] && [ ${#pending[@]} -gt 0 ]; do
+    p=${pending[0]}; pending=("${pending[@]:1}")
+    for child in $(pgrep -P "$p"); do
+      [ "$(cat "/proc/$child/comm" 2>/dev/null)" = "foresight-serve" ] && server_pid=$child
+      pending+=("$child")
+    done
+  done
+  [ -n "$server_pid" ] || { one_log; fail "cannot find the server process under buildah run"; }
+  kill -TERM "$server_pid"
   code=0; wait "$one_pid" || code=$?
 fi
 [ "$code" = 0 ] || { one_log; fail "SIGTERM exit code $code"; }
