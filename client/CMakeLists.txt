@@ -23,7 +23,7 @@ set_source_files_properties(experiment.cc PROPERTIES COMPILE_DEFINITIONS
   "FORESIGHT_DEFAULT_DATA_DIR=\"${FORESIGHT_DEFAULT_DATA_DIR}\";FORESIGHT_SCENES_DIR=\"${PROJECT_SOURCE_DIR}/scenes\"")
 # RPC subcommands (probe, replay) when the gRPC API is built.
 if(TARGET foresight::proto)
-  target_sources(foresight PRIVATE probe.cc replay.cc)
+  target_sources(foresight PRIVATE probe.cc replay.cc rpc_channel.cc)
   target_link_libraries(foresight PRIVATE foresight::proto gRPC::grpc++ foresight::report)
   set_source_files_properties(replay.cc PROPERTIES COMPILE_DEFINITIONS
     "FORESIGHT_SCENES_DIR=\"${PROJECT_SOURCE_DIR}/scenes\"")

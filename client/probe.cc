@@ -7,6 +7,7 @@
 #include <string>
 
 #include "client/command.h"
+#include "client/rpc_channel.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 
 namespace foresight::client {
@@ -14,8 +15,9 @@ namespace {
 
 struct ProbeOptions {
   std::string server = "127.0.0.1:50051";
-  std::string service;   // "" = the whole server
-  double timeout = 2.0;  // s
+  RpcChannelOptions channel;  // TLS, client certificate, bearer token
+  std::string service;        // "" = the whole server
+  double timeout = 2.0;       // s
 };
 
 const char* StatusName(grpc::health::v1::HealthCheckResponse::ServingStatus s) {
@@ -32,8 +34,7 @@ const char* StatusName(grpc::health::v1::HealthCheckResponse::ServingStatus s) {
 }
 
 int RunProbe(const ProbeOptions& o) {
-  const std::shared_ptr<grpc::Channel> channel =
-      grpc::CreateChannel(o.server, grpc::InsecureChannelCredentials());
+  const std::shared_ptr<grpc::Channel> channel = OpenChannel(o.server, o.channel);
   const std::unique_ptr<grpc::health::v1::Health::Stub> stub =
       grpc::health::v1::Health::NewStub(channel);
   grpc::ClientContext context;
@@ -66,6 +67,7 @@ CommandRunner RegisterProbe(CLI::App& app) {
       "Ask a server's gRPC health service (grpc.health.v1) whether it is serving; exit 0 only when "
       "it answers SERVING, 1 otherwise (NOT_SERVING, unknown service, unreachable, timeout).");
   cmd->add_option("--server", o->server, "Server address, HOST:PORT")->capture_default_str();
+  AddRpcChannelOptions(cmd, &o->channel);
   cmd->add_option("--service", o->service,
                   "Service to check, e.g. foresight.v1.ModelService (default: the whole server)");
   cmd->add_option("--timeout", o->timeout, "Seconds to wait for the answer")

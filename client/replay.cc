@@ -27,6 +27,7 @@
 #include "client/command.h"
 #include "client/output.h"
 #include "client/report.h"
+#include "client/rpc_channel.h"
 #include "core/motion/library.h"
 #include "core/planning/scene.h"
 #include "foresight/v1/planning_service.grpc.pb.h"
@@ -41,6 +42,7 @@ using Clock = std::chrono::steady_clock;
 
 struct ReplayOptions {
   std::string server = "127.0.0.1:50051";
+  RpcChannelOptions channel;  // TLS, client certificate, bearer token
   std::string model;
   std::string motion;
   int trajectory = 0;
@@ -366,7 +368,7 @@ class Replay {
   // with exponential backoff. OK once `started` arrived.
   grpc::Status Open(const std::optional<v1::SessionResume>& resume) {
     if (!stub_) {
-      channel_ = grpc::CreateChannel(o_.server, grpc::InsecureChannelCredentials());
+      channel_ = OpenChannel(o_.server, o_.channel);
       stub_ = v1::PlanningService::NewStub(channel_);
     }
     double wait = o_.backoff;
@@ -857,6 +859,7 @@ CommandRunner RegisterReplay(CLI::App& app) {
       "exponential backoff); 4 the server refused or ended the session with an error (status and "
       "field violations printed).");
   cmd->add_option("--server", o->server, "Server address, HOST:PORT")->capture_default_str();
+  AddRpcChannelOptions(cmd, &o->channel);
   cmd->add_option("--model", o->model, "Model id on the server")->required();
   cmd->add_option("--motion", o->motion,
                   "Motion file: a raw timestamped CSV (header t,dt,<DoF names>) or a 13-column "

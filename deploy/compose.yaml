@@ -12,6 +12,11 @@ x-replica: &replica
     - --models=/var/lib/foresight/models
     - --scenes=/opt/foresight/share/scenes
     - --listen=0.0.0.0:50051
+    # Plaintext on the compose network, which only nginx reaches (the replicas publish no port);
+    # clients get TLS from nginx (deploy/nginx/nginx.conf). For TLS to the replicas too, mount
+    # certificates and give --tls-cert/--tls-key instead (server/README.md, Security), with
+    # grpc_pass grpcs:// in grpc-proxy.conf.
+    - --insecure
     # Scan the shared volume every second for the other replicas' changes.
     - --models-poll=1
     # End sessions older than an hour at a tick boundary (clients resume them on another

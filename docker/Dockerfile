@@ -36,8 +36,14 @@ RUN cp /opt/foresight/share/models/*.fsb /var/lib/foresight/models/ \
 USER 10001:10001
 EXPOSE 50051
 VOLUME ["/var/lib/foresight/models"]
+# TLS material is mounted at run time, never baked in: tls.crt (naming the hosts clients use and
+# localhost, for the health check), tls.key and ca.crt (the CA that signed tls.crt) in
+# /run/secrets/foresight. Optional: FORESIGHT_TLS_CLIENT_CA (mutual TLS), FORESIGHT_TOKEN_FILE.
 HEALTHCHECK --interval=10s --timeout=3s --start-period=20s --retries=3 \
-  CMD ["/opt/foresight/bin/foresight", "probe", "--server", "127.0.0.1:50051"]
+  CMD ["/opt/foresight/bin/foresight", "probe", "--server", "localhost:50051", \
+       "--tls-ca", "/run/secrets/foresight/ca.crt"]
 STOPSIGNAL SIGTERM
 ENTRYPOINT ["/opt/foresight/bin/foresight-server"]
-CMD ["--models", "/var/lib/foresight/models", "--scenes", "/opt/foresight/share/scenes", "--listen", "0.0.0.0:50051"]
+CMD ["--models", "/var/lib/foresight/models", "--scenes", "/opt/foresight/share/scenes", \
+     "--listen", "0.0.0.0:50051", "--tls-cert", "/run/secrets/foresight/tls.crt", \
+     "--tls-key", "/run/secrets/foresight/tls.key"]

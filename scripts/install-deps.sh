@@ -3,6 +3,7 @@
 # Idempotent and non-interactive; installs nothing from outside Debian's archive.
 #   scripts/install-deps.sh            # build + test dependencies
 #   scripts/install-deps.sh --bench    # also what the peer comparisons in bench/ need
+#   scripts/install-deps.sh --fuzz     # also clang-16 and libFuzzer for scripts/fuzz.sh
 set -euo pipefail
 
 packages=(
@@ -16,6 +17,7 @@ packages=(
   libspdlog-dev python3-grpcio python3-protobuf
   chromium  # headless checks of the replay report (tests/client/report_test.cc)
   nginx-light  # the gRPC balancer of deploy/nginx, run by tests/deploy/balancer_e2e_test.cc
+  openssl   # the TLS tests make their certificates with it (tests/testing/test_pki.h)
 )
 
 # npm fetches three.js for the replay report at build time (client/CMakeLists.txt); Debian's npm
@@ -26,6 +28,9 @@ fi
 
 if [ "${1:-}" = "--bench" ]; then
   packages+=(python3-sklearn bc)
+fi
+if [ "${1:-}" = "--fuzz" ]; then
+  packages+=(clang-16 libfuzzer-16-dev)
 fi
 
 missing=()

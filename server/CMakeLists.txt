@@ -1,5 +1,6 @@
 # foresight-server: the gRPC services over core/. Thin: validates, converts and schedules.
 find_package(spdlog CONFIG REQUIRED)
+find_package(OpenSSL REQUIRED)  # certificate checks and token digests (libssl-dev, as gRPC)
 
 add_library(foresight_server_lib
   convert.cc
@@ -10,6 +11,7 @@ add_library(foresight_server_lib
   octomap_request.cc
   planning_service.cc
   scene_store.cc
+  security.cc
   server.cc
   session_resume.cc
   session_settings.cc
@@ -21,7 +23,7 @@ target_include_directories(foresight_server_lib PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(foresight_server_lib
   PUBLIC foresight::proto foresight::model foresight::motion foresight::occupancy
          foresight::planning foresight::session gRPC::grpc++ spdlog::spdlog
-  PRIVATE gRPC::grpc++_reflection Threads::Threads)
+  PRIVATE gRPC::grpc++_reflection OpenSSL::Crypto Threads::Threads)
 
 add_executable(foresight-server main.cc)
 target_link_libraries(foresight-server PRIVATE foresight::server_lib CLI11::CLI11 Threads::Threads)

@@ -167,6 +167,29 @@ int Main(int argc, char** argv) {
                "Serve gRPC reflection (grpc.reflection.v1alpha, for grpcurl and friends)")
       ->envname("FORESIGHT_REFLECTION")
       ->capture_default_str();
+  app.add_option("--tls-cert", o.security.tls_cert,
+                 "PEM certificate chain to serve TLS with (with --tls-key); without it the server "
+                 "speaks plaintext, which a non-loopback --listen refuses unless --insecure")
+      ->envname("FORESIGHT_TLS_CERT")
+      ->check(CLI::ExistingFile);
+  app.add_option("--tls-key", o.security.tls_key, "PEM private key of --tls-cert (unencrypted)")
+      ->envname("FORESIGHT_TLS_KEY")
+      ->check(CLI::ExistingFile);
+  app.add_option("--tls-client-ca", o.security.tls_client_ca,
+                 "PEM CA bundle for mutual TLS: every client must present a certificate it signed")
+      ->envname("FORESIGHT_TLS_CLIENT_CA")
+      ->check(CLI::ExistingFile);
+  app.add_option("--token-file", o.security.token_file,
+                 "Bearer tokens, one 'ROLE NAME TOKEN' line each (ROLE plan: sessions, occupancy, "
+                 "list/get models; admin: also upload, train, delete). Every call but health "
+                 "checks then needs 'authorization: Bearer TOKEN' (UNAUTHENTICATED, "
+                 "PERMISSION_DENIED). Needs TLS unless --listen is loopback")
+      ->envname("FORESIGHT_TOKEN_FILE")
+      ->check(CLI::ExistingFile);
+  app.add_flag("--insecure", o.security.insecure,
+               "Serve plaintext on a non-loopback --listen (only behind a TLS-terminating proxy "
+               "or on a trusted network)")
+      ->envname("FORESIGHT_INSECURE");
   app.add_option("--log-level", log_level,
                  "trace, debug, info, warn, error or off (stderr, one line per event)")
       ->envname("FORESIGHT_LOG_LEVEL")

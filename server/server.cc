@@ -68,6 +68,7 @@ void ServerOptions::Validate() const {
   if (!(shutdown_grace >= 0.0 && shutdown_grace <= 4.0)) {
     fail("--shutdown-grace must be in [0, 4] s (SIGTERM must end the server within 5 s)");
   }
+  security.Validate(listen);
 }
 
 ForesightServer::ForesightServer(ServerOptions options)
@@ -110,7 +111,8 @@ void ForesightServer::Start() {
   grpc::EnableDefaultHealthCheckService(true);
   if (options_.reflection) grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
-  builder.AddListeningPort(options_.listen, grpc::InsecureServerCredentials(), &port_);
+  builder.AddListeningPort(options_.listen,
+                           MakeServerCredentials(options_.security, options_.listen), &port_);
   builder.RegisterService(model_service_.get());
   builder.RegisterService(planning_service_.get());
   builder.SetMaxReceiveMessageSize(options_.max_message_bytes);
@@ -132,11 +134,14 @@ void ForesightServer::Start() {
   }
   SetServing(false);
   spdlog::info(
-      "event=listening address={} port={} reflection={} max_message_bytes={} "
-      "keepalive_s={} max_sessions={} planning_threads={} max_trainings={} scenes={}",
-      LogValue(options_.listen), port_, options_.reflection, options_.max_message_bytes,
-      options_.keepalive_time, options_.max_sessions, planning_pool_->threads(),
-      options_.max_trainings, LogValue(options_.scenes_dir));
+      "event=listening address={} port={} tls={} mutual_tls={} tokens={} reflection={} "
+      "max_message_bytes={} keepalive_s={} max_sessions={} planning_threads={} max_trainings={} "
+      "scenes={}",
+      LogValue(options_.listen), port_, !options_.security.tls_cert.empty(),
+      !options_.security.tls_client_ca.empty(), !options_.security.token_file.empty(),
+      options_.reflection, options_.max_message_bytes, options_.keepalive_time,
+      options_.max_sessions, planning_pool_->threads(), options_.max_trainings,
+      LogValue(options_.scenes_dir));
   if (!options_.port_file.empty()) WritePortFile(options_.port_file, port_);
 }
 

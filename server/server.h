@@ -15,6 +15,7 @@
 #include "server/model_store.h"
 #include "server/planning_service.h"
 #include "server/scene_store.h"
+#include "server/security.h"
 #include "server/worker_pool.h"
 
 namespace foresight::server {
@@ -45,7 +46,8 @@ struct ServerOptions {
   // s after which a session is ended at a tick boundary for its client to resume elsewhere
   // (SESSION_EXPIRED, +-10% per session), so long sessions rebalance; 0 = never, else >= 1.
   double max_session_age = 0.0;
-  bool reflection = true;  // serve grpc.reflection.v1alpha
+  bool reflection = true;    // serve grpc.reflection.v1alpha
+  SecurityOptions security;  // TLS, mutual TLS and bearer tokens
   // Testing aid: load the models only once this file exists (the server stays NOT_SERVING
   // until then), so readiness can be observed deterministically.
   std::string load_gate;

@@ -38,6 +38,12 @@ spec:
             - --models=/var/lib/foresight/models
             - --scenes=/opt/foresight/share/scenes
             - --listen=0.0.0.0:50051
+            # Plaintext inside the cluster behind the Ingress, which terminates TLS for clients
+            # (ingress.yaml); restrict who reaches the pods with a NetworkPolicy. For TLS to the
+            # pods, mount a Secret and give --tls-cert/--tls-key (and --token-file) instead; the
+            # native gRPC probes below speak plaintext only, so they then become exec probes of
+            # `foresight probe --server localhost:50051 --tls-ca ...`.
+            - --insecure
             - --models-poll=1
             - --max-session-age=3600
           ports:

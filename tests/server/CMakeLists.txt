@@ -53,3 +53,24 @@ target_compile_definitions(planning_e2e_test PRIVATE
 add_dependencies(planning_e2e_test foresight-server)
 gtest_discover_tests(planning_e2e_test DISCOVERY_TIMEOUT 60
   PROPERTIES LABELS e2e TIMEOUT 600)
+
+# TLS, mutual TLS and bearer tokens against a real foresight-server (certificates made by the
+# openssl command in the test).
+add_executable(security_e2e_test security_e2e_test.cc)
+target_link_libraries(security_e2e_test PRIVATE
+  foresight::proto gRPC::grpc++ GTest::gtest GTest::gtest_main GTest::gmock Threads::Threads)
+target_include_directories(security_e2e_test PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(security_e2e_test PRIVATE
+  FORESIGHT_DATA_DIR="${FORESIGHT_DATA_DIR}"
+  FORESIGHT_SERVER_BIN="$<TARGET_FILE:foresight-server>"
+  FORESIGHT_CLIENT_BIN="$<TARGET_FILE:foresight>")
+add_dependencies(security_e2e_test foresight-server foresight)
+gtest_discover_tests(security_e2e_test DISCOVERY_TIMEOUT 60
+  PROPERTIES LABELS e2e TIMEOUT 600)
+
+# The token table, role map and address checks without a network.
+foresight_add_test(NAME security_unit_test
+  SOURCES security_unit_test.cc
+  LIBS foresight::server_lib
+)
+

@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -147,8 +148,13 @@ class ServerProcess {
     pid_ = -1;
   }
 
+  // The credentials of NewChannel and channel() (default: plaintext), e.g. TLS for a server
+  // started with --tls-cert. Set before the first channel() call.
+  void set_credentials(std::shared_ptr<grpc::ChannelCredentials> credentials) {
+    credentials_ = std::move(credentials);
+  }
   std::shared_ptr<grpc::Channel> NewChannel() const {
-    return grpc::CreateChannel(address(), grpc::InsecureChannelCredentials());
+    return grpc::CreateChannel(address(), credentials_);
   }
   const std::shared_ptr<grpc::Channel>& channel() {
     if (!channel_) channel_ = NewChannel();
@@ -195,6 +201,7 @@ class ServerProcess {
   pid_t pid_ = -1;
   int port_ = 0;
   int exit_status_ = 0;
+  std::shared_ptr<grpc::ChannelCredentials> credentials_ = grpc::InsecureChannelCredentials();
   std::shared_ptr<grpc::Channel> channel_;
 };
 

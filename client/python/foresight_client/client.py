@@ -1,5 +1,6 @@
 """A small synchronous client of foresight.v1.ModelService and the gRPC health service."""
 
+import ipaddress
 import math
 import time
 from typing import Callable, Iterable, Iterator, List, Optional, Sequence
@@ -52,16 +53,55 @@ class Client:
     ...     print([m.model_id for m in c.list_models()])
     """
 
-    def __init__(self, address: str, timeout: float = 60.0):
-        """`timeout`: deadline of each unary call, s."""
+    def __init__(self, address: str, timeout: float = 60.0, tls: bool = False,
+                 ca: Optional[str] = None, cert: Optional[str] = None, key: Optional[str] = None,
+                 server_name: Optional[str] = None, token: Optional[str] = None,
+                 token_file: Optional[str] = None):
+        """`timeout`: deadline of each unary call, s.
+
+        Connection security, as the `foresight` command's options: `tls` verifies the server's
+        certificate against the system's CAs, or against the PEM file `ca` (implies `tls`);
+        `cert`/`key` are PEM files of a client certificate for mutual TLS; `server_name` is the
+        name the certificate must carry when it is not the host of `address`. `token` (or the
+        first line of `token_file`) is sent as "authorization: Bearer TOKEN" on every call;
+        without TLS only to a loopback server (ValueError otherwise).
+        """
         self.timeout = timeout
-        self._channel = grpc.insecure_channel(address, options=[
+        options = [
             ("grpc.max_receive_message_length", _MAX_MESSAGE),
             ("grpc.max_send_message_length", _MAX_MESSAGE),
             # Must not ping more often than the server accepts (every 5 s).
             ("grpc.keepalive_time_ms", 20000),
             ("grpc.keepalive_timeout_ms", 10000),
-        ])
+        ]
+        if token_file is not None:
+            with open(token_file, encoding="utf-8") as f:
+                token = f.readline().strip()
+            if not token:
+                raise ValueError(f"token_file {token_file}: the first line holds no token")
+        if (cert is None) != (key is None):
+            raise ValueError("cert and key go together")
+        tls = tls or ca is not None or cert is not None or server_name is not None
+        if tls:
+            credentials = grpc.ssl_channel_credentials(
+                root_certificates=_read(ca), private_key=_read(key), certificate_chain=_read(cert))
+            if server_name is not None:
+                options.append(("grpc.ssl_target_name_override", server_name))
+        elif token is not None:
+            if not _is_loopback(address):
+                raise ValueError(f"a token to {address} needs tls: it would cross the network in "
+                                 "clear")
+            # Still plaintext, but gRPC then allows call credentials on the channel.
+            credentials = grpc.local_channel_credentials(grpc.LocalConnectionType.LOCAL_TCP)
+        else:
+            credentials = None
+        if token is not None:
+            credentials = grpc.composite_channel_credentials(
+                credentials, grpc.access_token_call_credentials(token))
+        if credentials is None:
+            self._channel = grpc.insecure_channel(address, options=options)
+        else:
+            self._channel = grpc.secure_channel(address, credentials, options=options)
         self._models = _stubs.model_service_pb2_grpc.ModelServiceStub(self._channel)
         self._health = _stubs.health_pb2_grpc.HealthStub(self._channel)
         self._planning = _stubs.planning_service_pb2_grpc.PlanningServiceStub(self._channel)
@@ -186,6 +226,26 @@ class Client:
             return method(request, timeout=self.timeout)
         except grpc.RpcError as error:
             raise ForesightError.from_rpc_error(error) from None
+
+
+def _read(path: Optional[str]) -> Optional[bytes]:
+    if path is None:
+        return None
+    with open(path, "rb") as f:
+        return f.read()
+
+
+def _is_loopback(address: str) -> bool:
+    """True when the host of HOST:PORT is this machine only (127.0.0.0/8, ::1, localhost)."""
+    if address.startswith("unix:"):
+        return True
+    host = address.rsplit(":", 1)[0] if not address.startswith("[") else address[1:].split("]")[0]
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def toy_library(per_class: int = 5, postures: int = 30):
