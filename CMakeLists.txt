@@ -17,6 +17,7 @@ option(FORESIGHT_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSani
 option(FORESIGHT_WERROR "Treat compiler warnings as errors" OFF)
 set(FORESIGHT_SKIP_MODULES "" CACHE STRING "Modules (and their tests) left out of this build, e.g. planning;eval")
 option(FORESIGHT_BUILD_SERVER "Build the gRPC API (proto/), foresight-server and the client's RPC commands" ON)
+option(FORESIGHT_FUZZ "Build the fuzz targets of fuzz/ as libFuzzer programs with ASan + UBSan (clang; scripts/fuzz.sh)" OFF)
 
 add_compile_options(-Wall -Wextra)
 if(FORESIGHT_WERROR)
@@ -24,6 +25,12 @@ if(FORESIGHT_WERROR)
 endif()
 if(FORESIGHT_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(FORESIGHT_FUZZ)
+  # Coverage instrumentation everywhere; only the fuzz programs link libFuzzer's main.
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
@@ -53,6 +60,11 @@ if(FORESIGHT_BUILD_TESTS)
   find_package(GTest CONFIG REQUIRED)
   include(GoogleTest)
   add_subdirectory(tests)
+endif()
+
+# Fuzz targets: libFuzzer programs with FORESIGHT_FUZZ, else corpus replays among the tests.
+if(FORESIGHT_BUILD_SERVER AND (FORESIGHT_FUZZ OR FORESIGHT_BUILD_TESTS))
+  add_subdirectory(fuzz)
 endif()
 
 if(FORESIGHT_BUILD_BENCHMARKS)
