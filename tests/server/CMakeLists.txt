@@ -74,3 +74,16 @@ foresight_add_test(NAME security_unit_test
   LIBS foresight::server_lib
 )
 
+# SIGKILL during uploads and trainings, a full disk (a tmpfs, mounted as root), a client that
+# never reads, SIGTERM with 8 sessions: against a real foresight-server.
+add_executable(faults_e2e_test faults_e2e_test.cc)
+target_link_libraries(faults_e2e_test PRIVATE
+  foresight::proto foresight::model foresight::motion gRPC::grpc++
+  GTest::gtest GTest::gtest_main GTest::gmock Threads::Threads)
+target_include_directories(faults_e2e_test PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(faults_e2e_test PRIVATE
+  FORESIGHT_DATA_DIR="${FORESIGHT_DATA_DIR}"
+  FORESIGHT_SERVER_BIN="$<TARGET_FILE:foresight-server>")
+add_dependencies(faults_e2e_test foresight-server)
+gtest_discover_tests(faults_e2e_test DISCOVERY_TIMEOUT 60
+  PROPERTIES LABELS e2e TIMEOUT 600)
