@@ -17,6 +17,11 @@ metadata:
       client_body_timeout 1h;
 spec:
   ingressClassName: nginx
+  # Clients reach the service over TLS only; the certificate is a Secret of type kubernetes.io/tls.
+  tls:
+    - hosts:
+        - foresight.example.internal
+      secretName: foresight-tls
   rules:
     - host: foresight.example.internal
       http:
