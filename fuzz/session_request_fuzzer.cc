@@ -37,7 +37,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
           v1::PlannerParameters planner;
           server::ToProto(settings.planner, &planner);
           v1::OccupancyStreamOptions stream;
-          server::ToProto(settings, &stream);
+          server::ToProto(settings.occupancy, &stream);
         }
         if (!request.start().scene_json().empty()) {
           try {

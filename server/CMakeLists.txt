@@ -9,12 +9,17 @@ add_library(foresight_server_lib
   model_service.cc
   model_store.cc
   octomap_request.cc
+  occupancy_stream.cc
   planning_service.cc
   scene_store.cc
   security.cc
   server.cc
+  session_clock.cc
+  session_convert.cc
+  session_queue.cc
   session_resume.cc
   session_settings.cc
+  session_stream.cc
   training_request.cc
   worker_pool.cc
 )

@@ -40,6 +40,10 @@ grpc::Status InvalidField(std::string field, std::string description) {
   return v.ToStatus();
 }
 
+grpc::Status FailedPrecondition(const std::string& message) {
+  return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION, message);
+}
+
 grpc::Status ErrorWithReason(grpc::StatusCode code, const std::string& message,
                              const std::string& reason) {
   return ErrorWithReason(code, message, reason, {});

@@ -33,6 +33,9 @@ class FieldViolations {
 // INVALID_ARGUMENT for one offending field, with the BadRequest detail.
 [[nodiscard]] grpc::Status InvalidField(std::string field, std::string description);
 
+// FAILED_PRECONDITION with `message`: a request that is valid but out of order or too early.
+[[nodiscard]] grpc::Status FailedPrecondition(const std::string& message);
+
 // A status of `code` with a google.rpc.ErrorInfo detail (domain "foresight.v1", `reason` in
 // UPPER_SNAKE_CASE), for errors a client may want to branch on.
 [[nodiscard]] grpc::Status ErrorWithReason(grpc::StatusCode code, const std::string& message,

@@ -163,19 +163,19 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
     if (!(std::isfinite(occ.threshold()) && occ.threshold() > 0.f && occ.threshold() <= 1.f)) {
       v.Add("start.occupancy.threshold", "must be in (0, 1], got " + Str(occ.threshold()));
     } else {
-      s.threshold = occ.threshold();
+      s.occupancy.threshold = occ.threshold();
     }
   }
   if (occ.epsilon() != 0.f) {
     if (!(std::isfinite(occ.epsilon()) && occ.epsilon() > 0.f && occ.epsilon() < 1.f)) {
       v.Add("start.occupancy.epsilon", "must be in [0, 1), got " + Str(occ.epsilon()));
     } else {
-      s.epsilon = occ.epsilon();
+      s.occupancy.epsilon = occ.epsilon();
     }
   }
   if (occ.keyframe_interval() != 0) {
     CheckInt(true, occ.keyframe_interval(), 1, 100000, "start.occupancy.keyframe_interval",
-             &s.keyframe_interval, &v);
+             &s.occupancy.keyframe_interval, &v);
   }
 
   if (start.label().size() > kMaxLabelBytes) {
@@ -187,23 +187,25 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
 
   const v1::PlannerParameters& p = start.planner();
   PlannerSettings& ps = s.planner;
-  CheckInt(p.has_waypoints(), p.waypoints(), 7, 1000, "start.planner.waypoints", &ps.waypoints, &v);
-  CheckInt(p.has_iterations(), p.iterations(), 1, 10000, "start.planner.iterations", &ps.iterations,
+  CheckInt(p.has_waypoints(), p.waypoints(), 7, 1000, "start.planner.waypoints",
+           &ps.stomp.waypoints, &v);
+  CheckInt(p.has_iterations(), p.iterations(), 1, 10000, "start.planner.iterations",
+           &ps.stomp.iterations, &v);
+  CheckInt(p.has_rollouts(), p.rollouts(), 1, 1000, "start.planner.rollouts", &ps.stomp.rollouts,
            &v);
-  CheckInt(p.has_rollouts(), p.rollouts(), 1, 1000, "start.planner.rollouts", &ps.rollouts, &v);
   CheckDouble(p.has_trajectory_duration(), p.trajectory_duration(), 0.0, false, 600.0,
-              "start.planner.trajectory_duration", &ps.trajectory_duration, &v);
+              "start.planner.trajectory_duration", &ps.stomp.duration, &v);
   constexpr double kMaxWeight = 1e9;
   CheckDouble(p.has_occupancy_weight(), p.occupancy_weight(), 0.0, true, kMaxWeight,
-              "start.planner.occupancy_weight", &ps.occupancy_weight, &v);
+              "start.planner.occupancy_weight", &ps.cost.interference_weight, &v);
   CheckDouble(p.has_obstacle_weight(), p.obstacle_weight(), 0.0, true, kMaxWeight,
-              "start.planner.obstacle_weight", &ps.obstacle_weight, &v);
+              "start.planner.obstacle_weight", &ps.cost.obstacle_weight, &v);
   CheckDouble(p.has_smoothness_weight(), p.smoothness_weight(), 0.0, true, kMaxWeight,
-              "start.planner.smoothness_weight", &ps.smoothness_weight, &v);
+              "start.planner.smoothness_weight", &ps.cost.smoothness_weight, &v);
   CheckDouble(p.has_obstacle_margin(), p.obstacle_margin(), 0.0, true, 1.0,
-              "start.planner.obstacle_margin", &ps.obstacle_margin, &v);
+              "start.planner.obstacle_margin", &ps.cost.clearance, &v);
   CheckDouble(p.has_length_weight(), p.length_weight(), 0.0, true, kMaxWeight,
-              "start.planner.length_weight", &ps.length_weight, &v);
+              "start.planner.length_weight", &ps.cost.length_weight, &v);
   const bool timed = s.tick_mode == v1::TICK_MODE_TIMED;
   ps.time_limit = std::min(timed ? s.tick_period : kClientModeDefaultTimeLimit, max_tick_time);
   if (p.has_time_limit()) {
@@ -225,37 +227,29 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
 }
 
 void ToProto(const PlannerSettings& planner, v1::PlannerParameters* out) {
-  out->set_waypoints(planner.waypoints);
-  out->set_iterations(planner.iterations);
-  out->set_rollouts(planner.rollouts);
-  out->set_trajectory_duration(planner.trajectory_duration);
-  out->set_occupancy_weight(planner.occupancy_weight);
-  out->set_obstacle_weight(planner.obstacle_weight);
-  out->set_smoothness_weight(planner.smoothness_weight);
-  out->set_obstacle_margin(planner.obstacle_margin);
+  out->set_waypoints(planner.stomp.waypoints);
+  out->set_iterations(planner.stomp.iterations);
+  out->set_rollouts(planner.stomp.rollouts);
+  out->set_trajectory_duration(planner.stomp.duration);
+  out->set_occupancy_weight(planner.cost.interference_weight);
+  out->set_obstacle_weight(planner.cost.obstacle_weight);
+  out->set_smoothness_weight(planner.cost.smoothness_weight);
+  out->set_obstacle_margin(planner.cost.clearance);
   out->set_time_limit(planner.time_limit);
-  out->set_length_weight(planner.length_weight);
+  out->set_length_weight(planner.cost.length_weight);
 }
 
-void ToProto(const SessionSettings& settings, v1::OccupancyStreamOptions* out) {
-  out->set_threshold(settings.threshold);
-  out->set_epsilon(settings.epsilon);
-  out->set_keyframe_interval(settings.keyframe_interval);
+void ToProto(const OccupancyStreamParams& params, v1::OccupancyStreamOptions* out) {
+  out->set_threshold(params.threshold);
+  out->set_epsilon(params.epsilon);
+  out->set_keyframe_interval(params.keyframe_interval);
 }
 
 planning::ReplannerParams ToReplannerParams(const SessionSettings& settings) {
   planning::ReplannerParams r;
-  const PlannerSettings& p = settings.planner;
-  r.stomp.waypoints = p.waypoints;
-  r.stomp.iterations = p.iterations;
-  r.stomp.rollouts = p.rollouts;
-  r.stomp.duration = p.trajectory_duration;
+  r.stomp = settings.planner.stomp;
   r.stomp.seed = settings.seed;
-  r.cost.interference_weight = p.occupancy_weight;
-  r.cost.obstacle_weight = p.obstacle_weight;
-  r.cost.smoothness_weight = p.smoothness_weight;
-  r.cost.length_weight = p.length_weight;
-  r.cost.clearance = p.obstacle_margin;
+  r.cost = settings.planner.cost;
   r.mode = planning::InterferenceMode::kPredicted;
   r.tick_duration = settings.tick_period;
   r.threads = 1;

@@ -10,24 +10,25 @@
 
 #include "core/planning/replanner.h"
 #include "core/planning/stomp.h"
+#include "core/planning/trajectory_cost.h"
 #include "core/session/session.h"
 #include "foresight/v1/planning_service.pb.h"
+#include "server/occupancy_stream.h"
 
 namespace foresight::server {
 
-// The planner parameters of a session with every default filled in (PlannerParameters).
+// The planner of a session: core's parameters, their defaults those of core's structs, with the
+// fields PlannerParameters sets overridden, and the planning budget of one tick.
 struct PlannerSettings {
-  int waypoints = 32;                // STOMP waypoints, start and goal included, [7, 1000]
-  int iterations = 50;               // STOMP iterations per task per tick, [1, 10000]
-  int rollouts = 10;                 // noisy rollouts per iteration, [1, 1000]
-  double trajectory_duration = 4.0;  // nominal start-to-goal time of a plan, s, (0, 600]
-  double occupancy_weight = 1.0;     // weight of the predicted-occupancy term, >= 0
-  double obstacle_weight = 1000.0;   // weight of the static-obstacle penetration, >= 0
-  double smoothness_weight = 0.01;   // weight of the squared accelerations, >= 0
-  double obstacle_margin = 0.03;     // clearance where the obstacle cost starts, m, [0, 1]
-  double time_limit = 0.1;           // planning budget of one tick, s, (0, server cap <= 60]
-  double length_weight = 0.05;       // weight of the joint-space path length, per rad, >= 0
+  // waypoints, iterations, rollouts, duration (PlannerParameters.trajectory_duration).
+  planning::StompParams stomp;
+  // The weights (occupancy_weight is interference_weight) and the obstacle margin (clearance).
+  planning::CostParams cost;
+  double time_limit = 0.0;  // planning budget of one tick, s, (0, server cap <= 60]; set by parsing
 };
+
+// The replanning period of a session when the client sets none, s: ten plans a second.
+inline constexpr double kDefaultTickPeriod = 0.1;
 
 // A validated SessionStart with every default filled in.
 struct SessionSettings {
@@ -38,11 +39,9 @@ struct SessionSettings {
   Eigen::VectorXd start_state;                 // empty = the scene's start, rad
   PlannerSettings planner;
   v1::TickMode tick_mode = v1::TICK_MODE_TIMED;
-  double tick_period = 0.1;  // s, (0, 10]
+  double tick_period = kDefaultTickPeriod;  // s, (0, 10]
   uint64_t seed = 0;
-  float threshold = 0.05f;     // occupancy stream threshold, (0, 1]
-  float epsilon = 0.01f;       // resend when changed by more than this, [0, 1)
-  int keyframe_interval = 50;  // ticks between unrequested keyframes, [1, 100000]
+  OccupancyStreamParams occupancy;
   session::Execution execution = session::Execution::kSimulated;
   std::string label;  // <= 128 bytes
 };
@@ -67,7 +66,7 @@ inline constexpr double kDefaultMaxTickTime = 10.0;
 
 // The settings as the client sees them (SessionStarted fields).
 void ToProto(const PlannerSettings& planner, v1::PlannerParameters* out);
-void ToProto(const SessionSettings& settings, v1::OccupancyStreamOptions* out);
+void ToProto(const OccupancyStreamParams& params, v1::OccupancyStreamOptions* out);
 
 // The core planner parameters of the settings (predicted-occupancy mode, one planning thread per
 // session: the server's planning pool is the parallelism).

@@ -1,6 +1,6 @@
 # The server's pieces without a network (label unit, so the ASan pass covers them).
 foresight_add_test(NAME server_unit_test
-  SOURCES server_unit_test.cc
+  SOURCES server_unit_test.cc session_stream_test.cc
   LIBS foresight::server_lib
 )
 

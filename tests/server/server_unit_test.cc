@@ -544,15 +544,15 @@ TEST(SessionSettings, DefaultsAreFilledIn) {
   EXPECT_DOUBLE_EQ(s.tick_period, 0.1);
   EXPECT_DOUBLE_EQ(s.planner.time_limit, 0.1);  // the tick period in TIMED mode
   EXPECT_EQ(s.execution, session::Execution::kSimulated);
-  EXPECT_FLOAT_EQ(s.threshold, 0.05f);
-  EXPECT_FLOAT_EQ(s.epsilon, 0.01f);
-  EXPECT_EQ(s.keyframe_interval, 50);
+  EXPECT_FLOAT_EQ(s.occupancy.threshold, 0.05f);
+  EXPECT_FLOAT_EQ(s.occupancy.epsilon, 0.01f);
+  EXPECT_EQ(s.occupancy.keyframe_interval, 50);
   v1::SessionStart client = MinimalStart();
   client.set_tick_mode(v1::TICK_MODE_CLIENT);
   client.mutable_planner()->set_waypoints(24);
   ASSERT_TRUE(server::ParseSessionStart(client, &s).ok());
   EXPECT_DOUBLE_EQ(s.planner.time_limit, server::kClientModeDefaultTimeLimit);
-  EXPECT_EQ(s.planner.waypoints, 24);
+  EXPECT_EQ(s.planner.stomp.waypoints, 24);
   v1::PlannerParameters echoed;
   server::ToProto(s.planner, &echoed);
   EXPECT_TRUE(echoed.has_waypoints() && echoed.has_iterations() && echoed.has_rollouts() &&
@@ -560,7 +560,7 @@ TEST(SessionSettings, DefaultsAreFilledIn) {
               echoed.has_obstacle_weight() && echoed.has_smoothness_weight() &&
               echoed.has_obstacle_margin() && echoed.has_time_limit() &&
               echoed.has_length_weight());
-  EXPECT_EQ(s.planner.length_weight, planning::CostParams().length_weight);
+  EXPECT_EQ(s.planner.cost.length_weight, planning::CostParams().length_weight);
   client.mutable_planner()->set_length_weight(0.25);
   ASSERT_TRUE(server::ParseSessionStart(client, &s).ok());
   const planning::ReplannerParams r = server::ToReplannerParams(s);
@@ -568,6 +568,31 @@ TEST(SessionSettings, DefaultsAreFilledIn) {
   EXPECT_DOUBLE_EQ(r.cost.length_weight, 0.25);
   EXPECT_EQ(r.mode, planning::InterferenceMode::kPredicted);
   EXPECT_EQ(r.threads, 1);
+}
+
+TEST(SessionSettings, ThePlannerDefaultsAreCoresDefaults) {
+  server::SessionSettings s;
+  ASSERT_TRUE(server::ParseSessionStart(MinimalStart(), &s).ok());
+  v1::PlannerParameters echoed;
+  server::ToProto(s.planner, &echoed);
+  const planning::StompParams stomp;
+  const planning::CostParams cost;
+  EXPECT_EQ(echoed.waypoints(), stomp.waypoints);
+  EXPECT_EQ(echoed.iterations(), stomp.iterations);
+  EXPECT_EQ(echoed.rollouts(), stomp.rollouts);
+  EXPECT_EQ(echoed.trajectory_duration(), stomp.duration);
+  EXPECT_EQ(echoed.occupancy_weight(), cost.interference_weight);
+  EXPECT_EQ(echoed.obstacle_weight(), cost.obstacle_weight);
+  EXPECT_EQ(echoed.smoothness_weight(), cost.smoothness_weight);
+  EXPECT_EQ(echoed.obstacle_margin(), cost.clearance);
+  EXPECT_EQ(echoed.length_weight(), cost.length_weight);
+  // Every STOMP and cost field the API does not set reaches the planner as core's default.
+  const planning::ReplannerParams r = server::ToReplannerParams(s);
+  EXPECT_EQ(r.stomp.reused_rollouts, stomp.reused_rollouts);
+  EXPECT_EQ(r.stomp.h, stomp.h);
+  EXPECT_EQ(r.stomp.stddev, stomp.stddev);
+  EXPECT_EQ(r.stomp.seed, s.seed) << "the session's seed, not core's";
+  EXPECT_EQ(r.tick_duration, s.tick_period);
 }
 
 TEST(SessionSettings, TheServersTickCapLowersTheDefaultBudgetAndRefusesALargerOne) {

@@ -1,0 +1,102 @@
+#include "server/session_convert.h"
+
+#include "server/convert.h"
+
+namespace foresight::server {
+
+void FillSessionStarted(const std::string& session_id, const StoredModel& model,
+                        const std::string& scene_name,
+                        const std::vector<planning::ReplannerTask>& tasks,
+                        const SessionSettings& settings, v1::SessionStarted* out) {
+  out->set_session_id(session_id);
+  ToProto(model, out->mutable_model());
+  out->set_scene_name(scene_name);
+  for (const std::string& name : RobotJointNames()) out->add_robot_joint_names(name);
+  for (const planning::ReplannerTask& task : tasks) {
+    v1::RobotTask* t = out->add_tasks();
+    t->set_name(task.name);
+    for (Eigen::Index j = 0; j < task.goal.size(); ++j) t->add_goal_positions(task.goal[j]);
+  }
+  out->set_tick_mode(settings.tick_mode);
+  out->set_tick_period(settings.tick_period);
+  out->set_execution(settings.execution == session::Execution::kReported
+                         ? v1::EXECUTION_MODE_REPORTED
+                         : v1::EXECUTION_MODE_SIMULATED);
+  out->set_seed(settings.seed);
+  ToProto(settings.occupancy, out->mutable_occupancy());
+  ToProto(settings.planner, out->mutable_planner());
+}
+
+std::vector<double> WaypointTimes(const planning::TaskPlan& plan, double start_s,
+                                  double nominal_duration_s) {
+  const Eigen::Index cols = plan.result.trajectory.cols();
+  std::vector<double> times;
+  if (cols < 2) return times;
+  const double intervals = static_cast<double>(cols - 1);
+  double dt = plan.duration > 0.0 ? plan.duration / intervals : plan.result.dt;
+  if (!(dt > 0.0)) dt = nominal_duration_s / intervals;
+  times.reserve(static_cast<size_t>(cols));
+  for (Eigen::Index i = 0; i < cols; ++i) times.push_back(start_s + static_cast<double>(i) * dt);
+  return times;
+}
+
+void FillTickUpdate(const session::SessionTick& tick, const TickCounters& counters,
+                    double nominal_duration_s, v1::TickUpdate* out) {
+  const std::vector<std::string> joints = RobotJointNames();
+  out->set_tick(static_cast<uint64_t>(tick.tick) + counters.tick_offset);
+  out->set_time(tick.time);
+  out->set_last_seq(counters.last_seq);
+  out->set_poses_received(counters.poses_received);
+  for (Eigen::Index c = 0; c < tick.posterior.size(); ++c)
+    out->add_class_probabilities(tick.posterior[c]);
+  const planning::TickResult& plan = tick.plan;
+  for (size_t k = 0; k < plan.tasks.size(); ++k) {
+    const planning::TaskPlan& p = plan.tasks[k];
+    v1::TaskCost* c = out->add_task_costs();
+    c->set_task_index(static_cast<int32_t>(k));
+    c->set_task_name(p.name);
+    c->set_status(ToPlanStatus(p.result.status));
+    c->set_total(p.breakdown.total);
+    c->set_occupancy(p.breakdown.interference);
+    c->set_obstacle(p.breakdown.obstacle);
+    c->set_smoothness(p.breakdown.smoothness);
+    c->set_length(p.breakdown.length);
+    c->set_iterations(p.result.iterations);
+  }
+  if (plan.best_task >= 0 && plan.best_task < static_cast<int>(plan.tasks.size())) {
+    const planning::TaskPlan& p = plan.tasks[static_cast<size_t>(plan.best_task)];
+    const std::vector<double> times = WaypointTimes(p, tick.time, nominal_duration_s);
+    if (!times.empty()) {
+      const Eigen::MatrixXd& q = p.result.trajectory;
+      v1::TaskPlan* best = out->mutable_best();
+      best->set_task_index(plan.best_task);
+      best->set_task_name(p.name);
+      v1::RobotTrajectory* traj = best->mutable_trajectory();
+      for (const std::string& j : joints) traj->add_joint_names(j);
+      for (Eigen::Index i = 0; i < q.cols(); ++i) {
+        v1::TrajectoryPoint* point = traj->add_points();
+        point->set_time(times[static_cast<size_t>(i)]);
+        for (Eigen::Index j = 0; j < q.rows(); ++j) point->add_positions(q(j, i));
+      }
+    }
+  }
+  v1::RobotState* rs = out->mutable_robot_state();
+  rs->set_time(tick.time);
+  for (Eigen::Index j = 0; j < plan.start.size(); ++j) rs->add_positions(plan.start[j]);
+  for (const std::string& j : joints) rs->add_joint_names(j);
+}
+
+void ToProto(const OccupancyMessage& message, v1::OccupancyUpdate* out) {
+  out->set_threshold(message.threshold);
+  out->set_keyframe(message.keyframe);
+  out->set_base_version(message.base_version);
+  out->set_version(message.version);
+  out->mutable_voxel_indices()->Reserve(static_cast<int>(message.voxels.size()));
+  out->mutable_probabilities()->Reserve(static_cast<int>(message.voxels.size()));
+  for (const occupancy::VoxelProbability& v : message.voxels) {
+    out->add_voxel_indices(static_cast<uint32_t>(v.index));
+    out->add_probabilities(v.probability);
+  }
+}
+
+}  // namespace foresight::server

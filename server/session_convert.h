@@ -1,0 +1,48 @@
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/planning/replanner.h"
+#include "core/session/session.h"
+#include "foresight/v1/planning_service.pb.h"
+#include "server/model_store.h"
+#include "server/occupancy_stream.h"
+#include "server/session_settings.h"
+
+namespace foresight::server {
+
+// The session's messages filled from core results. They copy; no math.
+
+// SessionStarted: the session's id, model, scene, tasks (scene goals filled in) and every
+// setting in force.
+void FillSessionStarted(const std::string& session_id, const StoredModel& model,
+                        const std::string& scene_name,
+                        const std::vector<planning::ReplannerTask>& tasks,
+                        const SessionSettings& settings, v1::SessionStarted* out);
+
+// What a TickUpdate reports beside the core tick: the client's messages folded in so far.
+struct TickCounters {
+  uint64_t last_seq = 0;        // highest SessionRequest.seq folded in
+  uint64_t poses_received = 0;  // poses folded in (a resumed session's history included)
+  uint64_t tick_offset = 0;     // ticks of the session this one resumes: TickUpdate.tick goes on
+};
+
+// Session-clock times of a plan's waypoints, s (one per trajectory column; none for fewer than
+// two): from `start_s`, evenly spaced over the plan's duration, else STOMP's waypoint spacing,
+// else `nominal_duration_s` (the planner's trajectory duration) over the waypoints.
+[[nodiscard]] std::vector<double> WaypointTimes(const planning::TaskPlan& plan, double start_s,
+                                                double nominal_duration_s);
+
+// Everything of a TickUpdate but the occupancy, the skip and overrun counts and the timings: the
+// tick's number, time, posterior, every task's cost, the best task's trajectory (timed by
+// WaypointTimes from the tick's time; unset when no task won or its trajectory has fewer than two
+// waypoints) and the robot's state.
+void FillTickUpdate(const session::SessionTick& tick, const TickCounters& counters,
+                    double nominal_duration_s, v1::TickUpdate* out);
+
+// The OccupancyUpdate of an encoded occupancy message.
+void ToProto(const OccupancyMessage& message, v1::OccupancyUpdate* out);
+
+}  // namespace foresight::server
