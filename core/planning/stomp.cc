@@ -319,12 +319,25 @@ StompResult Stomp::Solve(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCos
   return result;
 }
 
-void Stomp::SolveInto(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& cost,
-                      const Termination& termination, StompWorkspace& ws,
-                      const SolveOptions& options, StompResult* result) const {
-  FORESIGHT_DEMAND(result != nullptr);
-  const uint64_t rng_seed = options.rng_seed.value_or(params_.seed);
-  const double duration = options.duration.value_or(params_.duration);
+// What one solve carries from iteration to iteration besides the workspace's matrices.
+struct Stomp::SolveState {
+  double dt = 0.0;
+  bool mean_valid = false;
+  double mean_cost = 0.0;
+  double best_cost = std::numeric_limits<double>::infinity();  // of ws.best_; inf = none valid
+  double lowest_cost = 0.0;                                    // of ws.lowest_
+  int calm_iterations = 0;  // consecutive iterations that changed the valid mean's cost little
+  double scale = 1.0;       // noise scale of the next iteration (stddev_decay per iteration)
+  bool recost = false;      // kept rollouts are evaluated again (the cost is not stationary)
+  Termination::Reason stop = Termination::Reason::kIterationCap;
+  bool converged = false;
+  // Set when the deadline or cancel cut an iteration short: its rollout evaluations done and due.
+  int cut_evaluations = -1;
+  int due_evaluations = 0;
+};
+
+double Stomp::CheckShapes(const Eigen::Ref<const Eigen::MatrixXd>& seed, const StompCost& cost,
+                          double duration) const {
   if (!(duration > 0.0 && std::isfinite(duration))) {
     std::ostringstream msg;
     msg << "Stomp::Solve: duration must be positive and finite, got " << duration << " s";
@@ -339,30 +352,25 @@ void Stomp::SolveInto(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& 
         << cost.num_joints() << "-joint cost";
     throw std::invalid_argument(msg.str());
   }
-  const double dt = duration / (n - 1);
-  StompResult& out = *result;
-  out.rng_seed = rng_seed;
-  out.dt = dt;
-  out.iterations = 0;
-  out.best_iteration = -1;
-  out.cost_history.clear();
-  out.cost_history.reserve(static_cast<size_t>(params_.iterations));
-  out.valid = false;
-  out.seed_valid = false;
-  out.cost = out.seed_cost = std::numeric_limits<double>::quiet_NaN();
-  out.trajectory = seed;
-  const auto finish_early = [&out](StompStatus status, const std::string& message) {
-    out.status = status;
-    out.message = message;
-  };
+  return duration / (n - 1);
+}
 
+bool Stomp::RejectSeed(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& cost,
+                       StompResult* out) const {
+  const int dof = num_joints();
+  const int n = params_.waypoints;
+  const auto reject = [out](StompStatus status, const std::string& message) {
+    out->status = status;
+    out->message = message;
+    return true;
+  };
   // Bad values are outcomes, not exceptions: report which entry is wrong.
   for (int t = 0; t < n; ++t) {
     for (int d = 0; d < dof; ++d) {
       if (!std::isfinite(seed(d, t))) {
         std::ostringstream msg;
         msg << "seed waypoint " << t << " joint " << d << " is not finite (" << seed(d, t) << ")";
-        return finish_early(StompStatus::kInvalidInput, msg.str());
+        return reject(StompStatus::kInvalidInput, msg.str());
       }
     }
   }
@@ -373,202 +381,250 @@ void Stomp::SolveInto(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& 
         std::ostringstream msg;
         msg << (end == 0 ? "start" : "goal") << " joint " << d << " = " << seed(d, t)
             << " outside its limits [" << lower_[d] << ", " << upper_[d] << "]";
-        return finish_early(StompStatus::kInvalidInput, msg.str());
+        return reject(StompStatus::kInvalidInput, msg.str());
       }
     }
   }
   if (!cost.IsValid(seed.col(0))) {
-    return finish_early(StompStatus::kStartInCollision,
-                        "the start configuration is in collision with a static obstacle");
+    return reject(StompStatus::kStartInCollision,
+                  "the start configuration is in collision with a static obstacle");
   }
   if (!cost.IsValid(seed.col(n - 1))) {
-    return finish_early(StompStatus::kGoalInCollision,
-                        "the goal configuration is in collision with a static obstacle");
+    return reject(StompStatus::kGoalInCollision,
+                  "the goal configuration is in collision with a static obstacle");
   }
+  return false;
+}
 
-  const int new_rollouts = params_.rollouts;
-  const int keep = params_.reused_rollouts;
-  const int max_rollouts = new_rollouts + keep + 1;
-  ws.Prepare(dof, n, max_rollouts, keep, params_.iterations);
-  ws.rng_.seed(rng_seed);
-
+bool Stomp::StartFromSeed(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& cost,
+                          StompWorkspace& ws, SolveState& s, StompResult* out) const {
   // The seed, interior clamped to the limits, is the first mean.
   ws.mean_ = seed;
   ClampInterior(ws.mean_, lower_, upper_, ws.mean_);
-  bool mean_valid = cost.Evaluate(ws.mean_, dt, ws.mean_costs_);
-  double mean_cost = ws.mean_costs_.sum();
-  if (!std::isfinite(mean_cost)) {
-    return finish_early(StompStatus::kInvalidInput,
-                        "the cost of the seed is not finite (NaN in the scene or the cost?)");
+  s.mean_valid = cost.Evaluate(ws.mean_, s.dt, ws.mean_costs_);
+  s.mean_cost = ws.mean_costs_.sum();
+  if (!std::isfinite(s.mean_cost)) {
+    out->status = StompStatus::kInvalidInput;
+    out->message = "the cost of the seed is not finite (NaN in the scene or the cost?)";
+    return false;
   }
-  out.seed_cost = mean_cost;
-  out.seed_valid = mean_valid;
-  double best_cost = std::numeric_limits<double>::infinity();
-  if (mean_valid) {
+  out->seed_cost = s.mean_cost;
+  out->seed_valid = s.mean_valid;
+  if (s.mean_valid) {
     ws.best_ = ws.mean_;
-    best_cost = mean_cost;
+    s.best_cost = s.mean_cost;
   }
   ws.lowest_ = ws.mean_;
-  double lowest_cost = mean_cost;
+  s.lowest_cost = s.mean_cost;
+  return true;
+}
 
-  // A stationary cost gives the kept rollouts the costs they were stored with: no re-costing.
-  const bool recost = params_.recost_reused && !cost.IsStationary();
-  const int cap = std::min(params_.iterations, termination.max_iterations);
-  Termination::Reason stop = Termination::Reason::kIterationCap;
-  bool converged = false;
-  int calm_iterations = 0;
-  double scale = 1.0;
-  // Set when the deadline or cancel cut an iteration short: its rollout evaluations done and due.
-  int cut_evaluations = -1;
-  int due_evaluations = 0;
-  int it = 0;
-  for (;; ++it) {
-    if (it >= cap) break;
-    const Termination::Reason reason = termination.Check(it);
-    if (reason != Termination::Reason::kContinue) {
-      stop = reason;
-      break;
-    }
-
-    // Until the update below, an iteration writes only rollout scratch (params_, noise_, costs_):
-    // the mean, best, lowest, kept rollouts and history are those of the last completed one, so
-    // an interrupted iteration is dropped by leaving the loop.
-    int active = 0;
-    int evaluations = 0;
-    Termination::Reason interrupt = SampleRolloutNoise(ws, scale, new_rollouts, termination);
-    for (int r = 0; r < new_rollouts && interrupt == Termination::Reason::kContinue;
-         ++r, ++active) {
-      Eigen::MatrixXd& noise = ws.noise_[active];
-      Eigen::MatrixXd& rollout = ws.params_[active];
-      rollout = ws.mean_ + noise;
-      ClampInterior(rollout, lower_, upper_, ws.mean_);
-      noise = rollout - ws.mean_;  // the clamped noise is what the update averages
-      cost.Evaluate(rollout, dt, ws.costs_.col(active));
+Termination::Reason Stomp::EvaluateRollouts(StompCost& cost, const Termination& termination,
+                                            StompWorkspace& ws, SolveState& s, int* active) const {
+  const int new_rollouts = params_.rollouts;
+  // Until the update, an iteration writes only rollout scratch (params_, noise_, costs_): the
+  // mean, best, lowest, kept rollouts and history are those of the last completed one, so an
+  // interrupted iteration is dropped by leaving the loop.
+  *active = 0;
+  int evaluations = 0;
+  Termination::Reason interrupt = SampleRolloutNoise(ws, s.scale, new_rollouts, termination);
+  for (int r = 0; r < new_rollouts && interrupt == Termination::Reason::kContinue; ++r, ++*active) {
+    Eigen::MatrixXd& noise = ws.noise_[*active];
+    Eigen::MatrixXd& rollout = ws.params_[*active];
+    rollout = ws.mean_ + noise;
+    ClampInterior(rollout, lower_, upper_, ws.mean_);
+    noise = rollout - ws.mean_;  // the clamped noise is what the update averages
+    cost.Evaluate(rollout, s.dt, ws.costs_.col(*active));
+    ++evaluations;
+    interrupt = termination.CheckInterrupt();
+  }
+  for (int k = 0; k < ws.num_stored_ && interrupt == Termination::Reason::kContinue;
+       ++k, ++*active) {
+    Eigen::MatrixXd& rollout = ws.params_[*active];
+    rollout = ws.stored_params_[k];
+    ws.noise_[*active] = rollout - ws.mean_;
+    if (s.recost) {
+      cost.Evaluate(rollout, s.dt, ws.costs_.col(*active));
       ++evaluations;
       interrupt = termination.CheckInterrupt();
+    } else {
+      ws.costs_.col(*active) = ws.stored_costs_.col(k);
     }
-    for (int s = 0; s < ws.num_stored_ && interrupt == Termination::Reason::kContinue;
-         ++s, ++active) {
-      Eigen::MatrixXd& rollout = ws.params_[active];
-      rollout = ws.stored_params_[s];
-      ws.noise_[active] = rollout - ws.mean_;
-      if (recost) {
-        cost.Evaluate(rollout, dt, ws.costs_.col(active));
-        ++evaluations;
-        interrupt = termination.CheckInterrupt();
-      } else {
-        ws.costs_.col(active) = ws.stored_costs_.col(s);
-      }
+  }
+  if (interrupt != Termination::Reason::kContinue) {
+    s.cut_evaluations = evaluations;
+    s.due_evaluations = new_rollouts + (s.recost ? ws.num_stored_ : 0);
+  }
+  return interrupt;
+}
+
+void Stomp::ComputeCandidate(StompWorkspace& ws, int active) const {
+  ComputeProbabilities(ws.costs_.leftCols(active), params_.h, ws.probabilities_.leftCols(active));
+  ws.update_raw_.setZero();
+  for (int r = 0; r < active; ++r) {
+    ws.update_raw_.noalias() += ws.noise_[r] * ws.probabilities_.col(r).asDiagonal();
+  }
+  ws.update_.noalias() = ws.update_raw_ * M_transpose_;
+  ws.candidate_ = ws.mean_ + ws.update_;
+  ClampInterior(ws.candidate_, lower_, upper_, ws.mean_);
+}
+
+void Stomp::KeepBestRollouts(StompWorkspace& ws, int ranked) const {
+  for (int r = 0; r < ranked; ++r) {
+    ws.total_costs_[r] = ws.costs_.col(r).sum();
+    ws.order_[static_cast<size_t>(r)] = r;
+  }
+  ws.num_stored_ = std::min(params_.reused_rollouts, ranked);
+  std::partial_sort(ws.order_.begin(), ws.order_.begin() + ws.num_stored_,
+                    ws.order_.begin() + ranked,
+                    [&ws](int a, int b) { return ws.total_costs_[a] < ws.total_costs_[b]; });
+  for (int k = 0; k < ws.num_stored_; ++k) {
+    const int r = ws.order_[static_cast<size_t>(k)];
+    ws.stored_params_[k] = ws.params_[r];
+    ws.stored_costs_.col(k) = ws.costs_.col(r);
+  }
+}
+
+void Stomp::AcceptCandidate(bool candidate_valid, double candidate_cost, int iteration,
+                            StompWorkspace& ws, SolveState& s, StompResult* out) const {
+  // Accept unless the mean was valid and the update made it worse (reference/stomp.md 6.5).
+  const bool finite = std::isfinite(candidate_cost);
+  if (finite && !(s.mean_valid && candidate_cost > s.mean_cost)) {
+    const double previous = s.mean_cost;
+    ws.mean_.swap(ws.candidate_);
+    ws.mean_costs_.swap(ws.candidate_costs_);
+    s.mean_cost = candidate_cost;
+    s.mean_valid = candidate_valid;
+    if (s.mean_valid && s.mean_cost < s.best_cost) {
+      ws.best_ = ws.mean_;
+      s.best_cost = s.mean_cost;
+      out->best_iteration = iteration;
     }
-    if (interrupt != Termination::Reason::kContinue) {
-      stop = interrupt;
-      cut_evaluations = evaluations;
-      due_evaluations = new_rollouts + (recost ? ws.num_stored_ : 0);
+    if (s.mean_cost < s.lowest_cost) {
+      ws.lowest_ = ws.mean_;
+      s.lowest_cost = s.mean_cost;
+    }
+    const double change = std::abs(previous - s.mean_cost) / std::max(std::abs(previous), 1e-12);
+    s.calm_iterations =
+        (s.mean_valid && change < params_.convergence_tolerance) ? s.calm_iterations + 1 : 0;
+  } else {
+    s.calm_iterations = s.mean_valid ? s.calm_iterations + 1 : 0;
+  }
+}
+
+bool Stomp::Iterate(int iteration, StompCost& cost, const Termination& termination,
+                    StompWorkspace& ws, SolveState& s, StompResult* out) const {
+  int active = 0;
+  const Termination::Reason interrupt = EvaluateRollouts(cost, termination, ws, s, &active);
+  if (interrupt != Termination::Reason::kContinue) {
+    s.stop = interrupt;
+    return false;
+  }
+  // The current mean takes part as a zero-noise rollout: "stay" is always an option.
+  ws.params_[active] = ws.mean_;
+  ws.noise_[active].setZero();
+  ws.costs_.col(active) = ws.mean_costs_;
+  ++active;
+
+  ComputeCandidate(ws, active);
+  const bool candidate_valid = cost.Evaluate(ws.candidate_, s.dt, ws.candidate_costs_);
+  const double candidate_cost = ws.candidate_costs_.sum();
+  // Keep the best rollouts (new and reused, not the mean) for the next iteration.
+  KeepBestRollouts(ws, active - 1);
+  AcceptCandidate(candidate_valid, candidate_cost, iteration, ws, s, out);
+  out->cost_history.push_back(s.mean_cost);
+  s.scale *= params_.stddev_decay;
+  return true;
+}
+
+void Stomp::Conclude(int iterations, const StompWorkspace& ws, const SolveState& s,
+                     StompResult* out) const {
+  out->iterations = iterations;
+  if (std::isfinite(s.best_cost)) {
+    out->trajectory = ws.best_;
+    out->cost = s.best_cost;
+    out->valid = true;
+  } else {
+    out->trajectory = ws.lowest_;
+    out->cost = s.lowest_cost;
+    out->valid = false;
+  }
+  std::ostringstream msg;
+  switch (s.stop) {
+    case Termination::Reason::kCancelled:
+      out->status = StompStatus::kCancelled;
+      msg << "cancelled after " << iterations << " iterations";
+      break;
+    case Termination::Reason::kDeadline:
+      out->status = StompStatus::kOutOfTime;
+      msg << "deadline reached after " << iterations << " iterations";
+      break;
+    default:
+      out->status = out->valid ? StompStatus::kSolved : StompStatus::kInfeasible;
+      msg << (out->valid ? "solved" : "no valid trajectory") << " after " << iterations
+          << " iterations" << (s.converged ? " (converged)" : "");
+      break;
+  }
+  if (s.cut_evaluations >= 0) {
+    msg << " (iteration " << iterations + 1 << " was cut short ";
+    if (s.cut_evaluations == 0) {
+      msg << "while drawing its noise";
+    } else {
+      msg << "after " << s.cut_evaluations << " of its " << s.due_evaluations
+          << " rollout evaluations";
+    }
+    msg << " and discarded)";
+  }
+  msg << "; cost " << out->cost << (out->valid ? " (valid)" : " (invalid)") << ", seed cost "
+      << out->seed_cost << (out->seed_valid ? " (valid)" : " (invalid)") << ", rng seed "
+      << out->rng_seed;
+  out->message = msg.str();
+}
+
+void Stomp::SolveInto(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& cost,
+                      const Termination& termination, StompWorkspace& ws,
+                      const SolveOptions& options, StompResult* result) const {
+  FORESIGHT_DEMAND(result != nullptr);
+  SolveState s;
+  s.dt = CheckShapes(seed, cost, options.duration.value_or(params_.duration));
+  StompResult& out = *result;
+  out.rng_seed = options.rng_seed.value_or(params_.seed);
+  out.dt = s.dt;
+  out.iterations = 0;
+  out.best_iteration = -1;
+  out.cost_history.clear();
+  out.cost_history.reserve(static_cast<size_t>(params_.iterations));
+  out.valid = false;
+  out.seed_valid = false;
+  out.cost = out.seed_cost = std::numeric_limits<double>::quiet_NaN();
+  out.trajectory = seed;
+  if (RejectSeed(seed, cost, &out)) return;
+
+  const int max_rollouts = params_.rollouts + params_.reused_rollouts + 1;
+  ws.Prepare(num_joints(), params_.waypoints, max_rollouts, params_.reused_rollouts,
+             params_.iterations);
+  ws.rng_.seed(out.rng_seed);
+  if (!StartFromSeed(seed, cost, ws, s, &out)) return;
+
+  // A stationary cost gives the kept rollouts the costs they were stored with: no re-costing.
+  s.recost = params_.recost_reused && !cost.IsStationary();
+  const int cap = std::min(params_.iterations, termination.max_iterations);
+  int it = 0;
+  for (; it < cap; ++it) {
+    const Termination::Reason reason = termination.Check(it);
+    if (reason != Termination::Reason::kContinue) {
+      s.stop = reason;
       break;
     }
-    // The current mean takes part as a zero-noise rollout: "stay" is always an option.
-    ws.params_[active] = ws.mean_;
-    ws.noise_[active].setZero();
-    ws.costs_.col(active) = ws.mean_costs_;
-    ++active;
-
-    ComputeProbabilities(ws.costs_.leftCols(active), params_.h, ws.probabilities_.leftCols(active));
-    ws.update_raw_.setZero();
-    for (int r = 0; r < active; ++r) {
-      ws.update_raw_.noalias() += ws.noise_[r] * ws.probabilities_.col(r).asDiagonal();
-    }
-    ws.update_.noalias() = ws.update_raw_ * M_transpose_;
-    ws.candidate_ = ws.mean_ + ws.update_;
-    ClampInterior(ws.candidate_, lower_, upper_, ws.mean_);
-    const bool candidate_valid = cost.Evaluate(ws.candidate_, dt, ws.candidate_costs_);
-    const double candidate_cost = ws.candidate_costs_.sum();
-
-    // Keep the best rollouts (new and reused, not the mean) for the next iteration.
-    const int ranked = active - 1;
-    for (int r = 0; r < ranked; ++r) {
-      ws.total_costs_[r] = ws.costs_.col(r).sum();
-      ws.order_[static_cast<size_t>(r)] = r;
-    }
-    ws.num_stored_ = std::min(keep, ranked);
-    std::partial_sort(ws.order_.begin(), ws.order_.begin() + ws.num_stored_,
-                      ws.order_.begin() + ranked,
-                      [&ws](int a, int b) { return ws.total_costs_[a] < ws.total_costs_[b]; });
-    for (int s = 0; s < ws.num_stored_; ++s) {
-      const int r = ws.order_[static_cast<size_t>(s)];
-      ws.stored_params_[s] = ws.params_[r];
-      ws.stored_costs_.col(s) = ws.costs_.col(r);
-    }
-
-    // Accept unless the mean was valid and the update made it worse (reference/stomp.md 6.5).
-    const bool finite = std::isfinite(candidate_cost);
-    if (finite && !(mean_valid && candidate_cost > mean_cost)) {
-      const double previous = mean_cost;
-      ws.mean_.swap(ws.candidate_);
-      ws.mean_costs_.swap(ws.candidate_costs_);
-      mean_cost = candidate_cost;
-      mean_valid = candidate_valid;
-      if (mean_valid && mean_cost < best_cost) {
-        ws.best_ = ws.mean_;
-        best_cost = mean_cost;
-        out.best_iteration = it;
-      }
-      if (mean_cost < lowest_cost) {
-        ws.lowest_ = ws.mean_;
-        lowest_cost = mean_cost;
-      }
-      const double change = std::abs(previous - mean_cost) / std::max(std::abs(previous), 1e-12);
-      calm_iterations =
-          (mean_valid && change < params_.convergence_tolerance) ? calm_iterations + 1 : 0;
-    } else {
-      calm_iterations = mean_valid ? calm_iterations + 1 : 0;
-    }
-    out.cost_history.push_back(mean_cost);
-    scale *= params_.stddev_decay;
-    if (params_.convergence_tolerance > 0.0 && calm_iterations >= params_.convergence_iterations) {
-      converged = true;
+    if (!Iterate(it, cost, termination, ws, s, &out)) break;
+    if (params_.convergence_tolerance > 0.0 &&
+        s.calm_iterations >= params_.convergence_iterations) {
+      s.converged = true;
       ++it;
       break;
     }
   }
-  out.iterations = it;
-
-  std::ostringstream msg;
-  if (std::isfinite(best_cost)) {
-    out.trajectory = ws.best_;
-    out.cost = best_cost;
-    out.valid = true;
-  } else {
-    out.trajectory = ws.lowest_;
-    out.cost = lowest_cost;
-    out.valid = false;
-  }
-  switch (stop) {
-    case Termination::Reason::kCancelled:
-      out.status = StompStatus::kCancelled;
-      msg << "cancelled after " << it << " iterations";
-      break;
-    case Termination::Reason::kDeadline:
-      out.status = StompStatus::kOutOfTime;
-      msg << "deadline reached after " << it << " iterations";
-      break;
-    default:
-      out.status = out.valid ? StompStatus::kSolved : StompStatus::kInfeasible;
-      msg << (out.valid ? "solved" : "no valid trajectory") << " after " << it << " iterations"
-          << (converged ? " (converged)" : "");
-      break;
-  }
-  if (cut_evaluations >= 0) {
-    msg << " (iteration " << it + 1 << " was cut short ";
-    if (cut_evaluations == 0) {
-      msg << "while drawing its noise";
-    } else {
-      msg << "after " << cut_evaluations << " of its " << due_evaluations << " rollout evaluations";
-    }
-    msg << " and discarded)";
-  }
-  msg << "; cost " << out.cost << (out.valid ? " (valid)" : " (invalid)") << ", seed cost "
-      << out.seed_cost << (out.seed_valid ? " (valid)" : " (invalid)") << ", rng seed " << rng_seed;
-  out.message = msg.str();
+  Conclude(it, ws, s, &out);
 }
 
 }  // namespace foresight::planning

@@ -215,6 +215,43 @@ class Stomp {
   [[nodiscard]] Termination::Reason SampleRolloutNoise(StompWorkspace& ws, double scale, int count,
                                                        const Termination& termination) const;
 
+  // The steps of SolveInto, in order. A solve's scalars between iterations (defined in stomp.cc).
+  struct SolveState;
+  // dt of a solve over `duration` s; throws std::invalid_argument for a non-positive duration
+  // or a seed or cost of another shape.
+  [[nodiscard]] double CheckShapes(const Eigen::Ref<const Eigen::MatrixXd>& seed,
+                                   const StompCost& cost, double duration) const;
+  // True (with the status and message in *out) for a seed that cannot be optimised: a
+  // non-finite entry, an end outside the limits, an end in collision.
+  [[nodiscard]] bool RejectSeed(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& cost,
+                                StompResult* out) const;
+  // Makes the clamped seed the first mean (and the best when valid); false (with the status in
+  // *out) when its cost is not finite.
+  [[nodiscard]] bool StartFromSeed(const Eigen::Ref<const Eigen::MatrixXd>& seed, StompCost& cost,
+                                   StompWorkspace& ws, SolveState& s, StompResult* out) const;
+  // Draws and costs the new rollouts and brings in the kept ones; *active = rollouts ready.
+  // Returns the interrupt that cut the iteration short (counting its evaluations in s), else
+  // kContinue.
+  [[nodiscard]] Termination::Reason EvaluateRollouts(StompCost& cost,
+                                                     const Termination& termination,
+                                                     StompWorkspace& ws, SolveState& s,
+                                                     int* active) const;
+  // ws.candidate_ = the mean moved by the smoothed probability-weighted noise of `active`
+  // rollouts, interior clamped.
+  void ComputeCandidate(StompWorkspace& ws, int active) const;
+  // Stores the reused_rollouts cheapest of the first `ranked` rollouts for the next iteration.
+  void KeepBestRollouts(StompWorkspace& ws, int ranked) const;
+  // Makes the candidate the mean unless it is worse than a valid mean; tracks best and lowest
+  // and counts calm iterations.
+  void AcceptCandidate(bool candidate_valid, double candidate_cost, int iteration,
+                       StompWorkspace& ws, SolveState& s, StompResult* out) const;
+  // One iteration; false when an interrupt cut it short (s.stop says which; nothing changed).
+  [[nodiscard]] bool Iterate(int iteration, StompCost& cost, const Termination& termination,
+                             StompWorkspace& ws, SolveState& s, StompResult* out) const;
+  // The result after `iterations` completed ones: trajectory, cost, status and message.
+  void Conclude(int iterations, const StompWorkspace& ws, const SolveState& s,
+                StompResult* out) const;
+
   StompParams params_;
   Eigen::VectorXd lower_, upper_, stddev_;
   double dt_;
