@@ -502,10 +502,24 @@ MotionClassifier::Companion& MotionClassifier::Companion::operator=(Companion&& 
     default;
 MotionClassifier::Companion::~Companion() = default;
 
-MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
-    : model_(std::move(model)) {
-  if (!model_) throw std::invalid_argument("MotionClassifier: null model");
-  const ClassifierModel& m = *model_;
+namespace {
+
+int ClassCount(const ClassifierModel& m) {
+  return static_cast<int>(std::max(m.chains.size(), m.mixtures.size()));
+}
+
+// The dof of the experts' features (every expert's, once CheckExperts passed).
+int ExpertDof(const ClassifierModel& m) {
+  return m.chains.empty() ? m.mixtures.front().dof() : m.chains.front().dof();
+}
+
+// The size of the postures the model takes.
+int PostureDof(const ClassifierModel& m) {
+  return m.features == FeatureKind::kHandDisplacement ? motion::kHumanDof : ExpertDof(m);
+}
+
+// Experts present, one per class of each kind, all of one dof.
+void CheckExperts(const ClassifierModel& m) {
   if (m.chains.empty() && m.mixtures.empty()) {
     throw std::invalid_argument("MotionClassifier: model has no classes");
   }
@@ -514,16 +528,13 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
                                 " phase chains but " + std::to_string(m.mixtures.size()) +
                                 " speed mixtures");
   }
-  num_classes_ = static_cast<int>(std::max(m.chains.size(), m.mixtures.size()));
-  const int d = m.chains.empty() ? m.mixtures.front().dof() : m.chains.front().dof();
-  int max_states = 0, max_hyp = 0, max_scratch = 0;
+  const int d = ExpertDof(m);
   for (size_t c = 0; c < m.chains.size(); ++c) {
     if (m.chains[c].dof() != d) {
       throw std::invalid_argument("MotionClassifier: chain of class " + std::to_string(c) +
                                   " has " + std::to_string(m.chains[c].dof()) + " DoF, expected " +
                                   std::to_string(d));
     }
-    max_states = std::max(max_states, m.chains[c].states());
   }
   for (size_t c = 0; c < m.mixtures.size(); ++c) {
     if (m.mixtures[c].dof() != d) {
@@ -531,17 +542,12 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
                                   " has " + std::to_string(m.mixtures[c].dof()) +
                                   " DoF, expected " + std::to_string(d));
     }
-    max_hyp = std::max(max_hyp, m.mixtures[c].hypotheses());
-    max_scratch = std::max(max_scratch, m.mixtures[c].ScratchSize());
   }
-  emission_.resize(max_states);
-  next_.resize(max_states);
-  alpha_.resize(m.chains.size());
-  for (size_t c = 0; c < alpha_.size(); ++c) alpha_[c].resize(m.chains[c].states());
-  speed_ll_.resize(m.mixtures.size());
-  for (size_t c = 0; c < speed_ll_.size(); ++c) speed_ll_[c].resize(m.mixtures[c].hypotheses());
-  speed_new_.resize(max_hyp);
-  speed_scratch_.resize(max_scratch);
+}
+
+// Relative DoF that index the features; a progress step that the calibration's key can use.
+void CheckFeaturesAndProgress(const ClassifierModel& m) {
+  const int d = ExpertDof(m);
   for (size_t i = 0; i < m.relative_dofs.size(); ++i) {
     const int r = m.relative_dofs[i];
     if (r < 0 || r >= d || (i > 0 && r <= m.relative_dofs[i - 1])) {
@@ -561,55 +567,101 @@ MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
         "MotionClassifier: the calibration is keyed on progress but the model has no "
         "progress_step");
   }
-  if (m.outliers.size() > 1 && static_cast<int>(m.outliers.size()) != num_classes_) {
+}
+
+// None, one shared or one per class, each of the experts' dof.
+void CheckOutliers(const ClassifierModel& m) {
+  if (m.outliers.size() > 1 && static_cast<int>(m.outliers.size()) != ClassCount(m)) {
     throw std::invalid_argument("MotionClassifier: " + std::to_string(m.outliers.size()) +
-                                " outlier models for " + std::to_string(num_classes_) + " classes");
+                                " outlier models for " + std::to_string(ClassCount(m)) +
+                                " classes");
   }
-  inlier_log_.resize(static_cast<Eigen::Index>(m.outliers.size()));
-  outlier_log_.resize(static_cast<Eigen::Index>(m.outliers.size()));
   for (size_t i = 0; i < m.outliers.size(); ++i) {
-    if (m.outliers[i].dof() != d) {
+    if (m.outliers[i].dof() != ExpertDof(m)) {
       throw std::invalid_argument("MotionClassifier: outlier model " + std::to_string(i) + " has " +
                                   std::to_string(m.outliers[i].dof()) + " DoF, the experts " +
-                                  std::to_string(d));
+                                  std::to_string(ExpertDof(m)));
     }
-    inlier_log_(static_cast<Eigen::Index>(i)) = std::log1p(-m.outliers[i].weight());
   }
   const bool hand = m.features == FeatureKind::kHandDisplacement;
-  if (hand && (d != 3 || !m.relative_dofs.empty())) {
+  if (hand && (ExpertDof(m) != 3 || !m.relative_dofs.empty())) {
     throw std::invalid_argument(
         "MotionClassifier: hand-displacement features need experts of dof 3 and no relative "
         "DoF; the experts have dof " +
-        std::to_string(d) + " and " + std::to_string(m.relative_dofs.size()) +
+        std::to_string(ExpertDof(m)) + " and " + std::to_string(m.relative_dofs.size()) +
         " relative DoF are listed");
   }
-  const int posture_dof = hand ? motion::kHumanDof : d;
-  if (m.companion) {
-    if (m.companion->companion) {
-      throw std::invalid_argument("MotionClassifier: the companion model has a companion itself");
-    }
-    if (!(m.companion_weight > 0.0) || !std::isfinite(m.companion_weight)) {
-      std::ostringstream msg;
-      msg << "MotionClassifier: companion weight " << m.companion_weight
-          << " is not finite and > 0";
-      throw std::invalid_argument(msg.str());
-    }
-    try {
-      companion_.classifier = std::make_unique<MotionClassifier>(m.companion);
-    } catch (const std::invalid_argument& e) {
-      throw std::invalid_argument(std::string("companion model: ") + e.what());
-    }
-    const MotionClassifier& other = *companion_.classifier;
-    if (other.num_classes() != num_classes_ || other.posture_dof() != posture_dof) {
-      throw std::invalid_argument(
-          "MotionClassifier: the companion model has " + std::to_string(other.num_classes()) +
-          " classes and postures of " + std::to_string(other.posture_dof()) + " DoF, this one " +
-          std::to_string(num_classes_) + " and " + std::to_string(posture_dof));
-    }
+}
+
+// A valid model of its own, without a companion, of as many classes and postures, at a finite
+// positive weight.
+void CheckCompanion(const ClassifierModel& m) {
+  if (!m.companion) return;
+  if (m.companion->companion) {
+    throw std::invalid_argument("MotionClassifier: the companion model has a companion itself");
   }
-  last_q_.resize(posture_dof);
-  first_q_ = Eigen::VectorXd::Zero(posture_dof);
-  feature_.resize(d);
+  if (!(m.companion_weight > 0.0) || !std::isfinite(m.companion_weight)) {
+    std::ostringstream msg;
+    msg << "MotionClassifier: companion weight " << m.companion_weight << " is not finite and > 0";
+    throw std::invalid_argument(msg.str());
+  }
+  try {
+    CheckClassifierModel(*m.companion);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string("companion model: ") + e.what());
+  }
+  const ClassifierModel& other = *m.companion;
+  if (ClassCount(other) != ClassCount(m) || PostureDof(other) != PostureDof(m)) {
+    throw std::invalid_argument(
+        "MotionClassifier: the companion model has " + std::to_string(ClassCount(other)) +
+        " classes and postures of " + std::to_string(PostureDof(other)) + " DoF, this one " +
+        std::to_string(ClassCount(m)) + " and " + std::to_string(PostureDof(m)));
+  }
+}
+
+}  // namespace
+
+void CheckClassifierModel(const ClassifierModel& model) {
+  CheckExperts(model);
+  CheckFeaturesAndProgress(model);
+  CheckOutliers(model);
+  CheckCompanion(model);
+}
+
+std::shared_ptr<const ClassifierModel> CheckedClassifierModel(ClassifierModel model) {
+  CheckClassifierModel(model);
+  return std::make_shared<const ClassifierModel>(std::move(model));
+}
+
+MotionClassifier::MotionClassifier(std::shared_ptr<const ClassifierModel> model)
+    : model_(std::move(model)) {
+  if (!model_) throw std::invalid_argument("MotionClassifier: null model");
+  CheckClassifierModel(*model_);
+  const ClassifierModel& m = *model_;
+  num_classes_ = ClassCount(m);
+  int max_states = 0, max_hyp = 0, max_scratch = 0;
+  for (const PhaseChain& chain : m.chains) max_states = std::max(max_states, chain.states());
+  for (const SpeedMixture& mix : m.mixtures) {
+    max_hyp = std::max(max_hyp, mix.hypotheses());
+    max_scratch = std::max(max_scratch, mix.ScratchSize());
+  }
+  emission_.resize(max_states);
+  next_.resize(max_states);
+  alpha_.resize(m.chains.size());
+  for (size_t c = 0; c < alpha_.size(); ++c) alpha_[c].resize(m.chains[c].states());
+  speed_ll_.resize(m.mixtures.size());
+  for (size_t c = 0; c < speed_ll_.size(); ++c) speed_ll_[c].resize(m.mixtures[c].hypotheses());
+  speed_new_.resize(max_hyp);
+  speed_scratch_.resize(max_scratch);
+  inlier_log_.resize(static_cast<Eigen::Index>(m.outliers.size()));
+  outlier_log_.resize(static_cast<Eigen::Index>(m.outliers.size()));
+  for (size_t i = 0; i < m.outliers.size(); ++i) {
+    inlier_log_(static_cast<Eigen::Index>(i)) = std::log1p(-m.outliers[i].weight());
+  }
+  if (m.companion) companion_.classifier = std::make_unique<MotionClassifier>(m.companion);
+  last_q_.resize(PostureDof(m));
+  first_q_ = Eigen::VectorXd::Zero(PostureDof(m));
+  feature_.resize(ExpertDof(m));
   Reset();
 }
 
@@ -670,13 +722,21 @@ bool MotionClassifier::Accept(double time_s, const Eigen::Ref<const Eigen::Vecto
   last_q_ = q;
   const bool first = distinct_ == 0;
   ++distinct_;
-  const bool hand = model_->features == FeatureKind::kHandDisplacement;
+  ComputeFeatures(q, first);
+  ComputeOutlierLevels();
+  AdvanceChains(first);
+  AdvanceSpeedMixtures(time_s - first_time_);
+  SumScores();
+  return true;
+}
+
+void MotionClassifier::ComputeFeatures(const Eigen::Ref<const Eigen::VectorXd>& q, bool first) {
   if (first) {
     first_q_ = q;
   } else {
     reach_ = std::max(reach_, (q - first_q_).norm());
   }
-  if (hand) {
+  if (model_->features == FeatureKind::kHandDisplacement) {
     const Eigen::Vector3d hand_now = FeatureHuman().HandPosition(q);
     if (first) hand_first_ = hand_now;
     const double heading = first_q_(static_cast<int>(motion::HumanDof::kPelvisRotZ));
@@ -685,25 +745,31 @@ bool MotionClassifier::Accept(double time_s, const Eigen::Ref<const Eigen::Vecto
     feature_ = q;
     for (const int r : model_->relative_dofs) feature_(r) -= first_q_(r);
   }
-  const Eigen::VectorXd& x = feature_;
+}
+
+void MotionClassifier::ComputeOutlierLevels() {
   const std::vector<OutlierModel>& outliers = model_->outliers;
-  const bool robust = !outliers.empty();
-  const bool per_hypothesis = robust && model_->outlier_per_hypothesis;
   for (size_t i = 0; i < outliers.size(); ++i) {
     const double w = outliers[i].weight();
     outlier_log_(static_cast<Eigen::Index>(i)) =
-        w > 0.0 ? std::log(w) + outliers[i].LogDensity(x) : kNegInf;
+        w > 0.0 ? std::log(w) + outliers[i].LogDensity(feature_) : kNegInf;
   }
-  // Index of class c's outlier model.
-  auto outlier_of = [&](int c) { return static_cast<Eigen::Index>(outliers.size() == 1 ? 0 : c); };
+}
+
+Eigen::Index MotionClassifier::OutlierOf(int c) const {
+  return static_cast<Eigen::Index>(model_->outliers.size() == 1 ? 0 : c);
+}
+
+void MotionClassifier::AdvanceChains(bool first) {
+  const bool robust = !model_->outliers.empty();
   for (int c = 0; c < static_cast<int>(model_->chains.size()); ++c) {
     const PhaseChain& chain = model_->chains[c];
     const int j_count = chain.states();
     Eigen::Ref<Eigen::VectorXd> e = emission_.head(j_count);
-    chain.EmissionLogDensities(x, e);
+    chain.EmissionLogDensities(feature_, e);
     if (robust) {
-      const double log_inlier = inlier_log_(outlier_of(c));
-      const double log_outlier = outlier_log_(outlier_of(c));
+      const double log_inlier = inlier_log_(OutlierOf(c));
+      const double log_outlier = outlier_log_(OutlierOf(c));
       for (int j = 0; j < j_count; ++j) e(j) = RobustLogDensity(e(j), log_inlier, log_outlier);
     }
     Eigen::VectorXd& a = alpha_[c];
@@ -731,7 +797,11 @@ bool MotionClassifier::Accept(double time_s, const Eigen::Ref<const Eigen::Vecto
       chain_scores_(c) += total;
     }
   }
-  const double elapsed = time_s - first_time_;
+}
+
+void MotionClassifier::AdvanceSpeedMixtures(double elapsed) {
+  const bool robust = !model_->outliers.empty();
+  const bool per_hypothesis = robust && model_->outlier_per_hypothesis;
   for (int c = 0; c < static_cast<int>(model_->mixtures.size()); ++c) {
     const SpeedMixture& mix = model_->mixtures[c];
     const int h = mix.hypotheses();
@@ -739,14 +809,14 @@ bool MotionClassifier::Accept(double time_s, const Eigen::Ref<const Eigen::Vecto
     Eigen::Ref<Eigen::VectorXd> dens = speed_new_.head(h);
     // The outlier level of the joint [phase, q] density: the outlier Gaussian spread uniformly
     // over the phase.
-    const double log_inlier = robust ? inlier_log_(outlier_of(c)) : 0.0;
-    const double log_outlier = robust ? outlier_log_(outlier_of(c)) - mix.log_phase_end() : kNegInf;
+    const double log_inlier = robust ? inlier_log_(OutlierOf(c)) : 0.0;
+    const double log_outlier = robust ? outlier_log_(OutlierOf(c)) - mix.log_phase_end() : kNegInf;
     if (per_hypothesis) {
       // Densities below the outlier level are floored there: they need not be computed.
-      mix.LogDensities(elapsed, x, ll, dens, speed_scratch_, log_outlier - log_inlier);
+      mix.LogDensities(elapsed, feature_, ll, dens, speed_scratch_, log_outlier - log_inlier);
       for (int k = 0; k < h; ++k) dens(k) = RobustLogDensity(dens(k), log_inlier, log_outlier);
     } else {
-      mix.LogDensities(elapsed, x, ll, dens, speed_scratch_);
+      mix.LogDensities(elapsed, feature_, ll, dens, speed_scratch_);
     }
     double best = kNegInf;
     for (int k = 0; k < h; ++k) {
@@ -779,12 +849,14 @@ bool MotionClassifier::Accept(double time_s, const Eigen::Ref<const Eigen::Vecto
       robust_speed_(c) += RobustLogDensity(increment, log_inlier, log_outlier);
     }
   }
+}
+
+void MotionClassifier::SumScores() {
+  const bool robust_increments = !model_->outliers.empty() && !model_->outlier_per_hypothesis;
   scores_.setZero();
   if (!model_->chains.empty()) scores_ += chain_scores_;
-  if (!model_->mixtures.empty())
-    scores_ += robust && !per_hypothesis ? robust_speed_ : speed_scores_;
+  if (!model_->mixtures.empty()) scores_ += robust_increments ? robust_speed_ : speed_scores_;
   if (companion_.classifier) scores_ += model_->companion_weight * companion_.classifier->scores();
-  return true;
 }
 
 double MotionClassifier::progress() const {

@@ -65,13 +65,8 @@ class PhaseChain {
 // How a class's speed mixture is built and scored. See SpeedMixture.
 struct SpeedMixtureParams {
   // Speed hypotheses s_k, log-spaced over [min_speed, max_speed], >= 1 (1: the single speed
-  // sqrt(min_speed * max_speed)). Rafi8 leave-one-out with the relative pelvis features,
-  // recognition at 60/80/100% observed (1.33x slower test motions in brackets): 5 over 0.7..1.43
-  // gives 86.5/88/88.5 (86/83/82), 9 gives 87/89.5/90 (86.5/85.5/85), 13 gives 87/89/90
-  // (87/86.5/86), 17 gives 86.5/89.5/91.5 (86.5/87/87.5), 25 gives 87/89.5/91 (86.5/87/86.5):
-  // the grid must be fine enough that a motion's own speed lies near a hypothesis. Wider ranges
-  // (0.6..1.67, 0.5..2) lose 1-3 points: wrong classes find a speed that fits. A single exact
-  // speed gives 88.5/91.5/91.5 at either speed, the ceiling of speed handling here.
+  // sqrt(min_speed * max_speed)); fine enough that a motion's own speed lies near one
+  // (docs/results.md, "Speed hypotheses").
   int hypotheses = 13;
   // Slowest and fastest speed relative to the nominal one, 0 < min_speed <= max_speed.
   double min_speed = 0.7;
@@ -83,9 +78,8 @@ struct SpeedMixtureParams {
   // Added to the diagonal of every component's conditional q covariance, squared DoF units, >= 0.
   double covariance_floor = 1e-4;
   // Prior over the hypotheses: log-normal in the speed with this standard deviation of
-  // log(speed) around 1x, >= 0; 0 = uniform over the grid. 0.1 (human movement durations vary
-  // by about 10%) recovers 1-1.5 points on 1.33x slower rafi8 motions at 80-100% observed
-  // (13 hypotheses: 88/87 against 86.5/86), changes iros8 by 0.5 points; 0.2 acts as uniform.
+  // log(speed) around 1x, >= 0; 0 = uniform over the grid. 0.1: human movement durations vary by
+  // about 10% (docs/results.md, "Speed prior").
   double prior_log_sd = 0.1;
   // A hypothesis whose running log-likelihood falls this far below the class's best is dropped
   // for the rest of the motion, nats, > 0.
@@ -272,6 +266,19 @@ struct ClassifierModel {
   double companion_weight = 0.0;
 };
 
+// Checks that `model`'s parts fit together; throws std::invalid_argument saying which does not:
+// no experts, experts of different dof, chains and mixtures for different numbers of classes, an
+// outlier model of another dof, a number of outlier models other than 0, 1 or the classes,
+// relative_dofs that are not increasing indices in [0, dof), a negative or non-finite
+// progress_step, a calibration keyed on progress without a progress_step > 0, hand-displacement
+// features with experts of a dof other than 3 or with relative_dofs, or a companion that is
+// itself invalid, has another number of classes or another posture size, has a companion of its
+// own, or comes with a weight that is not finite and > 0.
+void CheckClassifierModel(const ClassifierModel& model);
+
+// The checked, immutable model MotionClassifiers share; throws like CheckClassifierModel.
+[[nodiscard]] std::shared_ptr<const ClassifierModel> CheckedClassifierModel(ClassifierModel model);
+
 // Online motion classifier for one tracked person. Feed postures one at a time with Update. The
 // per-class score adds (a) the open-end forward log-likelihood of the postures seen so far under
 // the class's phase chain (log-sum-exp over the current phase) and/or (b) the speed-marginalised
@@ -294,14 +301,7 @@ struct ClassifierModel {
 // know; the caller must Reset() when a new motion starts (e.g. after a rest).
 class MotionClassifier {
  public:
-  // Throws std::invalid_argument for a null model, no experts, experts of different dof, an
-  // outlier model of another dof, a number of outlier models other than 0, 1 or the classes,
-  // chains and mixtures for different numbers of classes, relative_dofs that are not
-  // increasing indices in [0, dof), a negative or non-finite progress_step, a calibration
-  // keyed on progress without a progress_step > 0, hand-displacement features with experts of a
-  // dof other than 3 or with relative_dofs, or a companion that is itself invalid, has another
-  // number of classes or another posture size, has a companion of its own, or comes with a
-  // weight that is not finite and > 0.
+  // Throws std::invalid_argument for a null model or one CheckClassifierModel refuses.
   explicit MotionClassifier(std::shared_ptr<const ClassifierModel> model);
 
   // DoF of the postures Update takes: the experts' dof, or 12 for hand-displacement features.
@@ -341,8 +341,20 @@ class MotionClassifier {
   [[nodiscard]] Eigen::VectorXd PhaseEstimate() const;
 
  private:
-  // Update after its checks passed: never throws.
+  // Update after its checks passed: never throws. Its steps, in order, for a distinct posture:
   bool Accept(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q);
+  // feature_ of posture q (relative DoF or hand displacement; `first`: q starts the motion).
+  void ComputeFeatures(const Eigen::Ref<const Eigen::VectorXd>& q, bool first);
+  // outlier_log_: log(w) + log p_bg(feature_) per outlier model.
+  void ComputeOutlierLevels();
+  // Forward step of every class's phase chain into chain_scores_.
+  void AdvanceChains(bool first);
+  // Every class's speed hypotheses scored at `elapsed` s into speed_scores_ / robust_speed_.
+  void AdvanceSpeedMixtures(double elapsed);
+  // scores_ from the experts' and the companion's scores.
+  void SumScores();
+  // Index of class c's outlier model.
+  [[nodiscard]] Eigen::Index OutlierOf(int c) const;
 
   std::shared_ptr<const ClassifierModel> model_;
   int num_classes_ = 0;
