@@ -8,33 +8,13 @@
 #include <vector>
 
 #include "core/common/csv.h"
+#include "core/common/xml.h"
 #include "core/motion/trajectory.h"
 
 namespace foresight::experiment {
 namespace {
 
-std::string Xml(const std::string& s) {
-  std::string out;
-  for (const char c : s) {
-    switch (c) {
-      case '&':
-        out += "&amp;";
-        break;
-      case '<':
-        out += "&lt;";
-        break;
-      case '>':
-        out += "&gt;";
-        break;
-      case '"':
-        out += "&quot;";
-        break;
-      default:
-        out += c;
-    }
-  }
-  return out;
-}
+using common::XmlEscape;
 
 std::string Fixed(double v, int digits) {
   std::ostringstream s;
@@ -82,7 +62,7 @@ void Open(const Frame& f, const std::string& title, std::ostream& out) {
       << f.height << "\" font-family=\"sans-serif\" font-size=\"12\">\n"
       << "<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n"
       << "<text x=\"" << f.width / 2 << "\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">"
-      << Xml(title) << "</text>\n";
+      << XmlEscape(title) << "</text>\n";
 }
 
 // The legend between the title and the plot, in rows that stay within the plot's width (an
@@ -101,7 +81,7 @@ void Legend(const Frame& f, const std::vector<std::pair<std::string, std::string
         << "\" stroke=\"" << items[i].second << "\" stroke-width=\"4\""
         << (i < dashes.size() && !dashes[i].empty() ? " stroke-dasharray=\"" + dashes[i] + "\""
                                                     : "")
-        << "/>\n<text x=\"" << x + 27 << "\" y=\"" << y + 4 << "\">" << Xml(items[i].first)
+        << "/>\n<text x=\"" << x + 27 << "\" y=\"" << y + 4 << "\">" << XmlEscape(items[i].first)
         << "</text>\n";
     x += w;
   }
@@ -209,9 +189,10 @@ void WriteInterferenceSvg(const InterferenceResult& result, const std::string& t
     const size_t space = t.name.find(' ');
     const double lx = x0 + bar;
     out << "<text x=\"" << lx << "\" y=\"" << f.top + f.PlotH() + 16
-        << "\" text-anchor=\"middle\" font-size=\"10\">" << Xml(t.name.substr(0, space));
+        << "\" text-anchor=\"middle\" font-size=\"10\">" << XmlEscape(t.name.substr(0, space));
     if (space != std::string::npos) {
-      out << "<tspan x=\"" << lx << "\" dy=\"12\">" << Xml(t.name.substr(space + 1)) << "</tspan>";
+      out << "<tspan x=\"" << lx << "\" dy=\"12\">" << XmlEscape(t.name.substr(space + 1))
+          << "</tspan>";
     }
     out << "</text>\n";
   }

@@ -10,26 +10,18 @@
 #include <stdexcept>
 #include <utility>
 
+#include "core/common/clock.h"
 #include "core/common/demand.h"
+#include "core/common/hash.h"
 #include "core/planning/robot_stomp_cost.h"
 
 namespace foresight::planning {
 namespace {
 
-uint64_t SplitMix64(uint64_t x) {
-  x += 0x9E3779B97F4A7C15ull;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
-}
-
 // The noise seed of task k at tick i: independent of which thread runs it.
 uint64_t TaskSeed(uint64_t base, int tick, int task) {
+  using common::SplitMix64;
   return SplitMix64(SplitMix64(base ^ static_cast<uint64_t>(tick)) + static_cast<uint64_t>(task));
-}
-
-double Seconds(std::chrono::steady_clock::time_point since) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
 [[noreturn]] void Invalid(const std::string& what) {
@@ -245,7 +237,7 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
     plan.result = stomp_.Solve(seeds[k], adapter, termination, s.ws, options);
     plan.breakdown =
         tick_cost.Evaluate(plan.result.trajectory, plan.result.dt, s.cost_ws, s.state_costs);
-    plan.seconds = Seconds(task_start);
+    plan.seconds = common::SecondsSince(task_start);
   };
   if (runner_) {
     runner_(k_tasks, plan_task);
@@ -292,7 +284,7 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
   }
   out.message = msg.str();
   ++tick_;
-  out.seconds = Seconds(tick_start);
+  out.seconds = common::SecondsSince(tick_start);
   return out;
 }
 
