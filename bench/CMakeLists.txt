@@ -16,7 +16,7 @@ target_compile_definitions(occupancy_bench PRIVATE FORESIGHT_DATA_DIR="${FORESIG
 
 # classifier_bench: online classifier update per posture vs rescoring the prefix.
 add_executable(classifier_bench classifier_bench.cc)
-target_link_libraries(classifier_bench PRIVATE foresight::prediction foresight::eval foresight::model
+target_link_libraries(classifier_bench PRIVATE foresight::prediction foresight::model
   foresight::motion benchmark::benchmark)
 target_include_directories(classifier_bench PRIVATE ${PROJECT_SOURCE_DIR})
 

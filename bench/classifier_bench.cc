@@ -11,7 +11,7 @@
 #include <random>
 #include <vector>
 
-#include "core/eval/evaluation.h"
+#include "core/model/recognizer.h"
 #include "core/model/training.h"
 #include "core/motion/synth.h"
 #include "core/prediction/classifier.h"
@@ -72,8 +72,7 @@ std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true, double ou
     std::mt19937_64 rng(5);
     std::vector<Gmm> hand_gmms;
     for (int c = 0; c < kClasses; ++c) {
-      hand_gmms.push_back(
-          RandomJointGmm(rng, 3, model::TrainingParams().classifier_hand_components));
+      hand_gmms.push_back(RandomJointGmm(rng, 3, model::ClassifierConfig().hand_components));
     }
     auto hand = std::make_shared<ClassifierModel>();
     hand->features = FeatureKind::kHandDisplacement;
@@ -209,8 +208,9 @@ const Trained& TrainedModels() {
     for (int hand = 0; hand < 2; ++hand) {
       model::TrainingParams tp;
       tp.threads = 2;
-      if (hand == 0) tp.classifier_hand_weight = 0.0;
-      t.models[hand] = eval::ClassifierFromModel(*model::TrainMotionModel(t.library, tp));
+      tp.classifier.calibrate = false;
+      if (hand == 0) tp.classifier.hand_weight = 0.0;
+      t.models[hand] = model::ClassifierFromModel(*model::TrainMotionModel(t.library, tp));
     }
     return t;
   }();

@@ -293,6 +293,7 @@ int Main(int argc, char** argv) {
   model::TrainingParams tp;
   tp.gmm.components = 4;
   tp.threads = 2;
+  tp.classifier.calibrate = false;
   const std::shared_ptr<const model::MotionModel> m = model::TrainMotionModel(lib, tp);
   testing::TempDir models;
   models.Write("bench.fsb", model::SerializeBundle(*m));

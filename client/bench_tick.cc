@@ -82,6 +82,7 @@ std::shared_ptr<const model::MotionModel> DefaultModel(const motion::MotionLibra
   model::TrainingParams tp;
   tp.gmm.components = 4;
   tp.threads = 2;
+  tp.classifier.calibrate = false;  // the work a tick does does not depend on it
   ProgressBar bar("training a small synthetic model");
   auto trained = model::TrainMotionModel(
       library, tp,

@@ -33,32 +33,14 @@ struct EvalOptions {
   uint64_t seed = 1;
   int seeds = 1;
   int em_restarts = 1;
-  int states = 25;
-  // The sample index itself (the paper's time feature); measured 2-4 points better than the
-  // automatic scale on rafi8 and iros8 leave-one-out for both scorers.
-  double time_scale = 1.0;
-  double chain_floor = 1e-4;
+  // The classifier evaluated (its defaults are the served model's).
+  model::ClassifierConfig classifier;
   std::string scorer = "speed";
-  int speeds = prediction::SpeedMixtureParams().hypotheses;
-  double speed_min = prediction::SpeedMixtureParams().min_speed;
-  double speed_max = prediction::SpeedMixtureParams().max_speed;
-  double speed_prior = prediction::SpeedMixtureParams().prior_log_sd;
-  // The peer's reg_covar; measured +5 points at 40% observed on rafi8 over the authors' 1e-5.
-  double gmm_floor = 1e-4;
-  double speed_floor = prediction::SpeedMixtureParams().covariance_floor;
   int threads = 2;
   bool peer = true;
-  // The pelvis translation relative to the first posture (model::DefaultRelativeDofs).
-  std::vector<int> relative_dofs = model::DefaultRelativeDofs();
   bool absolute = false;
-  int calibration_knots = 7;
   std::string calibration_key = "progress";
   std::string calibration_loss = "brier";
-  double outlier_weight = model::ClassifierSettings().outlier_weight;
-  bool outlier_per_class = model::ClassifierSettings().outlier_per_class;
-  bool outlier_per_hypothesis = model::ClassifierSettings().outlier_per_hypothesis;
-  double hand_weight = model::TrainingParams().classifier_hand_weight;
-  int hand_components = model::TrainingParams().classifier_hand_components;
 };
 
 motion::MotionLibrary Load(const std::string& dir) {
@@ -138,38 +120,24 @@ int RunLoo(const EvalOptions& o) {
   p.gmm.components = o.components;
   p.gmm.seed = o.seed;
   p.gmm.restarts = o.em_restarts;
-  p.gmm.covariance_floor = o.gmm_floor;
-  p.chain.states = o.states;
-  p.chain.covariance_floor = o.chain_floor;
-  p.scorer = o.scorer == "chain"  ? prediction::ScorerKind::kPhaseChain
-             : o.scorer == "both" ? prediction::ScorerKind::kBoth
-                                  : prediction::ScorerKind::kSpeedMixture;
-  p.speed.hypotheses = o.speeds;
-  p.speed.min_speed = o.speed_min;
-  p.speed.max_speed = o.speed_max;
-  p.speed.prior_log_sd = o.speed_prior;
-  p.speed.covariance_floor = o.speed_floor;
-  p.time_scale = o.time_scale;
+  p.classifier = o.classifier;
+  p.classifier.scorer = o.scorer == "chain"  ? prediction::ScorerKind::kPhaseChain
+                        : o.scorer == "both" ? prediction::ScorerKind::kBoth
+                                             : prediction::ScorerKind::kSpeedMixture;
+  if (o.absolute) p.classifier.relative_dofs.clear();
+  p.classifier.calibration_loss = o.calibration_loss == "log" ? prediction::CalibrationLoss::kLog
+                                                              : prediction::CalibrationLoss::kBrier;
+  p.classifier.calibration_key = o.calibration_key == "postures"
+                                     ? prediction::CalibrationKey::kDistinctPostures
+                                     : prediction::CalibrationKey::kProgress;
   p.time_warp = o.time_warp;
   p.threads = o.threads;
-  p.relative_dofs = o.absolute ? std::vector<int>{} : o.relative_dofs;
-  p.calibration_knots = o.calibration_knots;
-  p.outlier_weight = o.outlier_weight;
-  p.outlier_per_class = o.outlier_per_class;
-  p.outlier_per_hypothesis = o.outlier_per_hypothesis;
-  p.hand_weight = o.hand_weight;
-  p.hand_components = o.hand_components;
-  p.calibration_loss = o.calibration_loss == "log" ? prediction::CalibrationLoss::kLog
-                                                   : prediction::CalibrationLoss::kBrier;
-  p.calibration_key = o.calibration_key == "postures"
-                          ? prediction::CalibrationKey::kDistinctPostures
-                          : prediction::CalibrationKey::kProgress;
   if (o.seeds > 1 && !o.calibrate.empty()) {
     throw std::invalid_argument(
         "--calibrate stores one evaluation's calibration; run it with --seeds 1 (got --seeds " +
         std::to_string(o.seeds) + ")");
   }
-  if (o.hand_weight > 0.0 && !o.calibrate.empty()) {
+  if (o.classifier.hand_weight > 0.0 && !o.calibrate.empty()) {
     // Refuse before any work: the stored calibration would be for an expert the bundle lacks.
     const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.calibrate);
     for (const model::ClassModel& c : m->classes()) {
@@ -201,25 +169,19 @@ int RunLoo(const EvalOptions& o) {
   if (!o.calibrate.empty()) {
     const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.calibrate);
     model::ModelInfo info = m->info();
-    // The bundle's classifier GMMs fix the features: keep its relative DoF and phase scale.
-    const model::ClassifierSettings stored = info.classifier.value_or(model::ClassifierSettings{});
-    if (stored.relative_dofs != r.relative_dofs) {
+    // The bundle's classifier GMMs fix the features and how they were fitted: keep its relative
+    // DoF, phase scale, floor and hand components; take the scoring and calibration evaluated.
+    const model::ClassifierConfig stored = info.classifier;
+    if (stored.relative_dofs != r.classifier.relative_dofs) {
       std::cerr << "warning: " << o.calibrate
                 << " scores other relative DoF than this evaluation; the calibration may not fit\n";
     }
-    model::ClassifierSettings updated_settings;
-    updated_settings.chain = r.chain;
-    updated_settings.calibration = r.calibration;
-    updated_settings.scorer = r.scorer;
-    updated_settings.speed = r.speed;
-    updated_settings.relative_dofs = stored.relative_dofs;
-    updated_settings.time_scale = stored.time_scale;
-    updated_settings.progress_step = r.progress_step;
-    updated_settings.outlier_weight = r.outlier_weight;
-    updated_settings.outlier_per_class = r.outlier_per_class;
-    updated_settings.outlier_per_hypothesis = r.outlier_per_hypothesis;
-    updated_settings.hand_weight = r.hand_weight;
-    info.classifier = updated_settings;
+    info.classifier = r.classifier;
+    info.classifier.relative_dofs = stored.relative_dofs;
+    info.classifier.time_scale = stored.time_scale;
+    info.classifier.covariance_floor = stored.covariance_floor;
+    info.classifier.hand_components = stored.hand_components;
+    info.calibration = r.calibration;
     const model::MotionModel updated(info, m->human_model().params(), m->grid(), m->classes());
     model::WriteBundleFile(updated, o.calibrate);
     std::cout << "stored the classifier settings and calibration in " << o.calibrate << "\n";
@@ -230,7 +192,7 @@ int RunLoo(const EvalOptions& o) {
 int RunHoldoutCmd(const EvalOptions& o) {
   PrepareOutputs(o);
   const std::shared_ptr<const model::MotionModel> m = model::ReadBundleFile(o.model);
-  if (!m->info().classifier) {
+  if (!m->info().calibration.calibrated) {
     std::cerr << "note: " << o.model
               << " holds no calibration (train it without --no-calibrate, or run "
                  "`foresight eval loo --calibrate`); the posterior is "
@@ -311,15 +273,15 @@ CommandRunner RegisterEval(CLI::App& app) {
                   "(the curve moves by 1-3 points with the seed)")
       ->capture_default_str()
       ->check(CLI::Range(1, 100));
-  loo->add_option("--states", o->states, "Phase states per class chain")
+  loo->add_option("--states", o->classifier.chain.states, "Phase states per class chain")
       ->capture_default_str()
       ->check(CLI::Range(2, 1000));
-  loo->add_option("--time-scale", o->time_scale,
-                  "Multiplier of the sample index in the GMM's phase feature (0 = automatic, as "
-                  "`foresight train` uses)")
+  loo->add_option("--time-scale", o->classifier.time_scale,
+                  "Multiplier of the sample index in the classifier GMMs' phase feature (0 = "
+                  "automatic; the default is what `foresight train` uses)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
-  loo->add_option("--chain-floor", o->chain_floor,
+  loo->add_option("--chain-floor", o->classifier.chain.covariance_floor,
                   "Added to the diagonal of every phase state's covariance, rad^2 / m^2")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
@@ -328,57 +290,60 @@ CommandRunner RegisterEval(CLI::App& app) {
                   "chain (phase chain) or both (sum of the two)")
       ->capture_default_str()
       ->check(CLI::IsMember({"speed", "chain", "both"}));
-  loo->add_option("--gmm-floor", o->gmm_floor,
+  loo->add_option("--gmm-floor", o->classifier.covariance_floor,
                   "Added to every GMM covariance's diagonal in every EM step, squared data units")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  loo->add_option("--speeds", o->speeds,
+  loo->add_option("--speeds", o->classifier.speed.hypotheses,
                   "Speed hypotheses of the speed mixture (log-spaced, --speed-min..--speed-max)")
       ->capture_default_str()
       ->check(CLI::Range(1, 101));
-  loo->add_option("--speed-min", o->speed_min, "Slowest speed hypothesis (x nominal)")
+  loo->add_option("--speed-min", o->classifier.speed.min_speed,
+                  "Slowest speed hypothesis (x nominal)")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  loo->add_option("--speed-max", o->speed_max, "Fastest speed hypothesis (x nominal)")
+  loo->add_option("--speed-max", o->classifier.speed.max_speed,
+                  "Fastest speed hypothesis (x nominal)")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  loo->add_option("--speed-prior", o->speed_prior,
+  loo->add_option("--speed-prior", o->classifier.speed.prior_log_sd,
                   "Std dev of log(speed) of the log-normal speed prior (0 = uniform)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   loo->add_option(
-         "--speed-floor", o->speed_floor,
+         "--speed-floor", o->classifier.speed.covariance_floor,
          "Added to the diagonal of the speed mixture's conditional covariances, rad^2 / m^2")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
-  loo->add_option("--relative-dofs", o->relative_dofs,
+  loo->add_option("--relative-dofs", o->classifier.relative_dofs,
                   "DoF indices the classifier takes relative to the motion's first posture "
                   "(default: the pelvis translation, 0 1 2)")
       ->check(CLI::Range(0, 11));
   loo->add_flag("--absolute", o->absolute, "Classify absolute postures (no relative DoF)");
-  loo->add_option("--outlier-weight", o->outlier_weight,
+  loo->add_option("--outlier-weight", o->classifier.outlier_weight,
                   "Weight of the library-wide outlier Gaussian in every class's per-posture "
                   "likelihood (bounds what one unusual posture costs a class), 0 = off")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 0.999));
-  loo->add_option("--outlier-per-class", o->outlier_per_class,
+  loo->add_option("--outlier-per-class", o->classifier.outlier_per_class,
                   "true: one outlier Gaussian per class (its own spread); false: one pooled over "
                   "every class")
       ->capture_default_str();
-  loo->add_option("--outlier-per-hypothesis", o->outlier_per_hypothesis,
+  loo->add_option("--outlier-per-hypothesis", o->classifier.outlier_per_hypothesis,
                   "true: apply the outlier model to every speed hypothesis's density; false: to "
                   "each class's speed-averaged density")
       ->capture_default_str();
-  loo->add_option("--hand-weight", o->hand_weight,
+  loo->add_option("--hand-weight", o->classifier.hand_weight,
                   "Weight of a second expert per class scoring the hand's displacement since the "
                   "motion's first posture (a speed mixture over [phase, hand], fitted like the "
                   "posture GMM), added to each class's score; 0 = off")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 100.0));
-  loo->add_option("--hand-components", o->hand_components, "Gaussians per class of the hand expert")
+  loo->add_option("--hand-components", o->classifier.hand_components,
+                  "Gaussians per class of the hand expert")
       ->capture_default_str()
       ->check(CLI::Range(1, 1000));
-  loo->add_option("--calibration-knots", o->calibration_knots,
+  loo->add_option("--calibration-knots", o->classifier.calibration_knots,
                   "Knots of the piecewise posterior calibration (over --calibration-key)")
       ->capture_default_str()
       ->check(CLI::Range(1, 50));

@@ -108,7 +108,7 @@ experiment::CommonParams Common(const ExperimentOptions& o) {
   p.frame_period = o.frame_period;
   p.threads = o.threads;
   p.calibrate = !o.uncalibrated;
-  if (o.relative) p.training.classifier_relative_dofs = model::DefaultRelativeDofs();
+  if (o.relative) p.training.classifier.relative_dofs = model::DefaultRelativeDofs();
   return p;
 }
 

@@ -40,10 +40,10 @@ void PrintModelSummary(const model::MotionModel& model, std::ostream& out) {
       "surface step %.3f m\n",
       g.dims.x(), g.dims.y(), g.dims.z(), g.voxel_size, g.origin.x(), hi.x(), g.origin.y(), hi.y(),
       g.origin.z(), hi.z(), info.surface_step);
-  if (info.classifier) {
-    const model::ClassifierSettings& c = *info.classifier;
+  {
+    const model::ClassifierConfig& c = info.classifier;
     const model::ClassModel& first = model.classes().front();
-    out << "classifier: " << (first.classifier_gmm ? first.classifier_gmm->components() : 0)
+    out << "classifier: " << first.classifier_gmm->components()
         << " Gaussians per class over [phase, joint angles]"
         << (c.relative_dofs.empty()
                 ? std::string(" (absolute postures)")
@@ -54,8 +54,8 @@ void PrintModelSummary(const model::MotionModel& model, std::ostream& out) {
     }
     out << Format("; %d speed hypotheses over %.3g..%.3gx; outlier weight %.3g\n",
                   c.speed.hypotheses, c.speed.min_speed, c.speed.max_speed, c.outlier_weight);
-    if (c.calibration.calibrated) {
-      PrintCalibration(c.calibration, out);
+    if (info.calibration.calibrated) {
+      PrintCalibration(info.calibration, out);
     } else {
       out << "calibration: none (the posterior is the softmax of the raw scores)\n";
     }

@@ -1,5 +1,4 @@
 // `foresight train` and `foresight inspect`.
-#include <chrono>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -10,7 +9,6 @@
 #include "client/output.h"
 #include "client/progress.h"
 #include "client/summary.h"
-#include "core/eval/evaluation.h"
 #include "core/model/bundle.h"
 #include "core/model/training.h"
 #include "core/motion/library.h"
@@ -33,8 +31,8 @@ struct TrainOptions {
   double surface_step = 0.02;
   bool calibrate = true;
   bool absolute = false;
-  double hand_weight = model::TrainingParams().classifier_hand_weight;
-  int hand_components = model::TrainingParams().classifier_hand_components;
+  double hand_weight = model::ClassifierConfig().hand_weight;
+  int hand_components = model::ClassifierConfig().hand_components;
 };
 
 int RunTrain(const TrainOptions& o) {
@@ -64,30 +62,24 @@ int RunTrain(const TrainOptions& o) {
   if (!o.grid_dims.empty())
     params.grid.dims = Eigen::Vector3i(o.grid_dims[0], o.grid_dims[1], o.grid_dims[2]);
   params.swept.surface_step = o.surface_step;
-  params.classifier_hand_weight = o.hand_weight;
-  params.classifier_hand_components = o.hand_components;
-  if (o.absolute) params.classifier_relative_dofs.clear();
+  params.classifier.hand_weight = o.hand_weight;
+  params.classifier.hand_components = o.hand_components;
+  if (o.absolute) params.classifier.relative_dofs.clear();
+  params.classifier.calibrate = o.calibrate;
 
   ProgressBar bar("training " + std::to_string(library.classes.size()) + " classes");
-  const std::shared_ptr<const model::MotionModel> trained = model::TrainMotionModel(
-      library, params,
-      [&](int done, int total, const std::string& what) { bar.Update(done, total, what); });
+  const std::shared_ptr<const model::MotionModel> out =
+      model::TrainMotionModel(library, params, [&](int done, int total, const std::string& what) {
+        bar.Update(done, total, what);
+        if (done == total && o.calibrate) {
+          bar.Finish();
+          std::cerr << "calibrating the classifier by approximate leave-one-out\n";
+        }
+      });
   bar.Finish();
-  std::shared_ptr<const model::MotionModel> out = trained;
   if (o.calibrate) {
-    // The served posterior is calibrated: approximate leave-one-out on the training library.
-    const auto start = std::chrono::steady_clock::now();
-    eval::EvalParams ep;
-    ep.threads = o.threads > 0 ? o.threads : 2;
-    model::ModelInfo info = trained->info();
-    info.classifier = eval::CalibrateClassifier(*trained, library, ep);
-    const double seconds =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    info.training_seconds += seconds;
-    out = std::make_shared<const model::MotionModel>(info, trained->human_model().params(),
-                                                     trained->grid(), trained->classes());
-    std::cout << "classifier calibrated by approximate leave-one-out in " << seconds
-              << " s (fitted NLL " << info.classifier->calibration.fitted_nll << " nats)\n";
+    std::cout << "classifier calibrated by approximate leave-one-out (fitted NLL "
+              << out->info().calibration.fitted_nll << " nats)\n";
   }
   model::WriteBundleFile(*out, o.out);
   PrintModelSummary(*out, std::cout);

@@ -221,9 +221,15 @@ grpc::Status TrainingRequest::Complete() const {
   FORESIGHT_DEMAND(started_);
   FieldViolations violations;
   for (size_t k = 0; k < library_.classes.size(); ++k) {
-    if (library_.classes[k].trajectories.empty()) {
+    const size_t received = library_.classes[k].trajectories.size();
+    if (received == 0) {
       violations.Add("start.class_names[" + std::to_string(k) + "]",
                      "class '" + library_.classes[k].name + "' received no trajectory");
+    } else if (received < 2 && params_.classifier.calibrate) {
+      violations.Add("start.class_names[" + std::to_string(k) + "]",
+                     "class '" + library_.classes[k].name +
+                         "' received 1 trajectory; calibrating the classifier holds each one "
+                         "out in turn and needs at least 2 per class");
     }
   }
   return violations.empty() ? grpc::Status::OK : violations.ToStatus();

@@ -1,6 +1,5 @@
 #include "core/eval/evaluation.h"
 
-#include <Eigen/Cholesky>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -12,26 +11,20 @@
 #include <string>
 #include <utility>
 
+#include "core/common/clock.h"
 #include "core/common/csv.h"
 #include "core/common/demand.h"
 #include "core/common/parallel_for.h"
+#include "core/common/xml.h"
+#include "core/model/recognizer.h"
 #include "core/model/training.h"
 
 namespace foresight::eval {
 namespace {
 
-using Clock = std::chrono::steady_clock;
+using Clock = common::SteadyClock;
 
-// Raw scores of one stream at each reported fraction.
-struct StreamScores {
-  std::vector<Eigen::VectorXd> scores;  // per fraction, size C
-  std::vector<int> distinct;            // per fraction
-  std::vector<double> progress;         // per fraction, MotionClassifier::progress()
-  // The calibration coordinate of fraction f under `key`.
-  double Coordinate(size_t f, prediction::CalibrationKey key) const {
-    return key == prediction::CalibrationKey::kProgress ? progress[f] : distinct[f];
-  }
-};
+using model::StreamScores;
 
 // One test trajectory's outcome.
 struct TestOutcome {
@@ -44,21 +37,10 @@ struct TestOutcome {
 };
 
 void CheckParams(const EvalParams& p) {
+  model::ValidateClassifierConfig(p.classifier);
   if (!(p.time_warp > 0.0) || !std::isfinite(p.time_warp)) {
     throw std::invalid_argument("time warp must be a finite factor > 0, got " +
                                 std::to_string(p.time_warp));
-  }
-  if (!(p.frame_period > 0.0)) {
-    throw std::invalid_argument("frame period must be > 0 s, got " +
-                                std::to_string(p.frame_period));
-  }
-  if (!(p.hand_weight >= 0.0) || !std::isfinite(p.hand_weight)) {
-    throw std::invalid_argument("hand weight must be finite and >= 0, got " +
-                                std::to_string(p.hand_weight));
-  }
-  if (p.hand_components < 1) {
-    throw std::invalid_argument("hand components must be >= 1, got " +
-                                std::to_string(p.hand_components));
   }
   if (p.calibration_folds < 2) {
     throw std::invalid_argument("calibration folds must be >= 2, got " +
@@ -70,45 +52,12 @@ void CheckParams(const EvalParams& p) {
     throw std::invalid_argument("samples per trajectory must be >= 2, got " +
                                 std::to_string(p.samples_per_trajectory));
   }
-  if (p.time_scale < 0.0) throw std::invalid_argument("time scale must be >= 0");
   if (p.fractions.empty()) throw std::invalid_argument("no observed fractions to report");
-  if (!(p.outlier_weight >= 0.0 && p.outlier_weight < 1.0)) {
-    throw std::invalid_argument("outlier weight must be in [0, 1), got " +
-                                std::to_string(p.outlier_weight));
-  }
   for (double f : p.fractions) {
     if (!(f > 0.0 && f <= 1.0)) {
       throw std::invalid_argument("observed fraction " + std::to_string(f) + " is outside (0, 1]");
     }
   }
-}
-
-// Streams `t` through a fresh classifier and records the scores at each fraction's prefix.
-StreamScores Stream(const std::shared_ptr<const prediction::ClassifierModel>& model,
-                    const motion::Trajectory& t, const std::vector<double>& fractions,
-                    double frame_period) {
-  prediction::MotionClassifier classifier(model);
-  const int n = t.size();
-  std::vector<int> prefix(fractions.size());
-  for (size_t f = 0; f < fractions.size(); ++f) {
-    prefix[f] = std::clamp(static_cast<int>(std::lround(fractions[f] * n)), 1, n);
-  }
-  StreamScores out;
-  out.scores.resize(fractions.size());
-  out.distinct.resize(fractions.size());
-  out.progress.resize(fractions.size());
-  for (int i = 0; i < n; ++i) {
-    const double time_s = t.timed ? t.time(i) - t.time(0) : i * frame_period;
-    classifier.Update(time_s, t.q.col(i));
-    for (size_t f = 0; f < fractions.size(); ++f) {
-      if (prefix[f] == i + 1) {
-        out.scores[f] = classifier.scores();
-        out.distinct[f] = classifier.distinct_postures();
-        out.progress[f] = classifier.progress();
-      }
-    }
-  }
-  return out;
 }
 
 using common::ParallelFor;
@@ -118,10 +67,7 @@ std::vector<prediction::CalibrationSample> Samples(const std::vector<TestOutcome
                                                    prediction::CalibrationKey key) {
   std::vector<prediction::CalibrationSample> out;
   for (const TestOutcome& t : tests) {
-    if (t.fold == exclude_fold) continue;
-    for (size_t f = 0; f < t.plain.scores.size(); ++f) {
-      out.push_back({t.plain.scores[f], t.plain.Coordinate(f, key), t.label});
-    }
+    if (t.fold != exclude_fold) model::AppendCalibrationSamples(t.plain, t.label, key, &out);
   }
   return out;
 }
@@ -180,66 +126,6 @@ void Tabulate(const std::vector<TestOutcome>& tests, const std::vector<double>& 
   }
 }
 
-// Appends class `g`'s experts to `cm` (index per class = order of calls).
-void AddExperts(const prediction::Gmm& g, prediction::ScorerKind scorer,
-                const prediction::PhaseChainParams& chain,
-                const prediction::SpeedMixtureParams& speed, double time_scale, double phase_end,
-                prediction::ClassifierModel* cm) {
-  if (scorer != prediction::ScorerKind::kSpeedMixture) {
-    cm->chains.emplace_back(g, 0.0, phase_end, chain);
-  }
-  if (scorer != prediction::ScorerKind::kPhaseChain) {
-    cm->mixtures.emplace_back(g, time_scale, phase_end, speed);
-  }
-}
-
-// The outlier models of a classifier over the classes' joint GMMs: one pooled over all classes,
-// or one per class (each pooled over that class's own GMM).
-std::vector<prediction::OutlierModel> Outliers(const std::vector<const prediction::Gmm*>& joints,
-                                               double weight, bool per_class) {
-  if (!per_class) return {prediction::OutlierModel::Pooled(joints, weight)};
-  std::vector<prediction::OutlierModel> out;
-  for (const prediction::Gmm* g : joints)
-    out.push_back(prediction::OutlierModel::Pooled({g}, weight));
-  return out;
-}
-
-// The speed mixture of a hand expert: the posture experts' speed range, prior and floors with
-// half their hypotheses. The hand's 3-D path varies slowly enough in phase that 7 hypotheses
-// recognise as well as 13 (leave-one-out on rafi8 and iros8 within 0.2 points at every
-// fraction) at half the cost.
-prediction::SpeedMixture HandMixture(const prediction::Gmm& gmm,
-                                     const prediction::SpeedMixtureParams& speed, double time_scale,
-                                     double phase_end) {
-  prediction::SpeedMixtureParams hs = speed;
-  hs.hypotheses = (speed.hypotheses + 1) / 2;
-  return prediction::SpeedMixture(gmm, time_scale, phase_end, hs);
-}
-
-// The hand-displacement companion over the classes' hand GMMs (`gmms`, class order): a
-// HandMixture each, with the posture experts' outlier settings.
-std::shared_ptr<const prediction::ClassifierModel> HandCompanion(
-    const std::vector<const prediction::Gmm*>& gmms, const prediction::SpeedMixtureParams& speed,
-    double time_scale, double phase_end, double outlier_weight, bool outlier_per_class,
-    bool outlier_per_hypothesis) {
-  auto companion = std::make_shared<prediction::ClassifierModel>();
-  companion->features = prediction::FeatureKind::kHandDisplacement;
-  for (const prediction::Gmm* g : gmms) {
-    companion->mixtures.push_back(HandMixture(*g, speed, time_scale, phase_end));
-  }
-  if (outlier_weight > 0.0) {
-    companion->outliers = Outliers(gmms, outlier_weight, outlier_per_class);
-    companion->outlier_per_hypothesis = outlier_per_hypothesis;
-  }
-  return companion;
-}
-
-// The EM settings of the hand GMMs: the posture GMMs' with their own component count.
-prediction::GmmFitParams HandFitParams(prediction::GmmFitParams p, int components) {
-  p.components = components;
-  return p;
-}
-
 // One test trajectory: class `label`, trajectory `index` of that class.
 struct Task {
   int label;
@@ -256,58 +142,103 @@ std::vector<Task> EveryTrajectory(const motion::MotionLibrary& library) {
   return tasks;
 }
 
-// Responsibility-weighted moments of a GMM's components over columns of data: weight, sum x and
-// sum x x^T per component.
-struct Moments {
-  Eigen::VectorXd s0;               // K
-  Eigen::MatrixXd s1;               // D x K
-  std::vector<Eigen::MatrixXd> s2;  // K of D x D
-};
-
-Moments ComponentMoments(const Eigen::Ref<const Eigen::MatrixXd>& resp,
-                         const Eigen::Ref<const Eigen::MatrixXd>& data) {
-  Moments m;
-  m.s0 = resp.rowwise().sum();
-  m.s1 = data * resp.transpose();
-  for (Eigen::Index k = 0; k < resp.rows(); ++k) {
-    const Eigen::MatrixXd weighted = data * resp.row(k).transpose().asDiagonal();
-    m.s2.push_back(weighted * data.transpose());
-  }
-  return m;
-}
-
-// The GMM `full` (fitted on all of `all`'s columns) with the columns `held` removed by one
-// M-step: each component moves by the change of its responsibility-weighted moments, so the
-// covariance floor and any EM details of the full fit are kept. A component the held-out
-// columns explain almost alone is kept as it is.
-prediction::Gmm Downdate(const prediction::Gmm& full, const Moments& all, const Moments& held,
-                         double all_count, double held_count) {
-  const int K = full.components();
-  const double rest_count = all_count - held_count;
-  Eigen::VectorXd w(K);
-  Eigen::MatrixXd mu = full.means();
-  std::vector<Eigen::MatrixXd> cov = full.covariances();
-  for (int k = 0; k < K; ++k) {
-    const double n_all = all.s0(k), n_rest = all.s0(k) - held.s0(k);
-    w(k) = full.weights()(k) + n_rest / rest_count - n_all / all_count;
-    if (!(n_rest > 1e-3 * n_all) || !(n_rest > 1.0)) {
-      w(k) = full.weights()(k);
-      continue;
+// The classifiers of leave-one-out: every class's GMMs fitted on the whole library, and per
+// held-out trajectory the classifier whose own class's GMMs are refitted without it
+// (warm-started from the full fit) while the other classes keep theirs.
+class FoldModels {
+ public:
+  // `config`: params.classifier resolved on `library`.
+  FoldModels(const motion::MotionLibrary& library, const EvalParams& params,
+             const model::ClassifierConfig& config)
+      : library_(library),
+        config_(config),
+        spt_(params.samples_per_trajectory),
+        time_scale_(config.time_scale),
+        phase_end_(config.time_scale * (params.samples_per_trajectory - 1)),
+        fit_(model::ClassifierFitParams(params.gmm, config)),
+        hand_fit_(model::HandFitParams(params.gmm, config)) {
+    const int classes = static_cast<int>(library.classes.size());
+    full_.resize(classes);
+    ParallelFor(classes, params.threads, nullptr, [&](int c) {
+      const prediction::UniqueColumns u = prediction::DeduplicateColumns(
+          model::ClassTrainingData(library.classes[c], spt_, time_scale_, config_.relative_dofs));
+      full_[c] =
+          std::make_shared<const prediction::Gmm>(prediction::FitGmm(u.data, u.counts, fit_).gmm);
+    });
+    full_model_.relative_dofs = config_.relative_dofs;
+    full_model_.progress_step = config_.progress_step;
+    for (int c = 0; c < classes; ++c) {
+      model::AddExperts(*full_[c], config_, time_scale_, phase_end_, &full_model_);
     }
-    const Eigen::VectorXd m_all = all.s1.col(k) / n_all;
-    const Eigen::VectorXd m_rest = (all.s1.col(k) - held.s1.col(k)) / n_rest;
-    const Eigen::MatrixXd c_all = all.s2[k] / n_all - m_all * m_all.transpose();
-    const Eigen::MatrixXd c_rest = (all.s2[k] - held.s2[k]) / n_rest - m_rest * m_rest.transpose();
-    Eigen::MatrixXd c = cov[k] + (c_rest - c_all);
-    c = 0.5 * (c + c.transpose());
-    if (Eigen::LLT<Eigen::MatrixXd>(c).info() != Eigen::Success) continue;  // keep the full one
-    mu.col(k) += m_rest - m_all;
-    cov[k] = c;
+    if (!(config_.hand_weight > 0.0)) return;
+    full_hand_.resize(classes);
+    ParallelFor(classes, params.threads, nullptr, [&](int c) {
+      const prediction::UniqueColumns u = prediction::DeduplicateColumns(
+          model::HandTrainingData(library.classes[c], spt_, time_scale_));
+      full_hand_[c] = std::make_shared<const prediction::Gmm>(
+          prediction::FitGmm(u.data, u.counts, hand_fit_).gmm);
+    });
+    full_model_.companion = HandCompanion(-1, nullptr);
+    full_model_.companion_weight = config_.hand_weight;
   }
-  w = w.cwiseMax(1e-12);
-  w /= w.sum();
-  return prediction::Gmm(w, mu, cov);
-}
+
+  // The classifier of the fold that holds out `task`.
+  [[nodiscard]] std::shared_ptr<const prediction::ClassifierModel> Without(const Task& task) const {
+    const motion::MotionClass& cls = library_.classes[task.label];
+    motion::MotionClass rest;
+    rest.name = cls.name;
+    for (int i = 0; i < static_cast<int>(cls.trajectories.size()); ++i) {
+      if (i != task.index) rest.trajectories.push_back(cls.trajectories[i]);
+    }
+    const prediction::UniqueColumns u = prediction::DeduplicateColumns(
+        model::ClassTrainingData(rest, spt_, time_scale_, config_.relative_dofs));
+    const prediction::Gmm refit =
+        prediction::RefineGmm(*full_[task.label], u.data, u.counts, fit_).gmm;
+    auto cm = std::make_shared<prediction::ClassifierModel>(full_model_);
+    prediction::ClassifierModel own;
+    model::AddExperts(refit, config_, time_scale_, phase_end_, &own);
+    if (!own.chains.empty()) cm->chains[task.label] = own.chains.front();
+    if (!own.mixtures.empty()) cm->mixtures[task.label] = own.mixtures.front();
+    if (config_.outlier_weight > 0.0) {
+      std::vector<const prediction::Gmm*> joints;
+      for (size_t c = 0; c < full_.size(); ++c) {
+        joints.push_back(static_cast<int>(c) == task.label ? &refit : full_[c].get());
+      }
+      cm->outliers = model::OutlierModels(joints, config_);
+      cm->outlier_per_hypothesis = config_.outlier_per_hypothesis;
+    }
+    if (!full_hand_.empty()) {
+      const prediction::UniqueColumns uh =
+          prediction::DeduplicateColumns(model::HandTrainingData(rest, spt_, time_scale_));
+      const prediction::Gmm hand_refit =
+          prediction::RefineGmm(*full_hand_[task.label], uh.data, uh.counts, fit_).gmm;
+      cm->companion = HandCompanion(task.label, &hand_refit);
+    }
+    return cm;
+  }
+
+ private:
+  // The hand expert whose class `label` has the refitted hand GMM `refit` (label -1: every
+  // class's full fit).
+  [[nodiscard]] std::shared_ptr<const prediction::ClassifierModel> HandCompanion(
+      int label, const prediction::Gmm* refit) const {
+    std::vector<const prediction::Gmm*> gmms;
+    for (size_t c = 0; c < full_hand_.size(); ++c) {
+      gmms.push_back(static_cast<int>(c) == label ? refit : full_hand_[c].get());
+    }
+    return model::HandCompanion(gmms, config_, time_scale_, phase_end_);
+  }
+
+  const motion::MotionLibrary& library_;
+  const model::ClassifierConfig config_;
+  const int spt_;
+  const double time_scale_;
+  const double phase_end_;
+  const prediction::GmmFitParams fit_;       // EM of the posture GMMs, and of every refit
+  const prediction::GmmFitParams hand_fit_;  // EM of the hand GMMs' full fits
+  std::vector<std::shared_ptr<const prediction::Gmm>> full_, full_hand_;
+  prediction::ClassifierModel full_model_;
+};
 
 // Share of `draws` at least `observed`; NaN for no draws. A relative tolerance keeps a draw that
 // equals the observed value up to rounding (its ECE summed in another order) counted.
@@ -319,12 +250,6 @@ double ShareAtLeast(const std::vector<double>& draws, double observed) {
 }
 
 }  // namespace
-
-std::vector<double> DefaultFractions() {
-  std::vector<double> f;
-  for (int i = 1; i <= 20; ++i) f.push_back(0.05 * i);
-  return f;
-}
 
 FractionMetrics ComputeMetrics(const Eigen::Ref<const Eigen::MatrixXd>& posteriors,
                                const std::vector<int>& labels) {
@@ -453,265 +378,49 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
                                   c.name + "' has " + std::to_string(c.trajectories.size()));
     }
   }
-  const int spt = params.samples_per_trajectory;
-  const double ts =
-      params.time_scale > 0.0 ? params.time_scale : model::AutomaticTimeScale(library, spt);
   EvalResult result;
-  result.time_scale = ts;
   result.classes = classes;
-  const model::ClassifierSettings measured =
-      model::MeasureClassifierSettings(library, spt, params.frame_period);
-  result.chain = params.chain;
-  if (!(result.chain.nominal_postures > 0.0)) {
-    result.chain.nominal_postures = measured.chain.nominal_postures;
-  }
-  result.scorer = params.scorer;
-  result.speed = params.speed;
-  if (!(result.speed.index_rate > 0.0)) result.speed.index_rate = measured.speed.index_rate;
-  result.relative_dofs = params.relative_dofs;
-  result.progress_step = measured.progress_step;
-  result.outlier_weight = params.outlier_weight;
-  result.outlier_per_class = params.outlier_per_class;
-  result.outlier_per_hypothesis = params.outlier_per_hypothesis;
-  result.hand_weight = params.hand_weight;
-  const double phase_end = ts * (spt - 1);
-
-  // Full-library fit of every class (the other classes' models in every fold).
-  std::vector<std::shared_ptr<const prediction::Gmm>> full(classes);
-  ParallelFor(classes, params.threads, nullptr, [&](int c) {
-    const Eigen::MatrixXd data =
-        model::ClassTrainingData(library.classes[c], spt, ts, params.relative_dofs);
-    const prediction::UniqueColumns u = prediction::DeduplicateColumns(data);
-    full[c] = std::make_shared<const prediction::Gmm>(
-        prediction::FitGmm(u.data, u.counts, params.gmm).gmm);
-  });
-  prediction::ClassifierModel full_model;
-  full_model.relative_dofs = params.relative_dofs;
-  full_model.progress_step = result.progress_step;
-  for (int c = 0; c < classes; ++c) {
-    AddExperts(*full[c], result.scorer, result.chain, result.speed, ts, phase_end, &full_model);
-  }
-  // The hand-displacement companion, fitted the same way.
-  const bool hand = params.hand_weight > 0.0;
-  std::vector<std::shared_ptr<const prediction::Gmm>> full_hand(hand ? classes : 0);
-  ParallelFor(static_cast<int>(full_hand.size()), params.threads, nullptr, [&](int c) {
-    const prediction::UniqueColumns u =
-        prediction::DeduplicateColumns(model::HandTrainingData(library.classes[c], spt, ts));
-    const prediction::GmmFitParams fit = HandFitParams(params.gmm, params.hand_components);
-    full_hand[c] =
-        std::make_shared<const prediction::Gmm>(prediction::FitGmm(u.data, u.counts, fit).gmm);
-  });
-  // The companion of a fold whose held-out class `label` has the refitted hand GMM `refit`
-  // (label -1: every class's full fit).
-  auto hand_companion = [&](int label, const prediction::Gmm* refit) {
-    std::vector<const prediction::Gmm*> gmms;
-    for (int c = 0; c < classes; ++c) gmms.push_back(c == label ? refit : full_hand[c].get());
-    return HandCompanion(gmms, result.speed, ts, phase_end, params.outlier_weight,
-                         params.outlier_per_class, params.outlier_per_hypothesis);
-  };
-  if (hand) {
-    full_model.companion = hand_companion(-1, nullptr);
-    full_model.companion_weight = params.hand_weight;
-  }
-
+  result.classifier =
+      model::MeasureClassifier(library, params.samples_per_trajectory, params.classifier);
+  const FoldModels folds(library, params, result.classifier);
   const std::vector<Task> tasks = EveryTrajectory(library);
   std::vector<TestOutcome> tests(tasks.size());
   ParallelFor(static_cast<int>(tasks.size()), params.threads, progress, [&](int k) {
     const Task& task = tasks[k];
-    const motion::MotionClass& cls = library.classes[task.label];
-    motion::MotionClass rest;
-    rest.name = cls.name;
-    for (int i = 0; i < static_cast<int>(cls.trajectories.size()); ++i) {
-      if (i != task.index) rest.trajectories.push_back(cls.trajectories[i]);
-    }
-    const Eigen::MatrixXd data = model::ClassTrainingData(rest, spt, ts, params.relative_dofs);
-    const prediction::UniqueColumns u = prediction::DeduplicateColumns(data);
-    const prediction::Gmm refit =
-        prediction::RefineGmm(*full[task.label], u.data, u.counts, params.gmm).gmm;
-    auto cm = std::make_shared<prediction::ClassifierModel>(full_model);
-    prediction::ClassifierModel own;
-    AddExperts(refit, result.scorer, result.chain, result.speed, ts, phase_end, &own);
-    if (!own.chains.empty()) cm->chains[task.label] = own.chains.front();
-    if (!own.mixtures.empty()) cm->mixtures[task.label] = own.mixtures.front();
-    if (params.outlier_weight > 0.0) {
-      std::vector<const prediction::Gmm*> joints;
-      for (int c = 0; c < classes; ++c) joints.push_back(c == task.label ? &refit : full[c].get());
-      cm->outliers = Outliers(joints, params.outlier_weight, params.outlier_per_class);
-      cm->outlier_per_hypothesis = params.outlier_per_hypothesis;
-    }
-    if (hand) {
-      const prediction::UniqueColumns uh =
-          prediction::DeduplicateColumns(model::HandTrainingData(rest, spt, ts));
-      const prediction::Gmm hand_refit =
-          prediction::RefineGmm(*full_hand[task.label], uh.data, uh.counts, params.gmm).gmm;
-      cm->companion = hand_companion(task.label, &hand_refit);
-    }
-    const motion::Trajectory& test = cls.trajectories[task.index];
+    const motion::Trajectory& test = library.classes[task.label].trajectories[task.index];
+    const std::shared_ptr<const prediction::ClassifierModel> cm = folds.Without(task);
     TestOutcome& out = tests[k];
     out.label = task.label;
     out.index = task.index;
     out.source = test.source;
     out.fold = task.index % params.calibration_folds;
-    out.plain = Stream(cm, test, params.fractions, params.frame_period);
-    out.warped = params.time_warp == 1.0 ? out.plain
-                                         : Stream(cm, TimeWarp(test, params.time_warp),
-                                                  params.fractions, params.frame_period);
+    const double period = result.classifier.frame_period;
+    out.plain = model::StreamPrefixes(cm, test, params.fractions, period);
+    out.warped =
+        params.time_warp == 1.0
+            ? out.plain
+            : model::StreamPrefixes(cm, TimeWarp(test, params.time_warp), params.fractions, period);
   });
 
   // Cross-fitted calibration: each test's posterior uses parameters fitted without its fold.
+  const model::ClassifierConfig& k = result.classifier;
   std::vector<prediction::Calibration> fold_calibration(params.calibration_folds);
   for (int f = 0; f < params.calibration_folds; ++f) {
-    fold_calibration[f] = prediction::FitCalibration(
-        Samples(tests, f, params.calibration_key), params.calibration_knots, params.calibration_key,
-        params.calibration_loss);
+    fold_calibration[f] =
+        prediction::FitCalibration(Samples(tests, f, k.calibration_key), k.calibration_knots,
+                                   k.calibration_key, k.calibration_loss);
   }
-  result.calibration = prediction::FitCalibration(Samples(tests, -1, params.calibration_key),
-                                                  params.calibration_knots, params.calibration_key,
-                                                  params.calibration_loss);
+  result.calibration =
+      prediction::FitCalibration(Samples(tests, -1, k.calibration_key), k.calibration_knots,
+                                 k.calibration_key, k.calibration_loss);
   Tabulate(
       tests, params.fractions, classes,
       [&](const TestOutcome& t) { return fold_calibration[t.fold]; }, &result);
   for (const motion::MotionClass& c : library.classes) result.class_names.push_back(c.name);
   result.seed = params.gmm.seed;
   result.trajectories = static_cast<int>(tests.size());
-  result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  result.seconds = common::SecondsSince(start);
   return result;
-}
-
-std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(
-    const model::MotionModel& model) {
-  const model::ModelInfo& info = model.info();
-  const model::ClassifierSettings settings = info.classifier.value_or(model::ClassifierSettings{});
-  auto cm = std::make_shared<prediction::ClassifierModel>();
-  for (const model::ClassModel& c : model.classes()) {
-    // A classifier GMM has its own phase feature scale; the GMR GMM has the model's.
-    const bool own = c.classifier_gmm != nullptr;
-    const double ts = own && settings.time_scale > 0.0 ? settings.time_scale : info.time_scale;
-    AddExperts(own ? *c.classifier_gmm : *c.gmm, settings.scorer, settings.chain, settings.speed,
-               ts, ts * (info.samples_per_trajectory - 1), cm.get());
-  }
-  cm->calibration = settings.calibration;
-  cm->progress_step = settings.progress_step;
-  if (settings.outlier_weight > 0.0) {
-    std::vector<const prediction::Gmm*> joints;
-    for (const model::ClassModel& c : model.classes()) {
-      joints.push_back(c.classifier_gmm ? c.classifier_gmm.get() : c.gmm.get());
-    }
-    cm->outliers = Outliers(joints, settings.outlier_weight, settings.outlier_per_class);
-    cm->outlier_per_hypothesis = settings.outlier_per_hypothesis;
-  }
-  // Relative features only with GMMs fitted on them.
-  if (!model.classes().front().classifier_gmm && !settings.relative_dofs.empty()) {
-    throw std::invalid_argument("ClassifierFromModel: relative DoF without classifier GMMs");
-  }
-  cm->relative_dofs = settings.relative_dofs;
-  if (info.classifier && settings.hand_weight > 0.0) {
-    // MotionModel guarantees a hand GMM in every class; it shares the classifier GMM's phase.
-    std::vector<const prediction::Gmm*> gmms;
-    for (const model::ClassModel& c : model.classes()) gmms.push_back(c.hand_gmm.get());
-    const double ts = settings.time_scale > 0.0 ? settings.time_scale : info.time_scale;
-    cm->companion = HandCompanion(gmms, settings.speed, ts, ts * (info.samples_per_trajectory - 1),
-                                  settings.outlier_weight, settings.outlier_per_class,
-                                  settings.outlier_per_hypothesis);
-    cm->companion_weight = settings.hand_weight;
-  }
-  return cm;
-}
-
-model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
-                                              const motion::MotionLibrary& library,
-                                              const EvalParams& params) {
-  CheckParams(params);
-  const int classes = model.num_classes();
-  if (static_cast<int>(library.classes.size()) != classes) {
-    throw std::invalid_argument("the model has " + std::to_string(classes) +
-                                " classes, the library " + std::to_string(library.classes.size()));
-  }
-  if (!model.info().classifier) {
-    throw std::invalid_argument("CalibrateClassifier: the model holds no classifier settings");
-  }
-  for (const motion::MotionClass& c : library.classes) {
-    if (c.trajectories.size() < 2) {
-      throw std::invalid_argument("calibration needs >= 2 trajectories per class; class '" +
-                                  c.name + "' has " + std::to_string(c.trajectories.size()));
-    }
-  }
-  model::ClassifierSettings settings = *model.info().classifier;
-  const std::shared_ptr<const prediction::ClassifierModel> full = ClassifierFromModel(model);
-  const int spt = model.info().samples_per_trajectory;
-  const bool own = model.classes().front().classifier_gmm != nullptr;
-  const double ts =
-      own && settings.time_scale > 0.0 ? settings.time_scale : model.info().time_scale;
-  const std::vector<int> relative = own ? settings.relative_dofs : std::vector<int>{};
-
-  // A class GMM with the data it was fitted on and its responsibilities there: what removing one
-  // trajectory's moments from it needs.
-  struct ClassData {
-    const prediction::Gmm* gmm = nullptr;
-    Eigen::MatrixXd data;
-    Eigen::MatrixXd resp;
-    Moments all;
-
-    void Prepare(const prediction::Gmm& g, Eigen::MatrixXd d) {
-      gmm = &g;
-      data = std::move(d);
-      resp = g.ComponentLogDensities(data);
-      for (Eigen::Index n = 0; n < resp.cols(); ++n) {
-        const double top = resp.col(n).maxCoeff();
-        resp.col(n) = (resp.col(n).array() - top).exp().matrix();
-        resp.col(n) /= resp.col(n).sum();
-      }
-      all = ComponentMoments(resp, data);
-    }
-    // The GMM without trajectory `index` (spt columns from index * spt).
-    prediction::Gmm WithoutTrajectory(int index, int spt) const {
-      const Eigen::Index begin = static_cast<Eigen::Index>(index) * spt;
-      const Moments held =
-          ComponentMoments(resp.middleCols(begin, spt), data.middleCols(begin, spt));
-      return Downdate(*gmm, all, held, static_cast<double>(data.cols()), static_cast<double>(spt));
-    }
-  };
-  const bool hand = full->companion != nullptr;
-  std::vector<ClassData> per_class(classes), per_class_hand(hand ? classes : 0);
-  ParallelFor(classes, params.threads, nullptr, [&](int c) {
-    const model::ClassModel& cls = model.classes()[c];
-    per_class[c].Prepare(own ? *cls.classifier_gmm : *cls.gmm,
-                         model::ClassTrainingData(library.classes[c], spt, ts, relative));
-    if (hand) {
-      per_class_hand[c].Prepare(*cls.hand_gmm,
-                                model::HandTrainingData(library.classes[c], spt, ts));
-    }
-  });
-
-  const std::vector<Task> tasks = EveryTrajectory(library);
-  std::vector<TestOutcome> tests(tasks.size());
-  ParallelFor(static_cast<int>(tasks.size()), params.threads, nullptr, [&](int k) {
-    const Task& task = tasks[k];
-    const prediction::Gmm loo = per_class[task.label].WithoutTrajectory(task.index, spt);
-    auto cm = std::make_shared<prediction::ClassifierModel>(*full);
-    prediction::ClassifierModel mine;
-    AddExperts(loo, settings.scorer, settings.chain, settings.speed, ts, ts * (spt - 1), &mine);
-    if (!mine.chains.empty()) cm->chains[task.label] = mine.chains.front();
-    if (!mine.mixtures.empty()) cm->mixtures[task.label] = mine.mixtures.front();
-    if (hand) {
-      // As for the posture experts: the held-out class's expert refitted, the outliers kept.
-      auto companion = std::make_shared<prediction::ClassifierModel>(*full->companion);
-      companion->mixtures[task.label] =
-          HandMixture(per_class_hand[task.label].WithoutTrajectory(task.index, spt), settings.speed,
-                      ts, ts * (spt - 1));
-      cm->companion = std::move(companion);
-    }
-    tests[k].label = task.label;
-    tests[k].plain = Stream(cm, library.classes[task.label].trajectories[task.index],
-                            params.fractions, params.frame_period);
-  });
-  // A bundle from before the progress step can only be keyed on distinct postures.
-  const prediction::CalibrationKey key = settings.progress_step > 0.0
-                                             ? params.calibration_key
-                                             : prediction::CalibrationKey::kDistinctPostures;
-  settings.calibration = prediction::FitCalibration(
-      Samples(tests, -1, key), params.calibration_knots, key, params.calibration_loss);
-  return settings;
 }
 
 EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibrary& library,
@@ -722,9 +431,10 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
     throw std::invalid_argument("the model has " + std::to_string(model.num_classes()) +
                                 " classes, the library " + std::to_string(library.classes.size()));
   }
-  const std::shared_ptr<const prediction::ClassifierModel> cm = ClassifierFromModel(model);
+  const std::shared_ptr<const prediction::ClassifierModel> cm = model::ClassifierFromModel(model);
   const std::vector<Task> tasks = EveryTrajectory(library);
   if (tasks.empty()) throw std::invalid_argument("the library holds no trajectories");
+  const double period = model.info().classifier.frame_period;
   std::vector<TestOutcome> tests(tasks.size());
   ParallelFor(static_cast<int>(tasks.size()), params.threads, progress, [&](int k) {
     const motion::Trajectory& t = library.classes[tasks[k].label].trajectories[tasks[k].index];
@@ -733,22 +443,11 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
     tests[k].source = t.source;
     tests[k].fold = -1;
     tests[k].warped =
-        Stream(cm, TimeWarp(t, params.time_warp), params.fractions, params.frame_period);
+        model::StreamPrefixes(cm, TimeWarp(t, params.time_warp), params.fractions, period);
   });
   EvalResult result;
   result.calibration = cm->calibration;
-  const model::ClassifierSettings settings =
-      model.info().classifier.value_or(model::ClassifierSettings{});
-  result.chain = settings.chain;
-  result.scorer = settings.scorer;
-  result.speed = settings.speed;
-  result.relative_dofs = cm->relative_dofs;
-  result.progress_step = cm->progress_step;
-  result.outlier_weight = settings.outlier_weight;
-  result.outlier_per_class = settings.outlier_per_class;
-  result.outlier_per_hypothesis = settings.outlier_per_hypothesis;
-  result.hand_weight = cm->companion ? cm->companion_weight : 0.0;
-  result.time_scale = model.info().time_scale;
+  result.classifier = model.info().classifier;
   result.classes = model.num_classes();
   Tabulate(
       tests, params.fractions, result.classes, [&](const TestOutcome&) { return cm->calibration; },
@@ -756,7 +455,7 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   for (const model::ClassModel& c : model.classes()) result.class_names.push_back(c.name);
   result.seed = model.info().seed;
   result.trajectories = static_cast<int>(tests.size());
-  result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  result.seconds = common::SecondsSince(start);
   return result;
 }
 
@@ -924,20 +623,7 @@ void WriteSvg(const EvalResult& result, const std::string& title,
   const double pw = kW - kL - kR, ph = kH - kT - kB;
   auto x = [&](double f) { return kL + f * pw; };
   auto y = [&](double v) { return kT + (1.0 - v) * ph; };
-  auto esc = [](const std::string& s) {
-    std::string o;
-    for (char ch : s) {
-      if (ch == '<')
-        o += "&lt;";
-      else if (ch == '>')
-        o += "&gt;";
-      else if (ch == '&')
-        o += "&amp;";
-      else
-        o += ch;
-    }
-    return o;
-  };
+  const auto esc = [](const std::string& s) { return common::XmlEscape(s); };
   out << std::fixed << std::setprecision(1);
   out << "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"" << kW << "\" height=\"" << kH
       << "\" font-family=\"sans-serif\" font-size=\"12\">\n";

@@ -8,8 +8,9 @@
 #include <string>
 #include <vector>
 
+#include "core/model/classifier_config.h"
 #include "core/model/motion_model.h"
-#include "core/model/training.h"
+#include "core/model/recognizer.h"
 #include "core/motion/library.h"
 #include "core/prediction/calibration.h"
 #include "core/prediction/classifier.h"
@@ -18,7 +19,7 @@
 namespace foresight::eval {
 
 // The observed fractions the tables report: 0.05, 0.10, ..., 1.00.
-[[nodiscard]] std::vector<double> DefaultFractions();
+using model::DefaultFractions;
 
 // Metrics of the posteriors at one observed fraction over all test trajectories.
 struct FractionMetrics {
@@ -62,29 +63,18 @@ struct FractionMetrics {
 
 // Settings of a leave-one-out or holdout evaluation.
 struct EvalParams {
-  // EM settings of each class model (components, seed, floor, tolerance).
+  // EM settings of the class GMMs (components, seed, restarts, tolerance); the covariance floor
+  // is classifier.covariance_floor's.
   prediction::GmmFitParams gmm;
-  // Postures per training trajectory after resampling; the GMM's phase feature is the sample
-  // index times time_scale.
+  // Postures per training trajectory after resampling, >= 2; the GMMs' phase feature is the
+  // sample index times classifier.time_scale.
   int samples_per_trajectory = 100;
-  // Multiplier of the sample index in the phase feature; 0 = model::AutomaticTimeScale.
-  double time_scale = 0.0;
-  // Phase-chain settings of the classifier (states, floor); nominal_postures is measured from
-  // the training library when set to 0.
-  prediction::PhaseChainParams chain{25, 1e-4, 0.0};
-  // Experts scoring a class (phase chain, speed mixture or both).
-  prediction::ScorerKind scorer = prediction::ScorerKind::kSpeedMixture;
-  // Speed-mixture settings; index_rate is measured from the training library when set to 0
-  // ((samples_per_trajectory - 1) / mean motion duration, untimed motions at frame_period).
-  prediction::SpeedMixtureParams speed = [] {
-    prediction::SpeedMixtureParams s;
-    s.index_rate = 0.0;
-    return s;
-  }();
+  // The classifier evaluated: features, experts, hand expert and calibration settings; its
+  // "0 = measured" fields are measured on the library (model::MeasureClassifier). Its calibrate
+  // flag is not used: leave-one-out always fits a calibration.
+  model::ClassifierConfig classifier;
   // Play every test trajectory this many times slower (< 1: faster); 1 = as recorded.
   double time_warp = 1.0;
-  // Nominal frame period of index-timed test streams, s (the timestamps the classifier sees).
-  double frame_period = 1.0 / 30.0;
   // Folds of the calibration cross-fit: the posterior of a test trajectory is calibrated with
   // parameters fitted on the unwarped leave-one-out scores of the other folds only, >= 2.
   int calibration_folds = 5;
@@ -92,32 +82,6 @@ struct EvalParams {
   int threads = 2;
   // Observed fractions to report, each in (0, 1].
   std::vector<double> fractions = DefaultFractions();
-  // DoF the classifier sees relative to the motion's first posture (its GMMs are fitted on the
-  // same features); empty = absolute postures.
-  std::vector<int> relative_dofs = model::DefaultRelativeDofs();
-  // Weight of the library-wide outlier Gaussian in every class's per-posture likelihood
-  // (prediction::OutlierModel, pooled from the fold's class GMMs), in [0, 1); 0 = off.
-  double outlier_weight = model::ClassifierSettings().outlier_weight;
-  // One outlier Gaussian per class (pooled over that class's GMM) instead of one for all.
-  bool outlier_per_class = model::ClassifierSettings().outlier_per_class;
-  // Apply it per speed hypothesis (ClassifierModel::outlier_per_hypothesis).
-  bool outlier_per_hypothesis = model::ClassifierSettings().outlier_per_hypothesis;
-  // Weight of the hand-displacement companion (prediction::ClassifierModel::companion), >= 0;
-  // 0 = off. Each class also gets a speed mixture over [phase, HandDisplacementFeature], fitted
-  // on the fold's trajectories like its posture GMM (same floors, speed range and outlier
-  // settings, half the speed hypotheses), and its score adds this weight times that expert's:
-  // the hand's path since the motion began, which the joint-angle GMM sees only through
-  // Gaussians in angle space (model::TrainingParams::classifier_hand_weight).
-  double hand_weight = model::TrainingParams().classifier_hand_weight;
-  // Components of each class's hand GMM, >= 1.
-  int hand_components = model::TrainingParams().classifier_hand_components;
-  // Knots of the piecewise calibration (prediction::FitCalibration), >= 1.
-  int calibration_knots = 7;
-  // What the calibration's knots are placed on: the motion's progress (distance reached from the
-  // first posture, which a slower motion does not inflate) or the distinct-posture count.
-  prediction::CalibrationKey calibration_key = prediction::CalibrationKey::kProgress;
-  // What the calibration fit minimises (prediction::CalibrationLoss).
-  prediction::CalibrationLoss calibration_loss = prediction::CalibrationLoss::kBrier;
 };
 
 // What one test trajectory's stream showed at every reported fraction.
@@ -149,16 +113,8 @@ struct EvalResult {
   uint64_t seed = 0;  // EM seed of the class models (leave-one-out) or of the bundle (holdout)
   // Calibration fitted on all unwarped leave-one-out scores (what a bundle should store).
   prediction::Calibration calibration;
-  prediction::PhaseChainParams chain;  // as used (nominal_postures filled in)
-  prediction::ScorerKind scorer = prediction::ScorerKind::kSpeedMixture;
-  prediction::SpeedMixtureParams speed;  // as used (index_rate filled in)
-  std::vector<int> relative_dofs;        // as used
-  double progress_step = 0.0;            // as measured (ClassifierModel::progress_step)
-  double outlier_weight = 0.0;           // as used (EvalParams::outlier_weight)
-  bool outlier_per_class = false;        // as used (EvalParams::outlier_per_class)
-  bool outlier_per_hypothesis = false;   // as used (EvalParams::outlier_per_hypothesis)
-  double hand_weight = 0.0;              // as used (EvalParams::hand_weight)
-  double time_scale = 0.0;
+  // The classifier as evaluated, every measured field resolved (holdout: the bundle's).
+  model::ClassifierConfig classifier;
   int classes = 0;
   int trajectories = 0;
   double seconds = 0.0;  // wall time
@@ -177,29 +133,10 @@ using EvalProgress = std::function<void(int done, int total)>;
                                         const EvalParams& params,
                                         const EvalProgress& progress = nullptr);
 
-// The classifier of a trained model: the experts of its stored classifier settings (phase chain
-// and/or speed mixture) per class from its GMM, and the stored calibration (a bundle without
-// settings: an uncalibrated speed mixture with default params). Throws std::invalid_argument for
-// invalid chain or speed params.
-[[nodiscard]] std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(
-    const model::MotionModel& model);
-
-// The classifier settings of `model` (trained on `library`, class k = class k) with the posterior
-// calibration fitted on approximate leave-one-out scores of the library: each trajectory is
-// scored by the model whose own class's classifier GMM has that trajectory's EM sufficient
-// statistics removed (one M-step from the full fit: weights, means and covariances shifted by
-// the change of the responsibility-weighted moments), streamed like RunLeaveOneOut. Costs a
-// few ms per trajectory instead of an EM refit. Uses the model's stored settings (or the
-// measured defaults) and `knots`, `threads`, `frame_period` and `fractions` of params. Throws
-// std::invalid_argument when the class counts differ, a class has fewer than 2 trajectories or
-// the model has no classifier settings.
-[[nodiscard]] model::ClassifierSettings CalibrateClassifier(const model::MotionModel& model,
-                                                            const motion::MotionLibrary& library,
-                                                            const EvalParams& params = {});
-
 // Evaluates a trained model on a library (class k of the library = class k of the model):
-// every trajectory streamed through the model's classifier; metrics per fraction. Only
-// time_warp, frame_period, threads and fractions of `params` are used. Throws
+// every trajectory streamed through the model's classifier (model::ClassifierFromModel, untimed
+// postures at the bundle's frame period); metrics per fraction. Only time_warp, threads and
+// fractions of `params` are used. Throws
 // std::invalid_argument when the class counts differ.
 [[nodiscard]] EvalResult RunHoldout(const model::MotionModel& model,
                                     const motion::MotionLibrary& library, const EvalParams& params,

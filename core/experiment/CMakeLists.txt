@@ -5,4 +5,4 @@ add_library(foresight_experiment
 add_library(foresight::experiment ALIAS foresight_experiment)
 target_link_libraries(foresight_experiment
   PUBLIC foresight::session foresight::model foresight::motion foresight::planning
-  PRIVATE foresight::common foresight::eval foresight::occupancy foresight::prediction)
+  PRIVATE foresight::common foresight::occupancy foresight::prediction)

@@ -12,9 +12,11 @@
 #include <utility>
 #include <vector>
 
+#include "core/common/clock.h"
 #include "core/common/demand.h"
+#include "core/common/hash.h"
 #include "core/common/parallel_for.h"
-#include "core/eval/evaluation.h"
+#include "core/model/recognizer.h"
 #include "core/motion/human_model.h"
 #include "core/occupancy/occupancy_predictor.h"
 #include "core/occupancy/swept_volume.h"
@@ -30,11 +32,9 @@ using Clock = std::chrono::steady_clock;
 
 [[noreturn]] void Invalid(const std::string& what) { throw std::invalid_argument(what); }
 
+// The planner seed of run `salt` of an experiment seeded `base`: the salt-th splitmix64 output.
 uint64_t Mix(uint64_t base, uint64_t salt) {
-  uint64_t x = base + 0x9E3779B97F4A7C15ull * (salt + 1);
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
+  return common::SplitMix64(base + common::kSplitMix64Increment * salt);
 }
 
 // common::ParallelFor with a progress that takes the finished count only.
@@ -94,25 +94,18 @@ motion::MotionLibrary Without(const motion::MotionLibrary& library,
 
 // Trains the model on `training`; untimed motions last frame_period per sample, so that the
 // classifier's nominal speed matches the way they are streamed. With p.calibrate the posterior
-// is calibrated on the training library as `foresight train` does for the served model.
+// is calibrated on the training library, as every served model is.
 std::shared_ptr<const model::MotionModel> Train(const motion::MotionLibrary& training,
                                                 const CommonParams& p) {
   model::TrainingParams tp = p.training;
-  tp.frame_period = p.frame_period;
-  const std::shared_ptr<const model::MotionModel> trained = model::TrainMotionModel(training, tp);
-  if (!p.calibrate) return trained;
-  eval::EvalParams ep;
-  ep.threads = p.threads;
-  ep.frame_period = p.frame_period;
-  model::ModelInfo info = trained->info();
-  info.classifier = eval::CalibrateClassifier(*trained, training, ep);
-  return std::make_shared<const model::MotionModel>(info, trained->human_model().params(),
-                                                    trained->grid(), trained->classes());
+  tp.classifier.frame_period = p.frame_period;
+  tp.classifier.calibrate = p.calibrate;
+  return model::TrainMotionModel(training, tp);
 }
 
 // The DoF the model's classifier takes relative to the motion's first posture.
 std::vector<int> ClassifierRelativeDofs(const model::MotionModel& model) {
-  return model.info().classifier ? model.info().classifier->relative_dofs : std::vector<int>{};
+  return model.info().classifier.relative_dofs;
 }
 
 occupancy::GridSpec WorldGrid(const occupancy::GridSpec& recording, const planning::Scene& scene) {
@@ -180,7 +173,7 @@ struct FinalPrediction {
 };
 FinalPrediction PredictAtEnd(const model::MotionModel& model, const motion::Trajectory& t,
                              const planning::Scene& scene, double frame_period) {
-  prediction::MotionClassifier classifier(eval::ClassifierFromModel(model));
+  prediction::MotionClassifier classifier(model::ClassifierFromModel(model));
   for (int i = 0; i < t.size(); ++i)
     (void)classifier.Update(SampleTime(t, i, frame_period), t.q.col(i));
   const Eigen::VectorXd posterior = classifier.Posterior();
@@ -346,7 +339,7 @@ model::TrainingParams DefaultTraining() {
   p.time_scale = 1.0;
   p.threads = 2;
   p.human.hand_radius = 0.15;
-  p.classifier_relative_dofs.clear();
+  p.classifier.relative_dofs.clear();
   return p;
 }
 
@@ -359,50 +352,55 @@ planning::ReplannerParams DefaultPlanner() {
   return p;
 }
 
-InterferenceResult RunInterference(const motion::MotionLibrary& library,
-                                   std::shared_ptr<const session::PlanningWorld> world,
-                                   const InterferenceParams& params,
-                                   const ExperimentProgress& progress) {
-  const Clock::time_point started = Clock::now();
-  if (!world || !world->robot || !world->sdf) Invalid("interference: a planning world is required");
-  const planning::Scene& scene = world->scene;
-  const CommonParams& p = params.common;
-  CheckCommon(p, scene);
-  if (params.runs < 1) Invalid("runs must be >= 1, got " + std::to_string(params.runs));
-  if (params.substeps < 1) Invalid("substeps must be >= 1, got " + std::to_string(params.substeps));
-  CheckLibrary(library);
-  int goal_index = -1;
+namespace {
 
-  // Every motion's swept volume, placed in the scene, on the grid training would choose.
-  const motion::HumanModel human(p.training.human);
+// Every motion of a library as (class, trajectory), with its swept volume placed in the scene as
+// a 0/1 interference field on the grid training would choose.
+struct PlacedMotions {
+  std::vector<std::pair<int, int>> motions;
+  std::vector<std::shared_ptr<const planning::InterferenceField>> fields;
+};
+
+PlacedMotions PlaceMotions(const motion::MotionLibrary& library, const motion::HumanModel& human,
+                           const planning::Scene& scene, const CommonParams& p,
+                           const ExperimentProgress& progress) {
   const occupancy::GridSpec grid =
       p.training.auto_grid ? model::AutomaticGrid(library, human, p.training.grid.voxel_size,
                                                   p.training.auto_grid_margin)
                            : p.training.grid;
-  std::vector<std::pair<int, int>> motions;
+  PlacedMotions out;
   for (size_t c = 0; c < library.classes.size(); ++c) {
     for (size_t j = 0; j < library.classes[c].trajectories.size(); ++j) {
-      motions.emplace_back(static_cast<int>(c), static_cast<int>(j));
+      out.motions.emplace_back(static_cast<int>(c), static_cast<int>(j));
     }
   }
-  const int num_motions = static_cast<int>(motions.size());
-  std::vector<std::shared_ptr<const planning::InterferenceField>> fields(motions.size());
+  const int num_motions = static_cast<int>(out.motions.size());
+  out.fields.resize(out.motions.size());
   ParallelFor(num_motions, p.threads, Stage(progress, num_motions, "motion volumes"), [&](int m) {
-    const motion::Trajectory& t = library.classes[motions[m].first].trajectories[motions[m].second];
-    const occupancy::SweptVolume v =
-        occupancy::ComputeSweptVolume(human, t.q, grid, p.training.swept);
+    const auto [c, j] = out.motions[m];
+    const occupancy::SweptVolume v = occupancy::ComputeSweptVolume(
+        human, library.classes[c].trajectories[j].q, grid, p.training.swept);
     Eigen::VectorXf values = Eigen::VectorXf::Zero(grid.size());
     for (const int64_t i : v.indices()) values[static_cast<Eigen::Index>(i)] = 1.f;
-    fields[m] = std::make_shared<const planning::InterferenceField>(WorldGrid(grid, scene),
-                                                                    std::move(values));
+    out.fields[m] = std::make_shared<const planning::InterferenceField>(WorldGrid(grid, scene),
+                                                                        std::move(values));
   });
+  return out;
+}
 
-  // Candidate goals: the scene's, and one above each class's mean final hand position.
+// Candidate goals: the scene's, and one reach_goal_clearance above each class's mean final hand
+// position (IK from the start, clear of the static obstacles).
+std::vector<planning::ReplannerTask> CandidateGoals(const motion::MotionLibrary& library,
+                                                    const session::PlanningWorld& world,
+                                                    const motion::HumanModel& human,
+                                                    const InterferenceParams& params) {
+  const planning::Scene& scene = world.scene;
+  const CommonParams& p = params.common;
   std::vector<planning::ReplannerTask> candidates;
   for (const planning::TaskGoal& goal : scene.goals)
     candidates.push_back({goal.name, goal.configuration});
   if (params.reach_goal_clearance >= 0.0) {
-    const planning::TrajectoryCost static_cost(world->robot, world->sdf, p.planner.cost, nullptr);
+    const planning::TrajectoryCost static_cost(world.robot, world.sdf, p.planner.cost, nullptr);
     const auto obstacle_free = [&](const Eigen::VectorXd& q) {
       planning::CostWorkspace ws;
       bool collides = false;
@@ -417,95 +415,114 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
       planning::IkParams ik;
       ik.seed = p.seed;
       const planning::IkResult solved =
-          planning::SolveIk(*world->robot, target, scene.start, ik, obstacle_free);
+          planning::SolveIk(*world.robot, target, scene.start, ik, obstacle_free);
       if (solved.success) candidates.push_back({"above_" + library.classes[c].name, solved.q});
     }
   }
   if (candidates.empty())
     Invalid("scene '" + scene.name + "' has no goals and no reach goal was found");
-  if (!params.goal.empty()) {
-    std::ostringstream known;
-    for (size_t g = 0; g < candidates.size(); ++g) {
-      if (candidates[g].name == params.goal) goal_index = static_cast<int>(g);
-      known << (g ? ", " : "") << candidates[g].name;
-    }
-    if (goal_index < 0) Invalid("unknown goal '" + params.goal + "' (known: " + known.str() + ")");
-  }
+  return candidates;
+}
 
-  // Conflict of each candidate's naive path with each motion.
+// The index of the candidate named `name`; throws std::invalid_argument listing the known ones.
+int NamedGoal(const std::vector<planning::ReplannerTask>& candidates, const std::string& name) {
+  std::ostringstream known;
+  for (size_t g = 0; g < candidates.size(); ++g) {
+    if (candidates[g].name == name) return static_cast<int>(g);
+    known << (g ? ", " : "") << candidates[g].name;
+  }
+  Invalid("unknown goal '" + name + "' (known: " + known.str() + ")");
+}
+
+// Conflict (rows = candidates, cols = motions) of each candidate's naive path with each motion:
+// its interference integral, or < 0 where the motion is not eligible for it. The model predicts
+// a class's volume, not the motion's own, so a motion is eligible only when the start and goal
+// are clear of every motion of its class.
+Eigen::MatrixXd ConflictMatrix(const session::PlanningWorld& world,
+                               const std::vector<planning::ReplannerTask>& candidates,
+                               const PlacedMotions& placed, const CommonParams& p,
+                               const ExperimentProgress& progress) {
+  const planning::Scene& scene = world.scene;
   const int num_goals = static_cast<int>(candidates.size());
+  const int num_motions = static_cast<int>(placed.motions.size());
   std::vector<Plan> paths(static_cast<size_t>(num_goals));
   ParallelFor(num_goals, p.threads, Stage(progress, num_goals, "naive paths"), [&](int g) {
-    paths[g] = NaivePlan(*world, scene.start, candidates[g].goal, p.planner, p.seed);
+    paths[g] = NaivePlan(world, scene.start, candidates[g].goal, p.planner, p.seed);
   });
-  Eigen::MatrixXd conflict = Eigen::MatrixXd::Zero(num_goals, num_motions);  // < 0: not eligible
+  Eigen::MatrixXd conflict = Eigen::MatrixXd::Zero(num_goals, num_motions);
   ParallelFor(num_motions, p.threads, Stage(progress, num_motions, "conflicts"), [&](int m) {
-    const planning::TrajectoryCost cost = InterferenceOnly(*world, fields[m]);
+    const planning::TrajectoryCost cost = InterferenceOnly(world, placed.fields[m]);
     const bool start_clear = StateInterference(cost, scene.start) == 0.0;
     for (int g = 0; g < num_goals; ++g) {
       const bool clear = start_clear && StateInterference(cost, candidates[g].goal) == 0.0;
       conflict(g, m) = clear ? PathIntegral(cost, paths[g].path, paths[g].dt) : -1.0;
     }
   });
-  // The model predicts a class's volume, not the motion's own: a motion is eligible only when
-  // the start and goal are clear of every motion of its class.
   for (int g = 0; g < num_goals; ++g) {
     for (int m = 0; m < num_motions; ++m) {
       if (conflict(g, m) >= 0.0) continue;
       for (int o = 0; o < num_motions; ++o) {
-        if (motions[o].first == motions[m].first) conflict(g, o) = std::min(conflict(g, o), -1.0);
+        if (placed.motions[o].first == placed.motions[m].first) {
+          conflict(g, o) = std::min(conflict(g, o), -1.0);
+        }
       }
     }
   }
-  // The goal whose `held_out` most conflicting eligible motions conflict the most in sum.
+  return conflict;
+}
+
+// The goal whose `held_out` most conflicting eligible motions conflict the most in sum (ties:
+// candidate order; 0 when none has enough, which PickHeldOut reports).
+int MostConflictingGoal(const Eigen::MatrixXd& conflict, int held_out) {
   const auto top_sum = [&](int g) {
     std::vector<double> v;
-    for (int m = 0; m < num_motions; ++m) {
+    for (Eigen::Index m = 0; m < conflict.cols(); ++m) {
       if (conflict(g, m) > 0.0) v.push_back(conflict(g, m));
     }
-    if (static_cast<int>(v.size()) < p.held_out) return -1.0;
+    if (static_cast<int>(v.size()) < held_out) return -1.0;
     std::sort(v.begin(), v.end(), std::greater<double>());
-    return std::accumulate(v.begin(), v.begin() + p.held_out, 0.0);
+    return std::accumulate(v.begin(), v.begin() + held_out, 0.0);
   };
-  if (goal_index < 0) {
-    double best = -1.0;
-    for (int g = 0; g < num_goals; ++g) {
-      const double score = top_sum(g);
-      if (score > best) {
-        best = score;
-        goal_index = g;
-      }
+  int goal = -1;
+  double best = -1.0;
+  for (int g = 0; g < static_cast<int>(conflict.rows()); ++g) {
+    const double score = top_sum(g);
+    if (score > best) {
+      best = score;
+      goal = g;
     }
-    if (goal_index < 0) goal_index = 0;  // none has enough: reported below
   }
-  InterferenceResult result;
-  result.scene = scene.name;
-  result.goal = candidates[goal_index].name;
-  result.goal_configuration = candidates[goal_index].goal;
+  return goal < 0 ? 0 : goal;
+}
+
+// The held-out motions (indices into placed.motions) for the goal of `result`, whose conflicts
+// are `row`: as many classes as conflict, round after round the most conflicting motion left of
+// each class, in order of conflict (ties: library order). Fills result->eligible and
+// ->conflicting; throws std::invalid_argument when fewer than held_out motions conflict.
+std::vector<int> PickHeldOut(const Eigen::VectorXd& row, const PlacedMotions& placed, int held_out,
+                             InterferenceResult* result) {
+  const int num_motions = static_cast<int>(placed.motions.size());
   std::vector<int> order;
   for (int m = 0; m < num_motions; ++m) {
-    if (conflict(goal_index, m) >= 0.0) ++result.eligible;
-    if (conflict(goal_index, m) > 0.0) order.push_back(m);
+    if (row(m) >= 0.0) ++result->eligible;
+    if (row(m) > 0.0) order.push_back(m);
   }
-  result.conflicting = static_cast<int>(order.size());
-  if (result.conflicting < p.held_out) {
+  result->conflicting = static_cast<int>(order.size());
+  if (result->conflicting < held_out) {
     std::ostringstream msg;
-    msg << "scene '" << scene.name << "', goal '" << result.goal << "': only " << result.conflicting
-        << " of " << num_motions
-        << " motions cross the robot's path with its start and goal clear, " << p.held_out
+    msg << "scene '" << result->scene << "', goal '" << result->goal << "': only "
+        << result->conflicting << " of " << num_motions
+        << " motions cross the robot's path with its start and goal clear, " << held_out
         << " are needed (another scene or goal, or fewer held-out motions)";
     Invalid(msg.str());
   }
-  std::stable_sort(order.begin(), order.end(),
-                   [&](int a, int b) { return conflict(goal_index, a) > conflict(goal_index, b); });
-  // As many classes as conflict: round after round, the most conflicting motion left of each
-  // class, in order of conflict.
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return row(a) > row(b); });
   std::vector<int> picked;
   std::vector<uint8_t> used(order.size(), 0);
-  while (static_cast<int>(picked.size()) < p.held_out) {
+  while (static_cast<int>(picked.size()) < held_out) {
     std::vector<int> round_classes;
-    for (size_t i = 0; i < order.size() && static_cast<int>(picked.size()) < p.held_out; ++i) {
-      const int c = motions[order[i]].first;
+    for (size_t i = 0; i < order.size() && static_cast<int>(picked.size()) < held_out; ++i) {
+      const int c = placed.motions[order[i]].first;
       if (used[i] ||
           std::find(round_classes.begin(), round_classes.end(), c) != round_classes.end()) {
         continue;
@@ -515,26 +532,27 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
       picked.push_back(order[i]);
     }
   }
-  order = picked;
-  std::vector<std::pair<int, int>> held;
-  for (const int m : order) held.push_back(motions[m]);
+  return picked;
+}
 
-  if (progress) progress(0, 1, "training");
-  const std::shared_ptr<const model::MotionModel> model = Train(Without(library, held), p);
-  result.relative_dofs = ClassifierRelativeDofs(*model);
-  if (progress) progress(1, 1, "training");
-
+// Runs every held-out motion's sessions, `runs` planner seeds in naive and predicted mode, into
+// result->runs, each scored against that motion's final prediction.
+void RunInterferenceSessions(const motion::MotionLibrary& library,
+                             const std::shared_ptr<const model::MotionModel>& model,
+                             const std::shared_ptr<const session::PlanningWorld>& world,
+                             const planning::ReplannerTask& task,
+                             const std::vector<std::pair<int, int>>& held,
+                             const std::vector<FinalPrediction>& finals,
+                             const InterferenceParams& params, const ExperimentProgress& progress,
+                             InterferenceResult* result) {
+  const CommonParams& p = params.common;
+  const planning::Scene& scene = world->scene;
+  const std::vector<planning::ReplannerTask> tasks = {task};
   const int num_held = static_cast<int>(held.size());
-  std::vector<FinalPrediction> finals(static_cast<size_t>(num_held));
-  for (int h = 0; h < num_held; ++h) {
-    const motion::Trajectory& t = library.classes[held[h].first].trajectories[held[h].second];
-    finals[h] = PredictAtEnd(*model, t, scene, p.frame_period);
-  }
-  const std::vector<planning::ReplannerTask> tasks = {candidates[goal_index]};
-  result.runs.resize(static_cast<size_t>(num_held * params.runs));
+  result->runs.resize(static_cast<size_t>(num_held * params.runs));
   for (int h = 0; h < num_held; ++h) {
     for (int r = 0; r < params.runs; ++r) {
-      InterferenceRun& run = result.runs[static_cast<size_t>(h * params.runs + r)];
+      InterferenceRun& run = result->runs[static_cast<size_t>(h * params.runs + r)];
       run.trajectory = h;
       run.run = r;
       run.seed = Mix(p.seed, static_cast<uint64_t>(r));
@@ -546,7 +564,7 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
     const int r = (job / 2) % params.runs;
     const bool predicted = job % 2 == 1;
     const motion::Trajectory& t = library.classes[held[h].first].trajectories[held[h].second];
-    InterferenceRun& run = result.runs[static_cast<size_t>(h * params.runs + r)];
+    InterferenceRun& run = result->runs[static_cast<size_t>(h * params.runs + r)];
     const Trace trace = RunSession(
         model, world, tasks, scene.start,
         predicted ? planning::InterferenceMode::kPredicted : planning::InterferenceMode::kNaive,
@@ -562,39 +580,98 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
             .norm();
     (predicted ? run.predicted_arrival : run.naive_arrival) = trace.first_arrival;
   });
+}
 
-  result.all_reached = true;
+// One row per held-out motion (its runs' costs summarised) and the experiment's means.
+void SummariseInterference(const motion::MotionLibrary& library,
+                           const std::vector<std::pair<int, int>>& held,
+                           const std::vector<double>& conflicts,
+                           const std::vector<FinalPrediction>& finals, int runs,
+                           InterferenceResult* result) {
+  const int num_held = static_cast<int>(held.size());
+  result->all_reached = true;
   double ratio_sum = 0.0;
   for (int h = 0; h < num_held; ++h) {
     InterferenceTrajectory row;
     row.name = MotionName(library, held[h].first, held[h].second);
     row.class_index = held[h].first;
-    row.conflict = conflict(goal_index, order[h]);
+    row.conflict = conflicts[h];
     row.class_name = library.classes[held[h].first].name;
     row.final_class = finals[h].argmax;
     row.final_class_name = library.classes[finals[h].argmax].name;
     std::vector<double> naive, predicted;
     row.reached_goal = true;
-    for (int r = 0; r < params.runs; ++r) {
-      const InterferenceRun& run = result.runs[static_cast<size_t>(h * params.runs + r)];
+    for (int r = 0; r < runs; ++r) {
+      const InterferenceRun& run = result->runs[static_cast<size_t>(h * runs + r)];
       naive.push_back(run.naive_cost);
       predicted.push_back(run.predicted_cost);
       row.reached_goal = row.reached_goal && run.naive_reached && run.predicted_reached;
-      result.mean_naive += run.naive_cost;
-      result.mean_predicted += run.predicted_cost;
+      result->mean_naive += run.naive_cost;
+      result->mean_predicted += run.predicted_cost;
     }
     MeanSd(naive, &row.naive_mean, &row.naive_sd, &row.naive_min, &row.naive_max);
     MeanSd(predicted, &row.predicted_mean, &row.predicted_sd, &row.predicted_min,
            &row.predicted_max);
     row.ratio = row.naive_mean > 0.0 ? row.predicted_mean / row.naive_mean : 0.0;
     ratio_sum += row.ratio;
-    result.all_reached = result.all_reached && row.reached_goal;
-    result.trajectories.push_back(std::move(row));
+    result->all_reached = result->all_reached && row.reached_goal;
+    result->trajectories.push_back(std::move(row));
   }
-  result.mean_naive /= static_cast<double>(result.runs.size());
-  result.mean_predicted /= static_cast<double>(result.runs.size());
-  result.mean_ratio = ratio_sum / num_held;
-  result.seconds = std::chrono::duration<double>(Clock::now() - started).count();
+  result->mean_naive /= static_cast<double>(result->runs.size());
+  result->mean_predicted /= static_cast<double>(result->runs.size());
+  result->mean_ratio = ratio_sum / num_held;
+}
+
+}  // namespace
+
+InterferenceResult RunInterference(const motion::MotionLibrary& library,
+                                   std::shared_ptr<const session::PlanningWorld> world,
+                                   const InterferenceParams& params,
+                                   const ExperimentProgress& progress) {
+  const Clock::time_point started = Clock::now();
+  if (!world || !world->robot || !world->sdf) Invalid("interference: a planning world is required");
+  const planning::Scene& scene = world->scene;
+  const CommonParams& p = params.common;
+  CheckCommon(p, scene);
+  if (params.runs < 1) Invalid("runs must be >= 1, got " + std::to_string(params.runs));
+  if (params.substeps < 1) Invalid("substeps must be >= 1, got " + std::to_string(params.substeps));
+  CheckLibrary(library);
+
+  const motion::HumanModel human(p.training.human);
+  const PlacedMotions placed = PlaceMotions(library, human, scene, p, progress);
+  const std::vector<planning::ReplannerTask> candidates =
+      CandidateGoals(library, *world, human, params);
+  const int named_goal = params.goal.empty() ? -1 : NamedGoal(candidates, params.goal);
+  const Eigen::MatrixXd conflict = ConflictMatrix(*world, candidates, placed, p, progress);
+  const int goal = named_goal >= 0 ? named_goal : MostConflictingGoal(conflict, p.held_out);
+
+  InterferenceResult result;
+  result.scene = scene.name;
+  result.goal = candidates[goal].name;
+  result.goal_configuration = candidates[goal].goal;
+  const Eigen::VectorXd row = conflict.row(goal).transpose();
+  const std::vector<int> order = PickHeldOut(row, placed, p.held_out, &result);
+  std::vector<std::pair<int, int>> held;
+  std::vector<double> conflicts;
+  for (const int m : order) {
+    held.push_back(placed.motions[m]);
+    conflicts.push_back(row(m));
+  }
+
+  if (progress) progress(0, 1, "training");
+  const std::shared_ptr<const model::MotionModel> model = Train(Without(library, held), p);
+  result.relative_dofs = ClassifierRelativeDofs(*model);
+  if (progress) progress(1, 1, "training");
+
+  std::vector<FinalPrediction> finals;
+  for (const auto& [c, j] : held) {
+    finals.push_back(
+        PredictAtEnd(*model, library.classes[c].trajectories[j], scene, p.frame_period));
+  }
+  RunInterferenceSessions(library, model, world, candidates[goal], held, finals, params, progress,
+                          &result);
+  SummariseInterference(library, held, conflicts, finals, params.runs, &result);
+  result.seconds = common::SecondsSince(started);
   return result;
 }
 
@@ -788,7 +865,7 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
       run.switch_step = i + 1;
     }
   });
-  result.seconds = std::chrono::duration<double>(Clock::now() - started).count();
+  result.seconds = common::SecondsSince(started);
   return result;
 }
 

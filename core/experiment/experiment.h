@@ -1,67 +1,9 @@
 #pragma once
 
-// The two experiments of Mainprice & Berenson, IROS 2013, run on the online loop
-// (session::PlanningSession: classifier -> predicted occupancy -> multi-task replanner per tick).
-//
-// Interference (the paper's Table I). The robot has ONE task, reaching into the region the person
-// reaches for, as in the paper. Which goal, and which held-out motions, is decided from the
-// geometry alone, the same way on any library and scene:
-//  - candidate goals are the scene's goals and, for every class, a reach-region goal: the tool
-//    frame reach_goal_clearance above the top of the class's mean final hand (IK from the start,
-//    clear of the static obstacles). The scene's cup goals (8 cm above the rims, z ~ 0.91 m)
-//    lie above every recorded hand (the hands end on the table, z 0.68-0.75 m), so on the
-//    paper's scene the robot's path to them barely grazes the person's swept volume (iros8:
-//    9 of 200 motions, naive cost ~0.2); a goal just above the region the hand reaches makes
-//    the robot work in the person's workspace, which is what the experiment is about;
-//  - the robot's naive path to each candidate (one STOMP plan ignoring the person) is scored
-//    against the swept volume of every motion of the library placed in the scene (its
-//    interference integral); a motion is eligible only if the robot's start and goal
-//    configurations are clear of the volume of every motion of its class (the model predicts
-//    a class's volume), so that an interference-free plan exists and the ratio measures
-//    avoidance, not cost nobody could avoid;
-//  - the goal is the candidate whose `held_out` most conflicting eligible motions conflict the
-//    most in sum (ties: candidate order). The held-out motions are taken from as many classes as
-//    conflict (the evaluation field is the predicted class's volume, so motions of one class
-//    would repeat one figure): round after round, the most conflicting motion left of each
-//    class, in order of conflict (ties: library order). The model is trained without them.
-// Each held-out motion is streamed into a session in time (index-timed libraries at
-// frame_period per sample) while the robot replans every tick_duration, for `steps` ticks and
-// `runs` planner seeds, in naive and predicted mode. Every run replans for all `steps` ticks: a
-// robot at its goal keeps planning from there and holds it (its plan back to the goal is the
-// zero-length one, which the path-length term makes the cheapest unless the person comes) -
-// the model's classifier posterior is calibrated on the training motions (CommonParams::
-// calibrate) as for the served model. The metric is the integral, over the executed robot
-// motion (every tick's executed part of the winning plan, sampled `substeps` times per tick; a
-// robot with no valid plan holds and is counted there), of the occupancy at the robot's
-// interference points, on the final and most accurate prediction: the posterior-weighted
-// occupancy after the whole human motion was observed. Time spent at the goal (arrived, or
-// holding it) is not part of the motion (it would also charge the naive robot for arriving
-// early); a robot that leaves its goal again is counted. A run reached its goal when the robot
-// is at it after the last tick. Units: occupancy x point x s.
-//
-// Task switch (the paper's Fig. 9). Two cups, the robot facing the person
-// (scenes/pr2_two_cups_facing.json); the robot's tasks are the scene's two goals. The class that
-// reaches a cup is the class whose mean final hand position (world, horizontal) is nearest to
-// the goal's tool position, within max_cup_distance; two cups must map to two classes. For each
-// held-out motion of a cup class (`held_out` per class, evenly spaced through the class) the
-// robot starts on its naive path to the cup the person is about to reach for (the paper's
-// situation: the robot is already going for the cup the person then takes), then replans with
-// the current occupancy (the body voxels of the latest posture) and with the predicted
-// occupancy, for all `steps` ticks. The switch step is the first tick (1-based) from which the
-// winner is the other cup until the end (-1: it never settles there).
-// Why the start is chosen as it is: with the person at rest neither task interferes, and the
-// obstacle and smoothness terms of two straight-ish plans differ by STOMP noise (~0.003), so
-// without more the first choice is a coin flip and half the runs have no switch to measure.
-// The planner's path-length term (CostParams::length_weight) makes the task with the shorter
-// remaining motion the first choice, so the robot must start nearer (in joint space) to the
-// person's cup. On the facing scene the straight line from the scene's start to cup1 passes
-// nearer cup2 than cup1 for its first ~75%, so a fixed share of the way is not enough: the
-// start is the first point of the naive path, from `approach` of the way on, where the
-// person's cup is nearer than every other cup by start_margin (0.5 rad: 0.025 of length cost
-// at the default weight, ~8x the noise; cup1 ~87% of the way, cup2 30%). The person's hand at
-// the cup costs the robot's plan there 3-20, far above that margin, so the robot still gives
-// the cup up (the length term does not lock it in), and a robot that reached the cup first
-// holds it until then and switches from there.
+// The two experiments of Mainprice & Berenson, IROS 2013 (Table I: interference of naive vs
+// predicted planning; Fig. 9: the task-switch step), run on the online loop
+// (session::PlanningSession). How each chooses its goals, held-out motions and starts, and what it
+// measures: docs/experiments.md.
 #include <Eigen/Core>
 #include <cstdint>
 #include <functional>
@@ -80,21 +22,10 @@ namespace foresight::experiment {
 using ExperimentProgress = std::function<void(int done, int total, const std::string& what)>;
 
 // Training settings of the experiments' motion models: 20 components (the paper's), the sample
-// index itself as the GMM's time feature (what `foresight eval` measured best on both real
-// libraries), 0.05 m voxels sampled every 0.02 m (the authors' values), and the hand padded to a
-// 0.15 m radius: the authors' March-2013 human carried a 0.15 m "sweeping_sphere" on the hand
-// for the swept volumes (reference/models.md 2.3). Without it the recorded hands, which end on
-// the table top, stay 0.1 m below a gripper above a cup, and the person reaching for the
-// robot's cup would never interfere with the robot there. The classifier scores absolute
-// postures, as the authors' classifier does, where `foresight train` takes the pelvis
-// translation relative to the motion's first posture: where the person stands then counts as
-// evidence. On iros8 the classes were recorded from their own standing places (class mean start
-// positions up to 17 cm apart; class_1 and class_3, the facing scene's cup classes, 4.6 cm
-// apart, with a standard deviation of 1-2 cm within each), so absolute postures recognise its
-// motions earlier: the task switch met the 3x goal for 10 of 10 held-out motions at 9 of seeds
-// 1-10 (9 of 10 at seed 7), against 8 or 9 of 10 with relative ones (seeds 1-5), and the
-// interference ratio was 0.04% against 0.08% (seed 1). Set training.classifier_relative_dofs =
-// model::DefaultRelativeDofs() for the served model's features.
+// index as the time feature, 0.05 m voxels sampled every 0.02 m (the authors' values), the hand
+// padded to a 0.15 m radius as the authors' swept volumes were, and absolute postures for the
+// classifier, as the authors' scores (docs/results.md, "Experiment training settings"; set
+// training.classifier.relative_dofs = model::DefaultRelativeDofs() for the served model's).
 [[nodiscard]] model::TrainingParams DefaultTraining();
 
 // Planner settings of the experiments: 64 waypoints and 50 STOMP iterations per tick (the
@@ -111,11 +42,10 @@ struct CommonParams {
   uint64_t seed = 1;  // base seed of the planner noise (runs mix it with their index)
   double frame_period = 1.0 / 30.0;  // s per sample when the library is index-timed (> 0)
   int threads = 2;                   // independent sessions run concurrently, >= 1
-  // Calibrate the classifier's posterior on the training library (approximate leave-one-out,
-  // eval::CalibrateClassifier), as `foresight train` does for the served model. Uncalibrated,
-  // the posterior after a few postures is a plain softmax of summed log-likelihoods: a wrong
-  // class at p = 1 - 1e-14 (iros8's class_5 motions look like class_1 for their first second),
-  // and the predicted occupancy then holds none of the true class's volume.
+  // Calibrate the classifier's posterior on the training library (model::CalibrateClassifier),
+  // as every served model is; overrides training.classifier.calibrate. Uncalibrated, a wrong
+  // class can reach p = 1 - 1e-14 after a few postures and the predicted occupancy then holds
+  // none of the true class's volume (docs/results.md, "Calibration in the experiments").
   bool calibrate = true;
 };
 
@@ -162,7 +92,7 @@ struct InterferenceResult {
   std::string scene;
   std::string goal;  // the robot's task (a candidate goal's name)
   // DoF the trained classifier takes relative to the motion's first posture (empty: absolute
-  // postures), as the model was trained (CommonParams::training.classifier_relative_dofs).
+  // postures), as the model was trained (CommonParams::training.classifier.relative_dofs).
   std::vector<int> relative_dofs;
   Eigen::VectorXd goal_configuration;  // its goal, rad
   int eligible = 0;                    // motions eligible for that goal

@@ -1,6 +1,8 @@
 find_package(ZLIB REQUIRED)
 add_library(foresight_model
+  classifier_config.cc
   motion_model.cc
+  recognizer.cc
   training.cc
   bundle.cc
 )

@@ -254,39 +254,95 @@ ClassTrainingStats ReadStats(const Reader& r) {
   return s;
 }
 
-json ClassifierToJson(const ClassifierSettings& c) {
-  return json{{"chain_states", c.chain.states},
+// The names the bundle stores an enum's values under, in enum order.
+constexpr const char* kScorerNames[] = {"chain", "speed", "both"};
+constexpr const char* kKeyNames[] = {"distinct_postures", "progress"};
+constexpr const char* kLossNames[] = {"brier", "log"};
+
+template <typename Enum, size_t N>
+Enum ReadEnum(const Reader& r, const char* const (&names)[N]) {
+  const std::string value = r.String();
+  for (size_t i = 0; i < N; ++i) {
+    if (value == names[i]) return static_cast<Enum>(i);
+  }
+  std::string all;
+  for (size_t i = 0; i < N; ++i) all += std::string(i == 0 ? "" : ", ") + "\"" + names[i] + "\"";
+  r.Fail("must be one of " + all + ", got \"" + value + "\"");
+}
+
+json ClassifierToJson(const ClassifierConfig& c) {
+  return json{{"relative_dofs", c.relative_dofs},
+              {"time_scale", c.time_scale},
+              {"covariance_floor", c.covariance_floor},
+              {"scorer", kScorerNames[static_cast<int>(c.scorer)]},
+              {"chain_states", c.chain.states},
               {"chain_covariance_floor", c.chain.covariance_floor},
               {"chain_nominal_postures", c.chain.nominal_postures},
-              {"calibrated", c.calibration.calibrated},
-              {"log_scale", c.calibration.log_scale},
-              {"count_exponent", c.calibration.count_exponent},
-              {"uniform_mix", c.calibration.uniform_mix},
-              {"fitted_nll", c.calibration.fitted_nll},
-              {"fitted_samples", c.calibration.fitted_samples},
-              {"scorer", c.scorer == prediction::ScorerKind::kPhaseChain     ? "chain"
-                         : c.scorer == prediction::ScorerKind::kSpeedMixture ? "speed"
-                                                                             : "both"},
               {"speed_hypotheses", c.speed.hypotheses},
               {"speed_min", c.speed.min_speed},
               {"speed_max", c.speed.max_speed},
               {"speed_index_rate", c.speed.index_rate},
               {"speed_covariance_floor", c.speed.covariance_floor},
-              {"speed_prune_nats", c.speed.prune_nats},
               {"speed_prior_log_sd", c.speed.prior_log_sd},
-              {"knot_postures", c.calibration.knot_postures},
-              {"knot_scales", c.calibration.knot_scales},
-              {"knot_mixes", c.calibration.knot_mixes},
-              {"relative_dofs", c.relative_dofs},
-              {"classifier_time_scale", c.time_scale},
-              {"calibration_key", c.calibration.key == prediction::CalibrationKey::kProgress
-                                      ? "progress"
-                                      : "distinct_postures"},
+              {"speed_prune_nats", c.speed.prune_nats},
               {"progress_step", c.progress_step},
               {"outlier_weight", c.outlier_weight},
               {"outlier_per_class", c.outlier_per_class},
               {"outlier_per_hypothesis", c.outlier_per_hypothesis},
-              {"hand_weight", c.hand_weight}};
+              {"hand_weight", c.hand_weight},
+              {"hand_components", c.hand_components},
+              {"frame_period", c.frame_period},
+              {"calibrate", c.calibrate},
+              {"calibration_knots", c.calibration_knots},
+              {"calibration_key", kKeyNames[static_cast<int>(c.calibration_key)]},
+              {"calibration_loss", kLossNames[static_cast<int>(c.calibration_loss)]}};
+}
+
+ClassifierConfig ReadClassifier(const Reader& r) {
+  ClassifierConfig c;
+  c.relative_dofs.clear();
+  const Reader dofs = r.At("relative_dofs");
+  for (size_t i = 0; i < dofs.ArraySize(); ++i) {
+    c.relative_dofs.push_back(static_cast<int>(dofs.At(i).Integer(0, motion::kHumanDof - 1)));
+  }
+  c.time_scale = r.At("time_scale").Number();
+  c.covariance_floor = r.At("covariance_floor").Number();
+  c.scorer = ReadEnum<prediction::ScorerKind>(r.At("scorer"), kScorerNames);
+  c.chain.states = static_cast<int>(r.At("chain_states").Integer(2, 100000));
+  c.chain.covariance_floor = r.At("chain_covariance_floor").Number();
+  c.chain.nominal_postures = r.At("chain_nominal_postures").Number();
+  c.speed.hypotheses = static_cast<int>(r.At("speed_hypotheses").Integer(1, 10000));
+  c.speed.min_speed = r.At("speed_min").Number();
+  c.speed.max_speed = r.At("speed_max").Number();
+  c.speed.index_rate = r.At("speed_index_rate").Number();
+  c.speed.covariance_floor = r.At("speed_covariance_floor").Number();
+  c.speed.prior_log_sd = r.At("speed_prior_log_sd").Number();
+  c.speed.prune_nats = r.At("speed_prune_nats").Number();
+  c.progress_step = r.At("progress_step").Number();
+  c.outlier_weight = r.At("outlier_weight").Number();
+  c.outlier_per_class = r.At("outlier_per_class").Bool();
+  c.outlier_per_hypothesis = r.At("outlier_per_hypothesis").Bool();
+  c.hand_weight = r.At("hand_weight").Number();
+  c.hand_components = static_cast<int>(r.At("hand_components").Integer(1, 100000));
+  c.frame_period = r.At("frame_period").Number();
+  c.calibrate = r.At("calibrate").Bool();
+  c.calibration_knots = static_cast<int>(r.At("calibration_knots").Integer(1, 1000));
+  c.calibration_key = ReadEnum<prediction::CalibrationKey>(r.At("calibration_key"), kKeyNames);
+  c.calibration_loss = ReadEnum<prediction::CalibrationLoss>(r.At("calibration_loss"), kLossNames);
+  try {
+    ValidateClassifierConfig(c);
+  } catch (const std::invalid_argument& e) {
+    r.Fail(e.what());
+  }
+  return c;
+}
+
+json CalibrationToJson(const prediction::Calibration& c) {
+  return json{{"calibrated", c.calibrated},   {"key", kKeyNames[static_cast<int>(c.key)]},
+              {"log_scale", c.log_scale},     {"count_exponent", c.count_exponent},
+              {"uniform_mix", c.uniform_mix}, {"knot_postures", c.knot_postures},
+              {"knot_scales", c.knot_scales}, {"knot_mixes", c.knot_mixes},
+              {"fitted_nll", c.fitted_nll},   {"fitted_samples", c.fitted_samples}};
 }
 
 std::vector<double> ReadNumbers(const Reader& r) {
@@ -294,110 +350,24 @@ std::vector<double> ReadNumbers(const Reader& r) {
   for (size_t i = 0; i < r.ArraySize(); ++i) out.push_back(r.At(i).Number());
   return out;
 }
-ClassifierSettings ReadClassifier(const Reader& r) {
-  ClassifierSettings c;
-  c.chain.states = static_cast<int>(r.At("chain_states").Integer(2, 100000));
-  c.chain.covariance_floor = r.At("chain_covariance_floor").Number();
-  if (!(c.chain.covariance_floor > 0.0)) r.At("chain_covariance_floor").Fail("must be positive");
-  c.chain.nominal_postures = r.At("chain_nominal_postures").Number();
-  if (!(c.chain.nominal_postures > 0.0)) r.At("chain_nominal_postures").Fail("must be positive");
-  c.calibration.calibrated = r.At("calibrated").Bool();
-  c.calibration.log_scale = r.At("log_scale").Number();
-  c.calibration.count_exponent = r.At("count_exponent").Number();
-  c.calibration.uniform_mix = r.At("uniform_mix").Number();
-  if (!(c.calibration.uniform_mix >= 0.0 && c.calibration.uniform_mix < 1.0)) {
-    r.At("uniform_mix").Fail("must be in [0, 1)");
-  }
-  c.calibration.fitted_nll = r.At("fitted_nll").Number();
-  c.calibration.fitted_samples = static_cast<int>(r.At("fitted_samples").Integer(0, 1 << 30));
-  // Optional: bundles from before the speed mixture hold phase-chain settings only.
-  c.scorer = prediction::ScorerKind::kPhaseChain;
-  if (r.Has("scorer")) {
-    const std::string kind = r.At("scorer").String();
-    if (kind == "chain") {
-      c.scorer = prediction::ScorerKind::kPhaseChain;
-    } else if (kind == "speed") {
-      c.scorer = prediction::ScorerKind::kSpeedMixture;
-    } else if (kind == "both") {
-      c.scorer = prediction::ScorerKind::kBoth;
-    } else {
-      r.At("scorer").Fail("must be \"chain\", \"speed\" or \"both\"");
-    }
-    c.speed.hypotheses = static_cast<int>(r.At("speed_hypotheses").Integer(1, 10000));
-    c.speed.min_speed = r.At("speed_min").Number();
-    c.speed.max_speed = r.At("speed_max").Number();
-    if (!(c.speed.min_speed > 0.0 && c.speed.max_speed >= c.speed.min_speed)) {
-      r.At("speed_max").Fail("need 0 < speed_min <= speed_max");
-    }
-    c.speed.index_rate = r.At("speed_index_rate").Number();
-    if (!(c.speed.index_rate > 0.0)) r.At("speed_index_rate").Fail("must be positive");
-    c.speed.covariance_floor = r.At("speed_covariance_floor").Number();
-    if (!(c.speed.covariance_floor >= 0.0)) r.At("speed_covariance_floor").Fail("must be >= 0");
-    c.speed.prune_nats = r.At("speed_prune_nats").Number();
-    if (!(c.speed.prune_nats > 0.0)) r.At("speed_prune_nats").Fail("must be positive");
-    c.speed.prior_log_sd = r.At("speed_prior_log_sd").Number();
-    if (!(c.speed.prior_log_sd >= 0.0)) r.At("speed_prior_log_sd").Fail("must be >= 0");
-  }
-  // Optional: bundles from before the piecewise calibration and the relative features.
-  if (r.Has("knot_postures")) {
-    c.calibration.knot_postures = ReadNumbers(r.At("knot_postures"));
-    c.calibration.knot_scales = ReadNumbers(r.At("knot_scales"));
-    if (r.Has("knot_mixes")) c.calibration.knot_mixes = ReadNumbers(r.At("knot_mixes"));
-    try {
-      (void)prediction::CalibrationScale(c.calibration, 1);
-    } catch (const std::invalid_argument& e) {
-      r.At("knot_scales").Fail(e.what());
-    }
-  }
-  if (r.Has("relative_dofs")) {
-    const Reader dofs = r.At("relative_dofs");
-    for (size_t i = 0; i < dofs.ArraySize(); ++i) {
-      const int d = static_cast<int>(dofs.At(i).Integer(0, motion::kHumanDof - 1));
-      if (!c.relative_dofs.empty() && d <= c.relative_dofs.back()) dofs.At(i).Fail("must increase");
-      c.relative_dofs.push_back(d);
-    }
-  }
-  if (r.Has("classifier_time_scale")) {
-    c.time_scale = r.At("classifier_time_scale").Number();
-    if (!(c.time_scale >= 0.0)) r.At("classifier_time_scale").Fail("must be >= 0");
-  }
-  // Optional: bundles from before the progress key are keyed on distinct postures.
-  if (r.Has("calibration_key")) {
-    const std::string key = r.At("calibration_key").String();
-    if (key == "progress") {
-      c.calibration.key = prediction::CalibrationKey::kProgress;
-    } else if (key != "distinct_postures") {
-      r.At("calibration_key").Fail("must be \"progress\" or \"distinct_postures\"");
-    }
-  }
-  if (r.Has("progress_step")) {
-    c.progress_step = r.At("progress_step").Number();
-    if (!(c.progress_step >= 0.0) || !std::isfinite(c.progress_step)) {
-      r.At("progress_step").Fail("must be finite and >= 0");
-    }
-  }
-  // Optional: bundles from before the outlier model score without it.
-  c.outlier_weight = 0.0;
-  if (r.Has("outlier_weight")) {
-    c.outlier_weight = r.At("outlier_weight").Number();
-    if (!(c.outlier_weight >= 0.0 && c.outlier_weight < 1.0)) {
-      r.At("outlier_weight").Fail("must be in [0, 1)");
-    }
-  }
-  c.outlier_per_class = r.Has("outlier_per_class") && r.At("outlier_per_class").Bool();
-  c.outlier_per_hypothesis =
-      r.Has("outlier_per_hypothesis") && r.At("outlier_per_hypothesis").Bool();
-  // Optional: bundles from before the hand expert score without it.
-  c.hand_weight = 0.0;
-  if (r.Has("hand_weight")) {
-    c.hand_weight = r.At("hand_weight").Number();
-    if (!(c.hand_weight >= 0.0) || !std::isfinite(c.hand_weight)) {
-      r.At("hand_weight").Fail("must be finite and >= 0");
-    }
-  }
-  if (c.calibration.calibrated && c.calibration.key == prediction::CalibrationKey::kProgress &&
-      !(c.progress_step > 0.0)) {
-    r.At("calibration_key").Fail("a progress key needs progress_step > 0");
+
+prediction::Calibration ReadCalibration(const Reader& r) {
+  prediction::Calibration c;
+  c.calibrated = r.At("calibrated").Bool();
+  c.key = ReadEnum<prediction::CalibrationKey>(r.At("key"), kKeyNames);
+  c.log_scale = r.At("log_scale").Number();
+  c.count_exponent = r.At("count_exponent").Number();
+  c.uniform_mix = r.At("uniform_mix").Number();
+  c.knot_postures = ReadNumbers(r.At("knot_postures"));
+  c.knot_scales = ReadNumbers(r.At("knot_scales"));
+  c.knot_mixes = ReadNumbers(r.At("knot_mixes"));
+  c.fitted_nll = r.At("fitted_nll").Number();
+  c.fitted_samples = static_cast<int>(r.At("fitted_samples").Integer(0, 1 << 30));
+  try {
+    (void)prediction::CalibrationScale(c, 1);
+    (void)prediction::CalibrationMix(c, 1);
+  } catch (const std::invalid_argument& e) {
+    r.Fail(e.what());
   }
   return c;
 }
@@ -419,8 +389,7 @@ std::string SerializeBundle(const MotionModel& model) {
                            {"regressed_q", MatrixToJson(c.regressed_q)},
                            {"swept_voxels", json::binary(std::move(idx))},
                            {"stats", StatsToJson(c.stats)}});
-    // Optional (bundles from before it score with "gmm").
-    if (c.classifier_gmm) classes.back()["classifier_gmm"] = GmmToJson(*c.classifier_gmm);
+    classes.back()["classifier_gmm"] = GmmToJson(*c.classifier_gmm);
     if (c.hand_gmm) classes.back()["hand_gmm"] = GmmToJson(*c.hand_gmm);
   }
   json doc{{"info",
@@ -433,12 +402,12 @@ std::string SerializeBundle(const MotionModel& model) {
              {"time_scale", info.time_scale},
              {"surface_step", info.surface_step},
              {"created_utc", info.created_utc},
-             {"training_seconds", info.training_seconds}}},
+             {"training_seconds", info.training_seconds},
+             {"classifier", ClassifierToJson(info.classifier)},
+             {"calibration", CalibrationToJson(info.calibration)}}},
            {"human", HumanToJson(model.human_model().params())},
            {"grid", GridToJson(model.grid())},
            {"classes", classes}};
-  // Optional (a bundle without it reads as uncalibrated), so the format version stays 1.
-  if (info.classifier) doc["info"]["classifier"] = ClassifierToJson(*info.classifier);
   const std::vector<uint8_t> payload = json::to_cbor(doc);
 
   std::string out(kMagic, sizeof(kMagic));
@@ -500,8 +469,8 @@ std::shared_ptr<const MotionModel> ParseBundle(const std::string& bytes, const s
     info.surface_step = ri.At("surface_step").Number();
     info.created_utc = ri.At("created_utc").String();
     info.training_seconds = ri.At("training_seconds").Number();
-    if (doc.at("info").contains("classifier"))
-      info.classifier = ReadClassifier(ri.At("classifier"));
+    info.classifier = ReadClassifier(ri.At("classifier"));
+    info.calibration = ReadCalibration(ri.At("calibration"));
 
     const motion::HumanModelParams human = ReadHuman(root.At("human"));
     const occupancy::GridSpec grid = ReadGrid(root.At("grid"));
@@ -521,7 +490,7 @@ std::shared_ptr<const MotionModel> ParseBundle(const std::string& bytes, const s
         voxels.Fail(e.what());
       }
       cm.stats = ReadStats(c.At("stats"));
-      if (c.Has("classifier_gmm")) cm.classifier_gmm = ReadGmm(c.At("classifier_gmm"));
+      cm.classifier_gmm = ReadGmm(c.At("classifier_gmm"));
       if (c.Has("hand_gmm")) cm.hand_gmm = ReadGmm(c.At("hand_gmm"));
       classes.push_back(std::move(cm));
     }

@@ -14,7 +14,8 @@ namespace foresight::model {
 // Layout: an 8-byte magic "FSBUNDLE", a little-endian uint32 format version, a uint64 payload
 // length, a uint32 CRC-32 of the payload, then the payload (CBOR). Loading checks every one of
 // these and every field, so a truncated or corrupted file is refused with a clear message.
-inline constexpr uint32_t kBundleFormatVersion = 1;
+// Version 2: the classifier's whole ClassifierConfig and its calibration are required fields.
+inline constexpr uint32_t kBundleFormatVersion = 2;
 
 // Serialises `model` to the bundle byte format.
 [[nodiscard]] std::string SerializeBundle(const MotionModel& model);

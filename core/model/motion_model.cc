@@ -3,11 +3,31 @@
 #include <stdexcept>
 
 namespace foresight::model {
+namespace {
+
+bool CalibrationNeedsProgress(const ModelInfo& info) {
+  return info.calibration.calibrated &&
+         info.calibration.key == prediction::CalibrationKey::kProgress;
+}
+
+}  // namespace
 
 MotionModel::MotionModel(ModelInfo info, motion::HumanModelParams human, occupancy::GridSpec grid,
                          std::vector<ClassModel> classes)
     : info_(std::move(info)), human_(human), grid_(grid), classes_(std::move(classes)) {
   grid_.Validate();
+  const ClassifierConfig& k = info_.classifier;
+  ValidateClassifierConfig(k);
+  if (!(k.time_scale > 0.0) || !(k.chain.nominal_postures > 0.0) || !(k.speed.index_rate > 0.0)) {
+    throw std::invalid_argument(
+        "the classifier's time scale, chain nominal postures and speed index rate must be "
+        "measured (> 0), got " +
+        std::to_string(k.time_scale) + ", " + std::to_string(k.chain.nominal_postures) + " and " +
+        std::to_string(k.speed.index_rate));
+  }
+  if (CalibrationNeedsProgress(info_) && !(k.progress_step > 0.0)) {
+    throw std::invalid_argument("a calibration keyed on progress needs a progress step > 0");
+  }
   if (classes_.size() < 2) {
     throw std::invalid_argument("a motion model needs at least 2 classes, got " +
                                 std::to_string(classes_.size()));
@@ -18,9 +38,9 @@ MotionModel::MotionModel(ModelInfo info, motion::HumanModelParams human, occupan
                                   "': GMM must be over [time, 12 DoF] (13 dims), got " +
                                   std::to_string(c.gmm ? c.gmm->dim() : 0));
     }
-    if (c.classifier_gmm && c.classifier_gmm->dim() != 1 + motion::kHumanDof) {
+    if (!c.classifier_gmm || c.classifier_gmm->dim() != 1 + motion::kHumanDof) {
       throw std::invalid_argument("class '" + c.name + "': classifier GMM must have 13 dims, got " +
-                                  std::to_string(c.classifier_gmm->dim()));
+                                  std::to_string(c.classifier_gmm ? c.classifier_gmm->dim() : 0));
     }
     if (c.hand_gmm && c.hand_gmm->dim() != 4) {
       throw std::invalid_argument("class '" + c.name +
@@ -28,15 +48,10 @@ MotionModel::MotionModel(ModelInfo info, motion::HumanModelParams human, occupan
                                   "got " +
                                   std::to_string(c.hand_gmm->dim()));
     }
-    if (info_.classifier && info_.classifier->hand_weight > 0.0 && !c.hand_gmm) {
+    if (info_.classifier.hand_weight > 0.0 && !c.hand_gmm) {
       throw std::invalid_argument("class '" + c.name +
                                   "': the classifier weighs a hand expert but the class has no "
                                   "hand GMM");
-    }
-    if (info_.classifier && !info_.classifier->relative_dofs.empty() && !c.classifier_gmm) {
-      throw std::invalid_argument("class '" + c.name +
-                                  "': the classifier uses relative DoF but the class has no "
-                                  "classifier GMM");
     }
     if (c.regressed_q.rows() != motion::kHumanDof || c.regressed_q.cols() < 2) {
       throw std::invalid_argument(

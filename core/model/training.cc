@@ -11,26 +11,16 @@
 #include <stdexcept>
 #include <thread>
 
+#include "core/common/clock.h"
+#include "core/model/recognizer.h"
 #include "core/prediction/classifier.h"
 #include "core/prediction/gmr.h"
 
 namespace foresight::model {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
-double Seconds(Clock::time_point since) {
-  return std::chrono::duration<double>(Clock::now() - since).count();
-}
-
-std::string UtcNow() {
-  const std::time_t now = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&now, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof(buf), "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
+using Clock = common::SteadyClock;
+using common::SecondsSince;
 
 void ValidateParams(const TrainingParams& p) {
   if (p.samples_per_trajectory < 2) {
@@ -47,33 +37,15 @@ void ValidateParams(const TrainingParams& p) {
   }
   if (p.threads < 0)
     throw std::invalid_argument("threads must be >= 0, got " + std::to_string(p.threads));
-  if (!(p.classifier_time_scale > 0.0) || !std::isfinite(p.classifier_time_scale) ||
-      !(p.classifier_covariance_floor > 0.0) || !(p.frame_period > 0.0)) {
-    throw std::invalid_argument(
-        "classifier time scale " + std::to_string(p.classifier_time_scale) + ", covariance floor " +
-        std::to_string(p.classifier_covariance_floor) + " and frame period " +
-        std::to_string(p.frame_period) + " must be finite and > 0");
-  }
-  if (!(p.classifier_hand_weight >= 0.0) || !std::isfinite(p.classifier_hand_weight)) {
-    throw std::invalid_argument("classifier hand weight must be finite and >= 0, got " +
-                                std::to_string(p.classifier_hand_weight));
-  }
-  if (p.classifier_hand_components < 1) {
-    throw std::invalid_argument("classifier hand components must be >= 1, got " +
-                                std::to_string(p.classifier_hand_components));
-  }
-  for (const int r : p.classifier_relative_dofs) {
-    if (r < 0 || r >= motion::kHumanDof) {
-      throw std::invalid_argument("classifier relative DoF " + std::to_string(r) +
-                                  " is outside [0, " + std::to_string(motion::kHumanDof) + ")");
-    }
-  }
+  ValidateClassifierConfig(p.classifier);
   p.grid.Validate();
 }
 
 // Fits one class: GMM over [time feature; q], GMR of q from time, swept volume of that motion.
+// `classifier` is params.classifier resolved (MeasureClassifier).
 ClassModel TrainClass(const motion::MotionClass& c, int skipped, const TrainingParams& params,
-                      double time_scale, const motion::HumanModel& human) {
+                      const ClassifierConfig& classifier, double time_scale,
+                      const motion::HumanModel& human) {
   ClassModel out;
   out.name = c.name;
   const int spt = params.samples_per_trajectory;
@@ -87,7 +59,7 @@ ClassModel TrainClass(const motion::MotionClass& c, int skipped, const TrainingP
 
   const Clock::time_point start = Clock::now();
   prediction::GmmFitResult fit = prediction::FitGmm(unique.data, unique.counts, params.gmm);
-  out.stats.fit_seconds = Seconds(start);
+  out.stats.fit_seconds = SecondsSince(start);
   out.stats.trajectories_used = static_cast<int>(c.trajectories.size());
   out.stats.trajectories_skipped = skipped;
   out.stats.samples = static_cast<int>(data.cols());
@@ -108,21 +80,17 @@ ClassModel TrainClass(const motion::MotionClass& c, int skipped, const TrainingP
   out.swept_volume = std::make_shared<const occupancy::SweptVolume>(
       occupancy::ComputeSweptVolume(human, out.regressed_q, params.grid, params.swept));
 
-  if (params.classifier_gmm) {
-    const prediction::UniqueColumns features = prediction::DeduplicateColumns(
-        ClassTrainingData(c, spt, params.classifier_time_scale, params.classifier_relative_dofs));
-    prediction::GmmFitParams gp = params.gmm;
-    gp.covariance_floor = params.classifier_covariance_floor;
-    out.classifier_gmm = std::make_shared<const prediction::Gmm>(
-        prediction::FitGmm(features.data, features.counts, gp).gmm);
-    if (params.classifier_hand_weight > 0.0) {
-      const prediction::UniqueColumns hand =
-          prediction::DeduplicateColumns(HandTrainingData(c, spt, params.classifier_time_scale));
-      prediction::GmmFitParams hp = gp;
-      hp.components = params.classifier_hand_components;
-      out.hand_gmm = std::make_shared<const prediction::Gmm>(
-          prediction::FitGmm(hand.data, hand.counts, hp).gmm);
-    }
+  const prediction::UniqueColumns features = prediction::DeduplicateColumns(
+      ClassTrainingData(c, spt, classifier.time_scale, classifier.relative_dofs));
+  out.classifier_gmm = std::make_shared<const prediction::Gmm>(
+      prediction::FitGmm(features.data, features.counts,
+                         ClassifierFitParams(params.gmm, classifier))
+          .gmm);
+  if (classifier.hand_weight > 0.0) {
+    const prediction::UniqueColumns hand =
+        prediction::DeduplicateColumns(HandTrainingData(c, spt, classifier.time_scale));
+    out.hand_gmm = std::make_shared<const prediction::Gmm>(
+        prediction::FitGmm(hand.data, hand.counts, HandFitParams(params.gmm, classifier)).gmm);
   }
   return out;
 }
@@ -140,13 +108,60 @@ void ForEachTrainingTrajectory(const motion::MotionClass& motion_class, int spt,
   }
 }
 
-}  // namespace
-
-std::vector<int> DefaultRelativeDofs() {
-  return {static_cast<int>(motion::HumanDof::kPelvisTransX),
-          static_cast<int>(motion::HumanDof::kPelvisTransY),
-          static_cast<int>(motion::HumanDof::kPelvisTransZ)};
+// Corrupt trajectories the loader skipped, per class (files are named compound_<k>.csv).
+std::vector<int> SkippedPerClass(const motion::MotionLibrary& library) {
+  std::vector<int> skipped(library.classes.size(), 0);
+  for (const motion::SkippedTrajectory& s : library.skipped) {
+    for (size_t k = 0; k < library.classes.size(); ++k) {
+      const std::string suffix = "compound_" + std::to_string(k) + ".csv";
+      if (s.file.size() >= suffix.size() &&
+          s.file.compare(s.file.size() - suffix.size(), suffix.size(), suffix) == 0) {
+        ++skipped[k];
+      }
+    }
+  }
+  return skipped;
 }
+
+// Fits every class on `threads` workers (TrainClass), reporting each finished one; rethrows the
+// first class's error.
+std::vector<ClassModel> FitClasses(const motion::MotionLibrary& library,
+                                   const TrainingParams& resolved, double time_scale,
+                                   const motion::HumanModel& human, int threads,
+                                   const TrainingProgress& progress) {
+  const std::vector<int> skipped = SkippedPerClass(library);
+  const int total = static_cast<int>(library.classes.size());
+  std::vector<ClassModel> classes(library.classes.size());
+  std::vector<std::exception_ptr> errors(library.classes.size());
+  std::atomic<int> next{0};
+  std::atomic<int> done{0};
+  std::mutex progress_mutex;
+  auto worker = [&]() {
+    for (int k = next++; k < total; k = next++) {
+      try {
+        classes[k] = TrainClass(library.classes[k], skipped[k], resolved, resolved.classifier,
+                                time_scale, human);
+      } catch (...) {
+        errors[k] = std::current_exception();
+      }
+      const int finished = ++done;
+      if (progress) {
+        std::lock_guard<std::mutex> lock(progress_mutex);
+        progress(finished, total, library.classes[k].name);
+      }
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int i = 1; i < std::min(total, threads); ++i) pool.emplace_back(worker);
+  worker();
+  for (std::thread& t : pool) t.join();
+  for (const std::exception_ptr& e : errors) {
+    if (e) std::rethrow_exception(e);
+  }
+  return classes;
+}
+
+}  // namespace
 
 Eigen::MatrixXd ClassTrainingData(const motion::MotionClass& motion_class,
                                   int samples_per_trajectory, double time_scale,
@@ -212,14 +227,14 @@ occupancy::GridSpec AutomaticGrid(const motion::MotionLibrary& library,
   return g;
 }
 
-ClassifierSettings MeasureClassifierSettings(const motion::MotionLibrary& library,
-                                             int samples_per_trajectory, double frame_period) {
+ClassifierConfig MeasureClassifier(const motion::MotionLibrary& library, int samples_per_trajectory,
+                                   const ClassifierConfig& config) {
   const int spt = samples_per_trajectory;
   double seconds = 0.0, distinct = 0.0, reach = 0.0;
   int count = 0;
   for (const motion::MotionClass& c : library.classes) {
     for (const motion::Trajectory& t : c.trajectories) {
-      seconds += t.timed ? t.duration() : (t.size() - 1) * frame_period;
+      seconds += t.timed ? t.duration() : (t.size() - 1) * config.frame_period;
       const bool as_is = !t.timed && t.size() == spt;
       const motion::Trajectory r = as_is ? t : motion::ResampleUniform(t, spt);
       int n = r.size() > 0 ? 1 : 0;
@@ -235,13 +250,16 @@ ClassifierSettings MeasureClassifierSettings(const motion::MotionLibrary& librar
   }
   if (count == 0) throw std::invalid_argument("the library holds no trajectories");
   if (!(seconds > 0.0)) throw std::invalid_argument("the library's motions have zero duration");
-  ClassifierSettings s;
-  s.chain.nominal_postures = distinct / count;
-  s.speed.index_rate = (spt - 1) / (seconds / count);
+  ClassifierConfig out = config;
+  const double nominal_postures = distinct / count;
+  if (!(out.time_scale > 0.0)) out.time_scale = AutomaticTimeScale(library, spt);
+  if (!(out.chain.nominal_postures > 0.0)) out.chain.nominal_postures = nominal_postures;
+  if (!(out.speed.index_rate > 0.0)) out.speed.index_rate = (spt - 1) / (seconds / count);
   // Reach per posture such that a mean motion ends at progress = its mean distinct postures.
-  s.progress_step =
-      s.chain.nominal_postures > 1.0 ? reach / count / (s.chain.nominal_postures - 1.0) : 0.0;
-  return s;
+  if (!(out.progress_step > 0.0)) {
+    out.progress_step = nominal_postures > 1.0 ? reach / count / (nominal_postures - 1.0) : 0.0;
+  }
+  return out;
 }
 
 double AutomaticTimeScale(const motion::MotionLibrary& library, int samples_per_trajectory) {
@@ -276,56 +294,20 @@ std::shared_ptr<const MotionModel> TrainMotionModel(const motion::MotionLibrary&
                                 std::to_string(library.classes.size()));
   }
   const Clock::time_point start = Clock::now();
-  const double time_scale = params.time_scale > 0.0
-                                ? params.time_scale
-                                : AutomaticTimeScale(library, params.samples_per_trajectory);
+  const int spt = params.samples_per_trajectory;
+  const double time_scale =
+      params.time_scale > 0.0 ? params.time_scale : AutomaticTimeScale(library, spt);
   const motion::HumanModel human(params.human);
   TrainingParams resolved = params;
   if (params.auto_grid) {
     resolved.grid = AutomaticGrid(library, human, params.grid.voxel_size, params.auto_grid_margin);
   }
-
-  // Corrupt trajectories the loader skipped, per class (files are named compound_<k>.csv).
-  std::vector<int> skipped(library.classes.size(), 0);
-  for (const motion::SkippedTrajectory& s : library.skipped) {
-    for (size_t k = 0; k < library.classes.size(); ++k) {
-      const std::string suffix = "compound_" + std::to_string(k) + ".csv";
-      if (s.file.size() >= suffix.size() &&
-          s.file.compare(s.file.size() - suffix.size(), suffix.size(), suffix) == 0) {
-        ++skipped[k];
-      }
-    }
-  }
-
-  const int total = static_cast<int>(library.classes.size());
-  std::vector<ClassModel> classes(library.classes.size());
-  std::vector<std::exception_ptr> errors(library.classes.size());
-  std::atomic<int> next{0};
-  std::atomic<int> done{0};
-  std::mutex progress_mutex;
-  auto worker = [&]() {
-    for (int k = next++; k < total; k = next++) {
-      try {
-        classes[k] = TrainClass(library.classes[k], skipped[k], resolved, time_scale, human);
-      } catch (...) {
-        errors[k] = std::current_exception();
-      }
-      const int finished = ++done;
-      if (progress) {
-        std::lock_guard<std::mutex> lock(progress_mutex);
-        progress(finished, total, library.classes[k].name);
-      }
-    }
-  };
-  const int hw = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  const int threads = std::min(total, params.threads > 0 ? params.threads : hw);
-  std::vector<std::thread> pool;
-  for (int i = 1; i < threads; ++i) pool.emplace_back(worker);
-  worker();
-  for (std::thread& t : pool) t.join();
-  for (const std::exception_ptr& e : errors) {
-    if (e) std::rethrow_exception(e);
-  }
+  resolved.classifier = MeasureClassifier(library, spt, params.classifier);
+  const int threads = params.threads > 0
+                          ? params.threads
+                          : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  std::vector<ClassModel> classes =
+      FitClasses(library, resolved, time_scale, human, threads, progress);
 
   ModelInfo info;
   info.library_path = library.path;
@@ -333,19 +315,16 @@ std::shared_ptr<const MotionModel> TrainMotionModel(const motion::MotionLibrary&
   info.seed = params.gmm.seed;
   info.components = params.gmm.components;
   info.covariance_floor = params.gmm.covariance_floor;
-  info.samples_per_trajectory = params.samples_per_trajectory;
+  info.samples_per_trajectory = spt;
   info.time_scale = time_scale;
   info.surface_step = params.swept.surface_step;
-  info.created_utc = UtcNow();
-  if (params.classifier_gmm) {
-    ClassifierSettings settings =
-        MeasureClassifierSettings(library, params.samples_per_trajectory, params.frame_period);
-    settings.relative_dofs = params.classifier_relative_dofs;
-    settings.time_scale = params.classifier_time_scale;
-    settings.hand_weight = params.classifier_hand_weight;
-    info.classifier = settings;
-  }
-  info.training_seconds = Seconds(start);
+  info.created_utc = common::UtcNowIso8601();
+  info.classifier = resolved.classifier;
+  info.training_seconds = SecondsSince(start);
+  auto model = std::make_shared<const MotionModel>(info, params.human, resolved.grid, classes);
+  if (!params.classifier.calibrate) return model;
+  info.calibration = CalibrateClassifier(*model, library, threads);
+  info.training_seconds = SecondsSince(start);
   return std::make_shared<const MotionModel>(std::move(info), params.human, resolved.grid,
                                              std::move(classes));
 }

@@ -16,7 +16,7 @@ namespace foresight::prediction {
 // * with knots (knot_postures non-empty): a(n) and e(n) are piecewise linear in log n through
 //   (knot_postures[j], knot_scales[j]) and (knot_postures[j], knot_mixes[j]) and constant beyond
 //   the first and last knot (e(n) = uniform_mix when knot_mixes is empty);
-// * without knots (bundles from before the knots): a(n) = exp(log_scale) / n^count_exponent,
+// * without knots (the power-law form): a(n) = exp(log_scale) / n^count_exponent,
 //   e(n) = uniform_mix.
 // A mix that depends on n lets a short prefix be mostly uniform yet rank the classes, and a
 // long one be sharp.
@@ -27,7 +27,7 @@ namespace foresight::prediction {
 // (MotionClassifier::progress(), in nominal postures), which does not grow when the same motion
 // is performed more slowly.
 enum class CalibrationKey {
-  kDistinctPostures,  // n = distinct postures seen (bundles from before the key)
+  kDistinctPostures,  // n = distinct postures seen
   kProgress,          // n = MotionClassifier::progress()
 };
 

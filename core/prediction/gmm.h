@@ -73,8 +73,7 @@ struct GmmFitParams {
   // Iterations always run before the convergence test applies, >= 0 and <= max_iterations.
   int min_iterations = 5;
   // Stop when one iteration raises the mean log-likelihood per sample by less than this, nats
-  // per sample, >= 0 (sklearn's value; pbdlib uses 1e-4: on the recordings, 1e-4 costs ~40%
-  // more iterations for +0.03 nats per posture).
+  // per sample, >= 0 (sklearn's value; docs/results.md, "EM convergence and restarts").
   double tolerance = 1e-3;
   // Added to the diagonal of every covariance in every M-step, squared data units, > 0. 1e-5 is
   // the authors' value (radians and metres); sklearn's peer run uses reg_covar 1e-4.
@@ -96,10 +95,8 @@ struct GmmFitParams {
   std::uint64_t seed = 0;
   // FitGmm runs EM from this many k-means++ seedings (drawn one after the other from the one
   // generator, so 1 is the single fit of `seed`) and keeps the fit of the highest mean
-  // log-likelihood, >= 1 (sklearn's n_init). RefineGmm ignores it. Leave-one-out recognition
-  // over 8 EM seeds, 3 restarts against 1 (`foresight eval loo --seeds 8 --em-restarts 3`):
-  // rafi8 +0.4 to +1.1 points at 30-80% observed, iros8 within 0.5 points, about the seed noise;
-  // so the default stays 1.
+  // log-likelihood, >= 1 (sklearn's n_init). RefineGmm ignores it. 3 gain about the seed noise
+  // (docs/results.md, "EM convergence and restarts"), so the default stays 1.
   int restarts = 1;
 };
 

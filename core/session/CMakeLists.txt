@@ -3,5 +3,4 @@ add_library(foresight_session
 )
 add_library(foresight::session ALIAS foresight_session)
 target_link_libraries(foresight_session
-  PUBLIC foresight::model foresight::occupancy foresight::planning foresight::prediction
-  PRIVATE foresight::eval)
+  PUBLIC foresight::model foresight::occupancy foresight::planning foresight::prediction)

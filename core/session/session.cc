@@ -6,18 +6,16 @@
 #include <stdexcept>
 #include <utility>
 
-#include "core/eval/evaluation.h"
+#include "core/common/clock.h"
+#include "core/model/recognizer.h"
 #include "core/motion/trajectory.h"
 #include "core/planning/trajectory_cost.h"
 
 namespace foresight::session {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
-double SecondsSince(Clock::time_point start) {
-  return std::chrono::duration<double>(Clock::now() - start).count();
-}
+using Clock = common::SteadyClock;
+using common::SecondsSince;
 
 [[noreturn]] void Invalid(const std::string& what) { throw std::invalid_argument(what); }
 
@@ -88,7 +86,7 @@ std::shared_ptr<const PlanningWorld> BuildPlanningWorld(planning::Scene scene) {
 PlanningSession::PlanningSession(SessionConfig config)
     : config_(Checked(std::move(config))),
       tasks_(ResolveTasks(config_)),
-      classifier_(eval::ClassifierFromModel(*config_.model)),
+      classifier_(model::ClassifierFromModel(*config_.model)),
       predictor_(std::make_unique<occupancy::OccupancyPredictor>(ClassVolumes(*config_.model))) {
   const planning::Scene& scene = config_.world->scene;
   const Eigen::VectorXd start = config_.start.size() == 0 ? scene.start : config_.start;

@@ -14,6 +14,7 @@
 
 #include "core/eval/evaluation.h"
 #include "core/model/bundle.h"
+#include "core/model/recognizer.h"
 #include "core/model/training.h"
 #include "core/motion/library.h"
 
@@ -62,6 +63,9 @@ EvalParams SmallParams() {
   p.gmm.components = 4;
   p.gmm.seed = 2;
   p.calibration_folds = 3;
+  // The automatic phase scale and the authors' EM floor, which these small libraries suit.
+  p.classifier.time_scale = 0.0;
+  p.classifier.covariance_floor = prediction::GmmFitParams().covariance_floor;
   return p;
 }
 
@@ -203,7 +207,9 @@ TEST(LeaveOneOut, RecognisesSeparableClassesAndWritesTheTable) {
   EXPECT_NEAR(r.rows.back().fraction, 1.0, 1e-12);
   EXPECT_GE(r.rows.back().recognition, 0.95);
   EXPECT_TRUE(r.calibration.calibrated);
-  EXPECT_DOUBLE_EQ(r.outlier_weight, model::ClassifierSettings().outlier_weight);
+  EXPECT_DOUBLE_EQ(r.classifier.outlier_weight, model::ClassifierConfig().outlier_weight);
+  EXPECT_GT(r.classifier.time_scale, 0.0) << "the automatic scale, as used";
+  EXPECT_GT(r.classifier.speed.index_rate, 0.0) << "measured on the library";
   for (const FractionMetrics& m : r.rows) {
     EXPECT_GE(m.ece, 0.0);
     EXPECT_LE(m.ece, 1.0);
@@ -429,16 +435,16 @@ TEST(LeaveOneOut, RejectsBadParamsAndLibraries) {
   p.fractions = {0.0};
   EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument);
   p = SmallParams();
-  p.outlier_weight = 1.0;
+  p.classifier.outlier_weight = 1.0;
   EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument);
   for (const double bad :
        {-0.1, std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
     p = SmallParams();
-    p.hand_weight = bad;
+    p.classifier.hand_weight = bad;
     EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument) << bad;
   }
   p = SmallParams();
-  p.hand_components = 0;
+  p.classifier.hand_components = 0;
   EXPECT_THROW((void)RunLeaveOneOut(lib, p), std::invalid_argument);
   motion::MotionLibrary one = lib;
   one.classes.resize(1);
@@ -450,14 +456,14 @@ TEST(LeaveOneOut, RejectsBadParamsAndLibraries) {
 TEST(LeaveOneOut, HandCompanionScoresEveryFold) {
   const motion::MotionLibrary lib = SmallLibrary(5);
   EvalParams off = SmallParams();
-  off.hand_weight = 0.0;
+  off.classifier.hand_weight = 0.0;
   EvalParams on = SmallParams();
-  on.hand_weight = 0.5;
-  on.hand_components = 3;
+  on.classifier.hand_weight = 0.5;
+  on.classifier.hand_components = 3;
   const EvalResult a = RunLeaveOneOut(lib, off);
   const EvalResult b = RunLeaveOneOut(lib, on);
-  EXPECT_EQ(a.hand_weight, 0.0);
-  EXPECT_EQ(b.hand_weight, 0.5);
+  EXPECT_EQ(a.classifier.hand_weight, 0.0);
+  EXPECT_EQ(b.classifier.hand_weight, 0.5);
   double brier_change = 0.0;
   for (size_t f = 0; f < a.rows.size(); ++f) {
     brier_change = std::max(brier_change, std::abs(a.rows[f].brier - b.rows[f].brier));
@@ -466,70 +472,72 @@ TEST(LeaveOneOut, HandCompanionScoresEveryFold) {
   EXPECT_GE(b.rows.back().recognition, 0.9);
 }
 
-TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
+// The settings a bundle stores reach the classifier it serves: the scorer's experts, the
+// outlier models, the progress step, the calibration; a holdout scores with that calibration.
+TEST(Bundle, ServesTheStoredClassifierSettings) {
   const motion::MotionLibrary lib = SmallLibrary(4);
   model::TrainingParams tp;
   tp.gmm.components = 4;
   tp.threads = 2;
-  tp.classifier_gmm = false;  // what bundles before the classifier GMMs held
+  tp.classifier.calibrate = false;
   const std::shared_ptr<const model::MotionModel> m = model::TrainMotionModel(lib, tp);
-  // Without settings: round-trips as uncalibrated.
-  const auto plain = model::ParseBundle(model::SerializeBundle(*m));
-  EXPECT_FALSE(plain->info().classifier.has_value());
+  EXPECT_FALSE(model::ParseBundle(model::SerializeBundle(*m))->info().calibration.calibrated);
   model::ModelInfo info = m->info();
-  model::ClassifierSettings s;
+  model::ClassifierConfig& s = info.classifier;
   s.chain.states = 17;
   s.chain.nominal_postures = 42.5;
-  s.calibration.calibrated = true;
-  s.calibration.log_scale = -3.25;
-  s.calibration.count_exponent = 0.5;
-  s.calibration.uniform_mix = 0.05;
+  info.calibration.calibrated = true;
+  info.calibration.log_scale = -3.25;
+  info.calibration.count_exponent = 0.5;
+  info.calibration.uniform_mix = 0.05;
+  info.calibration.key = prediction::CalibrationKey::kProgress;
   s.scorer = prediction::ScorerKind::kBoth;
   s.speed.hypotheses = 7;
   s.speed.index_rate = 12.5;
   s.speed.prior_log_sd = 0.2;
-  s.calibration.key = prediction::CalibrationKey::kProgress;
   s.progress_step = 0.015;
   s.outlier_weight = 0.003;
   s.outlier_per_class = true;
   s.outlier_per_hypothesis = false;
-  info.classifier = s;
   const model::MotionModel with(info, m->human_model().params(), m->grid(), m->classes());
   const auto back = model::ParseBundle(model::SerializeBundle(with));
-  ASSERT_TRUE(back->info().classifier.has_value());
-  EXPECT_EQ(back->info().classifier->chain.states, 17);
-  EXPECT_DOUBLE_EQ(back->info().classifier->chain.nominal_postures, 42.5);
-  EXPECT_DOUBLE_EQ(back->info().classifier->calibration.log_scale, -3.25);
-  EXPECT_DOUBLE_EQ(back->info().classifier->calibration.uniform_mix, 0.05);
-  EXPECT_EQ(back->info().classifier->scorer, prediction::ScorerKind::kBoth);
-  EXPECT_EQ(back->info().classifier->speed.hypotheses, 7);
-  EXPECT_DOUBLE_EQ(back->info().classifier->speed.index_rate, 12.5);
-  EXPECT_DOUBLE_EQ(back->info().classifier->speed.prior_log_sd, 0.2);
-  EXPECT_EQ(back->info().classifier->calibration.key, prediction::CalibrationKey::kProgress);
-  EXPECT_DOUBLE_EQ(back->info().classifier->progress_step, 0.015);
-  EXPECT_DOUBLE_EQ(ClassifierFromModel(*back)->progress_step, 0.015);
-  EXPECT_DOUBLE_EQ(back->info().classifier->outlier_weight, 0.003);
-  EXPECT_TRUE(back->info().classifier->outlier_per_class);
-  EXPECT_FALSE(back->info().classifier->outlier_per_hypothesis);
+  const model::ClassifierConfig& k = back->info().classifier;
+  EXPECT_EQ(k.chain.states, 17);
+  EXPECT_DOUBLE_EQ(k.chain.nominal_postures, 42.5);
+  EXPECT_DOUBLE_EQ(back->info().calibration.log_scale, -3.25);
+  EXPECT_DOUBLE_EQ(back->info().calibration.uniform_mix, 0.05);
+  EXPECT_EQ(back->info().calibration.key, prediction::CalibrationKey::kProgress);
+  EXPECT_EQ(k.scorer, prediction::ScorerKind::kBoth);
+  EXPECT_EQ(k.speed.hypotheses, 7);
+  EXPECT_DOUBLE_EQ(k.speed.index_rate, 12.5);
+  EXPECT_DOUBLE_EQ(k.speed.prior_log_sd, 0.2);
+  EXPECT_DOUBLE_EQ(k.progress_step, 0.015);
+  EXPECT_DOUBLE_EQ(k.outlier_weight, 0.003);
+  EXPECT_TRUE(k.outlier_per_class);
+  EXPECT_FALSE(k.outlier_per_hypothesis);
   {
-    const std::shared_ptr<const prediction::ClassifierModel> cm = ClassifierFromModel(*back);
+    const std::shared_ptr<const prediction::ClassifierModel> cm = model::ClassifierFromModel(*back);
+    EXPECT_DOUBLE_EQ(cm->progress_step, 0.015);
+    EXPECT_EQ(cm->chains.size(), 3u) << "kBoth: a chain per class";
+    EXPECT_EQ(cm->mixtures.size(), 3u) << "kBoth: a speed mixture per class";
     ASSERT_EQ(cm->outliers.size(), 3u) << "one per class";
     EXPECT_DOUBLE_EQ(cm->outliers[2].weight(), 0.003);
     EXPECT_FALSE(cm->outlier_per_hypothesis);
     model::ModelInfo per_hypothesis = back->info();
-    per_hypothesis.classifier->outlier_per_hypothesis = true;
-    EXPECT_TRUE(ClassifierFromModel(model::MotionModel(per_hypothesis, m->human_model().params(),
-                                                       m->grid(), m->classes()))
-                    ->outlier_per_hypothesis);
+    per_hypothesis.classifier.outlier_per_hypothesis = true;
+    EXPECT_TRUE(
+        model::ClassifierFromModel(
+            model::MotionModel(per_hypothesis, m->human_model().params(), m->grid(), m->classes()))
+            ->outlier_per_hypothesis);
     model::ModelInfo off = back->info();
-    off.classifier->outlier_weight = 0.0;
+    off.classifier.outlier_weight = 0.0;
     const model::MotionModel without(off, m->human_model().params(), m->grid(), m->classes());
-    EXPECT_TRUE(ClassifierFromModel(without)->outliers.empty());
+    EXPECT_TRUE(model::ClassifierFromModel(without)->outliers.empty());
   }
-  // A progress key without a progress step is refused when read.
-  info.classifier->progress_step = 0.0;
-  const model::MotionModel broken(info, m->human_model().params(), m->grid(), m->classes());
-  EXPECT_THROW((void)model::ParseBundle(model::SerializeBundle(broken)), std::invalid_argument);
+  // A progress key without a progress step is refused.
+  info.classifier.progress_step = 0.0;
+  EXPECT_THROW(model::MotionModel(info, m->human_model().params(), m->grid(), m->classes()),
+               std::invalid_argument);
   // Holdout on its own training library uses the stored calibration.
   const EvalResult r = RunHoldout(*back, lib, SmallParams());
   EXPECT_EQ(r.trajectories, 12);
@@ -539,6 +547,7 @@ TEST(Bundle, StoresTheCalibrationAndReadsOldBundlesAsUncalibrated) {
   EXPECT_EQ(r.outcomes.back().index, 3);
   EXPECT_EQ(r.outcomes.back().source, lib.classes[2].trajectories[3].source);
   EXPECT_DOUBLE_EQ(r.calibration.log_scale, -3.25);
+  EXPECT_EQ(r.classifier.chain.states, 17) << "the bundle's settings, as used";
   EXPECT_GE(r.rows.back().recognition, 0.9);
 }
 
@@ -554,60 +563,53 @@ TEST(CalibrateClassifier, ApproximateLeaveOneOutMatchesTheExactOne) {
   // As few hand Gaussians as posture ones for 8 motions a class: with 10-20 of them each one
   // rests on a trajectory or two, and removing one trajectory's moments (the approximation)
   // no longer resembles refitting without it.
-  tp.classifier_hand_components = 4;
-  const std::shared_ptr<const model::MotionModel> m = model::TrainMotionModel(lib, tp);
-  ASSERT_TRUE(m->info().classifier.has_value());
-  EXPECT_EQ(m->info().classifier->relative_dofs, model::DefaultRelativeDofs());
-  EXPECT_FALSE(m->info().classifier->calibration.calibrated);
-  EXPECT_NEAR(m->info().classifier->speed.index_rate, 30.0, 1e-9)
-      << "index-only motions of 100 samples at the nominal 30 Hz";
-  EvalParams p = SmallParams();
-  p.hand_weight = tp.classifier_hand_weight;
-  p.hand_components = tp.classifier_hand_components;
-  p.gmm.covariance_floor = tp.classifier_covariance_floor;
-  p.time_scale = tp.classifier_time_scale;
+  tp.classifier.hand_components = 4;
   // Knot scales are compared at posture counts (a progress key places its knots differently on
   // the two score sets, and its early scales trade off against the mixes).
-  p.calibration_key = prediction::CalibrationKey::kDistinctPostures;
-  const model::ClassifierSettings fast = CalibrateClassifier(*m, lib, p);
-  ASSERT_TRUE(fast.calibration.calibrated);
-  EXPECT_FALSE(fast.calibration.knot_postures.empty());
-  EXPECT_EQ(fast.calibration.fitted_samples, 24 * 20);
-  EXPECT_LT(fast.calibration.fitted_nll, std::log(3.0)) << "better than uniform";
+  tp.classifier.calibration_key = prediction::CalibrationKey::kDistinctPostures;
+  const std::shared_ptr<const model::MotionModel> m = model::TrainMotionModel(lib, tp);
+  EXPECT_EQ(m->info().classifier.relative_dofs, model::DefaultRelativeDofs());
+  EXPECT_NEAR(m->info().classifier.speed.index_rate, 30.0, 1e-9)
+      << "index-only motions of 100 samples at the nominal 30 Hz";
+  const prediction::Calibration& fast = m->info().calibration;
+  ASSERT_TRUE(fast.calibrated);
+  EXPECT_FALSE(fast.knot_postures.empty());
+  EXPECT_EQ(fast.fitted_samples, 24 * 20);
+  EXPECT_LT(fast.fitted_nll, std::log(3.0)) << "better than uniform";
+  EvalParams p = SmallParams();
+  p.classifier = tp.classifier;
   const EvalResult exact = RunLeaveOneOut(lib, p);
   // Both fits explain their scores about equally well.
-  EXPECT_NEAR(fast.calibration.fitted_nll, exact.calibration.fitted_nll,
-              0.25 * exact.calibration.fitted_nll);
+  EXPECT_NEAR(fast.fitted_nll, exact.calibration.fitted_nll, 0.25 * exact.calibration.fitted_nll);
   // Scales where the motion is under way (in the rest prefix, n = 10, the posterior is near
   // uniform and the scale trades off against the mix, so it is not identified).
   for (const int n : {40, 90}) {
-    const double ratio = prediction::CalibrationScale(fast.calibration, n) /
-                         prediction::CalibrationScale(exact.calibration, n);
+    const double ratio =
+        prediction::CalibrationScale(fast, n) / prediction::CalibrationScale(exact.calibration, n);
     EXPECT_GT(ratio, 0.5) << "n = " << n;
     EXPECT_LT(ratio, 2.0) << "n = " << n;
   }
   // The served classifier: relative features, the stored calibration, after a bundle round trip.
-  model::ModelInfo info = m->info();
-  info.classifier = fast;
-  const model::MotionModel calibrated(info, m->human_model().params(), m->grid(), m->classes());
-  const auto back = model::ParseBundle(model::SerializeBundle(calibrated));
-  const auto cm = ClassifierFromModel(*back);
+  const auto back = model::ParseBundle(model::SerializeBundle(*m));
+  const auto cm = model::ClassifierFromModel(*back);
   EXPECT_EQ(cm->relative_dofs, model::DefaultRelativeDofs());
-  EXPECT_EQ(cm->calibration.knot_scales, fast.calibration.knot_scales);
+  EXPECT_EQ(cm->calibration.knot_scales, fast.knot_scales);
   // The hand expert of the trained bundle is served as the classifier's companion.
   ASSERT_TRUE(cm->companion);
-  EXPECT_DOUBLE_EQ(cm->companion_weight, tp.classifier_hand_weight);
+  EXPECT_DOUBLE_EQ(cm->companion_weight, tp.classifier.hand_weight);
   EXPECT_EQ(cm->companion->features, prediction::FeatureKind::kHandDisplacement);
   ASSERT_EQ(cm->companion->mixtures.size(), 3u);
   for (const prediction::SpeedMixture& mix : cm->companion->mixtures) {
-    EXPECT_EQ(mix.hypotheses(), (fast.speed.hypotheses + 1) / 2) << "half the speed grid";
+    EXPECT_EQ(mix.hypotheses(), (back->info().classifier.speed.hypotheses + 1) / 2)
+        << "half the speed grid";
   }
   EXPECT_FALSE(cm->companion->outliers.empty()) << "with the posture experts' outlier model";
   model::ModelInfo without_hand = back->info();
-  without_hand.classifier->hand_weight = 0.0;
-  EXPECT_FALSE(ClassifierFromModel(model::MotionModel(without_hand, m->human_model().params(),
-                                                      m->grid(), m->classes()))
-                   ->companion);
+  without_hand.classifier.hand_weight = 0.0;
+  EXPECT_FALSE(
+      model::ClassifierFromModel(
+          model::MotionModel(without_hand, m->human_model().params(), m->grid(), m->classes()))
+          ->companion);
   const EvalResult holdout = RunHoldout(*back, lib, SmallParams());
   EXPECT_GE(holdout.rows.back().recognition, 0.9);
 }
@@ -617,16 +619,15 @@ TEST(CalibrateClassifier, RefusesMismatchedLibraries) {
   model::TrainingParams tp;
   tp.gmm.components = 4;
   tp.threads = 2;
+  tp.classifier.calibrate = false;
   const std::shared_ptr<const model::MotionModel> m = model::TrainMotionModel(lib, tp);
   motion::MotionLibrary fewer = lib;
   fewer.classes.pop_back();
-  EXPECT_THROW((void)CalibrateClassifier(*m, fewer, SmallParams()), std::invalid_argument);
+  EXPECT_THROW((void)model::CalibrateClassifier(*m, fewer, 2), std::invalid_argument);
   motion::MotionLibrary single = lib;
   single.classes[1].trajectories.resize(1);
-  EXPECT_THROW((void)CalibrateClassifier(*m, single, SmallParams()), std::invalid_argument);
-  tp.classifier_gmm = false;
-  const std::shared_ptr<const model::MotionModel> none = model::TrainMotionModel(lib, tp);
-  EXPECT_THROW((void)CalibrateClassifier(*none, lib, SmallParams()), std::invalid_argument);
+  EXPECT_THROW((void)model::CalibrateClassifier(*m, single, 2), std::invalid_argument);
+  EXPECT_THROW((void)model::CalibrateClassifier(*m, lib, 0), std::invalid_argument);
 }
 
 }  // namespace

@@ -316,7 +316,7 @@ TEST(Switch, OnlyAbsoluteFeaturesTakeWhereThePersonStandsAsEvidence) {
     t.q.row(static_cast<int>(motion::HumanDof::kPelvisTransX)).array() += 0.25;
   }
   SwitchParams relative_params = SmallSwitch();
-  relative_params.common.training.classifier_relative_dofs = model::DefaultRelativeDofs();
+  relative_params.common.training.classifier.relative_dofs = model::DefaultRelativeDofs();
   const SwitchResult relative = RunSwitch(Shared().library, Shared().facing, relative_params);
   const SwitchResult relative_shifted = RunSwitch(shifted, Shared().facing, relative_params);
   const SwitchResult& absolute = Switch();  // the experiments' default, as the paper

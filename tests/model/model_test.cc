@@ -6,12 +6,14 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <stdexcept>
 
 #include "core/model/bundle.h"
+#include "core/model/recognizer.h"
 #include "core/model/training.h"
 #include "core/motion/library.h"
 #include "core/prediction/classifier.h"
@@ -153,79 +155,134 @@ TEST_F(BundleTest, RoundTripsExactly) {
 }
 
 TEST_F(BundleTest, StoresTheClassifierGmmsAndSettings) {
-  ASSERT_TRUE(model_->info().classifier.has_value());
   const std::shared_ptr<const MotionModel> back = ParseBundle(SerializeBundle(*model_));
-  ASSERT_TRUE(back->info().classifier.has_value());
-  EXPECT_EQ(back->info().classifier->relative_dofs, DefaultRelativeDofs());
-  EXPECT_DOUBLE_EQ(back->info().classifier->time_scale, 1.0);
-  EXPECT_GT(model_->info().classifier->progress_step, 0.0) << "measured on the library";
-  EXPECT_DOUBLE_EQ(back->info().classifier->progress_step,
-                   model_->info().classifier->progress_step);
-  EXPECT_DOUBLE_EQ(back->info().classifier->outlier_weight, ClassifierSettings().outlier_weight);
-  EXPECT_GT(back->info().classifier->outlier_weight, 0.0)
-      << "trained bundles use the outlier model";
-  EXPECT_TRUE(back->info().classifier->outlier_per_hypothesis);
-  EXPECT_FALSE(back->info().classifier->outlier_per_class);
+  const ClassifierConfig& k = back->info().classifier;
+  EXPECT_EQ(k.relative_dofs, DefaultRelativeDofs());
+  EXPECT_DOUBLE_EQ(k.time_scale, 1.0);
+  EXPECT_GT(model_->info().classifier.progress_step, 0.0) << "measured on the library";
+  EXPECT_GT(model_->info().classifier.chain.nominal_postures, 0.0) << "measured on the library";
+  EXPECT_GT(model_->info().classifier.speed.index_rate, 0.0) << "measured on the library";
+  EXPECT_DOUBLE_EQ(k.progress_step, model_->info().classifier.progress_step);
+  EXPECT_DOUBLE_EQ(k.outlier_weight, ClassifierConfig().outlier_weight);
+  EXPECT_GT(k.outlier_weight, 0.0) << "trained bundles use the outlier model";
+  EXPECT_TRUE(k.outlier_per_hypothesis);
+  EXPECT_FALSE(k.outlier_per_class);
+  EXPECT_EQ(k.calibration_key, ClassifierConfig().calibration_key);
+  EXPECT_EQ(k.calibration_loss, ClassifierConfig().calibration_loss);
+  EXPECT_TRUE(back->info().calibration.calibrated) << "trained models are calibrated";
+  EXPECT_EQ(back->info().calibration.knot_scales, model_->info().calibration.knot_scales);
   for (int c = 0; c < 2; ++c) {
     ASSERT_TRUE(back->classes()[c].classifier_gmm);
     EXPECT_EQ(back->classes()[c].classifier_gmm->means(),
               model_->classes()[c].classifier_gmm->means());
   }
-  // Relative DoF without classifier GMMs are refused.
+  // A class without its classifier GMM is refused.
   std::vector<ClassModel> classes = model_->classes();
   classes[1].classifier_gmm = nullptr;
   EXPECT_THROW(MotionModel(model_->info(), model_->human_model().params(), model_->grid(), classes),
                std::invalid_argument);
+  // So is a classifier whose measured settings were never measured.
+  ModelInfo unmeasured = model_->info();
+  unmeasured.classifier.speed.index_rate = 0.0;
+  EXPECT_THROW(
+      MotionModel(unmeasured, model_->human_model().params(), model_->grid(), model_->classes()),
+      std::invalid_argument);
 }
 
-// A bundle written before the classifier GMMs, the piecewise calibration and the relative
-// features (those keys absent from the payload) still loads, as the old classifier.
-TEST_F(BundleTest, ReadsBundlesFromBeforeTheClassifierGmms) {
-  const std::string bytes = SerializeBundle(*model_);
+// The bundle's payload with `edit` applied, re-framed with a valid length and checksum.
+std::string EditedBundle(const std::string& bytes, const std::function<void(nlohmann::json&)>& edit,
+                         uint32_t version = kBundleFormatVersion) {
   nlohmann::json doc = nlohmann::json::from_cbor(bytes.begin() + 24, bytes.end());
-  for (const char* key :
-       {"knot_postures", "knot_scales", "knot_mixes", "relative_dofs", "classifier_time_scale",
-        "calibration_key", "progress_step", "outlier_weight", "outlier_per_class",
-        "outlier_per_hypothesis", "hand_weight"}) {
-    ASSERT_EQ(doc["info"]["classifier"].erase(key), 1u) << key;
-  }
-  for (nlohmann::json& c : doc["classes"]) {
-    ASSERT_EQ(c.erase("classifier_gmm"), 1u);
-    ASSERT_EQ(c.erase("hand_gmm"), 1u);
-  }
+  edit(doc);
   const std::vector<uint8_t> payload = nlohmann::json::to_cbor(doc);
-  std::string old = bytes.substr(0, 24);
-  for (int i = 0; i < 8; ++i) old[12 + i] = static_cast<char>((payload.size() >> (8 * i)) & 0xff);
+  std::string out = bytes.substr(0, 24);
+  for (int i = 0; i < 4; ++i) out[8 + i] = static_cast<char>((version >> (8 * i)) & 0xff);
+  for (int i = 0; i < 8; ++i) out[12 + i] = static_cast<char>((payload.size() >> (8 * i)) & 0xff);
   const uint32_t crc = static_cast<uint32_t>(
       crc32(crc32(0L, Z_NULL, 0), payload.data(), static_cast<uInt>(payload.size())));
-  for (int i = 0; i < 4; ++i) old[20 + i] = static_cast<char>((crc >> (8 * i)) & 0xff);
-  old.append(reinterpret_cast<const char*>(payload.data()), payload.size());
-  const std::shared_ptr<const MotionModel> back = ParseBundle(old);
-  ASSERT_TRUE(back->info().classifier.has_value());
-  EXPECT_TRUE(back->info().classifier->relative_dofs.empty());
-  EXPECT_TRUE(back->info().classifier->calibration.knot_postures.empty());
-  EXPECT_EQ(back->info().classifier->time_scale, 0.0);
-  EXPECT_EQ(back->info().classifier->calibration.key,
-            prediction::CalibrationKey::kDistinctPostures);
-  EXPECT_EQ(back->info().classifier->progress_step, 0.0);
-  EXPECT_EQ(back->info().classifier->outlier_weight, 0.0) << "scored as before: no outlier model";
-  EXPECT_FALSE(back->info().classifier->outlier_per_class);
-  EXPECT_FALSE(back->info().classifier->outlier_per_hypothesis);
-  EXPECT_FALSE(back->classes()[0].classifier_gmm);
-  EXPECT_EQ(back->info().classifier->hand_weight, 0.0) << "scored as before: no hand expert";
-  EXPECT_FALSE(back->classes()[0].hand_gmm);
+  for (int i = 0; i < 4; ++i) out[20 + i] = static_cast<char>((crc >> (8 * i)) & 0xff);
+  out.append(reinterpret_cast<const char*>(payload.data()), payload.size());
+  return out;
+}
+
+// Every classifier setting and the calibration are required: a bundle missing one (as those of
+// the earlier format were) is refused with the field's path, and the earlier format version is
+// refused as a whole.
+TEST_F(BundleTest, RefusesBundlesMissingClassifierFields) {
+  const std::string bytes = SerializeBundle(*model_);
+  EXPECT_EQ(SerializeBundle(*ParseBundle(EditedBundle(bytes, [](nlohmann::json&) {}))), bytes);
+  for (const char* key : {"relative_dofs", "time_scale", "scorer", "progress_step",
+                          "outlier_weight", "hand_weight", "calibration_key", "frame_period"}) {
+    const std::string edited =
+        EditedBundle(bytes, [&](nlohmann::json& doc) { doc["info"]["classifier"].erase(key); });
+    try {
+      (void)ParseBundle(edited);
+      ADD_FAILURE() << "a bundle without classifier." << key << " must be refused";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_THAT(e.what(), HasSubstr(key));
+    }
+  }
+  const std::string no_calibration =
+      EditedBundle(bytes, [](nlohmann::json& doc) { doc["info"].erase("calibration"); });
+  EXPECT_THROW((void)ParseBundle(no_calibration), std::invalid_argument);
+  const std::string no_gmm =
+      EditedBundle(bytes, [](nlohmann::json& doc) { doc["classes"][0].erase("classifier_gmm"); });
+  EXPECT_THROW((void)ParseBundle(no_gmm), std::invalid_argument);
+  const std::string bad_scorer = EditedBundle(
+      bytes, [](nlohmann::json& doc) { doc["info"]["classifier"]["scorer"] = "fast"; });
+  try {
+    (void)ParseBundle(bad_scorer);
+    ADD_FAILURE() << "an unknown scorer must be refused";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("\"chain\", \"speed\", \"both\""));
+  }
+  try {
+    (void)ParseBundle(EditedBundle(
+        bytes, [](nlohmann::json&) {}, 1));
+    ADD_FAILURE() << "format version 1 must be refused";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("version 1"));
+  }
+}
+
+// The one training function calibrates the served classifier unless told not to, and its
+// calibration is the one CalibrateClassifier fits for the uncalibrated model on the same library.
+TEST(Training, CalibratesTheServedClassifierUnlessToldNot) {
+  const motion::MotionLibrary lib = TinyLibrary(4);
+  TrainingParams p = SmallParams();
+  const std::shared_ptr<const MotionModel> served = TrainMotionModel(lib, p);
+  p.classifier.calibrate = false;
+  const std::shared_ptr<const MotionModel> plain = TrainMotionModel(lib, p);
+  EXPECT_TRUE(served->info().calibration.calibrated);
+  EXPECT_FALSE(plain->info().calibration.calibrated);
+  EXPECT_FALSE(ClassifierFromModel(*plain)->calibration.calibrated);
+  const prediction::Calibration again = CalibrateClassifier(*plain, lib, 1);
+  EXPECT_EQ(again.knot_postures, served->info().calibration.knot_postures);
+  EXPECT_EQ(again.knot_scales, served->info().calibration.knot_scales);
+  EXPECT_EQ(again.knot_mixes, served->info().calibration.knot_mixes);
+  EXPECT_EQ(again.key, prediction::CalibrationKey::kProgress);
+  EXPECT_EQ(ClassifierFromModel(*served)->calibration.knot_scales, again.knot_scales);
+  // Calibration needs two trajectories per class to hold one out.
+  TrainingParams calibrating = SmallParams();
+  calibrating.gmm.components = 2;
+  try {
+    (void)TrainMotionModel(TinyLibrary(1), calibrating);
+    ADD_FAILURE() << "calibrating on one trajectory per class must be refused";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr(">= 2 trajectories per class"));
+  }
 }
 
 TEST_F(BundleTest, StoresTheHandExpert) {
-  const TrainingParams defaults;
-  ASSERT_GT(defaults.classifier_hand_weight, 0.0) << "trained bundles carry the hand expert";
-  EXPECT_DOUBLE_EQ(model_->info().classifier->hand_weight, defaults.classifier_hand_weight);
+  const ClassifierConfig defaults;
+  ASSERT_GT(defaults.hand_weight, 0.0) << "trained bundles carry the hand expert";
+  EXPECT_DOUBLE_EQ(model_->info().classifier.hand_weight, defaults.hand_weight);
   const std::shared_ptr<const MotionModel> back = ParseBundle(SerializeBundle(*model_));
-  EXPECT_DOUBLE_EQ(back->info().classifier->hand_weight, defaults.classifier_hand_weight);
+  EXPECT_DOUBLE_EQ(back->info().classifier.hand_weight, defaults.hand_weight);
   for (int c = 0; c < 2; ++c) {
     ASSERT_TRUE(model_->classes()[c].hand_gmm);
     EXPECT_EQ(model_->classes()[c].hand_gmm->dim(), 4);
-    EXPECT_EQ(model_->classes()[c].hand_gmm->components(), defaults.classifier_hand_components);
+    EXPECT_EQ(model_->classes()[c].hand_gmm->components(), defaults.hand_components);
     ASSERT_TRUE(back->classes()[c].hand_gmm);
     EXPECT_EQ(back->classes()[c].hand_gmm->means(), model_->classes()[c].hand_gmm->means());
     EXPECT_EQ(back->classes()[c].hand_gmm->covariances(),
@@ -241,7 +298,7 @@ TEST_F(BundleTest, StoresTheHandExpert) {
     EXPECT_NE(std::string(e.what()).find("no hand GMM"), std::string::npos) << e.what();
   }
   ModelInfo off = model_->info();
-  off.classifier->hand_weight = 0.0;
+  off.classifier.hand_weight = 0.0;
   EXPECT_NO_THROW(MotionModel(off, model_->human_model().params(), model_->grid(), classes));
   classes[1].hand_gmm = model_->classes()[1].classifier_gmm;
   EXPECT_THROW(MotionModel(off, model_->human_model().params(), model_->grid(), classes),
@@ -251,17 +308,17 @@ TEST_F(BundleTest, StoresTheHandExpert) {
 TEST(Training, HandExpertIsOptionalAndValidated) {
   const motion::MotionLibrary lib = TinyLibrary(3);
   TrainingParams p = SmallParams();
-  p.classifier_hand_weight = 0.0;
+  p.classifier.hand_weight = 0.0;
   const std::shared_ptr<const MotionModel> without = TrainMotionModel(lib, p);
-  EXPECT_EQ(without->info().classifier->hand_weight, 0.0);
+  EXPECT_EQ(without->info().classifier.hand_weight, 0.0);
   EXPECT_FALSE(without->classes()[0].hand_gmm);
   for (const double bad :
        {-0.5, std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
-    p.classifier_hand_weight = bad;
+    p.classifier.hand_weight = bad;
     EXPECT_THROW((void)TrainMotionModel(lib, p), std::invalid_argument) << bad;
   }
   p = SmallParams();
-  p.classifier_hand_components = 0;
+  p.classifier.hand_components = 0;
   EXPECT_THROW((void)TrainMotionModel(lib, p), std::invalid_argument);
 }
 

@@ -55,6 +55,7 @@ model::TrainingParams FastTraining(int components, int samples, int regression, 
   tp.grid.voxel_size = voxel;
   tp.swept.surface_step = voxel / 2;
   tp.threads = 2;
+  tp.classifier.calibrate = false;
   return tp;
 }
 

@@ -8,11 +8,14 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <functional>
 #include <limits>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <random>
 #include <set>
@@ -23,6 +26,7 @@
 #include "core/model/bundle.h"
 #include "core/model/training.h"
 #include "core/motion/library.h"
+#include "core/motion/synth.h"
 #include "core/motion/trajectory.h"
 #include "foresight/v1/model_service.grpc.pb.h"
 #include "google/rpc/error_details.pb.h"
@@ -170,6 +174,41 @@ TrainOutcome Train(const std::shared_ptr<grpc::Channel>& channel,
   }
   out.status = stream->Finish();
   return out;
+}
+
+// The JSON path of the first element where `a` and `b` differ in type or bits (a float's exact
+// value, so that -0.0 and 0.0 differ), with both values; empty if they are the same.
+std::string FirstDifference(const nlohmann::json& a, const nlohmann::json& b,
+                            const std::string& path = "") {
+  const auto show = [](const nlohmann::json& v) {
+    if (!v.is_number_float()) return v.dump().substr(0, 80) + " (" + v.type_name() + ")";
+    char buf[64];
+    std::snprintf(buf, sizeof(buf), "%a (float)", v.get<double>());
+    return std::string(buf);
+  };
+  if (a.type() != b.type() || a.size() != b.size()) {
+    return path + ": " + show(a) + " vs " + show(b);
+  }
+  if (a.is_object()) {
+    for (auto it = a.begin(); it != a.end(); ++it) {
+      if (!b.contains(it.key())) return path + "/" + it.key() + ": missing";
+      std::string d = FirstDifference(it.value(), b[it.key()], path + "/" + it.key());
+      if (!d.empty()) return d;
+    }
+    return "";
+  }
+  if (a.is_array()) {
+    for (size_t i = 0; i < a.size(); ++i) {
+      std::string d = FirstDifference(a[i], b[i], path + "/" + std::to_string(i));
+      if (!d.empty()) return d;
+    }
+    return "";
+  }
+  if (a.is_number_float()) {
+    const double x = a.get<double>(), y = b.get<double>();
+    return std::memcmp(&x, &y, sizeof(x)) == 0 ? "" : path + ": " + show(a) + " vs " + show(b);
+  }
+  return a == b ? "" : path + ": " + show(a) + " vs " + show(b);
 }
 
 std::unique_ptr<grpc::ClientContext> Context() {
@@ -850,6 +889,76 @@ TEST(ServerE2e, TrainModelOnTheIros8RawRecordings) {
   }
   EXPECT_EQ(used, lib.total_trajectories());
   EXPECT_FALSE(r.model->training().synthetic());
+  ExpectCleanExit(server);
+}
+
+// The TrainModel RPC and `foresight train` are one training pipeline: with the same library,
+// parameters and seed they store the same bundle, calibrated classifier included. The bundles'
+// bytes are compared as written, not parsed and re-serialised (parsing renormalises each GMM's
+// mixing weights, which may move their last bits): the format header, then the CBOR payload, in
+// which only what a run records of itself (when it ran, how long it and each class's fit took) is
+// set to the CLI's values before re-encoding.
+TEST(ServerE2e, TrainModelRpcAndTheCliTrainTheSameBundle) {
+  TempDir dir;
+  motion::SynthParams sp;
+  sp.classes = 3;
+  sp.per_class = 4;
+  sp.seed = 9;
+  motion::WriteSyntheticLibrary(motion::SynthesizeLibrary(sp), dir.File("library"));
+  const std::string library_dir = dir.File("library") + "/compound";
+  const motion::MotionLibrary lib = motion::LoadLibrary(library_dir);
+
+  const pid_t cli = testing::Spawn(
+      FORESIGHT_CLIENT_BIN,
+      {"train", "--library", library_dir, "--out", dir.File("cli.fsb"), "--components", "3",
+       "--seed", "5", "--voxel-size", "0.1", "--surface-step", "0.05", "--threads", "1"},
+      dir.File("train.log"));
+  const testing::ProcessExit trained = testing::WaitExit(cli, std::chrono::minutes(5));
+  ASSERT_TRUE(trained.exited && trained.code == 0) << testing::ReadFile(dir.File("train.log"));
+  const std::string cli_bytes = testing::ReadFile(dir.File("cli.fsb"));
+
+  TempDir models;
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  v1::TrainModelStart start;
+  start.set_model_id("rpc");
+  for (const motion::MotionClass& c : lib.classes) start.add_class_names(c.name);
+  start.set_library_name(lib.path);
+  start.set_synthetic(lib.synthetic);
+  start.mutable_options()->set_components(3);
+  start.mutable_options()->set_seed(5);
+  start.mutable_options()->set_voxel_size(0.1);
+  start.mutable_options()->set_surface_step(0.05);
+  const TrainOutcome r = Train(server.channel(), TrainMessages(lib, start));
+  ASSERT_TRUE(r.status.ok()) << r.status.error_message() << "\n" << server.log();
+  const std::string rpc_bytes = testing::ReadFile(models.File("rpc.fsb"));
+  const std::shared_ptr<const model::MotionModel> rpc = model::ParseBundle(rpc_bytes);
+  EXPECT_TRUE(rpc->info().calibration.calibrated) << "the RPC serves a calibrated posterior";
+
+  // Magic and format version; the payload length and its checksum follow and may differ.
+  constexpr size_t kVersionEnd = 12;
+  constexpr size_t kHeaderSize = 24;
+  ASSERT_GT(cli_bytes.size(), kHeaderSize);
+  ASSERT_GT(rpc_bytes.size(), kHeaderSize);
+  EXPECT_EQ(rpc_bytes.substr(0, kVersionEnd), cli_bytes.substr(0, kVersionEnd));
+  const std::string cli_payload = cli_bytes.substr(kHeaderSize);
+  const nlohmann::json cli_doc = nlohmann::json::from_cbor(cli_payload);
+  nlohmann::json rpc_doc = nlohmann::json::from_cbor(rpc_bytes.substr(kHeaderSize));
+  ASSERT_EQ(nlohmann::json::to_cbor(cli_doc),
+            std::vector<uint8_t>(cli_payload.begin(), cli_payload.end()))
+      << "re-encoding a payload must reproduce its bytes for this comparison to hold";
+  EXPECT_NE(rpc_doc["info"]["created_utc"], "");
+  for (const char* run_record : {"created_utc", "training_seconds"}) {
+    rpc_doc["info"][run_record] = cli_doc["info"][run_record];
+  }
+  ASSERT_EQ(rpc_doc["classes"].size(), cli_doc["classes"].size());
+  for (size_t c = 0; c < rpc_doc["classes"].size(); ++c) {
+    rpc_doc["classes"][c]["stats"]["fit_seconds"] = cli_doc["classes"][c]["stats"]["fit_seconds"];
+  }
+  const std::vector<uint8_t> rpc_payload = nlohmann::json::to_cbor(rpc_doc);
+  EXPECT_TRUE(rpc_payload == std::vector<uint8_t>(cli_payload.begin(), cli_payload.end()))
+      << "the RPC's bundle differs from `foresight train`'s; first difference (CLI vs RPC) at "
+      << FirstDifference(cli_doc, rpc_doc);
   ExpectCleanExit(server);
 }
 

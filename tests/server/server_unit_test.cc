@@ -73,6 +73,7 @@ std::shared_ptr<const model::MotionModel> TinyModel() {
     p.grid.voxel_size = 0.1;
     p.swept.surface_step = 0.05;
     p.threads = 1;
+    p.classifier.calibrate = false;
     return model::TrainMotionModel(lib, p);
   }();
   return m;
@@ -395,8 +396,16 @@ TEST(TrainingRequest, FillsDefaultsAndBuildsTheLibrary) {
   EXPECT_TRUE(r.params().auto_grid);
   EXPECT_DOUBLE_EQ(r.params().grid.voxel_size, 0.05);
   EXPECT_DOUBLE_EQ(r.params().swept.surface_step, 0.02);
+  EXPECT_TRUE(r.params().classifier.calibrate) << "the RPC trains a calibrated classifier";
   ASSERT_TRUE(r.Add(Traj(0, 5)).ok());
   EXPECT_FALSE(r.Complete().ok());
+  ASSERT_TRUE(r.Add(Traj(1, 4)).ok());
+  // One trajectory in a class cannot be held out to calibrate the classifier.
+  const grpc::Status single = r.Complete();
+  EXPECT_EQ(single.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(single.error_message().find("needs at least 2 per class"), std::string::npos)
+      << single.error_message();
+  ASSERT_TRUE(r.Add(Traj(0, 5)).ok());
   ASSERT_TRUE(r.Add(Traj(1, 4)).ok());
   EXPECT_TRUE(r.Complete().ok());
   const motion::Trajectory& t = r.library().classes[0].trajectories[0];
@@ -405,7 +414,7 @@ TEST(TrainingRequest, FillsDefaultsAndBuildsTheLibrary) {
   EXPECT_DOUBLE_EQ(t.q(3, 2), 0.02 + 0.04 * 3);  // posture-major positions[12 n + d] -> q(d, n)
   EXPECT_TRUE(t.timed);
   EXPECT_DOUBLE_EQ(t.time(4), 0.4);
-  EXPECT_EQ(r.postures(), 9);
+  EXPECT_EQ(r.postures(), 18);
 }
 
 TEST(TrainingRequest, UnwrapsAngles) {

@@ -32,6 +32,7 @@ const Fixture& Shared() {
     model::TrainingParams tp;
     tp.gmm.components = 4;
     tp.threads = 2;
+    tp.classifier.calibrate = false;
     f->model = model::TrainMotionModel(f->library, tp);
     f->world = BuildPlanningWorld(
         planning::LoadScene(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json"));
