@@ -46,6 +46,15 @@ if(FORESIGHT_BUILD_SERVER)
   find_package(gRPC CONFIG REQUIRED)   # from libgrpc-dev; needs protobuf-compiler-grpc installed
 endif()
 
+# The real recordings (never part of the repository): beside the source tree, or beside the
+# directory holding it (a git worktree); tests that need them skip when they are absent.
+set(_foresight_data "${PROJECT_SOURCE_DIR}/../shared/data/mainprice2013")
+if(NOT EXISTS "${_foresight_data}" AND EXISTS "${PROJECT_SOURCE_DIR}/../../shared/data/mainprice2013")
+  set(_foresight_data "${PROJECT_SOURCE_DIR}/../../shared/data/mainprice2013")
+endif()
+get_filename_component(_foresight_data "${_foresight_data}" ABSOLUTE)
+set(FORESIGHT_DATA_DIR "${_foresight_data}" CACHE PATH "Directory of the mainprice2013 recordings")
+
 add_subdirectory(core)
 if(FORESIGHT_BUILD_SERVER)
   add_subdirectory(proto)

@@ -9,10 +9,16 @@ if(TARGET foresight::planning)
 endif()
 
 # occupancy_bench: occupancy refresh per tick vs full recomputation, and swept-volume builds.
-get_filename_component(FORESIGHT_BENCH_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data/mainprice2013" ABSOLUTE)
+set(FORESIGHT_BENCH_DATA_DIR "${FORESIGHT_DATA_DIR}")
 add_executable(occupancy_bench occupancy_bench.cc)
 target_link_libraries(occupancy_bench PRIVATE foresight::occupancy benchmark::benchmark)
 target_compile_definitions(occupancy_bench PRIVATE FORESIGHT_DATA_DIR="${FORESIGHT_BENCH_DATA_DIR}")
+
+# keypoint_bench: fitting the human model to Azure Kinect keypoints, warm and cold.
+add_executable(keypoint_bench keypoint_bench.cc)
+target_link_libraries(keypoint_bench PRIVATE foresight::motion benchmark::benchmark)
+target_include_directories(keypoint_bench PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(keypoint_bench PRIVATE FORESIGHT_DATA_DIR="${FORESIGHT_DATA_DIR}")
 
 # classifier_bench: online classifier update per posture vs rescoring the prefix.
 add_executable(classifier_bench classifier_bench.cc)
@@ -24,7 +30,7 @@ target_include_directories(classifier_bench PRIVATE ${PROJECT_SOURCE_DIR})
 add_executable(gmm_bench gmm_bench.cc)
 target_link_libraries(gmm_bench PRIVATE foresight::prediction foresight::motion benchmark::benchmark
   Threads::Threads)
-get_filename_component(FORESIGHT_GMM_BENCH_DATA "${PROJECT_SOURCE_DIR}/../shared/data/mainprice2013" ABSOLUTE)
+set(FORESIGHT_GMM_BENCH_DATA "${FORESIGHT_DATA_DIR}")
 get_filename_component(FORESIGHT_GMM_BENCH_PEER "${PROJECT_SOURCE_DIR}/../shared/peers/sklearn_gmm_loo.py" ABSOLUTE)
 target_compile_definitions(gmm_bench PRIVATE
   FORESIGHT_DATA_DIR="${FORESIGHT_GMM_BENCH_DATA}"

@@ -18,9 +18,8 @@ target_link_libraries(foresight PRIVATE foresight::model foresight::motion fores
   foresight::client_output CLI11::CLI11)
 # `foresight experiment`: the paper's experiments, with the default scenes and recordings' paths.
 target_link_libraries(foresight PRIVATE foresight::experiment)
-get_filename_component(FORESIGHT_DEFAULT_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data/mainprice2013" ABSOLUTE)
 set_source_files_properties(experiment.cc PROPERTIES COMPILE_DEFINITIONS
-  "FORESIGHT_DEFAULT_DATA_DIR=\"${FORESIGHT_DEFAULT_DATA_DIR}\";FORESIGHT_SCENES_DIR=\"${PROJECT_SOURCE_DIR}/scenes\"")
+  "FORESIGHT_DEFAULT_DATA_DIR=\"${FORESIGHT_DATA_DIR}\";FORESIGHT_SCENES_DIR=\"${PROJECT_SOURCE_DIR}/scenes\"")
 # RPC subcommands (probe, replay) when the gRPC API is built.
 if(TARGET foresight::proto)
   target_sources(foresight PRIVATE probe.cc replay.cc rpc_channel.cc)

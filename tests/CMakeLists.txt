@@ -1,5 +1,4 @@
-# The real recordings live beside the repository; tests that need them skip when absent.
-get_filename_component(FORESIGHT_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data/mainprice2013" ABSOLUTE)
+# The real recordings: FORESIGHT_DATA_DIR (the top-level CMakeLists.txt finds them).
 
 # foresight_add_test(NAME name SOURCES ... LIBS ...): one GoogleTest executable per module.
 function(foresight_add_test)

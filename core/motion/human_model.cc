@@ -12,6 +12,8 @@ namespace {
 
 constexpr double kMinStep = 0.002;  // m; below it a body would carry millions of points
 constexpr std::size_t kMaxCachedSteps = 16;
+// Centre of the Herakles head sphere in the zero-pose pelvis frame (models.md 2.3).
+const Eigen::Vector3d kHeadCentre(0.0576, -0.0049, 0.6827);
 
 std::string Vec(const Eigen::Vector3d& v) {
   std::ostringstream s;
@@ -82,6 +84,8 @@ HumanModel::HumanModel(const HumanModelParams& params)
   CheckFinite(p.p_PS, "p_PS");
   CheckFinite(p.p_PE, "p_PE");
   CheckFinite(p.p_PW, "p_PW");
+  CheckFinite(p.p_PH, "p_PH");
+  CheckPositive(p.palm_length, "palm_length");
   CheckPositive(p.hand_length, "hand_length");
   CheckPositive(p.pelvis_radius, "pelvis_radius");
   CheckPositive(p.torso_radius, "torso_radius");
@@ -107,6 +111,10 @@ HumanModel::HumanModel(const HumanModelParams& params)
                                 Vec(p.p_PE) + " and wrist " + Vec(p.p_PW) +
                                 " must be at least 1 mm apart (also with left_arm_trans " +
                                 std::to_string(p.left_arm_trans) + ")");
+  }
+  if (p.palm_length >= p.hand_length) {
+    throw std::invalid_argument("HumanModelParams: palm_length " + std::to_string(p.palm_length) +
+                                " must be below hand_length " + std::to_string(p.hand_length));
   }
   if (p.hand_length <= p.hand_radius) {
     throw std::invalid_argument("HumanModelParams: hand_length " + std::to_string(p.hand_length) +
@@ -139,8 +147,7 @@ HumanModel::HumanModel(const HumanModelParams& params)
   lateral(Body::kTorso, Eigen::Vector3d(0.0106, -0.0044, 0.4474), 0.2015, p.chest_radius);
   add(Body::kTorso, Eigen::Vector3d(0.0138, -0.0044, 0.50), Eigen::Vector3d(0.0138, -0.0044, 0.58),
       p.neck_radius, false);
-  add(Body::kTorso, Eigen::Vector3d(0.0576, -0.0049, 0.6827),
-      Eigen::Vector3d(0.0576, -0.0049, 0.6827), p.head_radius, false);
+  add(Body::kTorso, kHeadCentre, kHeadCentre, p.head_radius, false);
   // Right arm. The upper arm runs shoulder -> elbow; stretching, its far end follows rArmTrans.
   add(Body::kUpperArm, p.p_PS, p.p_PE, p.upper_arm_radius, p.stretch_upper_arm);
   if (p.stretch_upper_arm) {
@@ -250,6 +257,166 @@ std::vector<Eigen::Vector3d> HumanModel::JointPositions(
 Eigen::Vector3d HumanModel::HandPosition(const Eigen::Ref<const Eigen::VectorXd>& q) const {
   const BodyPoses poses = ComputePoses(q);
   return poses.X_WF * Eigen::Vector3d(params_.p_PW + params_.hand_length * u_forearm_);
+}
+
+const std::vector<std::string>& HumanModel::LandmarkNames() {
+  static const std::vector<std::string> kNames = {
+      "pelvis",        "mid_hip",        "right_hip",     "left_hip",    "lumbar",
+      "chest",         "neck_base",      "neck",          "head",        "right_clavicle",
+      "left_clavicle", "right_shoulder", "left_shoulder", "right_elbow", "right_wrist",
+      "right_palm",    "right_hand"};
+  return kNames;
+}
+
+int HumanModel::LandmarkIndex(std::string_view name) {
+  const std::vector<std::string>& names = LandmarkNames();
+  const auto it = std::find(names.begin(), names.end(), name);
+  return it == names.end() ? -1 : static_cast<int>(it - names.begin());
+}
+
+BodyPoint HumanModel::Landmark(std::string_view name) const {
+  const HumanModelParams& p = params_;
+  auto mirror = [](const Eigen::Vector3d& v) { return Eigen::Vector3d(v.x(), -v.y(), v.z()); };
+  const Eigen::Vector3d neck_base(p.p_PS.x(), 0.0, p.p_PS.z());
+  switch (LandmarkIndex(name)) {
+    case 0:  // pelvis: the free-flyer's origin, the point PelvisTransX/Y/Z place
+      return {Body::kPelvis, Eigen::Vector3d::Zero()};
+    case 1:  // mid_hip: between the hip joint centres
+      return {Body::kPelvis, Eigen::Vector3d(p.p_PH.x(), 0.0, p.p_PH.z())};
+    case 2:
+      return {Body::kPelvis, p.p_PH};
+    case 3:
+      return {Body::kPelvis, mirror(p.p_PH)};
+    case 4:  // lumbar: the point the torso turns about
+      return {Body::kTorso, p.p_PL};
+    case 5:  // chest: halfway up the spine from the lumbar joint to the shoulder line
+      return {Body::kTorso, 0.5 * (p.p_PL + neck_base)};
+    case 6:  // neck_base: between the shoulder joints
+      return {Body::kTorso, neck_base};
+    case 7:  // neck: the head's joint
+      return {Body::kTorso, p.p_PN};
+    case 8:  // head: the head sphere's centre
+      return {Body::kTorso, kHeadCentre};
+    case 9:
+      return {Body::kTorso, 0.5 * (neck_base + p.p_PS)};
+    case 10:
+      return {Body::kTorso, 0.5 * (neck_base + mirror(p.p_PS))};
+    case 11:
+      return {Body::kTorso, p.p_PS};
+    case 12:
+      return {Body::kTorso, mirror(p.p_PS)};
+    case 13:  // the elbow sits on the forearm: rArmTrans moves it
+      return {Body::kForearm, p.p_PE};
+    case 14:
+      return {Body::kForearm, p.p_PW};
+    case 15:
+      return {Body::kForearm, Eigen::Vector3d(p.p_PW + p.palm_length * u_forearm_)};
+    case 16:  // right_hand: the hand tip, as JointPositions and HandPosition
+      return {Body::kForearm, Eigen::Vector3d(p.p_PW + p.hand_length * u_forearm_)};
+    default:
+      break;
+  }
+  std::string known;
+  for (const std::string& n : LandmarkNames()) known += (known.empty() ? "" : ", ") + n;
+  throw std::invalid_argument("HumanModel: unknown landmark '" + std::string(name) +
+                              "' (known: " + known + ")");
+}
+
+void HumanModel::PointPositions(const Eigen::Ref<const Eigen::VectorXd>& q, double scale,
+                                const std::vector<BodyPoint>& points,
+                                Eigen::Ref<Eigen::Matrix3Xd> p_W) const {
+  Points(q, scale, points, &p_W, nullptr);
+}
+
+void HumanModel::PointJacobian(const Eigen::Ref<const Eigen::VectorXd>& q, double scale,
+                               const std::vector<BodyPoint>& points,
+                               Eigen::Ref<Eigen::Matrix3Xd> p_W,
+                               Eigen::Ref<Eigen::MatrixXd> J_W) const {
+  Points(q, scale, points, &p_W, &J_W);
+}
+
+void HumanModel::Points(const Eigen::Ref<const Eigen::VectorXd>& q, double scale,
+                        const std::vector<BodyPoint>& points, Eigen::Ref<Eigen::Matrix3Xd>* p_W,
+                        Eigen::Ref<Eigen::MatrixXd>* J_W) const {
+  if (!(std::isfinite(scale) && scale > 0.0)) {
+    throw std::invalid_argument("HumanModel::PointPositions: scale " + std::to_string(scale) +
+                                " must be finite and > 0");
+  }
+  const Eigen::Index n = static_cast<Eigen::Index>(points.size());
+  if (p_W->cols() != n || (J_W != nullptr && (J_W->rows() != 3 * n || J_W->cols() != kHumanDof))) {
+    throw std::invalid_argument("HumanModel::PointPositions: outputs are not shaped for " +
+                                std::to_string(n) + " points");
+  }
+  const BodyPoses poses = ComputePoses(q);
+  const Eigen::Vector3d t = poses.X_WP.translation();
+  // Unscaled world positions first: the Jacobian's lever arms are taken from them.
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const BodyPoint& b = points[static_cast<std::size_t>(i)];
+    p_W->col(i) = PoseOf(poses, b.body) * b.p_B;
+  }
+  if (J_W != nullptr) {
+    J_W->setZero();
+    auto dof = [&q](HumanDof d) { return q(static_cast<int>(d)); };
+    // World axes of the revolute DoFs, each after the rotations before it in the chain.
+    const Eigen::Matrix3d& R_P = poses.X_WP.linear();
+    const Eigen::Matrix3d R_PX =
+        R_P * Eigen::AngleAxisd(dof(HumanDof::kTorsoX), Eigen::Vector3d::UnitX());
+    const Eigen::Matrix3d R_PXY =
+        R_PX * Eigen::AngleAxisd(dof(HumanDof::kTorsoY), Eigen::Vector3d::UnitY());
+    const Eigen::Matrix3d& R_T = poses.X_WT.linear();
+    const Eigen::Matrix3d R_TX =
+        R_T * Eigen::AngleAxisd(dof(HumanDof::kShoulderX), Eigen::Vector3d::UnitX());
+    const Eigen::Matrix3d R_TXZ =
+        R_TX * Eigen::AngleAxisd(dof(HumanDof::kShoulderZ), Eigen::Vector3d::UnitZ());
+    const Eigen::Matrix3d& R_U = poses.X_WU.linear();
+    const Eigen::Vector3d axes[] = {Eigen::Vector3d::UnitZ(),
+                                    R_P.col(0),
+                                    R_PX.col(1),
+                                    R_PXY.col(2),
+                                    R_T.col(0),
+                                    R_TX.col(2),
+                                    Eigen::Vector3d(-R_TXZ.col(1)),
+                                    R_U.col(2)};
+    const int axis_dof[] = {
+        static_cast<int>(HumanDof::kPelvisRotZ), static_cast<int>(HumanDof::kTorsoX),
+        static_cast<int>(HumanDof::kTorsoY),     static_cast<int>(HumanDof::kTorsoZ),
+        static_cast<int>(HumanDof::kShoulderX),  static_cast<int>(HumanDof::kShoulderZ),
+        static_cast<int>(HumanDof::kShoulderY),  static_cast<int>(HumanDof::kElbowZ)};
+    const Eigen::Vector3d c_L = poses.X_WP * params_.p_PL;
+    const Eigen::Vector3d c_S = poses.X_WT * params_.p_PS;
+    const Eigen::Vector3d c_E = poses.X_WF * params_.p_PE;
+    const Eigen::Vector3d centres[] = {t, c_L, c_L, c_L, c_S, c_S, c_S, c_E};
+    // How many of the revolute axes above move a point on each body (they are chain ordered).
+    auto axes_moving = [](Body body) {
+      switch (body) {
+        case Body::kPelvis:
+          return 1;
+        case Body::kTorso:
+          return 4;
+        case Body::kUpperArm:
+          return 7;
+        case Body::kForearm:
+          return 8;
+      }
+      return 0;
+    };
+    const Eigen::Vector3d u_W = scale * (R_U * u_arm_);
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const BodyPoint& b = points[static_cast<std::size_t>(i)];
+      auto rows = J_W->middleRows<3>(3 * i);
+      rows.leftCols<3>().setIdentity();
+      const Eigen::Vector3d p = p_W->col(i);
+      for (int k = 0; k < axes_moving(b.body); ++k) {
+        rows.col(axis_dof[k]) = scale * axes[k].cross(p - centres[k]);
+      }
+      if (b.body == Body::kForearm) rows.col(static_cast<int>(HumanDof::kArmTrans)) = u_W;
+    }
+  }
+  if (scale != 1.0) {
+    p_W->colwise() -= t;
+    *p_W *= scale;
+    p_W->colwise() += t;
+  }
 }
 
 std::vector<Capsule> HumanModel::Capsules(const Eigen::Ref<const Eigen::VectorXd>& q) const {

@@ -6,6 +6,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/motion/trajectory.h"
@@ -38,6 +39,11 @@ struct HumanModelParams {
   Eigen::Vector3d p_PE = Eigen::Vector3d(-0.007033, -0.446428, 0.430224);
   // Right wrist position in the pelvis frame at zero pose and rArmTrans = 0.
   Eigen::Vector3d p_PW = Eigen::Vector3d(-0.004259, -0.697, 0.43478);
+  // Right hip joint centre in the pelvis frame (the left mirrors it, y -> -y); Herakles rHip.
+  Eigen::Vector3d p_PH = Eigen::Vector3d(0.0225, -0.1010, -0.0860);
+  // Palm centre past the wrist along the forearm, m (de Leva's wrist to third knuckle, 0.086 for
+  // a 1.74 m man, at the model's 1.87 m).
+  double palm_length = 0.09;
   // Hand length past the wrist along the forearm, m (to the fingertips; the Herakles hand
   // boxes reach 0.21 past the wrist). The hand capsule's far end reaches this point.
   double hand_length = 0.21;
@@ -61,6 +67,17 @@ struct HumanModelParams {
   // rArmTrans (m) up to which the stretching upper arm's surface points keep the requested
   // spacing; beyond it the axial spacing grows in proportion (the data span 0.07-0.13).
   double sampling_arm_trans_max = 0.15;
+};
+
+// The rigid bodies of the human model; every point of the body moves with one of them (the left
+// arm and the head are fixed on the torso).
+enum class HumanBody { kPelvis, kTorso, kUpperArm, kForearm };
+
+// A point rigidly attached to one body: p_B is where it sits in the pelvis frame of the zero
+// (T-) pose at rArmTrans = 0 (the frame HumanModelParams' points are given in), m.
+struct BodyPoint {
+  HumanBody body = HumanBody::kPelvis;
+  Eigen::Vector3d p_B = Eigen::Vector3d::Zero();
 };
 
 // Forward kinematics and body geometry of the 12-DoF human. Immutable for its users and
@@ -92,6 +109,28 @@ class HumanModel {
   // Throws as JointPositions.
   [[nodiscard]] Eigen::Vector3d HandPosition(const Eigen::Ref<const Eigen::VectorXd>& q) const;
 
+  // Named anatomical landmarks of the model, the points a body tracker's keypoints are matched
+  // to (joint centres, the hip and shoulder girdle, the hand): see LandmarkNames() for the list
+  // and Landmark() for where each sits.
+  static const std::vector<std::string>& LandmarkNames();
+  // The landmark called `name`. Throws std::invalid_argument listing the names for an unknown one.
+  [[nodiscard]] BodyPoint Landmark(std::string_view name) const;
+  // Index of `name` in LandmarkNames(), or -1.
+  [[nodiscard]] static int LandmarkIndex(std::string_view name);
+
+  // World positions of `points` on a person `scale` times the model's size (every length of the
+  // body, rArmTrans included, multiplied about the pelvis origin; q's pelvis translation stays in
+  // world metres) into p_W (cols = points). Throws std::invalid_argument for a bad q (as
+  // JointPositions), a scale that is not finite and > 0, or p_W not 3 x points.size().
+  void PointPositions(const Eigen::Ref<const Eigen::VectorXd>& q, double scale,
+                      const std::vector<BodyPoint>& points, Eigen::Ref<Eigen::Matrix3Xd> p_W) const;
+  // PointPositions and the Jacobian d p_W / d q into J_W: rows 3i..3i+2 for point i, cols = the
+  // kHumanDof DoFs (m per m, m per rad). Neither allocates. Throws as PointPositions, and for J_W
+  // not 3 points.size() x kHumanDof.
+  void PointJacobian(const Eigen::Ref<const Eigen::VectorXd>& q, double scale,
+                     const std::vector<BodyPoint>& points, Eigen::Ref<Eigen::Matrix3Xd> p_W,
+                     Eigen::Ref<Eigen::MatrixXd> J_W) const;
+
   // The body as capsules in the world frame, in CapsuleNames() order: pelvis, lower torso,
   // chest, neck, head (a sphere: a == b), right upper arm, right forearm, right hand, left upper
   // arm, left forearm, left hand (the left arm at rest). Throws as JointPositions.
@@ -112,8 +151,7 @@ class HumanModel {
   [[nodiscard]] std::vector<int> SurfacePointsPerCapsule(double step) const;
 
  private:
-  // Frames the capsules are rigidly attached to.
-  enum class Body { kPelvis, kTorso, kUpperArm, kForearm };
+  using Body = HumanBody;
   // A capsule in its body's frame (zero-pose pelvis coordinates) plus an orthonormal frame
   // whose z is the capsule axis, used to lay out surface points.
   struct BodyCapsule {
@@ -141,6 +179,9 @@ class HumanModel {
   };
 
   BodyPoses ComputePoses(const Eigen::Ref<const Eigen::VectorXd>& q) const;
+  void Points(const Eigen::Ref<const Eigen::VectorXd>& q, double scale,
+              const std::vector<BodyPoint>& points, Eigen::Ref<Eigen::Matrix3Xd>* p_W,
+              Eigen::Ref<Eigen::MatrixXd>* J_W) const;
   const Eigen::Isometry3d& PoseOf(const BodyPoses& poses, Body body) const;
   std::shared_ptr<const SurfaceLayout> LayoutFor(double step) const;
   std::shared_ptr<const SurfaceLayout> BuildLayout(double step) const;

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "core/common/demand.h"
+#include "core/common/strict_json.h"
 
 namespace foresight::planning {
 namespace {
@@ -153,35 +154,6 @@ Eigen::VectorXd ReadJointVector(const ObjectReader& r, const std::string& key,
   return q;
 }
 
-json ParseStrict(const std::string& text, const std::string& source) {
-  // nlohmann keeps the last of duplicate keys silently; a scene with two "torso" keys is a
-  // mistake, so track the keys of every open object.
-  std::vector<std::set<std::string>> open;
-  std::string duplicate;
-  const json::parser_callback_t callback = [&](int /*depth*/, json::parse_event_t event,
-                                               json& parsed) {
-    if (event == json::parse_event_t::object_start) {
-      open.emplace_back();
-    } else if (event == json::parse_event_t::object_end) {
-      if (!open.empty()) open.pop_back();
-    } else if (event == json::parse_event_t::key && !open.empty()) {
-      const std::string key = parsed.get<std::string>();
-      if (!open.back().insert(key).second && duplicate.empty()) duplicate = key;
-    }
-    return true;
-  };
-  json j;
-  try {
-    j = json::parse(text, callback);
-  } catch (const json::exception& e) {
-    throw std::invalid_argument(source + ": invalid JSON: " + e.what());
-  }
-  if (!duplicate.empty()) {
-    throw std::invalid_argument(source + ": duplicate key '" + duplicate + "'");
-  }
-  return j;
-}
-
 }  // namespace
 
 Eigen::Isometry3d YawPose::ToIsometry() const {
@@ -203,7 +175,7 @@ int Scene::GoalIndex(const std::string& goal_name) const {
 
 Scene ParseScene(const std::string& json_text, const std::string& source,
                  const std::string& base_dir) {
-  const json root = ParseStrict(json_text, source);
+  const json root = ParseStrictJson(json_text, source);
   const ObjectReader top(root, "", source,
                          {"format", "version", "name", "description", "provenance", "workspace",
                           "distance_field", "obstacles", "human", "robot"});

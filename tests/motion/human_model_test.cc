@@ -1,5 +1,6 @@
 #include "core/motion/human_model.h"
 
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -437,6 +438,121 @@ TEST(HumanModelTest, CopiesAndThreadsGiveTheSameSurfacePoints) {
   for (int t = 0; t < 8; ++t) {
     EXPECT_EQ(results[t], t % 2 ? expected03 : expected02) << "thread " << t;
   }
+}
+
+std::vector<BodyPoint> AllLandmarks(const HumanModel& model) {
+  std::vector<BodyPoint> points;
+  for (const std::string& name : HumanModel::LandmarkNames())
+    points.push_back(model.Landmark(name));
+  return points;
+}
+
+TEST(HumanModelTest, LandmarksFollowTheJointPositions) {
+  const HumanModel model;
+  std::mt19937_64 rng(3);
+  const std::vector<BodyPoint> points = AllLandmarks(model);
+  Eigen::Matrix3Xd p(3, static_cast<Eigen::Index>(points.size()));
+  for (int trial = 0; trial < 20; ++trial) {
+    const Eigen::VectorXd q = RandomPosture(rng);
+    model.PointPositions(q, 1.0, points, p);
+    const std::vector<Eigen::Vector3d> joints = model.JointPositions(q);
+    // JointNames(): pelvis, lumbar, neck, right_shoulder, right_elbow, right_wrist, right_hand.
+    for (std::size_t j = 0; j < joints.size(); ++j) {
+      const int landmark = HumanModel::LandmarkIndex(HumanModel::JointNames()[j]);
+      ASSERT_GE(landmark, 0) << HumanModel::JointNames()[j];
+      EXPECT_TRUE(p.col(landmark).isApprox(joints[j], 1e-12)) << HumanModel::JointNames()[j];
+    }
+    // The hips sit on the pelvis, mirrored; the palm between the wrist and the hand tip.
+    const auto at = [&](const char* name) {
+      return Eigen::Vector3d(p.col(HumanModel::LandmarkIndex(name)));
+    };
+    EXPECT_NEAR((at("right_hip") - at("pelvis")).norm(), (at("left_hip") - at("pelvis")).norm(),
+                1e-12);
+    EXPECT_TRUE(at("mid_hip").isApprox(0.5 * (at("right_hip") + at("left_hip")), 1e-12));
+    EXPECT_TRUE(
+        at("neck_base").isApprox(0.5 * (at("right_shoulder") + at("left_shoulder")), 1e-12));
+    const Eigen::Vector3d forearm = (at("right_wrist") - at("right_elbow")).normalized();
+    EXPECT_TRUE(
+        at("right_palm").isApprox(at("right_wrist") + model.params().palm_length * forearm, 1e-12));
+  }
+}
+
+TEST(HumanModelTest, BodyScaleMultipliesEveryLengthAboutThePelvis) {
+  const HumanModel model;
+  std::mt19937_64 rng(5);
+  const std::vector<BodyPoint> points = AllLandmarks(model);
+  const Eigen::Index n = static_cast<Eigen::Index>(points.size());
+  Eigen::Matrix3Xd unit(3, n);
+  Eigen::Matrix3Xd scaled(3, n);
+  for (int trial = 0; trial < 10; ++trial) {
+    const Eigen::VectorXd q = RandomPosture(rng);
+    model.PointPositions(q, 1.0, points, unit);
+    model.PointPositions(q, 1.15, points, scaled);
+    const Eigen::Vector3d t = q.head<3>();
+    for (Eigen::Index i = 0; i < n; ++i) {
+      EXPECT_TRUE((scaled.col(i) - t).isApprox(1.15 * (unit.col(i) - t), 1e-12));
+    }
+  }
+}
+
+TEST(HumanModelTest, PointJacobianMatchesFiniteDifferences) {
+  const HumanModel model;
+  std::mt19937_64 rng(7);
+  const std::vector<BodyPoint> points = AllLandmarks(model);
+  const Eigen::Index n = static_cast<Eigen::Index>(points.size());
+  Eigen::Matrix3Xd p(3, n);
+  Eigen::MatrixXd J(3 * n, kHumanDof);
+  Eigen::Matrix3Xd plus(3, n);
+  Eigen::Matrix3Xd minus(3, n);
+  for (const double scale : {1.0, 0.87}) {
+    for (int trial = 0; trial < 10; ++trial) {
+      const Eigen::VectorXd q = RandomPosture(rng);
+      model.PointJacobian(q, scale, points, p, J);
+      Eigen::Matrix3Xd direct(3, n);
+      model.PointPositions(q, scale, points, direct);
+      EXPECT_TRUE(p.isApprox(direct, 1e-14));
+      const double h = 1e-6;
+      for (int d = 0; d < kHumanDof; ++d) {
+        Eigen::VectorXd qp = q;
+        Eigen::VectorXd qm = q;
+        qp(d) += h;
+        qm(d) -= h;
+        model.PointPositions(qp, scale, points, plus);
+        model.PointPositions(qm, scale, points, minus);
+        const Eigen::Matrix3Xd numeric = (plus - minus) / (2 * h);
+        for (Eigen::Index i = 0; i < n; ++i) {
+          EXPECT_LT((J.block<3, 1>(3 * i, d) - numeric.col(i)).norm(), 1e-7)
+              << HumanModel::LandmarkNames()[static_cast<std::size_t>(i)] << " d/d "
+              << HumanDofNames()[d] << " scale " << scale;
+        }
+      }
+    }
+  }
+}
+
+TEST(HumanModelTest, UnknownLandmarksAndBadScalesOrShapesThrow) {
+  const HumanModel model;
+  EXPECT_EQ(HumanModel::LandmarkIndex("left_elbow"), -1);
+  try {
+    (void)model.Landmark("left_elbow");
+    ADD_FAILURE() << "no throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), ::testing::HasSubstr("left_elbow"));
+    EXPECT_THAT(e.what(), ::testing::HasSubstr("right_elbow"));  // the known names are listed
+  }
+  const std::vector<BodyPoint> points = {model.Landmark("right_wrist")};
+  Eigen::Matrix3Xd p(3, 1);
+  for (const double bad : {0.0, -1.0, std::numeric_limits<double>::quiet_NaN(),
+                           std::numeric_limits<double>::infinity()}) {
+    EXPECT_THROW(model.PointPositions(Zero(), bad, points, p), std::invalid_argument);
+  }
+  Eigen::Matrix3Xd wrong(3, 2);
+  EXPECT_THROW(model.PointPositions(Zero(), 1.0, points, wrong), std::invalid_argument);
+  Eigen::MatrixXd J(3, kHumanDof - 1);
+  EXPECT_THROW(model.PointJacobian(Zero(), 1.0, points, p, J), std::invalid_argument);
+  HumanModelParams bad;
+  bad.palm_length = bad.hand_length;
+  EXPECT_THROW(HumanModel{bad}, std::invalid_argument);
 }
 
 }  // namespace
