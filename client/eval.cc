@@ -3,6 +3,7 @@
 #include <iomanip>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -15,6 +16,7 @@
 #include "core/eval/evaluation.h"
 #include "core/model/bundle.h"
 #include "core/model/training.h"
+#include "core/motion/joint_set.h"
 #include "core/motion/library.h"
 #include "core/prediction/classifier.h"
 
@@ -41,14 +43,44 @@ struct EvalOptions {
   bool absolute = false;
   std::string calibration_key = "progress";
   std::string calibration_loss = "brier";
+  // What the classifier is fed: "angles" (the recorded postures) or "keypoints".
+  std::string input = "angles";
+  eval::KeypointInputParams keypoints;
+  bool given_body_scale = false;
 };
+
+// The keypoint input of the options (unset for angle input).
+std::optional<eval::KeypointInputParams> KeypointInput(const EvalOptions& o) {
+  if (o.input != "keypoints") return std::nullopt;
+  eval::KeypointInputParams k = o.keypoints;
+  k.estimate_body_scale = !o.given_body_scale;
+  eval::ValidateKeypointInputParams(k);
+  return k;
+}
+
+// What the fit through keypoints made of the test trajectories.
+void PrintKeypointFit(const eval::KeypointFitSummary& s, std::ostream& out) {
+  const eval::KeypointInputParams& k = s.params;
+  out << std::setprecision(3) << "keypoint input: " << k.joint_set << ", noise sd " << k.noise_sd
+      << " m, dropout " << k.dropout << ", body scale " << k.body_scale
+      << (k.estimate_body_scale ? " (estimated by the fit)" : " (given to the fit)") << ", seed "
+      << k.seed << "\n";
+  out << "  fits accepted " << s.accepted << " of " << s.frames << " frames, " << s.cold_starts
+      << " cold starts; residual mean " << std::setprecision(4) << s.residual_mean << " m\n";
+  out << "  joint-angle error (RMS over the angle DoFs) " << s.angle_rms << " rad; per DoF:";
+  for (int d = 0; d < motion::kHumanDof; ++d) {
+    if (motion::IsAngleDof(d))
+      out << " " << motion::HumanDofNames()[d] << " " << s.angle_rms_per_dof(d);
+  }
+  out << "\n  hand position error: RMS " << s.hand_rms << " m, median " << s.hand_p50
+      << ", 95th percentile " << s.hand_p95 << ", max " << s.hand_max << "\n";
+  out << "  estimated body scale over the trajectories: " << s.body_scale_min << " - "
+      << s.body_scale_max << "\n";
+}
 
 motion::MotionLibrary Load(const std::string& dir) {
   const motion::MotionLibrary library = motion::LoadLibrary(dir);
-  for (const motion::SkippedTrajectory& s : library.skipped) {
-    std::cerr << "skipped corrupt trajectory " << s.trajectory << " of " << s.file << " (line "
-              << s.first_line << "): " << s.reason << "\n";
-  }
+  PrintLibraryNotes(library, std::cerr);
   return library;
 }
 
@@ -102,6 +134,7 @@ void Report(const eval::EvalResult& r, const std::vector<eval::EvalResult>& runs
   }
   PrintWorstEceTest(eval::TestWorstEce(r), r.trajectories, std::cout);
   PrintCalibration(r.calibration, std::cout);
+  if (r.keypoint_fit) PrintKeypointFit(*r.keypoint_fit, std::cout);
   std::cout << "wrote " << o.out << (o.plot.empty() ? "" : ", " + o.plot)
             << (o.outcomes.empty() ? "" : ", " + o.outcomes) << "\n";
 }
@@ -114,9 +147,10 @@ void PrepareOutputs(const EvalOptions& o) {
 }
 
 int RunLoo(const EvalOptions& o) {
+  eval::EvalParams p;
+  p.keypoints = KeypointInput(o);
   PrepareOutputs(o);
   const motion::MotionLibrary library = Load(o.library);
-  eval::EvalParams p;
   p.gmm.components = o.components;
   p.gmm.seed = o.seed;
   p.gmm.restarts = o.em_restarts;
@@ -162,6 +196,7 @@ int RunLoo(const EvalOptions& o) {
   const eval::EvalResult r = eval::CombineSeeds(runs);
   std::ostringstream title;
   title << "leave-one-out, " << o.library << ", time warp " << o.time_warp;
+  if (p.keypoints) title << ", keypoint input";
   if (o.seeds > 1) {
     title << ", seeds " << o.seed << ".." << o.seed + static_cast<uint64_t>(o.seeds - 1);
   }
@@ -198,15 +233,17 @@ int RunHoldoutCmd(const EvalOptions& o) {
                  "`foresight eval loo --calibrate`); the posterior is "
                  "the uncalibrated softmax\n";
   }
-  const motion::MotionLibrary library = Load(o.library);
   eval::EvalParams p;
+  p.keypoints = KeypointInput(o);
+  const motion::MotionLibrary library = Load(o.library);
   p.time_warp = o.time_warp;
   p.threads = o.threads;
   ProgressBar bar("holdout");
   const eval::EvalResult r = eval::RunHoldout(
       *m, library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); });
   bar.Finish();
-  Report(r, {r}, o, "holdout, " + o.model + " on " + o.library);
+  Report(r, {r}, o,
+         "holdout, " + o.model + " on " + o.library + (p.keypoints ? ", keypoint input" : ""));
   return kExitOk;
 }
 
@@ -241,6 +278,39 @@ void CommonOptions(CLI::App* cmd, EvalOptions* o) {
       ->check(CLI::Range(1, 256));
   cmd->add_flag("!--no-reference", o->peer,
                 "Do not draw the paper's and the peer's points on the plot");
+  cmd->add_option("--input", o->input,
+                  "What the classifier is fed: angles (the recorded postures) or keypoints (each "
+                  "test trajectory, after --time-warp, turned into a body tracker's keypoints by "
+                  "the human model's forward kinematics, perturbed as the --keypoint-* options "
+                  "say, and fitted back by inverse kinematics frame by frame, as the server fits "
+                  "them; the calibration is still fitted on the recorded postures). Also prints "
+                  "the fit's joint-angle and hand position errors")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"angles", "keypoints"}));
+  cmd->add_option("--joint-set", o->keypoints.joint_set,
+                  "With --input keypoints: the tracker's joint set (azure_kinect: Azure Kinect "
+                  "Body Tracking's 32 joints; body_25: OpenPose BODY_25)")
+      ->capture_default_str()
+      ->check(CLI::IsMember(motion::BuiltinJointSetNames()));
+  cmd->add_option("--keypoint-noise", o->keypoints.noise_sd,
+                  "With --input keypoints: sd of the Gaussian noise on every keypoint "
+                  "coordinate, m")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 1.0));
+  cmd->add_option("--dropout", o->keypoints.dropout,
+                  "With --input keypoints: probability that a keypoint is missing from a frame")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 0.99));
+  cmd->add_option("--body-scale", o->keypoints.body_scale,
+                  "With --input keypoints: every length of the person's body times this (a "
+                  "person of another size); the fit estimates it from the first second")
+      ->capture_default_str()
+      ->check(CLI::Range(0.7, 1.4));
+  cmd->add_flag("--given-body-scale", o->given_body_scale,
+                "With --input keypoints: give the fit --body-scale instead of estimating it");
+  cmd->add_option("--keypoint-seed", o->keypoints.seed,
+                  "With --input keypoints: seed of the noise and dropout draws")
+      ->capture_default_str();
 }
 
 }  // namespace

@@ -38,6 +38,7 @@ struct TestOutcome {
 
 void CheckParams(const EvalParams& p) {
   model::ValidateClassifierConfig(p.classifier);
+  if (p.keypoints) ValidateKeypointInputParams(*p.keypoints);
   if (!(p.time_warp > 0.0) || !std::isfinite(p.time_warp)) {
     throw std::invalid_argument("time warp must be a finite factor > 0, got " +
                                 std::to_string(p.time_warp));
@@ -61,6 +62,25 @@ void CheckParams(const EvalParams& p) {
 }
 
 using common::ParallelFor;
+
+// The test stream of `test` (task k): as recorded, time-warped, or through keypoints (filling
+// *keypoints); `plain` is its unwarped recorded stream, reused when nothing changes it. Frames
+// at frame_period s.
+StreamScores TestStream(const std::shared_ptr<const prediction::ClassifierModel>& model,
+                        const motion::Trajectory& test, const EvalParams& params,
+                        double frame_period, int k, const StreamScores* plain,
+                        KeypointTrajectory* keypoints) {
+  if (!params.keypoints && params.time_warp == 1.0 && plain != nullptr) return *plain;
+  const motion::Trajectory moved =
+      params.time_warp == 1.0 ? test : TimeWarp(test, params.time_warp);
+  if (!params.keypoints) {
+    return model::StreamPrefixes(model, moved, params.fractions, frame_period);
+  }
+  *keypoints = FitThroughKeypoints(motion::HumanModel(), moved, *params.keypoints, frame_period,
+                                   static_cast<std::uint64_t>(k));
+  return model::StreamPrefixes(model, keypoints->fitted, params.fractions, frame_period,
+                               &keypoints->accepted);
+}
 
 std::vector<prediction::CalibrationSample> Samples(const std::vector<TestOutcome>& tests,
                                                    int exclude_fold,
@@ -385,6 +405,7 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   const FoldModels folds(library, params, result.classifier);
   const std::vector<Task> tasks = EveryTrajectory(library);
   std::vector<TestOutcome> tests(tasks.size());
+  std::vector<KeypointTrajectory> keypoint_tests(tasks.size());
   ParallelFor(static_cast<int>(tasks.size()), params.threads, progress, [&](int k) {
     const Task& task = tasks[k];
     const motion::Trajectory& test = library.classes[task.label].trajectories[task.index];
@@ -396,10 +417,7 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
     out.fold = task.index % params.calibration_folds;
     const double period = result.classifier.frame_period;
     out.plain = model::StreamPrefixes(cm, test, params.fractions, period);
-    out.warped =
-        params.time_warp == 1.0
-            ? out.plain
-            : model::StreamPrefixes(cm, TimeWarp(test, params.time_warp), params.fractions, period);
+    out.warped = TestStream(cm, test, params, period, k, &out.plain, &keypoint_tests[k]);
   });
 
   // Cross-fitted calibration: each test's posterior uses parameters fitted without its fold.
@@ -419,6 +437,9 @@ EvalResult RunLeaveOneOut(const motion::MotionLibrary& library, const EvalParams
   for (const motion::MotionClass& c : library.classes) result.class_names.push_back(c.name);
   result.seed = params.gmm.seed;
   result.trajectories = static_cast<int>(tests.size());
+  if (params.keypoints) {
+    result.keypoint_fit = SummariseKeypointFits(keypoint_tests, *params.keypoints);
+  }
   result.seconds = common::SecondsSince(start);
   return result;
 }
@@ -436,14 +457,14 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   if (tasks.empty()) throw std::invalid_argument("the library holds no trajectories");
   const double period = model.info().classifier.frame_period;
   std::vector<TestOutcome> tests(tasks.size());
+  std::vector<KeypointTrajectory> keypoint_tests(tasks.size());
   ParallelFor(static_cast<int>(tasks.size()), params.threads, progress, [&](int k) {
     const motion::Trajectory& t = library.classes[tasks[k].label].trajectories[tasks[k].index];
     tests[k].label = tasks[k].label;
     tests[k].index = tasks[k].index;
     tests[k].source = t.source;
     tests[k].fold = -1;
-    tests[k].warped =
-        model::StreamPrefixes(cm, TimeWarp(t, params.time_warp), params.fractions, period);
+    tests[k].warped = TestStream(cm, t, params, period, k, nullptr, &keypoint_tests[k]);
   });
   EvalResult result;
   result.calibration = cm->calibration;
@@ -455,6 +476,9 @@ EvalResult RunHoldout(const model::MotionModel& model, const motion::MotionLibra
   for (const model::ClassModel& c : model.classes()) result.class_names.push_back(c.name);
   result.seed = model.info().seed;
   result.trajectories = static_cast<int>(tests.size());
+  if (params.keypoints) {
+    result.keypoint_fit = SummariseKeypointFits(keypoint_tests, *params.keypoints);
+  }
   result.seconds = common::SecondsSince(start);
   return result;
 }

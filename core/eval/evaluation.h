@@ -4,11 +4,13 @@
 #include <functional>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <ostream>
 #include <string>
 #include <vector>
 
 #include "core/model/classifier_config.h"
+#include "core/eval/keypoint_input.h"
 #include "core/model/motion_model.h"
 #include "core/model/recognizer.h"
 #include "core/motion/library.h"
@@ -82,6 +84,10 @@ struct EvalParams {
   int threads = 2;
   // Observed fractions to report, each in (0, 1].
   std::vector<double> fractions = DefaultFractions();
+  // Set: every test trajectory (after the time warp) reaches the classifier as a body tracker's
+  // keypoints fitted back by inverse kinematics (FitThroughKeypoints); the calibration is still
+  // fitted on the recorded postures, as `foresight train` fits it. Unset: the recorded postures.
+  std::optional<KeypointInputParams> keypoints;
 };
 
 // What one test trajectory's stream showed at every reported fraction.
@@ -118,6 +124,8 @@ struct EvalResult {
   int classes = 0;
   int trajectories = 0;
   double seconds = 0.0;  // wall time
+  // With EvalParams::keypoints: the fit's errors over every test trajectory.
+  std::optional<KeypointFitSummary> keypoint_fit;
 };
 
 // Progress: `done` of `total` test trajectories scored.

@@ -207,7 +207,7 @@ std::shared_ptr<const prediction::ClassifierModel> ClassifierFromModel(const Mot
 
 StreamScores StreamPrefixes(const std::shared_ptr<const prediction::ClassifierModel>& model,
                             const motion::Trajectory& t, const std::vector<double>& fractions,
-                            double frame_period) {
+                            double frame_period, const std::vector<bool>* accepted) {
   prediction::MotionClassifier classifier(model);
   const int n = t.size();
   std::vector<int> prefix(fractions.size());
@@ -220,7 +220,9 @@ StreamScores StreamPrefixes(const std::shared_ptr<const prediction::ClassifierMo
   out.progress.resize(fractions.size());
   for (int i = 0; i < n; ++i) {
     const double time_s = t.timed ? t.time(i) - t.time(0) : i * frame_period;
-    classifier.Update(time_s, t.q.col(i));
+    if (accepted == nullptr || (*accepted)[static_cast<size_t>(i)]) {
+      classifier.Update(time_s, t.q.col(i));
+    }
     for (size_t f = 0; f < fractions.size(); ++f) {
       if (prefix[f] == i + 1) {
         out.scores[f] = classifier.scores();

@@ -64,10 +64,12 @@ struct StreamScores {
 
 // Streams `t` posture by posture through a fresh classifier of `model` (untimed postures
 // frame_period s apart) and records the scores when round(fraction * size) postures (at least 1)
-// have been seen, for every fraction in (0, 1].
+// have been seen, for every fraction in (0, 1]. With `accepted` (one per posture), the postures
+// it marks false are not fed (a refused keypoint fit) but still count towards the fractions.
 [[nodiscard]] StreamScores StreamPrefixes(
     const std::shared_ptr<const prediction::ClassifierModel>& model, const motion::Trajectory& t,
-    const std::vector<double>& fractions, double frame_period);
+    const std::vector<double>& fractions, double frame_period,
+    const std::vector<bool>* accepted = nullptr);
 
 // Appends one calibration sample per fraction of `stream` (true class `label`, keyed on `key`).
 void AppendCalibrationSamples(const StreamScores& stream, int label, prediction::CalibrationKey key,
