@@ -14,6 +14,7 @@
 #include "client/command.h"
 #include "client/output.h"
 #include "client/progress.h"
+#include "client/summary.h"
 #include "core/experiment/report.h"
 #include "core/motion/library.h"
 #include "core/motion/synth.h"
@@ -75,10 +76,7 @@ motion::MotionLibrary ChooseLibrary(const ExperimentOptions& o) {
     return motion::SynthesizeLibrary(sp);
   }
   motion::MotionLibrary library = motion::LoadLibrary(dir);
-  for (const motion::SkippedTrajectory& s : library.skipped) {
-    std::cerr << "skipped corrupt trajectory " << s.trajectory << " of " << s.file << " (line "
-              << s.first_line << "): " << s.reason << "\n";
-  }
+  PrintLibraryNotes(library, std::cerr);
   std::cout << "library: " << dir << (library.synthetic ? " (synthetic)" : "") << ", "
             << library.classes.size() << " classes, " << library.total_trajectories()
             << " motions\n";

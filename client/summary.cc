@@ -85,4 +85,26 @@ void PrintCalibration(const prediction::Calibration& cal, std::ostream& out) {
   out << line.str() << "\n";
 }
 
+void PrintLibraryNotes(const motion::MotionLibrary& library, std::ostream& out) {
+  for (const motion::SkippedTrajectory& s : library.skipped) {
+    out << "skipped corrupt trajectory " << s.trajectory << " of " << s.file << " (line "
+        << s.first_line << "): " << s.reason << "\n";
+  }
+  if (library.keypoint_fits.empty()) return;
+  int frames = 0;
+  int fitted = 0;
+  double residual = 0.0;
+  for (const motion::KeypointFileFit& f : library.keypoint_fits) {
+    out << std::setprecision(4) << "keypoints " << f.file << " (" << f.joint_set << "): fitted "
+        << f.fitted << " of " << f.frames << " frames, mean residual " << f.residual_mean
+        << " m, body scale " << f.body_scale << "\n";
+    frames += f.frames;
+    fitted += f.fitted;
+    residual += f.residual_mean * f.fitted;
+  }
+  out << "keypoint recordings: " << library.keypoint_fits.size() << " motions, fitted " << fitted
+      << " of " << frames << " frames by inverse kinematics, mean residual "
+      << (fitted > 0 ? residual / fitted : 0.0) << " m\n";
+}
+
 }  // namespace foresight::client

@@ -33,17 +33,16 @@ struct TrainOptions {
   bool absolute = false;
   double hand_weight = model::ClassifierConfig().hand_weight;
   int hand_components = model::ClassifierConfig().hand_components;
+  motion::KeypointFitParams keypoint_fit;
 };
 
 int RunTrain(const TrainOptions& o) {
   PrepareOutputFile(o.out);  // a long training never ends in a failed write
   motion::LibraryLoadOptions load;
   load.refuse_corrupt = o.strict;
+  load.keypoint_fit = o.keypoint_fit;
   const motion::MotionLibrary library = motion::LoadLibrary(o.library, load);
-  for (const motion::SkippedTrajectory& s : library.skipped) {
-    std::cerr << "skipped corrupt trajectory " << s.trajectory << " of " << s.file << " (line "
-              << s.first_line << "): " << s.reason << "\n";
-  }
+  PrintLibraryNotes(library, std::cerr);
   if (library.synthetic) std::cerr << "note: " << o.library << " is a SYNTHETIC library\n";
 
   model::TrainingParams params;
@@ -97,7 +96,9 @@ CommandRunner RegisterTrain(CLI::App& app) {
       "(GMR), compute the voxels the body sweeps along it, fit the online classifier (a GMM per "
       "class on the pelvis translation relative to the first posture, its posterior calibrated "
       "by approximate leave-one-out) and write a model bundle.");
-  cmd->add_option("--library", o->library, "Motion library directory (compound or raw layout)")
+  cmd->add_option("--library", o->library,
+                  "Motion library directory (compound or raw layout; raw motions may be "
+                  "body-tracker keypoint recordings, fitted by inverse kinematics)")
       ->required()
       ->check(CLI::ExistingDirectory);
   cmd->add_option("--out", o->out,
@@ -113,6 +114,11 @@ CommandRunner RegisterTrain(CLI::App& app) {
   cmd->add_option("--threads", o->threads, "Worker threads (0 = one per core)")
       ->capture_default_str()
       ->check(CLI::Range(0, 256));
+  cmd->add_option("--keypoint-max-residual", o->keypoint_fit.max_residual_rms,
+                  "Keypoint recordings in the library: a frame whose inverse-kinematics fit "
+                  "leaves a larger RMS residual (m) is left out of its motion")
+      ->capture_default_str()
+      ->check(CLI::Range(0.001, 10.0));
   cmd->add_flag("--strict", o->strict,
                 "Refuse a library holding corrupt trajectories instead of skipping them");
   cmd->add_option("--voxel-size", o->voxel_size, "Swept-volume voxel edge, m")

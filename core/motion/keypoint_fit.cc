@@ -72,6 +72,21 @@ KeypointFrame RenderKeypoints(const HumanModel& model, const JointSet& set,
   return frame;
 }
 
+void PerturbKeypoints(double noise_sd, double dropout, std::mt19937_64& rng, KeypointFrame* frame) {
+  if (!(std::isfinite(noise_sd) && noise_sd >= 0.0) || !(dropout >= 0.0 && dropout <= 1.0)) {
+    std::ostringstream msg;
+    msg << "PerturbKeypoints: noise sd " << noise_sd << " must be finite and >= 0, dropout "
+        << dropout << " in [0, 1]";
+    Invalid(msg.str());
+  }
+  std::normal_distribution<double> noise(0.0, 1.0);
+  std::uniform_real_distribution<double> uniform(0.0, 1.0);
+  for (Eigen::Index j = 0; j < frame->p.cols(); ++j) {
+    for (int c = 0; c < 3; ++c) frame->p(c, j) += noise_sd * noise(rng);
+    if (uniform(rng) < dropout) frame->confidence(j) = 0.0;
+  }
+}
+
 const std::array<std::pair<double, double>, kHumanDof>& DefaultFitRanges() {
   static const std::array<std::pair<double, double>, kHumanDof> kRanges = {{
       {-10.0, 10.0},            // PelvisTransX, m
@@ -505,6 +520,13 @@ KeypointFitResult KeypointFitter::Fit(double time_s, const KeypointFrame& frame)
   if (!std::isfinite(time_s)) Invalid("keypoint frame time must be finite");
   KeypointFitResult result;
   result.keypoints = Gather(frame);
+  if (has_fit_ && frame.p == last_frame_.p && frame.confidence == last_frame_.confidence) {
+    result = last_result_;
+    result.iterations = 0;
+    result.cold_start = false;
+    result.repeat = true;
+    return result;
+  }
   if (used_ < params_.min_keypoints) {
     result.status = KeypointFitStatus::kTooFewKeypoints;
     result.body_scale = scale_;
@@ -556,6 +578,9 @@ KeypointFitResult KeypointFitter::Fit(double time_s, const KeypointFrame& frame)
   result.status = KeypointFitStatus::kFitted;
   last_q_ = fit.q;
   has_fit_ = true;
+  last_result_ = result;
+  last_frame_.p = frame.p;  // same shape every frame: no allocation after the first
+  last_frame_.confidence = frame.confidence;
   if (!scale_settled_) {
     if (!first_time_) first_time_ = time_s;
     scale_ = scale;

@@ -3,6 +3,7 @@
 #include <Eigen/Core>
 #include <array>
 #include <optional>
+#include <random>
 #include <string>
 #include <utility>
 #include <vector>
@@ -32,6 +33,12 @@ using HumanPosture = Eigen::Matrix<double, kHumanDof, 1>;
 [[nodiscard]] KeypointFrame RenderKeypoints(const HumanModel& model, const JointSet& set,
                                             const Eigen::Ref<const Eigen::VectorXd>& q,
                                             double scale = 1.0);
+
+// What a body tracker adds to ideal keypoints: Gaussian noise of sd `noise_sd` (m) on every
+// coordinate, and each keypoint missing (confidence 0) with probability `dropout`; every joint of
+// the frame draws both, in column order. Throws std::invalid_argument for a negative or
+// non-finite sd or a dropout outside [0, 1].
+void PerturbKeypoints(double noise_sd, double dropout, std::mt19937_64& rng, KeypointFrame* frame);
 
 // How postures are fitted to keypoints: a damped Gauss-Newton (Levenberg-Marquardt) minimisation
 // of sum_i w_i |p_i(q) - y_i|^2 over the joints with a landmark, w_i = confidence * joint weight,
@@ -75,6 +82,7 @@ struct KeypointFitResult {
   int keypoints = 0;          // keypoints used
   int iterations = 0;         // minimisation iterations, summed over every start
   bool cold_start = false;    // fitted from generic starts (no previous fit, or it failed)
+  bool repeat = false;        // the frame repeated the last fitted one exactly
   double body_scale = 1.0;    // the person's size relative to the model used for this fit
 };
 
@@ -93,8 +101,10 @@ class KeypointFitter {
 
   // Fits the frame at time_s (s; frames in time order). A fitted frame becomes the next warm
   // start and (within the window) adds to the size estimate; any other leaves the state as it
-  // was. Throws std::invalid_argument when the frame's shape does not match the joint set or
-  // holds a non-finite value (ToKeypointFrame checks both).
+  // was. A frame exactly like the last fitted one (a tracker repeating its last skeleton) gets
+  // exactly the last fit again, so that it stays a repeat for the classifier. Throws
+  // std::invalid_argument when the frame's shape does not match the joint set or holds a non-finite
+  // value (ToKeypointFrame checks both).
   [[nodiscard]] KeypointFitResult Fit(double time_s, const KeypointFrame& frame);
 
   // The size used for the next fit (1 until an estimate exists).
@@ -156,6 +166,8 @@ class KeypointFitter {
 
   HumanPosture last_q_ = HumanPosture::Zero();
   bool has_fit_ = false;
+  KeypointFitResult last_result_;
+  KeypointFrame last_frame_;  // the last fitted frame, as given
   double scale_ = 1.0;
   bool scale_settled_ = false;
   std::optional<double> first_time_;

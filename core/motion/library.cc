@@ -1,14 +1,20 @@
 #include "core/motion/library.h"
 
 #include <algorithm>
+#include <array>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <limits>
 #include <map>
 #include <sstream>
 #include <stdexcept>
+#include <string_view>
+#include <utility>
+
+#include "core/motion/human_model.h"
 
 namespace foresight::motion {
 namespace {
@@ -258,6 +264,220 @@ Trajectory LoadRawFile(const std::string& path, const LibraryLoadOptions& option
   return traj;
 }
 
+std::array<std::string, 4> KeypointColumnNames(const std::string& joint) {
+  return {joint + "_x", joint + "_y", joint + "_z", joint + "_confidence"};
+}
+
+namespace {
+
+constexpr std::string_view kKeypointSuffixes[4] = {"_x", "_y", "_z", "_confidence"};
+
+// The joint and coordinate (0..3 = x, y, z, confidence) a keypoint column names, or -1.
+int KeypointColumn(std::string_view field, std::string* joint) {
+  for (int c = 0; c < 4; ++c) {
+    const std::string_view suffix = kKeypointSuffixes[c];
+    if (field.size() > suffix.size() &&
+        field.compare(field.size() - suffix.size(), suffix.size(), suffix) == 0) {
+      if (joint) *joint = std::string(field.substr(0, field.size() - suffix.size()));
+      return c;
+    }
+  }
+  return -1;
+}
+
+bool HasEveryDof(const std::vector<std::string_view>& header) {
+  for (const std::string_view name : HumanDofNames()) {
+    if (std::find(header.begin(), header.end(), name) == header.end()) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+bool IsKeypointHeader(std::string_view header_line) {
+  const std::vector<std::string_view> header = SplitFields(header_line);
+  if (HasEveryDof(header)) return false;
+  return std::any_of(header.begin(), header.end(),
+                     [](std::string_view f) { return KeypointColumn(f, nullptr) == 3; });
+}
+
+KeypointRecording LoadKeypointFile(const std::string& path, const JointSet* joints) {
+  const std::string text = ReadWholeFile(path);
+  const std::vector<std::string_view> lines = SplitLines(text);
+  if (lines.empty()) Fail(path, 1, 0, "empty file");
+  const std::vector<std::string_view> header = SplitFields(lines[0]);
+  int t_col = -1;
+  // Joint name -> its four columns (-1 while missing), in header order of first appearance.
+  std::vector<std::pair<std::string, std::array<int, 4>>> groups;
+  for (size_t c = 0; c < header.size(); ++c) {
+    if (header[c] == "t") t_col = static_cast<int>(c);
+    std::string joint;
+    const int coordinate = KeypointColumn(header[c], &joint);
+    if (coordinate < 0) continue;
+    auto it =
+        std::find_if(groups.begin(), groups.end(), [&](const auto& g) { return g.first == joint; });
+    if (it == groups.end()) {
+      groups.push_back({joint, {-1, -1, -1, -1}});
+      it = groups.end() - 1;
+    }
+    if (it->second[coordinate] >= 0) {
+      Fail(path, 1, static_cast<int>(c) + 1, "column '" + std::string(header[c]) + "' repeated");
+    }
+    it->second[coordinate] = static_cast<int>(c);
+  }
+  if (t_col < 0) Fail(path, 1, 0, "header has no 't' column");
+  if (groups.empty()) Fail(path, 1, 0, "header has no keypoint columns (<joint>_x, ...)");
+  KeypointRecording rec;
+  rec.source = BaseName(path);
+  if (joints != nullptr) {
+    rec.joints = *joints;
+  } else {
+    const JointSet* match = nullptr;
+    for (const std::string& name : BuiltinJointSetNames()) {
+      const JointSet* set = BuiltinJointSet(name);
+      const bool same = set->joints.size() == groups.size() &&
+                        std::all_of(groups.begin(), groups.end(),
+                                    [&](const auto& g) { return set->Find(g.first) >= 0; });
+      if (same) match = set;
+    }
+    if (match == nullptr) {
+      std::string known;
+      for (const std::string& n : BuiltinJointSetNames()) known += (known.empty() ? "" : ", ") + n;
+      Fail(path, 1, 0,
+           "its " + std::to_string(groups.size()) + " keypoint joints (first '" +
+               groups.front().first + "') are no built-in joint set's (" + known +
+               "): name a joint-map file for it");
+    }
+    rec.joints = *match;
+  }
+  // Columns of every joint of the set, in the set's order.
+  std::vector<std::array<int, 4>> columns;
+  for (const JointSet::Joint& j : rec.joints.joints) {
+    const auto it = std::find_if(groups.begin(), groups.end(),
+                                 [&](const auto& g) { return g.first == j.name; });
+    for (int c = 0; c < 4; ++c) {
+      if (it == groups.end() || it->second[c] < 0) {
+        Fail(path, 1, 0,
+             "header has no '" + KeypointColumnNames(j.name)[c] + "' column (joint set " +
+                 rec.joints.name + ")");
+      }
+    }
+    columns.push_back(it->second);
+  }
+  for (const auto& g : groups) {
+    if (rec.joints.Find(g.first) < 0) {
+      const int col = *std::max_element(g.second.begin(), g.second.end());
+      Fail(path, 1, col + 1, "joint '" + g.first + "' is not in joint set " + rec.joints.name);
+    }
+  }
+  std::vector<double> times;
+  const Eigen::Index n = static_cast<Eigen::Index>(rec.joints.joints.size());
+  for (size_t li = 1; li < lines.size(); ++li) {
+    const int line_no = static_cast<int>(li) + 1;
+    if (Trim(lines[li]).empty()) {
+      if (li + 1 == lines.size()) break;
+      Fail(path, line_no, 0, "empty line");
+    }
+    const std::vector<std::string_view> fields = SplitFields(lines[li]);
+    if (fields.size() != header.size()) {
+      Fail(path, line_no, 0,
+           "expected " + std::to_string(header.size()) + " columns as in the header, found " +
+               std::to_string(fields.size()));
+    }
+    const double t = ParseNumber(fields[t_col], path, line_no, t_col + 1);
+    if (!times.empty() && t < times.back()) {
+      std::ostringstream msg;
+      msg << "time goes backwards: t = " << fields[t_col] << " after " << times.back();
+      Fail(path, line_no, t_col + 1, msg.str());
+    }
+    times.push_back(t);
+    KeypointFrame frame{Eigen::Matrix3Xd(3, n), Eigen::VectorXd(n)};
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const std::array<int, 4>& col = columns[static_cast<size_t>(j)];
+      for (int c = 0; c < 3; ++c) {
+        const double v = ParseNumber(fields[col[c]], path, line_no, col[c] + 1);
+        if (std::abs(v) > kMaxKeypointCoordinate) {
+          std::ostringstream msg;
+          msg << "coordinate " << v << " beyond +-" << kMaxKeypointCoordinate << " m";
+          Fail(path, line_no, col[c] + 1, msg.str());
+        }
+        frame.p(c, j) = v;
+      }
+      const double confidence = ParseNumber(fields[col[3]], path, line_no, col[3] + 1);
+      if (!(confidence >= 0.0 && confidence <= 1.0)) {
+        Fail(path, line_no, col[3] + 1,
+             "confidence outside [0, 1]: '" + std::string(fields[col[3]]) + "'");
+      }
+      frame.confidence(j) = confidence;
+    }
+    rec.frames.push_back(std::move(frame));
+  }
+  if (times.size() < 2) Fail(path, static_cast<int>(lines.size()), 0, "fewer than 2 frames");
+  rec.time =
+      Eigen::Map<const Eigen::VectorXd>(times.data(), static_cast<Eigen::Index>(times.size()));
+  return rec;
+}
+
+std::string KeypointFileText(const KeypointRecording& recording) {
+  std::string text = "t";
+  for (const JointSet::Joint& j : recording.joints.joints) {
+    for (const std::string& c : KeypointColumnNames(j.name)) text += "," + c;
+  }
+  text += "\n";
+  char number[64];
+  for (size_t i = 0; i < recording.frames.size(); ++i) {
+    std::snprintf(number, sizeof(number), "%.6f", recording.time(static_cast<Eigen::Index>(i)));
+    text += number;
+    const KeypointFrame& f = recording.frames[i];
+    for (Eigen::Index j = 0; j < f.p.cols(); ++j) {
+      std::snprintf(number, sizeof(number), ",%.6f,%.6f,%.6f,%.3g", f.p(0, j), f.p(1, j), f.p(2, j),
+                    f.confidence(j));
+      text += number;
+    }
+    text += "\n";
+  }
+  return text;
+}
+
+Trajectory FitKeypointRecording(const KeypointRecording& recording, const HumanModel& model,
+                                const LibraryLoadOptions& options, KeypointFileFit* report) {
+  KeypointFitter fitter(model, recording.joints, options.keypoint_fit);
+  std::vector<double> times;
+  std::vector<double> values;
+  double residual = 0.0;
+  for (size_t i = 0; i < recording.frames.size(); ++i) {
+    const double t = recording.time(static_cast<Eigen::Index>(i));
+    const KeypointFitResult fit = fitter.Fit(t - recording.time(0), recording.frames[i]);
+    if (fit.status != KeypointFitStatus::kFitted) continue;
+    times.push_back(t);
+    values.insert(values.end(), fit.q.data(), fit.q.data() + kHumanDof);
+    residual += fit.residual_rms;
+  }
+  const int fitted = static_cast<int>(times.size());
+  if (report != nullptr) {
+    *report = {recording.source,
+               recording.joints.name,
+               static_cast<int>(recording.frames.size()),
+               fitted,
+               fitted > 0 ? residual / fitted : 0.0,
+               fitter.body_scale()};
+  }
+  if (fitted < 2) {
+    throw std::invalid_argument(recording.source + ": only " + std::to_string(fitted) + " of " +
+                                std::to_string(recording.frames.size()) +
+                                " keypoint frames fit the human model (residual above " +
+                                std::to_string(options.keypoint_fit.max_residual_rms) +
+                                " m or too few keypoints)");
+  }
+  Trajectory traj;
+  traj.timed = true;
+  traj.source = recording.source;
+  traj.time = Eigen::Map<const Eigen::VectorXd>(times.data(), fitted);
+  traj.q = Eigen::Map<const Eigen::MatrixXd>(values.data(), kHumanDof, fitted);
+  if (options.unwrap_angles) UnwrapAngles(&traj.q);
+  return traj;
+}
+
 namespace {
 
 // k for a file named "compound_<k>.csv" (k decimal, at most 6 digits), else -1.
@@ -311,10 +531,15 @@ MotionLibrary LoadRawLibrary(const fs::path& dir, const LibraryLoadOptions& opti
   const std::vector<std::string_view> header = SplitFields(lines[0]);
   int class_col = -1;
   int file_col = -1;
+  int set_col = -1;
   for (size_t c = 0; c < header.size(); ++c) {
     if (header[c] == "class") class_col = static_cast<int>(c);
     if (header[c] == "file") file_col = static_cast<int>(c);
+    if (header[c] == "joint_set") set_col = static_cast<int>(c);
   }
+  const HumanModel human;
+  std::map<std::string, JointSet> joint_maps;  // joint-map files read so far
+  std::vector<KeypointFileFit> fits;
   if (class_col < 0 || file_col < 0)
     Fail(labels_path, 1, 0, "header needs 'class' and 'file' columns");
 
@@ -341,10 +566,52 @@ MotionLibrary LoadRawLibrary(const fs::path& dir, const LibraryLoadOptions& opti
       Fail(labels_path, line_no, file_col + 1,
            "file must be a plain file name in the same directory");
     }
+    const std::string path = (dir / file).string();
+    const std::string set_name = set_col >= 0 ? std::string(fields[set_col]) : std::string();
     MotionClass& c = by_class[static_cast<int>(cls)];
-    c.trajectories.push_back(LoadRawFile((dir / file).string(), options));
+    const std::string first_line = [&] {
+      std::ifstream in(path, std::ios::binary);
+      std::string l;
+      std::getline(in, l);
+      return l;
+    }();
+    if (set_name.empty() && !IsKeypointHeader(first_line)) {
+      c.trajectories.push_back(LoadRawFile(path, options));
+      continue;
+    }
+    const JointSet* set = nullptr;
+    if (!set_name.empty()) {
+      set = BuiltinJointSet(set_name);
+      if (set == nullptr) {
+        const std::string& map_file = set_name;
+        if (map_file.find('/') != std::string::npos || map_file.find("..") != std::string::npos) {
+          Fail(labels_path, line_no, set_col + 1,
+               "joint_set must name a built-in joint set or a joint-map file in the same "
+               "directory");
+        }
+        auto it = joint_maps.find(map_file);
+        if (it == joint_maps.end()) {
+          if (!fs::exists(dir / map_file)) {
+            std::string known;
+            for (const std::string& n : BuiltinJointSetNames()) {
+              known += (known.empty() ? "" : ", ") + n;
+            }
+            Fail(labels_path, line_no, set_col + 1,
+                 "joint_set '" + map_file + "' is no built-in joint set (" + known +
+                     ") and no joint-map file in " + dir.string());
+          }
+          it = joint_maps.emplace(map_file, LoadJointMapFile((dir / map_file).string())).first;
+        }
+        set = &it->second;
+      }
+    }
+    KeypointFileFit fit;
+    c.trajectories.push_back(
+        FitKeypointRecording(LoadKeypointFile(path, set), human, options, &fit));
+    fits.push_back(std::move(fit));
   }
   MotionLibrary lib;
+  lib.keypoint_fits = std::move(fits);
   int expected = 0;
   for (auto& [k, c] : by_class) {
     if (k != expected) {

@@ -626,7 +626,11 @@ MotionLibrary SynthesizeLibrary(const SynthParams& params) {
   return lib;
 }
 
-void WriteSyntheticLibrary(const MotionLibrary& library, const std::string& dir) {
+namespace {
+
+// Checks what WriteSyntheticLibrary and WriteSyntheticKeypointLibrary need, creates `dir` and
+// returns the digits of the motion file numbers.
+int PrepareWrite(const MotionLibrary& library, const std::string& dir) {
   if (library.classes.empty()) {
     throw std::invalid_argument("WriteSyntheticLibrary: the library has no class");
   }
@@ -656,7 +660,28 @@ void WriteSyntheticLibrary(const MotionLibrary& library, const std::string& dir)
     throw std::runtime_error("cannot create directory " + root.string() +
                              (ec ? ": " + ec.message() : std::string(": not a directory")));
   }
-  const int width = std::max(3, static_cast<int>(std::to_string(total - 1).size()));
+  return std::max(3, static_cast<int>(std::to_string(total - 1).size()));
+}
+
+std::string MotionFileName(int width, int id) {
+  char name[64];
+  std::snprintf(name, sizeof(name), "motion_%0*d.csv", width, id);
+  return name;
+}
+
+std::string LabelRow(int id, std::size_t k, std::size_t j, const Trajectory& t,
+                     const std::string& name) {
+  char row[160];
+  std::snprintf(row, sizeof(row), "%d,%zu,%zu,%d,%.4f,%s", id, k, j, t.size(), t.duration(),
+                name.c_str());
+  return row;
+}
+
+}  // namespace
+
+void WriteSyntheticLibrary(const MotionLibrary& library, const std::string& dir) {
+  const int width = PrepareWrite(library, dir);
+  const fs::path root(dir);
 
   WriteDirectory(root / "raw", [&](const fs::path& out) {
     std::string labels = "motion_id,class,traj_in_class,n_frames,duration_s,file\n";
@@ -668,8 +693,7 @@ void WriteSyntheticLibrary(const MotionLibrary& library, const std::string& dir)
       const MotionClass& c = library.classes[k];
       for (std::size_t j = 0; j < c.trajectories.size(); ++j, ++id) {
         const Trajectory& t = c.trajectories[j];
-        char name[64];
-        std::snprintf(name, sizeof(name), "motion_%0*d.csv", width, id);
+        const std::string name = MotionFileName(width, id);
         std::string text = header;
         text.reserve(text.size() + static_cast<std::size_t>(t.size()) * 160);
         for (int i = 0; i < t.size(); ++i) {
@@ -683,10 +707,7 @@ void WriteSyntheticLibrary(const MotionLibrary& library, const std::string& dir)
           text += '\n';
         }
         WriteFileAtomically(out / name, text);
-        char row[160];
-        std::snprintf(row, sizeof(row), "%d,%zu,%zu,%d,%.4f,%s\n", id, k, j, t.size(), t.duration(),
-                      name);
-        labels += row;
+        labels += LabelRow(id, k, j, t, name) + "\n";
       }
     }
     WriteFileAtomically(out / "labels.csv", labels);
@@ -711,6 +732,50 @@ void WriteSyntheticLibrary(const MotionLibrary& library, const std::string& dir)
     }
     WriteFileAtomically(out / "SYNTHETIC",
                         MarkerText(library, "compound (compound_<k>.csv, 100 rows per motion)"));
+  });
+}
+
+void WriteSyntheticKeypointLibrary(const MotionLibrary& library, const std::string& dir,
+                                   const SynthKeypointParams& params) {
+  const JointSet* set = BuiltinJointSet(params.joint_set);
+  if (set == nullptr) {
+    throw std::invalid_argument("WriteSyntheticKeypointLibrary: unknown joint set '" +
+                                params.joint_set + "'");
+  }
+  if (!(params.body_scale >= KeypointFitParams().min_body_scale &&
+        params.body_scale <= KeypointFitParams().max_body_scale)) {
+    throw std::invalid_argument("WriteSyntheticKeypointLibrary: body scale " +
+                                std::to_string(params.body_scale) + " outside the fit's range");
+  }
+  const int width = PrepareWrite(library, dir);
+  const HumanModel model;
+  std::mt19937_64 rng(params.seed);
+  WriteDirectory(fs::path(dir) / "keypoints", [&](const fs::path& out) {
+    std::string labels = "motion_id,class,traj_in_class,n_frames,duration_s,file,joint_set\n";
+    int id = 0;
+    for (std::size_t k = 0; k < library.classes.size(); ++k) {
+      const MotionClass& c = library.classes[k];
+      for (std::size_t j = 0; j < c.trajectories.size(); ++j, ++id) {
+        const Trajectory& t = c.trajectories[j];
+        KeypointRecording rec;
+        rec.joints = *set;
+        rec.time = t.time.array() - t.time(0);
+        for (int i = 0; i < t.size(); ++i) {
+          rec.frames.push_back(RenderKeypoints(model, *set, t.q.col(i), params.body_scale));
+          PerturbKeypoints(params.noise_sd, params.dropout, rng, &rec.frames.back());
+        }
+        const std::string name = MotionFileName(width, id);
+        WriteFileAtomically(out / name, KeypointFileText(rec));
+        labels += LabelRow(id, k, j, t, name) + "," + set->name + "\n";
+      }
+    }
+    WriteFileAtomically(out / "labels.csv", labels);
+    std::ostringstream layout;
+    layout << "raw keypoints (labels.csv + " << set->name
+           << " keypoint files, rendered from the motions by the human model: noise sd "
+           << params.noise_sd << " m, dropout " << params.dropout << ", body scale "
+           << params.body_scale << ", seed " << params.seed << ")";
+    WriteFileAtomically(out / "SYNTHETIC", MarkerText(library, layout.str()));
   });
 }
 

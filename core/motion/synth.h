@@ -7,6 +7,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/motion/keypoint_fit.h"
 #include "core/motion/library.h"
 #include "core/motion/trajectory.h"
 
@@ -83,6 +84,24 @@ struct SynthParams {
 // directory, and std::invalid_argument for a library with no class, an empty class, or a
 // trajectory with fewer than 2 frames or not kHumanDof rows.
 void WriteSyntheticLibrary(const MotionLibrary& library, const std::string& dir);
+
+// How WriteSyntheticKeypointLibrary renders motions as a body tracker's keypoints.
+struct SynthKeypointParams {
+  std::string joint_set = "azure_kinect";  // a built-in joint set
+  double noise_sd = 0.0;                   // m, on every coordinate (PerturbKeypoints)
+  double dropout = 0.0;                    // probability that a keypoint is missing, [0, 1]
+  double body_scale = 1.0;                 // the person's size relative to the model's
+  std::uint64_t seed = 1;                  // seed of the noise and dropout draws
+};
+
+// Writes dir/keypoints: the raw layout (labels.csv with a joint_set column, one motion file per
+// trajectory) with the motions as keypoint recordings (LoadKeypointFile) of the joint set,
+// rendered by the human model's forward kinematics and perturbed as `params` say, and a
+// SYNTHETIC marker; LoadLibrary fits them back. Written and replaced as WriteSyntheticLibrary
+// writes its layouts. Throws as WriteSyntheticLibrary, and std::invalid_argument for an unknown
+// joint set, a noise or dropout PerturbKeypoints refuses, or a body scale outside the fit's range.
+void WriteSyntheticKeypointLibrary(const MotionLibrary& library, const std::string& dir,
+                                   const SynthKeypointParams& params = {});
 
 // The seed and every field of `params` as "key=value" items separated by spaces.
 [[nodiscard]] std::string DescribeSynthParams(const SynthParams& params);

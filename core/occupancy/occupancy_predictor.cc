@@ -214,8 +214,8 @@ void OccupancyPredictor::SetWeights(const Eigen::VectorXd& weights) {
   for (const int32_t g : touched_groups_) group_changed_[static_cast<size_t>(g)] = 0;
 }
 
-OccupancySnapshot OccupancyPredictor::Snapshot(float threshold) const {
-  ValidateThreshold("OccupancyPredictor::Snapshot", threshold);
+OccupancySnapshot OccupancyField::Snapshot(float threshold) const {
+  ValidateThreshold("OccupancyField::Snapshot", threshold);
   OccupancySnapshot snapshot;
   snapshot.version = version_;
   snapshot.threshold = threshold;
@@ -226,20 +226,20 @@ OccupancySnapshot OccupancyPredictor::Snapshot(float threshold) const {
   return snapshot;
 }
 
-OccupancyDelta OccupancyPredictor::Delta(const OccupancySnapshot& previous, float epsilon) const {
+OccupancyDelta OccupancyField::Delta(const OccupancySnapshot& previous, float epsilon) const {
   if (!(std::isfinite(epsilon) && epsilon >= 0.f)) {
-    throw std::invalid_argument("OccupancyPredictor::Delta: epsilon must be finite and >= 0, got " +
+    throw std::invalid_argument("OccupancyField::Delta: epsilon must be finite and >= 0, got " +
                                 std::to_string(epsilon));
   }
   const float threshold = previous.threshold;
-  ValidateThreshold("OccupancyPredictor::Delta", threshold);
+  ValidateThreshold("OccupancyField::Delta", threshold);
   const std::vector<VoxelProbability>& held = previous.voxels;
   for (size_t k = 0; k < held.size(); ++k) {
     const VoxelProbability& v = held[k];
     if (v.index < 0 || v.index >= grid_.size() || (k > 0 && v.index <= held[k - 1].index) ||
         !(v.probability >= threshold)) {
       throw std::invalid_argument(
-          "OccupancyPredictor::Delta: previous snapshot voxel " + std::to_string(k) + " (index " +
+          "OccupancyField::Delta: previous snapshot voxel " + std::to_string(k) + " (index " +
           std::to_string(v.index) + ", probability " + std::to_string(v.probability) +
           ") is out of the grid, out of order or below the threshold " + std::to_string(threshold));
     }

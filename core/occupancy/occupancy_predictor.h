@@ -28,6 +28,53 @@ struct OccupancyDelta {
   std::vector<VoxelProbability> changes;  // strictly increasing index, current probabilities
 };
 
+// A field of occupancy probabilities over one voxel grid, non-zero only on its support, as the
+// planner reads it (values) and a client holds it (Snapshot, kept current by Delta). Each change
+// of the field increments version(). Const methods may run concurrently with each other.
+class OccupancyField {
+ public:
+  virtual ~OccupancyField() = default;
+
+  const GridSpec& grid() const { return grid_; }
+  // Voxels that can be non-zero, strictly increasing.
+  const std::vector<int64_t>& support() const { return support_; }
+  // Linear indices of the voxels whose value the last change of the field changed, strictly
+  // increasing. Valid until the next change.
+  const std::vector<int64_t>& changed() const { return changed_; }
+  // Number of changes of the field so far.
+  uint64_t version() const { return version_; }
+  // The dense field, one probability per voxel of grid() (size grid().size()), for the planner.
+  const Eigen::VectorXf& values() const { return values_; }
+  // Probability of one voxel; 0 for an index outside the grid.
+  float value(int64_t index) const {
+    return index >= 0 && index < grid_.size() ? values_(index) : 0.f;
+  }
+
+  // The voxels with probability >= threshold. Throws std::invalid_argument unless
+  // 0 < threshold <= 1.
+  [[nodiscard]] OccupancySnapshot Snapshot(float threshold) const;
+
+  // The changes that bring `previous` (a snapshot of this field, possibly already patched by
+  // ApplyDelta) to the current field at previous.threshold: every voxel that entered or left it,
+  // and every voxel in both whose probability differs from its value in `previous` by more than
+  // `epsilon`. Patching the held snapshot with ApplyDelta after every call keeps it within epsilon
+  // of the field. Throws std::invalid_argument for a negative or non-finite epsilon, or a
+  // `previous` whose threshold is not in (0, 1] or whose voxels are not strictly increasing,
+  // in the grid and at or above its threshold.
+  [[nodiscard]] OccupancyDelta Delta(const OccupancySnapshot& previous, float epsilon) const;
+
+ protected:
+  OccupancyField() = default;
+  OccupancyField(const OccupancyField&) = default;
+  OccupancyField& operator=(const OccupancyField&) = default;
+
+  GridSpec grid_;
+  Eigen::VectorXf values_;
+  std::vector<int64_t> support_;
+  std::vector<int64_t> changed_;
+  uint64_t version_ = 0;
+};
+
 // Options of OccupancyPredictor.
 struct OccupancyPredictorParams {
   // How far the class probabilities given to Update may sum away from 1 (absolute).
@@ -43,7 +90,7 @@ struct OccupancyPredictorParams {
 // no drift however many updates run, and a one-hot posterior gives exactly 1 on that class's
 // volume and 0 elsewhere. Not thread-safe for Update; const methods may run concurrently with each
 // other.
-class OccupancyPredictor {
+class OccupancyPredictor : public OccupancyField {
  public:
   // One swept volume per class, all on the same grid. Starts with every class probability 0 (the
   // field is 0 everywhere). Throws std::invalid_argument for no classes, a null volume, volumes on
@@ -51,13 +98,10 @@ class OccupancyPredictor {
   explicit OccupancyPredictor(std::vector<std::shared_ptr<const SweptVolume>> class_volumes,
                               const OccupancyPredictorParams& params = {});
 
-  const GridSpec& grid() const { return grid_; }
   int num_classes() const { return static_cast<int>(classes_.size()); }
   const SweptVolume& class_volume(int m) const { return *classes_.at(static_cast<size_t>(m)); }
   // The class probabilities of the last Update (size num_classes()).
   const Eigen::VectorXd& class_probabilities() const { return weights_; }
-  // Voxels in at least one class volume (strictly increasing): the only ones that can be non-zero.
-  const std::vector<int64_t>& support() const { return support_; }
   // Number of distinct class-membership groups among the support voxels.
   int num_groups() const { return static_cast<int>(group_classes_.size()); }
 
@@ -68,42 +112,16 @@ class OccupancyPredictor {
   // Sets every class probability to 0 (no prediction: the field is 0). Increments version().
   void Clear();
 
-  // Linear indices of the voxels whose value the last Update or Clear changed, strictly
-  // increasing. Valid until the next Update or Clear.
-  const std::vector<int64_t>& changed() const { return changed_; }
-  // Number of successful Update and Clear calls so far.
-  uint64_t version() const { return version_; }
-
-  // The dense field, one probability per voxel of grid() (size grid().size()), for the planner.
-  const Eigen::VectorXf& values() const { return values_; }
-  // Probability of one voxel; 0 for an index outside the grid.
-  float value(int64_t index) const {
-    return index >= 0 && index < grid_.size() ? values_(index) : 0.f;
-  }
-
-  // The voxels with probability >= threshold. Throws std::invalid_argument unless
-  // 0 < threshold <= 1.
-  [[nodiscard]] OccupancySnapshot Snapshot(float threshold) const;
-
-  // The changes that bring `previous` (a snapshot of this predictor, possibly already patched by
-  // ApplyDelta) to the current field at previous.threshold: every voxel that entered or left it,
-  // and every voxel in both whose probability differs from its value in `previous` by more than
-  // `epsilon`. Patching the held snapshot with ApplyDelta after every call keeps it within epsilon
-  // of the field. Throws std::invalid_argument for a negative or non-finite epsilon, or a
-  // `previous` whose threshold is not in (0, 1] or whose voxels are not strictly increasing,
-  // in the grid and at or above its threshold.
-  [[nodiscard]] OccupancyDelta Delta(const OccupancySnapshot& previous, float epsilon) const;
+  // changed(): the voxels whose value the last Update or Clear changed; version(): the number
+  // of successful Update and Clear calls so far.
 
  private:
   void SetWeights(const Eigen::VectorXd& weights);
 
-  GridSpec grid_;
   OccupancyPredictorParams params_;
   std::vector<std::shared_ptr<const SweptVolume>> classes_;
   Eigen::VectorXd weights_;
-  Eigen::VectorXd new_weights_;  // scratch for Update
-  Eigen::VectorXf values_;
-  std::vector<int64_t> support_;
+  Eigen::VectorXd new_weights_;                     // scratch for Update
   std::vector<int32_t> group_of_;                   // per support position: its group
   std::vector<std::vector<int>> group_classes_;     // per group: its classes, increasing
   std::vector<std::vector<int64_t>> group_voxels_;  // per group: its voxels, increasing
@@ -113,8 +131,6 @@ class OccupancyPredictor {
   std::vector<uint8_t> group_touched_;
   std::vector<uint8_t> group_changed_;
   std::vector<int32_t> touched_groups_;
-  std::vector<int64_t> changed_;
-  uint64_t version_ = 0;
 };
 
 // Patches `snapshot` with `delta` (inserts, updates, and drops the voxels now below the threshold)

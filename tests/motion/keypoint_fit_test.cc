@@ -335,6 +335,29 @@ TEST(KeypointFitTest, WarmFitsDoNotAllocate) {
   EXPECT_EQ(allocations, 0);
 }
 
+TEST(KeypointFitTest, RepeatedFramesGetExactlyTheLastFit) {
+  const HumanModel model;
+  const JointSet& set = AzureKinectJointSet();
+  const std::vector<Trajectory> trajectories = RealTrajectories("iros8", 1);
+  ASSERT_FALSE(trajectories.empty());
+  std::mt19937_64 rng(9);
+  KeypointFrame a = RenderKeypoints(model, set, trajectories[0].q.col(10));
+  AddNoise(&a, 0.01, rng);
+  KeypointFrame b = RenderKeypoints(model, set, trajectories[0].q.col(11));
+  AddNoise(&b, 0.01, rng);
+  KeypointFitter fitter(model, set);
+  const KeypointFitResult first = fitter.Fit(0.0, a);
+  const KeypointFitResult again = fitter.Fit(0.03, a);
+  EXPECT_TRUE(again.repeat);
+  EXPECT_EQ(again.q, first.q);  // bit for bit: the classifier sees a repeat
+  EXPECT_EQ(again.iterations, 0);
+  const KeypointFitResult next = fitter.Fit(0.06, b);
+  EXPECT_FALSE(next.repeat);
+  EXPECT_NE(next.q, first.q);
+  // A frame like an earlier (not the last) one is fitted afresh.
+  EXPECT_FALSE(fitter.Fit(0.09, a).repeat);
+}
+
 TEST(KeypointFitTest, BadParamsAndFramesThrow) {
   const HumanModel model;
   const JointSet& set = AzureKinectJointSet();

@@ -7,7 +7,11 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
+#include "core/motion/human_model.h"
+#include "core/motion/joint_set.h"
+#include "core/motion/keypoint_fit.h"
 #include "tests/testing/temp_dir.h"
 
 namespace foresight::motion {
@@ -216,6 +220,178 @@ TEST(RawFile, MissingDofColumnIsRefused) {
   const std::string text = "t,dt,PelvisTransX\n0,0,1\n0.1,0.1,1\n";
   EXPECT_THAT(ErrorOf([&] { (void)LoadRawFile(dir.Write("m.csv", text), {}); }),
               HasSubstr("m.csv:1: header has no 'PelvisTransY' column"));
+}
+
+// A keypoint recording header of `set`'s joints (all four columns each).
+std::string KeypointHeader(const JointSet& set) {
+  std::string h = "t";
+  for (const JointSet::Joint& j : set.joints) {
+    for (const std::string& c : KeypointColumnNames(j.name)) h += "," + c;
+  }
+  return h;
+}
+
+// Rows of the BODY_25 keypoints of the human model at rest, moving 1 cm per frame along x.
+std::string Body25Rows(int frames) {
+  const HumanModel model;
+  std::string text;
+  for (int i = 0; i < frames; ++i) {
+    Eigen::VectorXd q = Eigen::VectorXd::Zero(kHumanDof);
+    q << 0.01 * i, -1.8, 0.76, 1.3, 0.05, 0.0, 0.0, 1.39, -0.1, -0.27, 0.1, 0.35;
+    const KeypointFrame f = RenderKeypoints(model, Body25JointSet(), q);
+    text += std::to_string(0.03 * i);
+    for (Eigen::Index j = 0; j < f.p.cols(); ++j) {
+      for (int c = 0; c < 3; ++c) text += "," + std::to_string(f.p(c, j));
+      text += "," + std::to_string(f.confidence(j));
+    }
+    text += "\n";
+  }
+  return text;
+}
+
+TEST(KeypointFile, ReadsAndRecognisesTheJointSet) {
+  TempDir dir;
+  EXPECT_TRUE(IsKeypointHeader(KeypointHeader(Body25JointSet())));
+  EXPECT_FALSE(IsKeypointHeader(RawHeader()));
+  const std::string path =
+      dir.Write("k.csv", KeypointHeader(Body25JointSet()) + "\n" + Body25Rows(5));
+  const KeypointRecording rec = LoadKeypointFile(path);
+  EXPECT_EQ(rec.joints.name, "body_25");
+  EXPECT_EQ(rec.source, "k.csv");
+  ASSERT_EQ(rec.frames.size(), 5u);
+  EXPECT_NEAR(rec.time(4), 0.12, 1e-9);
+  EXPECT_EQ(rec.frames[0].p.cols(), 25);
+  EXPECT_EQ(rec.frames[0].confidence(0), 0.0);  // the nose has no landmark: rendered unseen
+  EXPECT_EQ(rec.frames[0].confidence(1), 1.0);
+  // The text written reads back as the recording.
+  const KeypointRecording again = LoadKeypointFile(dir.Write("k2.csv", KeypointFileText(rec)));
+  ASSERT_EQ(again.frames.size(), 5u);
+  EXPECT_LT((again.frames[3].p - rec.frames[3].p).cwiseAbs().maxCoeff(), 1e-6);
+  // Fitted into a trajectory: the pelvis moves 1 cm per frame.
+  const Trajectory t = FitKeypointRecording(rec, HumanModel(), {});
+  ASSERT_EQ(t.size(), 5);
+  EXPECT_TRUE(t.timed);
+  EXPECT_NEAR(t.q(0, 4) - t.q(0, 0), 0.04, 1e-4);
+}
+
+// The first row of `rows` with field `index` replaced by `value`.
+std::string WithField(const std::string& rows, int index, const std::string& value) {
+  std::vector<std::string> fields;
+  std::stringstream line(rows.substr(0, rows.find('\n')));
+  std::string f;
+  while (std::getline(line, f, ',')) fields.push_back(f);
+  fields[static_cast<std::size_t>(index)] = value;
+  std::string out;
+  for (std::size_t i = 0; i < fields.size(); ++i) out += (i ? "," : "") + fields[i];
+  return out + "\n";
+}
+
+TEST(KeypointFile, MalformedFilesNameLineAndColumn) {
+  TempDir dir;
+  const std::string header = KeypointHeader(Body25JointSet());
+  const std::string rows = Body25Rows(3);
+  struct Case {
+    std::string text;
+    std::string expected;
+  };
+  std::string no_heel = header.substr(0, header.rfind(",RHeel_x")) + "\n";
+  std::string extra = header + ",LKnuckle_x,LKnuckle_y,LKnuckle_z,LKnuckle_confidence\n";
+  std::string bad_confidence = header + "\n" + rows;
+  bad_confidence.replace(bad_confidence.rfind(",1.000000"), 9, ",1.500000");
+  const Case cases[] = {
+      {header.substr(2) + "\n" + rows, "no 't' column"},
+      {"t,a,b\n0,1,2\n", "no keypoint columns"},
+      {no_heel + rows, "are no built-in joint set"},
+      {extra + rows, "are no built-in joint set"},
+      {header + "\n" + rows.substr(0, rows.find('\n') + 1), "fewer than 2 frames"},
+      {header + "\n1,2,3\n", ":2: expected"},
+      {bad_confidence, "confidence outside [0, 1]"},
+      {header + "\n" + WithField(rows, 5, "abc"), "not a number: 'abc'"},
+      {header + "\n" + WithField(rows, 5, "2000"), "beyond +-1000 m"},
+      {header + "\n" + rows + WithField(rows, 0, "0.01"), "time goes backwards"},
+  };
+  for (const Case& c : cases) {
+    EXPECT_THAT(ErrorOf([&] { (void)LoadKeypointFile(dir.Write("bad.csv", c.text)); }),
+                HasSubstr(c.expected))
+        << c.text.substr(0, 200);
+  }
+  // Against a named set, its joints are required and others refused.
+  EXPECT_THAT(ErrorOf([&] {
+                (void)LoadKeypointFile(dir.Write("b.csv", header + "\n" + rows),
+                                       &AzureKinectJointSet());
+              }),
+              HasSubstr("no 'PELVIS_x' column"));
+}
+
+TEST(Library, RawKeypointMotionsAreFittedWithTheNamedJointSet) {
+  TempDir dir;
+  const std::string rows = Body25Rows(6);
+  // A joint map of its own: BODY_25's names, only the trunk and the right arm.
+  dir.Write("lab.json", R"({"name": "lab", "joints": [
+      {"name": "Neck", "landmark": "neck_base"}, {"name": "RShoulder", "landmark": "right_shoulder"},
+      {"name": "RElbow", "landmark": "right_elbow"}, {"name": "RWrist", "landmark": "right_wrist"},
+      {"name": "LShoulder", "landmark": "left_shoulder"}, {"name": "MidHip", "landmark": "mid_hip"},
+      {"name": "RHip", "landmark": "right_hip"}, {"name": "LHip", "landmark": "left_hip"}]})");
+  std::string lab_header = "t";
+  for (const char* j :
+       {"Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "MidHip", "RHip", "LHip"}) {
+    for (const std::string& c : KeypointColumnNames(j)) lab_header += "," + c;
+  }
+  // The lab file holds the same rows without the unmapped joints.
+  const KeypointRecording full =
+      LoadKeypointFile(dir.Write("full.csv", KeypointHeader(Body25JointSet()) + "\n" + rows));
+  std::string lab_rows;
+  for (std::size_t i = 0; i < full.frames.size(); ++i) {
+    lab_rows += std::to_string(full.time(static_cast<Eigen::Index>(i)));
+    for (const char* j :
+         {"Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "MidHip", "RHip", "LHip"}) {
+      const int k = Body25JointSet().Find(j);
+      for (int c = 0; c < 3; ++c) lab_rows += "," + std::to_string(full.frames[i].p(c, k));
+      lab_rows += ",1";
+    }
+    lab_rows += "\n";
+  }
+  dir.Write("a.csv", KeypointHeader(Body25JointSet()) + "\n" + rows);
+  dir.Write("b.csv", lab_header + "\n" + lab_rows);
+  std::string angles = RawHeader();
+  for (int i = 0; i < 3; ++i) {
+    angles += std::to_string(0.02 * i) + ",0.02";
+    for (int d = 0; d < kHumanDof; ++d) angles += "," + std::to_string(0.01 * d + 0.05 * i);
+    angles += ",9\n";
+  }
+  dir.Write("c.csv", angles);
+  dir.Write("labels.csv",
+            "class,file,joint_set\n0,a.csv,\n1,b.csv,lab.json\n1,c.csv,\n0,a.csv,body_25\n");
+  const MotionLibrary lib = LoadLibrary(dir.path());
+  ASSERT_EQ(lib.classes.size(), 2u);
+  ASSERT_EQ(lib.classes[0].trajectories.size(), 2u);
+  ASSERT_EQ(lib.classes[1].trajectories.size(), 2u);
+  ASSERT_EQ(lib.keypoint_fits.size(), 3u);
+  EXPECT_EQ(lib.keypoint_fits[0].joint_set, "body_25");  // recognised from its columns
+  EXPECT_EQ(lib.keypoint_fits[1].joint_set, "lab");
+  EXPECT_EQ(lib.keypoint_fits[1].fitted, 6);
+  EXPECT_LT(
+      (lib.classes[0].trajectories[0].q - lib.classes[1].trajectories[0].q).cwiseAbs().maxCoeff(),
+      1e-4);
+  EXPECT_EQ(lib.classes[1].trajectories[1].size(), 3);  // the angle file, as before
+
+  dir.Write("labels.csv", "class,file,joint_set\n0,a.csv,kinect_v2\n1,b.csv,lab.json\n");
+  EXPECT_THAT(ErrorOf([&] { (void)LoadLibrary(dir.path()); }),
+              HasSubstr("labels.csv:2:3: joint_set 'kinect_v2' is no built-in joint set"));
+  dir.Write("labels.csv", "class,file,joint_set\n0,a.csv,../lab.json\n1,b.csv,lab.json\n");
+  EXPECT_THAT(ErrorOf([&] { (void)LoadLibrary(dir.path()); }), HasSubstr("joint_set must name"));
+  dir.Write("bad.json", R"({"name": "bad", "joints": [{"name": "Neck", "landmark": "chin"}]})");
+  dir.Write("labels.csv", "class,file,joint_set\n0,a.csv,\n1,b.csv,bad.json\n");
+  EXPECT_THAT(ErrorOf([&] { (void)LoadLibrary(dir.path()); }),
+              HasSubstr("bad.json: joint set 'bad': joints[0].landmark"));
+  // Keypoints no posture fits: the motion is refused, naming the file.
+  std::string far = lab_rows;
+  for (char& ch : far) {
+    if (ch == '-') ch = '+';  // mirrors y: the right arm to the left of the left shoulder
+  }
+  dir.Write("b.csv", lab_header + "\n" + far);
+  dir.Write("labels.csv", "class,file,joint_set\n0,a.csv,\n1,b.csv,lab.json\n");
+  EXPECT_THAT(ErrorOf([&] { (void)LoadLibrary(dir.path()); }), HasSubstr("b.csv: only"));
 }
 
 TEST(Library, DetectsLayoutAndRejectsOtherDirectories) {

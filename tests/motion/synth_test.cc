@@ -339,6 +339,61 @@ TEST(SynthTest, WrittenLibrariesReloadWithTheSameValues) {
   fs::remove_all(dir);
 }
 
+TEST(SynthTest, KeypointLibrariesReloadThroughTheFit) {
+  const fs::path dir = TestDir("keypoints");
+  const SynthParams p = Small(12, 3);
+  const MotionLibrary lib = SynthesizeLibrary(p);
+  SynthKeypointParams k;
+  k.joint_set = "body_25";
+  WriteSyntheticKeypointLibrary(lib, dir.string(), k);
+  const std::string marker = ReadText(dir / "keypoints" / "SYNTHETIC");
+  EXPECT_NE(marker.find("body_25"), std::string::npos) << marker;
+  EXPECT_NE(marker.find("seed=12"), std::string::npos) << marker;
+  const std::string labels = ReadText(dir / "keypoints" / "labels.csv");
+  EXPECT_EQ(labels.substr(0, labels.find('\n')),
+            "motion_id,class,traj_in_class,n_frames,duration_s,file,joint_set");
+  const std::string motion0 = ReadText(dir / "keypoints" / "motion_000.csv");
+  EXPECT_EQ(motion0.rfind("t,Nose_x,Nose_y,Nose_z,Nose_confidence,Neck_x", 0), 0u);
+
+  const MotionLibrary back = LoadLibrary((dir / "keypoints").string());
+  EXPECT_TRUE(back.synthetic);
+  ASSERT_EQ(back.classes.size(), lib.classes.size());
+  ASSERT_EQ(back.keypoint_fits.size(), static_cast<std::size_t>(lib.total_trajectories()));
+  for (const KeypointFileFit& f : back.keypoint_fits) {
+    EXPECT_EQ(f.joint_set, "body_25");
+    EXPECT_EQ(f.fitted, f.frames) << f.file;
+    EXPECT_LT(f.residual_mean, 1e-4) << f.file;  // coordinates are written to 1 micrometre
+  }
+  const HumanModel model;
+  for (std::size_t c = 0; c < lib.classes.size(); ++c) {
+    for (std::size_t j = 0; j < lib.classes[c].trajectories.size(); ++j) {
+      const Trajectory& a = lib.classes[c].trajectories[j];
+      const Trajectory& b = back.classes[c].trajectories[j];
+      ASSERT_EQ(a.size(), b.size());
+      EXPECT_LT((a.time - b.time).cwiseAbs().maxCoeff(), 1e-6);
+      for (int i = 0; i < a.size(); ++i) {
+        EXPECT_LT((model.HandPosition(a.q.col(i)) - model.HandPosition(b.q.col(i))).norm(), 1e-3);
+      }
+    }
+  }
+  // Noise, dropouts and another size are drawn from the seed; the fit estimates the size.
+  k.joint_set = "azure_kinect";
+  k.noise_sd = 0.01;
+  k.dropout = 0.1;
+  k.body_scale = 1.1;
+  WriteSyntheticKeypointLibrary(lib, dir.string(), k);
+  const MotionLibrary noisy = LoadLibrary((dir / "keypoints").string());
+  for (const KeypointFileFit& f : noisy.keypoint_fits) {
+    EXPECT_NEAR(f.body_scale, 1.1, 0.03) << f.file;
+    EXPECT_GT(f.residual_mean, 0.005) << f.file;
+  }
+  EXPECT_THROW(WriteSyntheticKeypointLibrary(lib, dir.string(), {"kinect", 0, 0, 1, 1}),
+               std::invalid_argument);
+  EXPECT_THROW(WriteSyntheticKeypointLibrary(lib, dir.string(), {"body_25", -1, 0, 1, 1}),
+               std::invalid_argument);
+  fs::remove_all(dir);
+}
+
 TEST(SynthTest, RewritingReplacesAPreviousSyntheticLibraryOnly) {
   const fs::path dir = TestDir("rewrite");
   SynthParams p = Small(12, 2);

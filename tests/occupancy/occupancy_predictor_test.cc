@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "core/motion/human_model.h"
+#include "core/occupancy/occupancy_union.h"
 #include "tests/occupancy/test_motions.h"
 
 // Counts operator new calls while g_count_allocations is set, to show that Update does not allocate
@@ -480,6 +481,93 @@ TEST(OccupancyPredictor, WorksOnHumanSweptVolumes) {
                                                                               : 0.75f;
     ASSERT_EQ(predictor.value(i), expected);
   }
+}
+
+// The people's union straight from the definition, 1 - prod_i (1 - p_i).
+Eigen::VectorXf ExactUnion(const std::vector<const OccupancyPredictor*>& people, int64_t size) {
+  Eigen::VectorXf out(size);
+  for (int64_t i = 0; i < size; ++i) {
+    double free = 1.0;
+    for (const OccupancyPredictor* p : people) free *= 1.0 - p->values()(i);
+    out(i) = static_cast<float>(1.0 - free);
+  }
+  return out;
+}
+
+TEST(OccupancyUnion, OnePersonIsExactlyTheirFieldAndSeveralTheirUnion) {
+  const GridSpec grid = SmallGrid();
+  const Volumes volumes = RandomVolumes(grid, 6, 21, 0.08);
+  std::vector<std::unique_ptr<OccupancyPredictor>> people;
+  for (int i = 0; i < 3; ++i) people.push_back(std::make_unique<OccupancyPredictor>(volumes));
+  OccupancyUnion all(grid, people[0]->support());
+  EXPECT_EQ(all.version(), 0u);
+  EXPECT_EQ(all.values().size(), grid.size());
+  EXPECT_EQ(all.values().cwiseAbs().maxCoeff(), 0.f);
+  std::mt19937_64 rng(22);
+  std::vector<Eigen::VectorXd> p(3, Eigen::VectorXd::Constant(6, 1.0 / 6));
+  std::vector<int64_t> dirty;
+  std::vector<int64_t> merged;
+  for (int step = 0; step < 300; ++step) {
+    // 1, 2 or 3 people in view; each changes its posterior or not.
+    const std::size_t n = 1 + static_cast<std::size_t>(step / 100);
+    dirty = step % 100 == 0 ? people[0]->support() : std::vector<int64_t>{};
+    for (std::size_t i = 0; i < n; ++i) {
+      if (rng() % 3 == 0) continue;
+      p[i] = NextPosterior(p[i], &rng);
+      people[i]->Update(p[i]);
+      MergeIndices(dirty, people[i]->changed(), &merged);
+      dirty.swap(merged);
+    }
+    std::vector<const OccupancyField*> fields;
+    std::vector<const OccupancyPredictor*> predictors;
+    for (std::size_t i = 0; i < n; ++i) {
+      fields.push_back(people[i].get());
+      predictors.push_back(people[i].get());
+    }
+    const Eigen::VectorXf before = all.values();
+    all.Update(fields, dirty);
+    ASSERT_EQ(all.version(), static_cast<uint64_t>(step + 1));
+    if (n == 1) {
+      ASSERT_EQ(all.values(), people[0]->values()) << "step " << step;
+    } else {
+      ASSERT_LE((all.values() - ExactUnion(predictors, grid.size())).cwiseAbs().maxCoeff(), 1e-6f)
+          << "step " << step;
+    }
+    ASSERT_EQ(all.changed(), DifferingVoxels(before, all.values())) << "step " << step;
+  }
+  // Snapshots and deltas work on the union as on one person's field.
+  OccupancySnapshot held = all.Snapshot(0.05f);
+  for (const VoxelProbability& v : held.voxels) EXPECT_GE(v.probability, 0.05f);
+  people[1]->Update(Eigen::VectorXd::Unit(6, 2));
+  all.Update({people[0].get(), people[1].get()}, people[0]->support());
+  ApplyDelta(all.Delta(held, 0.f), &held);
+  EXPECT_EQ(held.voxels, all.Snapshot(0.05f).voxels);
+  // Everyone left: the field is 0.
+  all.Update({}, people[0]->support());
+  EXPECT_EQ(all.values().cwiseAbs().maxCoeff(), 0.f);
+}
+
+TEST(OccupancyUnion, RejectsBadInputAndKeepsItsState) {
+  const GridSpec grid = SmallGrid();
+  const Volumes volumes = RandomVolumes(grid, 3, 23, 0.08);
+  OccupancyPredictor person(volumes);
+  person.Update(Eigen::VectorXd::Unit(3, 0));
+  std::vector<int64_t> support = person.support();
+  EXPECT_THROW(OccupancyUnion(grid, {5, 3}), std::invalid_argument);
+  EXPECT_THROW(OccupancyUnion(grid, {-1}), std::invalid_argument);
+  EXPECT_THROW(OccupancyUnion(grid, {grid.size()}), std::invalid_argument);
+  OccupancyUnion all(grid, support);
+  EXPECT_THROW(all.Update({&person}, {support[1], support[0]}), std::invalid_argument);
+  EXPECT_THROW(all.Update({nullptr}, support), std::invalid_argument);
+  GridSpec other = grid;
+  other.voxel_size = 0.1;
+  OccupancyPredictor elsewhere(RandomVolumes(other, 3, 24, 0.08));
+  EXPECT_THROW(all.Update({&person, &elsewhere}, support), std::invalid_argument);
+  int64_t off = 0;
+  while (std::binary_search(support.begin(), support.end(), off)) ++off;
+  EXPECT_THROW(all.Update({&person}, {off}), std::invalid_argument);
+  EXPECT_EQ(all.version(), 0u);
+  EXPECT_EQ(all.values().cwiseAbs().maxCoeff(), 0.f);
 }
 
 }  // namespace
