@@ -21,6 +21,10 @@ constexpr double kMaxDamping = 1e8;
 constexpr double kRidge = 1e-9;
 // Keypoint pairs shorter than this (m, at model size) say too little about the person's size.
 constexpr double kMinPairLength = 0.05;
+// Variance of what nothing constrains (m^2, rad^2): a posture DoF no keypoint sees.
+constexpr double kUnknownVariance = 1.0;
+// The velocity of a new motion model is known to within this long of acceleration, s.
+constexpr double kInitialVelocityTime = 0.1;
 // A frame's keypoints spread less than this (m, RMS about their centre in the horizontal plane)
 // give no heading.
 constexpr double kMinHeadingSpread = 0.05;
@@ -105,6 +109,17 @@ const std::array<std::pair<double, double>, kHumanDof>& DefaultFitRanges() {
   return kRanges;
 }
 
+const std::array<double, kHumanDof>& DefaultAccelerationSd() {
+  static const std::array<double, kHumanDof> kSd = {
+      4.5,  4.5,  4.5,   // pelvis translation, m/s^2
+      30.0,              // yaw
+      12.0, 12.0, 2.0,   // torso
+      35.0, 38.0, 90.0,  // shoulder X, Z, Y (the roll)
+      8.0,               // rArmTrans, m/s^2
+      45.0};             // elbow
+  return kSd;
+}
+
 void ValidateKeypointFitParams(const KeypointFitParams& p) {
   auto fail = [](const std::string& field, double value, const std::string& range) {
     std::ostringstream msg;
@@ -129,6 +144,16 @@ void ValidateKeypointFitParams(const KeypointFitParams& p) {
   }
   if (!(p.max_body_scale >= 1.0 && p.max_body_scale <= 3.0)) {
     fail("max_body_scale", p.max_body_scale, "in [1, 3]");
+  }
+  if (!(p.keypoint_sd > 0.0 && p.keypoint_sd <= 1.0)) {
+    fail("keypoint_sd", p.keypoint_sd, "in (0, 1] m");
+  }
+  if (!(p.max_gap > 0.0 && p.max_gap <= 60.0)) fail("max_gap", p.max_gap, "in (0, 60] s");
+  for (int d = 0; d < kHumanDof; ++d) {
+    const double a = p.acceleration_sd[static_cast<std::size_t>(d)];
+    if (!(a > 0.0 && a <= 1e6)) {
+      fail(std::string("acceleration_sd[") + std::to_string(d) + "]", a, "in (0, 1e6]");
+    }
   }
   for (int d = 0; d < kHumanDof; ++d) {
     const auto [lo, hi] = p.ranges[static_cast<std::size_t>(d)];
@@ -183,8 +208,6 @@ KeypointFitter::KeypointFitter(const HumanModel& model, JointSet joints, Keypoin
   saved_weights_.resize(capacity);
   p_.resize(3, capacity);
   J_.resize(3 * capacity, kHumanDof);
-  frame_scales_.reserve(256);
-  median_scratch_.reserve(256);
 }
 
 int KeypointFitter::Gather(const KeypointFrame& frame) {
@@ -213,36 +236,34 @@ int KeypointFitter::Gather(const KeypointFrame& frame) {
   return used_;
 }
 
-std::optional<double> KeypointFitter::FrameScale() const {
-  // Least-squares ratio of observed to model distances over keypoint pairs on one rigid body.
-  double num = 0.0;
-  double den = 0.0;
+std::optional<KeypointFitter::ScaleSums> KeypointFitter::FrameScale() const {
+  // Squared distances are biased by the noise (each coordinate of a keypoint of weight w adds
+  // variance sigma^2 / w), distances too but not as simply: the noise term is taken out once
+  // the frame's fit says how large sigma^2 is.
+  ScaleSums sums;
   for (int a = 0; a < used_; ++a) {
     for (int b = a + 1; b < used_; ++b) {
       if (points_[static_cast<std::size_t>(a)].body != points_[static_cast<std::size_t>(b)].body) {
         continue;
       }
-      const double model =
+      const double model2 =
           (points_[static_cast<std::size_t>(a)].p_B - points_[static_cast<std::size_t>(b)].p_B)
-              .norm();
-      if (model < kMinPairLength) continue;
-      const double observed = (targets_.col(a) - targets_.col(b)).norm();
+              .squaredNorm();
+      if (model2 < kMinPairLength * kMinPairLength) continue;
       const double w = weights_(a) * weights_(b);
-      num += w * observed * model;
-      den += w * model * model;
+      sums.observed += w * (targets_.col(a) - targets_.col(b)).squaredNorm();
+      sums.model += w * model2;
+      sums.noise += w * 3.0 * (1.0 / weights_(a) + 1.0 / weights_(b));
     }
   }
-  if (den <= 0.0) return std::nullopt;
-  return std::clamp(num / den, params_.min_body_scale, params_.max_body_scale);
+  if (sums.model <= 0.0) return std::nullopt;
+  return sums;
 }
 
-double KeypointFitter::MedianScale() {
-  median_scratch_.assign(frame_scales_.begin(), frame_scales_.end());
-  std::vector<double>& s = median_scratch_;
-  const auto mid = s.begin() + static_cast<std::ptrdiff_t>(s.size() / 2);
-  std::nth_element(s.begin(), mid, s.end());
-  if (s.size() % 2 == 1) return *mid;
-  return 0.5 * (*mid + *std::max_element(s.begin(), mid));
+double KeypointFitter::PooledScale() const {
+  const double lo = params_.min_body_scale;
+  const double hi = params_.max_body_scale;
+  return std::sqrt(std::clamp(scale_numerator_ / scale_denominator_, lo * lo, hi * hi));
 }
 
 double KeypointFitter::Cost(const HumanPosture& q, double scale) {
@@ -253,13 +274,34 @@ double KeypointFitter::Cost(const HumanPosture& q, double scale) {
       .sum();
 }
 
-KeypointFitter::Minimum KeypointFitter::Minimise(const HumanPosture& q0, double scale) {
+KeypointFitter::Matrix12d KeypointFitter::KeypointInformation(const HumanPosture& q, double scale) {
+  auto p = p_.leftCols(used_);
+  auto J = J_.topRows(3 * used_);
+  model_.PointJacobian(q, scale, points_, p, J);
+  for (int i = 0; i < used_; ++i) J.middleRows<3>(3 * i) *= std::sqrt(weights_(i));
+  Matrix12d H;
+  H.noalias() = J.transpose().lazyProduct(J);
+  return H / (params_.keypoint_sd * params_.keypoint_sd);
+}
+
+KeypointFitter::Minimum KeypointFitter::Minimise(const HumanPosture& q0, double scale,
+                                                 const Prior* prior) {
   Minimum best;
   best.q = q0;
   for (int d = 0; d < kHumanDof; ++d) {
     const auto [lo, hi] = params_.ranges[static_cast<std::size_t>(d)];
     best.q(d) = std::clamp(best.q(d), lo, hi);
   }
+  // Objective: data_cost / keypoint_sd^2 + (q - mean)^T information (q - mean).
+  const double inv_var = 1.0 / (params_.keypoint_sd * params_.keypoint_sd);
+  auto objective = [&](const HumanPosture& q, double data_cost) {
+    double c = data_cost * inv_var;
+    if (prior != nullptr) {
+      const Vector12d d = q - prior->mean;
+      c += d.dot(prior->information * d);
+    }
+    return c;
+  };
   const double total_weight = weights_.head(used_).sum();
   const double tolerance2 = params_.tolerance * params_.tolerance * total_weight;
   auto p = p_.leftCols(used_);
@@ -267,7 +309,8 @@ KeypointFitter::Minimum KeypointFitter::Minimise(const HumanPosture& q0, double 
   double damping = kInitialDamping;
   Vector12d q_try;
   bool fresh = true;  // the Jacobian at best.q is to be computed
-  Matrix12d H;
+  Matrix12d H_data;   // J^T W J of the keypoints
+  Matrix12d H;        // of the objective
   Vector12d g;
   best.cost = kInf;
   while (best.iterations < params_.max_iterations) {
@@ -275,16 +318,23 @@ KeypointFitter::Minimum KeypointFitter::Minimise(const HumanPosture& q0, double 
       model_.PointJacobian(best.q, scale, points_, p, J);
       // Rows weighed by sqrt(w): H = J^T W J, g = J^T W r.
       g.setZero();
-      best.cost = 0.0;
+      best.data_cost = 0.0;
       for (int i = 0; i < used_; ++i) {
         const double w = weights_(i);
         const Eigen::Vector3d r = p.col(i) - targets_.col(i);
         auto Ji = J.middleRows<3>(3 * i);
         Ji *= std::sqrt(w);
         g.noalias() += std::sqrt(w) * Ji.transpose() * r;
-        best.cost += w * r.squaredNorm();
+        best.data_cost += w * r.squaredNorm();
       }
-      H.noalias() = J.transpose().lazyProduct(J);
+      H_data.noalias() = J.transpose().lazyProduct(J);
+      H = inv_var * H_data;
+      g *= inv_var;
+      if (prior != nullptr) {
+        H += prior->information;
+        g.noalias() += prior->information * (best.q - prior->mean);
+      }
+      best.cost = objective(best.q, best.data_cost);
       fresh = false;
     }
     ++best.iterations;
@@ -294,7 +344,7 @@ KeypointFitter::Minimum KeypointFitter::Minimise(const HumanPosture& q0, double 
     for (int d = 0; d < kHumanDof; ++d) {
       const auto [lo, hi] = params_.ranges[static_cast<std::size_t>(d)];
       const bool pinned = (best.q(d) <= lo && g(d) > 0.0) || (best.q(d) >= hi && g(d) < 0.0);
-      A(d, d) += damping * H(d, d) + kRidge * total_weight;
+      A(d, d) += damping * H(d, d) + kRidge * total_weight * inv_var;
       if (pinned) {
         A.row(d).setZero();
         A.col(d).setZero();
@@ -308,11 +358,13 @@ KeypointFitter::Minimum KeypointFitter::Minimise(const HumanPosture& q0, double 
       q_try(d) = std::clamp(best.q(d) + step(d), lo, hi);
     }
     const Vector12d moved = q_try - best.q;
-    const double predicted_motion2 = moved.dot(H * moved);
-    const double cost = Cost(q_try, scale);
+    const double predicted_motion2 = moved.dot(H_data * moved);
+    const double data_cost = Cost(q_try, scale);
+    const double cost = objective(q_try, data_cost);
     if (cost < best.cost) {
       best.q = q_try;
       best.cost = cost;
+      best.data_cost = data_cost;
       damping = std::max(damping / 3.0, kMinDamping);
       fresh = true;
       if (predicted_motion2 < tolerance2) break;
@@ -322,11 +374,10 @@ KeypointFitter::Minimum KeypointFitter::Minimise(const HumanPosture& q0, double 
       if (damping > kMaxDamping) break;
     }
   }
-  if (fresh) best.cost = Cost(best.q, scale);
   return best;
 }
 
-void KeypointFitter::UnbendBackwards(double scale, double reference, Minimum* m) {
+void KeypointFitter::UnbendBackwards(double scale, double reference, Prior* prior, Minimum* m) {
   const int elbow = Dof(HumanDof::kElbowZ);
   const int roll = Dof(HumanDof::kShoulderY);
   const double straight = params_.ranges[static_cast<std::size_t>(elbow)].first;
@@ -334,14 +385,102 @@ void KeypointFitter::UnbendBackwards(double scale, double reference, Minimum* m)
   HumanPosture flipped = m->q;
   flipped(roll) += M_PI;
   flipped(elbow) = straight + 0.05;
-  Minimum other = Minimise(flipped, scale);
+  // Which side the bend is on is the keypoints' to say: the motion model's roll is set aside.
+  Prior free_roll;
+  if (prior != nullptr) {
+    free_roll = *prior;
+    free_roll.information.row(roll).setZero();
+    free_roll.information.col(roll).setZero();
+  }
+  Minimum other = Minimise(flipped, scale, prior != nullptr ? &free_roll : nullptr);
   other.q(roll) = reference + std::remainder(other.q(roll) - reference, 2.0 * M_PI);
   other.iterations += m->iterations;
-  if (other.cost < m->cost) {
+  if (other.data_cost < m->data_cost) {
     *m = other;
+    if (prior != nullptr) {
+      // The roll starts afresh in the motion model: its prior is the keypoints' alone.
+      predicted_covariance_.row(roll).setZero();
+      predicted_covariance_.col(roll).setZero();
+      predicted_covariance_.row(kHumanDof + roll).setZero();
+      predicted_covariance_.col(kHumanDof + roll).setZero();
+      predicted_covariance_(roll, roll) = kUnknownVariance;
+      predicted_covariance_(kHumanDof + roll, kHumanDof + roll) = kUnknownVariance;
+      predicted_state_(kHumanDof + roll) = 0.0;
+      predicted_state_(roll) = other.q(roll);
+      *prior = PriorOf(predicted_state_, predicted_covariance_);
+    }
   } else {
     m->iterations = other.iterations;
   }
+}
+
+KeypointFitter::Prior KeypointFitter::PriorOf(const Vector24d& state, const Matrix24d& covariance) {
+  Prior prior;
+  prior.mean = state.head<kHumanDof>();
+  const Matrix12d P = covariance.topLeftCorner<kHumanDof, kHumanDof>();
+  prior.information = P.llt().solve(Matrix12d::Identity());
+  return prior;
+}
+
+void KeypointFitter::Predict(double time_s, Prior* prior) {
+  const double dt = std::max(0.0, time_s - state_time_);
+  // Constant velocity: q += dt v; white-noise acceleration of sd a per DoF adds
+  // a^2 [dt^3/3, dt^2/2; dt^2/2, dt] to each DoF's (posture, velocity) covariance.
+  const auto P_qq = covariance_.topLeftCorner<kHumanDof, kHumanDof>();
+  const auto P_qv = covariance_.topRightCorner<kHumanDof, kHumanDof>();
+  const auto P_vq = covariance_.bottomLeftCorner<kHumanDof, kHumanDof>();
+  const auto P_vv = covariance_.bottomRightCorner<kHumanDof, kHumanDof>();
+  predicted_state_.head<kHumanDof>() = state_.head<kHumanDof>() + dt * state_.tail<kHumanDof>();
+  predicted_state_.tail<kHumanDof>() = state_.tail<kHumanDof>();
+  predicted_covariance_.topLeftCorner<kHumanDof, kHumanDof>() =
+      P_qq + dt * (P_qv + P_vq) + dt * dt * P_vv;
+  predicted_covariance_.topRightCorner<kHumanDof, kHumanDof>() = P_qv + dt * P_vv;
+  predicted_covariance_.bottomLeftCorner<kHumanDof, kHumanDof>() = P_vq + dt * P_vv;
+  predicted_covariance_.bottomRightCorner<kHumanDof, kHumanDof>() = P_vv;
+  for (int d = 0; d < kHumanDof; ++d) {
+    const double a2 = params_.acceleration_sd[static_cast<std::size_t>(d)] *
+                      params_.acceleration_sd[static_cast<std::size_t>(d)];
+    predicted_covariance_(d, d) += a2 * dt * dt * dt / 3.0;
+    predicted_covariance_(d, kHumanDof + d) += a2 * dt * dt / 2.0;
+    predicted_covariance_(kHumanDof + d, d) += a2 * dt * dt / 2.0;
+    predicted_covariance_(kHumanDof + d, kHumanDof + d) += a2 * dt;
+  }
+  *prior = PriorOf(predicted_state_, predicted_covariance_);
+}
+
+void KeypointFitter::Restart(const HumanPosture& q, double scale, double time_s) {
+  // The posture as well known as this frame's keypoints say (each DoF within a metre or radian
+  // where they say nothing), the velocity within what a tenth of a second of acceleration gives.
+  Matrix12d information = KeypointInformation(q, scale);
+  information.diagonal().array() += 1.0 / kUnknownVariance;
+  covariance_.setZero();
+  covariance_.topLeftCorner<kHumanDof, kHumanDof>() =
+      information.llt().solve(Matrix12d::Identity());
+  for (int d = 0; d < kHumanDof; ++d) {
+    const double v = kInitialVelocityTime * params_.acceleration_sd[static_cast<std::size_t>(d)];
+    covariance_(kHumanDof + d, kHumanDof + d) = v * v;
+  }
+  state_.head<kHumanDof>() = q;
+  state_.tail<kHumanDof>().setZero();
+  state_time_ = time_s;
+}
+
+void KeypointFitter::Correct(const HumanPosture& q, double scale, const Prior& prior,
+                             double time_s) {
+  // The fit is the posterior's posture; the rest of the state follows it through the predicted
+  // covariance (Gaussian conditioning on the posture).
+  const Matrix12d posterior_q =
+      (prior.information + KeypointInformation(q, scale)).llt().solve(Matrix12d::Identity());
+  const Eigen::Matrix<double, 2 * kHumanDof, kHumanDof> G =
+      predicted_covariance_.leftCols<kHumanDof>() * prior.information;
+  state_ = predicted_state_ + G * (q - prior.mean);
+  state_.head<kHumanDof>() = q;
+  const Matrix12d change =
+      posterior_q - predicted_covariance_.topLeftCorner<kHumanDof, kHumanDof>();
+  covariance_ = predicted_covariance_;
+  covariance_.noalias() += G * change * G.transpose();
+  covariance_ = 0.5 * (covariance_ + covariance_.transpose()).eval();
+  state_time_ = time_s;
 }
 
 int KeypointFitter::PlaceOnKeypoints(const HumanPosture& q, double scale,
@@ -464,11 +603,12 @@ bool KeypointFitter::AimArm(double scale, HumanPosture* q) {
 KeypointFitter::Minimum KeypointFitter::ColdStart(double scale) {
   Minimum best;
   best.cost = kInf;
+  best.data_cost = kInf;
   int iterations = 0;
   auto consider = [&](Minimum m) {
-    UnbendBackwards(scale, m.q(Dof(HumanDof::kShoulderY)), &m);
+    UnbendBackwards(scale, m.q(Dof(HumanDof::kShoulderY)), nullptr, &m);
     iterations += m.iterations;
-    if (m.cost < best.cost) best = m;
+    if (m.data_cost < best.data_cost) best = m;
   };
   std::array<HumanPosture, 4> starts;
   // 1. The trunk alone (arm keypoints weighed 0), from the rest posture on the keypoints.
@@ -492,24 +632,26 @@ KeypointFitter::Minimum KeypointFitter::ColdStart(double scale) {
   const int headings = PlaceOnKeypoints(RestPosture(), scale, &starts);
   Minimum trunk;
   trunk.cost = kInf;
+  trunk.data_cost = kInf;
   for (int h = 0; h < headings; ++h) {
-    const Minimum m = Minimise(starts[static_cast<std::size_t>(h)], scale);
+    const Minimum m = Minimise(starts[static_cast<std::size_t>(h)], scale, nullptr);
     iterations += m.iterations;
-    if (m.cost < trunk.cost) trunk = m;
+    if (m.data_cost < trunk.data_cost) trunk = m;
   }
   weights_.head(used_) = saved_weights_.head(used_);
   // 2. The arm aimed at the observed elbow and forearm, then everything together.
   HumanPosture aimed = trunk.q;
-  if (AimArm(scale, &aimed)) consider(Minimise(aimed, scale));
+  if (AimArm(scale, &aimed)) consider(Minimise(aimed, scale, nullptr));
   // 3. Generic arm postures when the arm could not be aimed or the aim fits badly.
   const double total_weight = weights_.head(used_).sum();
-  if (!(best.cost < 0.25 * params_.max_residual_rms * params_.max_residual_rms * total_weight)) {
+  if (!(best.data_cost <
+        0.25 * params_.max_residual_rms * params_.max_residual_rms * total_weight)) {
     for (const std::array<double, 5>& arm : ArmStarts()) {
       HumanPosture q0 = trunk.q;
       for (int k = 0; k < 5; ++k) {
         q0(Dof(HumanDof::kShoulderX) + k) = arm[static_cast<std::size_t>(k)];
       }
-      consider(Minimise(q0, scale));
+      consider(Minimise(q0, scale, nullptr));
     }
   }
   best.iterations = iterations;
@@ -532,27 +674,30 @@ KeypointFitResult KeypointFitter::Fit(double time_s, const KeypointFrame& frame)
     result.body_scale = scale_;
     return result;
   }
-  // Size: the median over the fitted frames of the window so far and this one.
+  // Size: pooled over the fitted frames of the window so far; the first frame alone, its noise
+  // not yet known.
   double scale = scale_;
-  bool frame_scaled = false;
-  if (!scale_settled_) {
-    if (const std::optional<double> frame_scale = FrameScale()) {
-      frame_scales_.push_back(*frame_scale);
-      frame_scaled = true;
-      scale = MedianScale();
-    }
+  const std::optional<ScaleSums> frame_scale = scale_settled_ ? std::nullopt : FrameScale();
+  if (frame_scale && scale_denominator_ <= 0.0) {
+    scale = std::sqrt(std::clamp(frame_scale->observed / frame_scale->model,
+                                 params_.min_body_scale * params_.min_body_scale,
+                                 params_.max_body_scale * params_.max_body_scale));
   }
   const double total_weight = weights_.head(used_).sum();
   auto rms = [total_weight](double cost) { return std::sqrt(std::max(0.0, cost) / total_weight); };
+  // The motion model's prior, unless it is off or the person was out of sight too long.
+  const bool filtered = params_.smooth && has_fit_ && time_s - state_time_ <= params_.max_gap;
+  Prior prior;
+  if (filtered) Predict(time_s, &prior);
   Minimum fit;
   if (has_fit_) {
-    fit = Minimise(last_q_, scale);
-    UnbendBackwards(scale, last_q_(Dof(HumanDof::kShoulderY)), &fit);
+    fit = Minimise(filtered ? prior.mean : last_q_, scale, filtered ? &prior : nullptr);
+    UnbendBackwards(scale, last_q_(Dof(HumanDof::kShoulderY)), filtered ? &prior : nullptr, &fit);
   }
-  if (!has_fit_ || rms(fit.cost) > params_.max_residual_rms) {
+  if (!has_fit_ || rms(fit.data_cost) > params_.max_residual_rms) {
     Minimum cold = ColdStart(scale);
     cold.iterations += fit.iterations;
-    if (!has_fit_ || cold.cost < fit.cost) {
+    if (!has_fit_ || cold.data_cost < fit.data_cost) {
       fit = cold;
       result.cold_start = true;
       // Unbounded angles start within one turn of zero; later fits follow them continuously.
@@ -568,14 +713,20 @@ KeypointFitResult KeypointFitter::Fit(double time_s, const KeypointFrame& frame)
   }
   result.q = fit.q;
   result.iterations = fit.iterations;
-  result.residual_rms = rms(fit.cost);
+  result.residual_rms = rms(fit.data_cost);
   result.body_scale = scale;
   if (result.residual_rms > params_.max_residual_rms) {
     result.status = KeypointFitStatus::kNoPostureFits;
-    if (frame_scaled) frame_scales_.pop_back();  // the frame's size estimate goes with it
     return result;
   }
   result.status = KeypointFitStatus::kFitted;
+  if (params_.smooth) {
+    if (filtered && !result.cold_start) {
+      Correct(fit.q, scale, prior, time_s);
+    } else {
+      Restart(fit.q, scale, time_s);
+    }
+  }
   last_q_ = fit.q;
   has_fit_ = true;
   last_result_ = result;
@@ -583,8 +734,17 @@ KeypointFitResult KeypointFitter::Fit(double time_s, const KeypointFrame& frame)
   last_frame_.confidence = frame.confidence;
   if (!scale_settled_) {
     if (!first_time_) first_time_ = time_s;
+    if (frame_scale) {
+      // The fit's residual estimates the noise variance per coordinate at weight 1 (3 used
+      // coordinates less the 12 DoF); with it the frame's pairs join the pool.
+      const int dof = 3 * used_ - kHumanDof;
+      const double variance = dof > 0 ? fit.data_cost / dof : 0.0;
+      scale_numerator_ += frame_scale->observed - variance * frame_scale->noise;
+      scale_denominator_ += frame_scale->model;
+      scale = PooledScale();
+    }
     scale_ = scale;
-    if (time_s - *first_time_ >= params_.body_scale_window && !frame_scales_.empty()) {
+    if (time_s - *first_time_ >= params_.body_scale_window && scale_denominator_ > 0.0) {
       scale_settled_ = true;
     }
   }

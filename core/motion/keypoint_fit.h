@@ -40,9 +40,15 @@ using HumanPosture = Eigen::Matrix<double, kHumanDof, 1>;
 // non-finite sd or a dropout outside [0, 1].
 void PerturbKeypoints(double noise_sd, double dropout, std::mt19937_64& rng, KeypointFrame* frame);
 
+// Acceleration sd per DoF of the fit's motion model (m/s^2, rad/s^2, HumanDof order): about the
+// 90th percentile of the recorded motions' accelerations (iros8 and rafi8 at 30 frames per s).
+[[nodiscard]] const std::array<double, kHumanDof>& DefaultAccelerationSd();
+
 // How postures are fitted to keypoints: a damped Gauss-Newton (Levenberg-Marquardt) minimisation
-// of sum_i w_i |p_i(q) - y_i|^2 over the joints with a landmark, w_i = confidence * joint weight,
-// projected onto `ranges`, warm-started from the previous fit.
+// of sum_i w_i |p_i(q) - y_i|^2 / keypoint_sd^2 over the joints with a landmark (w_i = confidence
+// * joint weight), projected onto `ranges`, plus, when `smooth`, the prior of a constant-velocity
+// motion model (a Kalman filter over posture and velocity whose update is that minimisation):
+// a pose is then the most likely posture given its keypoints and the person's motion so far.
 struct KeypointFitParams {
   // Iteration cap of one minimisation, >= 1 (a warm start converges in 2-5).
   int max_iterations = 30;
@@ -61,6 +67,17 @@ struct KeypointFitParams {
   double min_body_scale = 0.7;
   double max_body_scale = 1.4;
   std::array<std::pair<double, double>, kHumanDof> ranges = DefaultFitRanges();
+  // Filter the postures with the motion model (false: each frame fitted alone, warm-started).
+  bool smooth = true;
+  // The tracker's noise, sd per keypoint coordinate at confidence 1, m, > 0: how much the
+  // keypoints weigh against the motion model.
+  double keypoint_sd = 0.015;
+  // How fast each DoF's velocity may change (m/s^2, rad/s^2, each > 0): larger follows faster
+  // and smooths less.
+  std::array<double, kHumanDof> acceleration_sd = DefaultAccelerationSd();
+  // A gap longer than this between fitted frames (s, > 0) restarts the motion model from the
+  // next fit (its velocity is forgotten).
+  double max_gap = 0.5;
 };
 
 // Throws std::invalid_argument naming the field for a value outside its documented range.
@@ -119,21 +136,49 @@ class KeypointFitter {
   [[nodiscard]] const HumanModel& model() const { return model_; }
 
  private:
+  using Matrix12d = Eigen::Matrix<double, kHumanDof, kHumanDof>;
+  using Vector24d = Eigen::Matrix<double, 2 * kHumanDof, 1>;
+  using Matrix24d = Eigen::Matrix<double, 2 * kHumanDof, 2 * kHumanDof>;
   struct Minimum {
     HumanPosture q = HumanPosture::Zero();
-    double cost = 0.0;
+    double cost = 0.0;       // the minimised objective (keypoints and prior)
+    double data_cost = 0.0;  // sum_i w_i |p_i(q) - y_i|^2, m^2
     int iterations = 0;
+  };
+  // A Gaussian prior on the posture: mean and information (inverse covariance), or none.
+  struct Prior {
+    HumanPosture mean = HumanPosture::Zero();
+    Matrix12d information = Matrix12d::Zero();
   };
   // Gathers the frame's usable keypoints into points_/targets_/weights_; returns their count.
   int Gather(const KeypointFrame& frame);
-  // The size this frame suggests (nullopt without a rigid pair of keypoints).
-  std::optional<double> FrameScale() const;
-  // Levenberg-Marquardt from q0 with the gathered keypoints at `scale`.
-  Minimum Minimise(const HumanPosture& q0, double scale);
+  // What this frame says about the person's size, summed over its keypoint pairs on one rigid
+  // body (pair weight w): w |observed|^2, w |model|^2 and w times what unit noise variance adds to
+  // |observed|^2; scale^2 = (first - noise variance * third) / second. Nullopt without such a
+  // pair.
+  struct ScaleSums {
+    double observed = 0.0;
+    double model = 0.0;
+    double noise = 0.0;
+  };
+  std::optional<ScaleSums> FrameScale() const;
+  // Levenberg-Marquardt from q0 with the gathered keypoints at `scale` and the prior (nullptr:
+  // none).
+  Minimum Minimise(const HumanPosture& q0, double scale, const Prior* prior);
+  // The motion model: predicted to time_s (the prior of the next fit), restarted at a fit, and
+  // updated by one.
+  void Predict(double time_s, Prior* prior);
+  void Restart(const HumanPosture& q, double scale, double time_s);
+  void Correct(const HumanPosture& q, double scale, const Prior& prior, double time_s);
+  // J^T W J / keypoint_sd^2 of the gathered keypoints at q: what they say about the posture.
+  Matrix12d KeypointInformation(const HumanPosture& q, double scale);
   // A fit stopped at a straight elbow may have the bend on the wrong side: bending it backwards
   // would fit, and the same bend forwards needs the upper arm rolled half a turn. Tries that
   // roll and keeps the better fit (the roll within half a turn of `reference`).
-  void UnbendBackwards(double scale, double reference, Minimum* m);
+  // With a prior (the motion model's), a flip frees the roll in the predicted model (the prior is
+  // updated to match).
+  void UnbendBackwards(double scale, double reference, Prior* prior, Minimum* m);
+  static Prior PriorOf(const Vector24d& state, const Matrix24d& covariance);
   // The best of the generic starts.
   Minimum ColdStart(double scale);
   // The pelvis and heading of `q` placed on the trunk keypoints (a horizontal Procrustes fit; all
@@ -143,8 +188,8 @@ class KeypointFitter {
   // keypoints hold no elbow and no other forearm point.
   bool AimArm(double scale, HumanPosture* q);
   double Cost(const HumanPosture& q, double scale);
-  // Median of frame_scales_.
-  double MedianScale();
+  // The size the pooled sums give.
+  double PooledScale() const;
 
   HumanModel model_;
   JointSet joints_;
@@ -166,13 +211,21 @@ class KeypointFitter {
 
   HumanPosture last_q_ = HumanPosture::Zero();
   bool has_fit_ = false;
+  // Motion model: posture and velocity (rows kHumanDof..: d/dt of each DoF), their covariance,
+  // and the time of the last fit.
+  Vector24d state_ = Vector24d::Zero();
+  Matrix24d covariance_ = Matrix24d::Zero();
+  double state_time_ = 0.0;
+  Vector24d predicted_state_ = Vector24d::Zero();  // Predict's, for the frame being fitted
+  Matrix24d predicted_covariance_ = Matrix24d::Zero();
   KeypointFitResult last_result_;
   KeypointFrame last_frame_;  // the last fitted frame, as given
   double scale_ = 1.0;
   bool scale_settled_ = false;
   std::optional<double> first_time_;
-  std::vector<double> frame_scales_;  // per fitted frame of the window, in arrival order
-  std::vector<double> median_scratch_;
+  // FrameScale's sums over the fitted frames of the window.
+  double scale_numerator_ = 0.0;
+  double scale_denominator_ = 0.0;
 };
 
 }  // namespace foresight::motion

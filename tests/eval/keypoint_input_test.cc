@@ -43,6 +43,7 @@ TEST(KeypointInput, ExactKeypointsFitBackToTheRecordedPostures) {
   const motion::MotionLibrary lib = Library();
   KeypointInputParams k;
   k.estimate_body_scale = false;
+  k.fit.smooth = false;  // the fit alone (the motion model lags a little behind exact keypoints)
   for (const motion::MotionClass& c : lib.classes) {
     const motion::Trajectory& t = c.trajectories.front();
     const KeypointTrajectory fit = FitThroughKeypoints(human, t, k, 1.0 / 30.0, 0);
@@ -110,6 +111,7 @@ TEST(KeypointInput, LeaveOneOutThroughExactKeypointsMatchesAngleInput) {
   EXPECT_FALSE(angles.keypoint_fit.has_value());
   p.keypoints = KeypointInputParams{};
   p.keypoints->estimate_body_scale = false;
+  p.keypoints->fit.smooth = false;
   const EvalResult keypoints = RunLeaveOneOut(lib, p);
   ASSERT_TRUE(keypoints.keypoint_fit.has_value());
   EXPECT_LT(keypoints.keypoint_fit->angle_rms, 1e-3);

@@ -55,6 +55,16 @@ double PostureDifference(const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
   return worst;
 }
 
+// Each frame fitted alone (no motion model): what the kinematics alone recover.
+KeypointFitParams Unfiltered() {
+  KeypointFitParams p;
+  p.smooth = false;
+  return p;
+}
+
+// Frame times of a tracker at 30 frames per second, s.
+double FrameTime(int i) { return i / 30.0; }
+
 void AddNoise(KeypointFrame* frame, double sd, std::mt19937_64& rng) {
   std::normal_distribution<double> noise(0.0, sd);
   for (Eigen::Index j = 0; j < frame->p.cols(); ++j) {
@@ -68,10 +78,10 @@ TEST(KeypointFitTest, ExactKeypointsOfRealPosturesFitBackToThePosture) {
     const std::vector<Trajectory> trajectories = RealTrajectories(library, 8);
     ASSERT_FALSE(trajectories.empty()) << "recordings missing at " << FORESIGHT_DATA_DIR;
     for (const Trajectory& traj : trajectories) {
-      KeypointFitter fitter(model, AzureKinectJointSet(), {}, 1.0);
+      KeypointFitter fitter(model, AzureKinectJointSet(), Unfiltered(), 1.0);
       for (int i = 0; i < traj.size(); i += 3) {
         const KeypointFrame frame = RenderKeypoints(model, AzureKinectJointSet(), traj.q.col(i));
-        const KeypointFitResult fit = fitter.Fit(traj.time(i), frame);
+        const KeypointFitResult fit = fitter.Fit(FrameTime(i), frame);
         ASSERT_EQ(fit.status, KeypointFitStatus::kFitted) << traj.source << " sample " << i;
         EXPECT_EQ(fit.cold_start, i == 0);
         EXPECT_EQ(fit.keypoints, 14);
@@ -93,10 +103,10 @@ TEST(KeypointFitTest, WarmStartsFollowAMotionInAFewIterations) {
   int frames = 0;
   int iterations = 0;
   for (const Trajectory& traj : trajectories) {
-    KeypointFitter fitter(model, AzureKinectJointSet(), {}, 1.0);
+    KeypointFitter fitter(model, AzureKinectJointSet(), Unfiltered(), 1.0);
     for (int i = 0; i < traj.size(); ++i) {
       const KeypointFitResult fit =
-          fitter.Fit(traj.time(i), RenderKeypoints(model, AzureKinectJointSet(), traj.q.col(i)));
+          fitter.Fit(FrameTime(i), RenderKeypoints(model, AzureKinectJointSet(), traj.q.col(i)));
       ASSERT_EQ(fit.status, KeypointFitStatus::kFitted);
       if (i == 0) continue;
       EXPECT_FALSE(fit.cold_start) << traj.source << " sample " << i;
@@ -113,26 +123,78 @@ TEST(KeypointFitTest, NoisyKeypointsLeaveAResidualNearTheNoise) {
   const HumanModel model;
   const std::vector<Trajectory> trajectories = RealTrajectories("iros8", 8);
   ASSERT_FALSE(trajectories.empty());
-  std::mt19937_64 rng(11);
   const double sd = 0.015;
-  double hand_error2 = 0.0;
+  // Per fitter kind (alone, filtered): hand error^2 and angle error^2 sums.
+  double hand2[2] = {0.0, 0.0};
+  double angle2[2] = {0.0, 0.0};
   int frames = 0;
   for (const Trajectory& traj : trajectories) {
-    KeypointFitter fitter(model, AzureKinectJointSet(), {}, 1.0);
+    std::mt19937_64 rng(11);
+    KeypointFitter alone(model, AzureKinectJointSet(), Unfiltered(), 1.0);
+    KeypointFitter filtered(model, AzureKinectJointSet(), {}, 1.0);
     for (int i = 0; i < traj.size(); ++i) {
       KeypointFrame frame = RenderKeypoints(model, AzureKinectJointSet(), traj.q.col(i));
       AddNoise(&frame, sd, rng);
-      const KeypointFitResult fit = fitter.Fit(traj.time(i), frame);
-      ASSERT_EQ(fit.status, KeypointFitStatus::kFitted);
-      // 14 keypoints x 3 coordinates, 12 DoF: the residual keeps most of the noise.
-      EXPECT_GT(fit.residual_rms, 0.5 * sd * std::sqrt(3.0));
-      EXPECT_LT(fit.residual_rms, 2.0 * sd * std::sqrt(3.0));
-      hand_error2 += (model.HandPosition(fit.q) - model.HandPosition(traj.q.col(i))).squaredNorm();
+      for (int k = 0; k < 2; ++k) {
+        const KeypointFitResult fit = (k == 0 ? alone : filtered).Fit(FrameTime(i), frame);
+        ASSERT_EQ(fit.status, KeypointFitStatus::kFitted);
+        // 14 keypoints x 3 coordinates, 12 DoF: the residual keeps most of the noise.
+        EXPECT_GT(fit.residual_rms, 0.5 * sd * std::sqrt(3.0));
+        EXPECT_LT(fit.residual_rms, 2.0 * sd * std::sqrt(3.0));
+        hand2[k] += (model.HandPosition(fit.q) - model.HandPosition(traj.q.col(i))).squaredNorm();
+        for (int d = 0; d < kHumanDof; ++d) {
+          if (IsAngleDof(d)) {
+            angle2[k] += std::pow(std::remainder(fit.q(d) - traj.q(d, i), 2 * M_PI), 2);
+          }
+        }
+      }
       ++frames;
     }
   }
   // The fit pools the hand's keypoints with the arm's: better than one noisy keypoint (0.026 m).
-  EXPECT_LT(std::sqrt(hand_error2 / frames), sd * std::sqrt(3.0));
+  EXPECT_LT(std::sqrt(hand2[0] / frames), sd * std::sqrt(3.0));
+  // The motion model removes more of the noise, from the angles most (the hand moves too fast
+  // at 30 frames per second for much of its noise to be told from its motion).
+  EXPECT_LT(hand2[1], hand2[0]);
+  EXPECT_LT(angle2[1], 0.7 * angle2[0]);
+}
+
+TEST(KeypointFitTest, TheMotionModelFollowsExactKeypointsClosely) {
+  const HumanModel model;
+  const std::vector<Trajectory> trajectories = RealTrajectories("rafi8", 8);
+  ASSERT_FALSE(trajectories.empty());
+  double worst_landmark = 0.0;
+  for (const Trajectory& traj : trajectories) {
+    KeypointFitter fitter(model, AzureKinectJointSet(), {}, 1.0);
+    for (int i = 0; i < traj.size(); ++i) {
+      const KeypointFitResult fit =
+          fitter.Fit(FrameTime(i), RenderKeypoints(model, AzureKinectJointSet(), traj.q.col(i)));
+      ASSERT_EQ(fit.status, KeypointFitStatus::kFitted);
+      worst_landmark =
+          std::max(worst_landmark, LandmarkDistance(model, fit.q, 1.0, traj.q.col(i), 1.0));
+    }
+  }
+  // Exact keypoints outweigh the prior: the lag it adds stays within a centimetre.
+  EXPECT_LT(worst_landmark, 0.012);
+}
+
+TEST(KeypointFitTest, AGapRestartsTheMotionModel) {
+  const HumanModel model;
+  const std::vector<Trajectory> trajectories = RealTrajectories("iros8", 1);
+  ASSERT_FALSE(trajectories.empty());
+  const Trajectory& traj = trajectories[0];
+  KeypointFitter fitter(model, AzureKinectJointSet(), {}, 1.0);
+  for (int i = 0; i < 10; ++i) {
+    (void)fitter.Fit(FrameTime(i), RenderKeypoints(model, AzureKinectJointSet(), traj.q.col(i)));
+  }
+  // After a second out of sight the person is somewhere else: the fit follows the keypoints,
+  // not the old velocity.
+  Eigen::VectorXd moved = traj.q.col(60);
+  moved(0) += 0.5;
+  const KeypointFitResult fit =
+      fitter.Fit(FrameTime(10) + 1.0, RenderKeypoints(model, AzureKinectJointSet(), moved));
+  ASSERT_EQ(fit.status, KeypointFitStatus::kFitted);
+  EXPECT_LT(LandmarkDistance(model, fit.q, 1.0, moved, 1.0), 1e-4);
 }
 
 TEST(KeypointFitTest, OccludedAndMissingJointsAreLeftOut) {
@@ -296,10 +358,10 @@ TEST(KeypointFitTest, Body25KeypointsAreFittedToo) {
   const std::vector<Trajectory> trajectories = RealTrajectories("rafi8", 4);
   ASSERT_FALSE(trajectories.empty());
   for (const Trajectory& traj : trajectories) {
-    KeypointFitter fitter(model, set, {}, 1.0);
+    KeypointFitter fitter(model, set, Unfiltered(), 1.0);
     for (int i = 0; i < traj.size(); i += 5) {
       const KeypointFitResult fit =
-          fitter.Fit(traj.time(i), RenderKeypoints(model, set, traj.q.col(i)));
+          fitter.Fit(FrameTime(i), RenderKeypoints(model, set, traj.q.col(i)));
       ASSERT_EQ(fit.status, KeypointFitStatus::kFitted);
       EXPECT_EQ(fit.keypoints, 8);
       EXPECT_LT(fit.residual_rms, 1e-5);
@@ -327,7 +389,7 @@ TEST(KeypointFitTest, WarmFitsDoNotAllocate) {
   {
     const planning::testing::MallocCounter counter;
     for (std::size_t i = 1; i < frames.size(); ++i) {
-      const KeypointFitResult fit = fitter.Fit(static_cast<double>(i), frames[i]);
+      const KeypointFitResult fit = fitter.Fit(FrameTime(static_cast<int>(i)), frames[i]);
       if (fit.status != KeypointFitStatus::kFitted) break;
     }
     allocations = counter.count();

@@ -362,7 +362,9 @@ TEST(SynthTest, KeypointLibrariesReloadThroughTheFit) {
   for (const KeypointFileFit& f : back.keypoint_fits) {
     EXPECT_EQ(f.joint_set, "body_25");
     EXPECT_EQ(f.fitted, f.frames) << f.file;
-    EXPECT_LT(f.residual_mean, 1e-4) << f.file;  // coordinates are written to 1 micrometre
+    // Coordinates are written to 1 micrometre; the motion model's prior pulls the fit by a
+    // fraction of a millimetre.
+    EXPECT_LT(f.residual_mean, 1e-3) << f.file;
   }
   const HumanModel model;
   for (std::size_t c = 0; c < lib.classes.size(); ++c) {
@@ -372,7 +374,9 @@ TEST(SynthTest, KeypointLibrariesReloadThroughTheFit) {
       ASSERT_EQ(a.size(), b.size());
       EXPECT_LT((a.time - b.time).cwiseAbs().maxCoeff(), 1e-6);
       for (int i = 0; i < a.size(); ++i) {
-        EXPECT_LT((model.HandPosition(a.q.col(i)) - model.HandPosition(b.q.col(i))).norm(), 1e-3);
+        // Within the motion model's lag behind exact keypoints (the skeleton jumps at each of
+        // its 25 Hz updates).
+        EXPECT_LT((model.HandPosition(a.q.col(i)) - model.HandPosition(b.q.col(i))).norm(), 5e-3);
       }
     }
   }
