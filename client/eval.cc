@@ -47,6 +47,7 @@ struct EvalOptions {
   std::string input = "angles";
   eval::KeypointInputParams keypoints;
   bool given_body_scale = false;
+  bool train_on_keypoints = false;
 };
 
 // The keypoint input of the options (unset for angle input).
@@ -149,8 +150,20 @@ void PrepareOutputs(const EvalOptions& o) {
 int RunLoo(const EvalOptions& o) {
   eval::EvalParams p;
   p.keypoints = KeypointInput(o);
+  if (o.train_on_keypoints && !p.keypoints) {
+    throw std::invalid_argument("--train-on-keypoints needs --input keypoints");
+  }
   PrepareOutputs(o);
-  const motion::MotionLibrary library = Load(o.library);
+  motion::MotionLibrary library = Load(o.library);
+  std::optional<eval::KeypointFitSummary> library_fit;
+  if (o.train_on_keypoints) {
+    // The whole library through keypoints: the class models learn the fit's postures, and the
+    // test trajectories are those same fits.
+    std::vector<eval::KeypointTrajectory> fits;
+    library = eval::FitLibraryThroughKeypoints(library, *p.keypoints, p.frame_period, &fits);
+    library_fit = eval::SummariseKeypointFits(fits, *p.keypoints);
+    p.keypoints.reset();
+  }
   p.gmm.components = o.components;
   p.gmm.seed = o.seed;
   p.gmm.restarts = o.em_restarts;
@@ -193,10 +206,12 @@ int RunLoo(const EvalOptions& o) {
         library, p, [&](int done, int total) { bar.Update(done, total, "trajectories"); }));
     bar.Finish();
   }
-  const eval::EvalResult r = eval::CombineSeeds(runs);
+  eval::EvalResult r = eval::CombineSeeds(runs);
+  if (library_fit) r.keypoint_fit = library_fit;
   std::ostringstream title;
   title << "leave-one-out, " << o.library << ", time warp " << o.time_warp;
   if (p.keypoints) title << ", keypoint input";
+  if (library_fit) title << ", trained and tested on keypoints";
   if (o.seeds > 1) {
     title << ", seeds " << o.seed << ".." << o.seed + static_cast<uint64_t>(o.seeds - 1);
   }
@@ -308,6 +323,13 @@ void CommonOptions(CLI::App* cmd, EvalOptions* o) {
       ->check(CLI::Range(0.7, 1.4));
   cmd->add_flag("--given-body-scale", o->given_body_scale,
                 "With --input keypoints: give the fit --body-scale instead of estimating it");
+  cmd->add_option("--fit-noise", o->keypoints.fit.keypoint_sd,
+                  "With --input keypoints: the keypoint noise (sd, m) the fit's motion model "
+                  "assumes: larger smooths more and follows later")
+      ->capture_default_str()
+      ->check(CLI::Range(0.001, 1.0));
+  cmd->add_flag("!--no-smoothing", o->keypoints.fit.smooth,
+                "With --input keypoints: fit every frame alone, without the motion model");
   cmd->add_option("--keypoint-seed", o->keypoints.seed,
                   "With --input keypoints: seed of the noise and dropout draws")
       ->capture_default_str();
@@ -433,6 +455,11 @@ CommandRunner RegisterEval(CLI::App& app) {
                   "Store the fitted calibration and chain settings in this model bundle (rewritten "
                   "in place; train it on the same library)")
       ->check(CLI::ExistingFile);
+  loo->add_flag("--train-on-keypoints", o->train_on_keypoints,
+                "With --input keypoints: pass every trajectory of the library through the "
+                "keypoints and the fit, the training ones too, as a team that records its "
+                "classes with its tracker trains on them (`foresight train` on a keypoint "
+                "library)");
   CLI::App* holdout = cmd->add_subcommand(
       "holdout",
       "Evaluate a trained model bundle (and its stored calibration) on another library "

@@ -102,6 +102,39 @@ KeypointTrajectory FitThroughKeypoints(const motion::HumanModel& human,
   return out;
 }
 
+motion::MotionLibrary FitLibraryThroughKeypoints(const motion::MotionLibrary& library,
+                                                 const KeypointInputParams& params,
+                                                 double frame_period,
+                                                 std::vector<KeypointTrajectory>* fits) {
+  const motion::HumanModel human;
+  motion::MotionLibrary out = library;
+  std::uint64_t stream = 0;
+  for (motion::MotionClass& c : out.classes) {
+    for (motion::Trajectory& t : c.trajectories) {
+      KeypointTrajectory fit = FitThroughKeypoints(human, t, params, frame_period, stream++);
+      std::vector<Eigen::Index> kept;
+      for (std::size_t i = 0; i < fit.accepted.size(); ++i) {
+        if (fit.accepted[i]) kept.push_back(static_cast<Eigen::Index>(i));
+      }
+      if (kept.size() < 2) {
+        Invalid(t.source + ": fewer than 2 postures fitted through keypoints");
+      }
+      motion::Trajectory fitted;
+      fitted.timed = t.timed;
+      fitted.source = t.source;
+      fitted.time.resize(static_cast<Eigen::Index>(kept.size()));
+      fitted.q.resize(motion::kHumanDof, static_cast<Eigen::Index>(kept.size()));
+      for (std::size_t k = 0; k < kept.size(); ++k) {
+        fitted.time(static_cast<Eigen::Index>(k)) = t.time(kept[k]);
+        fitted.q.col(static_cast<Eigen::Index>(k)) = fit.fitted.q.col(kept[k]);
+      }
+      t = std::move(fitted);
+      if (fits != nullptr) fits->push_back(std::move(fit));
+    }
+  }
+  return out;
+}
+
 KeypointFitSummary SummariseKeypointFits(const std::vector<KeypointTrajectory>& trajectories,
                                          const KeypointInputParams& params) {
   if (trajectories.empty()) Invalid("no keypoint trajectories to summarise");

@@ -8,6 +8,7 @@
 #include "core/motion/human_model.h"
 #include "core/motion/joint_set.h"
 #include "core/motion/keypoint_fit.h"
+#include "core/motion/library.h"
 #include "core/motion/trajectory.h"
 
 namespace foresight::eval {
@@ -59,6 +60,15 @@ struct KeypointTrajectory {
                                                      const motion::Trajectory& truth,
                                                      const KeypointInputParams& params,
                                                      double frame_period, std::uint64_t stream);
+
+// Every trajectory of `library` through FitThroughKeypoints (trajectory k of the library, counted
+// over the classes in order, draws stream k), the postures refused by the fit left out; as a
+// team that records its classes with a tracker trains on them. *fits (optional) receives each
+// trajectory's fit. Throws std::invalid_argument for invalid params or a trajectory of which
+// fewer than 2 postures are fitted.
+[[nodiscard]] motion::MotionLibrary FitLibraryThroughKeypoints(
+    const motion::MotionLibrary& library, const KeypointInputParams& params, double frame_period,
+    std::vector<KeypointTrajectory>* fits = nullptr);
 
 // The fit's errors over the test trajectories of an evaluation.
 struct KeypointFitSummary {
