@@ -5,8 +5,9 @@
 find_package(ZLIB REQUIRED)
 
 set(FORESIGHT_FUZZ_TARGETS
-  motion_library bundle scene octree session_request train_request upload_request)
+  motion_library keypoints bundle scene octree session_request train_request upload_request)
 set(_libs_motion_library foresight::motion)
+set(_libs_keypoints foresight::motion)
 set(_libs_bundle foresight::model ZLIB::ZLIB)
 set(_libs_scene foresight::planning)
 set(_libs_octree foresight::planning)

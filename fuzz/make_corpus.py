@@ -12,6 +12,7 @@ target has one (see the fuzz/*_fuzzer.cc headers).
 
 import argparse
 import glob
+import json
 import os
 import shutil
 import subprocess
@@ -89,6 +90,35 @@ def main() -> int:
         with open(raw, "rb") as f:
             raw_lines = f.read().split(b"\n")
         write(args.out, "motion_library", "raw_40frames", b"\x01" + b"\n".join(raw_lines[:41]))
+
+        # Mode byte of keypoints_fuzzer: bit 0 clear a joint-map file, set a keypoint recording.
+        write(args.out, "keypoints", "joint_map_lab", b"\x00" + json.dumps({
+            "name": "lab_mocap",
+            "joints": [{"name": "RSHO", "landmark": "right_shoulder"},
+                       {"name": "RELB", "landmark": "right_elbow", "weight": 0.5},
+                       {"name": "RWRA", "landmark": "right_wrist"},
+                       {"name": "STRN", "landmark": "chest"},
+                       {"name": "LELB", "landmark": None}, {"name": "LWRA"}]}).encode())
+        landmarks = ["pelvis", "mid_hip", "right_hip", "left_hip", "lumbar", "chest", "neck_base",
+                     "neck", "head", "right_clavicle", "left_clavicle", "right_shoulder",
+                     "left_shoulder", "right_elbow", "right_wrist", "right_palm", "right_hand"]
+        write(args.out, "keypoints", "joint_map_every_landmark", b"\x00" + json.dumps({
+            "name": "every.landmark-1",
+            "joints": [{"name": f"J{i}", "landmark": n, "weight": 0.25 + i}
+                       for i, n in enumerate(landmarks)]}).encode())
+        for joint_set, frames in (("azure_kinect", 12), ("body_25", 20)):
+            kp = os.path.join(tmp, "kp-" + joint_set)
+            subprocess.run([args.foresight, "synth", "--out", kp, "--classes", "2", "--per-class",
+                            "1", "--seed", "5", "--keypoints", joint_set, "--keypoint-noise",
+                            "0.01", "--keypoint-dropout", "0.1"],
+                           check=True, stdout=subprocess.DEVNULL)
+            kp_files = sorted(p for p in glob.glob(os.path.join(kp, "keypoints", "**", "*.csv"),
+                                                   recursive=True)
+                              if not p.endswith("labels.csv"))
+            with open(kp_files[0], "rb") as f:
+                kp_lines = f.read().split(b"\n")
+            write(args.out, "keypoints", f"{joint_set}_{frames}frames",
+                  b"\x01" + b"\n".join(kp_lines[:frames + 1]))
 
         bundle_path = os.path.join(tmp, "tiny.fsb")
         subprocess.run([args.foresight, "train", "--library", os.path.join(lib, "compound"),

@@ -16,7 +16,7 @@ build=${FUZZ_BUILD_DIR:-$root/build-fuzz}
 work=${FUZZ_WORK:-$build/work}
 jobs=${JOBS:-$(nproc)}
 rss_mb=${RSS_MB:-2048}
-all_targets="motion_library bundle scene octree session_request train_request upload_request"
+all_targets="motion_library keypoints bundle scene octree session_request train_request upload_request"
 targets=${TARGETS:-$all_targets}
 
 bash scripts/install-deps.sh --fuzz
