@@ -34,7 +34,7 @@ EvalParams SmallParams() {
   p.gmm.components = 4;
   p.gmm.seed = 2;
   p.calibration_folds = 3;
-  p.hand_weight = 0.0;
+  p.classifier.hand_weight = 0.0;
   return p;
 }
 
