@@ -160,8 +160,8 @@ int RunLoo(const EvalOptions& o) {
     // The whole library through keypoints: the class models learn the fit's postures, and the
     // test trajectories are those same fits.
     std::vector<eval::KeypointTrajectory> fits;
-    library = eval::FitLibraryThroughKeypoints(library, *p.keypoints, o.classifier.frame_period,
-                                             &fits);
+    library =
+        eval::FitLibraryThroughKeypoints(library, *p.keypoints, o.classifier.frame_period, &fits);
     library_fit = eval::SummariseKeypointFits(fits, *p.keypoints);
     p.keypoints.reset();
   }

@@ -9,8 +9,8 @@
 #include <string>
 #include <vector>
 
-#include "core/model/classifier_config.h"
 #include "core/eval/keypoint_input.h"
+#include "core/model/classifier_config.h"
 #include "core/model/motion_model.h"
 #include "core/model/recognizer.h"
 #include "core/motion/library.h"
