@@ -5,6 +5,7 @@ find_package(OpenSSL REQUIRED)  # certificate checks and token digests (libssl-d
 add_library(foresight_server_lib
   convert.cc
   errors.cc
+  keypoint_pose.cc
   log.cc
   model_service.cc
   model_store.cc

@@ -25,6 +25,10 @@ void FillSessionStarted(const std::string& session_id, const StoredModel& model,
   out->set_seed(settings.seed);
   ToProto(settings.occupancy, out->mutable_occupancy());
   ToProto(settings.planner, out->mutable_planner());
+  out->set_keypoint_joint_set(settings.keypoints.joints.name);
+  for (const motion::JointSet::Joint& j : settings.keypoints.joints.joints) {
+    out->add_keypoint_joint_names(j.name);
+  }
 }
 
 std::vector<double> WaypointTimes(const planning::TaskPlan& plan, double start_s,

@@ -7,6 +7,7 @@
 #include <mutex>
 #include <optional>
 
+#include "core/motion/joint_set.h"
 #include "server/octomap_request.h"
 
 namespace foresight::server {
@@ -19,8 +20,9 @@ struct SessionEvent {
   std::chrono::steady_clock::time_point received;  // arrival (a TIMED tick: when it was due)
   std::optional<double> time;  // pose time; tick time (CLIENT mode, when given), s
   Eigen::VectorXd values;      // pose (12 DoF) or robot configuration
-  int64_t timed_index = -1;    // TIMED ticks: the tick's index on the server's tick grid
-  OctomapChoice octomap;       // kOctomap: what to export
+  std::optional<motion::KeypointFrame> keypoints;  // a keypoint pose (values empty)
+  int64_t timed_index = -1;  // TIMED ticks: the tick's index on the server's tick grid
+  OctomapChoice octomap;     // kOctomap: what to export
 };
 
 // A session's messages in arrival order, and who folds them in: at most one drain task per

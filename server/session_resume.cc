@@ -33,7 +33,8 @@ std::string SceneIdentity(const std::string& scene_id, const std::string& scene_
   return scene_id.empty() ? "json:" + Hex(Fnv1a(scene_json)) : "id:" + scene_id;
 }
 
-grpc::Status CheckResume(const v1::SessionResume& resume, const std::string& key, int max_poses) {
+grpc::Status CheckResume(const v1::SessionResume& resume, const std::string& key, int max_poses,
+                         const motion::JointSet& joints) {
   if (resume.poses_size() > max_poses) {
     return ErrorWithReason(grpc::StatusCode::RESOURCE_EXHAUSTED,
                            "start.resume.poses: " + std::to_string(resume.poses_size()) +
@@ -52,7 +53,10 @@ grpc::Status CheckResume(const v1::SessionResume& resume, const std::string& key
   }
   for (int i = 0; i < resume.poses_size(); ++i) {
     const std::string field = "start.resume.poses[" + std::to_string(i) + "]";
-    grpc::Status valid = CheckPose(resume.poses(i), field);
+    motion::KeypointFrame frame;
+    grpc::Status valid = resume.poses(i).keypoints_size() > 0
+                             ? ToKeypointFrame(resume.poses(i), joints, field, &frame)
+                             : CheckPose(resume.poses(i), field);
     if (!valid.ok()) return valid;
     if (i > 0 && resume.poses(i).time() < resume.poses(i - 1).time()) {
       return InvalidField(field + ".time", "before the previous pose's time");

@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <string>
 
+#include "core/motion/joint_set.h"
 #include "foresight/v1/planning_service.pb.h"
 
 namespace foresight::server {
@@ -32,9 +33,10 @@ inline constexpr int kDefaultMaxResumePoses = 20000;
 // used: RESOURCE_EXHAUSTED (ErrorInfo RESUME_HISTORY_TOO_LONG) for more than `max_poses` poses;
 // INVALID_ARGUMENT naming start.resume.resume_key for a key of another model or scene, and
 // start.resume.poses[i]... for a malformed pose (as a streamed pose is checked) or one earlier
-// than the pose before it.
-[[nodiscard]] grpc::Status CheckResume(const v1::SessionResume& resume, const std::string& key,
-                                       int max_poses);
+// than the pose before it; keypoint poses are checked against `joints`.
+[[nodiscard]] grpc::Status CheckResume(
+    const v1::SessionResume& resume, const std::string& key, int max_poses,
+    const motion::JointSet& joints = motion::AzureKinectJointSet());
 
 // The status a session ends with when its server ends it resumably: UNAVAILABLE with
 // ErrorInfo{reason, metadata {session_id, resume_key, ticks}}.

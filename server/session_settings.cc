@@ -178,6 +178,7 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
              &s.occupancy.keyframe_interval, &v);
   }
 
+  ParseKeypointOptions(start.keypoints(), &s.keypoints, &v);
   if (start.label().size() > kMaxLabelBytes) {
     v.Add("start.label", "at most " + std::to_string(kMaxLabelBytes) + " bytes, got " +
                              std::to_string(start.label().size()));

@@ -13,6 +13,7 @@
 #include "core/planning/trajectory_cost.h"
 #include "core/session/session.h"
 #include "foresight/v1/planning_service.pb.h"
+#include "server/keypoint_pose.h"
 #include "server/occupancy_stream.h"
 
 namespace foresight::server {
@@ -44,6 +45,7 @@ struct SessionSettings {
   OccupancyStreamParams occupancy;
   session::Execution execution = session::Execution::kSimulated;
   std::string label;  // <= 128 bytes
+  KeypointSettings keypoints;
 };
 
 // Default planning budget of a tick when the client sets none: the tick period in

@@ -122,11 +122,20 @@ void SessionStream::OnRequest(const v1::SessionRequest& message) {
   e.received = Clock::now();
   switch (message.request_case()) {
     case v1::SessionRequest::kPose: {
-      const grpc::Status valid = CheckPose(message.pose(), "pose");
-      if (!valid.ok()) return Fail(valid);
+      const v1::HumanPose& pose = message.pose();
+      if (pose.keypoints_size() > 0) {
+        motion::KeypointFrame frame;
+        const grpc::Status valid =
+            ToKeypointFrame(pose, settings_.keypoints.joints, "pose", &frame);
+        if (!valid.ok()) return Fail(valid);
+        e.keypoints = std::move(frame);
+      } else {
+        const grpc::Status valid = CheckPose(pose, "pose");
+        if (!valid.ok()) return Fail(valid);
+        e.values = ToVector(pose.positions());
+      }
       e.kind = SessionEvent::Kind::kPose;
-      e.time = message.pose().time();
-      e.values = ToVector(message.pose().positions());
+      e.time = pose.time();
       break;
     }
     case v1::SessionRequest::kRobotState: {
@@ -184,8 +193,8 @@ void SessionStream::OnStart(const v1::SessionStart& start) {
   }
   std::string key = ResumeKey(model->digest, SceneIdentity(settings.scene_id, settings.scene_json));
   if (start.has_resume()) {
-    const grpc::Status resumable =
-        CheckResume(start.resume(), key, service_->options_.max_resume_poses);
+    const grpc::Status resumable = CheckResume(
+        start.resume(), key, service_->options_.max_resume_poses, settings.keypoints.joints);
     if (!resumable.ok()) return Fail(resumable);
   }
   std::shared_ptr<void> slot = service_->AcquireSessionSlot();
@@ -430,18 +439,33 @@ void SessionStream::RunStart() {
     return Fail(InvalidField("start", e.what()));
   }
   encoder_.emplace(s.occupancy);
+  try {
+    person_fit_.emplace(motion::HumanModel(), s.keypoints);
+  } catch (const std::invalid_argument& e) {
+    return Fail(InvalidField("start.keypoints", e.what()));
+  }
   scene_name_ = by_id ? s.scene_id : scene.name;
   // A resumed session: the lost one's poses first, as they were streamed.
   const int resumed = resume_.poses_size();
+  int folded = 0;
   for (int i = 0; i < resumed; ++i) {
     const v1::HumanPose& pose = resume_.poses(i);
-    try {
-      (void)session_->AddPose(pose.time(), ToVector(pose.positions()));
-    } catch (const std::invalid_argument& e) {
-      return Fail(InvalidField("start.resume.poses[" + std::to_string(i) + "]", e.what()));
+    const std::string field = "start.resume.poses[" + std::to_string(i) + "]";
+    std::optional<motion::KeypointFrame> frame;
+    if (pose.keypoints_size() > 0) {
+      frame.emplace();
+      const grpc::Status valid = ToKeypointFrame(pose, s.keypoints.joints, field, &*frame);
+      if (!valid.ok()) return Fail(valid);
     }
+    // A keypoint pose the lost session ignored is ignored again; anything else is a bad history.
+    const std::optional<PoseProblem> problem =
+        FoldPose(pose.time(), frame ? Eigen::VectorXd() : ToVector(pose.positions()), frame);
+    if (problem && problem->field != "pose.keypoints") {
+      return Fail(InvalidField(field, problem->message));
+    }
+    if (!problem) ++folded;
   }
-  counters_.poses_received = static_cast<uint64_t>(resumed);
+  counters_.poses_received = static_cast<uint64_t>(folded);
   counters_.tick_offset = resume_.ticks();
   const std::string previous = resume_.previous_session_id();
   resume_.Clear();
@@ -468,12 +492,39 @@ void SessionStream::RunStart() {
   }
 }
 
-void SessionStream::RunPose(const SessionEvent& e) {
+std::optional<SessionStream::PoseProblem> SessionStream::FoldPose(
+    double time, const Eigen::VectorXd& values,
+    const std::optional<motion::KeypointFrame>& keypoints) {
+  // Checked before the fit, which must not see a frame the session will not take.
+  if (last_pose_time_ && time < *last_pose_time_) {
+    return PoseProblem{grpc::StatusCode::INVALID_ARGUMENT,
+                       "pose time " + std::to_string(time) + " s is before the previous pose's " +
+                           std::to_string(*last_pose_time_) + " s; pose ignored",
+                       "pose.time"};
+  }
+  Eigen::VectorXd q = values;
+  if (keypoints) {
+    std::string why;
+    const std::optional<motion::HumanPosture> fit = person_fit_->Fit(time, *keypoints, &why);
+    if (!fit) {
+      return PoseProblem{grpc::StatusCode::INVALID_ARGUMENT, why + "; pose ignored",
+                         "pose.keypoints"};
+    }
+    q = *fit;
+  }
   try {
-    (void)session_->AddPose(*e.time, e.values);
+    (void)session_->AddPose(time, q);
   } catch (const std::invalid_argument& ex) {
-    return Diagnose(e.seq, grpc::StatusCode::INVALID_ARGUMENT,
-                    std::string(ex.what()) + "; pose ignored", "pose.time");
+    return PoseProblem{grpc::StatusCode::INVALID_ARGUMENT,
+                       std::string(ex.what()) + "; pose ignored", "pose.time"};
+  }
+  last_pose_time_ = time;
+  return std::nullopt;
+}
+
+void SessionStream::RunPose(const SessionEvent& e) {
+  if (const std::optional<PoseProblem> problem = FoldPose(*e.time, e.values, e.keypoints)) {
+    return Diagnose(e.seq, problem->code, problem->message, problem->field);
   }
   ++counters_.poses_received;
   counters_.last_seq = std::max(counters_.last_seq, e.seq);
@@ -526,6 +577,7 @@ void SessionStream::RunTick(const SessionEvent& e) {
   v1::SessionResponse r;
   v1::TickUpdate* u = r.mutable_tick();
   FillTickUpdate(tick, counters_, s.planner.stomp.duration, u);
+  if (person_fit_ && person_fit_->any()) person_fit_->Fill(u->mutable_keypoint_fit());
   v1::TickTimings* t = u->mutable_timings();
   t->set_queue(SecondsBetween(e.received, start));
   t->set_prediction(tick.prediction_seconds);

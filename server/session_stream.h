@@ -95,6 +95,15 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
   void Process(const SessionEvent& event);
   void RunStart();
   void RunPose(const SessionEvent& event);
+  // Folds one pose in (a keypoint frame is fitted first): nullopt, or why it was refused and
+  // the field at fault.
+  struct PoseProblem {
+    grpc::StatusCode code;
+    std::string message;
+    std::string field;
+  };
+  std::optional<PoseProblem> FoldPose(double time, const Eigen::VectorXd& values,
+                                      const std::optional<motion::KeypointFrame>& keypoints);
   void RunRobotState(const SessionEvent& event);
   void RunTick(const SessionEvent& event);
   // The latest tick's occupancy as an OctoMap file, on the stream.
@@ -133,6 +142,8 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
 
   // The drain task only (one at a time; the queue's mutex orders them).
   std::unique_ptr<session::PlanningSession> session_;
+  std::optional<PersonFit> person_fit_;   // the keypoint poses' fit
+  std::optional<double> last_pose_time_;  // of the latest pose folded in, s
   std::optional<OccupancyStreamEncoder> encoder_;
   std::string scene_name_;
   TickCounters counters_;

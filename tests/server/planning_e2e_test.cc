@@ -21,6 +21,9 @@
 
 #include "core/model/bundle.h"
 #include "core/model/training.h"
+#include "core/motion/human_model.h"
+#include "core/motion/joint_set.h"
+#include "core/motion/keypoint_fit.h"
 #include "core/motion/library.h"
 #include "core/motion/synth.h"
 #include "core/motion/trajectory.h"
@@ -1210,6 +1213,219 @@ TEST(PlanningE2e, TheSessionStreamServesItsOwnOctomap) {
   const grpc::Status s = c.Drain();
   EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_THAT(ViolationFields(s), ElementsAre("octomap.occupancy_threshold"));
+}
+
+// A keypoint pose: every joint of `set` that stands for a point of the model, where a person
+// `scale` times the model's size in posture q shows it, with confidence 1.
+v1::SessionRequest KeypointPoseRequest(double time, const Eigen::Ref<const Eigen::VectorXd>& q,
+                                       const motion::JointSet& set, double scale = 1.0,
+                                       uint64_t seq = 0) {
+  const motion::HumanModel model;
+  const motion::KeypointFrame frame = motion::RenderKeypoints(model, set, q, scale);
+  v1::SessionRequest r;
+  r.set_seq(seq);
+  r.mutable_pose()->set_time(time);
+  for (std::size_t j = 0; j < set.joints.size(); ++j) {
+    if (set.joints[j].landmark.empty()) continue;
+    v1::Keypoint* k = r.mutable_pose()->add_keypoints();
+    k->set_name(set.joints[j].name);
+    const Eigen::Index c = static_cast<Eigen::Index>(j);
+    k->mutable_position()->set_x(frame.p(0, c));
+    k->mutable_position()->set_y(frame.p(1, c));
+    k->mutable_position()->set_z(frame.p(2, c));
+    k->set_confidence(1.0);
+  }
+  return r;
+}
+
+TEST(PlanningE2e, KeypointPosesAreFittedAndClassifiedAsTheirPostures) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const auto ch = server.channel();
+  const motion::JointSet& set = motion::AzureKinectJointSet();
+  const double scale = 1.1;  // a taller person than the model, estimated over the first second
+  for (const motion::MotionClass& c : Shared().library.classes) {
+    const motion::Trajectory& t = c.trajectories[1];
+    SCOPED_TRACE(t.source);
+    SessionClient angles(ch);
+    SessionClient keypoints(ch);
+    v1::SessionStarted started;
+    ASSERT_TRUE(angles.Start(SmallStart(v1::TICK_MODE_CLIENT)));
+    ASSERT_TRUE(keypoints.Start(SmallStart(v1::TICK_MODE_CLIENT), &started));
+    EXPECT_EQ(started.keypoint_joint_set(), "azure_kinect");
+    EXPECT_EQ(started.keypoint_joint_names_size(), 32);
+    v1::TickUpdate a;
+    v1::TickUpdate k;
+    for (int i = 0; i < t.size(); ++i) {
+      ASSERT_TRUE(angles.Send(PoseRequest(t.time[i], t.q.col(i))));
+      ASSERT_TRUE(keypoints.Send(KeypointPoseRequest(t.time[i], t.q.col(i), set, scale)));
+      if (i % 20 != 19 && i + 1 != t.size()) continue;
+      ASSERT_TRUE(angles.Tick(&a, t.time[i]));
+      ASSERT_TRUE(keypoints.Tick(&k, t.time[i]));
+      ASSERT_TRUE(k.has_keypoint_fit());
+      EXPECT_FALSE(a.has_keypoint_fit());
+      EXPECT_EQ(k.poses_received(), a.poses_received());
+      EXPECT_EQ(k.keypoint_fit().poses_fitted(), static_cast<uint64_t>(i + 1));
+      EXPECT_EQ(k.keypoint_fit().poses_ignored(), 0u);
+      // Exact keypoints: what is left is the motion model's lag, well under a centimetre.
+      EXPECT_LT(k.keypoint_fit().residual_rms(), 0.01);
+      EXPECT_EQ(k.keypoint_fit().body_scale_settled(), t.time[i] - t.time[0] >= 1.0);
+      if (k.keypoint_fit().body_scale_settled()) {
+        EXPECT_NEAR(k.keypoint_fit().body_scale(), scale, 0.01);
+      }
+    }
+    // The fitted postures tell the classes apart as the postures themselves do.
+    ASSERT_EQ(k.class_probabilities_size(), a.class_probabilities_size());
+    double l1 = 0.0;
+    for (int i = 0; i < a.class_probabilities_size(); ++i) {
+      l1 += std::abs(k.class_probabilities(i) - a.class_probabilities(i));
+    }
+    EXPECT_LT(l1, 0.1);
+    EXPECT_TRUE(angles.Close().ok());
+    EXPECT_TRUE(keypoints.Close().ok());
+    EXPECT_TRUE(keypoints.diagnostics.empty());
+  }
+  ExpectCleanExit(server);
+}
+
+TEST(PlanningE2e, MalformedKeypointPosesEndTheStreamAndUnfittableOnesAreIgnored) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const auto ch = server.channel();
+  const v1::SessionStart good = SmallStart(v1::TICK_MODE_CLIENT);
+  const motion::JointSet& set = motion::AzureKinectJointSet();
+  const motion::Trajectory& t = Shared().library.classes[0].trajectories[0];
+  const v1::SessionRequest pose = KeypointPoseRequest(0.0, t.q.col(0), set);
+  struct Case {
+    std::string name;
+    std::vector<v1::SessionRequest> messages;
+    std::string field;
+  };
+  std::vector<Case> cases;
+  {
+    v1::SessionRequest r = pose;
+    r.mutable_pose()->mutable_keypoints(2)->set_name("KNEE_SIDEWAYS");
+    cases.push_back({"unknown joint", {StartRequest(good), r}, "pose.keypoints[2].name"});
+    r = pose;
+    *r.mutable_pose()->add_keypoints() = r.pose().keypoints(0);
+    cases.push_back({"a joint twice",
+                     {StartRequest(good), r},
+                     "pose.keypoints[" + std::to_string(r.pose().keypoints_size() - 1) + "].name"});
+    r = pose;
+    r.mutable_pose()->mutable_keypoints(1)->mutable_position()->set_y(NAN);
+    cases.push_back({"NaN position", {StartRequest(good), r}, "pose.keypoints[1].position"});
+    r = pose;
+    r.mutable_pose()->mutable_keypoints(3)->mutable_position()->set_z(-INFINITY);
+    cases.push_back({"infinite position", {StartRequest(good), r}, "pose.keypoints[3].position"});
+    r = pose;
+    r.mutable_pose()->mutable_keypoints(0)->set_confidence(1.5);
+    cases.push_back(
+        {"confidence above 1", {StartRequest(good), r}, "pose.keypoints[0].confidence"});
+    r.mutable_pose()->mutable_keypoints(0)->set_confidence(-0.1);
+    cases.push_back(
+        {"negative confidence", {StartRequest(good), r}, "pose.keypoints[0].confidence"});
+    r = pose;
+    r.mutable_pose()->add_positions(0.0);
+    cases.push_back({"positions and keypoints", {StartRequest(good), r}, "pose.positions"});
+    r = pose;
+    r.mutable_pose()->set_time(NAN);
+    cases.push_back({"NaN time", {StartRequest(good), r}, "pose.time"});
+    // BODY_25 joints in a session that reads Azure Kinect's.
+    cases.push_back(
+        {"another tracker's joints",
+         {StartRequest(good), KeypointPoseRequest(0.0, t.q.col(0), motion::Body25JointSet())},
+         "pose.keypoints[0].name"});
+  }
+  {
+    v1::SessionStart s = good;
+    s.mutable_keypoints()->set_joint_set("kinect_v1");
+    cases.push_back({"unknown joint set", {StartRequest(s)}, "start.keypoints.joint_set"});
+    s = good;
+    s.mutable_keypoints()->set_joint_map_json("{\"name\": \"lab\", \"joints\": [");
+    cases.push_back({"malformed joint map", {StartRequest(s)}, "start.keypoints.joint_map_json"});
+    s.mutable_keypoints()->set_joint_map_json(
+        R"({"name": "lab", "joints": [{"name": "RSHO", "landmark": "right_shoulder"},)"
+        R"( {"name": "RKNE", "landmark": "right_knee"}]})");
+    cases.push_back({"joint map naming no point of the model",
+                     {StartRequest(s)},
+                     "start.keypoints.joint_map_json"});
+    s.mutable_keypoints()->set_joint_map_json(
+        R"({"name": "lab", "joints": [{"name": "RSHO", "landmark": "right_shoulder"},)"
+        R"( {"name": "RSHO", "landmark": "right_elbow"}]})");
+    cases.push_back(
+        {"joint map naming a joint twice", {StartRequest(s)}, "start.keypoints.joint_map_json"});
+    s = good;
+    s.mutable_keypoints()->set_body_scale(2.0);
+    cases.push_back({"body scale out of range", {StartRequest(s)}, "start.keypoints.body_scale"});
+  }
+  for (const Case& k : cases) {
+    SCOPED_TRACE(k.name);
+    const grpc::Status s = RunBadSession(ch, k.messages);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << s.error_message();
+    EXPECT_THAT(ViolationFields(s), ElementsAre(k.field)) << s.error_message();
+  }
+
+  // A joint-map session: the keypoints of the map's joints only.
+  {
+    v1::SessionStart s = good;
+    s.mutable_keypoints()->set_joint_map_json(
+        R"({"name": "lab_mocap", "joints": [{"name": "PELV", "landmark": "mid_hip"},)"
+        R"( {"name": "RHIP", "landmark": "right_hip"}, {"name": "LHIP", "landmark": "left_hip"},)"
+        R"( {"name": "STRN", "landmark": "chest"}, {"name": "RSHO", "landmark": "right_shoulder"},)"
+        R"( {"name": "LSHO", "landmark": "left_shoulder"}, {"name": "RELB", "landmark": "right_elbow"},)"
+        R"( {"name": "RWRA", "landmark": "right_wrist"}, {"name": "RFIN", "landmark": "right_hand"},)"
+        R"( {"name": "LKNE"}]})");
+    s.mutable_keypoints()->set_body_scale(1.0);
+    SessionClient c(ch);
+    v1::SessionStarted started;
+    ASSERT_TRUE(c.Start(s, &started));
+    EXPECT_EQ(started.keypoint_joint_set(), "lab_mocap");
+    EXPECT_EQ(started.keypoint_joint_names_size(), 10);
+    const motion::JointSet lab = motion::ParseJointMap(s.keypoints().joint_map_json(), "test");
+    for (int i = 0; i < 10; ++i) {
+      ASSERT_TRUE(c.Send(KeypointPoseRequest(t.time[i], t.q.col(i), lab)));
+    }
+    v1::TickUpdate u;
+    ASSERT_TRUE(c.Tick(&u, t.time[9]));
+    EXPECT_EQ(u.poses_received(), 10u);
+    EXPECT_LT(u.keypoint_fit().residual_rms(), 0.01);
+    EXPECT_TRUE(u.keypoint_fit().body_scale_settled());
+    EXPECT_DOUBLE_EQ(u.keypoint_fit().body_scale(), 1.0);
+    EXPECT_TRUE(c.Close().ok());
+  }
+
+  // Keypoints that no human shape has: a Diagnostic, the pose ignored, the session goes on.
+  SessionClient c(ch);
+  ASSERT_TRUE(c.Start(good));
+  ASSERT_TRUE(c.Send(KeypointPoseRequest(t.time[0], t.q.col(0), set, 1.0, 1)));
+  v1::SessionRequest far = KeypointPoseRequest(t.time[1], t.q.col(1), set, 1.0, 2);
+  for (v1::Keypoint& k : *far.mutable_pose()->mutable_keypoints()) {
+    if (k.name() == "WRIST_RIGHT" || k.name() == "HAND_RIGHT" || k.name() == "HANDTIP_RIGHT") {
+      k.mutable_position()->set_x(k.position().x() + 3.0);  // 3 m beyond the arm's reach
+    }
+  }
+  ASSERT_TRUE(c.Send(far));
+  ASSERT_TRUE(
+      c.Send(KeypointPoseRequest(t.time[0] - 1.0, t.q.col(2), set, 1.0, 3)));  // back in time
+  ASSERT_TRUE(c.Send(KeypointPoseRequest(t.time[3], t.q.col(3), set, 1.0, 4)));
+  v1::TickUpdate u;
+  ASSERT_TRUE(c.Tick(&u, t.time[3], 5));
+  EXPECT_EQ(u.poses_received(), 2u);
+  EXPECT_EQ(u.keypoint_fit().poses_fitted(), 2u);
+  EXPECT_EQ(u.keypoint_fit().poses_ignored(), 1u);
+  EXPECT_LT(u.keypoint_fit().residual_rms(), 0.01);
+  ASSERT_EQ(c.diagnostics.size(), 2u);
+  EXPECT_EQ(c.diagnostics[0].seq(), 2u);
+  EXPECT_THAT(c.diagnostics[0].message(), HasSubstr("no posture of the human model fits"));
+  ASSERT_EQ(c.diagnostics[0].field_violations_size(), 1);
+  EXPECT_EQ(c.diagnostics[0].field_violations(0).field(), "pose.keypoints");
+  EXPECT_EQ(c.diagnostics[1].seq(), 3u);
+  ASSERT_EQ(c.diagnostics[1].field_violations_size(), 1);
+  EXPECT_EQ(c.diagnostics[1].field_violations(0).field(), "pose.time");
+  EXPECT_TRUE(c.Close().ok());
+  ExpectCleanExit(server);
 }
 
 }  // namespace

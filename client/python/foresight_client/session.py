@@ -3,7 +3,7 @@
 import queue
 import threading
 import time
-from typing import Dict, Iterator, List, Optional, Sequence
+from typing import Dict, Iterator, List, Mapping, Optional, Sequence
 
 import grpc
 
@@ -122,6 +122,23 @@ class Session:
         """One observed posture: 12 values (DOF_NAMES order, m / rad, recording frame) at `time`,
         s on the session clock."""
         pose = pb.HumanPose(time=time, positions=list(positions))
+        self._history.append(pose)
+        self._send(pb.SessionRequest(pose=pose))
+
+    def send_keypoints(self, time: float, keypoints: Mapping[str, Sequence[float]]) -> None:
+        """One observed pose as a body tracker gives it: joint name -> (x, y, z) in m, frame R, or
+        (x, y, z, confidence) with the confidence in [0, 1] (1 when left out; 0 = occluded), in
+        the session's joint set (SessionStart.keypoints; the names are in
+        started.keypoint_joint_names), at `time`, s on the session clock. The server fits the
+        human model to them; every tick's keypoint_fit says how well."""
+        pose = pb.HumanPose(time=time)
+        for name, value in keypoints.items():
+            v = [float(x) for x in value]
+            if len(v) not in (3, 4):
+                raise ValueError(f"keypoint {name!r}: give (x, y, z) or (x, y, z, confidence), "
+                                 f"got {len(v)} values")
+            k = pose.keypoints.add(name=name, confidence=v[3] if len(v) == 4 else 1.0)
+            k.position.x, k.position.y, k.position.z = v[:3]
         self._history.append(pose)
         self._send(pb.SessionRequest(pose=pose))
 

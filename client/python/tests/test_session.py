@@ -114,6 +114,29 @@ class SessionTest(unittest.TestCase):
             self.client.get_occupancy("s-unknown")
         self.assertEqual(ctx.exception.code, grpc.StatusCode.NOT_FOUND)
 
+    def test_keypoint_poses(self):
+        # Keypoints metres from any human shape: a Diagnostic, the pose ignored, the session on.
+        far = {"PELVIS": (0.0, 0.0, 0.9), "SPINE_CHEST": (0.0, 0.0, 3.5),
+               "SHOULDER_RIGHT": (4.0, -2.0, 1.4), "ELBOW_RIGHT": (-3.0, 5.0, 0.2),
+               "WRIST_RIGHT": (6.0, 6.0, -2.0, 0.5)}
+        with self.client.open_session(small()) as s:
+            self.assertEqual(s.started.keypoint_joint_set, "azure_kinect")
+            self.assertIn("WRIST_RIGHT", s.started.keypoint_joint_names)
+            s.send_keypoints(0.0, far)
+            tick = s.tick(0.1)
+            self.assertEqual(tick.poses_received, 0)
+            self.assertEqual(tick.keypoint_fit.poses_ignored, 1)
+            self.assertEqual([d.field_violations[0].field for d in s.diagnostics],
+                             ["pose.keypoints"])
+        with self.assertRaises(ValueError):
+            s.send_keypoints(0.0, {"PELVIS": (0.0, 0.0)})
+        s = self.client.open_session(small())
+        s.send_keypoints(0.0, {"PELVIS": (0.0, 0.0, 0.9), "KNEE_SIDEWAYS": (0.0, 0.0, 0.5)})
+        with self.assertRaises(ForesightError) as ctx:
+            s.close()
+        self.assertEqual(ctx.exception.code, grpc.StatusCode.INVALID_ARGUMENT)
+        self.assertEqual(ctx.exception.fields, ["pose.keypoints[1].name"])
+
     def test_example_script_runs_a_session(self):
         run = subprocess.run([sys.executable, EXAMPLE, "--server", self.server.address,
                               "--model", MODEL], env=dict(os.environ), capture_output=True,
