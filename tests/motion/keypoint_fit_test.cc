@@ -371,8 +371,8 @@ TEST(KeypointFitTest, Body25KeypointsAreFittedToo) {
   }
 }
 
+// Under AddressSanitizer (which owns malloc) the fits still run and are checked, the count not.
 TEST(KeypointFitTest, WarmFitsDoNotAllocate) {
-  if (!planning::testing::MallocCounter::supported()) GTEST_SKIP() << "under AddressSanitizer";
   const HumanModel model;
   const JointSet& set = AzureKinectJointSet();
   const std::vector<Trajectory> trajectories = RealTrajectories("rafi8", 1);
@@ -386,15 +386,20 @@ TEST(KeypointFitTest, WarmFitsDoNotAllocate) {
   KeypointFitter fitter(model, set, {}, 1.0);
   ASSERT_EQ(fitter.Fit(0.0, frames[0]).status, KeypointFitStatus::kFitted);
   long allocations = 0;
+  int fitted = 0;
   {
     const planning::testing::MallocCounter counter;
     for (std::size_t i = 1; i < frames.size(); ++i) {
       const KeypointFitResult fit = fitter.Fit(FrameTime(static_cast<int>(i)), frames[i]);
       if (fit.status != KeypointFitStatus::kFitted) break;
+      ++fitted;
     }
     allocations = counter.count();
   }
-  EXPECT_EQ(allocations, 0);
+  EXPECT_GT(fitted, 0);
+  if (planning::testing::MallocCounter::supported()) {
+    EXPECT_EQ(allocations, 0);
+  }
 }
 
 TEST(KeypointFitTest, RepeatedFramesGetExactlyTheLastFit) {
