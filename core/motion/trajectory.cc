@@ -5,6 +5,11 @@
 #include <stdexcept>
 
 namespace foresight::motion {
+namespace {
+
+constexpr double kTwoPi = 2.0 * M_PI;
+
+}  // namespace
 
 const std::array<std::string_view, kHumanDof>& HumanDofNames() {
   static const std::array<std::string_view, kHumanDof> kNames = {
@@ -54,18 +59,36 @@ Trajectory ResampleUniform(const Trajectory& in, int samples) {
   return out;
 }
 
+const Eigen::VectorXd& AngleUnwrapper::Unwrap(const Eigen::Ref<const Eigen::VectorXd>& q) {
+  unwrapped_ = q;
+  if (!has_accepted_ || accepted_.size() != q.size()) {
+    offset_.setZero(q.size());
+    return unwrapped_;
+  }
+  offset_ = accepted_offset_;
+  for (Eigen::Index d = 0; d < q.size(); ++d) {
+    if (!IsAngleDof(static_cast<int>(d))) continue;
+    const double previous_raw = accepted_[d] - offset_[d];
+    const double jump = q[d] - previous_raw;
+    if (std::abs(jump) > M_PI) offset_[d] -= kTwoPi * std::round(jump / kTwoPi);
+    unwrapped_[d] = q[d] + offset_[d];
+  }
+  return unwrapped_;
+}
+
+void AngleUnwrapper::Accept() {
+  accepted_ = unwrapped_;
+  accepted_offset_ = offset_;
+  has_accepted_ = true;
+}
+
+void AngleUnwrapper::Reset() { has_accepted_ = false; }
+
 void UnwrapAngles(Eigen::MatrixXd* q) {
-  const double kTwoPi = 2.0 * M_PI;
-  for (int d = 0; d < q->rows(); ++d) {
-    if (!IsAngleDof(d)) continue;
-    double offset = 0.0;
-    for (int i = 1; i < q->cols(); ++i) {
-      const double raw_prev = (*q)(d, i - 1) - offset;  // the previous raw value
-      const double raw = (*q)(d, i);
-      const double jump = raw - raw_prev;
-      if (std::abs(jump) > M_PI) offset -= kTwoPi * std::round(jump / kTwoPi);
-      (*q)(d, i) = raw + offset;
-    }
+  AngleUnwrapper unwrapper;
+  for (Eigen::Index i = 0; i < q->cols(); ++i) {
+    q->col(i) = unwrapper.Unwrap(q->col(i));
+    unwrapper.Accept();
   }
 }
 

@@ -59,7 +59,31 @@ struct Trajectory {
 Trajectory ResampleUniform(const Trajectory& in, int samples);
 
 // Unwraps the angle DoFs along the trajectory in place (removes +-2pi jumps between consecutive
-// postures), as numpy.unwrap does.
+// postures), as numpy.unwrap does; q: rows = DoF in kHumanDof order, cols = postures.
 void UnwrapAngles(Eigen::MatrixXd* q);
+
+// Unwraps a stream of postures one at a time, exactly as UnwrapAngles unwraps a whole trajectory
+// (UnwrapAngles is built on it): each angle DoF is moved by the multiple of 2 pi that keeps its
+// jump from the previous accepted posture within pi; the first posture is kept as it is. For a
+// live stream (a planning session, one per tracked person): Unwrap a posture, and Accept it once
+// its consumer took it, so a refused posture is never the reference of the next.
+class AngleUnwrapper {
+ public:
+  // The posture q (rows = DoF in kHumanDof order; m, rad) unwrapped against the last accepted
+  // one; valid until the next call. A posture of another size than the last accepted one is
+  // returned as it is (nothing to unwrap against). Allocates nothing once sized.
+  const Eigen::VectorXd& Unwrap(const Eigen::Ref<const Eigen::VectorXd>& q);
+  // The posture of the last Unwrap call becomes the reference of the next.
+  void Accept();
+  // Forgets the reference: the next posture is kept as it is.
+  void Reset();
+
+ private:
+  Eigen::VectorXd unwrapped_;        // the last Unwrap's result
+  Eigen::VectorXd offset_;           // the last Unwrap's offsets, rad (multiples of 2 pi)
+  Eigen::VectorXd accepted_;         // the reference posture, unwrapped
+  Eigen::VectorXd accepted_offset_;  // its offsets
+  bool has_accepted_ = false;
+};
 
 }  // namespace foresight::motion

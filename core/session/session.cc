@@ -102,9 +102,11 @@ PlanningSession::PlanningSession(SessionConfig config)
 bool PlanningSession::AddPose(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q) {
   const Clock::time_point start = Clock::now();
   // The classifier validates size, finiteness and time order and leaves its state unchanged
-  // when it throws.
-  const bool fresh = classifier_.Update(time_s, q);
-  last_pose_ = q;
+  // when it throws; the unwrapper takes the pose as its reference only once the classifier did.
+  const Eigen::VectorXd& unwrapped = unwrapper_.Unwrap(q);
+  const bool fresh = classifier_.Update(time_s, unwrapped);
+  unwrapper_.Accept();
+  last_pose_ = unwrapped;
   last_pose_time_ = time_s;
   pending_prediction_seconds_ += SecondsSince(start);
   return fresh;

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "core/model/motion_model.h"
+#include "core/motion/trajectory.h"
 #include "core/occupancy/occupancy_predictor.h"
 #include "core/occupancy/swept_volume.h"
 #include "core/planning/interference_field.h"
@@ -85,9 +86,11 @@ class PlanningSession {
   explicit PlanningSession(SessionConfig config);
 
   // One observed human posture (kHumanDof values, m / rad, recording frame) at time_s (session
-  // clock, s). Throws std::invalid_argument, leaving the session unchanged, for a wrong size,
-  // non-finite values or a time before the previous pose's. Returns false for an exact repeat of
-  // the previous posture (ignored by the classifier).
+  // clock, s). Its angles are unwrapped against the previous accepted pose (AngleUnwrapper), so
+  // a recording that wraps at +-pi gives the same ticks as the same recording unwrapped. Throws
+  // std::invalid_argument, leaving the session unchanged, for a wrong size, non-finite values or
+  // a time before the previous pose's. Returns false for an exact repeat of the previous
+  // posture (ignored by the classifier).
   bool AddPose(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q);
 
   // kReported mode: the robot's measured configuration (kArmDof, rad), where the next tick plans
@@ -117,7 +120,7 @@ class PlanningSession {
   [[nodiscard]] int ticks() const { return replanner_->tick(); }
   // The robot's configuration now (where the next tick plans from).
   [[nodiscard]] const Eigen::VectorXd& configuration() const { return replanner_->configuration(); }
-  // The latest accepted pose (empty before any).
+  // The latest accepted pose, unwrapped (empty before any).
   [[nodiscard]] const Eigen::VectorXd& last_pose() const { return last_pose_; }
 
  private:
@@ -127,6 +130,7 @@ class PlanningSession {
   std::unique_ptr<occupancy::OccupancyPredictor> predictor_;
   std::unique_ptr<planning::MultiTaskReplanner> replanner_;
   occupancy::GridSpec world_grid_;
+  motion::AngleUnwrapper unwrapper_;
   Eigen::VectorXd last_pose_;
   double last_pose_time_ = 0.0;
   std::optional<double> last_tick_time_;

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -179,6 +180,64 @@ TEST(Unwrap, LeavesTranslationsAlone) {
   EXPECT_EQ(q(0, 1), 7.0);
   EXPECT_EQ(q(static_cast<int>(HumanDof::kArmTrans), 1), 4.0);
   EXPECT_NEAR(q(static_cast<int>(HumanDof::kElbowZ), 1), 6.0 - 2 * M_PI, 1e-12);
+}
+
+// A trajectory whose angle DoFs wander over several turns and are wrapped into (-pi, pi], as a
+// recording is; the translations are left alone.
+Eigen::MatrixXd WrappedWander(int postures, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> step(0.0, 0.4);
+  Eigen::MatrixXd q = Eigen::MatrixXd::Zero(kHumanDof, postures);
+  for (int i = 1; i < postures; ++i) {
+    for (int d = 0; d < kHumanDof; ++d) q(d, i) = q(d, i - 1) + step(rng);
+  }
+  for (int d = 0; d < kHumanDof; ++d) {
+    if (!IsAngleDof(d)) continue;
+    for (int i = 0; i < postures; ++i) q(d, i) = std::remainder(q(d, i), 2 * M_PI);
+  }
+  return q;
+}
+
+TEST(AngleUnwrapper, APostureStreamUnwrapsExactlyAsTheWholeTrajectory) {
+  const Eigen::MatrixXd wrapped = WrappedWander(400, 3);
+  Eigen::MatrixXd whole = wrapped;
+  UnwrapAngles(&whole);
+  ASSERT_GT((whole - wrapped).cwiseAbs().maxCoeff(), 6.0) << "the data must wrap";
+  AngleUnwrapper unwrapper;
+  for (int i = 0; i < wrapped.cols(); ++i) {
+    const Eigen::VectorXd streamed = unwrapper.Unwrap(wrapped.col(i));
+    unwrapper.Accept();
+    ASSERT_EQ(streamed, Eigen::VectorXd(whole.col(i))) << "posture " << i;  // bit for bit
+  }
+}
+
+TEST(AngleUnwrapper, AnUnwrappedStreamPassesUnchanged) {
+  Eigen::MatrixXd q = WrappedWander(300, 4);
+  UnwrapAngles(&q);
+  AngleUnwrapper unwrapper;
+  for (int i = 0; i < q.cols(); ++i) {
+    const Eigen::VectorXd again = unwrapper.Unwrap(q.col(i));
+    unwrapper.Accept();
+    ASSERT_EQ(again, Eigen::VectorXd(q.col(i))) << "posture " << i;
+  }
+}
+
+TEST(AngleUnwrapper, APostureThatWasNotAcceptedIsNotTheReference) {
+  const int elbow = static_cast<int>(HumanDof::kElbowZ);
+  Eigen::VectorXd a = Eigen::VectorXd::Zero(kHumanDof);
+  a[elbow] = 3.0;
+  Eigen::VectorXd refused = a;
+  refused[elbow] = -3.0;  // 0.28 rad on, across +pi
+  Eigen::VectorXd next = a;
+  next[elbow] = 3.1;
+  AngleUnwrapper unwrapper;
+  (void)unwrapper.Unwrap(a);
+  unwrapper.Accept();
+  EXPECT_NEAR(unwrapper.Unwrap(refused)[elbow], -3.0 + 2 * M_PI, 1e-12);  // not accepted
+  EXPECT_EQ(unwrapper.Unwrap(next)[elbow], 3.1) << "unwrapped against the accepted 3.0";
+  unwrapper.Accept();
+  unwrapper.Reset();
+  EXPECT_EQ(unwrapper.Unwrap(refused)[elbow], -3.0) << "no reference after Reset";
 }
 
 std::string RawHeader() {

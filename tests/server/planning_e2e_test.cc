@@ -603,6 +603,58 @@ TEST(PlanningE2e, WholeIros8RawMotionSession) {
   ExpectCleanExit(server);
 }
 
+// Most iros8-raw recordings wrap PelvisRotZ at +-pi (motion_030 and motion_037 among them):
+// the server unwraps each session's poses against the previous one, so a client that streams the
+// file as it is gets the ticks of the same file unwrapped, which `foresight replay` sends.
+TEST(PlanningE2e, ARawRecordingStreamedAsItIsGivesTheTicksOfItsUnwrappedCopy) {
+  const std::string dir = testing::DataDir("iros8-raw");
+  if (dir.empty()) GTEST_SKIP() << "no ../shared/data/mainprice2013/iros8-raw";
+  const motion::MotionLibrary lib = motion::LoadLibrary(dir);
+  TempDir models;
+  models.Write("iros8.fsb", model::SerializeBundle(
+                                *model::TrainMotionModel(lib, FastTraining(4, 40, 30, 0.08))));
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+
+  auto run = [&](const motion::Trajectory& motion, std::vector<v1::TickUpdate>* ticks) {
+    SessionClient c(server.NewChannel());
+    v1::SessionStart start = SmallStart(v1::TICK_MODE_CLIENT, 21);
+    start.set_model_id("iros8");
+    ASSERT_TRUE(c.Start(start)) << server.log();
+    int next = 0;
+    const double t0 = motion.time[0];
+    for (int i = 0; t0 + 0.1 * (i - 1) < motion.time[motion.size() - 1]; ++i) {
+      FeedUntil(c, motion, t0 + 0.1 * i, &next);
+      v1::TickUpdate t;
+      ASSERT_TRUE(c.Tick(&t, t0 + 0.1 * i)) << server.log();
+      ticks->push_back(WithoutTimings(t));
+    }
+    EXPECT_TRUE(c.Close().ok());
+  };
+  motion::LibraryLoadOptions as_recorded;
+  as_recorded.unwrap_angles = false;
+  for (const char* file : {"motion_030.csv", "motion_037.csv"}) {
+    SCOPED_TRACE(file);
+    const motion::Trajectory raw = motion::LoadRawFile(dir + "/" + file, as_recorded);
+    const motion::Trajectory unwrapped = motion::LoadRawFile(dir + "/" + file, {});
+    const int yaw = static_cast<int>(motion::HumanDof::kPelvisRotZ);
+    ASSERT_GT((raw.q.row(yaw) - unwrapped.q.row(yaw)).cwiseAbs().maxCoeff(), 6.0)
+        << "the recording wraps PelvisRotZ";
+    std::vector<v1::TickUpdate> from_raw, from_unwrapped;
+    run(raw, &from_raw);
+    run(unwrapped, &from_unwrapped);
+    ASSERT_EQ(from_raw.size(), from_unwrapped.size());
+    ASSERT_GT(from_raw.size(), 10u);
+    for (size_t i = 0; i < from_raw.size(); ++i) {
+      std::string diff;
+      google::protobuf::util::MessageDifferencer d;
+      d.ReportDifferencesToString(&diff);
+      EXPECT_TRUE(d.Compare(from_raw[i], from_unwrapped[i])) << "tick " << i + 1 << ": " << diff;
+    }
+  }
+  ExpectCleanExit(server);
+}
+
 TEST(PlanningE2e, ScenesComeFromTheScenesDirectoryOrInline) {
   Models models;
   const std::string scene =

@@ -2,9 +2,11 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "core/model/training.h"
 #include "core/motion/synth.h"
@@ -128,6 +130,46 @@ TEST(PlanningSession, BadPosesThrowAndLeaveTheSessionUnchanged) {
   EXPECT_EQ(session.poses(), 1);
   EXPECT_EQ(session.posterior(), before);
   EXPECT_EQ(session.last_pose(), Eigen::VectorXd(t.q.col(0)));
+}
+
+TEST(PlanningSession, AWrappedRecordingGivesTheTicksOfItsUnwrappedCopy) {
+  // The motion with every angle DoF wrapped at the middle of its range, as a recording wraps at
+  // +-pi: the values past it move by a turn, so each DoF jumps by 2 pi where it crosses it.
+  const motion::Trajectory& t = SomeMotion();
+  motion::Trajectory wrapped = t;
+  for (int d = 0; d < motion::kHumanDof; ++d) {
+    if (!motion::IsAngleDof(d)) continue;
+    const double cut = 0.5 * (t.q.row(d).minCoeff() + t.q.row(d).maxCoeff());
+    const bool first_below = t.q(d, 0) <= cut;
+    for (int i = 0; i < wrapped.size(); ++i) {
+      double& v = wrapped.q(d, i);
+      if (first_below && v > cut) v -= 2 * M_PI;
+      if (!first_below && v <= cut) v += 2 * M_PI;
+    }
+  }
+  motion::Trajectory unwrapped = wrapped;
+  motion::UnwrapAngles(&unwrapped.q);
+  ASSERT_GT((wrapped.q - unwrapped.q).cwiseAbs().maxCoeff(), 6.0) << "the copy must wrap";
+  ASSERT_LT((unwrapped.q - t.q).cwiseAbs().maxCoeff(), 1e-9);
+  auto run = [](const motion::Trajectory& motion) {
+    PlanningSession session(SmallConfig());
+    std::vector<SessionTick> ticks;
+    int next = 0;
+    for (int i = 0; i < 4; ++i) {
+      FeedUntil(session, motion, 0.3 * i, &next);
+      ticks.push_back(session.Tick(0.3 * i));
+    }
+    return ticks;
+  };
+  const std::vector<SessionTick> a = run(unwrapped);
+  const std::vector<SessionTick> b = run(wrapped);
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].posterior, b[i].posterior) << "tick " << i + 1;
+    ASSERT_EQ(a[i].plan.tasks.size(), b[i].plan.tasks.size());
+    for (size_t k = 0; k < a[i].plan.tasks.size(); ++k) {
+      EXPECT_EQ(a[i].plan.tasks[k].result.trajectory, b[i].plan.tasks[k].result.trajectory);
+    }
+  }
 }
 
 TEST(PlanningSession, TickTimeMustNotGoBackwards) {
