@@ -2,6 +2,8 @@
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/impl/server_builder_option.h>
+#include <grpcpp/impl/server_builder_plugin.h>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -9,11 +11,13 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <system_error>
 #include <thread>
 #include <utility>
+#include <vector>
 
 #include "foresight/v1/model_service.grpc.pb.h"
 #include "foresight/v1/planning_service.grpc.pb.h"
@@ -40,6 +44,23 @@ void WritePortFile(const std::string& path, int port) {
   std::filesystem::rename(tmp, path, ec);
   if (ec) throw std::runtime_error("cannot write port file " + path + ": " + ec.message());
 }
+
+// Removes gRPC's reflection plugin from a server being built. Linking grpc++_reflection
+// registers the plugin for every server at static initialisation, so leaving
+// InitProtoReflectionServerBuilderPlugin uncalled does not turn reflection off.
+class WithoutReflection final : public grpc::ServerBuilderOption {
+ public:
+  void UpdateArguments(grpc::ChannelArguments* /*args*/) override {}
+  void UpdatePlugins(std::vector<std::unique_ptr<grpc::ServerBuilderPlugin>>* plugins) override {
+    plugins->erase(
+        std::remove_if(plugins->begin(), plugins->end(),
+                       [](const std::unique_ptr<grpc::ServerBuilderPlugin>& p) {
+                         return dynamic_cast<grpc::reflection::ProtoServerReflectionPlugin*>(
+                                    p.get()) != nullptr;
+                       }),
+        plugins->end());
+  }
+};
 
 }  // namespace
 
@@ -111,6 +132,7 @@ void ForesightServer::Start() {
   grpc::EnableDefaultHealthCheckService(true);
   if (options_.reflection) grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
+  if (!options_.reflection) builder.SetOption(std::make_unique<WithoutReflection>());
   builder.AddListeningPort(options_.listen,
                            MakeServerCredentials(options_.security, options_.listen), &port_);
   builder.RegisterService(model_service_.get());

@@ -1,8 +1,10 @@
 // End-to-end tests of foresight-server: every test starts the real server process on a loopback
 // port, talks to it over gRPC and stops it with SIGTERM.
 #include <gmock/gmock.h>
+#include <google/protobuf/unknown_field_set.h>
 #include <google/protobuf/util/message_differencer.h>
 #include <grpcpp/grpcpp.h>
+#include <grpcpp/impl/rpc_method.h>
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -273,6 +275,81 @@ int Probe(const std::vector<std::string>& args) {
   const pid_t pid = testing::Spawn(FORESIGHT_CLIENT_BIN, all, dir.File("probe.log"));
   const testing::ProcessExit e = testing::WaitExit(pid, std::chrono::seconds(60));
   return e.exited ? e.code : -1;
+}
+
+// The services grpc.reflection.v1alpha lists, asked without its generated stubs (Debian ships
+// none): the request ServerReflectionRequest{list_services: ""} is encoded by hand and the answer
+// read field by field (list_services_response = 6, its service = 1, their name = 1). Returns the
+// call's status (UNIMPLEMENTED where the server has no reflection).
+grpc::Status ReflectedServices(const std::shared_ptr<grpc::Channel>& channel,
+                               std::vector<std::string>* names) {
+  using google::protobuf::UnknownField;
+  using google::protobuf::UnknownFieldSet;
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+  const grpc::internal::RpcMethod method(
+      "/grpc.reflection.v1alpha.ServerReflection/ServerReflectionInfo",
+      grpc::internal::RpcMethod::BIDI_STREAMING);
+  std::unique_ptr<grpc::ClientReaderWriter<grpc::ByteBuffer, grpc::ByteBuffer>> stream(
+      grpc::internal::ClientReaderWriterFactory<grpc::ByteBuffer, grpc::ByteBuffer>::Create(
+          channel.get(), method, &ctx));
+  grpc::Slice request(std::string("\x3a\x00", 2));  // field 7, length 0
+  grpc::ByteBuffer out(&request, 1);
+  grpc::ByteBuffer in;
+  if (stream->Write(out) && stream->WritesDone() && stream->Read(&in)) {
+    std::vector<grpc::Slice> slices;
+    (void)in.Dump(&slices);
+    std::string bytes;
+    for (const grpc::Slice& s : slices)
+      bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
+    UnknownFieldSet response;
+    if (response.ParseFromString(bytes)) {
+      for (int i = 0; i < response.field_count(); ++i) {
+        if (response.field(i).number() != 6 ||
+            response.field(i).type() != UnknownField::TYPE_LENGTH_DELIMITED)
+          continue;
+        UnknownFieldSet list;
+        if (!list.ParseFromString(response.field(i).length_delimited())) continue;
+        for (int j = 0; j < list.field_count(); ++j) {
+          UnknownFieldSet service;
+          if (list.field(j).number() != 1 ||
+              list.field(j).type() != UnknownField::TYPE_LENGTH_DELIMITED ||
+              !service.ParseFromString(list.field(j).length_delimited()))
+            continue;
+          for (int k = 0; k < service.field_count(); ++k) {
+            if (service.field(k).number() == 1)
+              names->push_back(service.field(k).length_delimited());
+          }
+        }
+      }
+    }
+    while (stream->Read(&in)) {
+    }
+  }
+  return stream->Finish();
+}
+
+TEST(ServerE2e, ReflectionListsTheServicesUnlessTurnedOff) {
+  TempDir models;
+  models.Write("a.fsb", TinyBundle());
+  {
+    ServerProcess server(models.path());
+    ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+    std::vector<std::string> names;
+    const grpc::Status s = ReflectedServices(server.channel(), &names);
+    EXPECT_TRUE(s.ok()) << s.error_message();
+    EXPECT_THAT(names, ::testing::IsSupersetOf(
+                           {"foresight.v1.ModelService", "foresight.v1.PlanningService"}));
+    ExpectCleanExit(server);
+  }
+  ServerProcess server(models.path(), {"--no-reflection"});
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  std::vector<std::string> names;
+  const grpc::Status s = ReflectedServices(server.channel(), &names);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::UNIMPLEMENTED) << s.error_message();
+  EXPECT_TRUE(names.empty());
+  EXPECT_THAT(server.log(), HasSubstr("reflection=false"));
+  ExpectCleanExit(server);
 }
 
 TEST(ServerE2e, HealthIsNotServingUntilTheModelsAreLoaded) {
