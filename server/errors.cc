@@ -11,6 +11,10 @@
 namespace foresight::server {
 
 void FieldViolations::Add(std::string field, std::string description) {
+  // Core messages often begin with the name of their input, which the server calls by the
+  // field's path ("bundle: ...", "start.scene_json: ..."): the message names the field once.
+  const std::string prefix = field + ": ";
+  if (description.compare(0, prefix.size(), prefix) == 0) description.erase(0, prefix.size());
   violations_.push_back({std::move(field), std::move(description)});
 }
 

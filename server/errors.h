@@ -14,6 +14,7 @@ namespace foresight::server {
 // indices, e.g. "trajectory.positions[13]".
 class FieldViolations {
  public:
+  // A description that begins with "<field>: " loses that prefix (the message adds it).
   void Add(std::string field, std::string description);
   [[nodiscard]] bool empty() const { return violations_.empty(); }
   [[nodiscard]] size_t size() const { return violations_.size(); }

@@ -208,7 +208,9 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
   CheckDouble(p.has_length_weight(), p.length_weight(), 0.0, true, kMaxWeight,
               "start.planner.length_weight", &ps.cost.length_weight, &v);
   const bool timed = s.tick_mode == v1::TICK_MODE_TIMED;
-  ps.time_limit = std::min(timed ? s.tick_period : kClientModeDefaultTimeLimit, max_tick_time);
+  ps.time_limit =
+      std::min(timed ? kTimedDefaultBudgetShare * s.tick_period : kClientModeDefaultTimeLimit,
+               max_tick_time);
   if (p.has_time_limit()) {
     const double mode_hi = timed ? s.tick_period : 60.0;
     if (std::isfinite(p.time_limit()) && p.time_limit() > max_tick_time &&

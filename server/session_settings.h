@@ -48,9 +48,13 @@ struct SessionSettings {
   KeypointSettings keypoints;
 };
 
-// Default planning budget of a tick when the client sets none: the tick period in
-// TICK_MODE_TIMED; in TICK_MODE_CLIENT a generous 10 s, because a tick cut short by its deadline
-// depends on the machine's speed and would break deterministic replay.
+// Default planning budget of a TICK_MODE_TIMED tick, as a share of the tick period, in (0, 1]:
+// the rest of the period is left for the prediction, the occupancy and the delivery, so that a
+// tick that spends its whole budget still ends before the next one is due.
+inline constexpr double kTimedDefaultBudgetShare = 0.75;
+
+// Default planning budget of a TICK_MODE_CLIENT tick, s: generous, because a tick cut short by
+// its deadline depends on the machine's speed and would break deterministic replay.
 inline constexpr double kClientModeDefaultTimeLimit = 10.0;
 
 // The server's default cap on one tick's planning budget (foresight-server --max-tick-time), s.

@@ -101,8 +101,14 @@ PlanningSession::PlanningSession(SessionConfig config)
 
 bool PlanningSession::AddPose(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q) {
   const Clock::time_point start = Clock::now();
-  // The classifier validates size, finiteness and time order and leaves its state unchanged
-  // when it throws; the unwrapper takes the pose as its reference only once the classifier did.
+  if (last_pose_.size() > 0 && time_s < last_pose_time_) {
+    std::ostringstream msg;
+    msg.precision(15);
+    msg << "pose time " << time_s << " s is before the previous pose's " << last_pose_time_ << " s";
+    Invalid(msg.str());
+  }
+  // The classifier validates size and finiteness too and leaves its state unchanged when it
+  // throws; the unwrapper takes the pose as its reference only once the classifier did.
   const Eigen::VectorXd& unwrapped = unwrapper_.Unwrap(q);
   const bool fresh = classifier_.Update(time_s, unwrapped);
   unwrapper_.Accept();
@@ -118,6 +124,8 @@ void PlanningSession::ReportRobotState(const Eigen::Ref<const Eigen::VectorXd>& 
         "robot state reports need the reported execution mode (the session simulates the "
         "robot)");
   }
+  const std::string why = config_.world->robot->DescribeLimitViolation(configuration);
+  if (!why.empty()) Invalid("robot state outside the joint limits: " + why);
   replanner_->SetConfiguration(configuration);
 }
 

@@ -519,7 +519,8 @@ TEST(PlanningE2e, TimedSessionTicksOnTheServerClock) {
   v1::SessionStarted started;
   ASSERT_TRUE(c.Start(SmallStart(v1::TICK_MODE_TIMED), &started)) << server.log();
   EXPECT_EQ(started.tick_mode(), v1::TICK_MODE_TIMED);
-  EXPECT_DOUBLE_EQ(started.planner().time_limit(), 0.1);  // the tick period
+  // 0.75 of the tick period: the rest of it is left for prediction, occupancy and delivery.
+  EXPECT_DOUBLE_EQ(started.planner().time_limit(), 0.075);
   for (int i = 0; i < motion.size(); ++i)
     ASSERT_TRUE(c.Send(PoseRequest(motion.time[i], motion.q.col(i))));
 
@@ -652,6 +653,50 @@ TEST(PlanningE2e, ARawRecordingStreamedAsItIsGivesTheTicksOfItsUnwrappedCopy) {
       EXPECT_TRUE(d.Compare(from_raw[i], from_unwrapped[i])) << "tick " << i + 1 << ": " << diff;
     }
   }
+  ExpectCleanExit(server);
+}
+
+// Diagnostics and errors are for the client, in the API's words: no internal class names, and a
+// field named once.
+TEST(PlanningE2e, ErrorsAndDiagnosticsSpeakTheApisWords) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const Eigen::VectorXd q = Shared().library.classes[0].trajectories[0].q.col(0);
+
+  SessionClient c(server.channel());
+  v1::SessionStart reported = SmallStart(v1::TICK_MODE_CLIENT);
+  reported.set_execution(v1::EXECUTION_MODE_REPORTED);
+  ASSERT_TRUE(c.Start(reported)) << server.log();
+  ASSERT_TRUE(c.Send(PoseRequest(1.0, q, 1)));
+  ASSERT_TRUE(c.Send(PoseRequest(0.5, q, 2)));
+  v1::SessionRequest state;
+  state.set_seq(3);
+  for (int j = 0; j < 7; ++j) state.mutable_robot_state()->add_positions(j == 0 ? 100.0 : 0.0);
+  ASSERT_TRUE(c.Send(state));
+  v1::TickUpdate t;
+  ASSERT_TRUE(c.Tick(&t, 2.0, 4)) << server.log();
+  ASSERT_EQ(c.diagnostics.size(), 2u);
+  EXPECT_EQ(c.diagnostics[0].message(),
+            "pose time 0.5 s is before the previous pose's 1 s; pose ignored");
+  EXPECT_THAT(c.diagnostics[1].message(),
+              ::testing::StartsWith("robot state outside the joint limits: r_shoulder_pan_joint "
+                                    "(joint 0) = 100 rad outside ["));
+  for (const v1::Diagnostic& d : c.diagnostics) {
+    EXPECT_THAT(d.message(), ::testing::Not(HasSubstr("::"))) << "an internal name";
+  }
+  EXPECT_TRUE(c.Close().ok());
+
+  // An inline scene that does not load: the field is named once, then the scene's own field.
+  v1::SessionStart broken = SmallStart(v1::TICK_MODE_CLIENT);
+  broken.set_scene_json(R"({"format": "foresight-scene", "version": 1})");
+  SessionClient b(server.channel());
+  EXPECT_FALSE(b.Start(broken));
+  const grpc::Status s = b.Drain();
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(ViolationFields(s), ElementsAre("start.scene_json"));
+  EXPECT_THAT(s.error_message(), ::testing::StartsWith("start.scene_json: /"));
+  EXPECT_THAT(s.error_message(), ::testing::Not(HasSubstr("start.scene_json: start.scene_json")));
   ExpectCleanExit(server);
 }
 

@@ -481,6 +481,22 @@ TEST(ServerE2e, TrainGetListUploadDeleteAndRestart) {
   ExpectCleanExit(*server);
 }
 
+// A message names its field once, in the API's words: "bundle: not a Foresight model bundle",
+// never "bundle: bundle: ...".
+TEST(ServerE2e, UploadErrorsNameTheFieldOnce) {
+  TempDir models;
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  const grpc::Status garbage = Upload(server.channel(), "g", "certainly not a bundle");
+  EXPECT_EQ(garbage.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(garbage.error_message(), "bundle: not a Foresight model bundle (bad magic)");
+  const grpc::Status truncated =
+      Upload(server.channel(), "t", TinyBundle().substr(0, TinyBundle().size() - 10));
+  EXPECT_THAT(truncated.error_message(), ::testing::StartsWith("bundle: truncated"));
+  EXPECT_THAT(truncated.error_message(), Not(HasSubstr("bundle: bundle")));
+  ExpectCleanExit(server);
+}
+
 TEST(ServerE2e, MalformedUploadsAndIdsAreInvalidArgument) {
   TempDir models;
   ServerProcess server(models.path());

@@ -25,6 +25,7 @@
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
 #include "server/call_counter.h"
+#include "server/errors.h"
 #include "server/model_store.h"
 #include "server/session_resume.h"
 #include "server/session_settings.h"
@@ -551,7 +552,9 @@ TEST(SessionSettings, DefaultsAreFilledIn) {
   ASSERT_TRUE(server::ParseSessionStart(MinimalStart(), &s).ok());
   EXPECT_EQ(s.tick_mode, v1::TICK_MODE_TIMED);
   EXPECT_DOUBLE_EQ(s.tick_period, 0.1);
-  EXPECT_DOUBLE_EQ(s.planner.time_limit, 0.1);  // the tick period in TIMED mode
+  // TIMED: the period less what prediction, occupancy and delivery need.
+  EXPECT_DOUBLE_EQ(s.planner.time_limit, server::kTimedDefaultBudgetShare * 0.1);
+  EXPECT_LT(s.planner.time_limit, s.tick_period);
   EXPECT_EQ(s.execution, session::Execution::kSimulated);
   EXPECT_FLOAT_EQ(s.occupancy.threshold, 0.05f);
   EXPECT_FLOAT_EQ(s.occupancy.epsilon, 0.01f);
@@ -680,6 +683,17 @@ TEST(SessionSettings, EveryStompStatusHasAPlanStatus) {
                         StompStatus::kStartInCollision, StompStatus::kGoalInCollision}) {
     EXPECT_EQ(server::ToPlanStatus(s), v1::PLAN_STATUS_INFEASIBLE);
   }
+}
+
+TEST(FieldViolations, AFieldIsNamedOnceInTheMessage) {
+  server::FieldViolations v;
+  v.Add("bundle", "bundle: not a Foresight model bundle (bad magic)");
+  v.Add("start.scene_id", "unknown scene 'x'");
+  v.Add("start", "start.tasks: kept, another field's name");
+  const grpc::Status s = v.ToStatus();
+  EXPECT_EQ(s.error_message(),
+            "bundle: not a Foresight model bundle (bad magic); start.scene_id: unknown scene 'x'; "
+            "start: start.tasks: kept, another field's name");
 }
 
 TEST(CallCounter, SlotsAreBoundedAndComeBack) {
