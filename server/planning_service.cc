@@ -3,14 +3,17 @@
 #include <cmath>
 #include <cstdio>
 #include <exception>
+#include <functional>
 #include <optional>
 #include <random>
+#include <stdexcept>
 #include <utility>
 #include <vector>
 
 #include "server/convert.h"
 #include "server/errors.h"
 #include "server/octomap_request.h"
+#include "server/session_convert.h"
 #include "server/session_resume.h"
 #include "server/session_stream.h"
 
@@ -224,6 +227,67 @@ grpc::ServerUnaryReactor* PlanningServiceImpl::GetOccupancy(grpc::CallbackServer
                                  "server busy: too many uploads or exports in progress"));
   }
   return reactor;
+}
+
+grpc::ServerUnaryReactor* PlanningServiceImpl::OnIoPool(grpc::CallbackServerContext* context,
+                                                        std::function<grpc::Status()> work) {
+  auto held = std::make_shared<CallCounter::Scope>(calls_.Enter());
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  const grpc::Status available = Availability();
+  if (!available.ok()) {
+    reactor->Finish(available);
+    return reactor;
+  }
+  const bool queued = io_pool_->TrySubmit([reactor, work = std::move(work), held] {
+    grpc::Status status;
+    try {
+      status = work();
+    } catch (const std::exception& e) {
+      status = grpc::Status(grpc::StatusCode::INTERNAL, e.what());
+    }
+    reactor->Finish(status);
+  });
+  if (!queued) {
+    reactor->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                                 "server busy: too many uploads or exports in progress"));
+  }
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* PlanningServiceImpl::ListScenes(grpc::CallbackServerContext* context,
+                                                          const v1::ListScenesRequest* /*request*/,
+                                                          v1::ListScenesResponse* response) {
+  return OnIoPool(context, [this, response] {
+    for (const std::string& id : scenes_->ListIds()) {
+      try {
+        const SceneStore::SceneFile file = scenes_->Load(id);  // before add_scenes: may throw
+        ToProto(file.scene, id, response->add_scenes());
+      } catch (const std::exception& e) {  // a file that does not load is listed as such
+        v1::UnreadableScene* u = response->add_unreadable();
+        u->set_scene_id(id);
+        u->set_reason(e.what());
+      }
+    }
+    return grpc::Status::OK;
+  });
+}
+
+grpc::ServerUnaryReactor* PlanningServiceImpl::GetScene(grpc::CallbackServerContext* context,
+                                                        const v1::GetSceneRequest* request,
+                                                        v1::GetSceneResponse* response) {
+  return OnIoPool(context, [this, request, response] {
+    try {
+      SceneStore::SceneFile file = scenes_->Load(request->scene_id());
+      v1::Scene* scene = response->mutable_scene();
+      ToProto(file.scene, request->scene_id(), scene);
+      scene->set_json(std::move(file.json));
+      return grpc::Status::OK;
+    } catch (const SceneNotFound& e) {
+      return grpc::Status(grpc::StatusCode::NOT_FOUND, e.what());
+    } catch (const std::invalid_argument& e) {  // a malformed id or file (a bug is INTERNAL)
+      return InvalidField("scene_id", e.what());
+    }
+  });
 }
 
 }  // namespace foresight::server

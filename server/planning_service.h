@@ -3,6 +3,7 @@
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -91,6 +92,13 @@ class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
   grpc::ServerUnaryReactor* GetOccupancy(grpc::CallbackServerContext* context,
                                          const v1::GetOccupancyRequest* request,
                                          v1::GetOccupancyResponse* response) override;
+  // The scenes directory: read and parsed on the I/O pool.
+  grpc::ServerUnaryReactor* ListScenes(grpc::CallbackServerContext* context,
+                                       const v1::ListScenesRequest* request,
+                                       v1::ListScenesResponse* response) override;
+  grpc::ServerUnaryReactor* GetScene(grpc::CallbackServerContext* context,
+                                     const v1::GetSceneRequest* request,
+                                     v1::GetSceneResponse* response) override;
 
  private:
   friend class SessionStream;
@@ -105,6 +113,10 @@ class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
   void Unregister(const std::string& id);
   void UnregisterLive(SessionStream* stream);
   [[nodiscard]] std::shared_ptr<SessionStream> FindSession(const std::string& id);
+  // Finishes `reactor` with what `work` returns, run on the I/O pool (RESOURCE_EXHAUSTED when
+  // the pool's queue is full, UNAVAILABLE while the server loads or shuts down).
+  grpc::ServerUnaryReactor* OnIoPool(grpc::CallbackServerContext* context,
+                                     std::function<grpc::Status()> work);
   // A new session's age limit: options_.max_session_age within +-10%; zero = none.
   [[nodiscard]] std::chrono::steady_clock::duration SessionAgeLimit();
 

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cstdint>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 #include <stdexcept>
 #include <utility>
 #include <vector>
@@ -57,7 +59,7 @@ std::shared_ptr<const session::PlanningWorld> SceneStore::GetOrBuild(const std::
   return entry->world;
 }
 
-std::shared_ptr<const session::PlanningWorld> SceneStore::FromId(const std::string& id) {
+std::string SceneStore::PathOf(const std::string& id) const {
   if (!ModelStore::IsValidId(id)) {
     throw std::invalid_argument("'" + id +
                                 "' is not a valid scene id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
@@ -66,13 +68,46 @@ std::shared_ptr<const session::PlanningWorld> SceneStore::FromId(const std::stri
     throw std::invalid_argument("the server has no scenes directory (--scenes): send scene_json");
   }
   const std::string path = (std::filesystem::path(dir_) / (id + ".json")).string();
-  return GetOrBuild("id:" + id, false, [&] {
-    std::error_code ec;
-    if (!std::filesystem::is_regular_file(path, ec)) {
-      throw std::invalid_argument("unknown scene '" + id + "' (no " + path + ")");
-    }
-    return session::BuildPlanningWorld(planning::LoadScene(path));
-  });
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) {
+    throw SceneNotFound("unknown scene '" + id + "' (no " + path + ")");
+  }
+  return path;
+}
+
+std::shared_ptr<const session::PlanningWorld> SceneStore::FromId(const std::string& id) {
+  const std::string path = PathOf(id);
+  return GetOrBuild("id:" + id, false,
+                    [&] { return session::BuildPlanningWorld(planning::LoadScene(path)); });
+}
+
+std::vector<std::string> SceneStore::ListIds() const {
+  std::vector<std::string> ids;
+  std::error_code ec;
+  if (dir_.empty() || !std::filesystem::is_directory(dir_, ec)) return ids;
+  for (const std::filesystem::directory_entry& entry :
+       std::filesystem::directory_iterator(dir_, ec)) {
+    const std::filesystem::path& p = entry.path();
+    std::error_code file_ec;
+    if (p.extension() != ".json" || !entry.is_regular_file(file_ec)) continue;
+    const std::string id = p.stem().string();
+    if (ModelStore::IsValidId(id)) ids.push_back(id);
+  }
+  std::sort(ids.begin(), ids.end());
+  return ids;
+}
+
+SceneStore::SceneFile SceneStore::Load(const std::string& id) const {
+  const std::string path = PathOf(id);
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::invalid_argument(path + ": cannot open scene file");
+  std::ostringstream text;
+  text << in.rdbuf();
+  SceneFile file;
+  file.json = text.str();
+  file.scene = planning::ParseScene(file.json, path, dir_);
+  file.scene.path = path;
+  return file;
 }
 
 std::shared_ptr<const session::PlanningWorld> SceneStore::FromJson(const std::string& json,

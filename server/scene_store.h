@@ -4,11 +4,20 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <stdexcept>
 #include <string>
+#include <vector>
 
+#include "core/planning/scene.h"
 #include "core/session/session.h"
 
 namespace foresight::server {
+
+// A scene id without a file in the scenes directory.
+class SceneNotFound : public std::invalid_argument {
+ public:
+  using std::invalid_argument::invalid_argument;
+};
 
 // The planning worlds (scene + robot + signed distance field) of the server's sessions, built
 // once and shared: by scene id, from <dir>/<id>.json, and by content for scenes sent inline
@@ -28,6 +37,19 @@ class SceneStore {
   // cached: a fixed file is picked up by the next call.
   [[nodiscard]] std::shared_ptr<const session::PlanningWorld> FromId(const std::string& id);
 
+  // The ids of the directory's scene files (<id>.json with a valid id), sorted; empty without a
+  // directory.
+  [[nodiscard]] std::vector<std::string> ListIds() const;
+
+  // A scene file of the directory, loaded (no distance field is built) with its text.
+  struct SceneFile {
+    planning::Scene scene;
+    std::string json;
+  };
+  // The file <dir>/<id>.json. Throws SceneNotFound for an id without a file, and
+  // std::invalid_argument as FromId does for a malformed id or a file LoadScene rejects.
+  [[nodiscard]] SceneFile Load(const std::string& id) const;
+
   // The world of a whole scene file's JSON text. Throws std::invalid_argument as ParseScene and
   // BuildPlanningWorld do; `source` names the scene in messages.
   [[nodiscard]] std::shared_ptr<const session::PlanningWorld> FromJson(const std::string& json,
@@ -40,6 +62,9 @@ class SceneStore {
     std::shared_ptr<const session::PlanningWorld> world;
     uint64_t order = 0;  // insertion order, for evicting inline scenes
   };
+  // The path of scene `id`; throws as FromId for a malformed id or a missing directory.
+  [[nodiscard]] std::string PathOf(const std::string& id) const;
+
   template <class Build>
   std::shared_ptr<const session::PlanningWorld> GetOrBuild(const std::string& key, bool is_inline,
                                                            const Build& build);

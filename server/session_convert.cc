@@ -4,19 +4,57 @@
 
 namespace foresight::server {
 
+namespace {
+
+void ToProto(const planning::YawPose& pose, v1::YawPose* out) {
+  out->set_x(pose.x);
+  out->set_y(pose.y);
+  out->set_z(pose.z);
+  out->set_yaw(pose.yaw);
+}
+
+void ToProto(const Eigen::Vector3d& p, v1::Vector3* out) {
+  out->set_x(p.x());
+  out->set_y(p.y());
+  out->set_z(p.z());
+}
+
+void AddTask(const std::string& name, const Eigen::VectorXd& goal, v1::RobotTask* out) {
+  out->set_name(name);
+  for (Eigen::Index j = 0; j < goal.size(); ++j) out->add_goal_positions(goal[j]);
+}
+
+}  // namespace
+
+void ToProto(const planning::Scene& scene, v1::SceneFrames* out) {
+  ToProto(scene.human_frame, out->mutable_human_frame());
+  ToProto(scene.human_pelvis, out->mutable_human_pelvis());
+  ToProto(planning::YawPose{scene.robot.x, scene.robot.y, 0.0, scene.robot.yaw},
+          out->mutable_robot_base());
+  ToProto(scene.workspace.min(), out->mutable_workspace_min());
+  ToProto(scene.workspace.max(), out->mutable_workspace_max());
+}
+
+void ToProto(const planning::Scene& scene, const std::string& scene_id, v1::Scene* out) {
+  out->set_scene_id(scene_id);
+  out->set_name(scene.name);
+  out->set_description(scene.description);
+  ToProto(scene, out->mutable_frames());
+  for (const planning::TaskGoal& goal : scene.goals)
+    AddTask(goal.name, goal.configuration, out->add_tasks());
+  for (Eigen::Index j = 0; j < scene.start.size(); ++j) out->add_start_positions(scene.start[j]);
+  for (const std::string& name : RobotJointNames()) out->add_robot_joint_names(name);
+}
+
 void FillSessionStarted(const std::string& session_id, const StoredModel& model,
-                        const std::string& scene_name,
+                        const std::string& scene_name, const planning::Scene& scene,
                         const std::vector<planning::ReplannerTask>& tasks,
                         const SessionSettings& settings, v1::SessionStarted* out) {
   out->set_session_id(session_id);
   ToProto(model, out->mutable_model());
   out->set_scene_name(scene_name);
   for (const std::string& name : RobotJointNames()) out->add_robot_joint_names(name);
-  for (const planning::ReplannerTask& task : tasks) {
-    v1::RobotTask* t = out->add_tasks();
-    t->set_name(task.name);
-    for (Eigen::Index j = 0; j < task.goal.size(); ++j) t->add_goal_positions(task.goal[j]);
-  }
+  for (const planning::ReplannerTask& task : tasks) AddTask(task.name, task.goal, out->add_tasks());
   out->set_tick_mode(settings.tick_mode);
   out->set_tick_period(settings.tick_period);
   out->set_execution(settings.execution == session::Execution::kReported
@@ -29,6 +67,7 @@ void FillSessionStarted(const std::string& session_id, const StoredModel& model,
   for (const motion::JointSet::Joint& j : settings.keypoints.joints.joints) {
     out->add_keypoint_joint_names(j.name);
   }
+  ToProto(scene, out->mutable_frames());
 }
 
 std::vector<double> WaypointTimes(const planning::TaskPlan& plan, double start_s,

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "core/planning/replanner.h"
+#include "core/planning/scene.h"
 #include "core/session/session.h"
 #include "foresight/v1/planning_service.pb.h"
 #include "server/model_store.h"
@@ -15,12 +16,18 @@ namespace foresight::server {
 
 // The session's messages filled from core results. They copy; no math.
 
-// SessionStarted: the session's id, model, scene, tasks (scene goals filled in) and every
-// setting in force.
+// SessionStarted: the session's id, model, scene (its name and frames), tasks (scene goals
+// filled in) and every setting in force.
 void FillSessionStarted(const std::string& session_id, const StoredModel& model,
-                        const std::string& scene_name,
+                        const std::string& scene_name, const planning::Scene& scene,
                         const std::vector<planning::ReplannerTask>& tasks,
                         const SessionSettings& settings, v1::SessionStarted* out);
+
+// Where the scene puts the recording frame, the person, the robot base and the workspace (W).
+void ToProto(const planning::Scene& scene, v1::SceneFrames* out);
+
+// The scene as the API describes it, id `scene_id`; Scene.json is left to the caller.
+void ToProto(const planning::Scene& scene, const std::string& scene_id, v1::Scene* out);
 
 // What a TickUpdate reports beside the core tick: the client's messages folded in so far.
 struct TickCounters {

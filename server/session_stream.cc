@@ -472,7 +472,7 @@ void SessionStream::RunStart() {
 
   v1::SessionResponse r;
   v1::SessionStarted* started = r.mutable_started();
-  FillSessionStarted(id_, model_, scene_name_, session_->tasks(), s, started);
+  FillSessionStarted(id_, model_, scene_name_, scene, session_->tasks(), s, started);
   started->set_resume_key(resume_key_);
   started->set_resumed_poses(static_cast<uint64_t>(resumed));
   started->set_max_resume_poses(static_cast<uint64_t>(service_->options_.max_resume_poses));

@@ -43,7 +43,8 @@ endif()
 # End-to-end tests of PlanningService (sessions, GetOccupancy) against a real foresight-server.
 add_executable(planning_e2e_test planning_e2e_test.cc)
 target_link_libraries(planning_e2e_test PRIVATE
-  foresight::proto foresight::model foresight::motion foresight::occupancy octomap gRPC::grpc++
+  foresight::proto foresight::model foresight::motion foresight::occupancy foresight::planning
+  octomap gRPC::grpc++
   GTest::gtest GTest::gtest_main GTest::gmock Threads::Threads)
 target_include_directories(planning_e2e_test PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(planning_e2e_test PRIVATE

@@ -28,6 +28,7 @@
 #include "core/motion/synth.h"
 #include "core/motion/trajectory.h"
 #include "core/occupancy/grid_spec.h"
+#include "core/planning/scene.h"
 #include "foresight/v1/planning_service.grpc.pb.h"
 #include "tests/server/rpc_errors.h"
 #include "tests/server/server_process.h"
@@ -697,6 +698,93 @@ TEST(PlanningE2e, ErrorsAndDiagnosticsSpeakTheApisWords) {
   EXPECT_THAT(ViolationFields(s), ElementsAre("start.scene_json"));
   EXPECT_THAT(s.error_message(), ::testing::StartsWith("start.scene_json: /"));
   EXPECT_THAT(s.error_message(), ::testing::Not(HasSubstr("start.scene_json: start.scene_json")));
+  ExpectCleanExit(server);
+}
+
+grpc::Status ListScenes(const std::shared_ptr<grpc::Channel>& channel,
+                        v1::ListScenesResponse* out) {
+  auto stub = v1::PlanningService::NewStub(channel);
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  return stub->ListScenes(&ctx, v1::ListScenesRequest(), out);
+}
+
+grpc::Status GetScene(const std::shared_ptr<grpc::Channel>& channel, const std::string& id,
+                      v1::Scene* out) {
+  auto stub = v1::PlanningService::NewStub(channel);
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  v1::GetSceneRequest req;
+  req.set_scene_id(id);
+  v1::GetSceneResponse resp;
+  const grpc::Status s = stub->GetScene(&ctx, req, &resp);
+  *out = resp.scene();
+  return s;
+}
+
+TEST(PlanningE2e, ScenesAreListedAndReturnedWithTheFramesSessionsEcho) {
+  Models models;
+  const std::string path = std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json";
+  const std::string text = testing::ReadFile(path);
+  const planning::Scene expected = planning::LoadScene(path);
+  TempDir scenes;
+  scenes.Write("cell7.json", text);
+  scenes.Write("broken.json", "{ not json");
+  scenes.Write("notes.txt", "not a scene file");
+  ServerProcess server(models.dir.path(), {"--scenes", scenes.path()});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+
+  v1::ListScenesResponse list;
+  ASSERT_TRUE(ListScenes(server.channel(), &list).ok());
+  ASSERT_EQ(list.scenes_size(), 1);
+  ASSERT_EQ(list.unreadable_size(), 1);
+  EXPECT_EQ(list.unreadable(0).scene_id(), "broken");
+  EXPECT_THAT(list.unreadable(0).reason(), HasSubstr("broken.json"));
+  const v1::Scene& listed = list.scenes(0);
+  EXPECT_EQ(listed.scene_id(), "cell7");
+  EXPECT_EQ(listed.name(), expected.name);
+  EXPECT_TRUE(listed.json().empty()) << "the list leaves the text to GetScene";
+  ASSERT_EQ(listed.tasks_size(), static_cast<int>(expected.goals.size()));
+  for (int k = 0; k < listed.tasks_size(); ++k) {
+    EXPECT_EQ(listed.tasks(k).name(), expected.goals[static_cast<size_t>(k)].name);
+    EXPECT_EQ(listed.tasks(k).goal_positions_size(), 7);
+  }
+  EXPECT_EQ(listed.start_positions_size(), 7);
+  EXPECT_EQ(listed.robot_joint_names_size(), 7);
+  const v1::SceneFrames& f = listed.frames();
+  EXPECT_DOUBLE_EQ(f.human_frame().x(), expected.human_frame.x);
+  EXPECT_DOUBLE_EQ(f.human_frame().y(), expected.human_frame.y);
+  EXPECT_DOUBLE_EQ(f.human_frame().z(), expected.human_frame.z);
+  EXPECT_DOUBLE_EQ(f.human_frame().yaw(), expected.human_frame.yaw);
+  EXPECT_DOUBLE_EQ(f.human_pelvis().yaw(), expected.human_pelvis.yaw);
+  EXPECT_DOUBLE_EQ(f.robot_base().x(), expected.robot.x);
+  EXPECT_DOUBLE_EQ(f.robot_base().yaw(), expected.robot.yaw);
+  EXPECT_DOUBLE_EQ(f.workspace_min().z(), expected.workspace.min().z());
+  EXPECT_DOUBLE_EQ(f.workspace_max().y(), expected.workspace.max().y());
+
+  v1::Scene got;
+  ASSERT_TRUE(GetScene(server.channel(), "cell7", &got).ok());
+  EXPECT_EQ(got.json(), text);
+  got.clear_json();
+  EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equals(got, listed));
+  EXPECT_EQ(GetScene(server.channel(), "nope", &got).error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_THAT(ViolationFields(GetScene(server.channel(), "../x", &got)), ElementsAre("scene_id"));
+  const grpc::Status unreadable = GetScene(server.channel(), "broken", &got);
+  EXPECT_EQ(unreadable.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(unreadable.error_message(), HasSubstr("broken.json"));
+
+  // A session echoes the frames of its scene, by id and sent inline.
+  v1::SessionStart by_id = SmallStart(v1::TICK_MODE_CLIENT);
+  by_id.set_scene_id("cell7");
+  v1::SessionStart inline_scene = SmallStart(v1::TICK_MODE_CLIENT);
+  inline_scene.set_scene_json(text);
+  for (const v1::SessionStart& start : {by_id, inline_scene}) {
+    SessionClient c(server.channel());
+    v1::SessionStarted started;
+    ASSERT_TRUE(c.Start(start, &started)) << c.Drain().error_message();
+    EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equals(started.frames(), f));
+    EXPECT_TRUE(c.Close().ok());
+  }
   ExpectCleanExit(server);
 }
 

@@ -27,6 +27,7 @@
 #include "server/call_counter.h"
 #include "server/errors.h"
 #include "server/model_store.h"
+#include "server/scene_store.h"
 #include "server/session_resume.h"
 #include "server/session_settings.h"
 #include "server/training_request.h"
@@ -694,6 +695,34 @@ TEST(FieldViolations, AFieldIsNamedOnceInTheMessage) {
   EXPECT_EQ(s.error_message(),
             "bundle: not a Foresight model bundle (bad magic); start.scene_id: unknown scene 'x'; "
             "start: start.tasks: kept, another field's name");
+}
+
+TEST(SceneStore, ListsTheSceneFilesAndLoadsOneWithItsText) {
+  const std::string text =
+      ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+  ASSERT_FALSE(text.empty());
+  TempDir dir;
+  dir.Write("cell.json", text);
+  dir.Write("broken.json", "{");
+  dir.Write("notes.txt", "not a scene");
+  dir.Write("-bad-id.json", text);
+  server::SceneStore store(dir.path());
+  EXPECT_THAT(store.ListIds(), ElementsAre("broken", "cell"));
+  const server::SceneStore::SceneFile file = store.Load("cell");
+  EXPECT_EQ(file.json, text);
+  EXPECT_EQ(file.scene.name, "PR2TwoCups");
+  EXPECT_EQ(file.scene.goals.size(), 2u);
+  EXPECT_THROW((void)store.Load("missing"), server::SceneNotFound);
+  EXPECT_THROW((void)store.Load("broken"), std::invalid_argument);
+  try {
+    (void)store.Load("../cell");
+    ADD_FAILURE() << "a path as an id";
+  } catch (const server::SceneNotFound&) {
+    ADD_FAILURE() << "a malformed id is not a missing scene";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("not a valid scene id"));
+  }
+  EXPECT_TRUE(server::SceneStore("").ListIds().empty());
 }
 
 TEST(CallCounter, SlotsAreBoundedAndComeBack) {
