@@ -20,8 +20,12 @@ packages=(
   openssl   # the TLS tests make their certificates with it (tests/testing/test_pki.h)
 )
 
-# npm fetches three.js for the replay report at build time (client/CMakeLists.txt); Debian's npm
-# only when none is on PATH (e.g. one from nodejs.org).
+# npm fetches three.js for the replay report and the Node.js client's packages at build time
+# (client/CMakeLists.txt, tests/server/CMakeLists.txt); node runs the Node.js client's test.
+# Debian's nodejs and npm only when none is on PATH (e.g. ones from nodejs.org).
+if ! command -v node >/dev/null 2>&1; then
+  packages+=(nodejs)
+fi
 if ! command -v npm >/dev/null 2>&1; then
   packages+=(npm)
 fi

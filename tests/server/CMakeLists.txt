@@ -40,6 +40,29 @@ else()
                  "and python3-protobuf, and grpc_python_plugin")
 endif()
 
+# The Node.js client (client/node) against the real server: node and npm from PATH (Debian's
+# nodejs and npm). The build installs its npm packages (package-lock.json) into
+# client/node/node_modules with npm ci, once for every build tree.
+find_program(FORESIGHT_NODE node)
+find_program(FORESIGHT_NPM npm)
+if(FORESIGHT_NODE AND FORESIGHT_NPM)
+  set(_node_dir ${PROJECT_SOURCE_DIR}/client/node)
+  set(_node_installed ${_node_dir}/node_modules/.package-lock.json)
+  add_custom_command(
+    OUTPUT ${_node_installed}
+    COMMAND ${FORESIGHT_NPM} ci --prefix ${_node_dir} --no-audit --no-fund --loglevel=error
+    DEPENDS ${_node_dir}/package.json ${_node_dir}/package-lock.json
+    COMMENT "npm ci in client/node (@grpc/grpc-js, @grpc/proto-loader, protobufjs, @bufbuild/buf)"
+    VERBATIM)
+  add_custom_target(foresight_node_client ALL DEPENDS ${_node_installed})
+  add_test(NAME node_client_e2e COMMAND ${FORESIGHT_NODE} --test ${_node_dir}/test/api.test.js)
+  set_tests_properties(node_client_e2e PROPERTIES
+    LABELS e2e TIMEOUT 600
+    ENVIRONMENT "FORESIGHT_SERVER_BIN=$<TARGET_FILE:foresight-server>")
+else()
+  message(STATUS "node_client_e2e not registered: needs node and npm")
+endif()
+
 # End-to-end tests of PlanningService (sessions, GetOccupancy) against a real foresight-server.
 add_executable(planning_e2e_test planning_e2e_test.cc)
 target_link_libraries(planning_e2e_test PRIVATE
