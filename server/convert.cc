@@ -6,6 +6,7 @@
 #include <string>
 
 #include "core/model/bundle.h"
+#include "core/model/classifier_config.h"
 #include "core/motion/trajectory.h"
 
 namespace foresight::server {
@@ -94,6 +95,19 @@ void ToProto(const StoredModel& stored, v1::Model* out) {
   }
   out->set_bundle_size(stored.bundle_size);
   out->set_bundle_format_version(model::kBundleFormatVersion);
+  v1::ClassifierSummary* k = out->mutable_classifier();
+  const model::ClassifierConfig& config = info.classifier;
+  k->set_calibrated(info.calibration.calibrated);
+  for (const int d : config.relative_dofs) {
+    k->add_relative_dofs(std::string(motion::HumanDofNames()[static_cast<size_t>(d)]));
+  }
+  if (config.relative_dofs.empty()) {
+    k->set_features(v1::CLASSIFIER_FEATURES_ABSOLUTE);
+  } else if (config.relative_dofs == model::DefaultRelativeDofs()) {
+    k->set_features(v1::CLASSIFIER_FEATURES_PELVIS_RELATIVE);
+  }
+  k->set_hand_weight(config.hand_weight);
+  k->set_hand_components(config.hand_weight > 0.0 ? config.hand_components : 0);
 }
 
 }  // namespace foresight::server

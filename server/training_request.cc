@@ -8,6 +8,7 @@
 #include <string>
 
 #include "core/common/demand.h"
+#include "core/model/classifier_config.h"
 #include "core/motion/library.h"
 #include "core/motion/trajectory.h"
 #include "server/convert.h"
@@ -123,6 +124,28 @@ grpc::Status TrainingRequest::Start(const v1::TrainModelStart& start) {
   }
   p.swept.surface_step =
       LengthOrDefault(o.surface_step(), 0.02, 0.002, 0.5, opt + "surface_step", &violations);
+  model::ClassifierConfig& c = p.classifier;
+  if (o.has_calibrate()) c.calibrate = o.calibrate();
+  if (o.has_hand_weight()) {
+    if (!(std::isfinite(o.hand_weight()) && o.hand_weight() >= 0.0 && o.hand_weight() <= 100.0)) {
+      violations.Add(opt + "hand_weight",
+                     "must be in [0, 100] (0 = no hand expert), got " + Num(o.hand_weight()));
+    }
+    c.hand_weight = o.hand_weight();
+  }
+  c.hand_components = CountOrDefault(o.hand_components(), c.hand_components, 1, 1000,
+                                     opt + "hand_components", &violations);
+  switch (o.features()) {
+    case v1::CLASSIFIER_FEATURES_UNSPECIFIED:
+    case v1::CLASSIFIER_FEATURES_PELVIS_RELATIVE:
+      c.relative_dofs = model::DefaultRelativeDofs();
+      break;
+    case v1::CLASSIFIER_FEATURES_ABSOLUTE:
+      c.relative_dofs.clear();
+      break;
+    default:
+      violations.Add(opt + "features", "unknown value " + std::to_string(o.features()));
+  }
   p.threads = limits_.threads;
   if (!violations.empty()) return violations.ToStatus();
 

@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "core/model/bundle.h"
+#include "core/model/classifier_config.h"
 #include "core/model/training.h"
 #include "core/motion/library.h"
 #include "core/motion/synth.h"
@@ -991,7 +992,11 @@ TEST(ServerE2e, TrainModelOnTheIros8RawRecordings) {
 // mixing weights, which may move their last bits): the format header, then the CBOR payload, in
 // which only what a run records of itself (when it ran, how long it and each class's fit took) is
 // set to the CLI's values before re-encoding.
-TEST(ServerE2e, TrainModelRpcAndTheCliTrainTheSameBundle) {
+// Trains one synthetic library with `foresight train` (cli_options added) and through TrainModel
+// (rpc_options added to the same base settings), expects the same bundle (the run's timings and
+// date aside) and returns the stored model as GetModel describes it.
+void ExpectTheRpcTrainsTheCliBundle(const std::vector<std::string>& cli_options,
+                                    const v1::TrainingOptions& rpc_options, v1::Model* described) {
   TempDir dir;
   motion::SynthParams sp;
   sp.classes = 3;
@@ -1001,11 +1006,13 @@ TEST(ServerE2e, TrainModelRpcAndTheCliTrainTheSameBundle) {
   const std::string library_dir = dir.File("library") + "/compound";
   const motion::MotionLibrary lib = motion::LoadLibrary(library_dir);
 
-  const pid_t cli = testing::Spawn(
-      FORESIGHT_CLIENT_BIN,
-      {"train", "--library", library_dir, "--out", dir.File("cli.fsb"), "--components", "3",
-       "--seed", "5", "--voxel-size", "0.1", "--surface-step", "0.05", "--threads", "1"},
-      dir.File("train.log"));
+  std::vector<std::string> args = {"train", "--library", library_dir, "--out", dir.File("cli.fsb")};
+  for (const char* a : {"--components", "3", "--seed", "5", "--voxel-size", "0.1", "--surface-step",
+                        "0.05", "--threads", "1"}) {
+    args.emplace_back(a);
+  }
+  args.insert(args.end(), cli_options.begin(), cli_options.end());
+  const pid_t cli = testing::Spawn(FORESIGHT_CLIENT_BIN, args, dir.File("train.log"));
   const testing::ProcessExit trained = testing::WaitExit(cli, std::chrono::minutes(5));
   ASSERT_TRUE(trained.exited && trained.code == 0) << testing::ReadFile(dir.File("train.log"));
   const std::string cli_bytes = testing::ReadFile(dir.File("cli.fsb"));
@@ -1018,6 +1025,7 @@ TEST(ServerE2e, TrainModelRpcAndTheCliTrainTheSameBundle) {
   for (const motion::MotionClass& c : lib.classes) start.add_class_names(c.name);
   start.set_library_name(lib.path);
   start.set_synthetic(lib.synthetic);
+  *start.mutable_options() = rpc_options;
   start.mutable_options()->set_components(3);
   start.mutable_options()->set_seed(5);
   start.mutable_options()->set_voxel_size(0.1);
@@ -1025,8 +1033,7 @@ TEST(ServerE2e, TrainModelRpcAndTheCliTrainTheSameBundle) {
   const TrainOutcome r = Train(server.channel(), TrainMessages(lib, start));
   ASSERT_TRUE(r.status.ok()) << r.status.error_message() << "\n" << server.log();
   const std::string rpc_bytes = testing::ReadFile(models.File("rpc.fsb"));
-  const std::shared_ptr<const model::MotionModel> rpc = model::ParseBundle(rpc_bytes);
-  EXPECT_TRUE(rpc->info().calibration.calibrated) << "the RPC serves a calibrated posterior";
+  ASSERT_TRUE(Get(server.channel(), "rpc", described).ok());
 
   // Magic and format version; the payload length and its checksum follow and may differ.
   constexpr size_t kVersionEnd = 12;
@@ -1053,6 +1060,42 @@ TEST(ServerE2e, TrainModelRpcAndTheCliTrainTheSameBundle) {
       << "the RPC's bundle differs from `foresight train`'s; first difference (CLI vs RPC) at "
       << FirstDifference(cli_doc, rpc_doc);
   ExpectCleanExit(server);
+}
+
+TEST(ServerE2e, TrainModelRpcAndTheCliTrainTheSameBundle) {
+  v1::Model m;
+  ExpectTheRpcTrainsTheCliBundle({}, v1::TrainingOptions(), &m);
+  EXPECT_TRUE(m.classifier().calibrated()) << "the RPC serves a calibrated posterior";
+  EXPECT_EQ(m.classifier().features(), v1::CLASSIFIER_FEATURES_PELVIS_RELATIVE);
+  EXPECT_THAT(m.classifier().relative_dofs(),
+              ElementsAre("PelvisTransX", "PelvisTransY", "PelvisTransZ"));
+  EXPECT_DOUBLE_EQ(m.classifier().hand_weight(), model::ClassifierConfig().hand_weight);
+  EXPECT_EQ(m.classifier().hand_components(), model::ClassifierConfig().hand_components);
+}
+
+// What `foresight train` offers beyond the mixtures (--no-calibrate, --absolute, --hand-weight,
+// --hand-components) TrainModel takes too, with the same bundle, and GetModel says it.
+TEST(ServerE2e, TrainModelTakesTheCliClassifierChoices) {
+  v1::TrainingOptions o;
+  o.set_calibrate(false);
+  o.set_features(v1::CLASSIFIER_FEATURES_ABSOLUTE);
+  o.set_hand_weight(0.25);
+  o.set_hand_components(4);
+  v1::Model m;
+  ExpectTheRpcTrainsTheCliBundle(
+      {"--no-calibrate", "--absolute", "--hand-weight", "0.25", "--hand-components", "4"}, o, &m);
+  EXPECT_FALSE(m.classifier().calibrated());
+  EXPECT_EQ(m.classifier().features(), v1::CLASSIFIER_FEATURES_ABSOLUTE);
+  EXPECT_TRUE(m.classifier().relative_dofs().empty());
+  EXPECT_DOUBLE_EQ(m.classifier().hand_weight(), 0.25);
+  EXPECT_EQ(m.classifier().hand_components(), 4);
+
+  v1::TrainingOptions no_hand;
+  no_hand.set_calibrate(false);
+  no_hand.set_hand_weight(0.0);
+  ExpectTheRpcTrainsTheCliBundle({"--no-calibrate", "--hand-weight", "0"}, no_hand, &m);
+  EXPECT_DOUBLE_EQ(m.classifier().hand_weight(), 0.0);
+  EXPECT_EQ(m.classifier().hand_components(), 0) << "no hand expert";
 }
 
 }  // namespace

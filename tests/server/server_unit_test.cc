@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "core/model/bundle.h"
+#include "core/model/classifier_config.h"
 #include "core/model/training.h"
 #include "core/motion/trajectory.h"
 #include "core/planning/trajectory_cost.h"
@@ -417,6 +418,41 @@ TEST(TrainingRequest, FillsDefaultsAndBuildsTheLibrary) {
   EXPECT_TRUE(t.timed);
   EXPECT_DOUBLE_EQ(t.time(4), 0.4);
   EXPECT_EQ(r.postures(), 18);
+}
+
+TEST(TrainingRequest, TakesTheClassifierChoicesOfTheCli) {
+  TrainingRequest defaults(TrainingLimits{});
+  ASSERT_TRUE(defaults.Start(Start()).ok());
+  const model::ClassifierConfig cli;  // what `foresight train` starts from
+  EXPECT_EQ(defaults.params().classifier.relative_dofs, cli.relative_dofs);
+  EXPECT_DOUBLE_EQ(defaults.params().classifier.hand_weight, cli.hand_weight);
+  EXPECT_EQ(defaults.params().classifier.hand_components, cli.hand_components);
+
+  v1::TrainModelStart s = Start();
+  v1::TrainingOptions* o = s.mutable_options();
+  o->set_calibrate(false);
+  o->set_features(v1::CLASSIFIER_FEATURES_ABSOLUTE);
+  o->set_hand_weight(0.0);
+  o->set_hand_components(4);
+  TrainingRequest r(TrainingLimits{});
+  ASSERT_TRUE(r.Start(s).ok());
+  EXPECT_FALSE(r.params().classifier.calibrate);
+  EXPECT_TRUE(r.params().classifier.relative_dofs.empty());
+  EXPECT_DOUBLE_EQ(r.params().classifier.hand_weight, 0.0) << "an explicit 0 turns it off";
+  EXPECT_EQ(r.params().classifier.hand_components, 4);
+  ASSERT_TRUE(r.Add(Traj(0, 5)).ok());
+  ASSERT_TRUE(r.Add(Traj(1, 4)).ok());
+  EXPECT_TRUE(r.Complete().ok()) << "one trajectory per class is enough without calibration";
+
+  o->set_hand_weight(-1.0);
+  o->set_hand_components(5000);
+  o->set_features(static_cast<v1::ClassifierFeatures>(7));
+  TrainingRequest bad(TrainingLimits{});
+  const grpc::Status st = bad.Start(s);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(Fields(st), ::testing::UnorderedElementsAre("start.options.hand_weight",
+                                                          "start.options.hand_components",
+                                                          "start.options.features"));
 }
 
 TEST(TrainingRequest, UnwrapsAngles) {

@@ -79,6 +79,11 @@ describe('foresight.v1 from Node.js', () => {
     const model = await client.getModel('toy');
     assert.deepEqual(model.classes.map((c) => c.name), ['forward', 'sideways']);
     assert.equal(model.dof_names.length, 12);
+    // The defaults TrainingOptions states: calibrated, pelvis translation relative, hand expert.
+    assert.equal(model.classifier.calibrated, true);
+    assert.equal(model.classifier.features, 'CLASSIFIER_FEATURES_PELVIS_RELATIVE');
+    assert.deepEqual(model.classifier.relative_dofs, ['PelvisTransX', 'PelvisTransY', 'PelvisTransZ']);
+    assert.ok(model.classifier.hand_weight > 0 && model.classifier.hand_components > 0);
   });
 
   it('discovers the scenes, and a session echoes its scene\'s frames', async () => {
@@ -257,10 +262,14 @@ describe('a server started with --no-reflection and --max-sessions 1', () => {
 
   it('refuses a second session with ErrorInfo SESSION_CAP_REACHED', async () => {
     const {classNames, trajectories} = toyLibrary(3, 20);
-    await client.trainModel({model_id: 'toy', class_names: classNames,
-                             options: {components: 2, samples_per_trajectory: 20,
-                                       regression_samples: 10, voxel_size: 0.1,
-                                       surface_step: 0.05}}, trajectories);
+    const model = await client.trainModel({
+      model_id: 'toy', class_names: classNames,
+      options: {components: 2, samples_per_trajectory: 20, regression_samples: 10,
+                voxel_size: 0.1, surface_step: 0.05, calibrate: false,
+                features: 'CLASSIFIER_FEATURES_ABSOLUTE', hand_weight: 0},
+    }, trajectories);
+    assert.deepEqual(model.classifier, {calibrated: false, features: 'CLASSIFIER_FEATURES_ABSOLUTE',
+                                        relative_dofs: [], hand_weight: 0, hand_components: 0});
     const first = await client.openSession(smallStart());
     await assert.rejects(client.openSession(smallStart()), (e) => {
       assert.equal(e.code, grpc.status.RESOURCE_EXHAUSTED);
