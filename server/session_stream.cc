@@ -496,11 +496,11 @@ std::optional<SessionStream::PoseProblem> SessionStream::FoldPose(
     double time, const Eigen::VectorXd& values,
     const std::optional<motion::KeypointFrame>& keypoints) {
   // Checked before the fit, which must not see a frame the session will not take.
-  if (last_pose_time_ && time < *last_pose_time_) {
+  try {
+    session_->CheckPoseTime(time);
+  } catch (const std::invalid_argument& ex) {
     return PoseProblem{grpc::StatusCode::INVALID_ARGUMENT,
-                       "pose time " + std::to_string(time) + " s is before the previous pose's " +
-                           std::to_string(*last_pose_time_) + " s; pose ignored",
-                       "pose.time"};
+                       std::string(ex.what()) + "; pose ignored", "pose.time"};
   }
   Eigen::VectorXd q = values;
   if (keypoints) {
@@ -518,7 +518,6 @@ std::optional<SessionStream::PoseProblem> SessionStream::FoldPose(
     return PoseProblem{grpc::StatusCode::INVALID_ARGUMENT,
                        std::string(ex.what()) + "; pose ignored", "pose.time"};
   }
-  last_pose_time_ = time;
   return std::nullopt;
 }
 

@@ -142,8 +142,7 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
 
   // The drain task only (one at a time; the queue's mutex orders them).
   std::unique_ptr<session::PlanningSession> session_;
-  std::optional<PersonFit> person_fit_;   // the keypoint poses' fit
-  std::optional<double> last_pose_time_;  // of the latest pose folded in, s
+  std::optional<PersonFit> person_fit_;  // the keypoint poses' fit
   std::optional<OccupancyStreamEncoder> encoder_;
   std::string scene_name_;
   TickCounters counters_;

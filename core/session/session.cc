@@ -99,14 +99,18 @@ PlanningSession::PlanningSession(SessionConfig config)
       Eigen::Vector3d(scene.human_frame.x, scene.human_frame.y, scene.human_frame.z);
 }
 
-bool PlanningSession::AddPose(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q) {
-  const Clock::time_point start = Clock::now();
+void PlanningSession::CheckPoseTime(double time_s) const {
   if (last_pose_.size() > 0 && time_s < last_pose_time_) {
     std::ostringstream msg;
     msg.precision(15);
     msg << "pose time " << time_s << " s is before the previous pose's " << last_pose_time_ << " s";
     Invalid(msg.str());
   }
+}
+
+bool PlanningSession::AddPose(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q) {
+  const Clock::time_point start = Clock::now();
+  CheckPoseTime(time_s);
   // The classifier validates size and finiteness too and leaves its state unchanged when it
   // throws; the unwrapper takes the pose as its reference only once the classifier did.
   const Eigen::VectorXd& unwrapped = unwrapper_.Unwrap(q);

@@ -92,6 +92,9 @@ class PlanningSession {
   // a time before the previous pose's. Returns false for an exact repeat of the previous
   // posture (ignored by the classifier).
   bool AddPose(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q);
+  // Throws std::invalid_argument, as AddPose would, when time_s (s) is before the previous
+  // accepted pose's; lets a caller refuse a pose before any costly work on it.
+  void CheckPoseTime(double time_s) const;
 
   // kReported mode: the robot's measured configuration (kArmDof, rad), where the next tick plans
   // from. Throws std::invalid_argument (state unchanged) for a wrong size, non-finite values or
