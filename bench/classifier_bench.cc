@@ -45,6 +45,7 @@ Gmm RandomJointGmm(std::mt19937_64& rng, int dof = kDof, int components = kCompo
 std::vector<Gmm> ClassGmms() {
   std::mt19937_64 rng(1);
   std::vector<Gmm> gmms;
+  gmms.reserve(kClasses);
   for (int c = 0; c < kClasses; ++c) gmms.push_back(RandomJointGmm(rng));
   return gmms;
 }
@@ -71,6 +72,7 @@ std::shared_ptr<const ClassifierModel> Model(bool cpu_dispatch = true, double ou
   if (hand_weight > 0.0) {
     std::mt19937_64 rng(5);
     std::vector<Gmm> hand_gmms;
+    hand_gmms.reserve(kClasses);
     for (int c = 0; c < kClasses; ++c) {
       hand_gmms.push_back(RandomJointGmm(rng, 3, model::ClassifierConfig().hand_components));
     }
@@ -127,6 +129,7 @@ std::shared_ptr<const ClassifierModel> ChainModel() {
 void BM_FromScratchJointDensity(benchmark::State& state) {
   std::mt19937_64 rng(1);
   std::vector<Gmm> gmms;
+  gmms.reserve(kClasses);
   for (int c = 0; c < kClasses; ++c) gmms.push_back(RandomJointGmm(rng));
   const SpeedMixtureParams p;
   const Eigen::MatrixXd q = Stream(100);

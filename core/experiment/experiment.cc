@@ -108,6 +108,11 @@ std::vector<int> ClassifierRelativeDofs(const model::MotionModel& model) {
   return model.info().classifier.relative_dofs;
 }
 
+// Where run r (of `runs`) of held-out motion h sits in InterferenceResult::runs.
+size_t RunIndex(int h, int r, int runs) {
+  return (static_cast<size_t>(h) * static_cast<size_t>(runs)) + static_cast<size_t>(r);
+}
+
 occupancy::GridSpec WorldGrid(const occupancy::GridSpec& recording, const planning::Scene& scene) {
   occupancy::GridSpec g = recording;
   g.origin += Eigen::Vector3d(scene.human_frame.x, scene.human_frame.y, scene.human_frame.z);
@@ -549,10 +554,10 @@ void RunInterferenceSessions(const motion::MotionLibrary& library,
   const planning::Scene& scene = world->scene;
   const std::vector<planning::ReplannerTask> tasks = {task};
   const int num_held = static_cast<int>(held.size());
-  result->runs.resize(static_cast<size_t>(num_held * params.runs));
+  result->runs.resize(static_cast<size_t>(num_held) * static_cast<size_t>(params.runs));
   for (int h = 0; h < num_held; ++h) {
     for (int r = 0; r < params.runs; ++r) {
-      InterferenceRun& run = result->runs[static_cast<size_t>(h * params.runs + r)];
+      InterferenceRun& run = result->runs[RunIndex(h, r, params.runs)];
       run.trajectory = h;
       run.run = r;
       run.seed = Mix(p.seed, static_cast<uint64_t>(r));
@@ -564,7 +569,7 @@ void RunInterferenceSessions(const motion::MotionLibrary& library,
     const int r = (job / 2) % params.runs;
     const bool predicted = job % 2 == 1;
     const motion::Trajectory& t = library.classes[held[h].first].trajectories[held[h].second];
-    InterferenceRun& run = result->runs[static_cast<size_t>(h * params.runs + r)];
+    InterferenceRun& run = result->runs[RunIndex(h, r, params.runs)];
     const Trace trace = RunSession(
         model, world, tasks, scene.start,
         predicted ? planning::InterferenceMode::kPredicted : planning::InterferenceMode::kNaive,
@@ -602,7 +607,7 @@ void SummariseInterference(const motion::MotionLibrary& library,
     std::vector<double> naive, predicted;
     row.reached_goal = true;
     for (int r = 0; r < runs; ++r) {
-      const InterferenceRun& run = result->runs[static_cast<size_t>(h * runs + r)];
+      const InterferenceRun& run = result->runs[RunIndex(h, r, runs)];
       naive.push_back(run.naive_cost);
       predicted.push_back(run.predicted_cost);
       row.reached_goal = row.reached_goal && run.naive_reached && run.predicted_reached;
@@ -625,7 +630,7 @@ void SummariseInterference(const motion::MotionLibrary& library,
 }  // namespace
 
 InterferenceResult RunInterference(const motion::MotionLibrary& library,
-                                   std::shared_ptr<const session::PlanningWorld> world,
+                                   const std::shared_ptr<const session::PlanningWorld>& world,
                                    const InterferenceParams& params,
                                    const ExperimentProgress& progress) {
   const Clock::time_point started = Clock::now();
@@ -664,6 +669,7 @@ InterferenceResult RunInterference(const motion::MotionLibrary& library,
   if (progress) progress(1, 1, "training");
 
   std::vector<FinalPrediction> finals;
+  finals.reserve(held.size());
   for (const auto& [c, j] : held) {
     finals.push_back(
         PredictAtEnd(*model, library.classes[c].trajectories[j], scene, p.frame_period));
@@ -829,7 +835,7 @@ SwitchResult RunSwitch(const motion::MotionLibrary& library,
   }
 
   const int num_held = static_cast<int>(held.size());
-  result.runs.resize(static_cast<size_t>(2 * num_held));
+  result.runs.resize(2 * static_cast<size_t>(num_held));
   const int jobs = 2 * num_held;
   ParallelFor(jobs, p.threads, Stage(progress, jobs, "sessions"), [&](int job) {
     const int h = job / 2;

@@ -110,8 +110,9 @@ struct InterferenceResult {
 // invalid params, an unknown goal, a library the model cannot be trained on, or a scene where
 // fewer than `held_out` motions conflict with the robot's path.
 [[nodiscard]] InterferenceResult RunInterference(
-    const motion::MotionLibrary& library, std::shared_ptr<const session::PlanningWorld> world,
-    const InterferenceParams& params, const ExperimentProgress& progress = nullptr);
+    const motion::MotionLibrary& library,
+    const std::shared_ptr<const session::PlanningWorld>& world, const InterferenceParams& params,
+    const ExperimentProgress& progress = nullptr);
 
 struct SwitchParams {
   CommonParams common;

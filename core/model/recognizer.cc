@@ -157,6 +157,7 @@ std::vector<prediction::OutlierModel> OutlierModels(
     return {prediction::OutlierModel::Pooled(joints, config.outlier_weight)};
   }
   std::vector<prediction::OutlierModel> out;
+  out.reserve(joints.size());
   for (const prediction::Gmm* g : joints) {
     out.push_back(prediction::OutlierModel::Pooled({g}, config.outlier_weight));
   }

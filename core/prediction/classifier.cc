@@ -210,6 +210,7 @@ template <int B>
 __attribute__((target("avx2,fma"))) inline void WhitenBlocksAvx2(const WhitenedLanes& w,
                                                                  const double* q, int first,
                                                                  double* sq, double* dot) {
+  constexpr std::ptrdiff_t kAvxLanes = 4;  // doubles per 256-bit register
   const int P = w.lanes;
   __m256d sq_acc[B], dot_acc[B], z[B];
   for (int b = 0; b < B; ++b) sq_acc[b] = dot_acc[b] = _mm256_setzero_pd();
@@ -218,19 +219,20 @@ __attribute__((target("avx2,fma"))) inline void WhitenBlocksAvx2(const WhitenedL
     const double* offset = w.offset + static_cast<std::ptrdiff_t>(r) * P + first;
     const double* gain = w.gain + static_cast<std::ptrdiff_t>(r) * P + first;
     for (int b = 0; b < B; ++b)
-      z[b] = _mm256_sub_pd(_mm256_setzero_pd(), _mm256_loadu_pd(offset + 4 * b));
+      z[b] = _mm256_sub_pd(_mm256_setzero_pd(), _mm256_loadu_pd(offset + kAvxLanes * b));
     for (int c = 0; c <= r; ++c, tri += P) {
       const __m256d qc = _mm256_broadcast_sd(q + c);
-      for (int b = 0; b < B; ++b) z[b] = _mm256_fmadd_pd(_mm256_loadu_pd(tri + 4 * b), qc, z[b]);
+      for (int b = 0; b < B; ++b)
+        z[b] = _mm256_fmadd_pd(_mm256_loadu_pd(tri + kAvxLanes * b), qc, z[b]);
     }
     for (int b = 0; b < B; ++b) {
       sq_acc[b] = _mm256_fmadd_pd(z[b], z[b], sq_acc[b]);
-      dot_acc[b] = _mm256_fmadd_pd(z[b], _mm256_loadu_pd(gain + 4 * b), dot_acc[b]);
+      dot_acc[b] = _mm256_fmadd_pd(z[b], _mm256_loadu_pd(gain + kAvxLanes * b), dot_acc[b]);
     }
   }
   for (int b = 0; b < B; ++b) {
-    _mm256_storeu_pd(sq + first + 4 * b, sq_acc[b]);
-    _mm256_storeu_pd(dot + first + 4 * b, dot_acc[b]);
+    _mm256_storeu_pd(sq + first + kAvxLanes * b, sq_acc[b]);
+    _mm256_storeu_pd(dot + first + kAvxLanes * b, dot_acc[b]);
   }
 }
 
@@ -339,8 +341,8 @@ void SpeedMixture::LogDensities(double elapsed_s, const Eigen::Ref<const Eigen::
   const int P = padded_;
   Lanes z(scratch.data(), P);
   Lanes sq(scratch.data() + P, P);
-  Lanes dot(scratch.data() + 2 * P, P);
-  Lanes v(scratch.data() + 3 * P, P);
+  Lanes dot(scratch.data() + 2 * static_cast<std::ptrdiff_t>(P), P);
+  Lanes v(scratch.data() + 3 * static_cast<std::ptrdiff_t>(P), P);
   const WhitenedLanes lanes{tri_.data(), offset_.data(), gain_.data(), dof_, P};
 #if FORESIGHT_X86_DISPATCH
   if (avx2_) {

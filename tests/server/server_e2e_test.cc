@@ -10,6 +10,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -209,7 +210,10 @@ std::string FirstDifference(const nlohmann::json& a, const nlohmann::json& b,
   }
   if (a.is_number_float()) {
     const double x = a.get<double>(), y = b.get<double>();
-    return std::memcmp(&x, &y, sizeof(x)) == 0 ? "" : path + ": " + show(a) + " vs " + show(b);
+    uint64_t x_bits = 0, y_bits = 0;
+    std::memcpy(&x_bits, &x, sizeof(x));
+    std::memcpy(&y_bits, &y, sizeof(y));
+    return x_bits == y_bits ? "" : path + ": " + show(a) + " vs " + show(b);
   }
   return a == b ? "" : path + ": " + show(a) + " vs " + show(b);
 }
