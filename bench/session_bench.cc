@@ -24,11 +24,13 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <exception>
 #include <memory>
 #include <string>
 #include <thread>
 #include <vector>
 
+#include "core/common/stats.h"
 #include "core/model/bundle.h"
 #include "core/model/training.h"
 #include "core/motion/synth.h"
@@ -57,14 +59,6 @@ struct Options {
 };
 
 double Millis(Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
-
-double Percentile(std::vector<double> v, double q) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const size_t i =
-      std::min(v.size() - 1, static_cast<size_t>(q * static_cast<double>(v.size() - 1) + 0.5));
-  return v[i];
-}
 
 // The poses of `motion` repeated back to back (each repetition later by its duration plus a
 // tick), as (time, posture) pairs.
@@ -204,6 +198,7 @@ TimedResult Timed(const Options& o, const std::string& address, const Stream& po
   TimedResult out;
   std::mutex mutex;
   std::vector<std::thread> threads;
+  threads.reserve(static_cast<size_t>(n));
   for (int s = 0; s < n; ++s) {
     threads.emplace_back([&, s] {
       // Clients start at different moments, so their ticks are spread over the period.
@@ -340,10 +335,12 @@ int Main(int argc, char** argv) {
       pause();
     }
   }
-  const double lm = Percentile(local, 0.5), rm = Percentile(remote, 0.5);
+  const double lm = common::Percentile(local, 0.5), rm = common::Percentile(remote, 0.5);
   std::printf("tick latency over %d ticks:   median      p99\n", o.ticks);
-  std::printf("  in process (AddPose+Tick)  %7.2f ms %7.2f ms\n", lm, Percentile(local, 0.99));
-  std::printf("  gRPC loopback (send..read) %7.2f ms %7.2f ms\n", rm, Percentile(remote, 0.99));
+  std::printf("  in process (AddPose+Tick)  %7.2f ms %7.2f ms\n", lm,
+              common::Percentile(local, 0.99));
+  std::printf("  gRPC loopback (send..read) %7.2f ms %7.2f ms\n", rm,
+              common::Percentile(remote, 0.99));
   std::printf("  overhead: median %+.2f ms, ratio %.3f\n", rm - lm, lm > 0 ? rm / lm : 0.0);
 
   std::printf("timed sessions at %.0f ticks/s for %.1f s each (latency = due to ready):\n",
@@ -351,11 +348,11 @@ int Main(int argc, char** argv) {
   int held = 0;
   for (int n = 1; n <= o.max_timed; n = n < 4 ? n + 1 : n + n / 2) {
     const TimedResult r = Timed(o, address, poses, n);
-    const double p99 = Percentile(r.latency_ms, 0.99);
+    const double p99 = common::Percentile(r.latency_ms, 0.99);
     const bool ok = r.failed == 0 && p99 <= o.budget_ms && r.overruns == 0;
     std::printf(
         "  N=%3d  ticks=%5zu  median=%6.2f ms  p99=%7.2f ms  overruns=%llu  skipped=%llu%s\n", n,
-        r.latency_ms.size(), Percentile(r.latency_ms, 0.5), p99,
+        r.latency_ms.size(), common::Percentile(r.latency_ms, 0.5), p99,
         static_cast<unsigned long long>(r.overruns), static_cast<unsigned long long>(r.skipped),
         ok ? "" : "  (over budget)");
     if (!ok) break;
@@ -371,4 +368,11 @@ int Main(int argc, char** argv) {
 }  // namespace
 }  // namespace foresight
 
-int main(int argc, char** argv) { return foresight::Main(argc, argv); }
+int main(int argc, char** argv) {
+  try {
+    return foresight::Main(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "session_bench: %s\n", e.what());
+    return 1;
+  }
+}

@@ -19,6 +19,7 @@
 
 #include "client/command.h"
 #include "client/progress.h"
+#include "core/common/stats.h"
 #include "core/model/bundle.h"
 #include "core/model/training.h"
 #include "core/motion/synth.h"
@@ -138,14 +139,6 @@ std::vector<planning::ReplannerTask> MakeTasks(const session::PlanningWorld& wor
     tasks.push_back({goal.name + "+" + std::to_string(variant), q});
   }
   return tasks;
-}
-
-double Percentile(std::vector<double> v, double q) {
-  if (v.empty()) return std::nan("");
-  std::sort(v.begin(), v.end());
-  // Nearest rank: the smallest value with at least q of the samples at or below it.
-  const size_t rank = static_cast<size_t>(std::ceil(q * static_cast<double>(v.size())));
-  return v[std::min(v.size() - 1, rank == 0 ? 0 : rank - 1)];
 }
 
 double Mean(const std::vector<double>& v) {
@@ -285,26 +278,30 @@ int RunBenchTick(const BenchTickOptions& o) {
     << ", \"hardware_threads\": " << std::thread::hardware_concurrency()
     << ", \"ticks\": " << s.wall.size() << ", \"warmup\": " << o.warmup
     << ", \"episodes\": " << s.episodes << ", \"valid_ticks\": " << s.valid_ticks
-    << ", \"pose_ticks\": " << s.pose_ticks << ", \"median_ms\": " << num(Percentile(s.wall, 0.5))
-    << ", \"p99_ms\": " << num(Percentile(s.wall, 0.99)) << ", \"mean_ms\": " << num(Mean(s.wall))
-    << ", \"min_ms\": " << num(Percentile(s.wall, 0.0))
-    << ", \"max_ms\": " << num(Percentile(s.wall, 1.0))
-    << ", \"cpu_median_ms\": " << num(Percentile(s.cpu, 0.5))
-    << ", \"cpu_p99_ms\": " << num(Percentile(s.cpu, 0.99))
+    << ", \"pose_ticks\": " << s.pose_ticks
+    << ", \"median_ms\": " << num(common::Percentile(s.wall, 0.5))
+    << ", \"p99_ms\": " << num(common::Percentile(s.wall, 0.99))
+    << ", \"mean_ms\": " << num(Mean(s.wall))
+    << ", \"min_ms\": " << num(common::Percentile(s.wall, 0.0))
+    << ", \"max_ms\": " << num(common::Percentile(s.wall, 1.0))
+    << ", \"cpu_median_ms\": " << num(common::Percentile(s.cpu, 0.5))
+    << ", \"cpu_p99_ms\": " << num(common::Percentile(s.cpu, 0.99))
     << ", \"cpu_mean_ms\": " << num(Mean(s.cpu))
-    << ", \"prediction_median_ms\": " << num(Percentile(s.prediction, 0.5))
+    << ", \"prediction_median_ms\": " << num(common::Percentile(s.prediction, 0.5))
     << ", \"prediction_mean_ms\": " << num(Mean(s.prediction))
-    << ", \"occupancy_median_ms\": " << num(Percentile(s.occupancy, 0.5))
-    << ", \"planning_median_ms\": " << num(Percentile(s.planning, 0.5))
-    << ", \"planning_p99_ms\": " << num(Percentile(s.planning, 0.99)) << ", \"load_average\": ["
-    << num(load[0]) << ", " << num(load[1]) << ", " << num(load[2]) << "]}";
+    << ", \"occupancy_median_ms\": " << num(common::Percentile(s.occupancy, 0.5))
+    << ", \"planning_median_ms\": " << num(common::Percentile(s.planning, 0.5))
+    << ", \"planning_p99_ms\": " << num(common::Percentile(s.planning, 0.99))
+    << ", \"load_average\": [" << num(load[0]) << ", " << num(load[1]) << ", " << num(load[2])
+    << "]}";
   if (o.json) {
     std::cout << j.str() << "\n";
   } else {
-    std::cout << "tick: median " << num(Percentile(s.wall, 0.5)) << " ms, p99 "
-              << num(Percentile(s.wall, 0.99)) << " ms, cpu median " << num(Percentile(s.cpu, 0.5))
-              << " ms over " << s.wall.size() << " ticks (K=" << o.tasks << ", N=" << o.iterations
-              << ", W=" << o.waypoints << ")\n";
+    std::cout << "tick: median " << num(common::Percentile(s.wall, 0.5)) << " ms, p99 "
+              << num(common::Percentile(s.wall, 0.99)) << " ms, cpu median "
+              << num(common::Percentile(s.cpu, 0.5)) << " ms over " << s.wall.size()
+              << " ticks (K=" << o.tasks << ", N=" << o.iterations << ", W=" << o.waypoints
+              << ")\n";
   }
   return kExitOk;
 }

@@ -13,6 +13,7 @@
 #include "client/output.h"
 #include "client/progress.h"
 #include "client/summary.h"
+#include "core/common/stats.h"
 #include "core/eval/evaluation.h"
 #include "core/model/bundle.h"
 #include "core/model/training.h"
@@ -80,16 +81,14 @@ void PrintKeypointFit(const eval::KeypointFitSummary& s, std::ostream& out) {
 }
 
 motion::MotionLibrary Load(const std::string& dir) {
-  const motion::MotionLibrary library = motion::LoadLibrary(dir);
+  motion::MotionLibrary library = motion::LoadLibrary(dir);
   PrintLibraryNotes(library, std::cerr);
   return library;
 }
 
 // What the worst ECE of the curve would be if the posteriors were perfectly calibrated.
 void PrintWorstEceTest(const eval::WorstEceTest& t, int trajectories, std::ostream& out) {
-  const auto quantile = [&](double q) {
-    return t.null[static_cast<size_t>(std::lround(q * static_cast<double>(t.null.size() - 1)))];
-  };
+  const auto quantile = [&](double q) { return common::Percentile(t.null, q); };
   out << std::setprecision(3) << "calibration test: worst ECE " << t.worst_ece << " at "
       << std::setprecision(0) << 100 * t.fraction << "% observed; perfectly calibrated posteriors "
       << "like these on " << trajectories << " trajectories would show a worst ECE of "

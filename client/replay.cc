@@ -28,6 +28,7 @@
 #include "client/output.h"
 #include "client/report.h"
 #include "client/rpc_channel.h"
+#include "core/common/stats.h"
 #include "core/motion/library.h"
 #include "core/planning/scene.h"
 #include "foresight/v1/planning_service.grpc.pb.h"
@@ -678,15 +679,6 @@ class Replay {
     std::cout << "\n";
   }
 
-  static double Percentile(std::vector<double> v, double q) {
-    if (v.empty()) return 0.0;
-    std::sort(v.begin(), v.end());
-    const double pos = q * static_cast<double>(v.size() - 1);
-    const size_t lo = static_cast<size_t>(std::floor(pos));
-    const size_t hi = std::min(lo + 1, v.size() - 1);
-    return v[lo] + (pos - static_cast<double>(lo)) * (v[hi] - v[lo]);
-  }
-
   nlohmann::json Summary(const grpc::Status& status) const {
     nlohmann::json s;
     s["model"] = o_.model;
@@ -737,10 +729,10 @@ class Replay {
         {"min_clearance_m",
          std::isfinite(min_clearance) ? nlohmann::json(min_clearance) : nlohmann::json()},
         {"ticks_in_contact", contact_ticks}};
-    s["latency_ms"] = {{"p50", Percentile(latencies, 0.5)},
-                       {"p90", Percentile(latencies, 0.9)},
-                       {"p99", Percentile(latencies, 0.99)},
-                       {"max", Percentile(latencies, 1.0)}};
+    s["latency_ms"] = {{"p50", common::Percentile(latencies, 0.5)},
+                       {"p90", common::Percentile(latencies, 0.9)},
+                       {"p99", common::Percentile(latencies, 0.99)},
+                       {"max", common::Percentile(latencies, 1.0)}};
     if (!received_.empty()) {
       const v1::TickUpdate& last = received_.back().tick;
       int top = -1;

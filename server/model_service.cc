@@ -11,6 +11,7 @@
 #include <string>
 #include <utility>
 
+#include "core/common/clock.h"
 #include "core/common/demand.h"
 #include "core/model/bundle.h"
 #include "core/model/training.h"
@@ -22,11 +23,8 @@
 namespace foresight::server {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
-double MillisSince(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-}
+using Clock = common::SteadyClock;
+using common::MillisecondsSince;
 
 // INVALID_ARGUMENT for an empty or malformed model id in `field`; OK otherwise.
 grpc::Status CheckId(const std::string& id, const std::string& field) {
@@ -55,11 +53,11 @@ void LogCall(const char* method, const grpc::Status& status, Clock::time_point s
              const std::string& model_id) {
   if (status.ok()) {
     spdlog::debug("event=rpc method={} model_id={} code=OK ms={:.3f}", method, LogValue(model_id),
-                  MillisSince(start));
+                  MillisecondsSince(start));
   } else {
     spdlog::info("event=rpc method={} model_id={} code={} ms={:.3f} error={}", method,
-                 LogValue(model_id), static_cast<int>(status.error_code()), MillisSince(start),
-                 LogValue(status.error_message()));
+                 LogValue(model_id), static_cast<int>(status.error_code()),
+                 MillisecondsSince(start), LogValue(status.error_message()));
   }
 }
 
@@ -223,7 +221,7 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
         "event=model_trained model_id={} classes={} trajectories={} postures={} seed={} ms={:.0f} "
         "file={}",
         LogValue(id), total, request_.trajectories(), request_.postures(),
-        request_.params().gmm.seed, MillisSince(start_), LogValue(stored.model->path));
+        request_.params().gmm.seed, MillisecondsSince(start_), LogValue(stored.model->path));
   }
 
   // Gives the training slot back (idempotent; the call's threads and the training run may both

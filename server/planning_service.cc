@@ -10,6 +10,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/common/hash.h"
 #include "server/convert.h"
 #include "server/errors.h"
 #include "server/octomap_request.h"
@@ -101,11 +102,8 @@ std::string PlanningServiceImpl::NewSessionId() {
     std::lock_guard<std::mutex> lock(mutex_);
     n = ++id_counter_;
   }
-  // A splitmix64 step over salt + counter: unique per process, hard to guess across restarts.
-  uint64_t z = id_salt_ + n * 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  z ^= z >> 31;
+  // The n-th splitmix64 output from the salt: unique per process, hard to guess across restarts.
+  const uint64_t z = common::SplitMix64(id_salt_ + (n - 1) * common::kSplitMix64Increment);
   char buf[24];
   std::snprintf(buf, sizeof(buf), "s-%016llx", static_cast<unsigned long long>(z));
   return buf;

@@ -19,6 +19,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/common/clock.h"
 #include "foresight/v1/model_service.grpc.pb.h"
 #include "foresight/v1/planning_service.grpc.pb.h"
 #include "server/log.h"
@@ -243,9 +244,7 @@ bool ForesightServer::LoadModels() {
   serving_ = true;
   SetServing(true);
   spdlog::info("event=serving models={} skipped={} load_ms={:.1f} poll_s={}", report.loaded.size(),
-               report.skipped.size(),
-               std::chrono::duration<double, std::milli>(Clock::now() - start).count(),
-               options_.models_poll);
+               report.skipped.size(), common::MillisecondsSince(start), options_.models_poll);
   if (options_.models_poll > 0.0) poller_ = std::thread([this] { PollModels(); });
   return true;
 }
@@ -335,8 +334,7 @@ bool ForesightServer::Wait() {
     wait_result_ = false;
     return false;
   }
-  spdlog::info("event=shutdown_done ms={:.0f}",
-               std::chrono::duration<double, std::milli>(Clock::now() - shutdown_start_).count());
+  spdlog::info("event=shutdown_done ms={:.0f}", common::MillisecondsSince(shutdown_start_));
   return true;
 }
 

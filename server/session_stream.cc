@@ -9,6 +9,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/common/clock.h"
 #include "core/common/demand.h"
 #include "server/errors.h"
 #include "server/log.h"
@@ -18,11 +19,7 @@
 namespace foresight::server {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
-double SecondsBetween(Clock::time_point from, Clock::time_point to) {
-  return std::chrono::duration<double>(to - from).count();
-}
+using Clock = common::SteadyClock;
 
 // Diagnostics one session may send; later ones are only logged (a client that keeps sending
 // ignorable messages must not grow the reliable queue without bound).
@@ -571,14 +568,14 @@ void SessionStream::RunTick(const SessionEvent& e) {
     export_ = OccupancyExport{static_cast<uint64_t>(tick.tick) + counters_.tick_offset,
                               session_->model().grid(), snapshot};
   }
-  const double snapshot_seconds = SecondsBetween(occupancy_start, Clock::now());
+  const double snapshot_seconds = common::SecondsSince(occupancy_start);
 
   v1::SessionResponse r;
   v1::TickUpdate* u = r.mutable_tick();
   FillTickUpdate(tick, counters_, s.planner.stomp.duration, u);
   if (person_fit_ && person_fit_->any()) person_fit_->Fill(u->mutable_keypoint_fit());
   v1::TickTimings* t = u->mutable_timings();
-  t->set_queue(SecondsBetween(e.received, start));
+  t->set_queue(common::Seconds(start - e.received));
   t->set_prediction(tick.prediction_seconds);
   t->set_occupancy(tick.occupancy_seconds + snapshot_seconds);
   t->set_planning(tick.planning_seconds);
@@ -594,8 +591,8 @@ void SessionStream::RunTick(const SessionEvent& e) {
     tu->set_skipped_ticks(skipped_ticks_.load());
     const Clock::time_point end = Clock::now();
     tu->mutable_timings()->set_occupancy(tu->timings().occupancy() +
-                                         SecondsBetween(delta_start, end));
-    tu->mutable_timings()->set_compute(SecondsBetween(start, end));
+                                         common::Seconds(end - delta_start));
+    tu->mutable_timings()->set_compute(common::Seconds(end - start));
   });
 }
 

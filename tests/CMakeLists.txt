@@ -12,7 +12,7 @@ function(foresight_add_test)
   gtest_discover_tests(${T_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 endfunction()
 
-foreach(module motion occupancy prediction model planning session experiment eval client)
+foreach(module common motion occupancy prediction model planning session experiment eval client)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt AND NOT module IN_LIST FORESIGHT_SKIP_MODULES)
     add_subdirectory(${module})
   endif()

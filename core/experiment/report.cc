@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "core/common/csv.h"
+#include "core/common/stats.h"
 #include "core/common/xml.h"
 #include "core/motion/trajectory.h"
 
@@ -20,13 +21,6 @@ std::string Fixed(double v, int digits) {
   std::ostringstream s;
   s << std::fixed << std::setprecision(digits) << v;
   return s.str();
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
 // The best task other than the person's cup at one step (least cost).
@@ -354,7 +348,7 @@ void WriteSwitchSvg(const SwitchResult& result, const std::string& title, std::o
       med[m][which].resize(static_cast<size_t>(shown));
       for (int i = 0; i < shown; ++i) {
         if (series[m][which][static_cast<size_t>(i)].empty()) continue;
-        const double v = std::max(kFloor, Median(series[m][which][static_cast<size_t>(i)]));
+        const double v = std::max(kFloor, common::Median(series[m][which][static_cast<size_t>(i)]));
         med[m][which][static_cast<size_t>(i)] = v;
         lo = std::min(lo, v);
         hi = std::max(hi, v);
@@ -394,7 +388,7 @@ void WriteSwitchSvg(const SwitchResult& result, const std::string& title, std::o
       out << "\"/>\n";
     }
     if (!switches[m].empty()) {
-      const double s = Median(switches[m]);
+      const double s = common::Median(switches[m]);
       out << "<line x1=\"" << x(s) << "\" y1=\"" << f.top << "\" x2=\"" << x(s) << "\" y2=\""
           << f.top + f.PlotH() << "\" stroke=\"black\" stroke-width=\"1\""
           << (dashes[m][0] ? std::string(" stroke-dasharray=\"") + dashes[m] + "\"" : "")

@@ -1,7 +1,6 @@
 #include "core/model/training.h"
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <ctime>
@@ -12,6 +11,7 @@
 #include <thread>
 
 #include "core/common/clock.h"
+#include "core/common/parallel_for.h"
 #include "core/model/recognizer.h"
 #include "core/prediction/classifier.h"
 #include "core/prediction/gmr.h"
@@ -123,8 +123,8 @@ std::vector<int> SkippedPerClass(const motion::MotionLibrary& library) {
   return skipped;
 }
 
-// Fits every class on `threads` workers (TrainClass), reporting each finished one; rethrows the
-// first class's error.
+// Fits every class on `threads` workers (TrainClass), reporting each finished one; once a class
+// fails no other starts, and the first error is rethrown.
 std::vector<ClassModel> FitClasses(const motion::MotionLibrary& library,
                                    const TrainingParams& resolved, double time_scale,
                                    const motion::HumanModel& human, int threads,
@@ -132,32 +132,17 @@ std::vector<ClassModel> FitClasses(const motion::MotionLibrary& library,
   const std::vector<int> skipped = SkippedPerClass(library);
   const int total = static_cast<int>(library.classes.size());
   std::vector<ClassModel> classes(library.classes.size());
-  std::vector<std::exception_ptr> errors(library.classes.size());
-  std::atomic<int> next{0};
-  std::atomic<int> done{0};
   std::mutex progress_mutex;
-  auto worker = [&]() {
-    for (int k = next++; k < total; k = next++) {
-      try {
-        classes[k] = TrainClass(library.classes[k], skipped[k], resolved, resolved.classifier,
-                                time_scale, human);
-      } catch (...) {
-        errors[k] = std::current_exception();
-      }
-      const int finished = ++done;
-      if (progress) {
-        std::lock_guard<std::mutex> lock(progress_mutex);
-        progress(finished, total, library.classes[k].name);
-      }
+  int done = 0;
+  common::ParallelFor(total, threads, nullptr, [&](int k) {
+    const auto c = static_cast<size_t>(k);
+    classes[c] = TrainClass(library.classes[c], skipped[c], resolved, resolved.classifier,
+                            time_scale, human);
+    if (progress) {
+      const std::lock_guard<std::mutex> lock(progress_mutex);
+      progress(++done, total, library.classes[c].name);
     }
-  };
-  std::vector<std::thread> pool;
-  for (int i = 1; i < std::min(total, threads); ++i) pool.emplace_back(worker);
-  worker();
-  for (std::thread& t : pool) t.join();
-  for (const std::exception_ptr& e : errors) {
-    if (e) std::rethrow_exception(e);
-  }
+  });
   return classes;
 }
 
