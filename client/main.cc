@@ -1,5 +1,6 @@
 // foresight: the command-line client and offline tool.
 #include <CLI/CLI.hpp>
+#include <cstdio>
 #include <exception>
 #include <iostream>
 #include <vector>
@@ -50,4 +51,13 @@ int Main(int argc, char** argv) {
 }  // namespace
 }  // namespace foresight::client
 
-int main(int argc, char** argv) { return foresight::client::Main(argc, argv); }
+int main(int argc, char** argv) {
+  // Main reports every failure itself; this catches what escapes it (e.g. writing to a closed
+  // stderr) so that the process still ends with an exit code instead of std::terminate.
+  try {
+    return foresight::client::Main(argc, argv);
+  } catch (...) {
+    std::fputs("foresight: unexpected internal error\n", stderr);
+    return foresight::client::kExitFailure;
+  }
+}

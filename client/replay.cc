@@ -398,7 +398,7 @@ class Replay {
         return grpc::Status(grpc::StatusCode::INTERNAL,
                             "the server's first message is not `started`");
       }
-      const grpc::Status status = stream_->Finish();
+      grpc::Status status = stream_->Finish();
       if (status.error_code() != grpc::StatusCode::UNAVAILABLE || attempt >= o_.tries) {
         if (status.error_code() == grpc::StatusCode::UNAVAILABLE) {
           std::cerr << "server " << o_.server << " unavailable after " << attempt << " tries\n";

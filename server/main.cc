@@ -5,6 +5,7 @@
 
 #include <CLI/CLI.hpp>
 #include <atomic>
+#include <cstdio>
 #include <cstdlib>
 #include <ctime>
 #include <exception>
@@ -40,7 +41,7 @@ std::string DefaultScenesDir() {
 // Waits for SIGTERM or SIGINT (blocked in every thread) and shuts the server down. Polls `stop`
 // so the thread can be joined when the server ends for another reason.
 void SignalLoop(const sigset_t& signals, ForesightServer* server, const std::atomic<bool>* stop) {
-  const timespec poll{0, 100 * 1000 * 1000};
+  const timespec poll{0, 100L * 1000 * 1000};  // 0.1 s
   while (!*stop) {
     const int sig = sigtimedwait(&signals, nullptr, &poll);
     if (sig == SIGTERM || sig == SIGINT) {
@@ -251,4 +252,13 @@ int Main(int argc, char** argv) {
 }  // namespace
 }  // namespace foresight::server
 
-int main(int argc, char** argv) { return foresight::server::Main(argc, argv); }
+int main(int argc, char** argv) {
+  // Main reports every failure itself; this catches what escapes it so that the process still
+  // ends with exit code 1 instead of std::terminate.
+  try {
+    return foresight::server::Main(argc, argv);
+  } catch (...) {
+    std::fputs("foresight-server: unexpected internal error\n", stderr);
+    return 1;
+  }
+}

@@ -238,10 +238,7 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
 
 ModelServiceImpl::ModelServiceImpl(ModelStore* store, WorkerPool* io_pool,
                                    WorkerPool* training_pool, ModelServiceOptions options)
-    : store_(store),
-      io_pool_(io_pool),
-      training_pool_(training_pool),
-      options_(std::move(options)) {}
+    : store_(store), io_pool_(io_pool), training_pool_(training_pool), options_(options) {}
 
 ModelServiceImpl::~ModelServiceImpl() = default;
 

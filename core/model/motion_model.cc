@@ -12,9 +12,9 @@ bool CalibrationNeedsProgress(const ModelInfo& info) {
 
 }  // namespace
 
-MotionModel::MotionModel(ModelInfo info, motion::HumanModelParams human, occupancy::GridSpec grid,
-                         std::vector<ClassModel> classes)
-    : info_(std::move(info)), human_(human), grid_(grid), classes_(std::move(classes)) {
+MotionModel::MotionModel(ModelInfo info, const motion::HumanModelParams& human,
+                         occupancy::GridSpec grid, std::vector<ClassModel> classes)
+    : info_(std::move(info)), human_(human), grid_(std::move(grid)), classes_(std::move(classes)) {
   grid_.Validate();
   const ClassifierConfig& k = info_.classifier;
   ValidateClassifierConfig(k);

@@ -73,7 +73,7 @@ class MotionModel {
   // dimensions other than 1 + kHumanDof, a class without its classifier GMM or, with a hand
   // weight, its hand GMM, a classifier config with unresolved or invalid fields, swept volumes
   // on another grid, empty regressed motion).
-  MotionModel(ModelInfo info, motion::HumanModelParams human, occupancy::GridSpec grid,
+  MotionModel(ModelInfo info, const motion::HumanModelParams& human, occupancy::GridSpec grid,
               std::vector<ClassModel> classes);
 
   const ModelInfo& info() const { return info_; }

@@ -164,7 +164,7 @@ std::vector<Trajectory> LoadCompoundFile(const std::string& path, const LibraryL
       Fail(path, line_no, 0, "empty line");
     }
     const std::vector<std::string_view> fields = SplitFields(lines[li]);
-    if (fields.size() != static_cast<size_t>(kHumanDof + 1)) {
+    if (fields.size() != static_cast<size_t>(kHumanDof) + 1) {
       Fail(path, line_no, 0,
            "expected " + std::to_string(kHumanDof + 1) + " columns (index + 12 DoF), found " +
                std::to_string(fields.size()));

@@ -410,7 +410,7 @@ Calibration FitCalibration(const std::vector<CalibrationSample>& samples, int kn
       best.calibrated = true;
       best.knot_postures = knot_at;
       best.knot_scales.assign(x.data(), x.data() + j_count);
-      best.knot_mixes.assign(x.data() + j_count, x.data() + 2 * j_count);
+      best.knot_mixes.assign(x.data() + j_count, x.data() + x.size());
       best.uniform_mix = x.tail(j_count).mean();
       best_x = x;
       best_value = value;

@@ -233,7 +233,7 @@ TEST(SignedDistanceFieldTest, RejectsBadInput) {
   params.max_nodes = 21 * 21 * 21 - 1;
   EXPECT_THAT([&] { static_cast<void>(BuildSignedDistanceField({}, {}, box, params)); },
               ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("exceed the limit")));
-  params.max_nodes = 21 * 21 * 21;
+  params.max_nodes = int64_t{21} * 21 * 21;
   EXPECT_EQ(BuildSignedDistanceField({}, {}, box, params).dims(), Eigen::Vector3i(21, 21, 21));
   const Eigen::AlignedBox3d nan_box(Eigen::Vector3d::Constant(std::nan("")),
                                     Eigen::Vector3d::Ones());
@@ -264,7 +264,7 @@ std::string WriteBlockOctree(const foresight::testing::TempDir& dir, const std::
     }
   }
   // Deliberately no updateInnerOccupancy(): the loader must do it (service.md 3.5).
-  const std::string path = dir.File(name);
+  std::string path = dir.File(name);
   EXPECT_TRUE(tree.writeBinary(path));
   return path;
 }

@@ -9,6 +9,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <limits>
 #include <memory>
@@ -265,9 +266,15 @@ TEST(StompTest, StartAndGoalStayBitForBit) {
   StompWorkspace ws;
   const StompResult r = stomp.Solve(seed, cost, Termination{}, ws);
   ASSERT_TRUE(r.valid) << r.message;
+  // Bit for bit (a -0.0 stays -0.0), which == on doubles would not tell.
+  const auto bits = [](double v) {
+    uint64_t b = 0;
+    std::memcpy(&b, &v, sizeof(b));
+    return b;
+  };
   for (int d = 0; d < 2; ++d) {
-    EXPECT_EQ(std::memcmp(&r.trajectory(d, 0), &start[d], sizeof(double)), 0);
-    EXPECT_EQ(std::memcmp(&r.trajectory(d, seed.cols() - 1), &goal[d], sizeof(double)), 0);
+    EXPECT_EQ(bits(r.trajectory(d, 0)), bits(start[d]));
+    EXPECT_EQ(bits(r.trajectory(d, seed.cols() - 1)), bits(goal[d]));
   }
   EXPECT_TRUE(std::signbit(r.trajectory(1, 0)));
 }

@@ -360,6 +360,7 @@ TEST(ModelStore, ConcurrentAddsOfOneIdStoreItOnce) {
   std::atomic<int> ok{0};
   std::atomic<int> taken{0};
   std::vector<std::thread> threads;
+  threads.reserve(4);
   for (int i = 0; i < 4; ++i) {
     threads.emplace_back([&] {
       const StoreStatus s = store.Add("same", TinyModel()).status;

@@ -36,7 +36,7 @@ class EncoderTest : public ::testing::Test {
     std::vector<std::shared_ptr<const occupancy::SweptVolume>> out;
     for (int m = 0; m < 3; ++m) {
       std::vector<int64_t> members;
-      for (int64_t i = 20 * m; i < 20 * m + 60; i += 1 + m) members.push_back(i);
+      for (int64_t i = int64_t{20} * m; i < int64_t{20} * m + 60; i += 1 + m) members.push_back(i);
       out.push_back(std::make_shared<const occupancy::SweptVolume>(grid, members));
     }
     return out;
