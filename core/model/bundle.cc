@@ -61,6 +61,11 @@ class Reader {
  public:
   Reader(const json& j, std::string path) : j_(j), path_(std::move(path)) {}
 
+  // Every number of a bundle is a length, an angle, a probability, a (co)variance or a statistic
+  // of them: none comes near this, and values beyond it overflow the squared distances of the
+  // classifier (one GMM mean of 1e200 makes every class score -inf).
+  static constexpr double kMaxMagnitude = 1e12;
+
   Reader At(const std::string& key) const {
     if (!j_.is_object() || !j_.contains(key)) Fail("missing field '" + key + "'");
     return Reader(j_.at(key), path_ + "." + key);
@@ -86,6 +91,7 @@ class Reader {
     if (!j_.is_number()) Fail("expected a number");
     const double v = j_.get<double>();
     if (!std::isfinite(v)) Fail("non-finite number");
+    if (std::abs(v) > kMaxMagnitude) Fail("number beyond +-1e12");
     return v;
   }
   int64_t Integer(int64_t lo, int64_t hi) const {
@@ -120,6 +126,9 @@ class Reader {
     Eigen::MatrixXd m(r, c);
     if (!bytes.empty()) std::memcpy(m.data(), bytes.data(), bytes.size());
     if (!m.allFinite()) Fail("matrix holds non-finite values");
+    if (m.size() > 0 && m.cwiseAbs().maxCoeff() > kMaxMagnitude) {
+      Fail("matrix holds a value beyond +-1e12");
+    }
     return m;
   }
   std::vector<int64_t> Indices() const {

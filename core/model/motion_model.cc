@@ -1,5 +1,6 @@
 #include "core/model/motion_model.h"
 
+#include <sstream>
 #include <stdexcept>
 
 namespace foresight::model {
@@ -12,10 +13,22 @@ bool CalibrationNeedsProgress(const ModelInfo& info) {
 
 }  // namespace
 
+void CheckModelGrid(const occupancy::GridSpec& grid) {
+  grid.Validate();
+  const double voxels = static_cast<double>(grid.dims.x()) * grid.dims.y() * grid.dims.z();
+  if (voxels > kMaxModelVoxels) {
+    std::ostringstream msg;
+    msg << "the model's voxel grid has " << grid.dims.x() << " x " << grid.dims.y() << " x "
+        << grid.dims.z() << " voxels of " << grid.voxel_size << " m, more than the limit of "
+        << kMaxModelVoxels << "; use larger voxels (or postures that span less space)";
+    throw std::invalid_argument(msg.str());
+  }
+}
+
 MotionModel::MotionModel(ModelInfo info, const motion::HumanModelParams& human,
                          occupancy::GridSpec grid, std::vector<ClassModel> classes)
     : info_(std::move(info)), human_(human), grid_(std::move(grid)), classes_(std::move(classes)) {
-  grid_.Validate();
+  CheckModelGrid(grid_);
   const ClassifierConfig& k = info_.classifier;
   ValidateClassifierConfig(k);
   if (!(k.time_scale > 0.0) || !(k.chain.nominal_postures > 0.0) || !(k.speed.index_rate > 0.0)) {

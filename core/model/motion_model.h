@@ -66,13 +66,20 @@ struct ModelInfo {
   prediction::Calibration calibration;
 };
 
+// Largest voxel grid of a model: every session of the model holds a few floats per voxel (the
+// predicted occupancy and its interference field), 64 MB each at this size.
+inline constexpr double kMaxModelVoxels = 16777216.0;  // 2^24
+
+// Throws std::invalid_argument when `grid` is invalid or has more than kMaxModelVoxels voxels.
+void CheckModelGrid(const occupancy::GridSpec& grid);
+
 // A trained model: immutable once built, shared across sessions as shared_ptr<const MotionModel>.
 class MotionModel {
  public:
   // Throws std::invalid_argument when the parts are inconsistent (fewer than 2 classes, GMM
   // dimensions other than 1 + kHumanDof, a class without its classifier GMM or, with a hand
   // weight, its hand GMM, a classifier config with unresolved or invalid fields, swept volumes
-  // on another grid, empty regressed motion).
+  // on another grid, empty regressed motion) or the grid fails CheckModelGrid.
   MotionModel(ModelInfo info, const motion::HumanModelParams& human, occupancy::GridSpec grid,
               std::vector<ClassModel> classes);
 

@@ -10,6 +10,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "core/common/cancel.h"
 #include "core/common/clock.h"
 #include "core/common/parallel_for.h"
 #include "core/model/recognizer.h"
@@ -58,6 +59,7 @@ ClassModel TrainClass(const motion::MotionClass& c, int skipped, const TrainingP
   }
 
   const Clock::time_point start = Clock::now();
+  ThrowIfCancelled(params.cancel, "training");
   prediction::GmmFitResult fit = prediction::FitGmm(unique.data, unique.counts, params.gmm);
   out.stats.fit_seconds = SecondsSince(start);
   out.stats.trajectories_used = static_cast<int>(c.trajectories.size());
@@ -77,9 +79,11 @@ ClassModel TrainClass(const motion::MotionClass& c, int skipped, const TrainingP
   }
   out.regressed_q = prediction::Gmr(*out.gmm, {0}).PredictMean(inputs);
 
+  ThrowIfCancelled(params.cancel, "training");
   out.swept_volume = std::make_shared<const occupancy::SweptVolume>(
       occupancy::ComputeSweptVolume(human, out.regressed_q, params.grid, params.swept));
 
+  ThrowIfCancelled(params.cancel, "training");
   const prediction::UniqueColumns features = prediction::DeduplicateColumns(
       ClassTrainingData(c, spt, classifier.time_scale, classifier.relative_dofs));
   out.classifier_gmm = std::make_shared<const prediction::Gmm>(
@@ -136,6 +140,7 @@ std::vector<ClassModel> FitClasses(const motion::MotionLibrary& library,
   int done = 0;
   common::ParallelFor(total, threads, nullptr, [&](int k) {
     const auto c = static_cast<size_t>(k);
+    ThrowIfCancelled(resolved.cancel, "training");
     classes[c] = TrainClass(library.classes[c], skipped[c], resolved, resolved.classifier,
                             time_scale, human);
     if (progress) {
@@ -270,6 +275,26 @@ double AutomaticTimeScale(const motion::MotionLibrary& library, int samples_per_
   return mean_std / index_std;
 }
 
+double EstimateTrainingBytes(const std::vector<int64_t>& trajectories_per_class,
+                             const TrainingParams& params) {
+  // Doubles per training column at the peak of a class: about 75 for the data and its copies
+  // (the resampled data, the deduplicated copy, FitGmm's prepared copy, the E-step's gathered and
+  // transposed blocks) plus two per component (responsibilities and k-means distances); 100 and
+  // a quarter more for the allocator and the smaller buffers.
+  const int k = std::max(params.gmm.components, params.classifier.hand_components);
+  const double per_column = 1.25 * sizeof(double) * (100.0 + 2.0 * k);
+  std::vector<double> columns;
+  for (const int64_t t : trajectories_per_class) {
+    columns.push_back(static_cast<double>(t) * params.samples_per_trajectory);
+  }
+  std::sort(columns.rbegin(), columns.rend());
+  const int hw = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  const size_t threads = static_cast<size_t>(params.threads > 0 ? params.threads : hw);
+  double concurrent = 0.0;
+  for (size_t i = 0; i < columns.size() && i < threads; ++i) concurrent += columns[i];
+  return per_column * concurrent;
+}
+
 std::shared_ptr<const MotionModel> TrainMotionModel(const motion::MotionLibrary& library,
                                                     const TrainingParams& params,
                                                     const TrainingProgress& progress) {
@@ -284,9 +309,12 @@ std::shared_ptr<const MotionModel> TrainMotionModel(const motion::MotionLibrary&
       params.time_scale > 0.0 ? params.time_scale : AutomaticTimeScale(library, spt);
   const motion::HumanModel human(params.human);
   TrainingParams resolved = params;
+  if (params.cancel != nullptr) resolved.gmm.cancel = params.cancel;
   if (params.auto_grid) {
     resolved.grid = AutomaticGrid(library, human, params.grid.voxel_size, params.auto_grid_margin);
   }
+  // Before any class is fitted: a grid the model may not have would waste the whole run.
+  CheckModelGrid(resolved.grid);
   resolved.classifier = MeasureClassifier(library, spt, params.classifier);
   const int threads = params.threads > 0
                           ? params.threads
@@ -308,6 +336,7 @@ std::shared_ptr<const MotionModel> TrainMotionModel(const motion::MotionLibrary&
   info.training_seconds = SecondsSince(start);
   auto model = std::make_shared<const MotionModel>(info, params.human, resolved.grid, classes);
   if (!params.classifier.calibrate) return model;
+  ThrowIfCancelled(params.cancel, "training");
   info.calibration = CalibrateClassifier(*model, library, threads);
   info.training_seconds = SecondsSince(start);
   return std::make_shared<const MotionModel>(std::move(info), params.human, resolved.grid,

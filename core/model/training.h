@@ -1,5 +1,7 @@
 #pragma once
 
+#include <atomic>
+#include <cstdint>
 #include <functional>
 #include <memory>
 #include <string>
@@ -41,6 +43,10 @@ struct TrainingParams {
   int threads = 0;
   // The online classifier: its GMMs' features and floor, experts, hand expert and calibration.
   ClassifierConfig classifier;
+  // Polled between classes, between the stages of a class and inside every EM fit (it becomes
+  // each fit's GmmFitParams::cancel); when it reads true TrainMotionModel throws
+  // foresight::Cancelled. Not owned; null = never.
+  const std::atomic<bool>* cancel = nullptr;
 };
 
 // Progress of a training run: `done` of `total` classes finished, `what` names the last one.
@@ -53,10 +59,20 @@ using TrainingProgress = std::function<void(int done, int total, const std::stri
 // the last class's progress call). Every caller that trains a model (the CLI, the TrainModel
 // RPC, the experiments) calls this one. Throws std::invalid_argument for invalid params or a
 // library the model cannot be trained on (fewer than 2 classes, a class with fewer postures
-// than components, or with fewer than 2 trajectories when calibrating).
+// than components, or with fewer than 2 trajectories when calibrating), and foresight::Cancelled
+// once params.cancel reads true.
 [[nodiscard]] std::shared_ptr<const MotionModel> TrainMotionModel(
     const motion::MotionLibrary& library, const TrainingParams& params,
     const TrainingProgress& progress = nullptr);
+
+// An upper bound of the heap a TrainMotionModel run of `params` needs beyond the library itself,
+// bytes, for a library whose class k holds trajectories_per_class[k] trajectories: each class's
+// GMM fits work on trajectories x samples_per_trajectory columns (the data, its deduplicated
+// copies, the responsibilities and k-means distances of K components), and `threads` classes
+// are fitted at once. Checked against measured peaks in tests/model. Lets a service refuse a
+// library before training it instead of running out of memory.
+[[nodiscard]] double EstimateTrainingBytes(const std::vector<int64_t>& trajectories_per_class,
+                                           const TrainingParams& params);
 
 // The data one class's GMM is fitted on: rows = 1 + kHumanDof ([time feature; q]),
 // cols = every posture of every trajectory after resampling to `samples_per_trajectory`

@@ -32,6 +32,10 @@ struct LibraryLoadOptions {
 // these ranges overflow the GMM's squared distances. Requires q.rows() == kHumanDof.
 [[nodiscard]] std::string ImplausibleReason(const Eigen::Ref<const Eigen::MatrixXd>& q);
 
+// Largest |time| of a posture in a training library, s (about 116 days): far beyond any
+// recording, and small enough that the phase normalisation cannot overflow.
+inline constexpr double kMaxLibraryTime = 1e7;
+
 // A trajectory the loader left out, and why.
 struct SkippedTrajectory {
   std::string file;
@@ -81,8 +85,8 @@ std::vector<Trajectory> LoadCompoundFile(const std::string& path, const LibraryL
 // Reads one raw timestamped recording: a header "t,dt,<DoF names...>" naming at least the 12 DoF
 // of HumanDofNames() (extra columns are ignored), then one row per frame with t in seconds.
 // Throws std::invalid_argument naming file, line and column for a malformed file (missing DoF
-// columns, wrong column count, non-numeric or non-finite value, time going backwards, fewer than
-// 2 frames).
+// columns, wrong column count, non-numeric or non-finite value, a time beyond
+// +-kMaxLibraryTime or going backwards, fewer than 2 frames).
 Trajectory LoadRawFile(const std::string& path, const LibraryLoadOptions& options);
 
 // A raw recording of a body tracker's keypoints: t (s), then per joint of a joint set the four

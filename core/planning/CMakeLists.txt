@@ -4,6 +4,7 @@ add_library(foresight_planning
   interference_field.cc
   inverse_kinematics.cc
   normal_sampler.cc
+  octree_file.cc
   replanner.cc
   robot_model.cc
   scene.cc

@@ -10,10 +10,14 @@
 #include <octomap/AbstractOcTree.h>
 #include <octomap/OcTree.h>
 
+#include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
+
+#include "core/common/demand.h"
 
 namespace foresight::planning {
 namespace {
@@ -71,28 +75,48 @@ struct OctreeDistance::Impl {
   bool empty = true;
 };
 
-OctreeDistance::OctreeDistance(const std::string& path, const Eigen::Isometry3d& X_WO)
+OctreeDistance::OctreeDistance(const std::string& path, const Eigen::Isometry3d& X_WO,
+                               const std::string& display, const OctreeFileLimits& limits)
     : impl_(std::make_unique<Impl>()) {
-  const auto fail = [&path](const std::string& what) {
-    throw std::invalid_argument("octree '" + path + "': " + what);
+  const std::string name = "octree '" + (display.empty() ? path : display) + "'";
+  const auto fail = [&name](const std::string& what) {
+    throw std::invalid_argument(name + ": " + what);
   };
   if (!X_WO.matrix().allFinite()) fail("pose is not finite");
-  if (!std::filesystem::is_regular_file(path)) fail("no such file");
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) fail("no such file");
   const std::string ext = std::filesystem::path(path).extension().string();
-  std::shared_ptr<octomap::OcTree> tree;
-  if (ext == ".bt") {
-    tree = std::make_shared<octomap::OcTree>(0.1);
-    if (!tree->readBinary(path)) fail("cannot read the binary (.bt) OcTree");
-  } else if (ext == ".ot") {
-    std::unique_ptr<octomap::AbstractOcTree> abstract(octomap::AbstractOcTree::read(path));
-    if (!abstract) fail("cannot read the .ot file");
-    if (dynamic_cast<octomap::OcTree*>(abstract.get()) == nullptr) {
-      fail("holds a " + abstract->getTreeType() + ", not an OcTree");
-    }
-    tree.reset(static_cast<octomap::OcTree*>(abstract.release()));
-  } else {
+  OctreeFormat format = OctreeFormat::kBinary;
+  if (ext == ".ot") {
+    format = OctreeFormat::kFull;
+  } else if (ext != ".bt") {
     fail("unknown extension '" + ext + "' (expected .bt or .ot)");
   }
+  // Checked before OctoMap reads it: OctoMap's readers trust the file's structure.
+  const uintmax_t bytes_on_disk = std::filesystem::file_size(path, ec);
+  if (ec || bytes_on_disk > static_cast<uintmax_t>(limits.max_bytes)) {
+    fail(ec ? std::string("cannot read the file")
+            : "the file has " + std::to_string(bytes_on_disk) + " bytes, more than the limit of " +
+                  std::to_string(limits.max_bytes));
+  }
+  std::string bytes;
+  {
+    std::ifstream in(path, std::ios::binary);
+    std::ostringstream text;
+    text << in.rdbuf();
+    if (!in) fail("cannot read the file");
+    bytes = text.str();
+  }
+  const OctreeFileInfo info = CheckOctreeFile(bytes, format, name, limits);
+  auto tree = std::make_shared<octomap::OcTree>(info.resolution);
+  std::istringstream data(bytes.substr(info.data_offset));
+  if (format == OctreeFormat::kFull) {
+    tree->readData(data);
+  } else {
+    tree->readBinaryData(data);
+  }
+  // The check walked the same structure: OctoMap must have read exactly those nodes.
+  FORESIGHT_DEMAND(static_cast<int64_t>(tree->size()) == info.nodes);
   // A tree saved with lazy updates would hide obstacles from FCL (reference/service.md 3.5).
   tree->updateInnerOccupancy();
 
@@ -137,7 +161,14 @@ double OctreeDistance::Distance(const Eigen::Vector3d& p_W) const {
   fcl::CollisionObjectd probe = MakeProbe(p_W);
   fcl::DistanceRequestd request;
   fcl::DistanceResultd result;
-  fcl::distance(&probe, &tree_object, request, result);
+  try {
+    fcl::distance(&probe, &tree_object, request, result);
+  } catch (const std::exception&) {
+    // GJK/EPA throw std::logic_error on degenerate configurations (fcl#395, #398): a query
+    // that fails counts as touching, the conservative answer for a planner.
+    return 0.0;
+  }
+  if (!std::isfinite(result.min_distance)) return 0.0;
   return std::max(0.0, result.min_distance + kProbeRadius);
 }
 

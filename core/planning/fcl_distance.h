@@ -6,6 +6,7 @@
 #include <string>
 
 #include "core/planning/geometry.h"
+#include "core/planning/octree_file.h"
 
 // Distance queries answered by FCL 0.7 (and OctoMap for octrees). FCL and OctoMap stay private
 // to foresight::planning: nothing here exposes their types.
@@ -19,8 +20,11 @@ namespace foresight::planning {
 // An OctoMap OcTree (.bt or .ot) placed in the world, queried through FCL.
 class OctreeDistance {
  public:
-  // Throws std::invalid_argument naming `path` when the file cannot be read or holds no OcTree.
-  OctreeDistance(const std::string& path, const Eigen::Isometry3d& X_WO);
+  // Reads `path` (.bt or .ot) after CheckOctreeFile has passed its bytes. Throws
+  // std::invalid_argument naming the file as `display` (default: `path`) when it cannot be read,
+  // has another extension or fails the check.
+  OctreeDistance(const std::string& path, const Eigen::Isometry3d& X_WO,
+                 const std::string& display = "", const OctreeFileLimits& limits = {});
   ~OctreeDistance();
   OctreeDistance(const OctreeDistance&) = delete;
   OctreeDistance& operator=(const OctreeDistance&) = delete;

@@ -26,28 +26,37 @@ void ValidatePrimitive(const Primitive& primitive) {
     throw std::invalid_argument(msg.str());
   };
   if (!primitive.X_WS.matrix().allFinite()) fail("pose is not finite");
-  const auto positive = [](double v) { return std::isfinite(v) && v > 0.0; };
+  if (!(primitive.X_WS.translation().cwiseAbs().maxCoeff() <= kMaxPrimitiveExtent)) {
+    std::ostringstream s;
+    s << "position [" << primitive.X_WS.translation().transpose() << "] is more than "
+      << kMaxPrimitiveExtent << " m from the origin";
+    fail(s.str());
+  }
+  const auto positive = [](double v) {
+    return std::isfinite(v) && v > 0.0 && v <= kMaxPrimitiveExtent;
+  };
   switch (primitive.type) {
     case ShapeType::kBox:
       if (!positive(primitive.size.x()) || !positive(primitive.size.y()) ||
           !positive(primitive.size.z())) {
         std::ostringstream s;
-        s << "size must be positive and finite, got [" << primitive.size.transpose() << "]";
+        s << "size must be in (0, " << kMaxPrimitiveExtent << "] m, got ["
+          << primitive.size.transpose() << "]";
         fail(s.str());
       }
       break;
     case ShapeType::kCylinder:
       if (!positive(primitive.radius) || !positive(primitive.length)) {
         std::ostringstream s;
-        s << "radius and length must be positive and finite, got radius " << primitive.radius
-          << " length " << primitive.length;
+        s << "radius and length must be in (0, " << kMaxPrimitiveExtent << "] m, got radius "
+          << primitive.radius << " length " << primitive.length;
         fail(s.str());
       }
       break;
     case ShapeType::kSphere:
       if (!positive(primitive.radius)) {
         std::ostringstream s;
-        s << "radius must be positive and finite, got " << primitive.radius;
+        s << "radius must be in (0, " << kMaxPrimitiveExtent << "] m, got " << primitive.radius;
         fail(s.str());
       }
       break;

@@ -20,8 +20,12 @@ struct Primitive {
   double length = 0.0;                             // cylinder: full length along S's z, m
 };
 
-// Throws std::invalid_argument naming the primitive when a size is not positive and finite or the
-// pose is not finite.
+// Largest size and distance from the world origin of a primitive, m: far beyond any robot cell,
+// small enough that squared distances and the float samples of a distance field stay exact.
+inline constexpr double kMaxPrimitiveExtent = 1e4;
+
+// Throws std::invalid_argument naming the primitive when a size is not positive and finite, a
+// size or the position exceeds kMaxPrimitiveExtent, or the pose is not finite.
 void ValidatePrimitive(const Primitive& primitive);
 
 // Exact signed Euclidean distance from p_W (world, m) to the primitive's surface: positive

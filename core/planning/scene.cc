@@ -9,6 +9,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "core/common/confined_path.h"
 #include "core/common/demand.h"
 #include "core/common/strict_json.h"
 
@@ -43,10 +44,19 @@ std::string EscapePointer(const std::string& key) {
 
 std::string TypeName(const json& j) { return j.type_name(); }
 
+// Every number of a scene is a length (m) or an angle (rad); none has a use beyond this, and
+// bounding them keeps squared distances, float samples and node counts exact.
+constexpr double kMaxMagnitude = 1e4;
+
 double AsNumber(const json& j, const std::string& source, const std::string& pointer) {
   if (!j.is_number()) Fail(source, pointer, "expected a number, got " + TypeName(j));
   const double v = j.get<double>();
   if (!std::isfinite(v)) Fail(source, pointer, "number is not finite");
+  if (std::abs(v) > kMaxMagnitude) {
+    std::ostringstream msg;
+    msg << v << " is beyond +-" << kMaxMagnitude << " (m or rad)";
+    Fail(source, pointer, msg.str());
+  }
   return v;
 }
 
@@ -174,7 +184,7 @@ int Scene::GoalIndex(const std::string& goal_name) const {
 }
 
 Scene ParseScene(const std::string& json_text, const std::string& source,
-                 const std::string& base_dir) {
+                 const std::string& base_dir, const std::string& base_label) {
   const json root = ParseStrictJson(json_text, source);
   const ObjectReader top(root, "", source,
                          {"format", "version", "name", "description", "provenance", "workspace",
@@ -213,8 +223,26 @@ Scene ParseScene(const std::string& json_text, const std::string& source,
   if (top.Has("distance_field")) {
     const ObjectReader d(top.Required("distance_field"), "/distance_field", source,
                          {"resolution", "max_distance", "min", "max"});
-    if (d.Has("resolution")) scene.distance_field.resolution = d.PositiveNumber("resolution");
-    if (d.Has("max_distance")) scene.distance_field.max_distance = d.PositiveNumber("max_distance");
+    if (d.Has("resolution")) {
+      scene.distance_field.resolution = d.Number("resolution");
+      if (!(scene.distance_field.resolution >= DistanceFieldParams::kMinResolution &&
+            scene.distance_field.resolution <= DistanceFieldParams::kMaxResolution)) {
+        std::ostringstream msg;
+        msg << "must be in [" << DistanceFieldParams::kMinResolution << ", "
+            << DistanceFieldParams::kMaxResolution << "] m, got "
+            << scene.distance_field.resolution;
+        Fail(source, "/distance_field/resolution", msg.str());
+      }
+    }
+    if (d.Has("max_distance")) {
+      scene.distance_field.max_distance = d.PositiveNumber("max_distance");
+      if (scene.distance_field.max_distance > DistanceFieldParams::kMaxMaxDistance) {
+        std::ostringstream msg;
+        msg << "must be at most " << DistanceFieldParams::kMaxMaxDistance << " m, got "
+            << scene.distance_field.max_distance;
+        Fail(source, "/distance_field/max_distance", msg.str());
+      }
+    }
     if (d.Has("min") != d.Has("max")) {
       Fail(source, "/distance_field", "give both 'min' and 'max' or neither");
     }
@@ -341,12 +369,15 @@ Scene ParseScene(const std::string& json_text, const std::string& source,
     if (type == "octree") {
       OctreeSource tree;
       tree.name = name;
-      const std::filesystem::path file(r.String("file"));
-      tree.path = (file.is_absolute() ? file : std::filesystem::path(base_dir) / file)
-                      .lexically_normal()
-                      .string();
-      if (!std::filesystem::is_regular_file(tree.path)) {
-        Fail(source, r.Pointer("file"), "octree file '" + tree.path + "' does not exist");
+      tree.file = r.String("file");
+      // Scene files may only name files inside their own directory.
+      try {
+        std::vector<std::filesystem::path> roots;
+        if (!base_dir.empty()) roots.emplace_back(base_dir);
+        tree.path =
+            common::ResolveConfined(tree.file, roots, "octree file", base_label).path.string();
+      } catch (const std::invalid_argument& e) {
+        Fail(source, r.Pointer("file"), e.what());
       }
       tree.X_WO = X_WS;
       scene.octrees.push_back(std::move(tree));
@@ -378,13 +409,22 @@ Scene ParseScene(const std::string& json_text, const std::string& source,
   return scene;
 }
 
-Scene LoadScene(const std::string& path) {
+Scene LoadScene(const std::string& path, const std::string& source) {
+  const std::string name = source.empty() ? path : source;
+  std::error_code ec;
+  const uintmax_t bytes = std::filesystem::file_size(path, ec);
+  if (ec) throw std::invalid_argument(name + ": cannot open scene file");
+  if (bytes > kMaxSceneFileBytes) {
+    throw std::invalid_argument(name + ": " + std::to_string(bytes) +
+                                " bytes, more than a scene file's limit of " +
+                                std::to_string(kMaxSceneFileBytes));
+  }
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::invalid_argument(path + ": cannot open scene file");
+  if (!in) throw std::invalid_argument(name + ": cannot open scene file");
   std::ostringstream text;
   text << in.rdbuf();
   const std::filesystem::path p(path);
-  Scene scene = ParseScene(text.str(), path,
+  Scene scene = ParseScene(text.str(), name,
                            p.has_parent_path() ? p.parent_path().string() : std::string("."));
   scene.path = path;
   return scene;
@@ -394,7 +434,8 @@ RobotModel MakeRobotModel(const Scene& scene, const RobotModelParams& params) {
   return RobotModel(scene.robot, params);
 }
 
-SignedDistanceField BuildSceneDistanceField(const Scene& scene, const RobotModel& robot) {
+SignedDistanceField BuildSceneDistanceField(const Scene& scene, const RobotModel& robot,
+                                            const std::atomic<bool>* cancel) {
   Eigen::AlignedBox3d bounds;
   if (scene.distance_field_bounds) {
     bounds = *scene.distance_field_bounds;
@@ -405,7 +446,8 @@ SignedDistanceField BuildSceneDistanceField(const Scene& scene, const RobotModel
                                   "': the robot's reach box does not meet the workspace");
     }
   }
-  return BuildSignedDistanceField(scene.obstacles, scene.octrees, bounds, scene.distance_field);
+  return BuildSignedDistanceField(scene.obstacles, scene.octrees, bounds, scene.distance_field,
+                                  cancel);
 }
 
 }  // namespace foresight::planning

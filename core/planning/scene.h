@@ -2,6 +2,8 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <atomic>
+#include <cstdint>
 #include <optional>
 #include <string>
 #include <vector>
@@ -53,24 +55,32 @@ struct Scene {
   [[nodiscard]] int GoalIndex(const std::string& name) const;
 };
 
-// Loads and validates a scene file. Throws std::invalid_argument naming the file and the JSON
-// pointer of the offending field (e.g. "scenes/x.json: /robot/start/3: ...") for a syntax error,
-// an unknown key, a missing field, a wrong type, a non-finite number, a non-positive size, a
-// joint value outside the limits, a goal whose stated tool position disagrees with forward
-// kinematics by more than 0.01 m, or a missing octree file.
-[[nodiscard]] Scene LoadScene(const std::string& path);
+// Largest scene file LoadScene reads, bytes.
+inline constexpr uintmax_t kMaxSceneFileBytes = uintmax_t{16} << 20;
 
-// As LoadScene for JSON text; `source` names it in messages and relative octree paths are
-// resolved against `base_dir`.
+// Loads and validates a scene file. Throws std::invalid_argument naming the file (as `source`,
+// default `path`) and the JSON pointer of the offending field (e.g. "scenes/x.json:
+// /robot/start/3: ...") for a file over kMaxSceneFileBytes, a syntax error, an unknown key, a
+// missing field, a wrong type, a non-finite number or one beyond +-1e4 (m or rad), a
+// non-positive size, a distance-field resolution outside [0.001, 10] m or a max_distance beyond
+// 10 m, a joint value outside the limits, a goal whose stated tool position disagrees with
+// forward kinematics by more than 0.01 m, or an octree file that is not a relative path inside
+// the scene file's directory (common::ResolveConfined) or is not there.
+[[nodiscard]] Scene LoadScene(const std::string& path, const std::string& source = "");
+
+// As LoadScene for JSON text; `source` names it in messages and octree files resolve inside
+// `base_dir` ("" = none may be used), which messages call `base_label`.
 [[nodiscard]] Scene ParseScene(const std::string& json_text, const std::string& source,
-                               const std::string& base_dir = ".");
+                               const std::string& base_dir = ".",
+                               const std::string& base_label = "the scene's directory");
 
 // The robot model the scene places.
 [[nodiscard]] RobotModel MakeRobotModel(const Scene& scene, const RobotModelParams& params = {});
 
 // The signed distance field of the scene's static obstacles over the scene's distance-field box,
-// or, when the file gives none, the robot's reach box intersected with the workspace.
-[[nodiscard]] SignedDistanceField BuildSceneDistanceField(const Scene& scene,
-                                                          const RobotModel& robot);
+// or, when the file gives none, the robot's reach box intersected with the workspace, sampled
+// and bounded by scene.distance_field. Throws as BuildSignedDistanceField (`cancel` may be null).
+[[nodiscard]] SignedDistanceField BuildSceneDistanceField(
+    const Scene& scene, const RobotModel& robot, const std::atomic<bool>* cancel = nullptr);
 
 }  // namespace foresight::planning

@@ -4,6 +4,7 @@
 #include <array>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <sstream>
 #include <stdexcept>
 
@@ -223,20 +224,51 @@ double SignedDistanceField::DistanceAndGradient(const Eigen::Vector3d& p_W,
   return d;
 }
 
+double BuildWork(const std::vector<Primitive>& primitives,
+                 const std::vector<Eigen::AlignedBox3d>& octree_boxes,
+                 const Eigen::AlignedBox3d& bounds, const DistanceFieldParams& params) {
+  // An upper bound of the nodes of `box` grown by max_distance and clipped to the field.
+  const auto window = [&](Eigen::AlignedBox3d box) {
+    box.min() -= Eigen::Vector3d::Constant(params.max_distance);
+    box.max() += Eigen::Vector3d::Constant(params.max_distance);
+    const Eigen::AlignedBox3d clipped = box.intersection(bounds);
+    if (clipped.isEmpty()) return 0.0;
+    double nodes = 1.0;
+    for (int a = 0; a < 3; ++a) nodes *= std::floor(clipped.sizes()[a] / params.resolution) + 2.0;
+    return nodes;
+  };
+  double work = 0.0;
+  for (const Primitive& p : primitives) work += window(PrimitiveBox(p));
+  for (const Eigen::AlignedBox3d& box : octree_boxes) {
+    if (!box.isEmpty()) work += kOctreeNodeWork * window(box);
+  }
+  return work;
+}
+
 SignedDistanceField BuildSignedDistanceField(const std::vector<Primitive>& primitives,
                                              const std::vector<OctreeSource>& octrees,
                                              const Eigen::AlignedBox3d& bounds,
-                                             const DistanceFieldParams& params) {
+                                             const DistanceFieldParams& params,
+                                             const std::atomic<bool>* cancel) {
+  const auto poll = [cancel] { ThrowIfCancelled(cancel, "distance field build"); };
   {
     std::ostringstream msg;
-    if (!(params.resolution > 0.0 && std::isfinite(params.resolution))) {
-      msg << "distance field: resolution must be positive and finite, got " << params.resolution;
-    } else if (!(params.max_distance > 0.0 && std::isfinite(params.max_distance))) {
-      msg << "distance field: max_distance must be positive and finite, got "
-          << params.max_distance;
+    if (!(params.resolution >= DistanceFieldParams::kMinResolution &&
+          params.resolution <= DistanceFieldParams::kMaxResolution)) {
+      msg << "distance field: resolution must be in [" << DistanceFieldParams::kMinResolution
+          << ", " << DistanceFieldParams::kMaxResolution << "] m, got " << params.resolution;
+    } else if (!(params.max_distance > 0.0 &&
+                 params.max_distance <= DistanceFieldParams::kMaxMaxDistance)) {
+      msg << "distance field: max_distance must be in (0, " << DistanceFieldParams::kMaxMaxDistance
+          << "] m, got " << params.max_distance;
+    } else if (params.max_nodes < 1 || params.max_obstacles < 0 || !(params.max_work > 0.0)) {
+      msg << "distance field: max_nodes must be >= 1, max_obstacles >= 0 and max_work > 0";
     } else if (!bounds.min().allFinite() || !bounds.max().allFinite() || bounds.isEmpty()) {
       msg << "distance field: bounds must be a finite non-empty box, got min ["
           << bounds.min().transpose() << "] max [" << bounds.max().transpose() << "]";
+    } else if (static_cast<int64_t>(primitives.size() + octrees.size()) > params.max_obstacles) {
+      msg << "distance field: " << primitives.size() + octrees.size()
+          << " obstacles exceed the limit of " << params.max_obstacles;
     }
     if (!msg.str().empty()) throw std::invalid_argument(msg.str());
   }
@@ -244,18 +276,43 @@ SignedDistanceField BuildSignedDistanceField(const std::vector<Primitive>& primi
 
   const double res = params.resolution;
   const Eigen::Vector3d& origin = bounds.min();
-  Eigen::Vector3i dims;
+  // Node counts in double first: a box of 1e12 m at 1 m overflows any int.
+  Eigen::Vector3d counts;
   for (int a = 0; a < 3; ++a) {
-    dims[a] = std::max(2, static_cast<int>(std::ceil(bounds.sizes()[a] / res - 1e-9)) + 1);
+    counts[a] = std::max(2.0, std::ceil(bounds.sizes()[a] / res - 1e-9) + 1.0);
   }
-  const int64_t count = int64_t{dims.x()} * dims.y() * dims.z();
   const int64_t max_nodes = std::min(kMaxNodes, params.max_nodes);
-  if (count > max_nodes) {
+  if (counts.prod() > static_cast<double>(max_nodes)) {
     std::ostringstream msg;
-    msg << "distance field: " << count << " nodes (dims [" << dims.transpose()
-        << "]) exceed the limit of " << max_nodes << "; raise the resolution or shrink the bounds";
+    msg.precision(4);
+    msg << "distance field: " << counts.prod() << " nodes (" << counts.x() << " x " << counts.y()
+        << " x " << counts.z() << ") exceed the limit of " << max_nodes
+        << "; raise the resolution or shrink the bounds";
     throw std::invalid_argument(msg.str());
   }
+  const Eigen::Vector3i dims = counts.cast<int>();
+  const int64_t count = int64_t{dims.x()} * dims.y() * dims.z();
+
+  // Every octree is read (and checked) before any work, so that the work bound sees them all.
+  std::vector<std::unique_ptr<OctreeDistance>> trees;
+  std::vector<Eigen::AlignedBox3d> tree_boxes;
+  for (const OctreeSource& source : octrees) {
+    poll();
+    trees.push_back(std::make_unique<OctreeDistance>(source.path, source.X_WO, source.file));
+    tree_boxes.push_back(trees.back()->occupied_bounds_W());
+  }
+  const Eigen::AlignedBox3d grid_box(
+      origin, origin + res * (dims - Eigen::Vector3i::Ones()).cast<double>());
+  const double work = BuildWork(primitives, tree_boxes, grid_box, params);
+  if (work > params.max_work) {
+    std::ostringstream msg;
+    msg.precision(3);
+    msg << "distance field: building it takes about " << work
+        << " primitive-node evaluations, more than the limit of " << params.max_work
+        << "; use fewer or smaller obstacles, a coarser resolution or a smaller max_distance";
+    throw std::invalid_argument(msg.str());
+  }
+
   const float far = static_cast<float>(params.max_distance);
   std::vector<float> values(static_cast<size_t>(count), far);
   const size_t sy = static_cast<size_t>(dims.x());
@@ -265,11 +322,13 @@ SignedDistanceField BuildSignedDistanceField(const std::vector<Primitive>& primi
   };
 
   for (const Primitive& p : primitives) {
+    poll();
     Eigen::AlignedBox3d box = PrimitiveBox(p);
     box.min() -= Eigen::Vector3d::Constant(params.max_distance);
     box.max() += Eigen::Vector3d::Constant(params.max_distance);
     const NodeRange r = RangeOf(box, origin, dims, res);
     for (int k = r.lo.z(); k <= r.hi.z(); ++k) {
+      poll();
       for (int j = r.lo.y(); j <= r.hi.y(); ++j) {
         for (int i = r.lo.x(); i <= r.hi.x(); ++i) {
           float& v = values[i + sy * j + sz * k];
@@ -279,8 +338,8 @@ SignedDistanceField BuildSignedDistanceField(const std::vector<Primitive>& primi
     }
   }
 
-  for (const OctreeSource& source : octrees) {
-    const OctreeDistance tree(source.path, source.X_WO);
+  for (const std::unique_ptr<OctreeDistance>& held : trees) {
+    const OctreeDistance& tree = *held;
     if (tree.empty()) continue;
     Eigen::AlignedBox3d box = tree.occupied_bounds_W();
     box.min() -= Eigen::Vector3d::Constant(params.max_distance);
@@ -294,6 +353,7 @@ SignedDistanceField BuildSignedDistanceField(const std::vector<Primitive>& primi
     std::vector<double> inside(nz * static_cast<size_t>(n.z()), 0.0);
     bool any_inside = false;
     for (int k = 0; k < n.z(); ++k) {
+      poll();
       for (int j = 0; j < n.y(); ++j) {
         for (int i = 0; i < n.x(); ++i) {
           const Eigen::Vector3d p = node(r.lo.x() + i, r.lo.y() + j, r.lo.z() + k);

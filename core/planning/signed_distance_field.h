@@ -3,20 +3,33 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <atomic>
 #include <cmath>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
+#include "core/common/cancel.h"
 #include "core/planning/geometry.h"
 
 namespace foresight::planning {
 
-// How a signed distance field is sampled.
+// How a signed distance field is sampled, and the bounds on the work of building it (a service
+// lowers them for scenes its clients send).
 struct DistanceFieldParams {
-  double resolution = 0.03;   // node spacing, m (> 0)
-  double max_distance = 0.5;  // samples are clamped to [-max_distance, max_distance], m (> 0)
-  // Largest node count accepted (a service lowers it for scenes its clients send), 1..2^26.
+  double resolution = 0.03;   // node spacing, m, [kMinResolution, kMaxResolution]
+  double max_distance = 0.5;  // samples are clamped to [-max_distance, max_distance], m, (0, 10]
+  // Largest node count accepted, 1..2^26.
   int64_t max_nodes = int64_t{64} * 1024 * 1024;
+  // Largest number of obstacles (primitives and octrees together), >= 0.
+  int64_t max_obstacles = 100000;
+  // Largest build work, in primitive-node evaluations (BuildWork), > 0: the default is about a
+  // minute of one core, a bound against mistakes rather than a budget.
+  double max_work = 1e10;
+
+  static constexpr double kMinResolution = 0.001;  // m: finer has no use in a robot cell
+  static constexpr double kMaxResolution = 10.0;   // m
+  static constexpr double kMaxMaxDistance = 10.0;  // m
 };
 
 // A precomputed signed Euclidean distance field of the static obstacles on a regular grid of
@@ -159,19 +172,35 @@ struct OctreeSource {
   std::string name;                                        // for messages
   std::string path;                                        // .bt or .ot file
   Eigen::Isometry3d X_WO = Eigen::Isometry3d::Identity();  // octree frame in the world
+  // The file as the scene names it (relative to the scene's directory), for messages; "" = path.
+  std::string file;
 };
+
+// The cost of building a field, in primitive-node evaluations: for every primitive the field
+// nodes within max_distance of its box, plus for every octree kOctreeNodeWork per node within
+// max_distance of its occupied leaves (an FCL query each). `octree_boxes` are the occupied-leaf
+// boxes of the octrees (world, m). Counted in double: a hostile scene may exceed any integer.
+[[nodiscard]] double BuildWork(const std::vector<Primitive>& primitives,
+                               const std::vector<Eigen::AlignedBox3d>& octree_boxes,
+                               const Eigen::AlignedBox3d& bounds,
+                               const DistanceFieldParams& params);
+// What one octree node query costs relative to one primitive evaluation (measured on FCL 0.7).
+inline constexpr double kOctreeNodeWork = 200.0;
 
 // Samples the exact signed distance of the union of `primitives` (the minimum of their exact
 // signed distances; inside overlapping primitives this slightly underestimates the depth) and
 // of `octrees` on a grid covering `bounds` (world, m, enlarged to whole cells). Octree distances
 // come from FCL distance queries (nodes farther than max_distance from the occupied leaves'
 // box skip the query); nodes inside occupied leaves get minus their Euclidean distance to the
-// nearest free node less half a cell. An empty octree contributes nothing. Throws
-// std::invalid_argument for invalid params, an empty or non-finite box, an invalid primitive or
-// an unreadable octree file, naming the offending item.
-[[nodiscard]] SignedDistanceField BuildSignedDistanceField(const std::vector<Primitive>& primitives,
-                                                           const std::vector<OctreeSource>& octrees,
-                                                           const Eigen::AlignedBox3d& bounds,
-                                                           const DistanceFieldParams& params = {});
+// nearest free node less half a cell. An octree without occupied leaves contributes nothing.
+// Throws std::invalid_argument for invalid params, an empty or non-finite box, an invalid
+// primitive, an octree file that cannot be read or fails CheckOctreeFile, or a field beyond
+// params' node, obstacle or work bounds (checked before any sampling), naming the offending item;
+// foresight::Cancelled when `cancel` (may be null) reads true (polled between obstacles and node
+// slices, so a build stops within milliseconds).
+[[nodiscard]] SignedDistanceField BuildSignedDistanceField(
+    const std::vector<Primitive>& primitives, const std::vector<OctreeSource>& octrees,
+    const Eigen::AlignedBox3d& bounds, const DistanceFieldParams& params = {},
+    const std::atomic<bool>* cancel = nullptr);
 
 }  // namespace foresight::planning

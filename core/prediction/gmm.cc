@@ -12,6 +12,7 @@
 #include <string>
 #include <utility>
 
+#include "core/common/cancel.h"
 #include "core/common/demand.h"
 
 namespace foresight::prediction {
@@ -435,6 +436,7 @@ class EmFitter {
     centres.col(0) = x_.col(first);
     closest = (x_.colwise() - centres.col(0)).colwise().squaredNorm().transpose();
     for (int c = 1; c < k_; ++c) {
+      ThrowIfCancelled(p_.cancel, "GMM fit");
       double best_pot = std::numeric_limits<double>::infinity();
       Index best_index = 0;
       for (int t = 0; t < trials; ++t) {
@@ -460,6 +462,7 @@ class EmFitter {
     Eigen::VectorXd dist(n_);
     const Eigen::VectorXd x_norm = x_.colwise().squaredNorm().transpose();
     for (int it = 0; it <= p_.kmeans_iterations; ++it) {
+      ThrowIfCancelled(p_.cancel, "GMM fit");
       cross.noalias() = centres.transpose() * x_;
       centre_norm = centres.colwise().squaredNorm().transpose();
       bool changed = false;
@@ -522,6 +525,7 @@ class EmFitter {
     GmmFitStatus status = GmmFitStatus::kIterationCap;
     int iterations = 0;
     for (int it = 1; it <= p_.max_iterations; ++it) {
+      ThrowIfCancelled(p_.cancel, "GMM fit");
       const bool reseeded = MStep();
       const double next = EStep();
       history.push_back(next);

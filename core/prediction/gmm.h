@@ -1,6 +1,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <atomic>
 #include <cstdint>
 #include <vector>
 
@@ -98,6 +99,9 @@ struct GmmFitParams {
   // log-likelihood, >= 1 (sklearn's n_init). RefineGmm ignores it. 3 gain about the seed noise
   // (docs/results.md, "EM convergence and restarts"), so the default stays 1.
   int restarts = 1;
+  // Polled before every EM iteration and k-means pass; when it reads true the fit throws
+  // foresight::Cancelled (a server's call that ended). Not owned; null = never.
+  const std::atomic<bool>* cancel = nullptr;
 };
 
 // Why EM stopped.

@@ -8,6 +8,7 @@
 
 #include "core/common/clock.h"
 #include "core/model/recognizer.h"
+#include "core/motion/library.h"
 #include "core/motion/trajectory.h"
 #include "core/planning/trajectory_cost.h"
 
@@ -18,6 +19,14 @@ using Clock = common::SteadyClock;
 using common::SecondsSince;
 
 [[noreturn]] void Invalid(const std::string& what) { throw std::invalid_argument(what); }
+
+void CheckTime(double time_s, const char* what) {
+  if (std::isfinite(time_s) && std::abs(time_s) > kMaxSessionTime) {
+    std::ostringstream msg;
+    msg << what << " time " << time_s << " s is beyond +-" << kMaxSessionTime << " s";
+    Invalid(msg.str());
+  }
+}
 
 // The human frame must be a pure translation for the axis-aligned model grid to stay
 // axis-aligned in the world.
@@ -74,11 +83,12 @@ std::vector<std::shared_ptr<const occupancy::SweptVolume>> ClassVolumes(
 
 }  // namespace
 
-std::shared_ptr<const PlanningWorld> BuildPlanningWorld(planning::Scene scene) {
+std::shared_ptr<const PlanningWorld> BuildPlanningWorld(planning::Scene scene,
+                                                        const std::atomic<bool>* cancel) {
   auto world = std::make_shared<PlanningWorld>();
   world->robot = std::make_shared<const planning::RobotModel>(planning::MakeRobotModel(scene));
   world->sdf = std::make_shared<const planning::SignedDistanceField>(
-      planning::BuildSceneDistanceField(scene, *world->robot));
+      planning::BuildSceneDistanceField(scene, *world->robot, cancel));
   world->scene = std::move(scene);
   return world;
 }
@@ -110,7 +120,13 @@ void PlanningSession::CheckPoseTime(double time_s) const {
 
 bool PlanningSession::AddPose(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q) {
   const Clock::time_point start = Clock::now();
+  CheckTime(time_s, "pose");
   CheckPoseTime(time_s);
+  if (q.size() == motion::kHumanDof && q.allFinite()) {
+    // One value far outside the human model's range would overflow every class's score.
+    const std::string implausible = motion::ImplausibleReason(q);
+    if (!implausible.empty()) Invalid("pose: " + implausible);
+  }
   // The classifier validates size and finiteness too and leaves its state unchanged when it
   // throws; the unwrapper takes the pose as its reference only once the classifier did.
   const Eigen::VectorXd& unwrapped = unwrapper_.Unwrap(q);
@@ -138,6 +154,7 @@ SessionTick PlanningSession::Tick(std::optional<double> time_s,
   double time = 0.0;
   if (time_s) {
     if (!std::isfinite(*time_s)) Invalid("tick time must be finite");
+    CheckTime(*time_s, "tick");
     if (last_tick_time_ && *time_s < *last_tick_time_) {
       std::ostringstream msg;
       msg << "tick time " << *time_s << " s is before the previous tick's " << *last_tick_time_

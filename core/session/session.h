@@ -1,6 +1,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -30,8 +31,14 @@ struct PlanningWorld {
 };
 
 // Builds the robot and the distance field of `scene`. Throws std::invalid_argument when the scene
-// cannot be planned in (as MakeRobotModel / BuildSceneDistanceField do).
-[[nodiscard]] std::shared_ptr<const PlanningWorld> BuildPlanningWorld(planning::Scene scene);
+// cannot be planned in (as MakeRobotModel / BuildSceneDistanceField do), and
+// foresight::Cancelled when `cancel` (may be null) reads true during the build.
+[[nodiscard]] std::shared_ptr<const PlanningWorld> BuildPlanningWorld(
+    planning::Scene scene, const std::atomic<bool>* cancel = nullptr);
+
+// Largest |time| a session accepts for a pose, a tick or a robot state, s (about 317 years):
+// Unix times fit, and differences of such times stay exact to microseconds.
+inline constexpr double kMaxSessionTime = 1e10;
 
 // Who moves the robot between ticks.
 enum class Execution {
@@ -88,9 +95,10 @@ class PlanningSession {
   // One observed human posture (kHumanDof values, m / rad, recording frame) at time_s (session
   // clock, s). Its angles are unwrapped against the previous accepted pose (AngleUnwrapper), so
   // a recording that wraps at +-pi gives the same ticks as the same recording unwrapped. Throws
-  // std::invalid_argument, leaving the session unchanged, for a wrong size, non-finite values or
-  // a time before the previous pose's. Returns false for an exact repeat of the previous
-  // posture (ignored by the classifier).
+  // std::invalid_argument, leaving the session unchanged, for a wrong size, non-finite values,
+  // values outside the human model's range (motion::ImplausibleReason, checked before
+  // unwrapping), a time beyond +-kMaxSessionTime or a time before the previous pose's. Returns
+  // false for an exact repeat of the previous posture (ignored by the classifier).
   bool AddPose(double time_s, const Eigen::Ref<const Eigen::VectorXd>& q);
   // Throws std::invalid_argument, as AddPose would, when time_s (s) is before the previous
   // accepted pose's; lets a caller refuse a pose before any costly work on it.
@@ -104,7 +112,8 @@ class PlanningSession {
   // Computes one tick at session-clock `time_s` (unset: the previous tick's time plus
   // tick_duration; the first tick: the latest pose's time, or 0). In kSimulated mode the robot
   // executes the winner for the time since the previous tick (tick_duration for the first).
-  // Throws std::invalid_argument for a time before the previous tick's.
+  // Throws std::invalid_argument for a time beyond +-kMaxSessionTime or before the previous
+  // tick's.
   [[nodiscard]] SessionTick Tick(std::optional<double> time_s = std::nullopt,
                                  const planning::Termination& termination = {});
 

@@ -3,6 +3,8 @@
 #include <sys/stat.h>
 #include <zlib.h>
 
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -11,12 +13,15 @@
 #include <nlohmann/json.hpp>
 #include <random>
 #include <stdexcept>
+#include <thread>
 
+#include "core/common/cancel.h"
 #include "core/model/bundle.h"
 #include "core/model/recognizer.h"
 #include "core/model/training.h"
 #include "core/motion/library.h"
 #include "core/prediction/classifier.h"
+#include "tests/testing/malloc_counter.h"
 #include "tests/testing/temp_dir.h"
 
 namespace foresight::model {
@@ -123,6 +128,67 @@ TEST(Training, RefusesBadParamsAndTooSmallClasses) {
   motion::MotionLibrary one_class = lib;
   one_class.classes.pop_back();
   EXPECT_THROW((void)TrainMotionModel(one_class, SmallParams()), std::invalid_argument);
+}
+
+// Training memory once grew with trajectories x samples_per_trajectory past any bound; a server
+// refuses a library by this estimate before training it, so it must bound what training takes.
+TEST(Training, TheMemoryEstimateBoundsTheMeasuredPeak) {
+  const motion::MotionLibrary lib = TinyLibrary(20);
+  for (const int components : {4, 20}) {
+    TrainingParams p = SmallParams();
+    p.gmm.components = components;
+    p.samples_per_trajectory = 400;
+    p.threads = 1;
+    const std::vector<int64_t> per_class = {20, 20};
+    const double estimate = EstimateTrainingBytes(per_class, p);
+    foresight::testing::MallocCounter counter;
+    const auto trained = TrainMotionModel(lib, p);
+    ASSERT_EQ(trained->num_classes(), 2);
+    if (!foresight::testing::MallocCounter::supported()) continue;  // ASan owns malloc
+    const double peak = static_cast<double>(counter.peak_bytes());
+    EXPECT_LE(peak, estimate) << components << " components";
+    // Tight enough to admit what fits: within a small factor of the real peak.
+    EXPECT_GE(peak, estimate / 6.0) << components << " components";
+    RecordProperty("peak_over_estimate_k" + std::to_string(components),
+                   std::to_string(peak / estimate));
+  }
+  // It grows with what grows the work, and counts the classes fitted at once.
+  TrainingParams p = SmallParams();
+  p.threads = 1;
+  const double one = EstimateTrainingBytes({100, 10}, p);
+  p.samples_per_trajectory *= 10;
+  EXPECT_DOUBLE_EQ(EstimateTrainingBytes({100, 10}, p), 10.0 * one);
+  p.threads = 2;
+  EXPECT_DOUBLE_EQ(EstimateTrainingBytes({100, 10}, p), 11.0 * one);
+}
+
+TEST(Training, ARaisedCancelFlagStopsTheRun) {
+  const motion::MotionLibrary lib = TinyLibrary();
+  TrainingParams p = SmallParams();
+  std::atomic<bool> cancel{true};
+  p.cancel = &cancel;
+  EXPECT_THROW((void)TrainMotionModel(lib, p), foresight::Cancelled);
+  // Raised during a long fit: the run ends within one EM iteration.
+  cancel = false;
+  p.gmm.components = 60;
+  p.samples_per_trajectory = 2000;
+  p.gmm.max_iterations = 100000;
+  p.gmm.min_iterations = 100000;  // EM would run on and on
+  std::thread raiser([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    cancel = true;
+  });
+  EXPECT_THROW((void)TrainMotionModel(lib, p), foresight::Cancelled);
+  raiser.join();
+}
+
+TEST(Training, AGridBeyondTheModelLimitIsRefusedBeforeAnyFit) {
+  TrainingParams p = SmallParams();
+  p.auto_grid = false;
+  p.grid.voxel_size = 0.01;
+  p.grid.dims = Eigen::Vector3i(400, 400, 200);  // 3.2e7 voxels
+  EXPECT_THAT([&] { (void)TrainMotionModel(TinyLibrary(), p); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("more than the limit")));
 }
 
 TEST(Training, AutomaticTimeScaleMatchesDofSpread) {
@@ -397,6 +463,20 @@ TEST_F(BundleTest, CorruptionIsDetected) {
     EXPECT_THAT(e.what(), HasSubstr("format version 99 is not supported"));
   }
   EXPECT_THROW((void)ParseBundle(bytes + "x"), std::invalid_argument);
+}
+
+// A finite value far beyond any model's (a GMM mean of 1e200) would make every class score -inf
+// in every session of the model.
+TEST_F(BundleTest, MagnitudesBeyondAnyModelAreRefused) {
+  std::vector<ClassModel> classes = model_->classes();
+  const prediction::Gmm& g = *classes[0].gmm;
+  Eigen::MatrixXd means = g.means();
+  means(3, 0) = 1e200;
+  classes[0].gmm = std::make_shared<const prediction::Gmm>(g.weights(), means, g.covariances());
+  const MotionModel absurd(model_->info(), model_->human_model().params(), model_->grid(), classes);
+  EXPECT_THAT([&] { (void)ParseBundle(SerializeBundle(absurd), "absurd.fsb"); },
+              ::testing::ThrowsMessage<std::invalid_argument>(
+                  ::testing::AllOf(HasSubstr("absurd.fsb"), HasSubstr("beyond +-1e12"))));
 }
 
 TEST_F(BundleTest, WritesAtomicallyAndReadsBack) {

@@ -3,8 +3,9 @@ foresight_add_test(NAME planning_test
   SOURCES
     cost_test.cc
     ik_test.cc
-    malloc_counter.cc
+    ../testing/malloc_counter.cc
     normal_sampler_test.cc
+    octree_file_test.cc
     replanner_test.cc
     robot_model_test.cc
     scene_test.cc

@@ -14,7 +14,7 @@
 #include "core/planning/robot_stomp_cost.h"
 #include "core/planning/scene.h"
 #include "core/planning/trajectory_cost.h"
-#include "tests/planning/malloc_counter.h"
+#include "tests/testing/malloc_counter.h"
 
 namespace foresight::planning {
 namespace {

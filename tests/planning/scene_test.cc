@@ -4,11 +4,13 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "core/planning/trajectory_cost.h"
 #include "tests/testing/temp_dir.h"
@@ -243,6 +245,89 @@ TEST(SceneTest, RejectsNonFiniteNegativeAndOutOfLimitValues) {
   EXPECT_THAT(ErrorOf(j), HasSubstr("/workspace/max"));
 }
 
+// Finite but absurd numbers once passed: a cylinder of radius 1e308 was silently ignored, and a
+// distance field of 1 m over +-1e12 m overflowed its int node count and lost every obstacle.
+TEST(SceneTest, RejectsMagnitudesBeyondAnyRobotCell) {
+  nlohmann::json j = SceneJson();
+  j["obstacles"][1]["radius"] = 1e308;
+  EXPECT_THAT(ErrorOf(j), HasSubstr("/obstacles/1/radius: 1e+308 is beyond +-10000"));
+  j = SceneJson();
+  j["obstacles"][0]["position"][0] = -2e4;
+  EXPECT_THAT(ErrorOf(j), HasSubstr("/obstacles/0/position/0"));
+  j = SceneJson();
+  j["distance_field"] = {
+      {"resolution", 1.0}, {"min", {-1e12, -1e12, -1e12}}, {"max", {1e12, 1e12, 1e12}}};
+  EXPECT_THAT(ErrorOf(j), HasSubstr("/distance_field/min/0"));
+  j = SceneJson();
+  j["distance_field"]["resolution"] = 1e-300;
+  EXPECT_THAT(ErrorOf(j), HasSubstr("/distance_field/resolution: must be in [0.001, 10] m"));
+  j = SceneJson();
+  j["distance_field"]["max_distance"] = 50.0;
+  EXPECT_THAT(ErrorOf(j), HasSubstr("/distance_field/max_distance: must be at most 10 m"));
+  j = SceneJson();
+  j["human"]["pelvis"]["yaw"] = 1e5;
+  EXPECT_THAT(ErrorOf(j), HasSubstr("/human/pelvis/yaw"));
+}
+
+// The largest field a scene may ask for is refused before any sampling, whatever its numbers.
+TEST(SceneTest, DistanceFieldsBeyondTheirBoundsAreRefusedBeforeTheBuild) {
+  nlohmann::json j = SceneJson();
+  j["distance_field"] = {{"resolution", 0.001},
+                         {"max_distance", 5.0},
+                         {"min", {-1e4, -1e4, -1e4}},
+                         {"max", {1e4, 1e4, 1e4}}};
+  Scene scene = ParseScene(j.dump(), "huge.json");
+  const RobotModel robot = MakeRobotModel(scene);
+  EXPECT_THAT([&] { static_cast<void>(BuildSceneDistanceField(scene, robot)); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("exceed the limit")));
+  // 20k boxes within 5 m of everything: refused on its work, in no time.
+  j = SceneJson();
+  j["distance_field"]["max_distance"] = 5.0;
+  for (int i = 0; i < 20000; ++i) {
+    j["obstacles"].push_back({{"name", "b" + std::to_string(i)},
+                              {"type", "box"},
+                              {"position", {0.001 * i, 0.0, 0.3}},
+                              {"size", {0.01, 0.01, 0.01}}});
+  }
+  scene = ParseScene(j.dump(), "many.json");
+  scene.distance_field.max_work = 1e8;
+  EXPECT_THAT([&] { static_cast<void>(BuildSceneDistanceField(scene, robot)); },
+              ::testing::ThrowsMessage<std::invalid_argument>(
+                  HasSubstr("primitive-node evaluations, more than the limit of 1e+08")));
+  scene.distance_field.max_obstacles = 1000;
+  EXPECT_THAT([&] { static_cast<void>(BuildSceneDistanceField(scene, robot)); },
+              ::testing::ThrowsMessage<std::invalid_argument>(
+                  HasSubstr("obstacles exceed the limit of 1000")));
+  // A raised cancel flag stops a build that is allowed.
+  scene = LoadScene(ScenePath("pr2_two_cups.json"));
+  const std::atomic<bool> cancel{true};
+  EXPECT_THROW(static_cast<void>(BuildSceneDistanceField(scene, robot, &cancel)),
+               foresight::Cancelled);
+}
+
+TEST(SceneTest, OctreeFilesMustLieInsideTheScenesDirectory) {
+  foresight::testing::TempDir dir, elsewhere;
+  elsewhere.Write("map.bt", "x");
+  const std::vector<std::string> files = {elsewhere.File("map.bt"), elsewhere.File("none.bt"),
+                                          "../outside.bt", "/etc/shadow"};
+  for (const std::string& file : files) {
+    nlohmann::json j = SceneJson();
+    j["obstacles"].push_back(
+        {{"name", "map"}, {"type", "octree"}, {"file", file}, {"position", {0.0, 0.0, 0.0}}});
+    std::string error;
+    try {
+      static_cast<void>(ParseScene(j.dump(), "inline", dir.path()));
+    } catch (const std::invalid_argument& e) {
+      error = e.what();
+    }
+    // The same refusal whether the file exists or not.
+    EXPECT_THAT(error, AllOf(HasSubstr("/obstacles/6/file"),
+                             HasSubstr("must be a relative path inside the scene's directory")))
+        << file;
+    EXPECT_THAT(error, ::testing::Not(HasSubstr("not found"))) << file;
+  }
+}
+
 TEST(SceneTest, RejectsAGoalThatMissesItsStatedToolPosition) {
   nlohmann::json j = SceneJson();
   j["robot"]["goals"][0]["tool_position"][2] = 1.2;
@@ -277,11 +362,13 @@ TEST(SceneTest, OctreeObstaclesResolveRelativeToTheSceneFile) {
   const std::string path = dir.Write("scene.json", j.dump(2));
   EXPECT_THAT([&] { static_cast<void>(LoadScene(path)); },
               ::testing::ThrowsMessage<std::invalid_argument>(
-                  AllOf(HasSubstr("/obstacles/6/file"), HasSubstr("does not exist"))));
+                  AllOf(HasSubstr("/obstacles/6/file"),
+                        HasSubstr("'maps/missing.bt' not found in the scene's directory"))));
   dir.Write("maps/missing.bt", "not really an octree");
   const Scene scene = LoadScene(path);
   ASSERT_EQ(scene.octrees.size(), 1u);
-  EXPECT_EQ(scene.octrees[0].path, dir.File("maps/missing.bt"));
+  EXPECT_EQ(scene.octrees[0].path, std::filesystem::canonical(dir.File("maps/missing.bt")));
+  EXPECT_EQ(scene.octrees[0].file, "maps/missing.bt");
   // The file is read when the field is built, and a bad file is reported by name.
   const RobotModel robot = MakeRobotModel(scene);
   EXPECT_THAT([&] { static_cast<void>(BuildSceneDistanceField(scene, robot)); },

@@ -106,6 +106,13 @@ TEST(GeometryTest, RejectsBadPrimitives) {
   Primitive ball = Sphere(Eigen::Vector3d(std::numeric_limits<double>::quiet_NaN(), 0, 0), 1);
   EXPECT_THAT([&] { ValidatePrimitive(ball); },
               ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("not finite")));
+  // Finite but beyond any cell: once silently lost in the float samples.
+  Primitive wide = Cylinder(Eigen::Vector3d::Zero(), 1e308, 0.1);
+  EXPECT_THAT([&] { ValidatePrimitive(wide); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("must be in (0, 10000]")));
+  Primitive far = Sphere(Eigen::Vector3d(0, 2e4, 0), 0.1);
+  EXPECT_THAT([&] { ValidatePrimitive(far); },
+              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("from the origin")));
 }
 
 SignedDistanceField TableField(double resolution) {
@@ -235,6 +242,19 @@ TEST(SignedDistanceFieldTest, RejectsBadInput) {
               ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("exceed the limit")));
   params.max_nodes = int64_t{21} * 21 * 21;
   EXPECT_EQ(BuildSignedDistanceField({}, {}, box, params).dims(), Eigen::Vector3i(21, 21, 21));
+  // 2e12 nodes per axis once overflowed the int count into a small field without the obstacle.
+  {
+    DistanceFieldParams huge;
+    huge.resolution = 1.0;
+    const Eigen::AlignedBox3d wide(Eigen::Vector3d::Constant(-1e12),
+                                   Eigen::Vector3d::Constant(1e12));
+    EXPECT_THAT([&] { static_cast<void>(BuildSignedDistanceField({}, {}, wide, huge)); },
+                ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("exceed the limit")));
+    huge.resolution = 1e-300;
+    EXPECT_THAT(
+        [&] { static_cast<void>(BuildSignedDistanceField({}, {}, box, huge)); },
+        ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("resolution must be in")));
+  }
   const Eigen::AlignedBox3d nan_box(Eigen::Vector3d::Constant(std::nan("")),
                                     Eigen::Vector3d::Ones());
   EXPECT_THROW(static_cast<void>(BuildSignedDistanceField({}, {}, nan_box, params)),
@@ -304,24 +324,27 @@ TEST(OctreeDistanceFieldTest, MatchesTheEquivalentBoxViaFcl) {
   EXPECT_NEAR(tree.Distance(Eigen::Vector3d(0.5, 0.0, 0.75)), 0.15, 1e-4);
 }
 
-TEST(OctreeDistanceFieldTest, EmptyTreesNeverReachFcl) {
+TEST(OctreeDistanceFieldTest, TreesWithoutOccupiedLeavesNeverReachFcl) {
   foresight::testing::TempDir dir;
-  octomap::OcTree nothing(0.05);
-  const std::string empty_path = dir.File("empty.bt");
-  ASSERT_TRUE(nothing.writeBinary(empty_path));
-  OctreeSource empty{"empty", empty_path, Eigen::Isometry3d::Identity()};
   OctreeSource free_only{"free", WriteBlockOctree(dir, "free.bt", false),
-                         Eigen::Isometry3d::Identity()};
-  const OctreeDistance tree(empty_path, Eigen::Isometry3d::Identity());
+                         Eigen::Isometry3d::Identity(), "free.bt"};
+  const OctreeDistance tree(free_only.path, Eigen::Isometry3d::Identity());
   EXPECT_TRUE(tree.empty());
   EXPECT_EQ(tree.Distance(Eigen::Vector3d::Zero()), std::numeric_limits<double>::infinity());
   EXPECT_FALSE(tree.IsOccupied(Eigen::Vector3d::Zero()));
   DistanceFieldParams params;
   params.resolution = 0.1;
-  const SignedDistanceField sdf = BuildSignedDistanceField(
-      {}, {empty, free_only},
-      Eigen::AlignedBox3d(Eigen::Vector3d::Constant(-0.5), Eigen::Vector3d::Constant(0.5)), params);
+  const Eigen::AlignedBox3d box(Eigen::Vector3d::Constant(-0.5), Eigen::Vector3d::Constant(0.5));
+  const SignedDistanceField sdf = BuildSignedDistanceField({}, {free_only}, box, params);
   for (float v : sdf.values()) EXPECT_EQ(v, static_cast<float>(params.max_distance));
+  // A file without a single node is a map that was never made, not free space.
+  octomap::OcTree nothing(0.05);
+  const std::string empty_path = dir.File("empty.bt");
+  ASSERT_TRUE(nothing.writeBinary(empty_path));
+  OctreeSource empty{"empty", empty_path, Eigen::Isometry3d::Identity(), "empty.bt"};
+  EXPECT_THAT([&] { static_cast<void>(BuildSignedDistanceField({}, {empty}, box, params)); },
+              ::testing::ThrowsMessage<std::invalid_argument>(
+                  ::testing::AllOf(HasSubstr("'empty.bt'"), HasSubstr("no nodes"))));
 }
 
 TEST(OctreeDistanceFieldTest, ReadsFullOctreeFilesAndRejectsOtherTreeTypes) {

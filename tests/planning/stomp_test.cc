@@ -21,7 +21,7 @@
 
 #include "core/planning/robot_stomp_cost.h"
 #include "core/planning/scene.h"
-#include "tests/planning/malloc_counter.h"
+#include "tests/testing/malloc_counter.h"
 
 namespace foresight::planning {
 namespace {

@@ -172,6 +172,28 @@ TEST(PlanningSession, AWrappedRecordingGivesTheTicksOfItsUnwrappedCopy) {
   }
 }
 
+// One finite value of 1e154 once made every class score -inf, and every later tick was ignored.
+TEST(PlanningSession, PosesAndTimesBeyondTheHumanModelAreRefusedAndTheSessionGoesOn) {
+  PlanningSession session(SmallConfig());
+  const motion::Trajectory& t = SomeMotion();
+  ASSERT_TRUE(session.AddPose(1.0, t.q.col(0)));
+  const Eigen::VectorXd before = session.posterior();
+  for (const double huge : {1e154, -1e200, 11.0}) {
+    Eigen::VectorXd q = t.q.col(1);
+    q[0] = huge;  // pelvis x, +-10 m in the human model
+    EXPECT_THROW((void)session.AddPose(1.1, q), std::invalid_argument) << huge;
+  }
+  EXPECT_THROW((void)session.AddPose(2e10, t.q.col(1)), std::invalid_argument);
+  EXPECT_EQ(session.poses(), 1);
+  EXPECT_EQ(session.posterior(), before);
+  EXPECT_THROW((void)session.Tick(1e300), std::invalid_argument);
+  (void)session.AddPose(1.1, t.q.col(t.q.cols() / 2));
+  EXPECT_EQ(session.poses(), 2);
+  const SessionTick tick = session.Tick(1.1);
+  EXPECT_TRUE(tick.posterior.allFinite());
+  EXPECT_NEAR(tick.posterior.sum(), 1.0, 1e-9);
+}
+
 TEST(PlanningSession, TickTimeMustNotGoBackwards) {
   PlanningSession session(SmallConfig(planning::InterferenceMode::kNaive));
   (void)session.Tick(1.0);
