@@ -284,6 +284,7 @@ double EstimateTrainingBytes(const std::vector<int64_t>& trajectories_per_class,
   const int k = std::max(params.gmm.components, params.classifier.hand_components);
   const double per_column = 1.25 * sizeof(double) * (100.0 + 2.0 * k);
   std::vector<double> columns;
+  columns.reserve(trajectories_per_class.size());
   for (const int64_t t : trajectories_per_class) {
     columns.push_back(static_cast<double>(t) * params.samples_per_trajectory);
   }

@@ -358,7 +358,8 @@ TEST_F(BundleTest, StoresTheHandExpert) {
   std::vector<ClassModel> classes = model_->classes();
   classes[1].hand_gmm = nullptr;
   try {
-    MotionModel(model_->info(), model_->human_model().params(), model_->grid(), classes);
+    const MotionModel refused(model_->info(), model_->human_model().params(), model_->grid(),
+                              classes);
     ADD_FAILURE() << "a hand weight without hand GMMs must be refused";
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("no hand GMM"), std::string::npos) << e.what();
@@ -395,13 +396,14 @@ TEST(Training, HandTrainingDataIsTheHandDisplacementOfEveryResampledPosture) {
   ASSERT_EQ(hand.rows(), 4);
   ASSERT_EQ(hand.cols(), plain.cols());
   for (int t = 0; t < 3; ++t) {
-    const Eigen::Vector3d first = hand.block(1, t * 100, 3, 1);
+    const Eigen::Vector3d first = hand.block(1, Eigen::Index{t} * 100, 3, 1);
     EXPECT_EQ(first, Eigen::Vector3d::Zero()) << "trajectory " << t;
     for (const int i : {0, 37, 99}) {
-      const int col = t * 100 + i;
+      const Eigen::Index col = Eigen::Index{t} * 100 + i;
       EXPECT_DOUBLE_EQ(hand(0, col), 2.0 * i);
       const Eigen::Vector3d expected = prediction::HandDisplacementFeature(
-          plain.block(1, col, motion::kHumanDof, 1), plain.block(1, t * 100, motion::kHumanDof, 1));
+          plain.block(1, col, motion::kHumanDof, 1),
+          plain.block(1, Eigen::Index{t} * 100, motion::kHumanDof, 1));
       const Eigen::Vector3d got = hand.block(1, col, 3, 1);
       EXPECT_EQ(got, expected) << "column " << col;
     }
@@ -414,13 +416,14 @@ TEST(Training, RelativeFeaturesStartAtZero) {
   const Eigen::MatrixXd rel = ClassTrainingData(lib.classes[0], 100, 1.0, {0, 2});
   for (int t = 0; t < 3; ++t) {
     for (int i = 0; i < 100; ++i) {
-      const int col = t * 100 + i;
-      EXPECT_DOUBLE_EQ(rel(1 + 0, col), plain(1 + 0, col) - plain(1 + 0, t * 100));
-      EXPECT_DOUBLE_EQ(rel(1 + 2, col), plain(1 + 2, col) - plain(1 + 2, t * 100));
+      const Eigen::Index col = Eigen::Index{t} * 100 + i;
+      const Eigen::Index first = Eigen::Index{t} * 100;
+      EXPECT_DOUBLE_EQ(rel(1 + 0, col), plain(1 + 0, col) - plain(1 + 0, first));
+      EXPECT_DOUBLE_EQ(rel(1 + 2, col), plain(1 + 2, col) - plain(1 + 2, first));
       EXPECT_DOUBLE_EQ(rel(1 + 1, col), plain(1 + 1, col));
       EXPECT_DOUBLE_EQ(rel(0, col), plain(0, col));
     }
-    EXPECT_EQ(rel(1, t * 100), 0.0);
+    EXPECT_EQ(rel(1, Eigen::Index{t} * 100), 0.0);
   }
 }
 

@@ -375,7 +375,7 @@ TEST(InterferenceFieldTest, ValidatesItsInput) {
   }
   occupancy::GridSpec bad = grid;
   bad.voxel_size = -1.0;
-  EXPECT_THROW(InterferenceField::Zero(bad), std::invalid_argument);
+  EXPECT_THROW(static_cast<void>(InterferenceField::Zero(bad)), std::invalid_argument);
 }
 
 }  // namespace

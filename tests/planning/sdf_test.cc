@@ -237,7 +237,7 @@ TEST(SignedDistanceFieldTest, RejectsBadInput) {
               ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("resolution")));
   params.resolution = 0.05;
   // 21^3 nodes at 5 cm over the unit box: refused under a smaller node limit, accepted at it.
-  params.max_nodes = 21 * 21 * 21 - 1;
+  params.max_nodes = int64_t{21} * 21 * 21 - 1;
   EXPECT_THAT([&] { static_cast<void>(BuildSignedDistanceField({}, {}, box, params)); },
               ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("exceed the limit")));
   params.max_nodes = int64_t{21} * 21 * 21;

@@ -28,13 +28,15 @@ std::atomic<long> g_peak{0};    // the largest g_in_use while a counter is activ
 
 #if FORESIGHT_MALLOC_COUNTER
 // glibc's real allocator entry points; the definitions below interpose the public names for the
-// whole test executable and forward to them.
+// whole test executable and forward to them. The names are glibc's, reserved as they are.
+// NOLINTBEGIN(bugprone-reserved-identifier)
 extern "C" {
 void* __libc_malloc(size_t size);
 void* __libc_calloc(size_t n, size_t size);
 void* __libc_realloc(void* p, size_t size);
 void* __libc_memalign(size_t alignment, size_t size);
 void __libc_free(void* p);
+// NOLINTEND(bugprone-reserved-identifier)
 size_t malloc_usable_size(void* p);
 
 static inline void Gained(void* p, bool counted) {
