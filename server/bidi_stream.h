@@ -1,14 +1,44 @@
 #pragma once
 
 #include <grpcpp/grpcpp.h>
+#include <grpcpp/impl/codegen/proto_utils.h>
+#include <spdlog/spdlog.h>
 
+#include <cstdint>
 #include <deque>
+#include <exception>
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <string>
 #include <utility>
 
+#include "server/errors.h"
+#include "server/log.h"
+
 namespace foresight::server {
+
+// Parses one message received as raw bytes; false when the bytes are not a `Message`.
+template <class Message>
+[[nodiscard]] bool ParseMessage(grpc::ByteBuffer* bytes, Message* message) {
+  return grpc::SerializationTraits<Message>::Deserialize(bytes, message).ok();
+}
+
+// Serializes `message` into `bytes` for a raw write.
+template <class Message>
+void SerializeMessage(const Message& message, grpc::ByteBuffer* bytes) {
+  bool own = false;
+  (void)grpc::SerializationTraits<Message>::Serialize(message, bytes, &own);
+}
+
+// The INVALID_ARGUMENT of a message that is not a `type_name` (gRPC's typed API cannot tell it
+// from the client's half-close, which is why the services read raw bytes).
+[[nodiscard]] inline grpc::Status Unparseable(const std::string& type_name, int64_t index) {
+  return ErrorWithReason(grpc::StatusCode::INVALID_ARGUMENT,
+                         "message " + std::to_string(index) + " of the call is not a valid " +
+                             type_name + " (malformed protobuf)",
+                         "MALFORMED_MESSAGE");
+}
 
 // A bidirectional-stream reactor that other threads can write to safely. It keeps the callback
 // API's rules in one place:
@@ -21,19 +51,25 @@ namespace foresight::server {
 //    Send/Finish after the call is done is a no-op.
 // Reads run one at a time: each message reaches OnRequest on a gRPC thread, which must not block;
 // the next read starts when it returns, unless the stream is finishing.
+// Messages travel as raw bytes (the service registers the method with WithRawCallbackMethod_*)
+// and are parsed here, so that a malformed message ends the call with INVALID_ARGUMENT instead of
+// passing for the client's half-close. No exception leaves a reaction (it would end the process):
+// one escaping OnRequest or OnReadsDone ends the call with INTERNAL.
 //
 // Create with Start(std::make_shared<Derived>(...)) from the service method and return the raw
 // pointer to gRPC.
 template <class Request, class Response>
-class BidiStream : public grpc::ServerBidiReactor<Request, Response>,
+class BidiStream : public grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>,
                    public std::enable_shared_from_this<BidiStream<Request, Response>> {
  public:
+  using Reactor = grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>;
+
   // Keeps `stream` alive until its call is done and starts reading. Returns the reactor for gRPC.
   template <class Derived>
-  static grpc::ServerBidiReactor<Request, Response>* Start(std::shared_ptr<Derived> stream) {
+  static Reactor* Start(std::shared_ptr<Derived> stream) {
     BidiStream* base = stream.get();
     base->self_ = std::move(stream);
-    base->StartRead(&base->request_);
+    base->StartRead(&base->read_buffer_);
     return base;
   }
 
@@ -125,11 +161,34 @@ class BidiStream : public grpc::ServerBidiReactor<Request, Response>,
     if (finishing()) return;  // the answer is decided; later messages do not matter
     if (!ok) {
       // Half-close, or the call broke (then OnCancel follows or came first).
-      if (!context_->IsCancelled()) OnReadsDone();
+      if (!context_->IsCancelled()) Guarded("half-close", [this] { OnReadsDone(); });
       return;
     }
-    OnRequest(request_);
-    if (!finishing()) this->StartRead(&request_);
+    ++messages_read_;
+    request_.Clear();
+    if (!ParseMessage(&read_buffer_, &request_)) {
+      FinishWith(Unparseable(Request::descriptor()->full_name(), messages_read_));
+      return;
+    }
+    Guarded("message", [this] { OnRequest(request_); });
+    if (!finishing()) this->StartRead(&read_buffer_);
+  }
+
+  // Runs one reaction of the derived stream; an exception ends the call with INTERNAL.
+  template <class Reaction>
+  void Guarded(const char* what, const Reaction& reaction) {
+    try {
+      reaction();
+    } catch (const std::exception& e) {
+      spdlog::error("event=reaction_failed stream={} stage={} error={}",
+                    Request::descriptor()->name(), what, LogValue(e.what()));
+      FinishWith(grpc::Status(grpc::StatusCode::INTERNAL,
+                              Bounded(std::string("internal error: ") + e.what())));
+    } catch (...) {
+      spdlog::error("event=reaction_failed stream={} stage={} error=unknown",
+                    Request::descriptor()->name(), what);
+      FinishWith(grpc::Status(grpc::StatusCode::INTERNAL, "internal error"));
+    }
   }
 
   void OnWriteDone(bool ok) override {
@@ -146,7 +205,7 @@ class BidiStream : public grpc::ServerBidiReactor<Request, Response>,
   }
 
   void OnCancel() override {
-    OnCancelled();
+    Guarded("cancel", [this] { OnCancelled(); });
     FinishWith(grpc::Status(grpc::StatusCode::CANCELLED, "call cancelled"));
   }
 
@@ -157,7 +216,12 @@ class BidiStream : public grpc::ServerBidiReactor<Request, Response>,
       reliable_.clear();
       latest_.reset();
     }
-    OnFinished();
+    try {
+      OnFinished();
+    } catch (const std::exception& e) {
+      spdlog::error("event=reaction_failed stream={} stage=done error={}",
+                    Request::descriptor()->name(), LogValue(e.what()));
+    }
     // May destroy *this: touch no member afterwards.
     std::shared_ptr<BidiStream> self = std::move(self_);
   }
@@ -183,13 +247,19 @@ class BidiStream : public grpc::ServerBidiReactor<Request, Response>,
     }
     write_in_flight_ = true;
     lock.unlock();
-    this->StartWrite(&writing_);
+    // Only the writer touches writing_ and write_buffer_ until OnWriteDone.
+    write_buffer_.Clear();
+    SerializeMessage(writing_, &write_buffer_);
+    this->StartWrite(&write_buffer_);
   }
 
   grpc::CallbackServerContext* const context_;
   mutable std::mutex mutex_;
-  Request request_;
+  grpc::ByteBuffer read_buffer_;  // the outstanding read; gRPC threads only
+  Request request_;               // the message read last, parsed
+  int64_t messages_read_ = 0;
   Response writing_;  // the message of the outstanding write; touched only by its writer
+  grpc::ByteBuffer write_buffer_;
   std::deque<Response> reliable_;
   std::optional<Response> latest_;
   bool write_in_flight_ = false;

@@ -10,24 +10,45 @@
 
 namespace foresight::server {
 
+std::string Quoted(std::string_view value) {
+  if (value.size() <= kMaxEchoBytes) return "'" + std::string(value) + "'";
+  return "'" + std::string(value.substr(0, kMaxEchoBytes)) + "...' (" +
+         std::to_string(value.size()) + " bytes)";
+}
+
+std::string Bounded(std::string message, size_t max_bytes) {
+  if (message.size() <= max_bytes) return message;
+  message.resize(max_bytes > 3 ? max_bytes - 3 : 0);
+  return message + "...";
+}
+
 void FieldViolations::Add(std::string field, std::string description) {
   // Core messages often begin with the name of their input, which the server calls by the
   // field's path ("bundle: ...", "start.scene_json: ..."): the message names the field once.
   const std::string prefix = field + ": ";
   if (description.compare(0, prefix.size(), prefix) == 0) description.erase(0, prefix.size());
-  violations_.push_back({std::move(field), std::move(description)});
+  violations_.push_back(
+      {Bounded(std::move(field), kMaxEchoBytes * 2), Bounded(std::move(description))});
 }
 
 grpc::Status FieldViolations::ToStatus() const {
   FORESIGHT_DEMAND(!violations_.empty());
   std::string message;
   google::rpc::BadRequest bad_request;
+  size_t listed = 0;
   for (const Violation& v : violations_) {
+    const std::string entry = v.field + ": " + v.description;
+    // The first violation is always listed (it fits: both parts are bounded).
+    if (listed > 0 && message.size() + 2 + entry.size() > kMaxViolationsBytes) break;
     if (!message.empty()) message += "; ";
-    message += v.field + ": " + v.description;
+    message += entry;
     google::rpc::BadRequest::FieldViolation* fv = bad_request.add_field_violations();
     fv->set_field(v.field);
     fv->set_description(v.description);
+    ++listed;
+  }
+  if (listed < violations_.size()) {
+    message += "; and " + std::to_string(violations_.size() - listed) + " more";
   }
   google::rpc::Status rich;
   rich.set_code(static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));

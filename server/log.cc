@@ -1,8 +1,10 @@
 #include "server/log.h"
 
+#include <google/protobuf/stubs/logging.h>
 #include <grpc/support/log.h>
 #include <spdlog/sinks/stdout_sinks.h>
 
+#include <cstdio>
 #include <stdexcept>
 
 namespace foresight::server {
@@ -25,6 +27,19 @@ void ForwardGrpcLog(gpr_log_func_args* args) {
   }
 }
 
+// Protobuf's own messages (e.g. a client's string field with invalid UTF-8) would otherwise
+// reach stderr in another format.
+void ForwardProtobufLog(google::protobuf::LogLevel level, const char* file, int line,
+                        const std::string& message) {
+  const std::string text = std::string("event=protobuf file=") + LogValue(file) + ":" +
+                           std::to_string(line) + " message=" + LogValue(message);
+  if (level >= google::protobuf::LOGLEVEL_ERROR) {
+    spdlog::warn(text);
+  } else {
+    spdlog::debug(text);
+  }
+}
+
 }  // namespace
 
 void InitLogging(const std::string& level) {
@@ -40,12 +55,16 @@ void InitLogging(const std::string& level) {
   spdlog::set_level(parsed);
   spdlog::flush_on(spdlog::level::info);
   gpr_set_log_function(ForwardGrpcLog);
+  google::protobuf::SetLogHandler(ForwardProtobufLog);
 }
 
 std::string LogValue(std::string_view value) {
+  const auto is_control = [](char c) {
+    return static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) == 0x7f;
+  };
   bool plain = !value.empty();
   for (const char c : value) {
-    if (c == ' ' || c == '"' || c == '=' || c == '\\' || c == '\n' || c == '\t') plain = false;
+    if (c == ' ' || c == '"' || c == '=' || c == '\\' || is_control(c)) plain = false;
   }
   if (plain) return std::string(value);
   std::string out = "\"";
@@ -55,6 +74,15 @@ std::string LogValue(std::string_view value) {
       out += c;
     } else if (c == '\n') {
       out += "\\n";
+    } else if (c == '\r') {
+      out += "\\r";
+    } else if (c == '\t') {
+      out += "\\t";
+    } else if (is_control(c)) {
+      // A client's label or id must not move the cursor or recolour an operator's terminal.
+      char hex[8];
+      std::snprintf(hex, sizeof(hex), "\\x%02x", static_cast<unsigned char>(c));
+      out += hex;
     } else {
       out += c;
     }

@@ -109,6 +109,13 @@ int Main(int argc, char** argv) {
       ->envname("FORESIGHT_MAX_TICK_TIME")
       ->capture_default_str()
       ->check(CLI::Range(0.001, 60.0));
+  app.add_option("--max-tick-work", o.max_tick_work,
+                 "Planning work one session's tick may take at most, as STOMP iterations x "
+                 "rollouts x waypoints x tasks: a session asking for more is refused (the default "
+                 "plans in about 50 ms)")
+      ->envname("FORESIGHT_MAX_TICK_WORK")
+      ->capture_default_str()
+      ->check(CLI::Range(1.0, 1e12));
   app.add_option("--max-trainings", o.max_trainings,
                  "Concurrent TrainModel calls; more get RESOURCE_EXHAUSTED")
       ->envname("FORESIGHT_MAX_TRAININGS")
@@ -123,6 +130,12 @@ int Main(int argc, char** argv) {
       ->envname("FORESIGHT_MAX_TRAINING_POSTURES")
       ->capture_default_str()
       ->check(CLI::Range(int64_t{2}, int64_t{100000000}));
+  app.add_option("--max-training-memory", o.max_training_memory_mib,
+                 "MiB one TrainModel call may take (the library and what training it needs); a "
+                 "larger library is refused as it arrives")
+      ->envname("FORESIGHT_MAX_TRAINING_MEMORY")
+      ->capture_default_str()
+      ->check(CLI::Range(int64_t{16}, int64_t{1} << 20));
   app.add_option("--max-message-size", o.max_message_bytes,
                  "Largest message received or sent, bytes (uploads are one message)")
       ->envname("FORESIGHT_MAX_MESSAGE_SIZE")

@@ -11,6 +11,7 @@
 #include <string>
 #include <utility>
 
+#include "core/common/cancel.h"
 #include "core/common/clock.h"
 #include "core/common/demand.h"
 #include "core/model/bundle.h"
@@ -19,6 +20,7 @@
 #include "server/convert.h"
 #include "server/errors.h"
 #include "server/log.h"
+#include "server/unary_call.h"
 
 namespace foresight::server {
 namespace {
@@ -30,7 +32,7 @@ using common::MillisecondsSince;
 grpc::Status CheckId(const std::string& id, const std::string& field) {
   if (id.empty()) return InvalidField(field, "required");
   if (!ModelStore::IsValidId(id)) {
-    return InvalidField(field, "'" + id + "' is not a valid id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
+    return InvalidField(field, Quoted(id) + " is not a valid id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
   }
   return grpc::Status::OK;
 }
@@ -47,6 +49,16 @@ grpc::Status FromStoreResult(const StoreResult& r) {
       return grpc::Status(grpc::StatusCode::INTERNAL, r.message);
   }
   return grpc::Status(grpc::StatusCode::INTERNAL, "unknown store status");
+}
+
+// The model a request names, for the log ("" for none).
+const std::string& ModelIdOf(const v1::ListModelsRequest&) {
+  static const std::string kNone;
+  return kNone;
+}
+template <class Request>
+const std::string& ModelIdOf(const Request& request) {
+  return request.model_id();
 }
 
 void LogCall(const char* method, const grpc::Status& status, Clock::time_point start,
@@ -75,6 +87,7 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
         start_(Clock::now()) {}
 
   void Fail(const grpc::Status& status) {
+    cancelled_ = true;  // stops a running training within one EM iteration
     // Before the client sees the status, so that it may start again at once.
     ReleaseSlot();
     if (FinishWith(status)) {
@@ -162,13 +175,27 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
 
   // Runs on the training pool. The slot stays taken while the run lasts (even if the call ends
   // first) and is given back before the outcome is sent, so that a client may start its next
-  // training as soon as it has seen the status of this one.
+  // training as soon as it has seen the status of this one. Whatever fails ends this call only.
   void Train() {
+    try {
+      TrainAndStore();
+    } catch (const std::exception& e) {
+      spdlog::error("event=train_internal_error model_id={} seed={} error={}",
+                    LogValue(request_.model_id()), request_.params().gmm.seed, LogValue(e.what()));
+      Fail(grpc::Status(grpc::StatusCode::INTERNAL,
+                        Bounded(std::string("training failed: ") + e.what())));
+    }
+    ReleaseSlot();
+  }
+
+  void TrainAndStore() {
     if (cancelled_ || finishing()) return;
     const int total = static_cast<int>(request_.library().classes.size());
     std::shared_ptr<const model::MotionModel> trained;
+    model::TrainingParams params = request_.params();
+    params.cancel = &cancelled_;  // the call's end (client gone, deadline, shutdown) stops the run
     try {
-      trained = model::TrainMotionModel(request_.library(), request_.params(),
+      trained = model::TrainMotionModel(request_.library(), params,
                                         [this](int done, int all, const std::string& what) {
                                           v1::TrainModelResponse progress;
                                           v1::TrainingProgress* p = progress.mutable_progress();
@@ -179,14 +206,18 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
                                           p->set_last_class(what);
                                           SendLatest(std::move(progress));
                                         });
+    } catch (const Cancelled&) {
+      spdlog::info("event=train_cancelled model_id={} ms={:.0f}", LogValue(request_.model_id()),
+                   MillisSince(start_));
+      return;
     } catch (const std::invalid_argument& e) {
       return Fail(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
-                               std::string("the library cannot be trained: ") + e.what()));
+                               Bounded(std::string("the library cannot be trained: ") + e.what())));
     } catch (const std::exception& e) {
       spdlog::error("event=train_internal_error model_id={} seed={} error={}",
                     LogValue(request_.model_id()), request_.params().gmm.seed, LogValue(e.what()));
-      return Fail(
-          grpc::Status(grpc::StatusCode::INTERNAL, std::string("training failed: ") + e.what()));
+      return Fail(grpc::Status(grpc::StatusCode::INTERNAL,
+                               Bounded(std::string("training failed: ") + e.what())));
     }
     if (cancelled_ || finishing()) {
       spdlog::info("event=train_discarded model_id={} reason=call_ended",
@@ -277,45 +308,55 @@ void ModelServiceImpl::BeginShutdown() {
   }
 }
 
+template <class Request, class Response, class Body>
+grpc::ServerUnaryReactor* ModelServiceImpl::AnswerNow(const char* method, bool writes,
+                                                      grpc::CallbackServerContext* context,
+                                                      const grpc::ByteBuffer* request,
+                                                      grpc::ByteBuffer* response,
+                                                      const Body& body) {
+  return ServeUnary<Request, Response>(
+      context, request, response,
+      [this, method, writes, &body](const std::shared_ptr<UnaryCall<Request, Response>>& call) {
+        const Clock::time_point start = Clock::now();
+        CallCounter::Scope counted = calls_.Enter();
+        grpc::Status status = writes ? WriteAvailability() : Availability();
+        if (status.ok()) status = body(call->request, &call->response);
+        LogCall(method, status, start, ModelIdOf(call->request));
+        call->Finish(status);
+      });
+}
+
 grpc::ServerUnaryReactor* ModelServiceImpl::ListModels(grpc::CallbackServerContext* context,
-                                                       const v1::ListModelsRequest* /*request*/,
-                                                       v1::ListModelsResponse* response) {
-  const Clock::time_point start = Clock::now();
-  CallCounter::Scope call = calls_.Enter();
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  grpc::Status status = Availability();
-  if (status.ok()) {
-    for (const StoredModel& m : store_->List()) ToProto(m, response->add_models());
-  }
-  LogCall("ListModels", status, start, "");
-  reactor->Finish(status);
-  return reactor;
+                                                       const grpc::ByteBuffer* request,
+                                                       grpc::ByteBuffer* response) {
+  return AnswerNow<v1::ListModelsRequest, v1::ListModelsResponse>(
+      "ListModels", /*writes=*/false, context, request, response,
+      [this](const v1::ListModelsRequest&, v1::ListModelsResponse* out) {
+        for (const StoredModel& m : store_->List()) ToProto(m, out->add_models());
+        return grpc::Status::OK;
+      });
 }
 
 grpc::ServerUnaryReactor* ModelServiceImpl::GetModel(grpc::CallbackServerContext* context,
-                                                     const v1::GetModelRequest* request,
-                                                     v1::GetModelResponse* response) {
-  const Clock::time_point start = Clock::now();
-  CallCounter::Scope call = calls_.Enter();
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  grpc::Status status = Availability();
-  if (status.ok()) status = CheckId(request->model_id(), "model_id");
-  if (status.ok()) {
-    const std::optional<StoredModel> m = store_->Find(request->model_id());
-    if (m) {
-      ToProto(*m, response->mutable_model());
-    } else {
-      status = grpc::Status(grpc::StatusCode::NOT_FOUND,
-                            "model '" + request->model_id() + "' not found");
-    }
-  }
-  LogCall("GetModel", status, start, request->model_id());
-  reactor->Finish(status);
-  return reactor;
+                                                     const grpc::ByteBuffer* request,
+                                                     grpc::ByteBuffer* response) {
+  return AnswerNow<v1::GetModelRequest, v1::GetModelResponse>(
+      "GetModel", /*writes=*/false, context, request, response,
+      [this](const v1::GetModelRequest& r, v1::GetModelResponse* out) {
+        grpc::Status status = CheckId(r.model_id(), "model_id");
+        if (!status.ok()) return status;
+        const std::optional<StoredModel> m = store_->Find(r.model_id());
+        if (!m) {
+          return grpc::Status(grpc::StatusCode::NOT_FOUND,
+                              "model '" + r.model_id() + "' not found");
+        }
+        ToProto(*m, out->mutable_model());
+        return grpc::Status::OK;
+      });
 }
 
-grpc::ServerBidiReactor<v1::TrainModelRequest, v1::TrainModelResponse>*
-ModelServiceImpl::TrainModel(grpc::CallbackServerContext* context) {
+grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* ModelServiceImpl::TrainModel(
+    grpc::CallbackServerContext* context) {
   auto stream = std::make_shared<TrainStream>(context, this);
   {
     std::lock_guard<std::mutex> lock(streams_mutex_);
@@ -338,7 +379,7 @@ grpc::Status ModelServiceImpl::Upload(const v1::UploadModelRequest& request,
     spdlog::error("event=upload_internal_error model_id={} error={}", LogValue(request.model_id()),
                   LogValue(e.what()));
     return grpc::Status(grpc::StatusCode::INTERNAL,
-                        std::string("bundle check failed: ") + e.what());
+                        Bounded(std::string("bundle check failed: ") + e.what()));
   } catch (const std::exception& e) {
     return InvalidField("bundle", e.what());
   }
@@ -359,56 +400,61 @@ grpc::Status ModelServiceImpl::Upload(const v1::UploadModelRequest& request,
 }
 
 grpc::ServerUnaryReactor* ModelServiceImpl::UploadModel(grpc::CallbackServerContext* context,
-                                                        const v1::UploadModelRequest* request,
-                                                        v1::UploadModelResponse* response) {
-  const Clock::time_point start = Clock::now();
-  CallCounter::Scope call = calls_.Enter();
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  grpc::Status status = WriteAvailability();
-  if (status.ok() && !request->model_id().empty())
-    status = CheckId(request->model_id(), "model_id");
-  if (status.ok() && request->bundle().empty()) status = InvalidField("bundle", "required");
-  if (status.ok() && !request->model_id().empty() && store_->Contains(request->model_id())) {
-    status = grpc::Status(grpc::StatusCode::ALREADY_EXISTS,
-                          "model '" + request->model_id() + "' already exists");
-  }
-  if (!status.ok()) {
-    LogCall("UploadModel", status, start, request->model_id());
-    reactor->Finish(status);
-    return reactor;
-  }
-  // Parsing and the fsync'ed write may take a while: keep them off gRPC's callback threads.
-  auto held = std::make_shared<CallCounter::Scope>(std::move(call));
-  const bool queued = io_pool_->TrySubmit([this, reactor, request, response, start, held] {
-    const grpc::Status result = Upload(*request, response);
-    LogCall("UploadModel", result, start, request->model_id());
-    reactor->Finish(result);
-  });
-  if (!queued) {
-    status = grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                          "server busy: too many uploads in progress");
-    LogCall("UploadModel", status, start, request->model_id());
-    reactor->Finish(status);
-  }
-  return reactor;
+                                                        const grpc::ByteBuffer* request,
+                                                        grpc::ByteBuffer* response) {
+  using Call = UnaryCall<v1::UploadModelRequest, v1::UploadModelResponse>;
+  return ServeUnary<v1::UploadModelRequest, v1::UploadModelResponse>(
+      context, request, response, [this](const std::shared_ptr<Call>& call) {
+        const Clock::time_point start = Clock::now();
+        CallCounter::Scope counted = calls_.Enter();
+        const v1::UploadModelRequest& r = call->request;
+        grpc::Status status = WriteAvailability();
+        if (status.ok() && !r.model_id().empty()) status = CheckId(r.model_id(), "model_id");
+        if (status.ok() && r.bundle().empty()) status = InvalidField("bundle", "required");
+        if (status.ok() && !r.model_id().empty() && store_->Contains(r.model_id())) {
+          status = grpc::Status(grpc::StatusCode::ALREADY_EXISTS,
+                                "model '" + r.model_id() + "' already exists");
+        }
+        if (!status.ok()) {
+          LogCall("UploadModel", status, start, r.model_id());
+          return call->Finish(status);
+        }
+        // Parsing and the fsync'ed write may take a while: keep them off gRPC's callback threads.
+        auto held = std::make_shared<CallCounter::Scope>(std::move(counted));
+        const bool queued = io_pool_->TrySubmit([this, call, start, held] {
+          grpc::Status result;
+          try {
+            result = Upload(call->request, &call->response);
+          } catch (const std::exception& e) {  // an I/O or allocation failure: this call only
+            spdlog::error("event=upload_internal_error model_id={} error={}",
+                          LogValue(call->request.model_id()), LogValue(e.what()));
+            result = grpc::Status(grpc::StatusCode::INTERNAL,
+                                  Bounded(std::string("upload failed: ") + e.what()));
+          }
+          LogCall("UploadModel", result, start, call->request.model_id());
+          call->Finish(result);
+        });
+        if (!queued) {
+          status = grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                                "server busy: too many uploads in progress");
+          LogCall("UploadModel", status, start, r.model_id());
+          call->Finish(status);
+        }
+      });
 }
 
 grpc::ServerUnaryReactor* ModelServiceImpl::DeleteModel(grpc::CallbackServerContext* context,
-                                                        const v1::DeleteModelRequest* request,
-                                                        v1::DeleteModelResponse* /*response*/) {
-  const Clock::time_point start = Clock::now();
-  CallCounter::Scope call = calls_.Enter();
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  grpc::Status status = WriteAvailability();
-  if (status.ok()) status = CheckId(request->model_id(), "model_id");
-  if (status.ok()) {
-    const StoreResult removed = store_->Remove(request->model_id());
-    status = FromStoreResult(removed);
-    if (status.ok()) spdlog::info("event=model_deleted model_id={}", LogValue(request->model_id()));
-  }
-  LogCall("DeleteModel", status, start, request->model_id());
-  reactor->Finish(status);
-  return reactor;
+                                                        const grpc::ByteBuffer* request,
+                                                        grpc::ByteBuffer* response) {
+  return AnswerNow<v1::DeleteModelRequest, v1::DeleteModelResponse>(
+      "DeleteModel", /*writes=*/true, context, request, response,
+      [this](const v1::DeleteModelRequest& r, v1::DeleteModelResponse*) {
+        const grpc::Status valid = CheckId(r.model_id(), "model_id");
+        if (!valid.ok()) return valid;
+        const grpc::Status status = FromStoreResult(store_->Remove(r.model_id()));
+        if (status.ok()) spdlog::info("event=model_deleted model_id={}", LogValue(r.model_id()));
+        return status;
+      });
 }
 
 }  // namespace foresight::server

@@ -25,7 +25,15 @@ struct ModelServiceOptions {
 // they are cheap (list, get, delete) and on `io_pool` when they parse or write bundles (upload);
 // TrainModel streams are validated on gRPC's threads and trained on `training_pool`, which must
 // have at least options.max_trainings threads. Thread-safe.
-class ModelServiceImpl final : public v1::ModelService::CallbackService {
+// Every method is registered raw (bytes in, bytes out) so that the server parses the messages
+// itself and answers a malformed one with INVALID_ARGUMENT (unary_call.h, bidi_stream.h).
+using ModelServiceBase = v1::ModelService::WithRawCallbackMethod_ListModels<
+    v1::ModelService::WithRawCallbackMethod_GetModel<
+        v1::ModelService::WithRawCallbackMethod_TrainModel<
+            v1::ModelService::WithRawCallbackMethod_UploadModel<
+                v1::ModelService::WithRawCallbackMethod_DeleteModel<v1::ModelService::Service>>>>>;
+
+class ModelServiceImpl final : public ModelServiceBase {
  public:
   ModelServiceImpl(ModelStore* store, WorkerPool* io_pool, WorkerPool* training_pool,
                    ModelServiceOptions options);
@@ -43,19 +51,19 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
   [[nodiscard]] int active_calls() const { return calls_.active(); }
 
   grpc::ServerUnaryReactor* ListModels(grpc::CallbackServerContext* context,
-                                       const v1::ListModelsRequest* request,
-                                       v1::ListModelsResponse* response) override;
+                                       const grpc::ByteBuffer* request,
+                                       grpc::ByteBuffer* response) override;
   grpc::ServerUnaryReactor* GetModel(grpc::CallbackServerContext* context,
-                                     const v1::GetModelRequest* request,
-                                     v1::GetModelResponse* response) override;
-  grpc::ServerBidiReactor<v1::TrainModelRequest, v1::TrainModelResponse>* TrainModel(
+                                     const grpc::ByteBuffer* request,
+                                     grpc::ByteBuffer* response) override;
+  grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* TrainModel(
       grpc::CallbackServerContext* context) override;
   grpc::ServerUnaryReactor* UploadModel(grpc::CallbackServerContext* context,
-                                        const v1::UploadModelRequest* request,
-                                        v1::UploadModelResponse* response) override;
+                                        const grpc::ByteBuffer* request,
+                                        grpc::ByteBuffer* response) override;
   grpc::ServerUnaryReactor* DeleteModel(grpc::CallbackServerContext* context,
-                                        const v1::DeleteModelRequest* request,
-                                        v1::DeleteModelResponse* response) override;
+                                        const grpc::ByteBuffer* request,
+                                        grpc::ByteBuffer* response) override;
 
  private:
   friend class TrainStream;
@@ -67,6 +75,13 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
   // A training slot, released when the last holder drops it; null when all are taken.
   [[nodiscard]] std::shared_ptr<void> AcquireTrainingSlot();
   grpc::Status Upload(const v1::UploadModelRequest& request, v1::UploadModelResponse* response);
+  // Serves a unary call answered on gRPC's thread: counted, UNAVAILABLE while the service is
+  // (WriteAvailability for a call that `writes`), else body(request, &response)'s status; logged.
+  template <class Request, class Response, class Body>
+  grpc::ServerUnaryReactor* AnswerNow(const char* method, bool writes,
+                                      grpc::CallbackServerContext* context,
+                                      const grpc::ByteBuffer* request, grpc::ByteBuffer* response,
+                                      const Body& body);
 
   ModelStore* const store_;
   WorkerPool* const io_pool_;

@@ -17,6 +17,7 @@
 #include "server/session_convert.h"
 #include "server/session_resume.h"
 #include "server/session_stream.h"
+#include "server/unary_call.h"
 
 namespace foresight::server {
 
@@ -64,7 +65,15 @@ void Ticker::Run() {
     due_.erase(due_.begin());
     lock.unlock();
     std::optional<Clock::time_point> next;
-    if (std::shared_ptr<SessionStream> session = weak.lock()) next = session->OnTimer(due);
+    if (std::shared_ptr<SessionStream> session = weak.lock()) {
+      try {
+        next = session->OnTimer(due);
+      } catch (const std::exception& e) {
+        // This session stops ticking; the thread goes on for every other one.
+        session->Fail(grpc::Status(grpc::StatusCode::INTERNAL,
+                                   Bounded(std::string("tick timer failed: ") + e.what())));
+      }
+    }
     lock.lock();
     if (next && !stop_) due_.emplace(*next, std::move(weak));
   }
@@ -169,7 +178,7 @@ std::chrono::steady_clock::duration PlanningServiceImpl::SessionAgeLimit() {
       std::chrono::duration<double>(options_.max_session_age * jitter));
 }
 
-grpc::ServerBidiReactor<v1::SessionRequest, v1::SessionResponse>* PlanningServiceImpl::Session(
+grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* PlanningServiceImpl::Session(
     grpc::CallbackServerContext* context) {
   auto stream = std::make_shared<SessionStream>(context, this);
   {
@@ -182,110 +191,131 @@ grpc::ServerBidiReactor<v1::SessionRequest, v1::SessionResponse>* PlanningServic
 }
 
 grpc::ServerUnaryReactor* PlanningServiceImpl::GetOccupancy(grpc::CallbackServerContext* context,
-                                                            const v1::GetOccupancyRequest* request,
-                                                            v1::GetOccupancyResponse* response) {
-  CallCounter::Scope call = calls_.Enter();
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+                                                            const grpc::ByteBuffer* request,
+                                                            grpc::ByteBuffer* response) {
+  return ServeUnary<v1::GetOccupancyRequest, v1::GetOccupancyResponse>(
+      context, request, response,
+      [this](const std::shared_ptr<OccupancyCall>& call) { ServeOccupancy(call); });
+}
+
+void PlanningServiceImpl::ServeOccupancy(const std::shared_ptr<OccupancyCall>& call) {
+  CallCounter::Scope counted = calls_.Enter();
+  const v1::GetOccupancyRequest* request = &call->request;
   grpc::Status status = Availability();
   OctomapChoice choice;
   if (status.ok()) {
     status = ParseOctomapChoice(request->format(), request->occupancy_threshold(), "", &choice);
     if (status.ok() && request->session_id().empty())
       status = InvalidField("session_id", "required");
+    if (status.ok() && request->session_id().size() > kMaxEchoBytes) {
+      // Session ids are "s-" and 16 hex digits; a long one is echoed by nothing.
+      status =
+          InvalidField("session_id", "at most " + std::to_string(kMaxEchoBytes) + " bytes, got " +
+                                         std::to_string(request->session_id().size()));
+    }
   }
   std::optional<SessionStream::OccupancyExport> current;
   if (status.ok()) {
     std::shared_ptr<SessionStream> session = FindSession(request->session_id());
     if (!session || session->finishing()) {
       status = grpc::Status(grpc::StatusCode::NOT_FOUND,
-                            "no live session '" + request->session_id() + "'");
+                            "no live session " + Quoted(request->session_id()));
     } else {
       current = session->CurrentOccupancy();
-      if (!current)
-        status = FailedPrecondition("session '" + request->session_id() + "' has not ticked yet");
+      if (!current) {
+        status =
+            FailedPrecondition("session " + Quoted(request->session_id()) + " has not ticked yet");
+      }
     }
   }
-  if (!status.ok()) {
-    reactor->Finish(status);
-    return reactor;
-  }
-  auto held = std::make_shared<CallCounter::Scope>(std::move(call));
-  const bool queued = io_pool_->TrySubmit([reactor, response, current, choice, held] {
+  if (!status.ok()) return call->Finish(status);
+  auto held = std::make_shared<CallCounter::Scope>(std::move(counted));
+  const bool queued = io_pool_->TrySubmit([call, current, choice, held] {
+    v1::GetOccupancyResponse* response = &call->response;
     grpc::Status result;
     try {
       ExportOctomap(current->grid, *current->snapshot, current->tick, choice, response);
     } catch (const std::exception& e) {
       result = grpc::Status(grpc::StatusCode::INTERNAL,
-                            std::string("octomap export failed: ") + e.what());
+                            Bounded(std::string("octomap export failed: ") + e.what()));
     }
-    reactor->Finish(result);
+    call->Finish(result);
   });
   if (!queued) {
-    reactor->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                                 "server busy: too many uploads or exports in progress"));
+    call->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                              "server busy: too many uploads or exports in progress"));
   }
-  return reactor;
 }
 
-grpc::ServerUnaryReactor* PlanningServiceImpl::OnIoPool(grpc::CallbackServerContext* context,
-                                                        std::function<grpc::Status()> work) {
-  auto held = std::make_shared<CallCounter::Scope>(calls_.Enter());
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  const grpc::Status available = Availability();
-  if (!available.ok()) {
-    reactor->Finish(available);
-    return reactor;
-  }
-  const bool queued = io_pool_->TrySubmit([reactor, work = std::move(work), held] {
-    grpc::Status status;
-    try {
-      status = work();
-    } catch (const std::exception& e) {
-      status = grpc::Status(grpc::StatusCode::INTERNAL, e.what());
-    }
-    reactor->Finish(status);
-  });
-  if (!queued) {
-    reactor->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                                 "server busy: too many uploads or exports in progress"));
-  }
-  return reactor;
+template <class Request, class Response>
+grpc::ServerUnaryReactor* PlanningServiceImpl::OnIoPool(
+    grpc::CallbackServerContext* context, const grpc::ByteBuffer* request_bytes,
+    grpc::ByteBuffer* response_bytes,
+    std::function<grpc::Status(const Request&, Response*)> work) {
+  using Call = UnaryCall<Request, Response>;
+  return ServeUnary<Request, Response>(
+      context, request_bytes, response_bytes,
+      [this, work = std::move(work)](const std::shared_ptr<Call>& call) {
+        auto held = std::make_shared<CallCounter::Scope>(calls_.Enter());
+        const grpc::Status available = Availability();
+        if (!available.ok()) return call->Finish(available);
+        const bool queued = io_pool_->TrySubmit([call, work, held] {
+          grpc::Status status;
+          try {
+            status = work(call->request, &call->response);
+          } catch (const std::exception& e) {
+            spdlog::error("event=handler_failed method={} error={}",
+                          Request::descriptor()->name(), LogValue(e.what()));
+            status = grpc::Status(grpc::StatusCode::INTERNAL,
+                                  Bounded(std::string("internal error: ") + e.what()));
+          }
+          call->Finish(status);
+        });
+        if (!queued) {
+          call->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                                    "server busy: too many uploads or exports in progress"));
+        }
+      });
 }
 
 grpc::ServerUnaryReactor* PlanningServiceImpl::ListScenes(grpc::CallbackServerContext* context,
-                                                          const v1::ListScenesRequest* /*request*/,
-                                                          v1::ListScenesResponse* response) {
-  return OnIoPool(context, [this, response] {
-    for (const std::string& id : scenes_->ListIds()) {
-      try {
-        const SceneStore::SceneFile file = scenes_->Load(id);  // before add_scenes: may throw
-        ToProto(file.scene, id, response->add_scenes());
-      } catch (const std::exception& e) {  // a file that does not load is listed as such
-        v1::UnreadableScene* u = response->add_unreadable();
-        u->set_scene_id(id);
-        u->set_reason(e.what());
-      }
-    }
-    return grpc::Status::OK;
-  });
+                                                          const grpc::ByteBuffer* request,
+                                                          grpc::ByteBuffer* response) {
+  return OnIoPool<v1::ListScenesRequest, v1::ListScenesResponse>(
+      context, request, response,
+      [this](const v1::ListScenesRequest& /*request*/, v1::ListScenesResponse* out) {
+        for (const std::string& id : scenes_->ListIds()) {
+          try {
+            const SceneStore::SceneFile file = scenes_->Load(id);  // before add_scenes: may throw
+            ToProto(file.scene, id, out->add_scenes());
+          } catch (const std::exception& e) {  // a file that does not load is listed as such
+            v1::UnreadableScene* u = out->add_unreadable();
+            u->set_scene_id(id);
+            u->set_reason(Bounded(e.what()));
+          }
+        }
+        return grpc::Status::OK;
+      });
 }
 
 grpc::ServerUnaryReactor* PlanningServiceImpl::GetScene(grpc::CallbackServerContext* context,
-                                                        const v1::GetSceneRequest* request,
-                                                        v1::GetSceneResponse* response) {
-  return OnIoPool(context, [this, request, response] {
-    try {
-      SceneStore::SceneFile file = scenes_->Load(request->scene_id());
-      v1::Scene* scene = response->mutable_scene();
-      ToProto(file.scene, request->scene_id(), scene);
-      scene->set_json(std::move(file.json));
-      return grpc::Status::OK;
-    } catch (const SceneNotFound& e) {
-      return grpc::Status(grpc::StatusCode::NOT_FOUND, e.what());
-    } catch (const std::invalid_argument& e) {  // a malformed id or file (a bug is INTERNAL)
-      return InvalidField("scene_id", e.what());
-    }
-  });
+                                                        const grpc::ByteBuffer* request,
+                                                        grpc::ByteBuffer* response) {
+  return OnIoPool<v1::GetSceneRequest, v1::GetSceneResponse>(
+      context, request, response,
+      [this](const v1::GetSceneRequest& r, v1::GetSceneResponse* out) {
+        try {
+          SceneStore::SceneFile file = scenes_->Load(r.scene_id());
+          v1::Scene* scene = out->mutable_scene();
+          ToProto(file.scene, r.scene_id(), scene);
+          scene->set_json(std::move(file.json));
+          return grpc::Status::OK;
+        } catch (const SceneNotFound& e) {
+          return grpc::Status(grpc::StatusCode::NOT_FOUND, Bounded(e.what()));
+        } catch (const std::invalid_argument& e) {  // a malformed id or file (a bug is INTERNAL)
+          return InvalidField("scene_id", e.what());
+        }
+      });
 }
 
 }  // namespace foresight::server

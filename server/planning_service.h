@@ -17,6 +17,7 @@
 #include "server/scene_store.h"
 #include "server/session_resume.h"
 #include "server/session_settings.h"
+#include "server/unary_call.h"
 #include "server/worker_pool.h"
 
 namespace foresight::server {
@@ -37,6 +38,8 @@ struct PlanningServiceOptions {
   // (each session's limit is drawn within +-10% of it, so sessions started together do not all
   // move at once), s; 0 = sessions never expire.
   double max_session_age = 0.0;
+  // Cap on one tick's planning work, > 0 (see CheckTickWork).
+  double max_tick_work = kDefaultMaxTickWork;
 };
 
 // Wakes TICK_MODE_TIMED sessions on their tick period from one thread. Thread-safe.
@@ -67,7 +70,14 @@ class Ticker {
 // a session's start (scene build) and ticks run on `planning_pool`, one task per session at a
 // time, so a session's ticks never overlap and the pool bounds the planning threads. GetOccupancy
 // serializes on `io_pool`. Thread-safe.
-class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
+// Every method is registered raw so that the server parses the messages itself and answers a
+// malformed one with INVALID_ARGUMENT (unary_call.h, bidi_stream.h).
+using PlanningServiceBase = v1::PlanningService::WithRawCallbackMethod_Session<
+    v1::PlanningService::WithRawCallbackMethod_GetOccupancy<
+        v1::PlanningService::WithRawCallbackMethod_ListScenes<
+            v1::PlanningService::WithRawCallbackMethod_GetScene<v1::PlanningService::Service>>>>;
+
+class PlanningServiceImpl final : public PlanningServiceBase {
  public:
   PlanningServiceImpl(ModelStore* models, SceneStore* scenes, WorkerPool* planning_pool,
                       WorkerPool* io_pool, PlanningServiceOptions options);
@@ -87,21 +97,24 @@ class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
   // Sessions holding a slot.
   [[nodiscard]] int live_sessions() const { return sessions_->load(); }
 
-  grpc::ServerBidiReactor<v1::SessionRequest, v1::SessionResponse>* Session(
+  grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* Session(
       grpc::CallbackServerContext* context) override;
   grpc::ServerUnaryReactor* GetOccupancy(grpc::CallbackServerContext* context,
-                                         const v1::GetOccupancyRequest* request,
-                                         v1::GetOccupancyResponse* response) override;
+                                         const grpc::ByteBuffer* request,
+                                         grpc::ByteBuffer* response) override;
   // The scenes directory: read and parsed on the I/O pool.
   grpc::ServerUnaryReactor* ListScenes(grpc::CallbackServerContext* context,
-                                       const v1::ListScenesRequest* request,
-                                       v1::ListScenesResponse* response) override;
+                                       const grpc::ByteBuffer* request,
+                                       grpc::ByteBuffer* response) override;
   grpc::ServerUnaryReactor* GetScene(grpc::CallbackServerContext* context,
-                                     const v1::GetSceneRequest* request,
-                                     v1::GetSceneResponse* response) override;
+                                     const grpc::ByteBuffer* request,
+                                     grpc::ByteBuffer* response) override;
 
  private:
   friend class SessionStream;
+  using OccupancyCall = UnaryCall<v1::GetOccupancyRequest, v1::GetOccupancyResponse>;
+
+  void ServeOccupancy(const std::shared_ptr<OccupancyCall>& call);
 
   // OK, or UNAVAILABLE while the models load or the server shuts down.
   [[nodiscard]] grpc::Status Availability() const;
@@ -113,10 +126,14 @@ class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
   void Unregister(const std::string& id);
   void UnregisterLive(SessionStream* stream);
   [[nodiscard]] std::shared_ptr<SessionStream> FindSession(const std::string& id);
-  // Finishes `reactor` with what `work` returns, run on the I/O pool (RESOURCE_EXHAUSTED when
-  // the pool's queue is full, UNAVAILABLE while the server loads or shuts down).
-  grpc::ServerUnaryReactor* OnIoPool(grpc::CallbackServerContext* context,
-                                     std::function<grpc::Status()> work);
+  // Parses the raw request, then finishes the call with what work(request, &response) returns,
+  // run on the I/O pool (RESOURCE_EXHAUSTED when the pool's queue is full, UNAVAILABLE while the
+  // server loads or shuts down).
+  template <class Request, class Response>
+  grpc::ServerUnaryReactor* OnIoPool(
+      grpc::CallbackServerContext* context, const grpc::ByteBuffer* request_bytes,
+      grpc::ByteBuffer* response_bytes,
+      std::function<grpc::Status(const Request&, Response*)> work);
   // A new session's age limit: options_.max_session_age within +-10%; zero = none.
   [[nodiscard]] std::chrono::steady_clock::duration SessionAgeLimit();
 

@@ -10,14 +10,18 @@
 #include <vector>
 
 #include "core/planning/scene.h"
+#include "server/errors.h"
 #include "server/model_store.h"
 
 namespace foresight::server {
 namespace {
 
-// Distance-field nodes an inline scene may ask for: 4M floats = 16 MB, far more than a
-// table-top cell needs at a few centimetres.
+// What an inline scene may ask of the server: 4M distance-field nodes (16 MB of floats, far more
+// than a table-top cell needs at a few centimetres), 2000 obstacles and 2e8 primitive-node
+// evaluations (about two seconds of one core; the repository's scenes need about 1e6).
 constexpr int64_t kMaxInlineNodes = int64_t{4} * 1024 * 1024;
+constexpr int64_t kMaxInlineObstacles = 2000;
+constexpr double kMaxInlineWork = 2e8;
 
 }  // namespace
 
@@ -61,24 +65,28 @@ std::shared_ptr<const session::PlanningWorld> SceneStore::GetOrBuild(const std::
 
 std::string SceneStore::PathOf(const std::string& id) const {
   if (!ModelStore::IsValidId(id)) {
-    throw std::invalid_argument("'" + id +
-                                "' is not a valid scene id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
+    throw std::invalid_argument(Quoted(id) +
+                                " is not a valid scene id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
   }
   if (dir_.empty()) {
     throw std::invalid_argument("the server has no scenes directory (--scenes): send scene_json");
   }
-  const std::string path = (std::filesystem::path(dir_) / (id + ".json")).string();
+  const std::string file = id + ".json";
+  const std::string path = (std::filesystem::path(dir_) / file).string();
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) {
-    throw SceneNotFound("unknown scene '" + id + "' (no " + path + ")");
+    // Named as the client names it, not by its path on the server.
+    throw SceneNotFound("unknown scene '" + id + "' (no " + file + " in the scenes directory)");
   }
   return path;
 }
 
 std::shared_ptr<const session::PlanningWorld> SceneStore::FromId(const std::string& id) {
   const std::string path = PathOf(id);
-  return GetOrBuild("id:" + id, false,
-                    [&] { return session::BuildPlanningWorld(planning::LoadScene(path)); });
+  // Messages name the file as the client does, not by its path on the server.
+  return GetOrBuild("id:" + id, false, [&] {
+    return session::BuildPlanningWorld(planning::LoadScene(path, id + ".json"));
+  });
 }
 
 std::vector<std::string> SceneStore::ListIds() const {
@@ -99,25 +107,28 @@ std::vector<std::string> SceneStore::ListIds() const {
 
 SceneStore::SceneFile SceneStore::Load(const std::string& id) const {
   const std::string path = PathOf(id);
+  const std::string file_name = id + ".json";
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::invalid_argument(path + ": cannot open scene file");
+  if (!in) throw std::invalid_argument(file_name + ": cannot open scene file");
   std::ostringstream text;
   text << in.rdbuf();
   SceneFile file;
   file.json = text.str();
-  file.scene = planning::ParseScene(file.json, path, dir_);
+  file.scene = planning::ParseScene(file.json, file_name, dir_, "the scenes directory");
   file.scene.path = path;
   return file;
 }
 
 std::shared_ptr<const session::PlanningWorld> SceneStore::FromJson(const std::string& json,
                                                                    const std::string& source) {
-  // Relative octree paths of an inline scene resolve against the scenes directory.
-  const std::string base = dir_.empty() ? std::string(".") : dir_;
+  // An inline scene's octree files resolve inside the scenes directory (none without one).
   return GetOrBuild("json:" + json, true, [&] {
-    planning::Scene scene = planning::ParseScene(json, source, base);
+    planning::Scene scene = planning::ParseScene(json, source, dir_, "the scenes directory");
     // A client's scene must not make the server build a huge distance field.
-    scene.distance_field.max_nodes = std::min(scene.distance_field.max_nodes, kMaxInlineNodes);
+    planning::DistanceFieldParams& field = scene.distance_field;
+    field.max_nodes = std::min(field.max_nodes, kMaxInlineNodes);
+    field.max_obstacles = std::min(field.max_obstacles, kMaxInlineObstacles);
+    field.max_work = std::min(field.max_work, kMaxInlineWork);
     return session::BuildPlanningWorld(std::move(scene));
   });
 }

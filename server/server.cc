@@ -76,6 +76,8 @@ void ServerOptions::Validate() const {
   if (training_threads < 1)
     fail("--training-threads must be >= 1, got " + std::to_string(training_threads));
   if (max_training_postures < 2) fail("--max-training-postures must be >= 2");
+  if (max_training_memory_mib < 16) fail("--max-training-memory must be >= 16 MiB");
+  if (!(max_tick_work >= 1.0)) fail("--max-tick-work must be >= 1");
   if (max_message_bytes < 1024) fail("--max-message-size must be >= 1024 bytes");
   if (!(keepalive_time >= 1.0 && keepalive_time <= 7200.0))
     fail("--keepalive-time must be in [1, 7200] s");
@@ -106,6 +108,7 @@ ForesightServer::ForesightServer(ServerOptions options)
   m.max_trainings = options_.max_trainings;
   m.training.max_postures = options_.max_training_postures;
   m.training.threads = options_.training_threads;
+  m.training.max_memory_bytes = static_cast<double>(options_.max_training_memory_mib) * 1048576.0;
   model_service_ =
       std::make_unique<ModelServiceImpl>(&store_, io_pool_.get(), training_pool_.get(), m);
   const int planning_threads =
@@ -120,6 +123,7 @@ ForesightServer::ForesightServer(ServerOptions options)
   p.max_tick_time = options_.max_tick_time;
   p.max_resume_poses = options_.max_resume_poses;
   p.max_session_age = options_.max_session_age;
+  p.max_tick_work = options_.max_tick_work;
   planning_service_ = std::make_unique<PlanningServiceImpl>(&store_, &scenes_, planning_pool_.get(),
                                                             io_pool_.get(), p);
 }

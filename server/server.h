@@ -32,11 +32,14 @@ struct ServerOptions {
   int max_trainings = 1;     // concurrent TrainModel calls
   int training_threads = 1;  // threads of one training run
   int64_t max_training_postures = 1000000;  // postures one TrainModel call may send
+  int64_t max_training_memory_mib = 1024;   // memory one TrainModel call may take, MiB
   int max_message_bytes = 64 << 20;         // largest message received or sent, bytes
   double keepalive_time = 20.0;             // s between server keepalive pings on a connection
   double keepalive_timeout = 10.0;          // s to wait for a ping's answer before dropping it
   double shutdown_grace = 3.0;              // s live calls get to end after SIGTERM, then cancelled
-  double max_tick_time = 10.0;              // s, cap on one tick's planning budget, (0, 60]
+  double max_tick_time = kDefaultMaxTickTime;  // s, cap on one tick's planning budget, (0, 60]
+  // Cap on one tick's planning work, iterations x rollouts x waypoints x tasks, > 0.
+  double max_tick_work = kDefaultMaxTickWork;
   // s between scans of models_dir for models other processes added, replaced or deleted (a
   // shared volume), [0, 3600]; 0 = never (the directory is this server's alone). A poll, not
   // inotify: inotify sees no change made through another host's mount of a network volume.

@@ -46,8 +46,8 @@ grpc::Status CheckResume(const v1::SessionResume& resume, const std::string& key
     return InvalidField("start.resume.resume_key",
                         resume.resume_key().empty()
                             ? "required: the SessionStarted.resume_key of the session to continue"
-                            : "'" + resume.resume_key() +
-                                  "' is the key of another model or scene than this start's "
+                            : Quoted(resume.resume_key()) +
+                                  " is the key of another model or scene than this start's "
                                   "(its key is '" +
                                   key + "'): a history only continues the session it came from");
   }

@@ -7,15 +7,21 @@
 #include <string>
 
 #include "core/common/demand.h"
+#include "core/motion/library.h"
 #include "core/motion/trajectory.h"
 #include "core/planning/robot_model.h"
 #include "server/errors.h"
+#include "server/model_store.h"
 
 namespace foresight::server {
 namespace {
 
 constexpr size_t kMaxLabelBytes = 128;
+constexpr size_t kMaxTaskNameBytes = 128;
 constexpr int kMaxTasks = 64;
+// Joint values, rad, and velocities, rad/s: continuous joints may have turned many times, but no
+// arm reaches this.
+constexpr double kMaxJointMagnitude = 1e4;
 
 std::string Str(double v) {
   std::ostringstream s;
@@ -48,7 +54,8 @@ void CheckDouble(bool has, double value, double lo, bool closed, double hi,
   *out = value;
 }
 
-// Finite values, `expected` of them; adds violations under `field`.
+// Finite joint values within +-kMaxJointMagnitude, `expected` of them; adds violations under
+// `field`.
 void CheckVector(const google::protobuf::RepeatedField<double>& values, int expected,
                  const std::string& field, FieldViolations* v) {
   if (values.size() != expected) {
@@ -57,9 +64,18 @@ void CheckVector(const google::protobuf::RepeatedField<double>& values, int expe
     return;
   }
   for (int i = 0; i < values.size(); ++i) {
-    if (!std::isfinite(values[i])) {
-      v->Add(field + "[" + std::to_string(i) + "]", "must be finite, got " + Str(values[i]));
+    if (!(std::abs(values[i]) <= kMaxJointMagnitude)) {
+      v->Add(field + "[" + std::to_string(i) + "]",
+             "must be finite and within +-" + Str(kMaxJointMagnitude) + ", got " + Str(values[i]));
     }
+  }
+}
+
+// A finite session-clock time within +-session::kMaxSessionTime; adds a violation for `field`.
+void CheckTime(double time, const std::string& field, FieldViolations* v) {
+  if (!(std::abs(time) <= session::kMaxSessionTime)) {
+    v->Add(field,
+           "must be finite and within +-" + Str(session::kMaxSessionTime) + " s, got " + Str(time));
   }
 }
 
@@ -77,22 +93,53 @@ std::vector<std::string> RobotJointNames() {
   return names;
 }
 
+double TickWork(const PlannerSettings& planner, int tasks) {
+  const planning::StompParams& p = planner.stomp;
+  return static_cast<double>(p.iterations) * p.rollouts * p.waypoints * tasks;
+}
+
+grpc::Status CheckTickWork(const SessionSettings& settings, int tasks, double max_tick_work) {
+  const double work = TickWork(settings.planner, tasks);
+  if (work <= max_tick_work) return grpc::Status::OK;
+  const planning::StompParams& p = settings.planner.stomp;
+  return InvalidField("start.planner",
+                      "a tick's planning work, iterations x rollouts x waypoints x tasks = " +
+                          std::to_string(p.iterations) + " x " + std::to_string(p.rollouts) +
+                          " x " + std::to_string(p.waypoints) + " x " + std::to_string(tasks) +
+                          " = " + Str(work) + ", exceeds this server's cap of " +
+                          Str(max_tick_work) + " (--max-tick-work): lower one of them");
+}
+
 grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* out,
-                               double max_tick_time) {
-  FORESIGHT_DEMAND(max_tick_time > 0.0);
+                               double max_tick_time, double max_tick_work) {
+  FORESIGHT_DEMAND(max_tick_time > 0.0 && max_tick_work > 0.0);
   FieldViolations v;
   SessionSettings s;
   s.model_id = start.model_id();
-  if (s.model_id.empty()) v.Add("start.model_id", "required");
+  if (s.model_id.empty()) {
+    v.Add("start.model_id", "required");
+  } else if (!ModelStore::IsValidId(s.model_id)) {
+    v.Add("start.model_id",
+          Quoted(s.model_id) + " is not a valid id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
+  }
 
   switch (start.scene_case()) {
     case v1::SessionStart::kSceneId:
       s.scene_id = start.scene_id();
-      if (s.scene_id.empty()) v.Add("start.scene_id", "must not be empty");
+      if (s.scene_id.empty()) {
+        v.Add("start.scene_id", "must not be empty");
+      } else if (!ModelStore::IsValidId(s.scene_id)) {
+        v.Add("start.scene_id",
+              Quoted(s.scene_id) + " is not a valid scene id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
+      }
       break;
     case v1::SessionStart::kSceneJson:
       s.scene_json = start.scene_json();
       if (s.scene_json.empty()) v.Add("start.scene_json", "must not be empty");
+      if (s.scene_json.size() > kMaxSceneJsonBytes) {
+        v.Add("start.scene_json", "at most " + std::to_string(kMaxSceneJsonBytes) + " bytes, got " +
+                                      std::to_string(s.scene_json.size()));
+      }
       break;
     case v1::SessionStart::SCENE_NOT_SET:
       v.Add("start.scene", "one of scene_id or scene_json is required");
@@ -108,8 +155,12 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
     const v1::RobotTask& t = start.tasks(k);
     const std::string field = "start.tasks[" + std::to_string(k) + "]";
     if (t.name().empty()) v.Add(field + ".name", "required");
-    if (!names.insert(t.name()).second)
-      v.Add(field + ".name", "duplicate task name '" + t.name() + "'");
+    if (t.name().size() > kMaxTaskNameBytes) {
+      v.Add(field + ".name", "at most " + std::to_string(kMaxTaskNameBytes) + " bytes, got " +
+                                 std::to_string(t.name().size()));
+    } else if (!names.insert(t.name()).second) {
+      v.Add(field + ".name", "duplicate task name " + Quoted(t.name()));
+    }
     if (t.goal_positions_size() > 0)
       CheckVector(t.goal_positions(), planning::kArmDof, field + ".goal_positions", &v);
     s.tasks.push_back(planning::ReplannerTask{t.name(), ToVector(t.goal_positions())});
@@ -225,6 +276,10 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
   }
 
   if (!v.empty()) return v.ToStatus();
+  if (!s.tasks.empty()) {
+    const grpc::Status work = CheckTickWork(s, static_cast<int>(s.tasks.size()), max_tick_work);
+    if (!work.ok()) return work;
+  }
   *out = std::move(s);
   return grpc::Status::OK;
 }
@@ -279,27 +334,39 @@ v1::PlanStatus ToPlanStatus(planning::StompStatus status) {
 
 grpc::Status CheckPose(const v1::HumanPose& pose, const std::string& field) {
   FieldViolations v;
-  if (!std::isfinite(pose.time()))
-    v.Add(field + ".time", "must be finite, got " + Str(pose.time()));
+  CheckTime(pose.time(), field + ".time", &v);
   if (pose.positions_size() != motion::kHumanDof) {
     v.Add(field + ".positions",
           "must hold the 12 DoF, got " + std::to_string(pose.positions_size()) + " values");
   } else {
+    bool finite = true;
     for (int d = 0; d < motion::kHumanDof; ++d) {
       if (!std::isfinite(pose.positions(d))) {
+        finite = false;
         v.Add(field + ".positions[" + std::to_string(d) + "]",
               std::string(motion::HumanDofNames()[d]) + " must be finite, got " +
                   Str(pose.positions(d)));
       }
     }
+    if (finite) {
+      // One value far outside the human model's range would overflow every class's score.
+      const std::string implausible = motion::ImplausibleReason(
+          Eigen::Map<const Eigen::VectorXd>(pose.positions().data(), motion::kHumanDof));
+      if (!implausible.empty()) v.Add(field + ".positions", implausible);
+    }
   }
+  return v.empty() ? grpc::Status::OK : v.ToStatus();
+}
+
+grpc::Status CheckTickTime(double time, const std::string& field) {
+  FieldViolations v;
+  CheckTime(time, field, &v);
   return v.empty() ? grpc::Status::OK : v.ToStatus();
 }
 
 grpc::Status CheckRobotState(const v1::RobotState& state, const std::string& field) {
   FieldViolations v;
-  if (!std::isfinite(state.time()))
-    v.Add(field + ".time", "must be finite, got " + Str(state.time()));
+  CheckTime(state.time(), field + ".time", &v);
   CheckVector(state.positions(), planning::kArmDof, field + ".positions", &v);
   if (state.velocities_size() != 0)
     CheckVector(state.velocities(), planning::kArmDof, field + ".velocities", &v);

@@ -60,15 +60,33 @@ inline constexpr double kClientModeDefaultTimeLimit = 10.0;
 // The server's default cap on one tick's planning budget (foresight-server --max-tick-time), s.
 inline constexpr double kDefaultMaxTickTime = 10.0;
 
+// The server's default cap on one tick's planning work (foresight-server --max-tick-work), in
+// STOMP waypoint evaluations: iterations x rollouts x waypoints x tasks. At about 1 us per
+// evaluation on a 2020s core (foresight bench tick), a tick at the cap plans in about 50 ms,
+// half the 10 Hz period.
+inline constexpr double kDefaultMaxTickWork = 50000.0;
+
+// One tick's planning work at `planner`'s settings for `tasks` tasks (see kDefaultMaxTickWork).
+[[nodiscard]] double TickWork(const PlannerSettings& planner, int tasks);
+
+// INVALID_ARGUMENT naming start.planner when TickWork(settings.planner, tasks) exceeds
+// `max_tick_work`, saying which settings to lower; OK otherwise. ParseSessionStart applies it to
+// the tasks a start lists; a session whose tasks come from its scene checks it once the scene is
+// known.
+[[nodiscard]] grpc::Status CheckTickWork(const SessionSettings& settings, int tasks,
+                                         double max_tick_work);
+
 // Validates `start` (every field, against the ranges of planning_service.proto) and fills in the
 // defaults. INVALID_ARGUMENT with a google.rpc.BadRequest violation per offending field
 // ("start.planner.waypoints", "start.tasks[1].goal_positions[3]", ...); OK otherwise. Scene and
 // model existence are not checked here (the caller looks them up).
 // max_tick_time (s, > 0) is the server's cap on a tick's planning budget: a larger
-// start.planner.time_limit is refused, and the default budget is at most the cap. It bounds how
-// long one session can hold a planning worker that every other session shares.
+// start.planner.time_limit is refused, and the default budget is at most the cap. max_tick_work
+// (> 0) caps a tick's planning work (CheckTickWork, for the tasks the start lists). Both bound
+// how long one session can hold a planning worker that every other session shares.
 [[nodiscard]] grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* out,
-                                             double max_tick_time = kDefaultMaxTickTime);
+                                             double max_tick_time = kDefaultMaxTickTime,
+                                             double max_tick_work = kDefaultMaxTickWork);
 
 // The settings as the client sees them (SessionStarted fields).
 void ToProto(const PlannerSettings& planner, v1::PlannerParameters* out);
@@ -82,13 +100,23 @@ void ToProto(const OccupancyStreamParams& params, v1::OccupancyStreamOptions* ou
 // rejects), timed out, cancelled.
 [[nodiscard]] v1::PlanStatus ToPlanStatus(planning::StompStatus status);
 
-// INVALID_ARGUMENT naming `field`.positions / .time for a pose with other than 12 values or a
-// non-finite value; OK otherwise.
+// Largest inline scene (start.scene_json), bytes: a table-top cell with hundreds of obstacles
+// takes a few tens of kilobytes.
+inline constexpr size_t kMaxSceneJsonBytes = size_t{1} << 20;
+
+// INVALID_ARGUMENT naming `field`.positions / .time for a pose with other than 12 values, a
+// non-finite value, a value outside the human model's range (motion::ImplausibleReason) or a time
+// that is not finite or beyond +-session::kMaxSessionTime; OK otherwise.
 [[nodiscard]] grpc::Status CheckPose(const v1::HumanPose& pose, const std::string& field);
 
+// INVALID_ARGUMENT naming `field` for a tick time that is not finite or beyond
+// +-session::kMaxSessionTime; OK otherwise.
+[[nodiscard]] grpc::Status CheckTickTime(double time, const std::string& field);
+
 // INVALID_ARGUMENT for a robot state with other than one position per arm joint, a velocity
-// vector of another size, a non-finite value, or joint names that differ from the robot's;
-// OK otherwise (joint limits are the session's to check).
+// vector of another size, a value that is not finite or beyond +-1e4 (rad, rad/s), a time as
+// CheckTickTime refuses, or joint names that differ from the robot's; OK otherwise (joint limits
+// are the session's to check).
 [[nodiscard]] grpc::Status CheckRobotState(const v1::RobotState& state, const std::string& field);
 
 // The robot's joint names, in robot joint order.

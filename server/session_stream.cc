@@ -153,9 +153,8 @@ void SessionStream::OnRequest(const v1::SessionRequest& message) {
                                "clock)"));
       }
       if (message.tick().has_time()) {
-        if (!std::isfinite(message.tick().time())) {
-          return Fail(InvalidField("tick.time", "must be finite"));
-        }
+        const grpc::Status valid = CheckTickTime(message.tick().time(), "tick.time");
+        if (!valid.ok()) return Fail(valid);
         e.time = message.tick().time();
       }
       e.kind = SessionEvent::Kind::kTick;
@@ -182,7 +181,8 @@ void SessionStream::OnRequest(const v1::SessionRequest& message) {
 
 void SessionStream::OnStart(const v1::SessionStart& start) {
   SessionSettings settings;
-  const grpc::Status valid = ParseSessionStart(start, &settings, service_->options_.max_tick_time);
+  const grpc::Status valid = ParseSessionStart(start, &settings, service_->options_.max_tick_time,
+                                               service_->options_.max_tick_work);
   if (!valid.ok()) return Fail(valid);
   std::optional<StoredModel> model = service_->models_->Find(settings.model_id);
   if (!model) {
@@ -347,7 +347,8 @@ void SessionStream::Drain() {
     } catch (const std::exception& ex) {
       spdlog::error("event=session_internal_error session_id={} seed={} error={}",
                     LogValue(id_or_none()), settings_.seed, LogValue(ex.what()));
-      Fail(grpc::Status(grpc::StatusCode::INTERNAL, std::string("planner failure: ") + ex.what()));
+      Fail(grpc::Status(grpc::StatusCode::INTERNAL,
+                        Bounded("session " + id_or_none() + ": planner failure: " + ex.what())));
       continue;  // finishing now: stops draining above
     }
     if (e.kind == SessionEvent::Kind::kTick) {
@@ -390,9 +391,9 @@ void SessionStream::RunStart() {
   } catch (const InternalError& e) {  // a bug met while building the scene, not bad input
     spdlog::error("event=session_internal_error session_id={} stage=scene error={}",
                   LogValue(id_or_none()), LogValue(e.what()));
-    return Fail(
-        grpc::Status(grpc::StatusCode::INTERNAL,
-                     "session " + id_or_none() + ": the scene could not be built: " + e.what()));
+    return Fail(grpc::Status(
+        grpc::StatusCode::INTERNAL,
+        Bounded("session " + id_or_none() + ": the scene could not be built: " + e.what())));
   } catch (const std::exception& e) {  // LoadScene/ParseScene: invalid_argument; I/O: others
     return Fail(InvalidField(by_id ? "start.scene_id" : "start.scene_json", e.what()));
   }
@@ -434,6 +435,11 @@ void SessionStream::RunStart() {
     session_ = std::make_unique<session::PlanningSession>(std::move(config));
   } catch (const std::invalid_argument& e) {
     return Fail(InvalidField("start", e.what()));
+  }
+  if (s.tasks.empty()) {  // the scene's goals: their number is known only now
+    const grpc::Status work = CheckTickWork(s, static_cast<int>(session_->tasks().size()),
+                                            service_->options_.max_tick_work);
+    if (!work.ok()) return Fail(work);
   }
   encoder_.emplace(s.occupancy);
   try {

@@ -19,11 +19,15 @@ namespace foresight::server {
 namespace {
 
 constexpr size_t kMaxNameBytes = 256;
+constexpr double kMiB = 1024.0 * 1024.0;
+
+// What a received library holds per posture: the 12 DoF and the time, doubles, and the
+// trajectory's bookkeeping spread over its postures.
+double LibraryBytes(int64_t postures) {
+  return static_cast<double>(postures) * (motion::kHumanDof + 1) * sizeof(double) * 1.25;
+}
 constexpr size_t kMaxLabelBytes = 1024;
 constexpr int kMaxClasses = 1000;
-// Largest |time| of a posture, s (about 116 days): far beyond any recording, and small enough
-// that the phase normalisation cannot overflow.
-constexpr double kMaxAbsTime = 1e7;
 
 std::string Num(double v) {
   char buf[32];
@@ -60,8 +64,8 @@ grpc::Status TrainingRequest::Start(const v1::TrainModelStart& start) {
   FORESIGHT_DEMAND(!started_);
   FieldViolations violations;
   if (!start.model_id().empty() && !ModelStore::IsValidId(start.model_id())) {
-    violations.Add("start.model_id", "'" + start.model_id() +
-                                         "' is not a valid id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
+    violations.Add("start.model_id", Quoted(start.model_id()) +
+                                         " is not a valid id ([A-Za-z0-9][A-Za-z0-9._-]{0,63})");
   }
   if (start.class_names_size() < 2 || start.class_names_size() > kMaxClasses) {
     violations.Add("start.class_names", "needs 2.." + std::to_string(kMaxClasses) +
@@ -154,6 +158,7 @@ grpc::Status TrainingRequest::Start(const v1::TrainModelStart& start) {
   params_ = p;
   library_ = motion::MotionLibrary{};
   for (const std::string& name : start.class_names()) library_.classes.push_back({name, {}});
+  per_class_.assign(library_.classes.size(), 0);
   library_.synthetic = start.synthetic();
   library_.path = start.library_name().empty() ? "TrainModel RPC" : start.library_name();
   return grpc::Status::OK;
@@ -196,10 +201,10 @@ grpc::Status TrainingRequest::Add(const v1::TrainingTrajectory& t) {
                                              std::to_string(t.times_size()));
     } else {
       for (int i = 0; i < n; ++i) {
-        if (!(std::abs(t.times(i)) <= kMaxAbsTime)) {
-          violations.Add(
-              "trajectory.times[" + std::to_string(i) + "]",
-              "must be finite and within +-" + Num(kMaxAbsTime) + " s, got " + Num(t.times(i)));
+        if (!(std::abs(t.times(i)) <= motion::kMaxLibraryTime)) {
+          violations.Add("trajectory.times[" + std::to_string(i) + "]",
+                         "must be finite and within +-" + Num(motion::kMaxLibraryTime) +
+                             " s, got " + Num(t.times(i)));
           break;
         }
         if (i > 0 && t.times(i) < t.times(i - 1)) {
@@ -222,6 +227,26 @@ grpc::Status TrainingRequest::Add(const v1::TrainingTrajectory& t) {
                             std::to_string(limits_.max_trajectories) + " trajectories and " +
                             std::to_string(limits_.max_postures) + " postures per TrainModel call");
   }
+  {
+    // Refused as soon as it is known, not after the whole library was received.
+    std::vector<int64_t> counts = per_class_;
+    ++counts[static_cast<size_t>(t.class_index())];
+    const double needed =
+        LibraryBytes(postures_ + n) + model::EstimateTrainingBytes(counts, params_);
+    if (needed > limits_.max_memory_bytes) {
+      return ErrorWithReason(
+          grpc::StatusCode::RESOURCE_EXHAUSTED,
+          "library too large to train: " + std::to_string(trajectories_ + 1) + " trajectories at " +
+              std::to_string(params_.samples_per_trajectory) + " samples each with " +
+              std::to_string(params_.gmm.components) + " components need about " +
+              std::to_string(static_cast<int64_t>(needed / kMiB)) +
+              " MiB, more than this server's " +
+              std::to_string(static_cast<int64_t>(limits_.max_memory_bytes / kMiB)) +
+              " MiB per training (--max-training-memory); send fewer trajectories or lower "
+              "start.options.samples_per_trajectory or components",
+          "TRAINING_MEMORY_CAP");
+    }
+  }
 
   motion::Trajectory traj;
   traj.q = Eigen::Map<const Eigen::MatrixXd>(t.positions().data(), motion::kHumanDof, n);
@@ -235,9 +260,14 @@ grpc::Status TrainingRequest::Add(const v1::TrainingTrajectory& t) {
   }
   traj.source = t.source().empty() ? "trajectory " + std::to_string(index) : t.source();
   library_.classes[static_cast<size_t>(t.class_index())].trajectories.push_back(std::move(traj));
+  ++per_class_[static_cast<size_t>(t.class_index())];
   ++trajectories_;
   postures_ += n;
   return grpc::Status::OK;
+}
+
+double TrainingRequest::memory_bytes() const {
+  return LibraryBytes(postures_) + model::EstimateTrainingBytes(per_class_, params_);
 }
 
 grpc::Status TrainingRequest::Complete() const {

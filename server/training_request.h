@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "core/model/training.h"
 #include "core/motion/library.h"
@@ -16,6 +17,9 @@ struct TrainingLimits {
   int64_t max_postures = 1000000;  // postures of all trajectories together
   int max_trajectories = 100000;   // trajectories per library
   int threads = 1;                 // model::TrainingParams::threads of every run
+  // Memory one call may take, bytes: the library as received plus what training it needs
+  // (model::EstimateTrainingBytes), e.g. 1000 trajectories at 10000 samples each need about 12 GB.
+  double max_memory_bytes = 1024.0 * 1024.0 * 1024.0;
 };
 
 // Assembles a motion library and training settings from the messages of one TrainModel stream,
@@ -40,6 +44,8 @@ class TrainingRequest {
   const motion::MotionLibrary& library() const { return library_; }
   int trajectories() const { return trajectories_; }
   int64_t postures() const { return postures_; }
+  // The memory the library received so far and its training need, bytes (see TrainingLimits).
+  [[nodiscard]] double memory_bytes() const;
 
  private:
   TrainingLimits limits_;
@@ -49,6 +55,7 @@ class TrainingRequest {
   motion::MotionLibrary library_;
   int trajectories_ = 0;
   int64_t postures_ = 0;
+  std::vector<int64_t> per_class_;  // trajectories received per class
 };
 
 }  // namespace foresight::server

@@ -22,16 +22,24 @@ WorkerPool::WorkerPool(std::string name, int threads, int max_queued)
 
 WorkerPool::~WorkerPool() { Stop(std::chrono::hours(24 * 365)); }
 
-bool WorkerPool::TrySubmit(std::function<void()> task) {
+bool WorkerPool::TrySubmit(std::function<void()> task) { return Submit(std::move(task), false); }
+
+bool WorkerPool::Submit(std::function<void()> task, bool helper) {
   {
     std::lock_guard<std::mutex> lock(mutex_);
     if (stopping_) return false;
     const int pending_tasks = static_cast<int>(queue_.size()) + running_;
     if (pending_tasks >= static_cast<int>(workers_.size()) + max_queued_) return false;
-    queue_.push_back(std::move(task));
+    queue_.push_back(Task{std::move(task), helper});
+    if (helper) ++queued_helpers_;
   }
   work_cv_.notify_one();
   return true;
+}
+
+bool WorkerPool::OthersWaiting() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return static_cast<int>(queue_.size()) > queued_helpers_;
 }
 
 void WorkerPool::RunBatch(int count, const std::function<void(int)>& job) {
@@ -46,8 +54,10 @@ void WorkerPool::RunBatch(int count, const std::function<void(int)>& job) {
     std::exception_ptr error;
   };
   const auto batch = std::make_shared<Batch>();
-  const auto work = [batch, count, job_ptr = &job] {
+  const auto work = [this, batch, count, job_ptr = &job](bool helper) {
     for (;;) {
+      // A helper leaves the rest of the batch to its caller as soon as others wait for a worker.
+      if (helper && OthersWaiting()) return;
       const int i = batch->next.fetch_add(1);
       if (i >= count) return;
       std::exception_ptr error;
@@ -67,9 +77,9 @@ void WorkerPool::RunBatch(int count, const std::function<void(int)>& job) {
     idle = static_cast<int>(workers_.size()) - static_cast<int>(queue_.size()) - running_;
   }
   for (int h = 0; h < std::min(idle, count - 1); ++h) {
-    if (!TrySubmit(work)) break;
+    if (!Submit([work] { work(true); }, true)) break;
   }
-  work();
+  work(false);
   std::unique_lock<std::mutex> lock(batch->mutex);
   batch->cv.wait(lock, [&] { return batch->finished == count; });
   if (batch->error) std::rethrow_exception(batch->error);
@@ -87,7 +97,8 @@ void WorkerPool::Run() {
       std::unique_lock<std::mutex> lock(mutex_);
       work_cv_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
       if (queue_.empty()) return;  // stopping and drained
-      task = std::move(queue_.front());
+      if (queue_.front().helper) --queued_helpers_;
+      task = std::move(queue_.front().run);
       queue_.pop_front();
       ++running_;
     }

@@ -29,7 +29,9 @@ class WorkerPool {
   // Runs job(i) for every i in [0, count) on the calling thread, helped by workers of this pool
   // that are idle right now, and returns when every job has finished; the first exception a job
   // threw is then rethrown. Never waits for a busy pool: the caller runs whatever no helper has
-  // taken, so it is safe to call from one of this pool's own tasks. Thread-safe.
+  // taken, so it is safe to call from one of this pool's own tasks. A helper takes no further
+  // job once other work is queued: it returns to the queue, so that one caller's large batch
+  // delays other tasks by at most one job. Thread-safe.
   void RunBatch(int count, const std::function<void(int)>& job);
 
   // Stops accepting work and waits up to `timeout` for the queued and running tasks to end.
@@ -44,13 +46,21 @@ class WorkerPool {
 
  private:
   void Run();
+  bool Submit(std::function<void()> task, bool helper);
+  // Whether a task other than a batch helper waits in the queue.
+  [[nodiscard]] bool OthersWaiting() const;
 
+  struct Task {
+    std::function<void()> run;
+    bool helper = false;  // a RunBatch helper
+  };
   const std::string name_;
   const int max_queued_;
   mutable std::mutex mutex_;
   std::condition_variable work_cv_;
   std::condition_variable idle_cv_;
-  std::deque<std::function<void()>> queue_;
+  std::deque<Task> queue_;
+  int queued_helpers_ = 0;
   int running_ = 0;
   bool stopping_ = false;
   bool joined_ = false;

@@ -30,6 +30,7 @@
 #include "core/occupancy/grid_spec.h"
 #include "core/planning/scene.h"
 #include "foresight/v1/planning_service.grpc.pb.h"
+#include "tests/server/raw_call.h"
 #include "tests/server/rpc_errors.h"
 #include "tests/server/server_process.h"
 #include "tests/testing/temp_dir.h"
@@ -41,6 +42,7 @@ using ::testing::ElementsAre;
 using testing::ErrorReason;
 using ::testing::HasSubstr;
 using ::testing::IsSupersetOf;
+using ::testing::Not;
 using testing::ServerProcess;
 using testing::TempDir;
 using testing::ViolationFields;
@@ -1161,7 +1163,8 @@ TEST(PlanningE2e, SessionCapGivesResourceExhausted) {
 
 TEST(PlanningE2e, SigtermEndsLiveSessionsWithUnavailableAndExitsZero) {
   Models models;
-  ServerProcess server(models.dir.path());
+  // Caps raised so that a tick may run for long, as an operator may allow.
+  ServerProcess server(models.dir.path(), {"--max-tick-work", "1e9", "--max-tick-time", "10"});
   ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
   SessionClient timed(server.NewChannel());
   SessionClient client(server.NewChannel());
@@ -1398,6 +1401,229 @@ TEST(PlanningE2e, TheSessionStreamServesItsOwnOctomap) {
   const grpc::Status s = c.Drain();
   EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_THAT(ViolationFields(s), ElementsAre("octomap.occupancy_threshold"));
+  ExpectCleanExit(server);
+}
+
+// ---- Hostile and clumsy clients -----------------------------------------------------------
+
+constexpr char kSessionMethod[] = "/foresight.v1.PlanningService/Session";
+
+// A client scene file: the repository's scene with `obstacles` (JSON array items) added.
+std::string SceneWith(const std::string& obstacles) {
+  std::string scene =
+      testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+  const std::string anchor = "\"obstacles\": [";
+  scene.insert(scene.find(anchor) + anchor.size(), obstacles + ",");
+  return scene;
+}
+
+// Starts a session with `start` and returns how the server ended it (after a tick if it began).
+grpc::Status StartAndClose(const std::shared_ptr<grpc::Channel>& channel,
+                           const v1::SessionStart& start) {
+  SessionClient c(channel);
+  if (!c.Start(start)) return c.Drain();
+  v1::TickUpdate t;
+  if (!c.Tick(&t, 0.0)) return c.Drain();
+  return c.Close();
+}
+
+// One finite pose value of 1e154 once made every class score -inf: the session delivered no
+// tick ever again while its stream stayed open.
+TEST(PlanningE2e, PoseValuesBeyondTheHumanModelEndOnlyTheirSession) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const motion::Trajectory& motion = Shared().library.classes[0].trajectories[0];
+  SessionClient bystander(server.NewChannel());
+  ASSERT_TRUE(bystander.Start(SmallStart(v1::TICK_MODE_CLIENT)));
+  for (const double huge : {1e154, -1e300, 50.0}) {
+    SessionClient c(server.NewChannel());
+    ASSERT_TRUE(c.Start(SmallStart(v1::TICK_MODE_CLIENT)));
+    ASSERT_TRUE(c.Send(PoseRequest(0.0, motion.q.col(0))));
+    Eigen::VectorXd q = motion.q.col(1);
+    q[1] = huge;  // pelvis y, +-10 m in the human model
+    (void)c.Send(PoseRequest(0.1, q));
+    (void)c.Send(TickRequest(0.1));
+    const grpc::Status s = c.Drain();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << huge;
+    EXPECT_THAT(ViolationFields(s), ElementsAre("pose.positions")) << huge;
+  }
+  SessionClient timing(server.NewChannel());
+  ASSERT_TRUE(timing.Start(SmallStart(v1::TICK_MODE_CLIENT)));
+  ASSERT_TRUE(timing.Send(PoseRequest(1e300, motion.q.col(0))));
+  EXPECT_THAT(ViolationFields(timing.Drain()), ElementsAre("pose.time"));
+  v1::TickUpdate t;
+  ASSERT_TRUE(bystander.Tick(&t, 0.0)) << server.log();
+  EXPECT_EQ(t.tick(), 1u);
+  EXPECT_TRUE(bystander.Close().ok());
+  ExpectCleanExit(server);
+}
+
+// One unparseable message mid-stream once passed for the client's half-close: the session ended
+// OK with the later poses and the tick dropped.
+TEST(PlanningE2e, AMalformedMessageMidStreamFailsTheSession) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const motion::Trajectory& motion = Shared().library.classes[0].trajectories[0];
+  testing::RawStream stream(server.channel(), kSessionMethod);
+  ASSERT_TRUE(stream.WriteMessage(StartRequest(SmallStart(v1::TICK_MODE_CLIENT))));
+  ASSERT_TRUE(stream.WriteMessage(PoseRequest(0.0, motion.q.col(0))));
+  ASSERT_TRUE(stream.Write(testing::Bytes("\x12\x05\x0a\xff")));  // a truncated pose
+  (void)stream.WriteMessage(PoseRequest(0.1, motion.q.col(1)));
+  (void)stream.WriteMessage(TickRequest(0.1));
+  std::vector<v1::SessionResponse> responses;
+  const grpc::Status s = stream.Close(&responses);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << s.error_message();
+  EXPECT_EQ(ErrorReason(s), "MALFORMED_MESSAGE");
+  EXPECT_THAT(s.error_message(), HasSubstr("message 3"));
+  for (const v1::SessionResponse& r : responses) EXPECT_FALSE(r.has_tick());
+  // GetOccupancy's body is parsed by the server too.
+  const grpc::Status unary = testing::RawUnaryCall(
+      server.channel(), "/foresight.v1.PlanningService/GetOccupancy", testing::Bytes("\xff"));
+  EXPECT_EQ(unary.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(ErrorReason(unary), "MALFORMED_MESSAGE");
+  ExpectCleanExit(server);
+}
+
+TEST(PlanningE2e, LongIdsAreInvalidArgumentAndLabelsAreEscapedInTheLog) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  v1::GetOccupancyResponse served;
+  const grpc::Status s =
+      GetOccupancy(server.channel(), std::string(10000, 's'), v1::OCTOMAP_FORMAT_BINARY, &served);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << s.error_message();
+  EXPECT_THAT(ViolationFields(s), ElementsAre("session_id"));
+  v1::SessionStart start = SmallStart(v1::TICK_MODE_CLIENT);
+  start.set_model_id(std::string(10000, 'm'));
+  const grpc::Status m = StartAndClose(server.channel(), start);
+  EXPECT_EQ(m.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_LT(m.error_message().size(), 300u);
+
+  start = SmallStart(v1::TICK_MODE_CLIENT);
+  start.set_label("cell\r\x1b[2Jforged event=session_failed");
+  EXPECT_TRUE(StartAndClose(server.channel(), start).ok());
+  const std::string log = server.log();
+  EXPECT_THAT(log, HasSubstr("label=\"cell\\r\\x1b[2Jforged event=session_failed\""));
+  EXPECT_EQ(log.find('\x1b'), std::string::npos);
+  EXPECT_EQ(log.find('\r'), std::string::npos);
+  ExpectCleanExit(server);
+}
+
+// A scene could read any file the server can, and its errors told whether the file existed.
+TEST(PlanningE2e, SceneFilesResolveInsideTheScenesDirectoryOnly) {
+  Models models;
+  TempDir scenes, outside;
+  {
+    octomap::OcTree tree(0.05);
+    tree.updateNode(octomap::point3d(2.0f, 2.0f, 2.0f), true);
+    std::ostringstream bytes;
+    ASSERT_TRUE(tree.writeBinaryConst(bytes));
+    scenes.Write("maps/block.bt", bytes.str());
+    outside.Write("secret.bt", bytes.str());
+    const std::string whole = bytes.str();
+    scenes.Write("maps/cut.bt", whole.substr(0, whole.size() - 2));
+  }
+  ServerProcess server(models.dir.path(), {"--scenes", scenes.path()});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const auto octree = [](const std::string& file) {
+    return "{\"name\": \"map\", \"type\": \"octree\", \"position\": [0, 0, 0], \"file\": \"" +
+           file + "\"}";
+  };
+  v1::SessionStart start = SmallStart(v1::TICK_MODE_CLIENT);
+  start.set_scene_json(SceneWith(octree("maps/block.bt")));
+  EXPECT_TRUE(StartAndClose(server.channel(), start).ok()) << server.log();
+
+  std::vector<std::string> messages;
+  for (const std::string& file :
+       {outside.File("secret.bt"), outside.File("missing.bt"), std::string("/etc/hostname"),
+        std::string("../secret.bt"), std::string("maps/../../secret.bt")}) {
+    start.set_scene_json(SceneWith(octree(file)));
+    const grpc::Status s = StartAndClose(server.channel(), start);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << file;
+    EXPECT_THAT(ViolationFields(s), ElementsAre("start.scene_json")) << file;
+    EXPECT_THAT(s.error_message(),
+                HasSubstr("must be a relative path inside the scenes directory"));
+    EXPECT_THAT(s.error_message(), Not(HasSubstr(scenes.path())));
+    EXPECT_THAT(s.error_message(), Not(HasSubstr("not found")));
+  }
+  // Inside the directory: a missing file is named as the scene names it, a damaged one refused.
+  start.set_scene_json(SceneWith(octree("maps/none.bt")));
+  grpc::Status s = StartAndClose(server.channel(), start);
+  EXPECT_THAT(s.error_message(), HasSubstr("'maps/none.bt' not found in the scenes directory"));
+  start.set_scene_json(SceneWith(octree("maps/cut.bt")));
+  s = StartAndClose(server.channel(), start);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("octree 'maps/cut.bt'"));
+  EXPECT_THAT(s.error_message(), HasSubstr("truncated"));
+  EXPECT_THAT(s.error_message(), Not(HasSubstr(scenes.path())));
+  ExpectCleanExit(server);
+}
+
+// A cylinder of radius 1e308 was ignored, a field of 1 m over +-1e12 m lost every obstacle, and
+// 20k boxes within 5 m of everything held a planning worker for minutes.
+TEST(PlanningE2e, AbsurdAndCostlyInlineScenesAreRefusedBeforeAnyBuild) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  v1::SessionStart start = SmallStart(v1::TICK_MODE_CLIENT);
+  start.set_scene_json(SceneWith(
+      "{\"name\": \"huge\", \"type\": \"cylinder\", \"position\": [0, 0, 0], \"radius\": 1e308, "
+      "\"length\": 1}"));
+  grpc::Status s = StartAndClose(server.channel(), start);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("/obstacles/0/radius"));
+
+  std::string wide = SceneWith(
+      "{\"name\": \"box\", \"type\": \"box\", \"position\": [0, 0, 0], \"size\": [1, 1, 1]}");
+  const std::string field = "\"distance_field\": {\"resolution\": 0.03, \"max_distance\": 0.5}";
+  ASSERT_NE(wide.find(field), std::string::npos);
+  wide.replace(wide.find(field), field.size(),
+               "\"distance_field\": {\"resolution\": 1, \"min\": [-1e12, -1e12, -1e12], "
+               "\"max\": [1e12, 1e12, 1e12]}");
+  start.set_scene_json(wide);
+  s = StartAndClose(server.channel(), start);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("/distance_field/min/0"));
+
+  std::string boxes;
+  for (int i = 0; i < 4000; ++i) {
+    if (i > 0) boxes += ",";
+    boxes += "{\"name\": \"b" + std::to_string(i) +
+             "\", \"type\": \"box\", \"position\": [0.4, 0, 0.8], \"size\": [0.01, 0.01, 0.01]}";
+  }
+  std::string costly = SceneWith(boxes);
+  costly.replace(costly.find(field), field.size(),
+                 "\"distance_field\": {\"resolution\": 0.03, \"max_distance\": 5}");
+  start.set_scene_json(costly);
+  s = StartAndClose(server.channel(), start);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), ::testing::AnyOf(HasSubstr("primitive-node evaluations"),
+                                                  HasSubstr("obstacles exceed the limit")));
+  start.set_scene_json(std::string(2 << 20, ' '));
+  s = StartAndClose(server.channel(), start);
+  EXPECT_THAT(ViolationFields(s), ElementsAre("start.scene_json"));
+  // The server is unharmed.
+  EXPECT_TRUE(StartAndClose(server.channel(), SmallStart(v1::TICK_MODE_CLIENT)).ok());
+  ExpectCleanExit(server);
+}
+
+// A start that lists no tasks plans every goal of its scene: the cap counts those too.
+TEST(PlanningE2e, TheTickWorkCapCountsTheScenesGoalsWhenNoTaskIsListed) {
+  Models models;
+  // SmallStart: 24 waypoints x 5 iterations x 6 rollouts = 720 per task; the scene has 2 goals.
+  ServerProcess server(models.dir.path(), {"--max-tick-work", "1000"});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  grpc::Status s = StartAndClose(server.channel(), SmallStart(v1::TICK_MODE_CLIENT));
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << s.error_message();
+  EXPECT_THAT(ViolationFields(s), ElementsAre("start.planner"));
+  EXPECT_THAT(s.error_message(), HasSubstr("--max-tick-work"));
+  v1::SessionStart one = SmallStart(v1::TICK_MODE_CLIENT);
+  one.add_tasks()->set_name("cup1");
+  s = StartAndClose(server.channel(), one);
+  EXPECT_TRUE(s.ok()) << s.error_message();
+  ExpectCleanExit(server);
 }
 
 // A keypoint pose: every joint of `set` that stands for a point of the model, where a person

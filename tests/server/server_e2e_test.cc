@@ -35,6 +35,7 @@
 #include "foresight/v1/model_service.grpc.pb.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
+#include "tests/server/raw_call.h"
 #include "tests/server/rpc_errors.h"
 #include "tests/server/server_process.h"
 #include "tests/testing/temp_dir.h"
@@ -1100,6 +1101,150 @@ TEST(ServerE2e, TrainModelTakesTheCliClassifierChoices) {
   ExpectTheRpcTrainsTheCliBundle({"--no-calibrate", "--hand-weight", "0"}, no_hand, &m);
   EXPECT_DOUBLE_EQ(m.classifier().hand_weight(), 0.0);
   EXPECT_EQ(m.classifier().hand_components(), 0) << "no hand expert";
+}
+
+}  // namespace
+}  // namespace foresight
+
+namespace foresight {
+namespace {
+
+constexpr char kTrainMethod[] = "/foresight.v1.ModelService/TrainModel";
+
+// One unparseable message in the middle of a TrainModel stream once passed for the client's
+// half-close: the call returned OK with a model trained on the trajectories before it.
+TEST(ServerE2e, AMalformedMessageMidStreamFailsTrainModelAndStoresNothing) {
+  TempDir models;
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  const motion::MotionLibrary lib = TinyLibrary(2);
+  const std::vector<v1::TrainModelRequest> messages = TrainMessages(lib, SmallStart("half", lib));
+  ASSERT_EQ(messages.size(), 5u);
+  testing::RawStream stream(server.channel(), kTrainMethod);
+  for (size_t i = 0; i < messages.size(); ++i) {
+    if (i == 3) {
+      ASSERT_TRUE(stream.Write(testing::Bytes("\xff\xff\xff\xff not a message")));
+    }
+    if (!stream.WriteMessage(messages[i])) break;
+  }
+  std::vector<v1::TrainModelResponse> responses;
+  const grpc::Status status = stream.Close(&responses);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << status.error_message();
+  EXPECT_EQ(ErrorReason(status), "MALFORMED_MESSAGE");
+  EXPECT_THAT(status.error_message(), HasSubstr("message 4"));
+  for (const v1::TrainModelResponse& r : responses) EXPECT_FALSE(r.has_model());
+  std::vector<std::string> ids;
+  ASSERT_TRUE(ListIds(server.channel(), &ids).ok());
+  EXPECT_TRUE(ids.empty());
+  // The same stream without the bad message trains.
+  EXPECT_TRUE(Train(server.channel(), messages).status.ok());
+  ExpectCleanExit(server);
+}
+
+// gRPC 1.51's typed handlers answer an unparseable unary body with a bare UNIMPLEMENTED.
+TEST(ServerE2e, UnparseableUnaryBodiesAreInvalidArgumentWithDetails) {
+  TempDir models;
+  models.Write("tiny.fsb", TinyBundle());
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  for (const char* method : {"ListModels", "GetModel", "UploadModel", "DeleteModel"}) {
+    const grpc::Status s =
+        testing::RawUnaryCall(server.channel(), std::string("/foresight.v1.ModelService/") + method,
+                              testing::Bytes("\x0a\xff\xff\xff\xff\xff\x01"));
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << method;
+    EXPECT_EQ(ErrorReason(s), "MALFORMED_MESSAGE") << method;
+  }
+  // A well-formed body through the same path is served, and nothing was deleted.
+  v1::GetModelRequest get;
+  get.set_model_id("tiny");
+  grpc::ByteBuffer reply;
+  EXPECT_TRUE(testing::RawUnaryCall(server.channel(), "/foresight.v1.ModelService/GetModel",
+                                    testing::Serialized(get), &reply)
+                  .ok());
+  EXPECT_TRUE(Get(server.channel(), "tiny", nullptr).ok());
+  ExpectCleanExit(server);
+}
+
+// A 10,000-character id was echoed back in the status and overflowed the client's metadata
+// limit (RESOURCE_EXHAUSTED on the client instead of the server's INVALID_ARGUMENT).
+TEST(ServerE2e, LongIdsAreInvalidArgumentAndNotEchoedWhole) {
+  TempDir models;
+  ServerProcess server(models.path());
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  const std::string long_id(10000, 'a');
+  for (const grpc::Status& s :
+       {Get(server.channel(), long_id, nullptr), Delete(server.channel(), long_id),
+        Upload(server.channel(), long_id, TinyBundle())}) {
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << s.error_message();
+    EXPECT_THAT(ViolationFields(s), ElementsAre("model_id"));
+    EXPECT_LT(s.error_message().size(), 300u);
+  }
+  const motion::MotionLibrary lib = TinyLibrary();
+  const TrainOutcome r = Train(server.channel(), TrainMessages(lib, SmallStart(long_id, lib)));
+  EXPECT_EQ(r.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(ViolationFields(r.status), ElementsAre("start.model_id"));
+  ExpectCleanExit(server);
+}
+
+// Training memory grew with trajectories x samples_per_trajectory up to ~100 GB at the limits
+// then allowed; a library past the server's cap is refused while it arrives.
+TEST(ServerE2e, ALibraryBeyondTheTrainingMemoryCapIsRefusedAsItArrives) {
+  TempDir models;
+  ServerProcess server(models.path(), {"--max-training-memory", "16"});
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  const motion::MotionLibrary lib = TinyLibrary();
+  v1::TrainModelStart start = SmallStart("big", lib);
+  start.mutable_options()->set_samples_per_trajectory(10000);
+  const TrainOutcome refused = Train(server.channel(), TrainMessages(lib, start));
+  EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED)
+      << refused.status.error_message();
+  EXPECT_EQ(ErrorReason(refused.status), "TRAINING_MEMORY_CAP");
+  EXPECT_THAT(refused.status.error_message(), HasSubstr("--max-training-memory"));
+  // The same library at the default sampling fits and trains.
+  EXPECT_TRUE(Train(server.channel(), TrainMessages(lib, SmallStart("small", lib))).status.ok());
+  ExpectCleanExit(server);
+}
+
+// A training whose client gave up kept a core and the only training slot until it finished.
+TEST(ServerE2e, ACancelledTrainingStopsAndGivesItsSlotBack) {
+  TempDir models;
+  ServerProcess server(models.path(), {"--max-trainings", "1"});
+  ASSERT_TRUE(server.WaitServing(kModelService)) << server.log();
+  // Long enough to be cancelled mid-run for sure: 50 trajectories per class resampled to 1000
+  // postures, 100 Gaussians (tens of seconds of EM on one core).
+  const motion::MotionLibrary slow_lib = TinyLibrary(50);
+  v1::TrainModelStart slow = SmallStart("slow", slow_lib);
+  slow.mutable_options()->set_samples_per_trajectory(1000);
+  slow.mutable_options()->set_components(100);
+  const std::vector<v1::TrainModelRequest> messages = TrainMessages(slow_lib, slow);
+  {
+    auto stub = v1::ModelService::NewStub(server.NewChannel());
+    grpc::ClientContext ctx;
+    auto stream = stub->TrainModel(&ctx);
+    for (const v1::TrainModelRequest& m : messages) ASSERT_TRUE(stream->Write(m));
+    stream->WritesDone();
+    v1::TrainModelResponse r;
+    bool fitting = false;
+    while (!fitting && stream->Read(&r)) {
+      fitting = r.progress().stage() == v1::TRAINING_STAGE_FITTING;
+    }
+    ASSERT_TRUE(fitting);
+    ctx.TryCancel();
+    EXPECT_EQ(stream->Finish().error_code(), grpc::StatusCode::CANCELLED);
+  }
+  // The run stops and the slot comes back (bounded wait); nothing of it is stored.
+  const motion::MotionLibrary lib = TinyLibrary();
+  TrainOutcome next;
+  for (int attempt = 0; attempt < 600; ++attempt) {
+    next = Train(server.channel(), TrainMessages(lib, SmallStart("next", lib)));
+    if (next.status.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  EXPECT_TRUE(next.status.ok()) << next.status.error_message();
+  EXPECT_THAT(server.log(), HasSubstr("event=train_cancelled model_id=slow"));
+  EXPECT_THAT(server.log(), Not(HasSubstr("event=model_trained model_id=slow")));
+  EXPECT_FALSE(fs::exists(models.File("slow.fsb")));
+  ExpectCleanExit(server);
 }
 
 }  // namespace

@@ -23,16 +23,21 @@
 #include "core/model/training.h"
 #include "core/motion/trajectory.h"
 #include "core/planning/trajectory_cost.h"
+#include "foresight/v1/model_service.grpc.pb.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
+#include "server/bidi_stream.h"
 #include "server/call_counter.h"
 #include "server/errors.h"
+#include "server/log.h"
 #include "server/model_store.h"
 #include "server/scene_store.h"
 #include "server/session_resume.h"
 #include "server/session_settings.h"
 #include "server/training_request.h"
+#include "server/unary_call.h"
 #include "server/worker_pool.h"
+#include "tests/server/raw_call.h"
 #include "tests/server/rpc_errors.h"
 #include "tests/testing/temp_dir.h"
 
@@ -553,6 +558,43 @@ TEST(WorkerPool, RunBatchRunsEveryJobOnceWithIdleWorkersHelping) {
   EXPECT_GE(threads.size(), 2u);
 }
 
+// One session's K task plans once kept every idle worker until the whole batch was done, so a
+// queued tick of another session waited for all of them.
+TEST(WorkerPool, RunBatchHelpersReturnToTheQueueWhenOthersWait) {
+  WorkerPool pool("test", 2, 4);
+  std::atomic<bool> queued_ran{false};
+  std::atomic<int> jobs_after_queued{0};
+  std::atomic<bool> started_other{false};
+  std::atomic<bool> batch_done{false};
+  std::mutex mutex;
+  std::set<std::thread::id> batch_threads;
+  ASSERT_TRUE(pool.TrySubmit([&] {
+    pool.RunBatch(200, [&](int i) {
+      {
+        std::lock_guard<std::mutex> lock(mutex);
+        batch_threads.insert(std::this_thread::get_id());
+      }
+      if (i == 20 && !started_other.exchange(true)) {
+        // Another task arrives while both workers are in the batch.
+        ASSERT_TRUE(pool.TrySubmit([&] { queued_ran = true; }));
+      }
+      if (started_other && !queued_ran) ++jobs_after_queued;
+      std::this_thread::sleep_for(std::chrono::microseconds(200));
+    });
+    batch_done = true;
+  }));
+  // Stop refuses new work: wait for the batch (bounded) before stopping the pool.
+  for (int i = 0; i < 60000 && !batch_done; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  EXPECT_TRUE(pool.Stop(std::chrono::seconds(60)));
+  EXPECT_TRUE(queued_ran.load());
+  EXPECT_EQ(batch_threads.size(), 2u) << "an idle worker helps while nothing else waits";
+  // The helper leaves after at most its current job; the caller goes on alone meanwhile, so a
+  // few jobs (not the remaining ~180) run before the queued task gets the helper's worker.
+  EXPECT_LT(jobs_after_queued.load(), 20);
+}
+
 TEST(WorkerPool, RunBatchFromABusyPoolRunsOnTheCallerAndRethrows) {
   WorkerPool pool("test", 1, 0);
   std::atomic<int> ran{0};
@@ -697,7 +739,7 @@ TEST(SessionSettings, EveryBadFieldIsNamed) {
 
 TEST(SessionSettings, PosesAndRobotStatesAreChecked) {
   v1::HumanPose pose;
-  for (int d = 0; d < 12; ++d) pose.add_positions(0.1 * d);
+  for (int d = 0; d < 12; ++d) pose.add_positions(0.02 * d);
   EXPECT_TRUE(server::CheckPose(pose, "pose").ok());
   pose.set_positions(7, std::numeric_limits<double>::quiet_NaN());
   EXPECT_THAT(Fields(server::CheckPose(pose, "pose")), ::testing::ElementsAre("pose.positions[7]"));
@@ -710,6 +752,107 @@ TEST(SessionSettings, PosesAndRobotStatesAreChecked) {
   state.add_velocities(1.0);
   EXPECT_THAT(Fields(server::CheckRobotState(state, "robot_state")),
               ::testing::UnorderedElementsAre("robot_state.joint_names", "robot_state.velocities"));
+}
+
+// Finite values far beyond any person or arm once reached the classifier and silenced the
+// session; every value is now bounded where it arrives.
+TEST(SessionSettings, MagnitudesAreBoundedNotOnlyFiniteness) {
+  v1::HumanPose pose;
+  for (int d = 0; d < 12; ++d) pose.add_positions(0.02 * d);
+  pose.set_positions(3, 1e154);
+  grpc::Status s = server::CheckPose(pose, "pose");
+  EXPECT_THAT(Fields(s), ElementsAre("pose.positions"));
+  EXPECT_THAT(s.error_message(), HasSubstr("outside the human model's range"));
+  pose.set_positions(3, 0.0);
+  pose.set_time(1e300);
+  EXPECT_THAT(Fields(server::CheckPose(pose, "pose")), ElementsAre("pose.time"));
+  pose.set_time(1.7e9);  // a Unix time is fine
+  EXPECT_TRUE(server::CheckPose(pose, "pose").ok());
+  EXPECT_TRUE(server::CheckTickTime(1.7e9, "tick.time").ok());
+  EXPECT_THAT(Fields(server::CheckTickTime(-1e300, "tick.time")), ElementsAre("tick.time"));
+
+  v1::RobotState state;
+  for (int j = 0; j < 7; ++j) state.add_positions(0.0);
+  state.set_positions(4, 1e300);
+  for (int j = 0; j < 7; ++j) state.add_velocities(j == 2 ? 1e200 : 0.0);
+  state.set_time(1e200);
+  EXPECT_THAT(Fields(server::CheckRobotState(state, "robot_state")),
+              ::testing::UnorderedElementsAre("robot_state.positions[4]",
+                                              "robot_state.velocities[2]", "robot_state.time"));
+
+  v1::SessionStart start = MinimalStart();
+  start.mutable_start_state()->add_positions(0.0);
+  for (int j = 1; j < 7; ++j) start.mutable_start_state()->add_positions(j == 6 ? 2e4 : 0.0);
+  server::SessionSettings out;
+  EXPECT_THAT(Fields(server::ParseSessionStart(start, &out)),
+              ElementsAre("start.start_state.positions[6]"));
+  start = MinimalStart();
+  start.set_scene_json(std::string(server::kMaxSceneJsonBytes + 1, ' '));
+  EXPECT_THAT(Fields(server::ParseSessionStart(start, &out)), ElementsAre("start.scene_json"));
+}
+
+// A 10,000-character id was echoed back and overflowed the client's metadata limit.
+TEST(SessionSettings, LongIdsAndNamesAreRefusedWithoutBeingEchoed) {
+  v1::SessionStart start = MinimalStart();
+  start.set_model_id(std::string(10000, 'm'));
+  start.set_scene_id(std::string(10000, 's'));
+  start.add_tasks()->set_name(std::string(10000, 't'));
+  server::SessionSettings out;
+  const grpc::Status s = server::ParseSessionStart(start, &out);
+  EXPECT_THAT(Fields(s), ::testing::UnorderedElementsAre("start.model_id", "start.scene_id",
+                                                         "start.tasks[0].name"));
+  EXPECT_LT(s.error_message().size(), 600u) << s.error_message();
+  EXPECT_LT(s.error_details().size(), 1200u);
+  EXPECT_THAT(s.error_message(), HasSubstr("(10000 bytes)"));
+}
+
+TEST(SessionSettings, ATicksPlanningWorkIsCapped) {
+  v1::SessionStart start = MinimalStart();
+  start.set_tick_mode(v1::TICK_MODE_CLIENT);
+  v1::PlannerParameters* p = start.mutable_planner();
+  p->set_iterations(10000);
+  p->set_rollouts(1000);
+  p->set_waypoints(1000);
+  start.add_tasks()->set_name("cup1");
+  server::SessionSettings out;
+  grpc::Status s = server::ParseSessionStart(start, &out);
+  EXPECT_THAT(Fields(s), ElementsAre("start.planner"));
+  EXPECT_THAT(s.error_message(), HasSubstr("--max-tick-work"));
+  // The default settings with the scene's two tasks fit; the work counts every factor.
+  ASSERT_TRUE(server::ParseSessionStart(MinimalStart(), &out).ok());
+  EXPECT_LE(server::TickWork(out.planner, 2), server::kDefaultMaxTickWork);
+  EXPECT_TRUE(server::CheckTickWork(out, 2, server::kDefaultMaxTickWork).ok());
+  EXPECT_DOUBLE_EQ(server::TickWork(out.planner, 3), 1.5 * server::TickWork(out.planner, 2));
+  const double two_tasks = server::TickWork(out.planner, 2);
+  EXPECT_TRUE(server::CheckTickWork(out, 2, two_tasks).ok());
+  EXPECT_THAT(Fields(server::CheckTickWork(out, 3, two_tasks)), ElementsAre("start.planner"));
+}
+
+TEST(Errors, StatusesStayWithinAClientsMetadataLimit) {
+  EXPECT_EQ(server::Quoted("abc"), "'abc'");
+  const std::string quoted = server::Quoted(std::string(10000, 'x'));
+  EXPECT_LT(quoted.size(), 100u);
+  EXPECT_THAT(quoted, HasSubstr("(10000 bytes)"));
+  server::FieldViolations v;
+  for (int i = 0; i < 1000; ++i) v.Add("field" + std::to_string(i), std::string(5000, 'd'));
+  const grpc::Status s = v.ToStatus();
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  // Message and details together stay well inside gRPC's default 8 KiB of trailers.
+  EXPECT_LT(s.error_message().size() + s.error_details().size(), 6000u);
+  EXPECT_THAT(s.error_message(), HasSubstr("more"));
+  EXPECT_FALSE(Fields(s).empty());
+  EXPECT_EQ(Fields(s).front(), "field0");
+}
+
+// A label's carriage return or escape sequence was written raw to the operator's log.
+TEST(Logging, ControlCharactersAreEscaped) {
+  EXPECT_EQ(server::LogValue("plain"), "plain");
+  EXPECT_EQ(server::LogValue("a b"), "\"a b\"");
+  const std::string escaped = server::LogValue("x\r\x1b[31mred\ny\t\x7f");
+  EXPECT_EQ(escaped, "\"x\\r\\x1b[31mred\\ny\\t\\x7f\"");
+  for (const char c : escaped) {
+    EXPECT_FALSE(static_cast<unsigned char>(c) < 0x20 || c == 0x7f) << static_cast<int>(c);
+  }
 }
 
 TEST(SessionSettings, EveryStompStatusHasAPlanStatus) {
@@ -774,6 +917,120 @@ TEST(CallCounter, SlotsAreBoundedAndComeBack) {
   copy.reset();
   EXPECT_NE(server::AcquireSlot(count, 2), nullptr);
   EXPECT_EQ(count->load(), 1);
+}
+
+// ---- Reactors: malformed messages and exceptions end one call, never the process ------------
+
+// A stream whose messages after the start throw, as a bug met in one request would.
+class ThrowingStream final : public BidiStream<v1::TrainModelRequest, v1::TrainModelResponse> {
+ public:
+  explicit ThrowingStream(grpc::CallbackServerContext* context) : BidiStream(context) {}
+
+ private:
+  void OnRequest(const v1::TrainModelRequest& message) override {
+    if (!message.has_start()) throw std::logic_error("bug in a reaction");
+    v1::TrainModelResponse ack;
+    ack.mutable_progress()->set_classes_total(message.start().class_names_size());
+    SendReliable(std::move(ack));
+  }
+  void OnReadsDone() override { FinishAfterPending(grpc::Status::OK); }
+};
+
+class ThrowingService final
+    : public v1::ModelService::WithRawCallbackMethod_ListModels<
+          v1::ModelService::WithRawCallbackMethod_TrainModel<v1::ModelService::Service>> {
+ public:
+  grpc::ServerUnaryReactor* ListModels(grpc::CallbackServerContext* context,
+                                       const grpc::ByteBuffer* request,
+                                       grpc::ByteBuffer* response) override {
+    using Call = UnaryCall<v1::ListModelsRequest, v1::ListModelsResponse>;
+    return ServeUnary<v1::ListModelsRequest, v1::ListModelsResponse>(
+        context, request, response, [this](const std::shared_ptr<Call>& call) {
+          if (calls_++ == 0) throw std::runtime_error("bug in a handler");
+          call->response.add_models()->set_model_id("served");
+          call->Finish(grpc::Status::OK);
+        });
+  }
+  grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* TrainModel(
+      grpc::CallbackServerContext* context) override {
+    return BidiStream<v1::TrainModelRequest, v1::TrainModelResponse>::Start(
+        std::make_shared<ThrowingStream>(context));
+  }
+
+ private:
+  std::atomic<int> calls_{0};
+};
+
+struct InProcessServer {
+  InProcessServer() {
+    grpc::ServerBuilder builder;
+    builder.RegisterService(&service);
+    server = builder.BuildAndStart();
+    channel = server->InProcessChannel(grpc::ChannelArguments());
+  }
+  ~InProcessServer() { server->Shutdown(std::chrono::system_clock::now()); }
+  ThrowingService service;
+  std::unique_ptr<grpc::Server> server;
+  std::shared_ptr<grpc::Channel> channel;
+};
+
+TEST(Reactors, AnExceptionInAHandlerEndsThatCallWithInternal) {
+  InProcessServer s;
+  auto stub = v1::ModelService::NewStub(s.channel);
+  v1::ListModelsResponse response;
+  grpc::ClientContext first;
+  const grpc::Status failed = stub->ListModels(&first, v1::ListModelsRequest{}, &response);
+  EXPECT_EQ(failed.error_code(), grpc::StatusCode::INTERNAL);
+  EXPECT_THAT(failed.error_message(), HasSubstr("bug in a handler"));
+  grpc::ClientContext second;
+  ASSERT_TRUE(stub->ListModels(&second, v1::ListModelsRequest{}, &response).ok());
+  ASSERT_EQ(response.models_size(), 1);
+  EXPECT_EQ(response.models(0).model_id(), "served");
+
+  grpc::ClientContext stream_context;
+  auto stream = stub->TrainModel(&stream_context);
+  v1::TrainModelRequest start;
+  start.mutable_start()->add_class_names("a");
+  ASSERT_TRUE(stream->Write(start));
+  v1::TrainModelResponse ack;
+  ASSERT_TRUE(stream->Read(&ack));
+  EXPECT_EQ(ack.progress().classes_total(), 1);
+  v1::TrainModelRequest trajectory;
+  trajectory.mutable_trajectory()->set_class_index(0);
+  (void)stream->Write(trajectory);
+  stream->WritesDone();
+  while (stream->Read(&ack)) {
+  }
+  const grpc::Status ended = stream->Finish();
+  EXPECT_EQ(ended.error_code(), grpc::StatusCode::INTERNAL);
+  EXPECT_THAT(ended.error_message(), HasSubstr("bug in a reaction"));
+}
+
+TEST(Reactors, UnparseableMessagesAreInvalidArgumentNotAHalfClose) {
+  InProcessServer s;
+  const grpc::Status unary =
+      testing::RawUnaryCall(s.channel, "/foresight.v1.ModelService/ListModels",
+                            testing::Bytes("\x0a\x05"
+                                           "ab"));
+  EXPECT_EQ(unary.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(testing::ErrorReason(unary), "MALFORMED_MESSAGE");
+
+  v1::TrainModelRequest start;
+  start.mutable_start()->add_class_names("a");
+  // A well-formed stream half-closes with OK ...
+  {
+    testing::RawStream stream(s.channel, "/foresight.v1.ModelService/TrainModel");
+    ASSERT_TRUE(stream.WriteMessage(start));
+    EXPECT_TRUE(stream.Close<v1::TrainModelResponse>().ok());
+  }
+  // ... one with bytes that are no TrainModelRequest in the middle does not.
+  testing::RawStream stream(s.channel, "/foresight.v1.ModelService/TrainModel");
+  ASSERT_TRUE(stream.WriteMessage(start));
+  ASSERT_TRUE(stream.Write(testing::Bytes("\x08\x96")));  // a varint cut short
+  const grpc::Status bad = stream.Close<v1::TrainModelResponse>();
+  EXPECT_EQ(bad.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << bad.error_message();
+  EXPECT_EQ(testing::ErrorReason(bad), "MALFORMED_MESSAGE");
+  EXPECT_THAT(bad.error_message(), HasSubstr("message 2"));
 }
 
 }  // namespace
