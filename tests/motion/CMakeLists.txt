@@ -5,7 +5,7 @@ set(FORESIGHT_MOTION_TEST_SOURCES
   keypoint_fit_test.cc
   library_test.cc
   synth_test.cc
-  ${PROJECT_SOURCE_DIR}/tests/planning/malloc_counter.cc
+  ${PROJECT_SOURCE_DIR}/tests/testing/malloc_counter.cc
 )
 foresight_add_test(NAME motion_test
   SOURCES ${FORESIGHT_MOTION_TEST_SOURCES}

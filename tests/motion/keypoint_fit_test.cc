@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "core/motion/library.h"
-#include "tests/planning/malloc_counter.h"
+#include "tests/testing/malloc_counter.h"
 
 namespace foresight::motion {
 namespace {
@@ -388,7 +388,7 @@ TEST(KeypointFitTest, WarmFitsDoNotAllocate) {
   long allocations = 0;
   int fitted = 0;
   {
-    const planning::testing::MallocCounter counter;
+    const foresight::testing::MallocCounter counter;
     for (std::size_t i = 1; i < frames.size(); ++i) {
       const KeypointFitResult fit = fitter.Fit(FrameTime(static_cast<int>(i)), frames[i]);
       if (fit.status != KeypointFitStatus::kFitted) break;
@@ -397,7 +397,7 @@ TEST(KeypointFitTest, WarmFitsDoNotAllocate) {
     allocations = counter.count();
   }
   EXPECT_GT(fitted, 0);
-  if (planning::testing::MallocCounter::supported()) {
+  if (foresight::testing::MallocCounter::supported()) {
     EXPECT_EQ(allocations, 0);
   }
 }
