@@ -250,8 +250,7 @@ void PlanningServiceImpl::ServeOccupancy(const std::shared_ptr<OccupancyCall>& c
 template <class Request, class Response>
 grpc::ServerUnaryReactor* PlanningServiceImpl::OnIoPool(
     grpc::CallbackServerContext* context, const grpc::ByteBuffer* request_bytes,
-    grpc::ByteBuffer* response_bytes,
-    std::function<grpc::Status(const Request&, Response*)> work) {
+    grpc::ByteBuffer* response_bytes, std::function<grpc::Status(const Request&, Response*)> work) {
   using Call = UnaryCall<Request, Response>;
   return ServeUnary<Request, Response>(
       context, request_bytes, response_bytes,
@@ -264,8 +263,8 @@ grpc::ServerUnaryReactor* PlanningServiceImpl::OnIoPool(
           try {
             status = work(call->request, &call->response);
           } catch (const std::exception& e) {
-            spdlog::error("event=handler_failed method={} error={}",
-                          Request::descriptor()->name(), LogValue(e.what()));
+            spdlog::error("event=handler_failed method={} error={}", Request::descriptor()->name(),
+                          LogValue(e.what()));
             status = grpc::Status(grpc::StatusCode::INTERNAL,
                                   Bounded(std::string("internal error: ") + e.what()));
           }
@@ -302,8 +301,7 @@ grpc::ServerUnaryReactor* PlanningServiceImpl::GetScene(grpc::CallbackServerCont
                                                         const grpc::ByteBuffer* request,
                                                         grpc::ByteBuffer* response) {
   return OnIoPool<v1::GetSceneRequest, v1::GetSceneResponse>(
-      context, request, response,
-      [this](const v1::GetSceneRequest& r, v1::GetSceneResponse* out) {
+      context, request, response, [this](const v1::GetSceneRequest& r, v1::GetSceneResponse* out) {
         try {
           SceneStore::SceneFile file = scenes_->Load(r.scene_id());
           v1::Scene* scene = out->mutable_scene();

@@ -130,10 +130,10 @@ class PlanningServiceImpl final : public PlanningServiceBase {
   // run on the I/O pool (RESOURCE_EXHAUSTED when the pool's queue is full, UNAVAILABLE while the
   // server loads or shuts down).
   template <class Request, class Response>
-  grpc::ServerUnaryReactor* OnIoPool(
-      grpc::CallbackServerContext* context, const grpc::ByteBuffer* request_bytes,
-      grpc::ByteBuffer* response_bytes,
-      std::function<grpc::Status(const Request&, Response*)> work);
+  grpc::ServerUnaryReactor* OnIoPool(grpc::CallbackServerContext* context,
+                                     const grpc::ByteBuffer* request_bytes,
+                                     grpc::ByteBuffer* response_bytes,
+                                     std::function<grpc::Status(const Request&, Response*)> work);
   // A new session's age limit: options_.max_session_age within +-10%; zero = none.
   [[nodiscard]] std::chrono::steady_clock::duration SessionAgeLimit();
 
