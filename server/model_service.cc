@@ -208,7 +208,7 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
                                         });
     } catch (const Cancelled&) {
       spdlog::info("event=train_cancelled model_id={} ms={:.0f}", LogValue(request_.model_id()),
-                   MillisSince(start_));
+                   MillisecondsSince(start_));
       return;
     } catch (const std::invalid_argument& e) {
       return Fail(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
