@@ -449,9 +449,9 @@ grpc::ServerUnaryReactor* ModelServiceImpl::DeleteModel(grpc::CallbackServerCont
   return AnswerNow<v1::DeleteModelRequest, v1::DeleteModelResponse>(
       "DeleteModel", /*writes=*/true, context, request, response,
       [this](const v1::DeleteModelRequest& r, v1::DeleteModelResponse*) {
-        const grpc::Status valid = CheckId(r.model_id(), "model_id");
+        grpc::Status valid = CheckId(r.model_id(), "model_id");
         if (!valid.ok()) return valid;
-        const grpc::Status status = FromStoreResult(store_->Remove(r.model_id()));
+        grpc::Status status = FromStoreResult(store_->Remove(r.model_id()));
         if (status.ok()) spdlog::info("event=model_deleted model_id={}", LogValue(r.model_id()));
         return status;
       });

@@ -72,7 +72,7 @@ std::string SceneStore::PathOf(const std::string& id) const {
     throw std::invalid_argument("the server has no scenes directory (--scenes): send scene_json");
   }
   const std::string file = id + ".json";
-  const std::string path = (std::filesystem::path(dir_) / file).string();
+  std::string path = (std::filesystem::path(dir_) / file).string();
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) {
     // Named as the client names it, not by its path on the server.
