@@ -7,6 +7,7 @@
 # command replays it). Prints each target's executions and exec/s at the end.
 #   scripts/fuzz.sh [SECONDS]            # every target
 #   TARGETS="bundle scene" scripts/fuzz.sh 600
+#   RUNS=1000000 scripts/fuzz.sh 3600    # each target stops after RUNS executions (or SECONDS)
 #   FUZZ_BUILD_DIR=... FUZZ_WORK=... JOBS=... RSS_MB=2048
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,6 +17,7 @@ build=${FUZZ_BUILD_DIR:-$root/build-fuzz}
 work=${FUZZ_WORK:-$build/work}
 jobs=${JOBS:-$(nproc)}
 rss_mb=${RSS_MB:-2048}
+runs=${RUNS:--1}  # -1: no execution limit, only the time limit
 all_targets="motion_library keypoints bundle scene octree session_request train_request upload_request"
 targets=${TARGETS:-$all_targets}
 
@@ -36,12 +38,12 @@ for t in $targets; do
   mkdir -p "$work/$t/corpus"
   seeds=("$root/fuzz/corpus/$t")
   [ -d "$root/fuzz/regressions/$t" ] && seeds+=("$root/fuzz/regressions/$t")
-  echo "== fuzzing $t for ${seconds} s"
+  echo "== fuzzing $t for ${seconds} s (at most $runs executions; -1: no limit)"
   log="$work/$t/fuzz.log"
   set +e
-  (cd "$work/$t" && "$build/fuzz/${t}_fuzzer" -max_total_time="$seconds" -rss_limit_mb="$rss_mb" \
-     -timeout=10 -print_final_stats=1 -artifact_prefix="$work/$t/" corpus "${seeds[@]}") \
-     >"$log" 2>&1
+  (cd "$work/$t" && "$build/fuzz/${t}_fuzzer" -max_total_time="$seconds" -runs="$runs" \
+     -rss_limit_mb="$rss_mb" -timeout=10 -print_final_stats=1 -artifact_prefix="$work/$t/" \
+     corpus "${seeds[@]}") >"$log" 2>&1
   rc=$?
   set -e
   execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
@@ -54,6 +56,6 @@ for t in $targets; do
     summary+=("$t: ${execs} executions, ${rate} exec/s, no crash")
   fi
 done
-echo "== fuzz summary (${seconds} s per target)"
+echo "== fuzz summary (at most ${seconds} s per target)"
 printf '%s\n' "${summary[@]}"
 exit $failed
