@@ -4,8 +4,8 @@ foresight_add_test(NAME server_unit_test
   LIBS foresight::server_lib
 )
 
-# End-to-end tests against a real foresight-server process (label e2e; the ASan pass of
-# scripts/test.sh runs -L unit only).
+# End-to-end tests against a real foresight-server process (label e2e; scripts/test.sh runs them
+# in the Release and in the ASan + UBSan tree, where the server is the sanitized one).
 add_executable(server_e2e_test server_e2e_test.cc)
 target_link_libraries(server_e2e_test PRIVATE
   foresight::proto foresight::model foresight::motion gRPC::grpc++
@@ -36,8 +36,10 @@ if(TARGET foresight_python_stubs AND FORESIGHT_PYTHON3 AND _python_grpc_missing 
     LABELS e2e TIMEOUT 600
     ENVIRONMENT "PYTHONPATH=${PROJECT_SOURCE_DIR}/client/python;FORESIGHT_PY_STUBS=${FORESIGHT_PYTHON_STUB_DIR};FORESIGHT_SERVER_BIN=$<TARGET_FILE:foresight-server>;FORESIGHT_NGINX_BIN=${FORESIGHT_NGINX};PYTHONDONTWRITEBYTECODE=1")
 else()
-  message(STATUS "python_client_e2e not registered: needs /usr/bin/python3 with python3-grpcio "
-                 "and python3-protobuf, and grpc_python_plugin")
+  # Without them the Python client would go untested without a word: stop, as for nginx.
+  message(FATAL_ERROR "python_client_e2e needs /usr/bin/python3 with python3-grpcio and "
+                      "python3-protobuf, and grpc_python_plugin (scripts/install-deps.sh "
+                      "installs them)")
 endif()
 
 # The Node.js client (client/node) against the real server: node and npm from PATH (Debian's
@@ -60,7 +62,8 @@ if(FORESIGHT_NODE AND FORESIGHT_NPM)
     LABELS e2e TIMEOUT 600
     ENVIRONMENT "FORESIGHT_SERVER_BIN=$<TARGET_FILE:foresight-server>")
 else()
-  message(STATUS "node_client_e2e not registered: needs node and npm")
+  message(FATAL_ERROR "node_client_e2e needs node and npm (scripts/install-deps.sh installs "
+                      "Debian's nodejs and npm)")
 endif()
 
 # End-to-end tests of PlanningService (sessions, GetOccupancy) against a real foresight-server.
