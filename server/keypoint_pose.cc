@@ -5,6 +5,8 @@
 #include <stdexcept>
 #include <vector>
 
+#include "core/session/session.h"
+
 namespace foresight::server {
 namespace {
 
@@ -62,8 +64,11 @@ void ParseKeypointOptions(const v1::KeypointOptions& options, KeypointSettings* 
 grpc::Status ToKeypointFrame(const v1::HumanPose& pose, const motion::JointSet& set,
                              const std::string& field, motion::KeypointFrame* out) {
   FieldViolations v;
-  if (!std::isfinite(pose.time()))
-    v.Add(field + ".time", "must be finite, got " + Str(pose.time()));
+  // Bounded as an angle pose's time: a far time would stretch the fit's motion model first.
+  if (!(std::abs(pose.time()) <= session::kMaxSessionTime)) {
+    v.Add(field + ".time", "must be finite and within +-" + Str(session::kMaxSessionTime) +
+                               " s, got " + Str(pose.time()));
+  }
   if (pose.positions_size() != 0) {
     v.Add(field + ".positions", "give the 12 DoF or keypoints, not both");
   }

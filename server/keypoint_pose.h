@@ -29,9 +29,10 @@ void ParseKeypointOptions(const v1::KeypointOptions& options, KeypointSettings* 
                           FieldViolations* v);
 
 // The frame of a keypoint pose (pose.keypoints not empty) in `set`'s order. INVALID_ARGUMENT
-// naming `field`.time for a non-finite time, `field`.positions when positions are given too, and
-// `field`.keypoints[i].name / .position / .confidence for an unknown joint, a joint given twice, a
-// non-finite or far coordinate, or a confidence outside [0, 1].
+// naming `field`.time for a time that is not finite or beyond +-session::kMaxSessionTime,
+// `field`.positions when positions are given too, and `field`.keypoints[i].name / .position /
+// .confidence for an unknown joint, a joint given twice, a non-finite or far coordinate, or a
+// confidence outside [0, 1].
 [[nodiscard]] grpc::Status ToKeypointFrame(const v1::HumanPose& pose, const motion::JointSet& set,
                                            const std::string& field, motion::KeypointFrame* out);
 

@@ -390,6 +390,11 @@ KeypointRecording LoadKeypointFile(const std::string& path, const JointSet* join
                std::to_string(fields.size()));
     }
     const double t = ParseNumber(fields[t_col], path, line_no, t_col + 1);
+    if (std::abs(t) > kMaxLibraryTime) {
+      std::ostringstream msg;
+      msg << "time " << fields[t_col] << " s is beyond +-" << kMaxLibraryTime << " s";
+      Fail(path, line_no, t_col + 1, msg.str());
+    }
     if (!times.empty() && t < times.back()) {
       std::ostringstream msg;
       msg << "time goes backwards: t = " << fields[t_col] << " after " << times.back();

@@ -368,6 +368,7 @@ TEST(KeypointFile, MalformedFilesNameLineAndColumn) {
       {header + "\n" + WithField(rows, 5, "abc"), "not a number: 'abc'"},
       {header + "\n" + WithField(rows, 5, "2000"), "beyond +-1000 m"},
       {header + "\n" + rows + WithField(rows, 0, "0.01"), "time goes backwards"},
+      {header + "\n" + WithField(rows, 0, "1e300"), "s is beyond +-1e+07 s"},
   };
   for (const Case& c : cases) {
     EXPECT_THAT(ErrorOf([&] { (void)LoadKeypointFile(dir.Write("bad.csv", c.text)); }),

@@ -1743,6 +1743,14 @@ TEST(PlanningE2e, MalformedKeypointPosesEndTheStreamAndUnfittableOnesAreIgnored)
     r = pose;
     r.mutable_pose()->set_time(NAN);
     cases.push_back({"NaN time", {StartRequest(good), r}, "pose.time"});
+    // Finite but far, as an angle pose's values are bounded: a coordinate of 1e154 m and a time
+    // of 1e300 s are refused before they reach the fit's motion model.
+    r = pose;
+    r.mutable_pose()->mutable_keypoints(2)->mutable_position()->set_x(1e154);
+    cases.push_back({"far position", {StartRequest(good), r}, "pose.keypoints[2].position"});
+    r = pose;
+    r.mutable_pose()->set_time(1e300);
+    cases.push_back({"far time", {StartRequest(good), r}, "pose.time"});
     // BODY_25 joints in a session that reads Azure Kinect's.
     cases.push_back(
         {"another tracker's joints",
@@ -1770,6 +1778,16 @@ TEST(PlanningE2e, MalformedKeypointPosesEndTheStreamAndUnfittableOnesAreIgnored)
     s = good;
     s.mutable_keypoints()->set_body_scale(2.0);
     cases.push_back({"body scale out of range", {StartRequest(s)}, "start.keypoints.body_scale"});
+    s.mutable_keypoints()->set_body_scale(NAN);
+    cases.push_back({"NaN body scale", {StartRequest(s)}, "start.keypoints.body_scale"});
+    s.mutable_keypoints()->set_body_scale(1e300);
+    cases.push_back({"far body scale", {StartRequest(s)}, "start.keypoints.body_scale"});
+    s = good;
+    s.mutable_keypoints()->set_joint_map_json(
+        R"({"name": "lab", "joints": [{"name": "RSHO", "landmark": "right_shoulder", )"
+        R"("weight": 1e300}, {"name": "RELB", "landmark": "right_elbow"}]})");
+    cases.push_back(
+        {"joint map with a far weight", {StartRequest(s)}, "start.keypoints.joint_map_json"});
   }
   for (const Case& k : cases) {
     SCOPED_TRACE(k.name);
