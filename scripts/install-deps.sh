@@ -34,7 +34,9 @@ if [ "${1:-}" = "--bench" ]; then
   packages+=(python3-sklearn bc)
 fi
 if [ "${1:-}" = "--fuzz" ]; then
-  packages+=(clang-16 libfuzzer-16-dev)
+  # libclang-rt-16-dev: the ASan + UBSan runtimes clang-16 links (libfuzzer-16-dev does not
+  # pull them in, and without them every fuzz target fails to link).
+  packages+=(clang-16 libfuzzer-16-dev libclang-rt-16-dev)
 fi
 
 missing=()
