@@ -4,8 +4,9 @@ foresight_add_test(NAME server_unit_test
   LIBS foresight::server_lib
 )
 
-# End-to-end tests against a real foresight-server process (label e2e; scripts/test.sh runs them
-# in the Release and in the ASan + UBSan tree, where the server is the sanitized one).
+# End-to-end tests against a real foresight-server process (label e2e; the ASan pass of
+# scripts/test.sh runs -L unit only: ASan's quarantine grows the server's RSS, which
+# FaultsE2e.ClientThatNeverReadsLeavesTheServersMemoryFlat measures).
 add_executable(server_e2e_test server_e2e_test.cc)
 target_link_libraries(server_e2e_test PRIVATE
   foresight::proto foresight::model foresight::motion gRPC::grpc++
