@@ -25,3 +25,7 @@ target_compile_definitions(foresight_planning PRIVATE EIGEN_RUNTIME_NO_MALLOC)
 # Developer tool that computes the task goals stored in scenes/*.json (see scenes/README.md).
 add_executable(planning_scene_goals tools/compute_scene_goals.cc)
 target_link_libraries(planning_scene_goals PRIVATE foresight::planning)
+
+# Developer tool that wrote tests/planning/data/pr2_fk_reference.* from the compiled-in PR2 model.
+add_executable(planning_write_pr2_fk_reference tools/write_pr2_fk_reference.cc)
+target_link_libraries(planning_write_pr2_fk_reference PRIVATE foresight::planning)
