@@ -40,6 +40,8 @@ find_package(octomap CONFIG REQUIRED)
 find_package(fcl CONFIG REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
 find_package(nlohmann_json CONFIG REQUIRED)
+find_package(urdfdom CONFIG REQUIRED)   # liburdfdom-dev: URDF parsing (core/planning)
+find_package(assimp CONFIG REQUIRED)    # libassimp-dev: collision meshes (core/planning)
 
 if(FORESIGHT_BUILD_SERVER)
   find_package(Protobuf REQUIRED)      # CMake's FindProtobuf module: Debian ships no protobuf-config.cmake

@@ -99,7 +99,8 @@ void CostEvaluation(benchmark::State& state, bool interference) {
   const World& w = TheWorld();
   const TrajectoryCost cost = MakeCost(interference);
   StompParams params;
-  const Stomp stomp(params, w.robot->lower_limits(), w.robot->upper_limits());
+  const Stomp stomp(WithRobotNoise(params, *w.robot), w.robot->lower_limits(),
+                    w.robot->upper_limits());
   const Eigen::MatrixXd traj = stomp.StraightLine(w.scene.start, w.goal);
   CostWorkspace ws;
   Eigen::VectorXd state_costs(traj.cols());
@@ -121,7 +122,8 @@ void StompPlan(benchmark::State& state, bool interference) {
   const TrajectoryCost cost = MakeCost(interference);
   StompParams params;  // 32 waypoints, 10 new + 5 reused rollouts
   params.iterations = 50;
-  const Stomp stomp(params, w.robot->lower_limits(), w.robot->upper_limits());
+  const Stomp stomp(WithRobotNoise(params, *w.robot), w.robot->lower_limits(),
+                    w.robot->upper_limits());
   const Eigen::MatrixXd seed = stomp.StraightLine(w.scene.start, w.goal);
   RobotStompCost adapter(cost);
   StompWorkspace ws;

@@ -12,10 +12,11 @@ add_executable(foresight
   eval.cc
   experiment.cc
   bench_tick.cc
+  robot.cc
 )
 target_include_directories(foresight PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(foresight PRIVATE foresight::model foresight::motion foresight::eval
-  foresight::client_output CLI11::CLI11)
+  foresight::planning foresight::client_output CLI11::CLI11)
 # `foresight experiment`: the paper's experiments, with the default scenes and recordings' paths.
 target_link_libraries(foresight PRIVATE foresight::experiment)
 set_source_files_properties(experiment.cc PROPERTIES COMPILE_DEFINITIONS

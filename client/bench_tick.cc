@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <sstream>
 #include <stdexcept>
@@ -19,6 +20,7 @@
 
 #include "client/command.h"
 #include "client/progress.h"
+#include "client/robot_path.h"
 #include "core/common/stats.h"
 #include "core/model/bundle.h"
 #include "core/model/training.h"
@@ -42,6 +44,8 @@ struct BenchTickOptions {
   uint64_t seed = 1;
   bool json = false;
   std::string scene;
+  std::string robot;
+  std::string robot_path;
   std::string model;
 };
 
@@ -55,10 +59,18 @@ double CpuSeconds() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
-// The default scene: the source tree's scenes/ (found from this file's compile-time path, so a
-// build run where it was built needs no flag), else the installed copy.
-std::string DefaultScene() {
-  const std::string name = "pr2_two_cups.json";
+// The robots --robot names: the two-cups table with each arm (scenes/).
+const std::map<std::string, std::string>& RobotScenes() {
+  static const std::map<std::string, std::string> scenes = {{"pr2", "pr2_two_cups.json"},
+                                                            {"panda", "panda_two_cups.json"},
+                                                            {"ur3e", "ur3e_two_cups.json"},
+                                                            {"iiwa14", "iiwa14_two_cups.json"}};
+  return scenes;
+}
+
+// A scene of scenes/: the source tree's (found from this file's compile-time path, so a build run
+// where it was built needs no flag), else the installed copy.
+std::string DefaultScene(const std::string& name = "pr2_two_cups.json") {
   const std::filesystem::path here(__FILE__);
   std::error_code ec;
   for (const std::filesystem::path& dir :
@@ -113,8 +125,7 @@ std::vector<planning::ReplannerTask> MakeTasks(const session::PlanningWorld& wor
     }
     const int variant = k / goals;
     const double angle = 2.0 * kPi * (variant - 1) / 6.0 + 0.5 * (k % goals);
-    const Eigen::Isometry3d X_WT =
-        robot.FramePose(goal.configuration, planning::ArmFrame::kToolFrame);
+    const Eigen::Isometry3d X_WT = robot.TipPose(goal.configuration);
     planning::IkTarget target;
     target.p_W = X_WT.translation() + 0.05 * Eigen::Vector3d(std::cos(angle), std::sin(angle),
                                                              0.3 * ((variant % 2) ? 1 : -1));
@@ -127,7 +138,7 @@ std::vector<planning::ReplannerTask> MakeTasks(const session::PlanningWorld& wor
       q = r.q;
     } else {
       q = goal.configuration;
-      for (int j = 0; j < planning::kArmDof; ++j) {
+      for (int j = 0; j < robot.dof(); ++j) {
         const double step = ((j + variant) % 2 ? 0.05 : -0.05);
         q[j] = std::clamp(q[j] + step, robot.lower_limits()[j], robot.upper_limits()[j]);
       }
@@ -226,10 +237,14 @@ std::string JsonString(const std::string& text) {
 }
 
 int RunBenchTick(const BenchTickOptions& o) {
-  const std::string scene_path = o.scene.empty() ? DefaultScene() : o.scene;
+  const std::string scene_path =
+      !o.scene.empty() ? o.scene
+                       : DefaultScene(RobotScenes().at(o.robot.empty() ? "pr2" : o.robot));
   std::cerr << "scene: " << scene_path << "\n";
   const std::shared_ptr<const session::PlanningWorld> world =
-      session::BuildPlanningWorld(planning::LoadScene(scene_path));
+      session::BuildPlanningWorld(planning::LoadScene(scene_path, RobotLoading(o.robot_path)));
+  std::cerr << "robot: " << world->robot->description().name << ", " << world->robot->dof()
+            << " DoF, " << world->robot->spheres().size() << " collision spheres\n";
   const motion::MotionLibrary poses = PoseLibrary(o.seed);
   std::shared_ptr<const model::MotionModel> model;
   if (o.model.empty()) {
@@ -270,6 +285,8 @@ int RunBenchTick(const BenchTickOptions& o) {
   };
   std::ostringstream j;
   j << "{\"benchmark\": \"tick\", \"scene\": " << JsonString(world->scene.name)
+    << ", \"robot\": " << JsonString(world->robot->description().name)
+    << ", \"dof\": " << world->robot->dof() << ", \"spheres\": " << world->robot->spheres().size()
     << ", \"model\": " << JsonString(o.model.empty() ? "synthetic" : o.model)
     << ", \"tasks\": " << o.tasks << ", \"iterations\": " << o.iterations
     << ", \"waypoints\": " << o.waypoints << ", \"rollouts\": " << config.planner.stomp.rollouts
@@ -344,8 +361,20 @@ CommandRunner RegisterBenchTick(CLI::App& app) {
       ->check(CLI::Range(1, 1000000));
   cmd->add_option("--seed", o->seed, "Seed of the planner and the synthetic data")
       ->capture_default_str();
-  cmd->add_option("--scene", o->scene, "Scene file (default scenes/pr2_two_cups.json)")
-      ->check(CLI::ExistingFile);
+  std::string robots;
+  for (const auto& [name, file] : RobotScenes()) robots += (robots.empty() ? "" : ", ") + name;
+  cmd->add_option(
+         "--robot", o->robot,
+         "Robot at the two-cups table (scenes/<robot>_two_cups.json): " + robots + " (default pr2)")
+      ->check(CLI::IsMember([] {
+        std::vector<std::string> names;
+        for (const auto& [name, file] : RobotScenes()) names.push_back(name);
+        return names;
+      }()));
+  cmd->add_option("--scene", o->scene, "Scene file (default: the --robot's two-cups scene)")
+      ->check(CLI::ExistingFile)
+      ->excludes("--robot");
+  AddRobotPathOption(cmd, &o->robot_path);
   cmd->add_option("--model", o->model, "Model bundle (default: a small synthetic one trained now)")
       ->check(CLI::ExistingFile);
   cmd->add_flag("--json", o->json, "Print one JSON object on stdout");

@@ -31,5 +31,6 @@ CommandRunner RegisterEval(CLI::App& app);    // eval.cc: `eval loo`, `eval hold
 CommandRunner RegisterExperiment(
     CLI::App& app);  // experiment.cc: `experiment interference`, `experiment switch`
 CommandRunner RegisterBenchTick(CLI::App& app);  // bench_tick.cc: `bench tick`
+CommandRunner RegisterRobot(CLI::App& app);      // robot.cc: `robot inspect`
 
 }  // namespace foresight::client

@@ -14,6 +14,7 @@
 #include "client/command.h"
 #include "client/output.h"
 #include "client/progress.h"
+#include "client/robot_path.h"
 #include "client/summary.h"
 #include "core/experiment/report.h"
 #include "core/motion/library.h"
@@ -24,6 +25,7 @@ namespace foresight::client {
 namespace {
 
 struct ExperimentOptions {
+  std::string robot_path;  // --robot-path
   std::string library;
   bool synthetic = false;
   bool uncalibrated = false;
@@ -88,7 +90,7 @@ std::shared_ptr<const session::PlanningWorld> World(const ExperimentOptions& o,
   const std::string path =
       o.scene.empty() ? std::string(FORESIGHT_SCENES_DIR) + "/" + default_scene : o.scene;
   std::cout << "scene: " << path << "\n";
-  return session::BuildPlanningWorld(planning::LoadScene(path));
+  return session::BuildPlanningWorld(planning::LoadScene(path, RobotLoading(o.robot_path)));
 }
 
 experiment::CommonParams Common(const ExperimentOptions& o) {
@@ -171,6 +173,7 @@ int RunSwitchCmd(const ExperimentOptions& o) {
 }
 
 void CommonOptions(CLI::App* cmd, ExperimentOptions* o) {
+  AddRobotPathOption(cmd, &o->robot_path);
   cmd->add_option("--out", o->out,
                   "Directory to write the CSV, markdown table and SVG plot into (created)")
       ->required();

@@ -20,6 +20,7 @@ int Main(int argc, char** argv) {
   std::vector<CommandRegistrar> registrars = {RegisterSynth, RegisterTrain, RegisterInspect,
                                               RegisterEval, RegisterExperiment};
   registrars.push_back(RegisterBenchTick);
+  registrars.push_back(RegisterRobot);
 #ifdef FORESIGHT_HAVE_GRPC
   registrars.push_back(RegisterProbe);
   registrars.push_back(RegisterReplay);

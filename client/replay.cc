@@ -27,6 +27,7 @@
 #include "client/command.h"
 #include "client/output.h"
 #include "client/report.h"
+#include "client/robot_path.h"
 #include "client/rpc_channel.h"
 #include "core/common/stats.h"
 #include "core/motion/library.h"
@@ -42,6 +43,7 @@ namespace v1 = foresight::v1;
 using Clock = std::chrono::steady_clock;
 
 struct ReplayOptions {
+  std::string robot_path;  // --robot-path: where the report finds the scene's robot
   std::string server = "127.0.0.1:50051";
   RpcChannelOptions channel;  // TLS, client certificate, bearer token
   std::string model;
@@ -131,8 +133,9 @@ SceneChoice ResolveScene(const ReplayOptions& o) {
     std::ostringstream text;
     text << in.rdbuf();
     c.json = text.str();
-    c.scene = planning::ParseScene(c.json, o.scene,
-                                   std::filesystem::path(o.scene).parent_path().string());
+    c.scene =
+        planning::ParseScene(c.json, o.scene, std::filesystem::path(o.scene).parent_path().string(),
+                             RobotLoading(o.robot_path));
     return c;
   }
   const std::string path = (std::filesystem::path(o.scenes_dir) / (o.scene + ".json")).string();
@@ -141,7 +144,7 @@ SceneChoice ResolveScene(const ReplayOptions& o) {
         "--scene " + o.scene + ": neither a scene file nor " + path +
         " (the report needs the scene's geometry; --scenes-dir sets where ids are looked up)");
   }
-  c.scene = planning::LoadScene(path);
+  c.scene = planning::LoadScene(path, RobotLoading(o.robot_path));
   c.id = o.scene;
   return c;
 }
@@ -621,18 +624,18 @@ class Replay {
     if (rt.pose.size() != motion::kHumanDof) rt.pose.resize(0);
     rt.robot.resize(t.robot_state().positions_size());
     for (int j = 0; j < rt.robot.size(); ++j) rt.robot(j) = t.robot_state().positions(j);
-    if (rt.robot.size() != planning::kArmDof) rt.robot = scene_.scene.start;
+    const int dof = static_cast<int>(scene_.scene.start.size());
+    if (rt.robot.size() != dof) rt.robot = scene_.scene.start;
     if (t.has_best()) {
       rt.best_task = t.best().task_index();
       const auto& points = t.best().trajectory().points();
-      rt.best_trajectory.resize(planning::kArmDof, points.size());
+      rt.best_trajectory.resize(dof, points.size());
       for (int c = 0; c < points.size(); ++c) {
-        if (points[c].positions_size() != planning::kArmDof) {
-          rt.best_trajectory.resize(planning::kArmDof, 0);
+        if (points[c].positions_size() != dof) {
+          rt.best_trajectory.resize(dof, 0);
           break;
         }
-        for (int j = 0; j < planning::kArmDof; ++j)
-          rt.best_trajectory(j, c) = points[c].positions(j);
+        for (int j = 0; j < dof; ++j) rt.best_trajectory(j, c) = points[c].positions(j);
       }
     }
     rt.task_costs.assign(static_cast<size_t>(started_msg_.tasks_size()), std::nan(""));
@@ -861,6 +864,7 @@ CommandRunner RegisterReplay(CLI::App& app) {
                   "Trajectory of a compound file to play, 0-based (raw files: 0)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  AddRobotPathOption(cmd, &o->robot_path);
   cmd->add_option("--scene", o->scene,
                   "Scene: a scene JSON file (sent inline) or the id of <scenes-dir>/<id>.json "
                   "(sent as an id; the server must hold it too)")

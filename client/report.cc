@@ -80,10 +80,10 @@ nlohmann::json TickJson(const ReportTick& t, const ReportInput& input, const Sce
   j["links"] = Flat(g.FrameOrigins(t.robot));
   nlohmann::json tool = nlohmann::json::array();
   if (t.best_trajectory.cols() > 0) {
-    if (t.best_trajectory.rows() != planning::kArmDof) {
+    if (t.best_trajectory.rows() != g.robot().dof()) {
       throw std::invalid_argument(where + "best trajectory has " +
                                   std::to_string(t.best_trajectory.rows()) + " joints, expected " +
-                                  std::to_string(planning::kArmDof));
+                                  std::to_string(g.robot().dof()));
     }
     Eigen::Matrix3Xd path(3, t.best_trajectory.cols());
     for (Eigen::Index c = 0; c < t.best_trajectory.cols(); ++c) {
@@ -156,9 +156,9 @@ SceneGeometry::SceneGeometry(const planning::Scene& scene, const motion::HumanMo
       X_WR_(scene.human_frame.ToIsometry()) {}
 
 void SceneGeometry::CheckArm(const Eigen::Ref<const Eigen::VectorXd>& q) const {
-  if (q.size() != planning::kArmDof) {
+  if (q.size() != robot_.dof()) {
     throw std::invalid_argument("robot configuration has " + std::to_string(q.size()) +
-                                " joints, expected " + std::to_string(planning::kArmDof));
+                                " joints, expected " + std::to_string(robot_.dof()));
   }
 }
 
@@ -175,8 +175,9 @@ Eigen::Matrix3Xd SceneGeometry::FrameOrigins(const Eigen::Ref<const Eigen::Vecto
   CheckArm(q);
   planning::FkWorkspace ws;
   robot_.ForwardKinematics(q, ws);
-  Eigen::Matrix3Xd origins(3, planning::kNumArmFrames);
-  for (int f = 0; f < planning::kNumArmFrames; ++f) origins.col(f) = ws.p_WF[f];
+  Eigen::Matrix3Xd origins(3, robot_.num_frames() + 1);
+  for (int f = 0; f < robot_.num_frames(); ++f) origins.col(f) = ws.p_WF[f];
+  origins.col(robot_.num_frames()) = robot_.TipPose(ws).translation();
   return origins;
 }
 
@@ -184,7 +185,7 @@ Eigen::Vector3d SceneGeometry::ToolPosition(const Eigen::Ref<const Eigen::Vector
   CheckArm(q);
   planning::FkWorkspace ws;
   robot_.ForwardKinematics(q, ws);
-  return ws.p_WF[static_cast<int>(planning::ArmFrame::kToolFrame)];
+  return robot_.TipPose(ws).translation();
 }
 
 std::vector<motion::Capsule> SceneGeometry::HumanCapsules(

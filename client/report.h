@@ -29,11 +29,13 @@ class SceneGeometry {
   [[nodiscard]] const Eigen::Isometry3d& X_WR() const { return X_WR_; }
 
   // Centres of the robot's collision spheres (3 x spheres, frame-sorted as RobotModel::spheres),
-  // W, m, for joint positions q (kArmDof, rad). Throws std::invalid_argument for a wrong size.
+  // W, m, for joint positions q (one per robot joint). Throws std::invalid_argument for a wrong
+  // size.
   [[nodiscard]] Eigen::Matrix3Xd SphereCentres(const Eigen::Ref<const Eigen::VectorXd>& q) const;
-  // Origins of every ArmFrame in chain order (3 x kNumArmFrames), W, m: the arm's link polyline.
+  // Origins of the chain frames in order, then the tip link (3 x (frames + 1)), W, m: the arm's
+  // link polyline.
   [[nodiscard]] Eigen::Matrix3Xd FrameOrigins(const Eigen::Ref<const Eigen::VectorXd>& q) const;
-  // Position of r_gripper_tool_frame, W, m.
+  // Position of the chain's tip link (the tool), W, m.
   [[nodiscard]] Eigen::Vector3d ToolPosition(const Eigen::Ref<const Eigen::VectorXd>& q) const;
   // The person's capsules (HumanModel::Capsules order) for a 12-DoF pose in frame R, moved to W.
   // Throws std::invalid_argument for a bad pose (as HumanModel::Capsules).
@@ -58,7 +60,7 @@ struct ReportTick {
   int tick = 0;                     // server tick number (1 = first)
   double time = 0.0;                // session-clock time the tick planned from, s
   Eigen::VectorXd pose;             // latest human pose folded in, 12 DoF, frame R (empty: none)
-  Eigen::VectorXd robot;            // robot joint positions at `time`, rad (kArmDof)
+  Eigen::VectorXd robot;            // robot joint positions at `time` (one per joint)
   Eigen::MatrixXd best_trajectory;  // best plan, rows = joints, cols = waypoints (0 cols: none)
   int best_task = -1;               // index into ReportInput::task_names; -1: no usable plan
   std::vector<double> task_costs;   // total cost per task, task order (NaN: no plan)

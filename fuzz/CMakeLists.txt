@@ -5,11 +5,12 @@
 find_package(ZLIB REQUIRED)
 
 set(FORESIGHT_FUZZ_TARGETS
-  motion_library keypoints bundle scene octree session_request train_request upload_request)
+  motion_library keypoints bundle scene robot octree session_request train_request upload_request)
 set(_libs_motion_library foresight::motion)
 set(_libs_keypoints foresight::motion)
 set(_libs_bundle foresight::model ZLIB::ZLIB)
 set(_libs_scene foresight::planning)
+set(_libs_robot foresight::planning)
 set(_libs_octree foresight::planning)
 set(_libs_session_request foresight::server_lib)
 set(_libs_train_request foresight::server_lib)

@@ -13,6 +13,8 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   clang-format clang-tidy  # scripts/lint.sh
   libcli11-dev nlohmann-json3-dev
+  # robot descriptions: URDF (TinyXML reads its vendor attributes), collision meshes
+  liburdfdom-dev libtinyxml-dev libassimp-dev
   python3 python3-numpy
   libspdlog-dev python3-grpcio python3-protobuf
   chromium  # headless checks of the replay report (tests/client/report_test.cc)

@@ -86,6 +86,11 @@ int Main(int argc, char** argv) {
       ->envname("FORESIGHT_SCENES")
       ->capture_default_str()
       ->check(CLI::ExistingDirectory);
+  app.add_option("--robot-path", o.robot_path,
+                 "Robot search path, DIR[:DIR...]: a scene's package://NAME/... robot files are "
+                 "DIR/NAME/... in the first DIR holding them, searched before the robots this "
+                 "build ships; no robot file outside it is ever read")
+      ->envname("FORESIGHT_ROBOT_PATH");
   app.add_option("--listen", o.listen, "Address to serve on, HOST:PORT (PORT 0 = any free port)")
       ->envname("FORESIGHT_LISTEN")
       ->capture_default_str();

@@ -25,8 +25,8 @@ constexpr double kMaxInlineWork = 2e8;
 
 }  // namespace
 
-SceneStore::SceneStore(std::string dir, size_t max_inline)
-    : dir_(std::move(dir)), max_inline_(max_inline) {}
+SceneStore::SceneStore(std::string dir, planning::RobotLoadOptions robots, size_t max_inline)
+    : dir_(std::move(dir)), robots_(std::move(robots)), max_inline_(max_inline) {}
 
 template <class Build>
 std::shared_ptr<const session::PlanningWorld> SceneStore::GetOrBuild(const std::string& key,
@@ -85,7 +85,7 @@ std::shared_ptr<const session::PlanningWorld> SceneStore::FromId(const std::stri
   const std::string path = PathOf(id);
   // Messages name the file as the client does, not by its path on the server.
   return GetOrBuild("id:" + id, false, [&] {
-    return session::BuildPlanningWorld(planning::LoadScene(path, id + ".json"));
+    return session::BuildPlanningWorld(planning::LoadScene(path, robots_, id + ".json"));
   });
 }
 
@@ -114,7 +114,7 @@ SceneStore::SceneFile SceneStore::Load(const std::string& id) const {
   text << in.rdbuf();
   SceneFile file;
   file.json = text.str();
-  file.scene = planning::ParseScene(file.json, file_name, dir_, "the scenes directory");
+  file.scene = planning::ParseScene(file.json, file_name, dir_, robots_, "the scenes directory");
   file.scene.path = path;
   return file;
 }
@@ -123,7 +123,7 @@ std::shared_ptr<const session::PlanningWorld> SceneStore::FromJson(const std::st
                                                                    const std::string& source) {
   // An inline scene's octree files resolve inside the scenes directory (none without one).
   return GetOrBuild("json:" + json, true, [&] {
-    planning::Scene scene = planning::ParseScene(json, source, dir_, "the scenes directory");
+    planning::Scene scene = planning::ParseScene(json, source, dir_, robots_, "the scenes directory");
     // A client's scene must not make the server build a huge distance field.
     planning::DistanceFieldParams& field = scene.distance_field;
     field.max_nodes = std::min(field.max_nodes, kMaxInlineNodes);

@@ -26,8 +26,10 @@ class SceneNotFound : public std::invalid_argument {
 // repeating it. Thread-safe.
 class SceneStore {
  public:
-  // `dir` may be empty (no scene files: only inline scenes work).
-  explicit SceneStore(std::string dir, size_t max_inline = 8);
+  // `dir` may be empty (no scene files: only inline scenes work). Scenes' robots are loaded from
+  // `robots` (search path and caps).
+  explicit SceneStore(std::string dir, planning::RobotLoadOptions robots = {},
+                      size_t max_inline = 8);
 
   const std::string& dir() const { return dir_; }
 
@@ -70,6 +72,7 @@ class SceneStore {
                                                            const Build& build);
 
   const std::string dir_;
+  const planning::RobotLoadOptions robots_;
   const size_t max_inline_;
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<Entry>> entries_;  // "id:<id>" or "json:<hash>"

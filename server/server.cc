@@ -27,6 +27,18 @@
 namespace foresight::server {
 namespace {
 
+// --robot-path's entries, then the default search path.
+planning::RobotLoadOptions RobotLoading(const std::string& robot_path) {
+  planning::RobotLoadOptions options;
+  planning::RobotSearchPath path = planning::RobotSearchPath::Parse(robot_path);
+  for (const auto& dir : options.search_path.dirs) path.dirs.push_back(dir);
+  options.search_path = std::move(path);
+  return options;
+}
+
+}  // namespace
+namespace {
+
 using Clock = std::chrono::steady_clock;
 
 // The shutdown budget: SIGTERM to exit within 5 s.
@@ -98,7 +110,7 @@ void ServerOptions::Validate() const {
 ForesightServer::ForesightServer(ServerOptions options)
     : options_((options.Validate(), std::move(options))),
       store_(options_.models_dir),
-      scenes_(options_.scenes_dir) {
+      scenes_(options_.scenes_dir, RobotLoading(options_.robot_path)) {
   io_pool_ = std::make_unique<WorkerPool>("io", 2, 16);
   // A training gives its slot back just before its pool task returns, so the next slot holder
   // may find every thread still busy for a moment: it waits in the queue (bounded by the cap).

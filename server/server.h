@@ -23,8 +23,11 @@ namespace foresight::server {
 // Settings of foresight-server (each is also a command-line flag and an environment variable,
 // see main.cc).
 struct ServerOptions {
-  std::string models_dir;                  // directory of <id>.fsb model bundles (required)
-  std::string scenes_dir;                  // directory of <id>.json scene files ("" = inline only)
+  std::string models_dir;  // directory of <id>.fsb model bundles (required)
+  std::string scenes_dir;  // directory of <id>.json scene files ("" = inline only)
+  // Robot search path, DIR[:DIR...]: where scenes' package:// robot files are found (before the
+  // default planning::DefaultRobotSearchPath()); nothing outside it is ever read for a robot.
+  std::string robot_path;
   std::string listen = "127.0.0.1:50051";  // HOST:PORT; port 0 picks a free one (see port_file)
   std::string port_file;                   // if set, the bound port is written here once listening
   int max_sessions = 8;      // concurrent planning sessions (RESOURCE_EXHAUSTED past it)

@@ -1,5 +1,7 @@
 #include "server/session_convert.h"
 
+#include <cmath>
+
 #include "server/convert.h"
 
 namespace foresight::server {
@@ -29,7 +31,9 @@ void AddTask(const std::string& name, const Eigen::VectorXd& goal, v1::RobotTask
 void ToProto(const planning::Scene& scene, v1::SceneFrames* out) {
   ToProto(scene.human_frame, out->mutable_human_frame());
   ToProto(scene.human_pelvis, out->mutable_human_pelvis());
-  ToProto(planning::YawPose{scene.robot.x, scene.robot.y, 0.0, scene.robot.yaw},
+  const Eigen::Isometry3d& X_WB = scene.robot.X_WB;
+  ToProto(planning::YawPose{X_WB.translation().x(), X_WB.translation().y(), X_WB.translation().z(),
+                            std::atan2(X_WB(1, 0), X_WB(0, 0))},
           out->mutable_robot_base());
   ToProto(scene.workspace.min(), out->mutable_workspace_min());
   ToProto(scene.workspace.max(), out->mutable_workspace_max());
@@ -43,18 +47,44 @@ void ToProto(const planning::Scene& scene, const std::string& scene_id, v1::Scen
   for (const planning::TaskGoal& goal : scene.goals)
     AddTask(goal.name, goal.configuration, out->add_tasks());
   for (Eigen::Index j = 0; j < scene.start.size(); ++j) out->add_start_positions(scene.start[j]);
-  for (const std::string& name : RobotJointNames()) out->add_robot_joint_names(name);
+  if (scene.robot.model) {
+    for (const planning::JointInfo& j : scene.robot.model->joints)
+      out->add_robot_joint_names(j.name);
+  }
 }
 
 void FillSessionStarted(const std::string& session_id, const StoredModel& model,
                         const std::string& scene_name, const planning::Scene& scene,
+                        const planning::RobotModel& robot,
                         const std::vector<planning::ReplannerTask>& tasks,
                         const SessionSettings& settings, v1::SessionStarted* out) {
   out->set_session_id(session_id);
   ToProto(model, out->mutable_model());
   out->set_scene_name(scene_name);
-  for (const std::string& name : RobotJointNames()) out->add_robot_joint_names(name);
-  for (const planning::ReplannerTask& task : tasks) AddTask(task.name, task.goal, out->add_tasks());
+  for (const std::string& name : robot.joint_names()) out->add_robot_joint_names(name);
+  const planning::RobotDescription& d = robot.description();
+  v1::RobotInfo* info = out->mutable_robot();
+  info->set_name(d.name);
+  info->set_base_link(d.base_link);
+  info->set_tip_link(d.tip_link);
+  info->set_collision_spheres(static_cast<int32_t>(d.spheres.size()));
+  info->set_sphere_tolerance(d.sphere_tolerance);
+  info->set_default_acceleration(d.default_acceleration);
+  for (const planning::JointInfo& j : d.joints) {
+    v1::RobotJoint* joint = info->add_joints();
+    joint->set_name(j.name);
+    joint->set_type(planning::ToString(j.type));
+    joint->set_lower(j.lower);
+    joint->set_upper(j.upper);
+    joint->set_velocity(j.velocity);
+    joint->set_acceleration(j.acceleration);
+    joint->set_acceleration_source(j.acceleration_source);
+  }
+  for (const planning::ReplannerTask& task : tasks) {
+    v1::RobotTask* t = out->add_tasks();
+    t->set_name(task.name);
+    for (Eigen::Index j = 0; j < task.goal.size(); ++j) t->add_goal_positions(task.goal[j]);
+  }
   out->set_tick_mode(settings.tick_mode);
   out->set_tick_period(settings.tick_period);
   out->set_execution(settings.execution == session::Execution::kReported
@@ -70,22 +100,22 @@ void FillSessionStarted(const std::string& session_id, const StoredModel& model,
   ToProto(scene, out->mutable_frames());
 }
 
-std::vector<double> WaypointTimes(const planning::TaskPlan& plan, double start_s,
-                                  double nominal_duration_s) {
-  const Eigen::Index cols = plan.result.trajectory.cols();
-  std::vector<double> times;
-  if (cols < 2) return times;
-  const double intervals = static_cast<double>(cols - 1);
-  double dt = plan.duration > 0.0 ? plan.duration / intervals : plan.result.dt;
-  if (!(dt > 0.0)) dt = nominal_duration_s / intervals;
-  times.reserve(static_cast<size_t>(cols));
-  for (Eigen::Index i = 0; i < cols; ++i) times.push_back(start_s + static_cast<double>(i) * dt);
-  return times;
+void ToProto(const planning::TimedTrajectory& trajectory, double start_s,
+             const std::vector<std::string>& joint_names, v1::RobotTrajectory* out) {
+  for (const std::string& j : joint_names) out->add_joint_names(j);
+  for (int i = 0; i < trajectory.points(); ++i) {
+    v1::TrajectoryPoint* point = out->add_points();
+    point->set_time(start_s + trajectory.times[i]);
+    for (int j = 0; j < trajectory.joints(); ++j) {
+      point->add_positions(trajectory.positions(j, i));
+      point->add_velocities(trajectory.velocities(j, i));
+      point->add_accelerations(trajectory.accelerations(j, i));
+    }
+  }
 }
 
 void FillTickUpdate(const session::SessionTick& tick, const TickCounters& counters,
-                    double nominal_duration_s, v1::TickUpdate* out) {
-  const std::vector<std::string> joints = RobotJointNames();
+                    const std::vector<std::string>& joints, v1::TickUpdate* out) {
   out->set_tick(static_cast<uint64_t>(tick.tick) + counters.tick_offset);
   out->set_time(tick.time);
   out->set_last_seq(counters.last_seq);
@@ -98,7 +128,9 @@ void FillTickUpdate(const session::SessionTick& tick, const TickCounters& counte
     v1::TaskCost* c = out->add_task_costs();
     c->set_task_index(static_cast<int32_t>(k));
     c->set_task_name(p.name);
-    c->set_status(ToPlanStatus(p.result.status));
+    // A plan STOMP solved that fails its timing or final check cannot be executed: infeasible.
+    c->set_status(p.result.valid && !p.executable() ? v1::PLAN_STATUS_INFEASIBLE
+                                                    : ToPlanStatus(p.result.status));
     c->set_total(p.breakdown.total);
     c->set_occupancy(p.breakdown.interference);
     c->set_obstacle(p.breakdown.obstacle);
@@ -108,24 +140,19 @@ void FillTickUpdate(const session::SessionTick& tick, const TickCounters& counte
   }
   if (plan.best_task >= 0 && plan.best_task < static_cast<int>(plan.tasks.size())) {
     const planning::TaskPlan& p = plan.tasks[static_cast<size_t>(plan.best_task)];
-    const std::vector<double> times = WaypointTimes(p, tick.time, nominal_duration_s);
-    if (!times.empty()) {
-      const Eigen::MatrixXd& q = p.result.trajectory;
+    if (p.trajectory.points() >= 2) {
       v1::TaskPlan* best = out->mutable_best();
       best->set_task_index(plan.best_task);
       best->set_task_name(p.name);
-      v1::RobotTrajectory* traj = best->mutable_trajectory();
-      for (const std::string& j : joints) traj->add_joint_names(j);
-      for (Eigen::Index i = 0; i < q.cols(); ++i) {
-        v1::TrajectoryPoint* point = traj->add_points();
-        point->set_time(times[static_cast<size_t>(i)]);
-        for (Eigen::Index j = 0; j < q.rows(); ++j) point->add_positions(q(j, i));
-      }
+      ToProto(p.trajectory, tick.time, joints, best->mutable_trajectory());
     }
   }
   v1::RobotState* rs = out->mutable_robot_state();
   rs->set_time(tick.time);
   for (Eigen::Index j = 0; j < plan.start.size(); ++j) rs->add_positions(plan.start[j]);
+  for (Eigen::Index j = 0; j < plan.start_velocity.size(); ++j) {
+    rs->add_velocities(plan.start_velocity[j]);
+  }
   for (const std::string& j : joints) rs->add_joint_names(j);
 }
 

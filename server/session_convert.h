@@ -16,10 +16,11 @@ namespace foresight::server {
 
 // The session's messages filled from core results. They copy; no math.
 
-// SessionStarted: the session's id, model, scene (its name and frames), tasks (scene goals
-// filled in) and every setting in force.
+// SessionStarted: the session's id, model, scene (its name and frames), robot (joints and
+// limits), tasks (scene goals filled in) and every setting in force.
 void FillSessionStarted(const std::string& session_id, const StoredModel& model,
                         const std::string& scene_name, const planning::Scene& scene,
+                        const planning::RobotModel& robot,
                         const std::vector<planning::ReplannerTask>& tasks,
                         const SessionSettings& settings, v1::SessionStarted* out);
 
@@ -36,18 +37,17 @@ struct TickCounters {
   uint64_t tick_offset = 0;     // ticks of the session this one resumes: TickUpdate.tick goes on
 };
 
-// Session-clock times of a plan's waypoints, s (one per trajectory column; none for fewer than
-// two): from `start_s`, evenly spaced over the plan's duration, else STOMP's waypoint spacing,
-// else `nominal_duration_s` (the planner's trajectory duration) over the waypoints.
-[[nodiscard]] std::vector<double> WaypointTimes(const planning::TaskPlan& plan, double start_s,
-                                                double nominal_duration_s);
+// A core trajectory as the API carries it: its points' times from `start_s` (session clock),
+// positions, velocities and accelerations, copied.
+void ToProto(const planning::TimedTrajectory& trajectory, double start_s,
+             const std::vector<std::string>& joint_names, v1::RobotTrajectory* out);
 
 // Everything of a TickUpdate but the occupancy, the skip and overrun counts and the timings: the
-// tick's number, time, posterior, every task's cost, the best task's trajectory (timed by
-// WaypointTimes from the tick's time; unset when no task won or its trajectory has fewer than two
-// waypoints) and the robot's state.
+// tick's number, time, posterior, every task's cost, the best task's executable trajectory (core's
+// timed trajectory from the tick's time; unset when no task has one) and the robot's state
+// (position and velocity at the tick).
 void FillTickUpdate(const session::SessionTick& tick, const TickCounters& counters,
-                    double nominal_duration_s, v1::TickUpdate* out);
+                    const std::vector<std::string>& joint_names, v1::TickUpdate* out);
 
 // The OccupancyUpdate of an encoded occupancy message.
 void ToProto(const OccupancyMessage& message, v1::OccupancyUpdate* out);

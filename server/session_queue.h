@@ -6,6 +6,8 @@
 #include <deque>
 #include <mutex>
 #include <optional>
+#include <string>
+#include <vector>
 
 #include "core/motion/joint_set.h"
 #include "server/octomap_request.h"
@@ -18,8 +20,10 @@ struct SessionEvent {
   Kind kind = Kind::kPose;
   uint64_t seq = 0;                                // SessionRequest.seq (0: unnumbered)
   std::chrono::steady_clock::time_point received;  // arrival (a TIMED tick: when it was due)
-  std::optional<double> time;  // pose time; tick time (CLIENT mode, when given), s
-  Eigen::VectorXd values;      // pose (12 DoF) or robot configuration
+  std::optional<double> time;            // pose time; tick time (CLIENT mode, when given), s
+  Eigen::VectorXd values;                // pose (12 DoF) or robot configuration
+  Eigen::VectorXd velocities;            // robot state: joint velocities (empty = at rest)
+  std::vector<std::string> joint_names;  // robot state: as sent (checked against the robot)
   std::optional<motion::KeypointFrame> keypoints;  // a keypoint pose (values empty)
   int64_t timed_index = -1;  // TIMED ticks: the tick's index on the server's tick grid
   OctomapChoice octomap;     // kOctomap: what to export

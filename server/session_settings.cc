@@ -54,11 +54,17 @@ void CheckDouble(bool has, double value, double lo, bool closed, double hi,
   *out = value;
 }
 
-// Finite joint values within +-kMaxJointMagnitude, `expected` of them; adds violations under
-// `field`.
+// Finite joint values within +-kMaxJointMagnitude, `expected` of them (-1: between 1 and
+// planning::kMaxDof, the robot's joint count being checked once its scene is loaded); adds
+// violations under `field`.
 void CheckVector(const google::protobuf::RepeatedField<double>& values, int expected,
                  const std::string& field, FieldViolations* v) {
-  if (values.size() != expected) {
+  if (expected < 0 && (values.size() < 1 || values.size() > planning::kMaxDof)) {
+    v->Add(field, "must hold one value per robot joint (1 to " + std::to_string(planning::kMaxDof) +
+                      "), got " + std::to_string(values.size()));
+    return;
+  }
+  if (expected >= 0 && values.size() != expected) {
     v->Add(field, "must hold " + std::to_string(expected) + " values, got " +
                       std::to_string(values.size()));
     return;
@@ -86,12 +92,6 @@ Eigen::VectorXd ToVector(const google::protobuf::RepeatedField<double>& values) 
 }
 
 }  // namespace
-
-std::vector<std::string> RobotJointNames() {
-  std::vector<std::string> names;
-  for (const char* name : planning::RobotModel::joint_names()) names.emplace_back(name);
-  return names;
-}
 
 double TickWork(const PlannerSettings& planner, int tasks) {
   const planning::StompParams& p = planner.stomp;
@@ -162,21 +162,19 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
       v.Add(field + ".name", "duplicate task name " + Quoted(t.name()));
     }
     if (t.goal_positions_size() > 0)
-      CheckVector(t.goal_positions(), planning::kArmDof, field + ".goal_positions", &v);
+      CheckVector(t.goal_positions(), -1, field + ".goal_positions", &v);
     s.tasks.push_back(planning::ReplannerTask{t.name(), ToVector(t.goal_positions())});
   }
 
   if (start.has_start_state()) {
     const v1::RobotState& st = start.start_state();
-    CheckVector(st.positions(), planning::kArmDof, "start.start_state.positions", &v);
+    CheckVector(st.positions(), -1, "start.start_state.positions", &v);
+    // A resumed session continues a robot in motion (the last TickUpdate.robot_state).
     if (st.velocities_size() != 0) {
-      v.Add("start.start_state.velocities", "must be empty: a session starts at rest");
+      CheckVector(st.velocities(), st.positions_size(), "start.start_state.velocities", &v);
     }
-    if (st.joint_names_size() != 0 &&
-        std::vector<std::string>(st.joint_names().begin(), st.joint_names().end()) !=
-            RobotJointNames()) {
-      v.Add("start.start_state.joint_names", "must be empty or the robot's joint names in order");
-    }
+    s.start_velocity = ToVector(st.velocities());
+    s.start_joint_names.assign(st.joint_names().begin(), st.joint_names().end());
     s.start_state = ToVector(st.positions());
   }
 
@@ -258,6 +256,12 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
               "start.planner.obstacle_margin", &ps.cost.clearance, &v);
   CheckDouble(p.has_length_weight(), p.length_weight(), 0.0, true, kMaxWeight,
               "start.planner.length_weight", &ps.cost.length_weight, &v);
+  CheckDouble(p.has_velocity_scale(), p.velocity_scale(), 0.0, false, 1.0,
+              "start.planner.velocity_scale", &ps.timing.velocity_scale, &v);
+  CheckDouble(p.has_acceleration_scale(), p.acceleration_scale(), 0.0, false, 1.0,
+              "start.planner.acceleration_scale", &ps.timing.acceleration_scale, &v);
+  CheckDouble(p.has_collision_check_step(), p.collision_check_step(), 0.001, true, 0.5,
+              "start.planner.collision_check_step", &ps.cost.max_sphere_step, &v);
   const bool timed = s.tick_mode == v1::TICK_MODE_TIMED;
   ps.time_limit =
       std::min(timed ? kTimedDefaultBudgetShare * s.tick_period : kClientModeDefaultTimeLimit,
@@ -295,6 +299,9 @@ void ToProto(const PlannerSettings& planner, v1::PlannerParameters* out) {
   out->set_obstacle_margin(planner.cost.clearance);
   out->set_time_limit(planner.time_limit);
   out->set_length_weight(planner.cost.length_weight);
+  out->set_velocity_scale(planner.timing.velocity_scale);
+  out->set_acceleration_scale(planner.timing.acceleration_scale);
+  out->set_collision_check_step(planner.cost.max_sphere_step);
 }
 
 void ToProto(const OccupancyStreamParams& params, v1::OccupancyStreamOptions* out) {
@@ -308,6 +315,7 @@ planning::ReplannerParams ToReplannerParams(const SessionSettings& settings) {
   r.stomp = settings.planner.stomp;
   r.stomp.seed = settings.seed;
   r.cost = settings.planner.cost;
+  r.timing = settings.planner.timing;
   r.mode = planning::InterferenceMode::kPredicted;
   r.tick_duration = settings.tick_period;
   r.threads = 1;
@@ -367,13 +375,30 @@ grpc::Status CheckTickTime(double time, const std::string& field) {
 grpc::Status CheckRobotState(const v1::RobotState& state, const std::string& field) {
   FieldViolations v;
   CheckTime(state.time(), field + ".time", &v);
-  CheckVector(state.positions(), planning::kArmDof, field + ".positions", &v);
+  CheckVector(state.positions(), -1, field + ".positions", &v);
   if (state.velocities_size() != 0)
-    CheckVector(state.velocities(), planning::kArmDof, field + ".velocities", &v);
-  if (state.joint_names_size() != 0 &&
-      std::vector<std::string>(state.joint_names().begin(), state.joint_names().end()) !=
-          RobotJointNames()) {
+    CheckVector(state.velocities(), state.positions_size(), field + ".velocities", &v);
+  if (state.joint_names_size() != 0 && state.joint_names_size() != state.positions_size()) {
     v.Add(field + ".joint_names", "must be empty or the robot's joint names in order");
+  }
+  return v.empty() ? grpc::Status::OK : v.ToStatus();
+}
+
+grpc::Status CheckJointVector(const Eigen::Ref<const Eigen::VectorXd>& positions,
+                              const std::vector<std::string>& names,
+                              const std::vector<std::string>& robot_joints,
+                              const std::string& field) {
+  FieldViolations v;
+  if (positions.size() != static_cast<Eigen::Index>(robot_joints.size())) {
+    v.Add(field + ".positions", "must hold " + std::to_string(robot_joints.size()) +
+                                    " values (one per robot joint), got " +
+                                    std::to_string(positions.size()));
+  }
+  if (!names.empty() && names != robot_joints) {
+    std::string list;
+    for (const std::string& n : robot_joints) list += (list.empty() ? "" : ", ") + n;
+    v.Add(field + ".joint_names",
+          "must be empty or the robot's joint names in order (" + list + ")");
   }
   return v.empty() ? grpc::Status::OK : v.ToStatus();
 }

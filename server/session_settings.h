@@ -23,8 +23,11 @@ namespace foresight::server {
 struct PlannerSettings {
   // waypoints, iterations, rollouts, duration (PlannerParameters.trajectory_duration).
   planning::StompParams stomp;
-  // The weights (occupancy_weight is interference_weight) and the obstacle margin (clearance).
+  // The weights (occupancy_weight is interference_weight), the obstacle margin (clearance) and
+  // the collision check step (max_sphere_step).
   planning::CostParams cost;
+  // velocity_scale and acceleration_scale of every trajectory's timing.
+  planning::TimingParams timing;
   double time_limit = 0.0;  // planning budget of one tick, s, (0, server cap <= 60]; set by parsing
 };
 
@@ -38,6 +41,8 @@ struct SessionSettings {
   std::string scene_json;
   std::vector<planning::ReplannerTask> tasks;  // empty goal = the scene's goal of that name
   Eigen::VectorXd start_state;                 // empty = the scene's start, rad
+  Eigen::VectorXd start_velocity;              // empty = at rest; else one per start_state value
+  std::vector<std::string> start_joint_names;  // as sent (empty or the robot's, checked at start)
   PlannerSettings planner;
   v1::TickMode tick_mode = v1::TICK_MODE_TIMED;
   double tick_period = kDefaultTickPeriod;  // s, (0, 10]
@@ -113,13 +118,17 @@ inline constexpr size_t kMaxSceneJsonBytes = size_t{1} << 20;
 // +-session::kMaxSessionTime; OK otherwise.
 [[nodiscard]] grpc::Status CheckTickTime(double time, const std::string& field);
 
-// INVALID_ARGUMENT for a robot state with other than one position per arm joint, a velocity
-// vector of another size, a value that is not finite or beyond +-1e4 (rad, rad/s), a time as
-// CheckTickTime refuses, or joint names that differ from the robot's; OK otherwise (joint limits
-// are the session's to check).
+// INVALID_ARGUMENT for a robot state with no positions or more than planning::kMaxDof, a
+// velocity vector of another size, a value that is not finite or beyond +-1e4 (rad, rad/s), a
+// time as CheckTickTime refuses, or joint names of another count; OK otherwise (the session's
+// robot checks the joint count, names and limits).
 [[nodiscard]] grpc::Status CheckRobotState(const v1::RobotState& state, const std::string& field);
 
-// The robot's joint names, in robot joint order.
-[[nodiscard]] std::vector<std::string> RobotJointNames();
+// INVALID_ARGUMENT naming `field`.positions / .joint_names when `positions` is not one value per
+// joint of the robot or `names` is neither empty nor the robot's joint names in order.
+[[nodiscard]] grpc::Status CheckJointVector(const Eigen::Ref<const Eigen::VectorXd>& positions,
+                                            const std::vector<std::string>& names,
+                                            const std::vector<std::string>& robot_joints,
+                                            const std::string& field);
 
 }  // namespace foresight::server

@@ -144,6 +144,9 @@ void SessionStream::OnRequest(const v1::SessionRequest& message) {
       if (!valid.ok()) return Fail(valid);
       e.kind = SessionEvent::Kind::kRobotState;
       e.values = ToVector(message.robot_state().positions());
+      e.velocities = ToVector(message.robot_state().velocities());
+      e.joint_names.assign(message.robot_state().joint_names().begin(),
+                           message.robot_state().joint_names().end());
       break;
     }
     case v1::SessionRequest::kTick: {
@@ -413,6 +416,10 @@ void SessionStream::RunStart() {
     }
   }
   if (s.start_state.size() > 0) {
+    // The robot is known now: the start state must fit its joints.
+    const grpc::Status fits = CheckJointVector(s.start_state, s.start_joint_names,
+                                               world->robot->joint_names(), "start.start_state");
+    if (!fits.ok()) return Fail(fits);
     const std::string why = world->robot->DescribeLimitViolation(s.start_state);
     if (!why.empty()) v.Add("start.start_state.positions", why);
   }
@@ -423,6 +430,7 @@ void SessionStream::RunStart() {
   config.world = world;
   config.tasks = s.tasks;
   config.start = s.start_state;
+  config.start_velocity = s.start_velocity;
   config.planner = ToReplannerParams(s);
   config.execution = s.execution;
   // A tick's K STOMPs take whatever planning workers are idle: a lone session plans its tasks
@@ -475,7 +483,8 @@ void SessionStream::RunStart() {
 
   v1::SessionResponse r;
   v1::SessionStarted* started = r.mutable_started();
-  FillSessionStarted(id_, model_, scene_name_, scene, session_->tasks(), s, started);
+  FillSessionStarted(id_, model_, scene_name_, scene, *session_->config().world->robot,
+                     session_->tasks(), s, started);
   started->set_resume_key(resume_key_);
   started->set_resumed_poses(static_cast<uint64_t>(resumed));
   started->set_max_resume_poses(static_cast<uint64_t>(service_->options_.max_resume_poses));
@@ -533,8 +542,12 @@ void SessionStream::RunPose(const SessionEvent& e) {
 }
 
 void SessionStream::RunRobotState(const SessionEvent& e) {
+  // A state of another robot (joint count or names) is a client error, not a sensor glitch.
+  const grpc::Status fits = CheckJointVector(
+      e.values, e.joint_names, session_->config().world->robot->joint_names(), "robot_state");
+  if (!fits.ok()) return Fail(fits);
   try {
-    session_->ReportRobotState(e.values);
+    session_->ReportRobotState(e.values, e.velocities);
   } catch (const std::invalid_argument& ex) {
     return Diagnose(e.seq, grpc::StatusCode::OUT_OF_RANGE,
                     std::string(ex.what()) + "; robot state ignored", "robot_state.positions");
@@ -578,7 +591,7 @@ void SessionStream::RunTick(const SessionEvent& e) {
 
   v1::SessionResponse r;
   v1::TickUpdate* u = r.mutable_tick();
-  FillTickUpdate(tick, counters_, s.planner.stomp.duration, u);
+  FillTickUpdate(tick, counters_, session_->config().world->robot->joint_names(), u);
   if (person_fit_ && person_fit_->any()) person_fit_->Fill(u->mutable_keypoint_fit());
   v1::TickTimings* t = u->mutable_timings();
   t->set_queue(common::Seconds(start - e.received));

@@ -1,4 +1,7 @@
 # The real recordings: FORESIGHT_DATA_DIR (the top-level CMakeLists.txt finds them).
+# The robot descriptions of other projects (Panda, UR3e, iiwa14) sit beside the recordings
+# (shared/robots); tests that need them skip when absent.
+get_filename_component(FORESIGHT_SHARED_ROBOTS_DIR "${FORESIGHT_DATA_DIR}/../../robots" ABSOLUTE)
 
 # foresight_add_test(NAME name SOURCES ... LIBS ...): one GoogleTest executable per module.
 function(foresight_add_test)
@@ -8,6 +11,7 @@ function(foresight_add_test)
   target_include_directories(${T_NAME} PRIVATE ${PROJECT_SOURCE_DIR})
   target_compile_definitions(${T_NAME} PRIVATE
     FORESIGHT_DATA_DIR="${FORESIGHT_DATA_DIR}"
+    FORESIGHT_SHARED_ROBOTS_DIR="${FORESIGHT_SHARED_ROBOTS_DIR}"
     FORESIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   gtest_discover_tests(${T_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 endfunction()

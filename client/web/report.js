@@ -156,7 +156,7 @@
     spheres.count = 0;
     scene.add(spheres);
     const links = new THREE.Line(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({color: 0x1d3557}));
-    links.geometry.setAttribute('position', new THREE.BufferAttribute(new Float32Array(3 * 16), 3));
+    links.geometry.setAttribute('position', new THREE.BufferAttribute(new Float32Array(3 * 32), 3));
     scene.add(links);
 
     // Human capsules: a cylinder and two end spheres each.

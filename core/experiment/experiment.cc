@@ -227,9 +227,15 @@ Trace RunSession(std::shared_ptr<const model::MotionModel> model,
   const double tolerance = p.planner.goal_tolerance;
   Trace trace;
   trace.sample_dt = tau / substeps;
-  trace.executed.resize(planning::kArmDof, static_cast<Eigen::Index>(p.steps) * substeps);
+  trace.executed.resize(config.world->robot->dof(), static_cast<Eigen::Index>(p.steps) * substeps);
   Eigen::Index samples = 0;
   int next = 0;
+  // What the robot executes: the latest winner's timed trajectory from the tick it won (a tick
+  // without one goes on along it), at rest at the start before any.
+  planning::TimedTrajectory executing;
+  Eigen::VectorXd goal;
+  double executing_from = 0.0;  // time into `executing` at this tick's start, s
+  Eigen::VectorXd q(config.world->robot->dof());
   for (int i = 0; i < p.steps; ++i) {
     const double now = i * tau;
     while (next < motion.size() && SampleTime(motion, next, p.frame_period) <= now) {
@@ -238,16 +244,22 @@ Trace RunSession(std::shared_ptr<const model::MotionModel> model,
     }
     session::SessionTick tick = session.Tick(now);
     const planning::TickResult& plan = tick.plan;
+    if (plan.best_task >= 0) {
+      const planning::TaskPlan& best = plan.tasks[static_cast<size_t>(plan.best_task)];
+      executing = best.trajectory;
+      goal = best.result.trajectory.rightCols<1>();
+      executing_from = 0.0;
+    } else if (!executing.empty()) {
+      executing_from += tau;
+    }
     for (int s = 0; s < substeps; ++s) {
       const double at = (s + 0.5) * trace.sample_dt;
-      if (plan.best_task < 0) {
+      if (executing.empty()) {
         trace.executed.col(samples++) = plan.start;
         continue;
       }
-      const planning::TaskPlan& best = plan.tasks[static_cast<size_t>(plan.best_task)];
-      const Eigen::VectorXd q =
-          planning::ConfigurationAt(best.result.trajectory, best.result.dt, at);
-      if (plan.goal_reached && (q - best.result.trajectory.rightCols<1>()).norm() <= tolerance) {
+      executing.Sample(executing_from + at, q);
+      if (plan.goal_reached && (q - goal).norm() <= tolerance) {
         continue;  // at the goal: arrived, or holding it
       }
       trace.executed.col(samples++) = q;

@@ -26,14 +26,15 @@ Attempt Descend(const RobotModel& robot, const IkTarget& target, Eigen::VectorXd
   const Eigen::VectorXd& lo = robot.lower_limits();
   const Eigen::VectorXd& hi = robot.upper_limits();
   const int rows = target.tool_axis_W ? 6 : 3;
-  Eigen::MatrixXd J(rows, kArmDof);
+  const int dof = robot.dof();
+  Eigen::MatrixXd J(rows, dof);
   Eigen::VectorXd e(rows);
   Attempt a;
   for (int it = 0; it <= params.max_iterations; ++it) {
     robot.ForwardKinematics(q, ws);
-    const int tool = static_cast<int>(ArmFrame::kToolFrame);
-    const Eigen::Vector3d p = ws.p_WF[tool];
-    const Eigen::Vector3d x = ws.R_WF[tool].col(0);
+    const Eigen::Isometry3d X_WT = robot.TipPose(ws);
+    const Eigen::Vector3d p = X_WT.translation();
+    const Eigen::Vector3d x = X_WT.linear() * target.axis_T;
     e.head<3>() = target.p_W - p;
     a.position_error = e.head<3>().norm();
     a.axis_error = 0.0;
@@ -47,9 +48,14 @@ Attempt Descend(const RobotModel& robot, const IkTarget& target, Eigen::VectorXd
       break;
     }
     if (it == params.max_iterations) break;
-    for (int j = 0; j < kArmDof; ++j) {
-      const Eigen::Vector3d axis = RobotModel::JointAxisW(ws, j);
-      J.block<3, 1>(0, j) = axis.cross(p - RobotModel::JointOriginW(ws, j));
+    for (int j = 0; j < dof; ++j) {
+      const Eigen::Vector3d axis = robot.JointAxisW(ws, j);
+      if (robot.joints()[static_cast<size_t>(j)].type == JointType::kPrismatic) {
+        J.block<3, 1>(0, j) = axis;
+        if (target.tool_axis_W) J.block<3, 1>(3, j).setZero();
+        continue;
+      }
+      J.block<3, 1>(0, j) = axis.cross(p - robot.JointOriginW(ws, j));
       if (target.tool_axis_W) J.block<3, 1>(3, j) = axis.cross(x);
     }
     const Eigen::MatrixXd JJt =
@@ -58,7 +64,7 @@ Attempt Descend(const RobotModel& robot, const IkTarget& target, Eigen::VectorXd
     const double norm = dq.norm();
     if (norm > params.max_step) dq *= params.max_step / norm;
     q += dq;
-    for (int j = 0; j < kArmDof; ++j) q[j] = std::clamp(q[j], lo[j], hi[j]);
+    for (int j = 0; j < dof; ++j) q[j] = std::clamp(q[j], lo[j], hi[j]);
   }
   a.q = robot.WrapContinuous(q);
   return a;
@@ -74,8 +80,10 @@ IkResult SolveIk(const RobotModel& robot, const IkTarget& target,
       !(params.axis_tolerance > 0.0) || !(params.damping > 0.0) || !(params.max_step > 0.0)) {
     bad << "IkParams: iterations and attempts must be >= 1 and tolerances, damping and max_step "
            "positive";
-  } else if (seed.size() != kArmDof || !seed.allFinite()) {
-    bad << "SolveIk: seed must hold " << kArmDof << " finite values, got " << seed.size();
+  } else if (seed.size() != robot.dof() || !seed.allFinite()) {
+    bad << "SolveIk: seed must hold " << robot.dof() << " finite values, got " << seed.size();
+  } else if (!target.axis_T.allFinite() || !(target.axis_T.norm() > 1e-9)) {
+    bad << "SolveIk: the tip axis must be finite and non-zero";
   } else if (!target.p_W.allFinite() ||
              (target.tool_axis_W &&
               !(target.tool_axis_W->allFinite() && target.tool_axis_W->norm() > 1e-9))) {
@@ -84,6 +92,7 @@ IkResult SolveIk(const RobotModel& robot, const IkTarget& target,
   if (!bad.str().empty()) throw std::invalid_argument(bad.str());
   IkTarget unit = target;
   if (unit.tool_axis_W) unit.tool_axis_W->normalize();
+  unit.axis_T.normalize();
 
   std::mt19937_64 rng(params.seed);
   const Eigen::VectorXd& lo = robot.lower_limits();
@@ -92,13 +101,13 @@ IkResult SolveIk(const RobotModel& robot, const IkTarget& target,
   double best_distance = std::numeric_limits<double>::infinity();
   double best_error = std::numeric_limits<double>::infinity();
   for (int k = 0; k < params.attempts; ++k) {
-    Eigen::VectorXd start(kArmDof);
+    Eigen::VectorXd start(robot.dof());
     if (k == 0) {
-      for (int j = 0; j < kArmDof; ++j) start[j] = std::clamp(seed[j], lo[j], hi[j]);
+      for (int j = 0; j < robot.dof(); ++j) start[j] = std::clamp(seed[j], lo[j], hi[j]);
     } else {
-      for (int j = 0; j < kArmDof; ++j) {
-        const double a = RobotModel::is_continuous(j) ? -kPi : lo[j];
-        const double b = RobotModel::is_continuous(j) ? kPi : hi[j];
+      for (int j = 0; j < robot.dof(); ++j) {
+        const double a = robot.is_continuous(j) ? -kPi : lo[j];
+        const double b = robot.is_continuous(j) ? kPi : hi[j];
         start[j] = std::uniform_real_distribution<double>(a, b)(rng);
       }
     }

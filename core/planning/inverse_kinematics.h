@@ -10,7 +10,7 @@
 
 namespace foresight::planning {
 
-// Damped-least-squares inverse kinematics of the tool frame with random restarts.
+// Damped-least-squares inverse kinematics of the chain's tip link with random restarts.
 struct IkParams {
   int max_iterations = 300;          // per attempt (>= 1)
   int attempts = 32;                 // attempts; the first starts at the seed (>= 1)
@@ -22,9 +22,11 @@ struct IkParams {
 };
 
 struct IkTarget {
-  Eigen::Vector3d p_W = Eigen::Vector3d::Zero();  // wanted tool-frame origin, world, m
-  // Wanted direction of the tool frame's x axis (the approach direction), world; none = any.
+  Eigen::Vector3d p_W = Eigen::Vector3d::Zero();  // wanted tip-link origin, world, m
+  // Wanted world direction of the tip axis axis_T (the approach direction); none = any.
   std::optional<Eigen::Vector3d> tool_axis_W;
+  // The tip frame's approach axis, in the tip frame (the PR2 gripper's is x, a flange's z).
+  Eigen::Vector3d axis_T = Eigen::Vector3d::UnitX();
 };
 
 struct IkResult {

@@ -24,11 +24,35 @@ uint64_t TaskSeed(uint64_t base, int tick, int task) {
   return SplitMix64(SplitMix64(base ^ static_cast<uint64_t>(tick)) + static_cast<uint64_t>(task));
 }
 
+// Shortest nominal duration of a plan that moves, s: below it the path left is a few
+// micro-radians long and the robot plans one tick of holding the goal instead.
+constexpr double kMinPlanDuration = 1e-3;
+
+// Joint speed below which a robot counts as at rest, rad/s or m/s.
+constexpr double kRestSpeed = 1e-9;
+
 [[noreturn]] void Invalid(const std::string& what) {
   throw std::invalid_argument("MultiTaskReplanner: " + what);
 }
 
 }  // namespace
+
+std::string TaskPlan::invalid_reason() const {
+  if (!result.valid) return std::string("no valid plan (") + ToString(result.status) + ")";
+  if (!breakdown.valid()) {
+    std::ostringstream msg;
+    msg << "the plan collides at " << breakdown.colliding_waypoints << " waypoints and "
+        << breakdown.colliding_segments << " segments between them, or leaves the joint limits at "
+        << breakdown.out_of_limit_waypoints << " waypoints";
+    return msg.str();
+  }
+  if (!timing.within_limits) {
+    return "no timing within the joint limits (" + timing.limiting + " of joint " +
+           std::to_string(timing.limiting_joint) + ")";
+  }
+  if (!check.valid) return "the timed trajectory fails the final check: " + check.reason;
+  return {};
+}
 
 const char* ToString(InterferenceMode mode) {
   switch (mode) {
@@ -122,24 +146,13 @@ Eigen::MatrixXd ReconnectPrevious(const Eigen::Ref<const Eigen::MatrixXd>& previ
   return ResampleByArcLength(path, waypoints);
 }
 
-Eigen::VectorXd ConfigurationAt(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
-                                double time) {
-  FORESIGHT_DEMAND(trajectory.cols() >= 1 && dt > 0.0);
-  const Eigen::Index last = trajectory.cols() - 1;
-  const double u = time / dt;
-  if (!(u < static_cast<double>(last))) return trajectory.col(last);
-  if (!(u > 0.0)) return trajectory.col(0);
-  const Eigen::Index i = static_cast<Eigen::Index>(u);
-  const double f = u - static_cast<double>(i);
-  return trajectory.col(i) + f * (trajectory.col(i + 1) - trajectory.col(i));
-}
-
 MultiTaskReplanner::MultiTaskReplanner(const TrajectoryCost& cost, std::vector<ReplannerTask> tasks,
                                        const Eigen::Ref<const Eigen::VectorXd>& start,
                                        const ReplannerParams& params, BatchRunner runner)
     : cost_(cost.WithParams(params.cost)),
       params_(params),
-      stomp_(params.stomp, cost.robot().lower_limits(), cost.robot().upper_limits()),
+      stomp_(WithRobotNoise(params.stomp, cost.robot()), cost.robot().lower_limits(),
+             cost.robot().upper_limits()),
       pool_(runner ? 1 : std::max(1, params.threads)),
       runner_(std::move(runner)) {
   std::ostringstream msg;
@@ -155,12 +168,19 @@ MultiTaskReplanner::MultiTaskReplanner(const TrajectoryCost& cost, std::vector<R
     msg << "goal_tolerance must be finite and >= 0, got " << params.goal_tolerance;
     Invalid(msg.str());
   }
+  if (!(params.timing.velocity_scale > 0.0 && params.timing.velocity_scale <= 1.0 &&
+        params.timing.acceleration_scale > 0.0 && params.timing.acceleration_scale <= 1.0)) {
+    msg << "velocity_scale and acceleration_scale must be in (0, 1], got "
+        << params.timing.velocity_scale << " and " << params.timing.acceleration_scale;
+    Invalid(msg.str());
+  }
   if (tasks.empty()) Invalid("no tasks");
   const RobotModel& robot = cost.robot();
   if (const std::string why = robot.DescribeLimitViolation(start); !why.empty()) {
     Invalid("start configuration: " + why);
   }
   current_ = start;
+  current_velocity_ = Eigen::VectorXd::Zero(start.size());
   std::set<std::string> names;
   for (ReplannerTask& task : tasks) {
     if (task.name.empty() || !names.insert(task.name).second) {
@@ -180,11 +200,24 @@ MultiTaskReplanner::MultiTaskReplanner(const TrajectoryCost& cost, std::vector<R
   }
 }
 
-void MultiTaskReplanner::SetConfiguration(const Eigen::Ref<const Eigen::VectorXd>& configuration) {
+void MultiTaskReplanner::SetConfiguration(const Eigen::Ref<const Eigen::VectorXd>& configuration,
+                                          const Eigen::Ref<const Eigen::VectorXd>& velocity) {
   if (const std::string why = cost_.robot().DescribeLimitViolation(configuration); !why.empty()) {
     Invalid("robot configuration: " + why);
   }
+  if (velocity.size() != 0 && (velocity.size() != configuration.size() || !velocity.allFinite())) {
+    std::ostringstream msg;
+    msg << "robot velocity: expected " << configuration.size() << " finite values, got "
+        << velocity.size();
+    Invalid(msg.str());
+  }
   current_ = configuration;
+  current_velocity_ = velocity.size() == 0 ? Eigen::VectorXd::Zero(configuration.size())
+                                           : Eigen::VectorXd(velocity);
+  // The measured state replaces the simulated one: nothing is being executed any more.
+  executing_ = TimedTrajectory();
+  executing_time_ = 0.0;
+  executing_task_ = -1;
 }
 
 TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> field,
@@ -211,9 +244,14 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
   out.tick = tick_;
   out.mode = params_.mode;
   out.start = current_;
+  out.start_velocity = current_velocity_;
   out.tasks.resize(static_cast<size_t>(k_tasks));
 
-  // reconnectPrevious, and a duration that keeps the nominal speed along what is left.
+  // reconnectPrevious, and a duration that keeps the nominal speed along what is left. It is not
+  // raised to a tick: on the last approach the robot arrives within the tick, and asking a robot
+  // in motion to take longer over a path shorter than it needs to stop makes it overshoot the
+  // goal and come back (the time parameterisation lengthens a duration the limits cannot meet,
+  // never shortens one). Only a robot already at the goal plans a tick of holding it.
   std::vector<Eigen::MatrixXd> seeds(static_cast<size_t>(k_tasks));
   std::vector<double> durations(static_cast<size_t>(k_tasks));
   for (int k = 0; k < k_tasks; ++k) {
@@ -221,7 +259,7 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
     seeds[k] = ReconnectPrevious(s.plan, current_, n);
     const double length = PathLength(seeds[k]);
     const double scaled = s.reference_length > 1e-12 ? nominal * length / s.reference_length : 0.0;
-    durations[k] = std::clamp(scaled, tau, std::max(nominal, tau));
+    durations[k] = scaled > kMinPlanDuration ? std::min(scaled, std::max(nominal, tau)) : tau;
   }
 
   const std::function<void(int)> plan_task = [&](int k) {
@@ -235,8 +273,35 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
     plan.name = s.task.name;
     plan.duration = durations[k];
     plan.result = stomp_.Solve(seeds[k], adapter, termination, s.ws, options);
+    // A robot at rest at this task's goal holds it (a timed detour away and back would take it
+    // off the goal for longer than a tick): the seed, every waypoint at the goal, replaces the
+    // plan when it is valid.
+    const bool at_goal = (current_ - s.task.goal).norm() <= params_.goal_tolerance &&
+                         current_velocity_.cwiseAbs().maxCoeff() <= kRestSpeed;
+    if (at_goal && plan.result.seed_valid) {
+      plan.result.trajectory = seeds[k];
+      plan.result.cost = plan.result.seed_cost;
+      plan.result.valid = true;
+      plan.result.status = StompStatus::kSolved;
+      plan.result.best_iteration = -1;
+    }
     plan.breakdown =
         tick_cost.Evaluate(plan.result.trajectory, plan.result.dt, s.cost_ws, s.state_costs);
+    // The executable trajectory: the waypoints timed within the limits from the robot's velocity,
+    // then checked between its points.
+    if (plan.result.trajectory.allFinite()) {
+      const RobotModel& robot = tick_cost.robot();
+      plan.timing =
+          TimeParameterize(plan.result.trajectory, current_velocity_, durations[k],
+                           robot.lower_limits(), robot.upper_limits(), robot.velocity_limits(),
+                           robot.acceleration_limits(), params_.timing);
+      plan.trajectory = plan.timing.trajectory;
+      plan.check = tick_cost.CheckTrajectory(plan.trajectory, s.cost_ws);
+    } else {
+      plan.timing.within_limits = false;
+      plan.check.valid = false;
+      plan.check.reason = "the plan is not finite";
+    }
     plan.seconds = common::SecondsSince(task_start);
   };
   if (runner_) {
@@ -245,10 +310,24 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
     pool_.Run(k_tasks, plan_task);
   }
 
-  // The least-cost valid task wins (ties: the lower index).
+  // The task being executed keeps its trajectory when its new plan cannot be timed from the
+  // robot's state (a robot too fast to stop on a shorter path): what it executes is known to be
+  // within the limits and clear of the static obstacles.
+  if (executing_task_ >= 0 && !executing_.empty()) {
+    TaskPlan& plan = out.tasks[static_cast<size_t>(executing_task_)];
+    if (plan.result.valid && plan.breakdown.valid() && !plan.executable()) {
+      plan.trajectory = executing_.Remainder(executing_time_);
+      plan.timing.within_limits = true;
+      plan.timing.limiting = "continued";
+      plan.timing.stretch = 1.0;
+      plan.check = TrajectoryCheck{};
+    }
+  }
+
+  // The least-cost executable task wins (ties: the lower index).
   for (int k = 0; k < k_tasks; ++k) {
     const TaskPlan& plan = out.tasks[static_cast<size_t>(k)];
-    if (!plan.result.valid || !plan.breakdown.valid()) continue;
+    if (!plan.executable()) continue;
     if (out.best_task < 0 ||
         plan.breakdown.total < out.tasks[static_cast<size_t>(out.best_task)].breakdown.total) {
       out.best_task = k;
@@ -258,29 +337,41 @@ TickResult MultiTaskReplanner::Tick(std::shared_ptr<const InterferenceField> fie
     states_[static_cast<size_t>(k)].plan = out.tasks[static_cast<size_t>(k)].result.trajectory;
   }
 
-  // Simulated execution of one tick of the winner; with no valid plan the robot holds still.
+  // Simulated execution of the tick: the winner from its start; with no executable plan, the
+  // trajectory being executed goes on (a robot cannot stop at once), and with none the robot
+  // stays at rest.
   if (out.best_task >= 0) {
-    const TaskPlan& best = out.tasks[static_cast<size_t>(out.best_task)];
-    const Eigen::MatrixXd& traj = best.result.trajectory;
-    out.executed_to = executed >= best.duration ? Eigen::VectorXd(traj.col(n - 1))
-                                                : ConfigurationAt(traj, best.result.dt, executed);
-    const Eigen::VectorXd& goal = states_[static_cast<size_t>(out.best_task)].task.goal;
-    out.goal_reached = (out.executed_to - goal).norm() <= params_.goal_tolerance;
+    executing_ = out.tasks[static_cast<size_t>(out.best_task)].trajectory;
+    executing_time_ = 0.0;
+    executing_task_ = out.best_task;
+  }
+  if (!executing_.empty()) {
+    executing_time_ += executed;
+    out.executed_to.resize(current_.size());
+    executing_.Sample(executing_time_, out.executed_to, &out.executed_velocity);
+    const Eigen::VectorXd& goal = states_[static_cast<size_t>(executing_task_)].task.goal;
+    out.goal_reached = executing_time_ >= executing_.duration() &&
+                       (out.executed_to - goal).norm() <= params_.goal_tolerance;
   } else {
     out.executed_to = current_;
+    out.executed_velocity = current_velocity_;
   }
   current_ = out.executed_to;
+  current_velocity_ = out.executed_velocity;
 
   std::ostringstream msg;
   msg << "tick " << tick_ << " (" << ToString(params_.mode) << "): ";
   if (out.best_task >= 0) {
     msg << "executing '" << out.tasks[static_cast<size_t>(out.best_task)].name << "'";
+  } else if (!executing_.empty()) {
+    msg << "no executable plan, going on with the previous one";
   } else {
-    msg << "no valid plan, holding";
+    msg << "no executable plan, holding";
   }
   for (const TaskPlan& plan : out.tasks) {
     msg << "; " << plan.name << " " << ToString(plan.result.status) << " cost "
         << plan.breakdown.total;
+    if (plan.result.valid && !plan.executable()) msg << " (" << plan.invalid_reason() << ")";
   }
   out.message = msg.str();
   ++tick_;

@@ -9,6 +9,7 @@
 #include "core/planning/interference_field.h"
 #include "core/planning/stomp.h"
 #include "core/planning/thread_pool.h"
+#include "core/planning/time_parameterization.h"
 #include "core/planning/trajectory_cost.h"
 
 namespace foresight::planning {
@@ -26,6 +27,8 @@ enum class InterferenceMode {
 struct ReplannerParams {
   StompParams stomp;  // per-task STOMP; stomp.duration is the nominal time for the first plan, s
   CostParams cost;    // cost weights (the interference weight is ignored in kNaive mode)
+  // Scaling of the joint velocity and acceleration limits every plan is timed within.
+  TimingParams timing;
   InterferenceMode mode = InterferenceMode::kPredicted;
   double tick_duration = 0.25;   // robot motion executed per tick, s (> 0)
   int threads = 2;               // threads running the K STOMPs, the caller's included (>= 1)
@@ -36,27 +39,43 @@ struct ReplannerParams {
 // One robot task: reach a joint-space goal.
 struct ReplannerTask {
   std::string name;
-  Eigen::VectorXd goal;  // kArmDof joint values, rad, within limits
+  Eigen::VectorXd goal;  // one value per robot joint, rad or m, within limits
 };
 
-// What one task's STOMP produced at a tick.
+// What one task's STOMP produced at a tick, and the executable trajectory made of it.
 struct TaskPlan {
   std::string name;
-  StompResult result;       // status, trajectory (rows = joints, cols = waypoints), cost, ...
+  StompResult result;       // status, waypoints (rows = joints, cols = waypoints), cost, ...
   CostBreakdown breakdown;  // terms of the cost of result.trajectory
-  double duration = 0.0;    // time the plan spans from the tick's start to the goal, s
-  double seconds = 0.0;     // wall-clock time of this STOMP (informational)
+  double duration = 0.0;    // nominal time from the tick's start to the goal STOMP costed, s
+  // The waypoints timed within the joint limits (TimeParameterize), starting with the robot's
+  // velocity at the tick: times from the tick's start. Empty when STOMP returned no waypoints.
+  TimedTrajectory trajectory;
+  TimingResult timing;    // its stretch and the limit that set its duration
+  TrajectoryCheck check;  // the final validity check of `trajectory` between its points
+  double seconds = 0.0;   // wall-clock time of this STOMP (informational)
+  // A valid STOMP plan, valid at and between its waypoints, timed within every limit and clear
+  // of the static obstacles along the timed trajectory: the robot may execute it.
+  [[nodiscard]] bool executable() const {
+    return result.valid && breakdown.valid() && timing.within_limits && check.valid;
+  }
+  // Why it is not executable ("" when it is).
+  [[nodiscard]] std::string invalid_reason() const;
 };
 
 struct TickResult {
   int tick = 0;  // 0-based
   InterferenceMode mode = InterferenceMode::kPredicted;
-  Eigen::VectorXd start;        // configuration the tick planned from (the robot's)
-  std::vector<TaskPlan> tasks;  // in task order
-  int best_task = -1;           // least-cost task with a valid plan; -1: none, the robot holds
-  Eigen::VectorXd executed_to;  // configuration after executing tick_duration of the winner
-  bool goal_reached = false;    // executed_to is the winner's goal
-  double seconds = 0.0;         // wall-clock time of the whole tick (informational)
+  Eigen::VectorXd start;           // configuration the tick planned from (the robot's)
+  Eigen::VectorXd start_velocity;  // the robot's velocity then: every plan starts with it
+  std::vector<TaskPlan> tasks;     // in task order
+  // Least-cost task with an executable plan; -1: none, and the robot goes on along the
+  // trajectory it was executing (at rest where it has none).
+  int best_task = -1;
+  Eigen::VectorXd executed_to;        // configuration after executing the tick
+  Eigen::VectorXd executed_velocity;  // and the velocity there
+  bool goal_reached = false;          // executed_to is the winner's goal, at rest
+  double seconds = 0.0;               // wall-clock time of the whole tick (informational)
   std::string message;
 };
 
@@ -85,12 +104,18 @@ class MultiTaskReplanner {
                                 const Termination& termination = {},
                                 std::optional<double> execute_seconds = std::nullopt);
 
-  // Moves the robot to a measured configuration (kArmDof, rad): the next tick plans from it.
-  // Throws std::invalid_argument, leaving the state unchanged, for a wrong size, non-finite
-  // values or a configuration outside the joint limits.
-  void SetConfiguration(const Eigen::Ref<const Eigen::VectorXd>& configuration);
+  // Moves the robot to a measured configuration (one value per joint) and velocity (empty = at
+  // rest): the next tick plans from them. Throws std::invalid_argument, leaving the state
+  // unchanged, for a wrong size, non-finite values or a configuration outside the joint limits.
+  void SetConfiguration(const Eigen::Ref<const Eigen::VectorXd>& configuration,
+                        const Eigen::Ref<const Eigen::VectorXd>& velocity = Eigen::VectorXd());
 
   [[nodiscard]] const Eigen::VectorXd& configuration() const { return current_; }
+  [[nodiscard]] const Eigen::VectorXd& velocity() const { return current_velocity_; }
+  // The trajectory the robot is executing (the last winner's, times from the tick it won) and
+  // how far along it is, s; empty before the first winner or after SetConfiguration.
+  [[nodiscard]] const TimedTrajectory& executing() const { return executing_; }
+  [[nodiscard]] double executing_time() const { return executing_time_; }
   [[nodiscard]] int tick() const { return tick_; }
   [[nodiscard]] int num_tasks() const { return static_cast<int>(states_.size()); }
   [[nodiscard]] const ReplannerTask& task(int k) const { return states_.at(k).task; }
@@ -114,6 +139,10 @@ class MultiTaskReplanner {
   Stomp stomp_;
   std::vector<TaskState> states_;
   Eigen::VectorXd current_;
+  Eigen::VectorXd current_velocity_;
+  TimedTrajectory executing_;
+  double executing_time_ = 0.0;
+  int executing_task_ = -1;
   int tick_ = 0;
   ThreadPool pool_;
   BatchRunner runner_;  // empty: pool_
@@ -135,10 +164,5 @@ class MultiTaskReplanner {
 [[nodiscard]] Eigen::MatrixXd ReconnectPrevious(const Eigen::Ref<const Eigen::MatrixXd>& previous,
                                                 const Eigen::Ref<const Eigen::VectorXd>& current,
                                                 int waypoints);
-
-// The configuration `time` seconds along `trajectory` (columns dt apart), linearly interpolated;
-// the last column at or after the end.
-[[nodiscard]] Eigen::VectorXd ConfigurationAt(const Eigen::Ref<const Eigen::MatrixXd>& trajectory,
-                                              double dt, double time);
 
 }  // namespace foresight::planning

@@ -13,43 +13,6 @@ namespace foresight::planning {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-constexpr double kInf = std::numeric_limits<double>::infinity();
-
-// URDF mounting of the right arm (pr2.urdf.xacro, torso and shoulder xacros).
-constexpr double kBaseToTorsoX = -0.05;
-constexpr double kBaseToTorsoZ = 0.051 + 0.739675;  // base_footprint -> base_link -> torso_lift
-constexpr double kTorsoToPanY = -0.188;
-constexpr double kPanToLiftX = 0.1;
-constexpr double kUpperArmLength = 0.4;   // upper-arm roll -> elbow flex
-constexpr double kForearmLength = 0.321;  // forearm roll -> wrist flex
-constexpr double kPalmToTool = 0.18;      // palm -> r_gripper_tool_frame
-constexpr double kTorsoMax = 0.33;
-constexpr double kFingerMax = 0.548;
-
-// Rotation axis of each joint in its own frame: 0 = x, 1 = y, 2 = z.
-constexpr std::array<int, kArmDof> kJointAxis = {2, 1, 0, 1, 0, 1, 0};
-
-const std::array<const char*, kArmDof> kJointNames = {
-    "r_shoulder_pan_joint", "r_shoulder_lift_joint", "r_upper_arm_roll_joint", "r_elbow_flex_joint",
-    "r_forearm_roll_joint", "r_wrist_flex_joint",    "r_wrist_roll_joint"};
-
-const std::array<const char*, kNumArmFrames> kFrameNames = {
-    "torso_lift_link",       "r_shoulder_pan_link", "r_shoulder_lift_link",
-    "r_upper_arm_roll_link", "r_elbow_flex_link",   "r_forearm_roll_link",
-    "r_wrist_flex_link",     "r_wrist_roll_link",   "r_gripper_tool_frame"};
-
-// Distance along the chain from the shoulder-pan origin to each frame origin, m (the offsets are
-// all along x or y, so this bounds the distance for every configuration).
-constexpr std::array<double, kNumArmFrames> kChainDistance = {
-    0.188,
-    0.0,
-    kPanToLiftX,
-    kPanToLiftX,
-    kPanToLiftX + kUpperArmLength,
-    kPanToLiftX + kUpperArmLength,
-    kPanToLiftX + kUpperArmLength + kForearmLength,
-    kPanToLiftX + kUpperArmLength + kForearmLength,
-    kPanToLiftX + kUpperArmLength + kForearmLength + kPalmToTool};
 
 // Largest |x| the fast reduction below handles; beyond (and NaN) std::sin/cos are used.
 constexpr double kFastSinCosLimit = 1e5;
@@ -122,157 +85,105 @@ inline void RotateLocal(const Eigen::Matrix3d& R, double s, double c, Eigen::Mat
   }
 }
 
+// out = R * Rot(axis, angle) for a general unit axis (Rodrigues).
+inline void RotateGeneral(const Eigen::Matrix3d& R, const Eigen::Vector3d& u, double s, double c,
+                          Eigen::Matrix3d& out) {
+  const double t = 1.0 - c;
+  Eigen::Matrix3d rot;
+  rot << c + t * u.x() * u.x(), t * u.x() * u.y() - s * u.z(), t * u.x() * u.z() + s * u.y(),
+      t * u.y() * u.x() + s * u.z(), c + t * u.y() * u.y(), t * u.y() * u.z() - s * u.x(),
+      t * u.z() * u.x() - s * u.y(), t * u.z() * u.y() + s * u.x(), c + t * u.z() * u.z();
+  out.noalias() = R * rot;
+}
+
+bool IsRigid(const Eigen::Isometry3d& X) {
+  if (!X.matrix().allFinite()) return false;
+  const Eigen::Matrix3d R = X.linear();
+  return (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() < 1e-9 &&
+         R.determinant() > 0.0;
+}
+
 }  // namespace
 
-RobotModel::RobotModel(const RobotPlacement& placement, const RobotModelParams& params)
-    : placement_(placement), params_(params) {
-  if (!std::isfinite(placement.x) || !std::isfinite(placement.y) || !std::isfinite(placement.yaw) ||
-      !std::isfinite(placement.torso)) {
+RobotModel::RobotModel(std::shared_ptr<const RobotDescription> description,
+                       const Eigen::Isometry3d& X_WB)
+    : description_(std::move(description)), X_WB_(X_WB) {
+  if (!description_) throw std::invalid_argument("RobotModel: robot description is null");
+  if (!IsRigid(X_WB)) {
     std::ostringstream msg;
-    msg << "RobotModel: placement must be finite, got x=" << placement.x << " y=" << placement.y
-        << " yaw=" << placement.yaw << " torso=" << placement.torso;
+    msg << "RobotModel: the mounting of '" << description_->name
+        << "' must be a finite rigid transform, got\n"
+        << X_WB.matrix();
     throw std::invalid_argument(msg.str());
   }
-  if (placement.torso < 0.0 || placement.torso > kTorsoMax) {
-    std::ostringstream msg;
-    msg << "RobotModel: torso " << placement.torso << " m outside [0, " << kTorsoMax << "]";
-    throw std::invalid_argument(msg.str());
-  }
-  if (!(params.finger_angle >= 0.0 && params.finger_angle <= kFingerMax)) {
-    std::ostringstream msg;
-    msg << "RobotModel: finger_angle " << params.finger_angle << " rad outside [0, " << kFingerMax
-        << "]";
-    throw std::invalid_argument(msg.str());
-  }
-  if (!(params.point_spacing > 0.0 && std::isfinite(params.point_spacing))) {
-    std::ostringstream msg;
-    msg << "RobotModel: point_spacing must be positive and finite, got " << params.point_spacing;
-    throw std::invalid_argument(msg.str());
-  }
-
-  X_WB_ = Eigen::Isometry3d::Identity();
-  X_WB_.linear() = Eigen::AngleAxisd(placement.yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-  X_WB_.translation() = Eigen::Vector3d(placement.x, placement.y, 0.0);
-  R_WT_ = X_WB_.linear();
-  p_WT_ = X_WB_ * Eigen::Vector3d(kBaseToTorsoX, 0.0, kBaseToTorsoZ + placement.torso);
-
-  lower_.resize(kArmDof);
-  upper_.resize(kArmDof);
-  velocity_.resize(kArmDof);
-  lower_ << -kPi / 4 - 1.5, -0.5236, -1.55 - 2.35, -2.3213, -kInf, -2.18, -kInf;
-  upper_ << -kPi / 4 + 1.5, 1.3963, -1.55 + 2.35, 0.0, kInf, 0.0, kInf;
-  velocity_ << 0.6 * 3.48, 0.6 * 3.47, 0.6 * 5.45, 0.6 * 5.5, 0.6 * 6.0, 0.6 * 5.13, 0.6 * 6.0;
-
-  // SBPL PR2 right-arm sphere model (reference/models.md 1.5a), in URDF link frames.
-  // The shoulder-pan sphere only turns about the vertical pan axis above the robot's own base
-  // footprint: it can meet nothing but the robot's torso, which it always touches, so it is
-  // kept for the interference cost and excluded from the static-obstacle test.
-  AddSphere("sh0", ArmFrame::kShoulderPan, 0.13, 0.0, -0.04, 0.16, /*check_static=*/false);
-  // Upper-arm coverage from the shoulder-lift axis to the first SBPL sphere (the upper-arm
-  // collision mesh starts at x = 0.042 with radius 0.098, models.md 1.4).
-  AddSphere("ua_root", ArmFrame::kUpperArmRoll, 0.08, 0.0, 0.0, 0.09);
-  AddSphere("ua0", ArmFrame::kUpperArmRoll, 0.18, 0.0, -0.015, 0.11);
-  AddSphere("ua1", ArmFrame::kUpperArmRoll, 0.26, 0.0, -0.035, 0.08);
-  AddSphere("ua2", ArmFrame::kUpperArmRoll, 0.3275, 0.0, -0.035, 0.08);
-  AddSphere("ua3", ArmFrame::kUpperArmRoll, 0.40, 0.0, 0.0, 0.105);
-  // Forearm coverage between the elbow and the first SBPL forearm sphere.
-  AddSphere("fa_root", ArmFrame::kForearmRoll, 0.05, 0.0, 0.0, 0.08);
-  AddSphere("fa0", ArmFrame::kForearmRoll, 0.13, 0.0, 0.005, 0.075);
-  AddSphere("fa1", ArmFrame::kForearmRoll, 0.20, 0.025, -0.01, 0.055);
-  AddSphere("fa2", ArmFrame::kForearmRoll, 0.20, -0.025, -0.01, 0.055);
-  AddSphere("fa3", ArmFrame::kForearmRoll, 0.265, 0.0275, -0.015, 0.05);
-  AddSphere("fa4", ArmFrame::kForearmRoll, 0.265, -0.0275, -0.015, 0.05);
-  AddSphere("fa5", ArmFrame::kForearmRoll, 0.32, 0.0225, -0.005, 0.05);
-  AddSphere("fa6", ArmFrame::kForearmRoll, 0.32, -0.0225, -0.005, 0.05);
-  AddSphere("gr0", ArmFrame::kWristRoll, 0.0725, -0.0175, 0.0, 0.04);
-  AddSphere("gr1", ArmFrame::kWristRoll, 0.0725, 0.0175, 0.0, 0.04);
-  AddSphere("gr2", ArmFrame::kWristRoll, 0.0925, 0.0, 0.0, 0.04);
-
-  // Fingers and tips: the finger joints are held at params.finger_angle, so their spheres are
-  // rigid in the palm (= wrist roll) frame. Finger joint at (0.07691, +-0.01, 0) about +-z; the
-  // tip joints at (0.09137, +-0.00495, 0) turn back by the same angle (mimic joints).
-  for (int side = 0; side < 2; ++side) {
-    const double sign = side == 0 ? 1.0 : -1.0;  // left finger, right finger
-    const double a = sign * params.finger_angle;
-    Eigen::Isometry3d X_PF = Eigen::Isometry3d::Identity();
-    X_PF.translation() = Eigen::Vector3d(0.07691, sign * 0.01, 0.0);
-    X_PF.linear() = Eigen::AngleAxisd(a, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-    Eigen::Isometry3d X_FT = Eigen::Isometry3d::Identity();
-    X_FT.translation() = Eigen::Vector3d(0.09137, sign * 0.00495, 0.0);
-    X_FT.linear() = Eigen::AngleAxisd(-a, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-    const Eigen::Isometry3d X_PT = X_PF * X_FT;
-    const Eigen::Vector3d f0 = X_PF * Eigen::Vector3d(0.03, sign * 0.025, 0.0);
-    const Eigen::Vector3d f1 = X_PF * Eigen::Vector3d(0.08, sign * 0.0175, 0.0);
-    const Eigen::Vector3d t0 = X_PT * Eigen::Vector3d(0.015, sign * 0.005, 0.0);
-    const Eigen::Vector3d t1 = X_PT * Eigen::Vector3d(0.035, sign * 0.005, 0.0);
-    AddSphere(side == 0 ? "lf0" : "rf0", ArmFrame::kWristRoll, f0.x(), f0.y(), f0.z(), 0.04);
-    AddSphere(side == 0 ? "lf1" : "rf1", ArmFrame::kWristRoll, f1.x(), f1.y(), f1.z(), 0.035);
-    AddSphere(side == 0 ? "lt0" : "rt0", ArmFrame::kWristRoll, t0.x(), t0.y(), t0.z(), 0.03);
-    AddSphere(side == 0 ? "lt1" : "rt1", ArmFrame::kWristRoll, t1.x(), t1.y(), t1.z(), 0.02);
-  }
-
-  // Interference points (paper V-A): every sphere centre plus points along the link axes of the
-  // upper arm, the forearm and the gripper, every point_spacing.
-  for (const CollisionSphere& s : spheres_) points_.push_back(BodyPoint{s.frame, s.p_FC});
-  const auto add_axis = [this](ArmFrame frame, double length, bool include_end) {
-    const int count = static_cast<int>(std::floor(length / params_.point_spacing + 1e-9));
-    for (int i = 0; i <= count; ++i) {
-      const double x = std::min(i * params_.point_spacing, length);
-      if (!include_end && x >= length - 1e-12) break;
-      points_.push_back(BodyPoint{static_cast<int>(frame), Eigen::Vector3d(x, 0.0, 0.0)});
+  const RobotDescription& d = *description_;
+  dof_ = d.dof();
+  FORESIGHT_DEMAND(dof_ >= 1 && dof_ <= kMaxDof && d.chain.size() == d.joints.size());
+  FORESIGHT_DEMAND(d.tip_frame >= 0 && d.tip_frame <= dof_);
+  lower_.resize(dof_);
+  upper_.resize(dof_);
+  velocity_.resize(dof_);
+  acceleration_.resize(dof_);
+  noise_stddev_.resize(dof_);
+  frame_names_.push_back(d.base_link);
+  chain_distance_.assign(static_cast<size_t>(dof_) + 1, 0.0);
+  for (int j = 0; j < dof_; ++j) {
+    const JointInfo& info = d.joints[static_cast<size_t>(j)];
+    const ChainJoint& cj = d.chain[static_cast<size_t>(j)];
+    joint_names_.push_back(info.name);
+    lower_[j] = info.lower;
+    upper_[j] = info.upper;
+    velocity_[j] = info.velocity;
+    acceleration_[j] = info.acceleration;
+    noise_stddev_[j] = info.noise_stddev;
+    JointStep step;
+    step.R_PJ = cj.X_PJ.linear();
+    step.p_PJ = cj.X_PJ.translation();
+    step.rotated = !step.R_PJ.isIdentity(0.0);
+    step.axis_J = cj.axis_J;
+    step.prismatic = info.type == JointType::kPrismatic;
+    for (int a = 0; a < 3; ++a) {
+      if (std::abs(cj.axis_J[a]) == 1.0) {
+        step.axis = a;
+        step.sign = cj.axis_J[a];
+      }
     }
-    if (include_end && count * params_.point_spacing < length - 1e-12) {
-      points_.push_back(BodyPoint{static_cast<int>(frame), Eigen::Vector3d(length, 0.0, 0.0)});
+    steps_.push_back(step);
+    const double travel =
+        step.prismatic ? std::max(std::abs(info.lower), std::abs(info.upper)) : 0.0;
+    // From the first joint's (fixed) frame origin: the offset to this joint, then its travel.
+    chain_distance_[static_cast<size_t>(j) + 1] =
+        (j == 0 ? 0.0 : chain_distance_[static_cast<size_t>(j)] + step.p_PJ.norm()) + travel;
+  }
+  for (const LinkFrame& l : d.links) {
+    if (l.frame >= 1 && static_cast<int>(frame_names_.size()) == l.frame) {
+      frame_names_.push_back(l.name);
+    }
+  }
+  FORESIGHT_DEMAND(static_cast<int>(frame_names_.size()) == dof_ + 1);
+  sphere_range_.assign(static_cast<size_t>(dof_) + 1, {0, 0});
+  point_range_.assign(static_cast<size_t>(dof_) + 1, {0, 0});
+  const auto ranges = [this](auto&& items, std::vector<std::pair<int, int>>& range) {
+    for (int f = 0; f <= dof_; ++f) {
+      int b = 0;
+      while (b < static_cast<int>(items.size()) && items[static_cast<size_t>(b)].frame < f) ++b;
+      int e = b;
+      while (e < static_cast<int>(items.size()) && items[static_cast<size_t>(e)].frame == f) ++e;
+      range[static_cast<size_t>(f)] = {b, e};
     }
   };
-  add_axis(ArmFrame::kUpperArmRoll, kUpperArmLength, false);
-  add_axis(ArmFrame::kForearmRoll, kForearmLength, false);
-  add_axis(ArmFrame::kWristRoll, kPalmToTool, true);
-
-  Finalise();
+  ranges(d.spheres, sphere_range_);
+  ranges(d.points, point_range_);
 }
 
-void RobotModel::AddSphere(const char* name, ArmFrame frame, double x, double y, double z, double r,
-                           bool check_static) {
-  CollisionSphere s;
-  s.name = name;
-  s.frame = static_cast<int>(frame);
-  s.p_FC = Eigen::Vector3d(x, y, z);
-  s.radius = r;
-  s.check_static = check_static;
-  spheres_.push_back(std::move(s));
-}
-
-void RobotModel::Finalise() {
-  std::stable_sort(
-      spheres_.begin(), spheres_.end(),
-      [](const CollisionSphere& a, const CollisionSphere& b) { return a.frame < b.frame; });
-  std::stable_sort(points_.begin(), points_.end(),
-                   [](const BodyPoint& a, const BodyPoint& b) { return a.frame < b.frame; });
-  for (int f = 0; f < kNumArmFrames; ++f) {
-    int b = 0;
-    while (b < static_cast<int>(spheres_.size()) && spheres_[b].frame < f) ++b;
-    int e = b;
-    while (e < static_cast<int>(spheres_.size()) && spheres_[e].frame == f) ++e;
-    sphere_range_[f] = {b, e};
-    b = 0;
-    while (b < static_cast<int>(points_.size()) && points_[b].frame < f) ++b;
-    e = b;
-    while (e < static_cast<int>(points_.size()) && points_[e].frame == f) ++e;
-    point_range_[f] = {b, e};
-  }
-}
-
-const std::array<const char*, kArmDof>& RobotModel::joint_names() { return kJointNames; }
-
-const char* RobotModel::frame_name(int frame) {
-  FORESIGHT_DEMAND(frame >= 0 && frame < kNumArmFrames);
-  return kFrameNames[frame];
+const std::string& RobotModel::frame_name(int frame) const {
+  FORESIGHT_DEMAND(frame >= 0 && frame <= dof_);
+  return frame_names_[static_cast<size_t>(frame)];
 }
 
 bool RobotModel::WithinLimits(const Eigen::Ref<const Eigen::VectorXd>& q, double tolerance) const {
-  if (q.size() != kArmDof) return false;
-  for (int j = 0; j < kArmDof; ++j) {
+  if (q.size() != dof_) return false;
+  for (int j = 0; j < dof_; ++j) {
     if (!std::isfinite(q[j])) return false;
     if (q[j] < lower_[j] - tolerance || q[j] > upper_[j] + tolerance) return false;
   }
@@ -281,18 +192,21 @@ bool RobotModel::WithinLimits(const Eigen::Ref<const Eigen::VectorXd>& q, double
 
 std::string RobotModel::DescribeLimitViolation(const Eigen::Ref<const Eigen::VectorXd>& q) const {
   std::ostringstream msg;
-  if (q.size() != kArmDof) {
-    msg << "expected " << kArmDof << " joint values, got " << q.size();
+  if (q.size() != dof_) {
+    msg << "expected " << dof_ << " joint values (" << description_->name << "), got " << q.size();
     return msg.str();
   }
-  for (int j = 0; j < kArmDof; ++j) {
+  for (int j = 0; j < dof_; ++j) {
+    const std::string& name = joint_names_[static_cast<size_t>(j)];
     if (!std::isfinite(q[j])) {
-      msg << kJointNames[j] << " (joint " << j << ") is not finite (" << q[j] << ")";
+      msg << name << " (joint " << j << ") is not finite (" << q[j] << ")";
       return msg.str();
     }
     if (q[j] < lower_[j] || q[j] > upper_[j]) {
-      msg << kJointNames[j] << " (joint " << j << ") = " << q[j] << " rad outside [" << lower_[j]
-          << ", " << upper_[j] << "]";
+      const bool prismatic =
+          description_->joints[static_cast<size_t>(j)].type == JointType::kPrismatic;
+      msg << name << " (joint " << j << ") = " << q[j] << (prismatic ? " m" : " rad")
+          << " outside [" << lower_[j] << ", " << upper_[j] << "]";
       return msg.str();
     }
   }
@@ -300,9 +214,9 @@ std::string RobotModel::DescribeLimitViolation(const Eigen::Ref<const Eigen::Vec
 }
 
 Eigen::VectorXd RobotModel::WrapContinuous(const Eigen::Ref<const Eigen::VectorXd>& q) const {
-  FORESIGHT_DEMAND(q.size() == kArmDof);
+  FORESIGHT_DEMAND(q.size() == dof_);
   Eigen::VectorXd out = q;
-  for (int j = 0; j < kArmDof; ++j) {
+  for (int j = 0; j < dof_; ++j) {
     if (!is_continuous(j)) continue;
     double a = std::remainder(out[j], 2.0 * kPi);  // [-pi, pi]
     if (a <= -kPi) a += 2.0 * kPi;
@@ -313,9 +227,9 @@ Eigen::VectorXd RobotModel::WrapContinuous(const Eigen::Ref<const Eigen::VectorX
 
 Eigen::VectorXd RobotModel::UnwrapNear(const Eigen::Ref<const Eigen::VectorXd>& q,
                                        const Eigen::Ref<const Eigen::VectorXd>& reference) const {
-  FORESIGHT_DEMAND(q.size() == kArmDof && reference.size() == kArmDof);
+  FORESIGHT_DEMAND(q.size() == dof_ && reference.size() == dof_);
   Eigen::VectorXd out = q;
-  for (int j = 0; j < kArmDof; ++j) {
+  for (int j = 0; j < dof_; ++j) {
     if (!is_continuous(j)) continue;
     out[j] = reference[j] + std::remainder(q[j] - reference[j], 2.0 * kPi);
   }
@@ -338,88 +252,135 @@ void RobotModel::SinCos(const double* __restrict x, double* __restrict s, double
 
 void RobotModel::ForwardKinematics(const Eigen::Ref<const Eigen::VectorXd>& q,
                                    FkWorkspace& ws) const {
-  FORESIGHT_DEMAND(q.size() == kArmDof);
-  std::array<double, kArmDof> s;
-  std::array<double, kArmDof> c;
-  for (int j = 0; j < kArmDof; ++j) SinCosScalar(q[j], &s[j], &c[j]);
-  ForwardKinematicsFromSinCos(s.data(), c.data(), ws);
+  FORESIGHT_DEMAND(q.size() == dof_);
+  std::array<double, kMaxDof> s;
+  std::array<double, kMaxDof> c;
+  for (int j = 0; j < dof_; ++j) SinCosScalar(q[j], &s[j], &c[j]);
+  ForwardKinematicsFromSinCos(q.data(), s.data(), c.data(), ws);
 }
 
-void RobotModel::ForwardKinematicsFromSinCos(const double* s, const double* c,
+void RobotModel::ForwardKinematicsFromSinCos(const double* q, const double* s, const double* c,
                                              FkWorkspace& ws) const {
-  // The chain unrolled (joint axes z, y, x, y, x, y, x; see kJointAxis). Joint origin offsets,
-  // in the parent frame: only the pan (along y) and the lift, elbow and wrist flex (along x)
-  // move the origin.
-  static_assert(kJointAxis[0] == 2 && kJointAxis[1] == 1 && kJointAxis[2] == 0 &&
-                kJointAxis[3] == 1 && kJointAxis[4] == 0 && kJointAxis[5] == 1 &&
-                kJointAxis[6] == 0);
-  std::array<Eigen::Matrix3d, kNumArmFrames>& R = ws.R_WF;
-  std::array<Eigen::Vector3d, kNumArmFrames>& p = ws.p_WF;
-  R[0] = R_WT_;
-  p[0] = p_WT_;
-  p[1] = p[0] + kTorsoToPanY * R[0].col(1);
-  RotateLocal<2>(R[0], s[0], c[0], R[1]);
-  p[2] = p[1] + kPanToLiftX * R[1].col(0);
-  RotateLocal<1>(R[1], s[1], c[1], R[2]);
-  p[3] = p[2];
-  RotateLocal<0>(R[2], s[2], c[2], R[3]);
-  p[4] = p[3] + kUpperArmLength * R[3].col(0);
-  RotateLocal<1>(R[3], s[3], c[3], R[4]);
-  p[5] = p[4];
-  RotateLocal<0>(R[4], s[4], c[4], R[5]);
-  p[6] = p[5] + kForearmLength * R[5].col(0);
-  RotateLocal<1>(R[5], s[5], c[5], R[6]);
-  p[7] = p[6];
-  RotateLocal<0>(R[6], s[6], c[6], R[7]);
-  R[8] = R[7];
-  p[8] = p[7] + kPalmToTool * R[7].col(0);
+  std::array<Eigen::Matrix3d, kMaxFrames>& R = ws.R_WF;
+  std::array<Eigen::Vector3d, kMaxFrames>& p = ws.p_WF;
+  R[0] = X_WB_.linear();
+  p[0] = X_WB_.translation();
+  Eigen::Matrix3d R_WJ;
+  for (int j = 0; j < dof_; ++j) {
+    const JointStep& step = steps_[static_cast<size_t>(j)];
+    const Eigen::Matrix3d& R_P = R[j];
+    // Joint frame: the parent's pose times the fixed offset (only its translation when the
+    // joint frame is not rotated, as in most arm descriptions).
+    p[j + 1].noalias() = p[j] + R_P * step.p_PJ;
+    const Eigen::Matrix3d* base = &R_P;
+    if (step.rotated) {
+      R_WJ.noalias() = R_P * step.R_PJ;
+      base = &R_WJ;
+    }
+    if (step.prismatic) {
+      R[j + 1] = *base;
+      if (step.axis >= 0) {
+        p[j + 1].noalias() += (step.sign * q[j]) * base->col(step.axis);
+      } else {
+        p[j + 1].noalias() += q[j] * (*base * step.axis_J);
+      }
+      continue;
+    }
+    const double sj = step.sign * s[j];
+    switch (step.axis) {
+      case 0:
+        RotateLocal<0>(*base, sj, c[j], R[j + 1]);
+        break;
+      case 1:
+        RotateLocal<1>(*base, sj, c[j], R[j + 1]);
+        break;
+      case 2:
+        RotateLocal<2>(*base, sj, c[j], R[j + 1]);
+        break;
+      default:
+        RotateGeneral(*base, step.axis_J, s[j], c[j], R[j + 1]);
+        break;
+    }
+  }
 }
 
-Eigen::Isometry3d RobotModel::FramePose(const Eigen::Ref<const Eigen::VectorXd>& q,
-                                        ArmFrame frame) const {
-  FkWorkspace ws;
-  ForwardKinematics(q, ws);
+Eigen::Isometry3d RobotModel::TipPose(const FkWorkspace& ws) const {
+  const int f = description_->tip_frame;
   Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
-  X.linear() = ws.R_WF[static_cast<int>(frame)];
-  X.translation() = ws.p_WF[static_cast<int>(frame)];
+  X.linear() = ws.R_WF[f] * description_->X_FTip.linear();
+  X.translation() = ws.R_WF[f] * description_->X_FTip.translation() + ws.p_WF[f];
   return X;
 }
 
-Eigen::Vector3d RobotModel::JointAxisW(const FkWorkspace& ws, int joint) {
-  FORESIGHT_DEMAND(joint >= 0 && joint < kArmDof);
-  return ws.R_WF[joint + 1].col(kJointAxis[joint]);
+Eigen::Isometry3d RobotModel::TipPose(const Eigen::Ref<const Eigen::VectorXd>& q) const {
+  FkWorkspace ws;
+  ForwardKinematics(q, ws);
+  return TipPose(ws);
 }
 
-const Eigen::Vector3d& RobotModel::JointOriginW(const FkWorkspace& ws, int joint) {
-  FORESIGHT_DEMAND(joint >= 0 && joint < kArmDof);
+Eigen::Isometry3d RobotModel::LinkPose(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                       const std::string& link) const {
+  const LinkFrame* l = description_->FindLink(link);
+  if (l == nullptr) {
+    throw std::invalid_argument("robot '" + description_->name + "' has no link '" + link +
+                                "' attached to its chain");
+  }
+  FkWorkspace ws;
+  ForwardKinematics(q, ws);
+  Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+  X.linear() = ws.R_WF[l->frame] * l->X_FL.linear();
+  X.translation() = ws.R_WF[l->frame] * l->X_FL.translation() + ws.p_WF[l->frame];
+  return X;
+}
+
+Eigen::Vector3d RobotModel::JointAxisW(const FkWorkspace& ws, int joint) const {
+  FORESIGHT_DEMAND(joint >= 0 && joint < dof_);
+  // The axis is fixed in the joint frame, which the motion turns about (or slides along) it: in
+  // the child frame it has the same coordinates.
+  return ws.R_WF[joint + 1] * steps_[static_cast<size_t>(joint)].axis_J;
+}
+
+const Eigen::Vector3d& RobotModel::JointOriginW(const FkWorkspace& ws, int joint) const {
+  FORESIGHT_DEMAND(joint >= 0 && joint < dof_ && !steps_[static_cast<size_t>(joint)].prismatic);
   return ws.p_WF[joint + 1];
 }
 
 void RobotModel::SphereCentresW(const FkWorkspace& ws,
                                 Eigen::Ref<Eigen::Matrix3Xd> centres_W) const {
-  FORESIGHT_DEMAND(centres_W.cols() == static_cast<Eigen::Index>(spheres_.size()));
-  for (size_t i = 0; i < spheres_.size(); ++i) {
-    const CollisionSphere& s = spheres_[i];
+  const std::vector<CollisionSphere>& spheres = description_->spheres;
+  FORESIGHT_DEMAND(centres_W.cols() == static_cast<Eigen::Index>(spheres.size()));
+  for (size_t i = 0; i < spheres.size(); ++i) {
+    const CollisionSphere& s = spheres[i];
     centres_W.col(static_cast<Eigen::Index>(i)) = ws.R_WF[s.frame] * s.p_FC + ws.p_WF[s.frame];
   }
 }
 
 void RobotModel::PointsW(const FkWorkspace& ws, Eigen::Ref<Eigen::Matrix3Xd> points_W) const {
-  FORESIGHT_DEMAND(points_W.cols() == static_cast<Eigen::Index>(points_.size()));
-  for (size_t i = 0; i < points_.size(); ++i) {
-    const BodyPoint& b = points_[i];
+  const std::vector<BodyPoint>& points = description_->points;
+  FORESIGHT_DEMAND(points_W.cols() == static_cast<Eigen::Index>(points.size()));
+  for (size_t i = 0; i < points.size(); ++i) {
+    const BodyPoint& b = points[i];
     points_W.col(static_cast<Eigen::Index>(i)) = ws.R_WF[b.frame] * b.p_FP + ws.p_WF[b.frame];
   }
 }
 
+double RobotModel::Lever(int joint, int frame, double radius) const {
+  FORESIGHT_DEMAND(joint >= 0 && joint < dof_ && frame > joint && frame <= dof_);
+  if (steps_[static_cast<size_t>(joint)].prismatic) return 1.0;
+  // Rounding of the sums cannot make the bound smaller than the true distance by more than this.
+  return chain_distance_[static_cast<size_t>(frame)] -
+         chain_distance_[static_cast<size_t>(joint) + 1] + radius + 1e-9;
+}
+
 Eigen::AlignedBox3d RobotModel::ReachBoxW() const {
-  const Eigen::Vector3d p_WS = p_WT_ + kTorsoToPanY * R_WT_.col(1);  // shoulder-pan origin
+  const Eigen::Vector3d p_WJ = X_WB_ * steps_.front().p_PJ;  // first joint's frame origin
   double reach = 0.0;
-  for (const CollisionSphere& s : spheres_) {
-    reach = std::max(reach, kChainDistance[s.frame] + s.p_FC.norm() + s.radius);
+  for (const CollisionSphere& s : description_->spheres) {
+    reach =
+        std::max(reach, chain_distance_[static_cast<size_t>(s.frame)] + s.p_FC.norm() + s.radius);
   }
   const Eigen::Vector3d half = Eigen::Vector3d::Constant(reach);
-  return Eigen::AlignedBox3d(p_WS - half, p_WS + half);
+  return Eigen::AlignedBox3d(p_WJ - half, p_WJ + half);
 }
 
 }  // namespace foresight::planning

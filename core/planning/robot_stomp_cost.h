@@ -5,13 +5,22 @@
 
 namespace foresight::planning {
 
+// `params` with the robot's own noise per joint (RobotModel::noise_stddev) when it names none.
+[[nodiscard]] inline StompParams WithRobotNoise(StompParams params, const RobotModel& robot) {
+  if (params.stddev.empty()) {
+    const Eigen::VectorXd& s = robot.noise_stddev();
+    params.stddev.assign(s.data(), s.data() + s.size());
+  }
+  return params;
+}
+
 // Adapts a TrajectoryCost to STOMP: one object per thread (it owns the FK scratch). The
 // TrajectoryCost must outlive it. Evaluation allocates nothing.
 class RobotStompCost final : public StompCost {
  public:
   explicit RobotStompCost(const TrajectoryCost& cost) : cost_(&cost) {}
 
-  [[nodiscard]] int num_joints() const override { return kArmDof; }
+  [[nodiscard]] int num_joints() const override { return cost_->robot().dof(); }
   bool Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
                 Eigen::Ref<Eigen::VectorXd> costs) override {
     last_ = cost_->Evaluate(trajectory, dt, ws_, costs);

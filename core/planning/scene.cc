@@ -19,7 +19,7 @@ namespace {
 using nlohmann::json;
 
 constexpr const char* kFormat = "foresight-scene";
-constexpr int kVersion = 1;
+constexpr int kVersion = 2;
 constexpr double kGoalPositionTolerance = 0.01;  // m
 
 [[noreturn]] void Fail(const std::string& source, const std::string& pointer,
@@ -152,16 +152,101 @@ Eigen::Matrix3d RotationFromRpy(const Eigen::Vector3d& rpy) {
 
 Eigen::VectorXd ReadJointVector(const ObjectReader& r, const std::string& key,
                                 const RobotModel& robot) {
-  Eigen::VectorXd q = r.Vector(key, kArmDof);
-  for (int j = 0; j < kArmDof; ++j) {
+  Eigen::VectorXd q = r.Vector(key, robot.dof());
+  for (int j = 0; j < robot.dof(); ++j) {
     if (q[j] < robot.lower_limits()[j] || q[j] > robot.upper_limits()[j]) {
       std::ostringstream msg;
-      msg << q[j] << " rad outside the limits [" << robot.lower_limits()[j] << ", "
-          << robot.upper_limits()[j] << "] of " << RobotModel::joint_names()[j];
+      msg << q[j] << " outside the limits [" << robot.lower_limits()[j] << ", "
+          << robot.upper_limits()[j] << "] of " << robot.joint_names()[static_cast<size_t>(j)];
       Fail(r.source(), r.Pointer(key) + "/" + std::to_string(j), msg.str());
     }
   }
   return q;
+}
+
+// The scene's robot: URDF and description (files in the robot search path, or inline), chain,
+// held joints and mounting; loaded.
+SceneRobot ReadRobot(const ObjectReader& robot, const std::string& source,
+                     const RobotLoadOptions& options) {
+  SceneRobot out;
+  RobotSource src;
+  if (robot.Has("urdf") == robot.Has("urdf_xml")) {
+    Fail(source, "/robot",
+         "give one of 'urdf' (a package:// name or a path in the robot search "
+         "path) and 'urdf_xml' (the URDF itself)");
+  }
+  const auto read_file = [&](const std::string& key, const std::string& what, int64_t cap,
+                             std::string* text) {
+    const std::string name = robot.String(key);
+    RobotFile file;
+    try {
+      file = ResolveRobotFile(name, options.search_path, "", what);
+    } catch (const std::invalid_argument& e) {
+      Fail(source, robot.Pointer(key), e.what());
+    }
+    std::error_code ec;
+    const uintmax_t bytes = std::filesystem::file_size(file.path, ec);
+    if (ec) Fail(source, robot.Pointer(key), what + " '" + file.display + "' cannot be read");
+    if (bytes > static_cast<uintmax_t>(cap)) {
+      Fail(source, robot.Pointer(key),
+           what + " '" + file.display + "' has " + std::to_string(bytes) +
+               " bytes, over the size cap of " + std::to_string(cap));
+    }
+    std::ifstream in(file.path, std::ios::binary);
+    std::ostringstream content;
+    content << in.rdbuf();
+    *text = content.str();
+    return file;
+  };
+  if (robot.Has("urdf")) {
+    out.urdf = robot.String("urdf");
+    src.urdf_file = read_file("urdf", "URDF", options.params.max_urdf_bytes, &src.urdf_text);
+  } else {
+    out.urdf = "inline";
+    src.urdf_text = robot.String("urdf_xml");
+  }
+  if (robot.Has("description")) {
+    const json& d = robot.Required("description");
+    if (d.is_string()) {
+      out.description = d.get<std::string>();
+      const RobotFile file = read_file("description", "robot description",
+                                       options.params.max_description_bytes, &src.description_text);
+      src.description_name = file.display;
+    } else if (d.is_object()) {
+      out.description = "inline";
+      src.description_text = d.dump();
+      src.description_name = source + ": /robot/description";
+    } else {
+      Fail(source, "/robot/description", "expected a file name or an object, got " + TypeName(d));
+    }
+  }
+  out.base_link = robot.String("base_link");
+  out.tip_link = robot.String("tip_link");
+  src.base_link = out.base_link;
+  src.tip_link = out.tip_link;
+  if (robot.Has("joint_positions")) {
+    const json& held = robot.Required("joint_positions");
+    if (!held.is_object()) {
+      Fail(source, "/robot/joint_positions", "expected an object of joint names to positions");
+    }
+    for (const auto& item : held.items()) {
+      out.joint_positions[item.key()] =
+          AsNumber(item.value(), source, "/robot/joint_positions/" + EscapePointer(item.key()));
+    }
+  }
+  src.held_joints = out.joint_positions;
+  if (robot.Has("mount")) {
+    const ObjectReader m(robot.Required("mount"), "/robot/mount", source, {"position", "rpy"});
+    out.X_WB.translation() = m.Vec3("position");
+    if (m.Has("rpy")) out.X_WB.linear() = RotationFromRpy(m.Vec3("rpy"));
+  }
+  try {
+    out.model = std::make_shared<const RobotDescription>(
+        LoadRobotDescription(src, options.search_path, options.params));
+  } catch (const std::invalid_argument& e) {
+    Fail(source, "/robot", e.what());
+  }
+  return out;
 }
 
 }  // namespace
@@ -184,7 +269,8 @@ int Scene::GoalIndex(const std::string& goal_name) const {
 }
 
 Scene ParseScene(const std::string& json_text, const std::string& source,
-                 const std::string& base_dir, const std::string& base_label) {
+                 const std::string& base_dir, const RobotLoadOptions& robots,
+                 const std::string& base_label) {
   const json root = ParseStrictJson(json_text, source);
   const ObjectReader top(root, "", source,
                          {"format", "version", "name", "description", "provenance", "workspace",
@@ -196,6 +282,12 @@ Scene ParseScene(const std::string& json_text, const std::string& source,
   }
   {
     const json& v = top.Required("version");
+    if (v.is_number_integer() && v.get<int64_t>() == 1) {
+      Fail(source, "/version",
+           "version 1 scenes name a compiled-in robot ('robot.model'); this build reads version 2, "
+           "whose robot section names a URDF, its base and tip links and its mounting "
+           "(scenes/README.md)");
+    }
     if (!v.is_number_integer() || v.get<int64_t>() != kVersion) {
       Fail(source, "/version",
            "unsupported version " + v.dump() + " (this build reads " + std::to_string(kVersion) +
@@ -256,25 +348,16 @@ Scene ParseScene(const std::string& json_text, const std::string& source,
     }
   }
 
-  // The robot comes before the obstacles: robot-frame obstacles need its placement.
+  // The robot comes before the obstacles: robot-frame obstacles need its mounting.
   const ObjectReader robot(top.Required("robot"), "/robot", source,
-                           {"model", "base", "torso", "start", "goals"});
-  if (robot.String("model") != "pr2_right_arm") {
-    Fail(source, "/robot/model",
-         "unknown robot model \"" + robot.String("model") + "\" (known: \"pr2_right_arm\")");
-  }
-  {
-    const ObjectReader b(robot.Required("base"), "/robot/base", source, {"x", "y", "yaw"});
-    scene.robot.x = b.Number("x");
-    scene.robot.y = b.Number("y");
-    scene.robot.yaw = b.Number("yaw");
-    scene.robot.torso = robot.Number("torso");
-  }
+                           {"urdf", "urdf_xml", "description", "base_link", "tip_link", "mount",
+                            "joint_positions", "start", "goals"});
+  scene.robot = ReadRobot(robot, source, robots);
   std::optional<RobotModel> model;
   try {
-    model.emplace(scene.robot);
+    model.emplace(scene.robot.model, scene.robot.X_WB);
   } catch (const std::invalid_argument& e) {
-    Fail(source, "/robot", e.what());
+    Fail(source, "/robot/mount", e.what());
   }
   scene.start = ReadJointVector(robot, "start", *model);
   {
@@ -294,12 +377,11 @@ Scene ParseScene(const std::string& json_text, const std::string& source,
       goal.configuration = ReadJointVector(g, "configuration", *model);
       if (g.Has("tool_position")) {
         goal.tool_position_W = g.Vec3("tool_position");
-        const Eigen::Vector3d reached =
-            model->FramePose(goal.configuration, ArmFrame::kToolFrame).translation();
+        const Eigen::Vector3d reached = model->TipPose(goal.configuration).translation();
         const double error = (reached - *goal.tool_position_W).norm();
         if (error > kGoalPositionTolerance) {
           std::ostringstream msg;
-          msg << "configuration puts the tool frame at [" << reached.transpose() << "], " << error
+          msg << "configuration puts the tip link at [" << reached.transpose() << "], " << error
               << " m from this tool_position (tolerance " << kGoalPositionTolerance
               << " m); recompute the goal (scenes/README.md)";
           Fail(source, g.Pointer("tool_position"), msg.str());
@@ -320,8 +402,6 @@ Scene ParseScene(const std::string& json_text, const std::string& source,
     Fail(source, "/obstacles", "expected an array, got " + TypeName(obstacles));
   }
   std::set<std::string> obstacle_names;
-  Eigen::Isometry3d X_WTorso = model->X_WB();
-  X_WTorso.translation().z() += scene.robot.torso;
   for (size_t i = 0; i < obstacles.size(); ++i) {
     const std::string p = "/obstacles/" + std::to_string(i);
     const json& o = obstacles[i];
@@ -354,11 +434,16 @@ Scene ParseScene(const std::string& json_text, const std::string& source,
     Eigen::Isometry3d X_WF = Eigen::Isometry3d::Identity();
     if (frame == "robot_base") {
       X_WF = model->X_WB();
-    } else if (frame == "robot_torso") {
-      X_WF = X_WTorso;
     } else if (frame != "world") {
-      Fail(source, r.Pointer("frame"),
-           "unknown frame \"" + frame + "\" (known: world, robot_base, robot_torso)");
+      // A link of the robot that does not move with the chain (its base, a torso held still).
+      const LinkFrame* link = scene.robot.model->FindLink(frame);
+      if (link == nullptr || link->frame != 0) {
+        Fail(source, r.Pointer("frame"),
+             "unknown frame \"" + frame +
+                 "\" (known: world, robot_base, or a robot link fixed to the base such as '" +
+                 scene.robot.model->base_link + "')");
+      }
+      X_WF = model->X_WB() * link->X_FL;
     }
     Eigen::Isometry3d X_FS = Eigen::Isometry3d::Identity();
     X_FS.translation() = r.Vec3("position");
@@ -409,7 +494,8 @@ Scene ParseScene(const std::string& json_text, const std::string& source,
   return scene;
 }
 
-Scene LoadScene(const std::string& path, const std::string& source) {
+Scene LoadScene(const std::string& path, const RobotLoadOptions& robots,
+                const std::string& source) {
   const std::string name = source.empty() ? path : source;
   std::error_code ec;
   const uintmax_t bytes = std::filesystem::file_size(path, ec);
@@ -425,13 +511,13 @@ Scene LoadScene(const std::string& path, const std::string& source) {
   text << in.rdbuf();
   const std::filesystem::path p(path);
   Scene scene = ParseScene(text.str(), name,
-                           p.has_parent_path() ? p.parent_path().string() : std::string("."));
+                           p.has_parent_path() ? p.parent_path().string() : std::string("."), robots);
   scene.path = path;
   return scene;
 }
 
-RobotModel MakeRobotModel(const Scene& scene, const RobotModelParams& params) {
-  return RobotModel(scene.robot, params);
+RobotModel MakeRobotModel(const Scene& scene) {
+  return RobotModel(scene.robot.model, scene.robot.X_WB);
 }
 
 SignedDistanceField BuildSceneDistanceField(const Scene& scene, const RobotModel& robot,

@@ -158,13 +158,13 @@ Stomp::Stomp(const StompParams& params, const Eigen::Ref<const Eigen::VectorXd>&
     msg << "joint limits: lower has " << lower.size() << " entries, upper " << upper.size();
     fail();
   }
-  if (static_cast<Eigen::Index>(params.stddev.size()) != dof) {
+  if (!params.stddev.empty() && static_cast<Eigen::Index>(params.stddev.size()) != dof) {
     msg << "stddev has " << params.stddev.size() << " entries for " << dof << " joints";
     fail();
   }
   stddev_.resize(dof);
   for (Eigen::Index d = 0; d < dof; ++d) {
-    const double s = params.stddev[static_cast<size_t>(d)];
+    const double s = params.stddev.empty() ? kDefaultStddev : params.stddev[static_cast<size_t>(d)];
     if (!(s >= 0.0 && std::isfinite(s))) {
       msg << "stddev[" << d << "] must be finite and >= 0, got " << s;
       fail();

@@ -19,6 +19,10 @@ namespace foresight::planning {
 // exponentiated-cost probabilities, the M-smoothed update with pinned start and goal, clamped
 // joint limits, re-costed reused rollouts, the mean as a zero-noise rollout, and the best valid
 // trajectory kept.
+// Noise standard deviation of every joint when StompParams::stddev is empty and no robot gives
+// one, rad.
+inline constexpr double kDefaultStddev = 0.3;
+
 struct StompParams {
   // N, including the fixed start (column 0) and goal (column N-1); >= 7. 32 over the default
   // 4 s is one waypoint every 0.13 s: a replanning tick (0.25 s) spans about two, and the cost
@@ -28,9 +32,10 @@ struct StompParams {
   int reused_rollouts = 5;  // best rollouts of the previous iteration kept; >= 0
   int iterations = 50;      // iteration cap; >= 0
   double h = 10.0;          // exponentiated-cost sensitivity; > 0
-  // Noise standard deviation per joint (size = DoF), rad: roughly the peak mid-trajectory
-  // perturbation. The default suits the 7-DoF PR2 arm.
-  std::vector<double> stddev = {0.25, 0.25, 0.3, 0.3, 0.35, 0.35, 0.35};
+  // Noise standard deviation per joint (size = DoF, or empty), rad or m: roughly the peak
+  // mid-trajectory perturbation. Empty: the robot's own (RobotModel::noise_stddev, from its
+  // description) where the planner knows the robot, else kDefaultStddev for every joint.
+  std::vector<double> stddev;
   double stddev_decay = 1.0;  // noise multiplier applied per iteration, in (0, 1]
   double duration = 4.0;      // time from start to goal, s (> 0); dt = duration / (N - 1)
   // Stop early once valid and the relative change of the mean's cost stayed below this for

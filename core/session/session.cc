@@ -104,6 +104,8 @@ PlanningSession::PlanningSession(SessionConfig config)
                                       config_.planner.cost, nullptr);
   replanner_ = std::make_unique<planning::MultiTaskReplanner>(cost, tasks_, start, config_.planner,
                                                               config_.task_runner);
+  if (config_.start_velocity.size() != 0)
+    replanner_->SetConfiguration(start, config_.start_velocity);
   world_grid_ = config_.model->grid();
   world_grid_.origin +=
       Eigen::Vector3d(scene.human_frame.x, scene.human_frame.y, scene.human_frame.z);
@@ -138,7 +140,8 @@ bool PlanningSession::AddPose(double time_s, const Eigen::Ref<const Eigen::Vecto
   return fresh;
 }
 
-void PlanningSession::ReportRobotState(const Eigen::Ref<const Eigen::VectorXd>& configuration) {
+void PlanningSession::ReportRobotState(const Eigen::Ref<const Eigen::VectorXd>& configuration,
+                                       const Eigen::Ref<const Eigen::VectorXd>& velocity) {
   if (config_.execution != Execution::kReported) {
     Invalid(
         "robot state reports need the reported execution mode (the session simulates the "
@@ -146,7 +149,7 @@ void PlanningSession::ReportRobotState(const Eigen::Ref<const Eigen::VectorXd>& 
   }
   const std::string why = config_.world->robot->DescribeLimitViolation(configuration);
   if (!why.empty()) Invalid("robot state outside the joint limits: " + why);
-  replanner_->SetConfiguration(configuration);
+  replanner_->SetConfiguration(configuration, velocity);
 }
 
 SessionTick PlanningSession::Tick(std::optional<double> time_s,

@@ -52,8 +52,11 @@ struct SessionConfig {
   std::shared_ptr<const PlanningWorld> world;       // required
   // Tasks to choose between; empty = every goal of the scene, in scene order.
   std::vector<planning::ReplannerTask> tasks;
-  // Robot start configuration, rad (kArmDof); empty = the scene's start.
+  // Robot start configuration, one value per robot joint; empty = the scene's start.
   Eigen::VectorXd start;
+  // The robot's velocity then, rad/s or m/s per joint; empty = at rest. A resumed session
+  // continues a robot in motion: its first plan starts with this velocity.
+  Eigen::VectorXd start_velocity;
   // Planner settings. planner.mode chooses what the interference term sees: nothing (naive),
   // the person's current body voxels, or the predicted occupancy. planner.tick_duration is the
   // nominal execution per tick, s.
@@ -104,10 +107,12 @@ class PlanningSession {
   // accepted pose's; lets a caller refuse a pose before any costly work on it.
   void CheckPoseTime(double time_s) const;
 
-  // kReported mode: the robot's measured configuration (kArmDof, rad), where the next tick plans
-  // from. Throws std::invalid_argument (state unchanged) for a wrong size, non-finite values or
-  // a configuration outside the joint limits, and in kSimulated mode.
-  void ReportRobotState(const Eigen::Ref<const Eigen::VectorXd>& configuration);
+  // kReported mode: the robot's measured configuration (one value per joint), where the next tick
+  // plans from. Throws std::invalid_argument (state unchanged) for a wrong size, non-finite values
+  // or a configuration outside the joint limits, and in kSimulated mode. `velocity`: the robot's
+  // joint velocities (empty = at rest), where the next plan starts from.
+  void ReportRobotState(const Eigen::Ref<const Eigen::VectorXd>& configuration,
+                        const Eigen::Ref<const Eigen::VectorXd>& velocity = Eigen::VectorXd());
 
   // Computes one tick at session-clock `time_s` (unset: the previous tick's time plus
   // tick_duration; the first tick: the latest pose's time, or 0). In kSimulated mode the robot

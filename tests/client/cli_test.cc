@@ -195,4 +195,69 @@ TEST(Cli, TrainReportsMalformedLibrary) {
   EXPECT_THAT(r.out, Not(HasSubstr("wrote")));
 }
 
+// robot inspect on the PR2 this repository ships: the chain, its limits and their sources, the
+// cover, and a picture of it with one circle per sphere in each of its views.
+TEST(Cli, RobotInspectPrintsTheChainLimitsAndCoverAndDrawsIt) {
+  TempDir dir;
+  const CliRun r = Foresight(
+      "robot inspect package://drake_models/pr2_description/urdf/pr2_simplified.urdf --base "
+      "base_footprint --tip r_gripper_tool_frame --description "
+      "package://drake_models/pr2_description/urdf/pr2_right_arm.json --joint "
+      "torso_lift_joint=0.1 --svg " +
+      dir.File("pr2.svg"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("base_footprint -> r_gripper_tool_frame, 7 DoF"));
+  EXPECT_THAT(r.out, HasSubstr("r_elbow_flex_joint"));
+  EXPECT_THAT(r.out, HasSubstr("(default)"));
+  EXPECT_THAT(r.out, HasSubstr("sphere cover: 25 spheres"));
+  std::ifstream in(dir.File("pr2.svg"));
+  std::ostringstream svg;
+  svg << in.rdbuf();
+  EXPECT_THAT(svg.str(), HasSubstr("<svg"));
+  int circles = 0;
+  for (size_t at = svg.str().find("<circle"); at != std::string::npos;
+       at = svg.str().find("<circle", at + 1)) {
+    ++circles;
+  }
+  EXPECT_GE(circles, 3 * 25) << "every sphere in each of the three views";
+}
+
+// A bad robot file exits 1 with the file and the reason, and writes no picture.
+TEST(Cli, RobotInspectRefusesBadFilesWithTheFileAndTheReason) {
+  TempDir dir;
+  // A root with two branches: r -> a -> b (revolute) and r -> c.
+  const auto tree = [](const std::string& limits) {
+    return "<robot name='arm'><link name='r'/><link name='a'/><link name='b'/><link name='c'/>"
+           "<joint name='fa' type='fixed'><parent link='r'/><child link='a'/></joint>"
+           "<joint name='fc' type='fixed'><parent link='r'/><child link='c'/></joint>"
+           "<joint name='j' type='revolute'><parent link='a'/><child link='b'/>"
+           "<axis xyz='0 0 1'/><limit " +
+           limits + " velocity='1' effort='1'/></joint></robot>";
+  };
+  dir.Write("bad.urdf", "<robot name='x'><link name='a'>");
+  dir.Write("limits.urdf", tree("lower='1' upper='-1'"));
+  dir.Write("tree.urdf", tree("lower='-1' upper='1'"));
+  const std::string svg = " --svg " + dir.File("bad.svg");
+  const CliRun malformed =
+      Foresight("robot inspect " + dir.File("bad.urdf") + " --base a --tip b" + svg);
+  EXPECT_EQ(malformed.exit_code, 1) << malformed.out;
+  EXPECT_THAT(malformed.out, HasSubstr("bad.urdf"));
+  EXPECT_THAT(malformed.out, HasSubstr("malformed"));
+  const CliRun limits =
+      Foresight("robot inspect " + dir.File("limits.urdf") + " --base a --tip b" + svg);
+  EXPECT_EQ(limits.exit_code, 1) << limits.out;
+  EXPECT_THAT(limits.out, HasSubstr("limits.urdf"));
+  EXPECT_THAT(limits.out, HasSubstr("lower limit 1 is above upper limit -1"));
+  const CliRun unconnected =
+      Foresight("robot inspect " + dir.File("tree.urdf") + " --base a --tip c" + svg);
+  EXPECT_EQ(unconnected.exit_code, 1) << unconnected.out;
+  EXPECT_THAT(unconnected.out, HasSubstr("tree.urdf"));
+  EXPECT_THAT(unconnected.out, HasSubstr("'c'"));
+  const CliRun bare =
+      Foresight("robot inspect " + dir.File("tree.urdf") + " --base a --tip b" + svg);
+  EXPECT_EQ(bare.exit_code, 1) << "no collision geometry at all: " << bare.out;
+  EXPECT_THAT(bare.out, HasSubstr("collision geometry"));
+  EXPECT_FALSE(std::filesystem::exists(dir.File("bad.svg")));
+}
+
 }  // namespace

@@ -57,7 +57,7 @@ ReportInput SyntheticInput(const foresight::planning::Scene& scene) {
     t.time = 0.1 * i;
     t.pose = RestPose();
     t.robot = scene.start + (goal - scene.start) * (i / 9.0);
-    t.best_trajectory.resize(foresight::planning::kArmDof, 5);
+    t.best_trajectory.resize(7, 5);  // the PR2 arm
     for (int w = 0; w < 5; ++w) t.best_trajectory.col(w) = t.robot + (goal - t.robot) * (w / 4.0);
     t.best_task = 0;
     t.task_costs = {1.0 + i, i == 3 ? std::numeric_limits<double>::quiet_NaN() : 5.0 - 0.2 * i};
@@ -91,7 +91,7 @@ TEST(SceneGeometry, ToolPositionOfAGoalIsWhereTheSceneSaysItIs) {
   }
   EXPECT_EQ(g.SphereCentres(scene.start).cols(),
             static_cast<Eigen::Index>(g.robot().spheres().size()));
-  EXPECT_EQ(g.FrameOrigins(scene.start).cols(), foresight::planning::kNumArmFrames);
+  EXPECT_EQ(g.FrameOrigins(scene.start).cols(), 9);  // base, 7 joints, tip
   EXPECT_THROW((void)g.ToolPosition(Eigen::VectorXd::Zero(3)), std::invalid_argument);
 }
 

@@ -7,9 +7,12 @@ foresight_add_test(NAME planning_test
     normal_sampler_test.cc
     octree_file_test.cc
     replanner_test.cc
+    robot_description_test.cc
     robot_model_test.cc
     scene_test.cc
     sdf_test.cc
+    sphere_cover_test.cc
     stomp_test.cc
+    time_parameterization_test.cc
   LIBS foresight::planning octomap nlohmann_json::nlohmann_json Threads::Threads
 )

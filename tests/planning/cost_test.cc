@@ -15,6 +15,7 @@
 #include "core/planning/scene.h"
 #include "core/planning/trajectory_cost.h"
 #include "tests/testing/malloc_counter.h"
+#include "tests/testing/robots.h"
 
 namespace foresight::planning {
 namespace {
@@ -95,8 +96,8 @@ TEST(TrajectoryCostTest, MatchesANaiveEvaluationEverywhere) {
   int colliding = 0;
   int interfering = 0;
   for (int trial = 0; trial < 400; ++trial) {
-    Eigen::VectorXd q(kArmDof);
-    for (int j = 0; j < kArmDof; ++j) {
+    Eigen::VectorXd q(f.robot->dof());
+    for (int j = 0; j < f.robot->dof(); ++j) {
       const double lo =
           std::isfinite(f.robot->lower_limits()[j]) ? f.robot->lower_limits()[j] : -3.14;
       const double hi =
@@ -125,7 +126,7 @@ TEST(TrajectoryCostTest, InterferenceCountsRobotPointsInOccupiedVoxels) {
   // Occupancy 0.5 around the start configuration's hand only.
   FkWorkspace fk;
   f.robot->ForwardKinematics(f.scene.start, fk);
-  const Eigen::Vector3d hand = fk.p_WF[static_cast<int>(ArmFrame::kWristRoll)];
+  const Eigen::Vector3d hand = fk.p_WF[7];  // r_wrist_roll_link
   auto field = BlockField(Eigen::AlignedBox3d(hand - Eigen::Vector3d::Constant(0.15),
                                               hand + Eigen::Vector3d::Constant(0.15)),
                           0.5f);
@@ -168,9 +169,9 @@ TEST(TrajectoryCostTest, SmoothnessIsTheSumOfSquaredFiniteDifferenceAcceleration
   const Eigen::MatrixXd line = Line(f.scene.start, f.scene.goals[0].configuration, n);
   EXPECT_NEAR(cost.Evaluate(line, dt).smoothness, 0.0, 1e-12);
   // q(t) = q0 + a t^2 / 2 has acceleration a exactly under central differences.
-  Eigen::VectorXd a(kArmDof);
+  Eigen::VectorXd a(f.robot->dof());
   a << 0.1, -0.2, 0.3, 0.05, -0.4, 0.2, 0.6;
-  Eigen::MatrixXd parabola(kArmDof, n);
+  Eigen::MatrixXd parabola(f.robot->dof(), n);
   for (int t = 0; t < n; ++t) parabola.col(t) = f.scene.start + 0.5 * a * (t * dt) * (t * dt);
   Eigen::VectorXd state(n);
   CostWorkspace ws;
@@ -281,7 +282,7 @@ TEST(TrajectoryCostTest, LengthIsTheWeightedJointSpacePathLengthSplitOverWaypoin
   // A detour through a third configuration costs its extra length, whatever dt is.
   Eigen::VectorXd via = 0.5 * (a + b);
   via[2] += 0.4;
-  Eigen::MatrixXd detour(kArmDof, n);
+  Eigen::MatrixXd detour(f.robot->dof(), n);
   detour.leftCols(11) = Line(a, via, 11);
   detour.rightCols(11) = Line(via, b, 11);
   const double detour_length = (via - a).norm() + (b - via).norm();
@@ -376,6 +377,108 @@ TEST(InterferenceFieldTest, ValidatesItsInput) {
   occupancy::GridSpec bad = grid;
   bad.voxel_size = -1.0;
   EXPECT_THROW(static_cast<void>(InterferenceField::Zero(bad)), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace foresight::planning
+
+namespace foresight::planning {
+namespace {
+
+// A 1 cm plate across the path of the PR2's arm between two waypoints, each of which is clear of
+// it: the waypoint-only check misses it, the samples between the waypoints do not.
+struct PlateCell {
+  std::shared_ptr<const RobotModel> robot =
+      std::make_shared<const RobotModel>(foresight::testing::Pr2Model());
+  std::shared_ptr<const SignedDistanceField> sdf;
+  Eigen::VectorXd a = Eigen::VectorXd::Zero(7);
+  Eigen::VectorXd b = Eigen::VectorXd::Zero(7);
+  PlateCell() {
+    // The arm stretched forward at shoulder height; the pan swings it across y = -0.188, where a
+    // plate 0.01 m thick stands from the elbow to the wrist.
+    Primitive plate;
+    plate.name = "plate";
+    plate.type = ShapeType::kBox;
+    plate.size = Eigen::Vector3d(0.30, 0.01, 0.30);
+    plate.X_WS.translation() = Eigen::Vector3d(0.62, -0.188, 0.79);
+    DistanceFieldParams params;
+    params.resolution = 0.01;
+    sdf = std::make_shared<const SignedDistanceField>(BuildSignedDistanceField(
+        {plate}, {},
+        Eigen::AlignedBox3d(Eigen::Vector3d(-0.2, -0.9, 0.4), Eigen::Vector3d(1.1, 0.5, 1.2)),
+        params));
+    a[0] = -0.45;
+    b[0] = 0.45;
+  }
+};
+
+TEST(BetweenWaypointsTest, AThinPlateBetweenTwoClearWaypointsIsCaught) {
+  const PlateCell cell;
+  CostParams params;
+  const TrajectoryCost cost(cell.robot, cell.sdf, params);
+  CostWorkspace ws;
+  // Both waypoints are clear of the plate: a check at the waypoints alone passes.
+  ASSERT_TRUE(cost.IsValid(cell.a, ws));
+  ASSERT_TRUE(cost.IsValid(cell.b, ws));
+  Eigen::MatrixXd two(7, 2);
+  two << cell.a, cell.b;
+  const CostBreakdown b = cost.Evaluate(two, 1.0);
+  EXPECT_EQ(b.colliding_waypoints, 0);
+  EXPECT_EQ(b.colliding_segments, 1);
+  EXPECT_FALSE(b.valid());
+  EXPECT_GT(b.obstacle, 0.0);
+  EXPECT_GT(b.max_penetration, 0.0);
+  // The same segment, well clear of the plate, is not sampled and costs nothing.
+  Eigen::MatrixXd clear = two;
+  clear.row(1).setConstant(0.6);  // shoulder lift: the arm points down, under the plate
+  clear(0, 0) = -0.45;
+  clear(0, 1) = -0.44;
+  ASSERT_TRUE(cost.IsValid(clear.col(0), ws));
+  EXPECT_TRUE(cost.Evaluate(clear, 1.0).valid());
+  // The final check of a timed trajectory finds it too, and says which sphere, when and where.
+  const RobotModel& robot = *cell.robot;
+  const TimingResult timed = TimeParameterize(Line(cell.a, cell.b, 16), Eigen::VectorXd::Zero(7),
+                                              2.0, robot.lower_limits(), robot.upper_limits(),
+                                              robot.velocity_limits(), robot.acceleration_limits());
+  ASSERT_TRUE(timed.within_limits);
+  const TrajectoryCheck check = cost.CheckTrajectory(timed.trajectory, ws);
+  EXPECT_FALSE(check.valid);
+  EXPECT_THAT(check.reason, HasSubstr("penetrates a static obstacle"));
+  EXPECT_THAT(check.reason, HasSubstr("of link 'r_"));
+  EXPECT_GT(check.time, 0.0);
+  EXPECT_LT(check.time, timed.trajectory.duration());
+  EXPECT_GT(check.penetration, 0.0);
+  // Samples between points are no farther apart than the stated step: the check looked at many
+  // more configurations than the 16 points.
+  EXPECT_GT(check.samples, 16);
+}
+
+TEST(BetweenWaypointsTest, AClearPlanPassesAndTheStepIsValidated) {
+  const PlateCell cell;
+  const RobotModel& robot = *cell.robot;
+  CostParams params;
+  const TrajectoryCost cost(cell.robot, cell.sdf, params);
+  // The same swing with the arm lowered under the plate.
+  Eigen::VectorXd a = cell.a;
+  Eigen::VectorXd b = cell.b;
+  a[1] = b[1] = 0.8;
+  const TimingResult timed =
+      TimeParameterize(Line(a, b, 8), Eigen::VectorXd::Zero(7), 1.5, robot.lower_limits(),
+                       robot.upper_limits(), robot.velocity_limits(), robot.acceleration_limits());
+  CostWorkspace ws;
+  const TrajectoryCheck check = cost.CheckTrajectory(timed.trajectory, ws);
+  EXPECT_TRUE(check.valid) << check.reason;
+  EXPECT_TRUE(check.reason.empty());
+  EXPECT_GT(check.samples, 8);
+  // A coarser step takes fewer samples.
+  CostParams coarse = params;
+  coarse.max_sphere_step = 0.1;
+  const TrajectoryCheck fewer =
+      TrajectoryCost(cell.robot, cell.sdf, coarse).CheckTrajectory(timed.trajectory, ws);
+  EXPECT_LT(fewer.samples, check.samples);
+  CostParams bad = params;
+  bad.max_sphere_step = 0.0;
+  EXPECT_THROW((void)TrajectoryCost(cell.robot, cell.sdf, bad), std::invalid_argument);
 }
 
 }  // namespace

@@ -12,6 +12,7 @@
 #include <stdexcept>
 
 #include "core/planning/scene.h"
+#include "tests/testing/robots.h"
 
 namespace foresight::planning {
 namespace {
@@ -86,15 +87,6 @@ TEST(ReconnectTest, KeepsTheRestOfThePreviousPlanFromTheRobot) {
   for (int t = 0; t < n; ++t) EXPECT_GE(hop(0, t), 0.55 - 1e-12);  // never goes back
   EXPECT_THROW(static_cast<void>(ReconnectPrevious(previous, Eigen::Vector3d::Zero(), n)),
                std::invalid_argument);
-}
-
-TEST(ReconnectTest, ConfigurationAtInterpolatesInTime) {
-  Eigen::MatrixXd traj(1, 3);
-  traj << 0.0, 1.0, 3.0;
-  EXPECT_DOUBLE_EQ(ConfigurationAt(traj, 0.5, 0.25)[0], 0.5);
-  EXPECT_DOUBLE_EQ(ConfigurationAt(traj, 0.5, 0.75)[0], 2.0);
-  EXPECT_DOUBLE_EQ(ConfigurationAt(traj, 0.5, 7.0)[0], 3.0);
-  EXPECT_DOUBLE_EQ(ConfigurationAt(traj, 0.5, -1.0)[0], 0.0);
 }
 
 TEST(ThreadPoolTest, RunsEveryJobOnceAndPropagatesErrors) {
@@ -226,20 +218,25 @@ TEST(MultiTaskReplannerTest, PlansStartAtTheExecutedConfigurationAndTheCheapestT
           cell.cost.WithInterference(field).Evaluate(plan.result.trajectory, plan.result.dt).total,
           1e-9 * (1.0 + plan.breakdown.total));
     }
-    // The winner is the least-cost valid task.
+    // The winner is the least-cost executable task.
     for (const TaskPlan& plan : r.tasks) {
-      if (plan.result.valid) {
+      if (plan.executable()) {
         EXPECT_LE(r.tasks[r.best_task].breakdown.total, plan.breakdown.total);
       }
     }
-    // One tick of the winner was executed.
+    // One tick of the winner's timed trajectory was executed, and the next plans start there with
+    // its velocity.
     const TaskPlan& best = r.tasks[r.best_task];
-    const Eigen::VectorXd along =
-        FastParams().tick_duration >= best.duration
-            ? Eigen::VectorXd(best.result.trajectory.rightCols(1))
-            : ConfigurationAt(best.result.trajectory, best.result.dt, FastParams().tick_duration);
+    ASSERT_TRUE(best.executable()) << best.invalid_reason();
+    EXPECT_TRUE(BitEqual(best.trajectory.positions.col(0), r.start));
+    EXPECT_TRUE(BitEqual(best.trajectory.velocities.col(0), r.start_velocity));
+    Eigen::VectorXd along(r.start.size());
+    Eigen::VectorXd velocity;
+    best.trajectory.Sample(FastParams().tick_duration, along, &velocity);
     EXPECT_TRUE(BitEqual(r.executed_to, along));
+    EXPECT_TRUE(BitEqual(r.executed_velocity, velocity));
     EXPECT_TRUE(BitEqual(planner.configuration(), r.executed_to));
+    EXPECT_TRUE(BitEqual(planner.velocity(), r.executed_velocity));
     expected_start = r.executed_to;
   }
 }
@@ -278,6 +275,7 @@ TEST(MultiTaskReplannerTest, ReachesTheGoalAtTheNominalSpeed) {
   while (!reached && ticks < 20) {
     const TickResult r = planner.Tick(nullptr);
     ASSERT_EQ(r.best_task, 0) << r.message;
+    EXPECT_TRUE(r.tasks[0].executable()) << r.message;
     reached = r.goal_reached;
     ++ticks;
   }
@@ -286,6 +284,37 @@ TEST(MultiTaskReplannerTest, ReachesTheGoalAtTheNominalSpeed) {
   EXPECT_GE(ticks, 6);
   EXPECT_LE(ticks, 12);
   EXPECT_TRUE(BitEqual(planner.configuration(), planner.task(0).goal));
+}
+
+// Nothing per joint is sized for the PR2: the default parameters plan a 6-joint arm, with the
+// noise its description sets per joint (the default where it sets none), and the PR2 keeps the
+// noise its description gives.
+TEST(MultiTaskReplannerTest, DefaultParametersFollowTheRobotsJoints) {
+  if (testing::SharedRobotsDir().empty()) GTEST_SKIP() << "no ../shared/robots";
+  RobotLoadOptions robots;
+  robots.search_path = testing::TestRobotPath();
+  const Scene scene =
+      LoadScene(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/ur3e_two_cups.json", robots);
+  const auto robot = std::make_shared<const RobotModel>(MakeRobotModel(scene));
+  ASSERT_EQ(robot->dof(), 6);
+  EXPECT_TRUE(robot->noise_stddev().isApprox(Eigen::VectorXd::Constant(6, kDefaultRotaryNoise)));
+  const auto sdf =
+      std::make_shared<const SignedDistanceField>(BuildSceneDistanceField(scene, *robot));
+  const TrajectoryCost cost(robot, sdf, CostParams{});
+  ReplannerParams p;
+  p.stomp.iterations = 10;
+  MultiTaskReplanner planner(cost, {{scene.goals[0].name, scene.goals[0].configuration}},
+                             scene.start, p);
+  const TickResult r = planner.Tick(nullptr);
+  ASSERT_EQ(r.tasks.size(), 1u);
+  EXPECT_EQ(r.tasks[0].result.trajectory.rows(), 6);
+  EXPECT_EQ(r.executed_to.size(), 6);
+  EXPECT_TRUE(r.executed_to.allFinite());
+
+  const Eigen::VectorXd& pr2 = TheCell().robot->noise_stddev();
+  ASSERT_EQ(pr2.size(), 7);
+  EXPECT_DOUBLE_EQ(pr2[0], 0.25);
+  EXPECT_DOUBLE_EQ(pr2[6], 0.35);
 }
 
 TEST(MultiTaskReplannerTest, ARobotAtItsGoalKeepsHoldingItOverFurtherTicks) {

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/planning/trajectory_cost.h"
+#include "tests/testing/robots.h"
 #include "tests/testing/temp_dir.h"
 
 namespace foresight::planning {
@@ -62,9 +63,13 @@ TEST(SceneTest, LoadsThePaperTableTopScene) {
   int cups = 0;
   for (const Primitive& p : scene.obstacles) cups += p.name.rfind("cup", 0) == 0 ? 1 : 0;
   EXPECT_EQ(cups, 2);
-  EXPECT_NEAR(scene.robot.x, 0.897, 1e-12);
-  EXPECT_NEAR(scene.robot.yaw, Deg(-164.95), 1e-6);
-  EXPECT_NEAR(scene.robot.torso, 0.237, 1e-12);
+  EXPECT_NEAR(scene.robot.X_WB.translation().x(), 0.897, 1e-12);
+  EXPECT_NEAR(Eigen::AngleAxisd(scene.robot.X_WB.linear()).angle(), Deg(164.95), 1e-6);
+  EXPECT_NEAR(scene.robot.joint_positions.at("torso_lift_joint"), 0.237, 1e-12);
+  EXPECT_EQ(scene.robot.model->dof(), 7);
+  EXPECT_EQ(scene.robot.base_link, "base_footprint");
+  EXPECT_EQ(scene.robot.tip_link, "r_gripper_tool_frame");
+  EXPECT_EQ(scene.robot.urdf, "package://drake_models/pr2_description/urdf/pr2_simplified.urdf");
   EXPECT_NEAR(scene.human_pelvis.yaw, Deg(93.96), 1e-6);
   // The IROS offset of the recording frame (data README, "Frames").
   EXPECT_DOUBLE_EQ(scene.human_frame.x, 0.10);
@@ -75,14 +80,17 @@ TEST(SceneTest, LoadsThePaperTableTopScene) {
   EXPECT_EQ(scene.GoalIndex("cup2"), 1);
   EXPECT_THAT([&] { static_cast<void>(scene.GoalIndex("cup3")); },
               ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("cup1, cup2")));
-  // Robot-frame obstacles were moved into the world: the torso box sits behind the shoulder.
+  // Robot-frame obstacles were moved into the world: the torso box, given in torso_lift_link
+  // (which the torso height raises), sits behind the shoulder where the Move3D model has it.
   const RobotModel robot = MakeRobotModel(scene);
+  int found = 0;
   for (const Primitive& p : scene.obstacles) {
     if (p.name != "robot_torso") continue;
-    const Eigen::Vector3d expected =
-        robot.X_WB() * Eigen::Vector3d(-0.168, 0.0, 0.624 + scene.robot.torso);
+    ++found;
+    const Eigen::Vector3d expected = robot.X_WB() * Eigen::Vector3d(-0.168, 0.0, 0.624 + 0.237);
     EXPECT_TRUE(p.X_WS.translation().isApprox(expected, 1e-12));
   }
+  EXPECT_EQ(found, 1);
 }
 
 // The paper's Move3D configurations (models.md 3) put our tool frame on the scene's virtual hand
@@ -99,9 +107,9 @@ TEST(SceneTest, MoveThreeDConfigurationsReachTheirHandTargets) {
       {{4.003, 9.875, -103.418, -31.268, -2.16, -69.222, 179.155}, {0.327, -0.903, 0.844}},
   };
   for (const auto& c : cases) {
-    Eigen::VectorXd q(kArmDof);
-    for (int j = 0; j < kArmDof; ++j) q[j] = Deg(c.deg[j]);
-    const Eigen::Vector3d tool = robot.FramePose(q, ArmFrame::kToolFrame).translation();
+    Eigen::VectorXd q(robot.dof());
+    for (int j = 0; j < robot.dof(); ++j) q[j] = Deg(c.deg[j]);
+    const Eigen::Vector3d tool = robot.TipPose(q).translation();
     EXPECT_NEAR(tool.x(), c.target.x(), 2e-3);
     EXPECT_NEAR(tool.y(), c.target.y(), 2e-3);
     EXPECT_NEAR(c.target.z() - tool.z(), 0.802 - 0.790675, 2e-3);
@@ -109,8 +117,12 @@ TEST(SceneTest, MoveThreeDConfigurationsReachTheirHandTargets) {
 }
 
 TEST(SceneTest, StoredStartAndGoalsAreValidAndFreeOfObstacleCost) {
-  for (const char* file : {"pr2_two_cups.json", "pr2_two_cups_facing.json"}) {
-    const Scene scene = LoadScene(ScenePath(file));
+  // The arms of other projects come from the shared robot descriptions on the search path.
+  RobotLoadOptions robots;
+  robots.search_path = foresight::testing::TestRobotPath();
+  for (const char* file : {"pr2_two_cups.json", "pr2_two_cups_facing.json", "panda_two_cups.json",
+                           "ur3e_two_cups.json", "iiwa14_two_cups.json"}) {
+    const Scene scene = LoadScene(ScenePath(file), robots);
     auto robot = std::make_shared<const RobotModel>(MakeRobotModel(scene));
     auto sdf = std::make_shared<const SignedDistanceField>(BuildSceneDistanceField(scene, *robot));
     CostParams params;
@@ -125,8 +137,7 @@ TEST(SceneTest, StoredStartAndGoalsAreValidAndFreeOfObstacleCost) {
       EXPECT_EQ(cost.StateCost(goal.configuration, ws, &collides, nullptr), 0.0)
           << file << " " << goal.name;
       ASSERT_TRUE(goal.tool_position_W.has_value());
-      const Eigen::Vector3d tool =
-          robot->FramePose(goal.configuration, ArmFrame::kToolFrame).translation();
+      const Eigen::Vector3d tool = robot->TipPose(goal.configuration).translation();
       EXPECT_LT((tool - *goal.tool_position_W).norm(), 1e-3) << file << " " << goal.name;
       // "Above the cup": over a cup's axis, above its rim.
       bool above_a_cup = false;
@@ -187,20 +198,24 @@ TEST(SceneTest, RejectsUnknownKeysWithTheirPath) {
   j["obstacles"][1]["colour"] = "blue";
   EXPECT_THAT(ErrorOf(j), HasSubstr("edited.json: /obstacles/1/colour: unknown key"));
   j = SceneJson();
-  j["robot"]["base"]["z"] = 0.0;
-  EXPECT_THAT(ErrorOf(j), HasSubstr("/robot/base/z: unknown key"));
+  j["robot"]["mount"]["yaw"] = 0.0;
+  EXPECT_THAT(ErrorOf(j), HasSubstr("/robot/mount/yaw: unknown key"));
 }
 
 TEST(SceneTest, RejectsMissingFieldsAndWrongTypes) {
   nlohmann::json j = SceneJson();
-  j["robot"].erase("torso");
-  EXPECT_THAT(ErrorOf(j), HasSubstr("edited.json: /robot: missing required field 'torso'"));
+  j["robot"].erase("tip_link");
+  EXPECT_THAT(ErrorOf(j), HasSubstr("edited.json: /robot: missing required field 'tip_link'"));
   j = SceneJson();
   j["human"]["pelvis"].erase("yaw");
   EXPECT_THAT(ErrorOf(j), HasSubstr("/human/pelvis: missing required field 'yaw'"));
   j = SceneJson();
-  j["robot"]["torso"] = "high";
-  EXPECT_THAT(ErrorOf(j), HasSubstr("/robot/torso: expected a number, got string"));
+  j["robot"]["joint_positions"]["torso_lift_joint"] = "high";
+  EXPECT_THAT(ErrorOf(j),
+              HasSubstr("/robot/joint_positions/torso_lift_joint: expected a number, got string"));
+  j = SceneJson();
+  j["robot"]["urdf_xml"] = "<robot/>";
+  EXPECT_THAT(ErrorOf(j), HasSubstr("give one of 'urdf'"));
   j = SceneJson();
   j["robot"]["start"] = {0.0, 0.0};
   EXPECT_THAT(ErrorOf(j), HasSubstr("/robot/start: expected 7 numbers, got 2"));
@@ -208,16 +223,19 @@ TEST(SceneTest, RejectsMissingFieldsAndWrongTypes) {
   j["obstacles"][0]["type"] = "cone";
   EXPECT_THAT(ErrorOf(j), HasSubstr("/obstacles/0/type: unknown obstacle type \"cone\""));
   j = SceneJson();
-  j["version"] = 2;
-  EXPECT_THAT(ErrorOf(j), HasSubstr("/version: unsupported version 2"));
+  j["version"] = 3;
+  EXPECT_THAT(ErrorOf(j), HasSubstr("/version: unsupported version 3"));
+  j = SceneJson();
+  j["version"] = 1;
+  EXPECT_THAT(ErrorOf(j), HasSubstr("version 1 scenes name a compiled-in robot"));
 }
 
 TEST(SceneTest, RejectsNonFiniteNegativeAndOutOfLimitValues) {
   // JSON has no NaN; an overflowing literal is the way a non-finite number reaches the loader.
   std::string text = ReadText(ScenePath("pr2_two_cups.json"));
-  const std::string torso = "\"torso\": 0.237";
+  const std::string torso = "\"torso_lift_joint\": 0.237";
   ASSERT_NE(text.find(torso), std::string::npos);
-  text.replace(text.find(torso), torso.size(), "\"torso\": 1e999");
+  text.replace(text.find(torso), torso.size(), "\"torso_lift_joint\": 1e999");
   EXPECT_THROW(static_cast<void>(ParseScene(text, "overflow.json")), std::invalid_argument);
   try {
     static_cast<void>(ParseScene(text, "overflow.json"));
@@ -238,8 +256,9 @@ TEST(SceneTest, RejectsNonFiniteNegativeAndOutOfLimitValues) {
   j["robot"]["goals"][1]["configuration"][1] = 2.0;
   EXPECT_THAT(ErrorOf(j), HasSubstr("/robot/goals/1/configuration/1"));
   j = SceneJson();
-  j["robot"]["torso"] = 0.5;
-  EXPECT_THAT(ErrorOf(j), AllOf(HasSubstr("/robot"), HasSubstr("torso 0.5")));
+  j["robot"]["joint_positions"]["torso_lift_joint"] = 0.5;
+  EXPECT_THAT(ErrorOf(j), AllOf(HasSubstr("/robot"), HasSubstr("torso_lift_joint"),
+                                HasSubstr("outside its limits")));
   j = SceneJson();
   j["workspace"]["max"][2] = -1.0;
   EXPECT_THAT(ErrorOf(j), HasSubstr("/workspace/max"));
@@ -343,10 +362,11 @@ TEST(SceneTest, RejectsSyntaxErrorsAndDuplicateKeys) {
               ::testing::ThrowsMessage<std::invalid_argument>(
                   AllOf(HasSubstr("broken.json"), HasSubstr("line 1"))));
   std::string text = ReadText(ScenePath("pr2_two_cups.json"));
-  const std::string torso = "\"torso\": 0.237,";
-  text.replace(text.find(torso), torso.size(), torso + " \"torso\": 0.1,");
+  const std::string torso = "\"torso_lift_joint\": 0.237";
+  text.replace(text.find(torso), torso.size(), torso + ", \"torso_lift_joint\": 0.1");
   EXPECT_THAT([&] { static_cast<void>(ParseScene(text, "dup.json")); },
-              ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("duplicate key 'torso'")));
+              ::testing::ThrowsMessage<std::invalid_argument>(
+                  HasSubstr("duplicate key 'torso_lift_joint'")));
   EXPECT_THAT(
       [] { static_cast<void>(LoadScene("/nonexistent/scene.json")); },
       ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("/nonexistent/scene.json")));

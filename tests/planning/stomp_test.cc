@@ -665,7 +665,8 @@ TEST(StompTest, RobotCostIsStationaryAndItsSolveIterationsAllocateNothing) {
     int index = 0;
     for (int iterations : {3, 30}) {
       params.iterations = iterations;
-      const Stomp stomp(params, robot->lower_limits(), robot->upper_limits());
+      const Stomp stomp(WithRobotNoise(params, *robot), robot->lower_limits(),
+                        robot->upper_limits());
       const Eigen::MatrixXd seed = stomp.StraightLine(scene.start, goal);
       StompWorkspace ws;
       StompResult result;
@@ -769,7 +770,9 @@ TEST(StompTest, ParamsAreValidatedAgainstTheDof) {
   const Eigen::VectorXd lo = Eigen::VectorXd::Constant(7, -1.0);
   const Eigen::VectorXd hi = Eigen::VectorXd::Constant(7, 1.0);
   StompParams p;
+  EXPECT_TRUE(p.stddev.empty());  // kDefaultStddev for every joint, whatever their number
   EXPECT_NO_THROW(Stomp(p, lo, hi));
+  EXPECT_NO_THROW(Stomp(p, lo.head(6), hi.head(6)));
   p.stddev = {0.1, 0.2, 0.3};
   EXPECT_THAT([&] { Stomp s(p, lo, hi); }, ::testing::ThrowsMessage<std::invalid_argument>(
                                                HasSubstr("stddev has 3 entries for 7 joints")));
@@ -781,6 +784,7 @@ TEST(StompTest, ParamsAreValidatedAgainstTheDof) {
   p.h = 0.0;
   EXPECT_THROW(Stomp(p, lo, hi), std::invalid_argument);
   p = StompParams{};
+  p.stddev.assign(7, 0.3);
   p.stddev[2] = -0.1;
   EXPECT_THAT([&] { Stomp s(p, lo, hi); },
               ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("stddev[2]")));

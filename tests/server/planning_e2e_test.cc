@@ -759,8 +759,9 @@ TEST(PlanningE2e, ScenesAreListedAndReturnedWithTheFramesSessionsEcho) {
   EXPECT_DOUBLE_EQ(f.human_frame().z(), expected.human_frame.z);
   EXPECT_DOUBLE_EQ(f.human_frame().yaw(), expected.human_frame.yaw);
   EXPECT_DOUBLE_EQ(f.human_pelvis().yaw(), expected.human_pelvis.yaw);
-  EXPECT_DOUBLE_EQ(f.robot_base().x(), expected.robot.x);
-  EXPECT_DOUBLE_EQ(f.robot_base().yaw(), expected.robot.yaw);
+  EXPECT_DOUBLE_EQ(f.robot_base().x(), expected.robot.X_WB.translation().x());
+  EXPECT_NEAR(f.robot_base().yaw(),
+              std::atan2(expected.robot.X_WB(1, 0), expected.robot.X_WB(0, 0)), 1e-12);
   EXPECT_DOUBLE_EQ(f.workspace_min().z(), expected.workspace.min().z());
   EXPECT_DOUBLE_EQ(f.workspace_max().y(), expected.workspace.max().y());
 
@@ -1854,6 +1855,200 @@ TEST(PlanningE2e, MalformedKeypointPosesEndTheStreamAndUnfittableOnesAreIgnored)
   ASSERT_EQ(c.diagnostics[1].field_violations_size(), 1);
   EXPECT_EQ(c.diagnostics[1].field_violations(0).field(), "pose.time");
   EXPECT_TRUE(c.Close().ok());
+  ExpectCleanExit(server);
+}
+
+}  // namespace
+}  // namespace foresight
+
+namespace foresight {
+namespace {
+
+using ::testing::AllOf;
+
+// The interpolation TrajectoryPoint documents (cubic Hermite between consecutive points), done
+// here from the API's fields alone: joint j's position and velocity at time t (session clock).
+void SampleTrajectory(const v1::RobotTrajectory& traj, double t, int j, double* q, double* v,
+                      double* a) {
+  const int n = traj.points_size();
+  if (t <= traj.points(0).time()) {
+    *q = traj.points(0).positions(j);
+    *v = traj.points(0).velocities(j);
+    *a = traj.points(0).accelerations(j);
+    return;
+  }
+  if (t >= traj.points(n - 1).time()) {
+    *q = traj.points(n - 1).positions(j);
+    *v = 0.0;
+    *a = 0.0;
+    return;
+  }
+  int i = 0;
+  while (i + 2 < n && traj.points(i + 1).time() <= t) ++i;
+  const v1::TrajectoryPoint& p0 = traj.points(i);
+  const v1::TrajectoryPoint& p1 = traj.points(i + 1);
+  const double h = p1.time() - p0.time();
+  const double s = t - p0.time();
+  const double d = (p1.positions(j) - p0.positions(j)) / h;
+  const double c2 = (3.0 * d - 2.0 * p0.velocities(j) - p1.velocities(j)) / h;
+  const double c3 = (p0.velocities(j) + p1.velocities(j) - 2.0 * d) / (h * h);
+  *q = p0.positions(j) + s * (p0.velocities(j) + s * (c2 + s * c3));
+  *v = p0.velocities(j) + s * (2.0 * c2 + 3.0 * s * c3);
+  *a = 2.0 * c2 + 6.0 * c3 * s;
+}
+
+// Replays a motion through a CLIENT-mode session at `scale` of the limits and checks every
+// returned trajectory against the robot's limits (resampled every millisecond along the
+// documented interpolation) and every splice (the new plan starts where and as fast as the
+// executing one is at the tick): to 1e-9 in position and 1e-6 in velocity.
+void ExpectExecutableSplicedTrajectories(ServerProcess& server, double scale) {
+  const motion::Trajectory& motion = Shared().library.classes[0].trajectories[1];
+  SessionClient c(server.channel());
+  v1::SessionStart start = SmallStart(v1::TICK_MODE_CLIENT);
+  start.set_tick_period(0.25);
+  start.mutable_planner()->set_velocity_scale(scale);
+  start.mutable_planner()->set_acceleration_scale(scale);
+  v1::SessionStarted started;
+  ASSERT_TRUE(c.Start(start, &started)) << server.log();
+  EXPECT_DOUBLE_EQ(started.planner().velocity_scale(), scale);
+  EXPECT_DOUBLE_EQ(started.planner().collision_check_step(), 0.01);
+  const v1::RobotInfo& robot = started.robot();
+  ASSERT_EQ(robot.joints_size(), 7);
+  EXPECT_EQ(robot.base_link(), "base_footprint");
+  EXPECT_EQ(robot.joints(3).name(), "r_elbow_flex_joint");
+  EXPECT_EQ(robot.joints(3).acceleration_source(), "default");
+  EXPECT_DOUBLE_EQ(robot.joints(3).acceleration(), robot.default_acceleration());
+  EXPECT_EQ(robot.collision_spheres(), 25);
+
+  int next = 0;
+  int spliced = 0;
+  int checked = 0;
+  std::optional<v1::RobotTrajectory> executing;
+  for (int k = 0; k < 24; ++k) {
+    const double time = 0.25 * k;
+    FeedUntil(c, motion, time, &next);
+    v1::TickUpdate t;
+    ASSERT_TRUE(c.Tick(&t, time)) << server.log();
+    // The robot state the tick planned from is where the executing trajectory is now.
+    if (executing) {
+      for (int j = 0; j < 7; ++j) {
+        double q, v, a;
+        SampleTrajectory(*executing, time, j, &q, &v, &a);
+        ASSERT_NEAR(t.robot_state().positions(j), q, 1e-9) << "tick " << k << " joint " << j;
+        ASSERT_NEAR(t.robot_state().velocities(j), v, 1e-6) << "tick " << k << " joint " << j;
+      }
+    }
+    if (!t.has_best()) continue;
+    const v1::RobotTrajectory& traj = t.best().trajectory();
+    ASSERT_GE(traj.points_size(), 2);
+    ASSERT_EQ(traj.points(0).positions_size(), 7);
+    ASSERT_EQ(traj.points(0).velocities_size(), 7);
+    ASSERT_EQ(traj.points(0).accelerations_size(), 7);
+    EXPECT_DOUBLE_EQ(traj.points(0).time(), time);
+    // The new plan starts at the tick's state, position and velocity.
+    for (int j = 0; j < 7; ++j) {
+      EXPECT_EQ(traj.points(0).positions(j), t.robot_state().positions(j));
+      EXPECT_NEAR(traj.points(0).velocities(j), t.robot_state().velocities(j), 1e-12);
+      EXPECT_EQ(traj.points(traj.points_size() - 1).velocities(j), 0.0);
+    }
+    spliced += executing ? 1 : 0;
+    // Every limit, every millisecond.
+    const double end = traj.points(traj.points_size() - 1).time();
+    for (double s = time; s <= end; s += 1e-3) {
+      for (int j = 0; j < 7; ++j) {
+        const v1::RobotJoint& limit = robot.joints(j);
+        double q, v, a;
+        SampleTrajectory(traj, s, j, &q, &v, &a);
+        ASSERT_GE(q, limit.lower() - 1e-9) << limit.name() << " at " << s;
+        ASSERT_LE(q, limit.upper() + 1e-9) << limit.name() << " at " << s;
+        ASSERT_LE(std::abs(v), scale * limit.velocity() * (1 + 1e-9))
+            << limit.name() << " at " << s;
+        ASSERT_LE(std::abs(a), scale * limit.acceleration() * (1 + 1e-9))
+            << limit.name() << " at " << s;
+      }
+      ++checked;
+    }
+    executing = traj;
+  }
+  EXPECT_GE(spliced, 10);
+  EXPECT_GT(checked, 1000);
+  EXPECT_TRUE(c.Close().ok());
+}
+
+TEST(PlanningE2e, TrajectoriesAreExecutableAndSpliceWithoutAJump) {
+  Models models;
+  ServerProcess server(models.dir.path());
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  ExpectExecutableSplicedTrajectories(server, 1.0);
+  ExpectExecutableSplicedTrajectories(server, 0.4);
+  ExpectCleanExit(server);
+}
+
+TEST(PlanningE2e, RobotsComeFromTheSearchPathAndBadOnesAreRefusedWithTheField) {
+  Models models;
+  TempDir robots;
+  ServerProcess server(models.dir.path(), {"--robot-path", robots.path()});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  const std::string scene =
+      testing::ReadFile(std::string(FORESIGHT_SOURCE_DIR) + "/scenes/pr2_two_cups.json");
+  const std::string urdf_key =
+      "\"urdf\": \"package://drake_models/pr2_description/urdf/pr2_simplified.urdf\"";
+  ASSERT_NE(scene.find(urdf_key), std::string::npos);
+  // A scene whose robot section is edited: the URDF reference replaced by `urdf`.
+  const auto with_urdf = [&](const std::string& replacement) {
+    std::string s = scene;
+    s.replace(s.find(urdf_key), urdf_key.size(), replacement);
+    return s;
+  };
+  struct Case {
+    std::string what;
+    std::string scene;
+    std::string message;
+  };
+  std::vector<Case> cases = {
+      {"outside the search path", with_urdf("\"urdf\": \"package://../../etc/passwd\""),
+       "must be a relative path inside the robot search path"},
+      {"absolute path", with_urdf("\"urdf\": \"/etc/passwd\""), "robot search path"},
+      {"missing file", with_urdf("\"urdf\": \"package://nowhere/robot.urdf\""),
+       "not found in the robot search path"},
+      {"malformed inline XML", with_urdf("\"urdf_xml\": \"<robot name='x'><link>\""),
+       "malformed XML"},
+      {"inline URDF naming a mesh",
+       with_urdf("\"urdf_xml\": \"<robot name='x'><link name='base_footprint'/><link "
+                 "name='r_gripper_tool_frame'><collision><geometry><mesh "
+                 "filename='package://drake_models/x.obj'/></geometry></collision></link><joint "
+                 "name='j' type='revolute'><parent link='base_footprint'/><child "
+                 "link='r_gripper_tool_frame'/><axis xyz='0 0 1'/><limit lower='-1' upper='1' "
+                 "velocity='1' effort='1'/></joint></robot>\""),
+       "an inline URDF may not name files"},
+  };
+  for (const Case& k : cases) {
+    SessionClient c(server.channel());
+    v1::SessionStart start = SmallStart(v1::TICK_MODE_CLIENT);
+    start.set_scene_json(k.scene);
+    EXPECT_FALSE(c.Start(start)) << k.what;
+    const grpc::Status s = c.Drain();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << k.what;
+    EXPECT_THAT(ViolationFields(s), ElementsAre("start.scene_json")) << k.what;
+    EXPECT_THAT(s.error_message(), AllOf(HasSubstr("/robot"), HasSubstr(k.message))) << k.what;
+  }
+  // A robot state of another robot's joints ends the stream with the field.
+  SessionClient reported(server.channel());
+  v1::SessionStart start = SmallStart(v1::TICK_MODE_CLIENT);
+  start.set_execution(v1::EXECUTION_MODE_REPORTED);
+  ASSERT_TRUE(reported.Start(start)) << server.log();
+  v1::SessionRequest r;
+  for (int j = 0; j < 6; ++j) r.mutable_robot_state()->add_positions(0.0);
+  ASSERT_TRUE(reported.Send(r));
+  const grpc::Status s = reported.Drain();
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(ViolationFields(s), ElementsAre("robot_state.positions"));
+  // The server kept serving: a good session still plans.
+  SessionClient after(server.channel());
+  ASSERT_TRUE(after.Start(SmallStart(v1::TICK_MODE_CLIENT))) << server.log();
+  v1::TickUpdate t;
+  EXPECT_TRUE(after.Tick(&t, 0.0));
+  EXPECT_TRUE(after.Close().ok());
   ExpectCleanExit(server);
 }
 

@@ -22,6 +22,7 @@
 #include "core/model/classifier_config.h"
 #include "core/model/training.h"
 #include "core/motion/trajectory.h"
+#include "core/planning/robot_description.h"
 #include "core/planning/trajectory_cost.h"
 #include "foresight/v1/model_service.grpc.pb.h"
 #include "google/rpc/error_details.pb.h"
@@ -718,8 +719,11 @@ TEST(SessionSettings, EveryBadFieldIsNamed) {
   s.set_label(std::string(129, 'x'));
   s.add_tasks()->set_name("a");
   s.add_tasks()->set_name("a");
-  s.mutable_tasks(1)->add_goal_positions(0.0);
+  // More values than any robot has joints (the robot's own count is checked with its scene).
+  for (int j = 0; j <= planning::kMaxDof; ++j) s.mutable_tasks(1)->add_goal_positions(0.0);
   s.mutable_start_state()->add_positions(std::nan(""));
+  s.mutable_start_state()->add_velocities(0.0);
+  s.mutable_start_state()->add_velocities(0.0);
   s.mutable_planner()->set_rollouts(0);
   s.mutable_planner()->set_smoothness_weight(-1.0);
   s.mutable_planner()->set_obstacle_margin(std::numeric_limits<double>::infinity());
@@ -728,13 +732,14 @@ TEST(SessionSettings, EveryBadFieldIsNamed) {
   server::SessionSettings out;
   const grpc::Status status = server::ParseSessionStart(s, &out);
   EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
-  EXPECT_THAT(Fields(status),
-              ::testing::UnorderedElementsAre(
-                  "start.model_id", "start.scene", "start.tick_period", "start.label",
-                  "start.tasks[1].name", "start.tasks[1].goal_positions",
-                  "start.start_state.positions", "start.planner.rollouts",
-                  "start.planner.smoothness_weight", "start.planner.obstacle_margin",
-                  "start.planner.length_weight", "start.occupancy.epsilon"));
+  EXPECT_THAT(
+      Fields(status),
+      ::testing::UnorderedElementsAre(
+          "start.model_id", "start.scene", "start.tick_period", "start.label",
+          "start.tasks[1].name", "start.tasks[1].goal_positions", "start.start_state.positions[0]",
+          "start.start_state.velocities", "start.planner.rollouts",
+          "start.planner.smoothness_weight", "start.planner.obstacle_margin",
+          "start.planner.length_weight", "start.occupancy.epsilon"));
 }
 
 TEST(SessionSettings, PosesAndRobotStatesAreChecked) {

@@ -367,15 +367,22 @@ TEST(TimedTickClock, TicksKeepTheirGridTimesAcrossGaps) {
 
 // ---- tick -> TickUpdate -------------------------------------------------------------------
 
-planning::TaskPlan Plan(const std::string& name, int waypoints, double duration, double dt) {
+planning::TaskPlan Plan(const std::string& name, int waypoints, double duration) {
   planning::TaskPlan p;
   p.name = name;
   p.duration = duration;
-  p.result.dt = dt;
   p.result.status = planning::StompStatus::kSolved;
+  p.result.valid = true;
   p.result.iterations = 7;
   p.result.trajectory = Eigen::MatrixXd::Zero(7, waypoints);
   for (int i = 0; i < waypoints; ++i) p.result.trajectory(0, i) = 0.1 * i;
+  // The trajectory core timed, here by hand: points every duration / (waypoints - 1).
+  planning::TimedTrajectory& t = p.trajectory;
+  t.positions = p.result.trajectory;
+  t.velocities = Eigen::MatrixXd::Constant(7, waypoints, 0.5);
+  t.accelerations = Eigen::MatrixXd::Constant(7, waypoints, -0.25);
+  t.times = Eigen::VectorXd::LinSpaced(waypoints, 0.0, duration);
+  p.timing.within_limits = true;
   p.breakdown.total = 3.0;
   p.breakdown.interference = 1.0;
   p.breakdown.obstacle = 0.5;
@@ -384,29 +391,24 @@ planning::TaskPlan Plan(const std::string& name, int waypoints, double duration,
   return p;
 }
 
-TEST(WaypointTimes, SpreadThePlansDurationElseStompsSpacingElseTheNominalDuration) {
-  EXPECT_THAT(WaypointTimes(Plan("a", 5, 2.0, 0.1), 10.0, 4.0),
-              ElementsAre(10.0, 10.5, 11.0, 11.5, 12.0));
-  EXPECT_THAT(WaypointTimes(Plan("a", 3, 0.0, 0.25), 1.0, 4.0), ElementsAre(1.0, 1.25, 1.5));
-  EXPECT_THAT(WaypointTimes(Plan("a", 3, 0.0, 0.0), 0.0, 4.0), ElementsAre(0.0, 2.0, 4.0));
-  EXPECT_TRUE(WaypointTimes(Plan("a", 1, 2.0, 0.1), 0.0, 4.0).empty());
-}
-
 session::SessionTick Tick(int best_task) {
   session::SessionTick tick;
   tick.tick = 4;
   tick.time = 2.5;
   tick.posterior = Eigen::Vector3d(0.2, 0.3, 0.5);
-  tick.plan.tasks = {Plan("cup1", 4, 1.5, 0.1), Plan("cup2", 6, 2.5, 0.1)};
+  tick.plan.tasks = {Plan("cup1", 4, 1.5), Plan("cup2", 6, 2.5)};
   tick.plan.tasks[0].result.status = planning::StompStatus::kOutOfTime;
   tick.plan.best_task = best_task;
   tick.plan.start = Eigen::VectorXd::LinSpaced(7, 0.0, 0.6);
+  tick.plan.start_velocity = Eigen::VectorXd::Constant(7, 0.5);
   return tick;
 }
 
-TEST(FillTickUpdate, CopiesTheTickAndTimesTheBestTrajectory) {
+const std::vector<std::string> kJoints = {"j0", "j1", "j2", "j3", "j4", "j5", "j6"};
+
+TEST(FillTickUpdate, CopiesTheTickAndCoresTimedTrajectory) {
   v1::TickUpdate u;
-  FillTickUpdate(Tick(1), TickCounters{9, 17}, 4.0, &u);
+  FillTickUpdate(Tick(1), TickCounters{9, 17}, kJoints, &u);
   EXPECT_EQ(u.tick(), 4u);
   EXPECT_DOUBLE_EQ(u.time(), 2.5);
   EXPECT_EQ(u.last_seq(), 9u);
@@ -424,22 +426,29 @@ TEST(FillTickUpdate, CopiesTheTickAndTimesTheBestTrajectory) {
   EXPECT_EQ(u.best().task_index(), 1);
   EXPECT_EQ(u.best().task_name(), "cup2");
   const v1::RobotTrajectory& traj = u.best().trajectory();
-  EXPECT_EQ(traj.joint_names_size(), 7);
+  EXPECT_THAT(traj.joint_names(), ElementsAre("j0", "j1", "j2", "j3", "j4", "j5", "j6"));
   ASSERT_EQ(traj.points_size(), 6);
   EXPECT_DOUBLE_EQ(traj.points(0).time(), 2.5) << "the trajectory starts at the tick's time";
-  EXPECT_DOUBLE_EQ(traj.points(5).time(), 5.0) << "and spans the plan's duration";
+  EXPECT_DOUBLE_EQ(traj.points(5).time(), 5.0) << "and its times are core's";
   EXPECT_DOUBLE_EQ(traj.points(3).positions(0), 0.3);
   EXPECT_EQ(traj.points(3).positions_size(), 7);
+  EXPECT_THAT(traj.points(3).velocities(), ::testing::Each(0.5));
+  EXPECT_THAT(traj.points(3).accelerations(), ::testing::Each(-0.25));
   EXPECT_DOUBLE_EQ(u.robot_state().time(), 2.5);
   EXPECT_DOUBLE_EQ(u.robot_state().positions(6), 0.6);
+  EXPECT_THAT(u.robot_state().velocities(), ::testing::Each(0.5));
   EXPECT_EQ(u.robot_state().joint_names_size(), 7);
 }
 
-TEST(FillTickUpdate, NoBestTaskLeavesTheTrajectoryUnset) {
+TEST(FillTickUpdate, APlanThatFailsItsTimingIsInfeasibleAndNoBestLeavesTheTrajectoryUnset) {
+  session::SessionTick tick = Tick(-1);
+  tick.plan.tasks[1].check.valid = false;
+  tick.plan.tasks[1].check.reason = "sphere 'x' penetrates a static obstacle";
   v1::TickUpdate u;
-  FillTickUpdate(Tick(-1), TickCounters{}, 4.0, &u);
+  FillTickUpdate(tick, TickCounters{}, kJoints, &u);
   EXPECT_FALSE(u.has_best());
-  EXPECT_EQ(u.task_costs_size(), 2);
+  ASSERT_EQ(u.task_costs_size(), 2);
+  EXPECT_EQ(u.task_costs(1).status(), v1::PLAN_STATUS_INFEASIBLE);
 }
 
 TEST(OccupancyMessageToProto, CopiesEveryField) {

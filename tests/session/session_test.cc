@@ -263,7 +263,7 @@ TEST(PlanningSession, RejectsBadConfigs) {
     EXPECT_NE(std::string(e.what()).find("tasks[0]"), std::string::npos) << e.what();
   }
   SessionConfig bad_start = SmallConfig();
-  bad_start.start = Eigen::VectorXd::Constant(planning::kArmDof, 100.0);
+  bad_start.start = Eigen::VectorXd::Constant(7, 100.0);  // the PR2 arm
   EXPECT_THROW(PlanningSession{bad_start}, std::invalid_argument);
 }
 

@@ -95,7 +95,8 @@ describe('foresight.v1 from Node.js', () => {
     assert.equal(scene.name, file.name);
     assert.deepEqual(scene.tasks.map((t) => t.name), file.robot.goals.map((g) => g.name));
     assert.deepEqual(scene.frames.human_frame, file.human.human_frame);
-    assert.equal(scene.frames.robot_base.yaw, file.robot.base.yaw);
+    assert.ok(Math.abs(scene.frames.robot_base.yaw - file.robot.mount.rpy[2]) < 1e-12);
+    assert.equal(scene.frames.robot_base.x, file.robot.mount.position[0]);
     assert.deepEqual([scene.frames.workspace_min.x, scene.frames.workspace_max.z],
                      [file.workspace.min[0], file.workspace.max[2]]);
     const session = await client.openSession(smallStart());

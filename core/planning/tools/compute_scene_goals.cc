@@ -1,5 +1,5 @@
 // Computes the task goal configurations of a scene file: for every cylinder obstacle whose name
-// starts with "cup", the tool frame is placed on the cup's axis `height` metres above its rim
+// starts with "cup", the robot's tip link is placed on the cup's axis `height` metres above its rim
 // (position-only inverse kinematics, any approach direction), keeping the collision-free
 // solution (every sphere clear of the static obstacles by the default cost clearance) that is
 // closest to the scene's start configuration. Prints the "goals" array to paste into the file.
@@ -46,6 +46,12 @@ int Run(int argc, char** argv) {
     return cost.StateCost(q, ws, &collides, nullptr) == 0.0 && !collides;
   };
 
+  {
+    bool collides = false;
+    const double start_cost = cost.StateCost(scene.start, ws, &collides, nullptr);
+    std::fprintf(stderr, "start: %s, obstacle cost %g\n",
+                 collides ? "COLLIDES with a static obstacle" : "collision-free", start_cost);
+  }
   std::printf("\"goals\": [\n");
   bool first = true;
   int failures = 0;
