@@ -26,6 +26,11 @@ class RobotStompCost final : public StompCost {
     last_ = cost_->Evaluate(trajectory, dt, ws_, costs);
     return last_.valid();
   }
+  // Rollouts are checked along the chords between their waypoints (SegmentCheck::kChords).
+  void EvaluateRollout(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
+                       Eigen::Ref<Eigen::VectorXd> costs) override {
+    last_ = cost_->Evaluate(trajectory, dt, ws_, costs, SegmentCheck::kChords);
+  }
   [[nodiscard]] bool IsValid(const Eigen::Ref<const Eigen::VectorXd>& q) override {
     return cost_->IsValid(q, ws_);
   }

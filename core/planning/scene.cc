@@ -510,8 +510,8 @@ Scene LoadScene(const std::string& path, const RobotLoadOptions& robots,
   std::ostringstream text;
   text << in.rdbuf();
   const std::filesystem::path p(path);
-  Scene scene = ParseScene(text.str(), name,
-                           p.has_parent_path() ? p.parent_path().string() : std::string("."), robots);
+  Scene scene = ParseScene(
+      text.str(), name, p.has_parent_path() ? p.parent_path().string() : std::string("."), robots);
   scene.path = path;
   return scene;
 }

@@ -434,7 +434,7 @@ Termination::Reason Stomp::EvaluateRollouts(StompCost& cost, const Termination& 
     rollout = ws.mean_ + noise;
     ClampInterior(rollout, lower_, upper_, ws.mean_);
     noise = rollout - ws.mean_;  // the clamped noise is what the update averages
-    cost.Evaluate(rollout, s.dt, ws.costs_.col(*active));
+    cost.EvaluateRollout(rollout, s.dt, ws.costs_.col(*active));
     ++evaluations;
     interrupt = termination.CheckInterrupt();
   }
@@ -444,7 +444,7 @@ Termination::Reason Stomp::EvaluateRollouts(StompCost& cost, const Termination& 
     rollout = ws.stored_params_[k];
     ws.noise_[*active] = rollout - ws.mean_;
     if (s.recost) {
-      cost.Evaluate(rollout, s.dt, ws.costs_.col(*active));
+      cost.EvaluateRollout(rollout, s.dt, ws.costs_.col(*active));
       ++evaluations;
       interrupt = termination.CheckInterrupt();
     } else {

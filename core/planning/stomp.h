@@ -94,6 +94,12 @@ class StompCost {
   // finite and >= 0 for sensible behaviour) and returns true when the trajectory is valid.
   virtual bool Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
                         Eigen::Ref<Eigen::VectorXd> costs) = 0;
+  // The same for a noisy rollout, whose costs only weigh the update and whose validity is not
+  // used: a cost may check it more cheaply (the update's candidate is checked by Evaluate).
+  virtual void EvaluateRollout(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
+                               Eigen::Ref<Eigen::VectorXd> costs) {
+    Evaluate(trajectory, dt, costs);
+  }
   // True when the single configuration q (size num_joints) is valid (collision-free).
   [[nodiscard]] virtual bool IsValid(const Eigen::Ref<const Eigen::VectorXd>& q) = 0;
   // True when Evaluate gives the same costs and validity for the same trajectory and dt as long

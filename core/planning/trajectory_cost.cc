@@ -117,13 +117,12 @@ TrajectoryCost TrajectoryCost::WithParams(const CostParams& params) const {
 }
 
 void TrajectoryCost::ComputeTerms(CostWorkspace& ws, WaypointTerms* terms) const {
-  SphereTerms(ws, nullptr, nullptr, terms);
+  SphereTerms(ws.fk, ws, nullptr, nullptr, terms);
   PointTerms(ws, terms);
 }
 
-void TrajectoryCost::SphereTerms(CostWorkspace& ws, const bool* only, double* gap,
-                                 WaypointTerms* terms) const {
-  const FkWorkspace& fk = ws.fk;
+void TrajectoryCost::SphereTerms(const FkWorkspace& fk, CostWorkspace& ws, const bool* only,
+                                 double* gap, WaypointTerms* terms) const {
   const SignedDistanceField& sdf = *sdf_;
   const double clearance = params_.clearance;
   // World centres of the spheres of every link that is not skipped, looked up in one batch.
@@ -247,41 +246,71 @@ void TrajectoryCost::PointTerms(CostWorkspace& ws, WaypointTerms* terms) const {
   terms->occupancy = occupancy;
 }
 
-double TrajectoryCost::SegmentPenetration(const double* a, const double* b, CostWorkspace& ws,
-                                          bool* collides, double* max_penetration) const {
+double TrajectoryCost::SegmentPenetration(const double* a, const double* b, SegmentCheck check,
+                                          CostWorkspace& ws, bool* collides,
+                                          double* max_penetration) const {
   // A point moving delta along the segment is within u * delta of its place at a and
   // (1 - u) * delta of its place at b; the interpolated distance field changes by at most
   // sqrt(3) per metre (each axis derivative is at most 1), so a frame whose gaps at the two ends
-  // leave (gap_a + gap_b - sqrt(3) delta) / 2 >= clearance cannot reach the margin in between.
+  // leave (gap_a + gap_b - sqrt(3) delta) / 2 >= 0 cannot collide in between.
   constexpr double kFieldSlope = 1.7320508075688772;
   const int dof = robot_->dof();
   const int frames = static_cast<int>(frames_.size());
-  const double clearance = params_.clearance;
   double largest = 0.0;
   bool any = false;
   for (int f = 1; f < frames; ++f) {
     ws.sample_frame[static_cast<size_t>(f)] = false;
     const FrameGeometry& g = frames_[static_cast<size_t>(f)];
     if (g.sphere_radii.size() == 0) continue;
+    // Only where a collision (d < r) could hide between the waypoints: within the margin the
+    // waypoints' own cost already steers the plan.
+    const double threshold = 0.0;
+    const double gaps = ws.gap_before[static_cast<size_t>(f)] + ws.gap_now[static_cast<size_t>(f)];
     double delta = 0.0;
     for (int j = 0; j < f; ++j) delta += g.lever[static_cast<size_t>(j)] * std::abs(b[j] - a[j]);
-    const double bound = 0.5 * (ws.gap_before[static_cast<size_t>(f)] +
-                                ws.gap_now[static_cast<size_t>(f)] - kFieldSlope * delta);
-    if (bound >= clearance) continue;
+    if (0.5 * (gaps - kFieldSlope * delta) >= threshold) continue;
+    if (check == SegmentCheck::kChords) {
+      // Along the chords a sphere centre moves at most as far as the ball's centre plus the
+      // ball's radius times the rotation's change (spectral norm <= Frobenius norm): often
+      // much less than the levers bound.
+      const size_t i = static_cast<size_t>(f);
+      const Eigen::Matrix3d dR = ws.fk.R_WF[i] - ws.fk_before.R_WF[i];
+      delta = std::min(delta,
+                       (dR * g.sphere_ball_centre + ws.fk.p_WF[i] - ws.fk_before.p_WF[i]).norm() +
+                           g.sphere_ball_radius * dR.norm());
+      if (0.5 * (gaps - kFieldSlope * delta) >= threshold) continue;
+    }
     ws.sample_frame[static_cast<size_t>(f)] = true;
     largest = std::max(largest, delta);
     any = true;
   }
   *collides = false;
   if (!any) return 0.0;
-  const int steps = std::max(2, static_cast<int>(std::ceil(largest / params_.max_sphere_step)));
+  // Rollouts are sampled no farther apart than the clearance: a sphere crossing an obstacle then
+  // has a sample within half the clearance of it, which costs.
+  const double spacing = check == SegmentCheck::kSampled
+                             ? params_.max_sphere_step
+                             : std::max(params_.max_sphere_step, params_.clearance);
+  const int steps = std::max(2, static_cast<int>(std::ceil(largest / spacing)));
   double sum = 0.0;
   WaypointTerms terms;
   for (int k = 1; k < steps; ++k) {
     const double u = static_cast<double>(k) / steps;
-    for (int j = 0; j < dof; ++j) ws.between[static_cast<size_t>(j)] = a[j] + u * (b[j] - a[j]);
-    robot_->ForwardKinematics(Eigen::Map<const Eigen::VectorXd>(ws.between.data(), dof), ws.fk);
-    SphereTerms(ws, ws.sample_frame.data(), nullptr, &terms);
+    if (check == SegmentCheck::kSampled) {
+      for (int j = 0; j < dof; ++j) ws.between[static_cast<size_t>(j)] = a[j] + u * (b[j] - a[j]);
+      robot_->ForwardKinematics(Eigen::Map<const Eigen::VectorXd>(ws.between.data(), dof),
+                                ws.fk_between);
+    } else {
+      // Every point of a frame at (1 - u) X_a + u X_b: on the chord between its two places, and
+      // within the frame's sphere ball (an average of rotations does not stretch).
+      for (int f = 1; f < frames; ++f) {
+        if (!ws.sample_frame[static_cast<size_t>(f)]) continue;
+        const size_t i = static_cast<size_t>(f);
+        ws.fk_between.R_WF[i] = (1.0 - u) * ws.fk_before.R_WF[i] + u * ws.fk.R_WF[i];
+        ws.fk_between.p_WF[i] = (1.0 - u) * ws.fk_before.p_WF[i] + u * ws.fk.p_WF[i];
+      }
+    }
+    SphereTerms(ws.fk_between, ws, ws.sample_frame.data(), nullptr, &terms);
     sum += terms.penetration;
     if (terms.collides) *collides = true;
     *max_penetration = std::max(*max_penetration, terms.max_penetration);
@@ -304,7 +333,8 @@ double TrajectoryCost::StateCost(const Eigen::Ref<const Eigen::VectorXd>& q, Cos
 
 CostBreakdown TrajectoryCost::Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory,
                                        double dt, CostWorkspace& ws,
-                                       Eigen::Ref<Eigen::VectorXd> state_costs) const {
+                                       Eigen::Ref<Eigen::VectorXd> state_costs,
+                                       SegmentCheck segments) const {
   const int dof = robot_->dof();
   if (trajectory.rows() != dof || trajectory.cols() < 2 ||
       state_costs.size() != trajectory.cols() || !(dt > 0.0 && std::isfinite(dt))) {
@@ -341,7 +371,7 @@ CostBreakdown TrajectoryCost::Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& 
       if (!within) ++b.out_of_limit_waypoints;
       const size_t at = static_cast<size_t>(i) * static_cast<size_t>(dof);
       robot_->ForwardKinematicsFromSinCos(&ws.angles[at], &ws.sin[at], &ws.cos[at], ws.fk);
-      SphereTerms(ws, nullptr, ws.gap_now.data(), &terms);
+      SphereTerms(ws.fk, ws, nullptr, ws.gap_now.data(), &terms);
       PointTerms(ws, &terms);
       if (terms.collides) ++b.colliding_waypoints;
       b.max_penetration = std::max(b.max_penetration, terms.max_penetration);
@@ -352,13 +382,19 @@ CostBreakdown TrajectoryCost::Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& 
         // The segment that ends here, between the waypoints (it overwrites ws.fk, which the
         // next waypoint recomputes).
         bool hit = false;
-        const double segment = SegmentPenetration(
-            trajectory.col(t - 1).data(), trajectory.col(t).data(), ws, &hit, &b.max_penetration);
+        const double segment =
+            SegmentPenetration(trajectory.col(t - 1).data(), trajectory.col(t).data(), segments, ws,
+                               &hit, &b.max_penetration);
         if (hit) ++b.colliding_segments;
         penetration += segment;
         state_costs[t] += wo * segment;
       }
       ws.gap_before = ws.gap_now;
+      if (segments == SegmentCheck::kChords) {
+        const int frames = robot_->num_frames();
+        std::copy_n(ws.fk.R_WF.begin(), frames, ws.fk_before.R_WF.begin());
+        std::copy_n(ws.fk.p_WF.begin(), frames, ws.fk_before.p_WF.begin());
+      }
     }
   }
   // One pass over the segments: segment t joins waypoints t-1 and t, and the acceleration at t

@@ -29,8 +29,8 @@ struct CostParams {
   double length_weight = 0.05;
   // Largest distance any collision-sphere centre moves between two configurations at which the
   // static obstacles are checked along a segment between waypoints, m (> 0): a 1 cm plate is not
-  // stepped over. Segments whose every link stays farther from the obstacles than it can move
-  // are not sampled at all.
+  // stepped over. Segments along which no link can reach an obstacle (its gaps at the two ends
+  // exceed how far it moves) are not sampled at all.
   double max_sphere_step = 0.01;
 };
 
@@ -64,11 +64,27 @@ struct CostBreakdown {
   }
 };
 
+// Where TrajectoryCost::Evaluate checks the static obstacles.
+enum class SegmentCheck {
+  // At the waypoints and at configurations along the joint-space segment between them, no
+  // sphere centre moving more than CostParams::max_sphere_step between two: the plans that are
+  // returned, and the means and candidates they come from.
+  kSampled,
+  // At the waypoints and, as often, along the straight line (chord) each sphere centre takes
+  // between its places at two waypoints, without forward kinematics: STOMP's noisy rollouts,
+  // which only steer the update (whose candidate is checked kSampled). The chord cuts a joint's
+  // arc by at most (1 - cos(dq / 2)) * lever, about 6 mm for 0.1 m moved at 0.2 m: it sees
+  // the thin obstacles a segment crosses at a fraction of the cost.
+  kChords,
+};
+
 // Per-thread scratch of TrajectoryCost (fixed size: using it never allocates).
 struct CostWorkspace {
   // Waypoints whose joint sines and cosines are computed in one batch.
   static constexpr int kBlock = 16;
   FkWorkspace fk;
+  FkWorkspace fk_before;   // the previous waypoint's frames (SegmentCheck::kChords)
+  FkWorkspace fk_between;  // a configuration between two waypoints
   static constexpr size_t kAngles = static_cast<size_t>(kMaxDof) * kBlock;
   std::array<double, kAngles> angles;  // joint-major per waypoint, rad or m
   std::array<double, kAngles> sin, cos;
@@ -115,11 +131,13 @@ class TrajectoryCost {
   // each segment the waypoint ends) into state_costs (size N) and returns the totals. The static
   // obstacles are also checked between waypoints, along the straight joint-space segment, at
   // configurations no sphere centre moves more than params().max_sphere_step between (where a
-  // link could reach an obstacle at all): the segment's mean penetration is added to the
-  // obstacle term of the waypoint ending it. Throws std::invalid_argument on a shape mismatch or
-  // a non-positive dt.
+  // link could collide between them at all; along the sphere centres' chords, no farther apart
+  // than the clearance, with SegmentCheck::kChords): the segment's mean penetration is added to
+  // the obstacle term of the waypoint ending it. Throws std::invalid_argument on a shape
+  // mismatch or a non-positive dt.
   CostBreakdown Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
-                         CostWorkspace& ws, Eigen::Ref<Eigen::VectorXd> state_costs) const;
+                         CostWorkspace& ws, Eigen::Ref<Eigen::VectorXd> state_costs,
+                         SegmentCheck segments = SegmentCheck::kSampled) const;
 
   // Convenience: Evaluate with internal scratch (allocates).
   [[nodiscard]] CostBreakdown Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& trajectory,
@@ -167,15 +185,16 @@ class TrajectoryCost {
     double max_penetration = 0.0;  // largest r - d, m
   };
   void ComputeTerms(CostWorkspace& ws, WaypointTerms* terms) const;
-  // The sphere part of ComputeTerms for the configuration in ws.fk: every frame (only == null) or
+  // The sphere part of ComputeTerms for the frames in fk: every frame (only == null) or
   // those with only[f]; writes each frame's gap lower bound into gap when not null.
-  void SphereTerms(CostWorkspace& ws, const bool* only, double* gap, WaypointTerms* terms) const;
+  void SphereTerms(const FkWorkspace& fk, CostWorkspace& ws, const bool* only, double* gap,
+                   WaypointTerms* terms) const;
   void PointTerms(CostWorkspace& ws, WaypointTerms* terms) const;
-  // Samples the segment from configuration a to b (ws.gap_before at a, ws.gap_now at b) where a
-  // link could meet an obstacle; returns the mean penetration over the samples and sets
-  // *collides. Overwrites ws.fk.
-  double SegmentPenetration(const double* a, const double* b, CostWorkspace& ws, bool* collides,
-                            double* max_penetration) const;
+  // Samples the segment from configuration a to b (ws.gap_before and ws.fk_before at a,
+  // ws.gap_now and ws.fk at b) where a link could meet an obstacle, as `check` says; returns the
+  // mean penetration over the samples and sets *collides. Overwrites ws.fk_between.
+  double SegmentPenetration(const double* a, const double* b, SegmentCheck check, CostWorkspace& ws,
+                            bool* collides, double* max_penetration) const;
   void Pack();
   static void ValidateParams(const CostParams& params);
 

@@ -453,6 +453,38 @@ TEST(BetweenWaypointsTest, AThinPlateBetweenTwoClearWaypointsIsCaught) {
   EXPECT_GT(check.samples, 16);
 }
 
+TEST(BetweenWaypointsTest, RolloutsCheckedAlongTheChordsSeeThePlateToo) {
+  // STOMP's rollouts are costed along the straight lines their spheres take between waypoints,
+  // without forward kinematics: the plate across the swing costs and counts there too.
+  const PlateCell cell;
+  const TrajectoryCost cost(cell.robot, cell.sdf, CostParams{});
+  CostWorkspace ws;
+  Eigen::MatrixXd two(7, 2);
+  two << cell.a, cell.b;
+  Eigen::VectorXd state(2);
+  const CostBreakdown chords = cost.Evaluate(two, 1.0, ws, state, SegmentCheck::kChords);
+  EXPECT_EQ(chords.colliding_waypoints, 0);
+  EXPECT_EQ(chords.colliding_segments, 1);
+  EXPECT_GT(chords.obstacle, 0.0);
+  EXPECT_NEAR(state.sum(), chords.total, 1e-9 * std::max(1.0, chords.total));
+  // Clear of the plate, the chords cost what the exact samples do: nothing.
+  Eigen::MatrixXd clear = two;
+  clear.row(1).setConstant(0.6);
+  clear(0, 0) = -0.45;
+  clear(0, 1) = -0.44;
+  const CostBreakdown free = cost.Evaluate(clear, 1.0, ws, state, SegmentCheck::kChords);
+  EXPECT_EQ(free.colliding_segments, 0);
+  EXPECT_DOUBLE_EQ(free.obstacle, cost.Evaluate(clear, 1.0).obstacle);
+  // Through the adapter STOMP uses: its rollouts are costed along the chords, its candidates
+  // (Evaluate) sampled; both see the plate.
+  RobotStompCost adapter(cost);
+  adapter.EvaluateRollout(two, 1.0, state);
+  EXPECT_GT(state.sum(), 0.0);
+  EXPECT_EQ(adapter.last_breakdown().colliding_segments, 1);
+  EXPECT_FALSE(adapter.Evaluate(two, 1.0, state));
+  EXPECT_EQ(adapter.last_breakdown().colliding_segments, 1);
+}
+
 TEST(BetweenWaypointsTest, AClearPlanPassesAndTheStepIsValidated) {
   const PlateCell cell;
   const RobotModel& robot = *cell.robot;
