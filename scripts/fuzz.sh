@@ -18,7 +18,7 @@ work=${FUZZ_WORK:-$build/work}
 jobs=${JOBS:-$(nproc)}
 rss_mb=${RSS_MB:-2048}
 runs=${RUNS:--1}  # -1: no execution limit, only the time limit
-all_targets="motion_library keypoints bundle scene octree session_request train_request upload_request"
+all_targets="motion_library keypoints bundle scene robot octree session_request train_request upload_request"
 targets=${TARGETS:-$all_targets}
 
 bash scripts/install-deps.sh --fuzz
