@@ -123,7 +123,8 @@ std::shared_ptr<const session::PlanningWorld> SceneStore::FromJson(const std::st
                                                                    const std::string& source) {
   // An inline scene's octree files resolve inside the scenes directory (none without one).
   return GetOrBuild("json:" + json, true, [&] {
-    planning::Scene scene = planning::ParseScene(json, source, dir_, robots_, "the scenes directory");
+    planning::Scene scene =
+        planning::ParseScene(json, source, dir_, robots_, "the scenes directory");
     // A client's scene must not make the server build a huge distance field.
     planning::DistanceFieldParams& field = scene.distance_field;
     field.max_nodes = std::min(field.max_nodes, kMaxInlineNodes);
