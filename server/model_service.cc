@@ -189,7 +189,12 @@ class TrainStream final : public BidiStream<v1::TrainModelRequest, v1::TrainMode
   }
 
   void TrainAndStore() {
-    if (cancelled_ || finishing()) return;
+    if (cancelled_ || finishing()) {
+      // The call ended while the run was queued (its client saw FITTING already).
+      spdlog::info("event=train_cancelled model_id={} ms={:.0f} stage=queued",
+                   LogValue(request_.model_id()), MillisecondsSince(start_));
+      return;
+    }
     const int total = static_cast<int>(request_.library().classes.size());
     std::shared_ptr<const model::MotionModel> trained;
     model::TrainingParams params = request_.params();
