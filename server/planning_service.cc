@@ -193,58 +193,36 @@ grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* PlanningServiceImpl
 grpc::ServerUnaryReactor* PlanningServiceImpl::GetOccupancy(grpc::CallbackServerContext* context,
                                                             const grpc::ByteBuffer* request,
                                                             grpc::ByteBuffer* response) {
-  return ServeUnary<v1::GetOccupancyRequest, v1::GetOccupancyResponse>(
+  return OnIoPool<v1::GetOccupancyRequest, v1::GetOccupancyResponse>(
       context, request, response,
-      [this](const std::shared_ptr<OccupancyCall>& call) { ServeOccupancy(call); });
+      [this](const v1::GetOccupancyRequest& r, v1::GetOccupancyResponse* out) {
+        return ExportOccupancy(r, out);
+      });
 }
 
-void PlanningServiceImpl::ServeOccupancy(const std::shared_ptr<OccupancyCall>& call) {
-  CallCounter::Scope counted = calls_.Enter();
-  const v1::GetOccupancyRequest* request = &call->request;
-  grpc::Status status = Availability();
+grpc::Status PlanningServiceImpl::ExportOccupancy(const v1::GetOccupancyRequest& request,
+                                                  v1::GetOccupancyResponse* response) {
   OctomapChoice choice;
-  if (status.ok()) {
-    status = ParseOctomapChoice(request->format(), request->occupancy_threshold(), "", &choice);
-    if (status.ok() && request->session_id().empty())
-      status = InvalidField("session_id", "required");
-    if (status.ok() && request->session_id().size() > kMaxEchoBytes) {
-      // Session ids are "s-" and 16 hex digits; a long one is echoed by nothing.
-      status =
-          InvalidField("session_id", "at most " + std::to_string(kMaxEchoBytes) + " bytes, got " +
-                                         std::to_string(request->session_id().size()));
-    }
+  grpc::Status status =
+      ParseOctomapChoice(request.format(), request.occupancy_threshold(), "", &choice);
+  if (!status.ok()) return status;
+  if (request.session_id().empty()) return InvalidField("session_id", "required");
+  if (request.session_id().size() > kMaxEchoBytes) {
+    // Session ids are "s-" and 16 hex digits; a long one is echoed by nothing.
+    return InvalidField("session_id", "at most " + std::to_string(kMaxEchoBytes) + " bytes, got " +
+                                          std::to_string(request.session_id().size()));
   }
-  std::optional<SessionStream::OccupancyExport> current;
-  if (status.ok()) {
-    std::shared_ptr<SessionStream> session = FindSession(request->session_id());
-    if (!session || session->finishing()) {
-      status = grpc::Status(grpc::StatusCode::NOT_FOUND,
-                            "no live session " + Quoted(request->session_id()));
-    } else {
-      current = session->CurrentOccupancy();
-      if (!current) {
-        status =
-            FailedPrecondition("session " + Quoted(request->session_id()) + " has not ticked yet");
-      }
-    }
+  std::shared_ptr<SessionStream> session = FindSession(request.session_id());
+  if (!session || session->finishing()) {
+    return grpc::Status(grpc::StatusCode::NOT_FOUND,
+                        "no live session " + Quoted(request.session_id()));
   }
-  if (!status.ok()) return call->Finish(status);
-  auto held = std::make_shared<CallCounter::Scope>(std::move(counted));
-  const bool queued = io_pool_->TrySubmit([call, current, choice, held] {
-    v1::GetOccupancyResponse* response = &call->response;
-    grpc::Status result;
-    try {
-      ExportOctomap(current->grid, *current->snapshot, current->tick, choice, response);
-    } catch (const std::exception& e) {
-      result = grpc::Status(grpc::StatusCode::INTERNAL,
-                            Bounded(std::string("octomap export failed: ") + e.what()));
-    }
-    call->Finish(result);
-  });
-  if (!queued) {
-    call->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                              "server busy: too many uploads or exports in progress"));
+  const std::optional<SessionStream::OccupancyExport> current = session->CurrentOccupancy();
+  if (!current) {
+    return FailedPrecondition("session " + Quoted(request.session_id()) + " has not ticked yet");
   }
+  ExportOctomap(current->grid, *current->snapshot, current->tick, choice, response);
+  return grpc::Status::OK;
 }
 
 template <class Request, class Response>

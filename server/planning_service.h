@@ -112,9 +112,9 @@ class PlanningServiceImpl final : public PlanningServiceBase {
 
  private:
   friend class SessionStream;
-  using OccupancyCall = UnaryCall<v1::GetOccupancyRequest, v1::GetOccupancyResponse>;
-
-  void ServeOccupancy(const std::shared_ptr<OccupancyCall>& call);
+  // GetOccupancy's work, on the I/O pool: the live session's latest occupancy as an octomap.
+  grpc::Status ExportOccupancy(const v1::GetOccupancyRequest& request,
+                               v1::GetOccupancyResponse* response);
 
   // OK, or UNAVAILABLE while the models load or the server shuts down.
   [[nodiscard]] grpc::Status Availability() const;
