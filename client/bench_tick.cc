@@ -236,6 +236,38 @@ std::string JsonString(const std::string& text) {
   return out.str();
 }
 
+// One TrajectoryCost evaluation of a W-waypoint straight line from the scene's start to `goal`,
+// microseconds: as STOMP costs a noisy rollout (along the chords between waypoints) and a
+// candidate (sampled between waypoints in joint space), with no human term.
+struct CostTiming {
+  double rollout_us = 0.0;
+  double candidate_us = 0.0;
+};
+CostTiming TimeCost(const session::PlanningWorld& world, const Eigen::VectorXd& goal,
+                    int waypoints) {
+  const planning::TrajectoryCost cost(world.robot, world.sdf, planning::CostParams{});
+  const Eigen::VectorXd& start = world.scene.start;
+  Eigen::MatrixXd line(world.robot->dof(), waypoints);
+  for (int t = 0; t < waypoints; ++t) {
+    line.col(t) = start + (goal - start) * (static_cast<double>(t) / (waypoints - 1));
+  }
+  auto ws = std::make_unique<planning::CostWorkspace>();  // large: off the stack
+  Eigen::VectorXd state(waypoints);
+  const auto time = [&](planning::SegmentCheck check) {
+    constexpr int kRepeats = 2000;
+    double sink = 0.0;
+    const auto begin = std::chrono::steady_clock::now();
+    for (int i = 0; i < kRepeats; ++i) sink += cost.Evaluate(line, 0.1, *ws, state, check).total;
+    const double us =
+        std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - begin).count();
+    return std::isfinite(sink) ? us / kRepeats : std::nan("");
+  };
+  CostTiming out;
+  out.rollout_us = time(planning::SegmentCheck::kChords);
+  out.candidate_us = time(planning::SegmentCheck::kSampled);
+  return out;
+}
+
 int RunBenchTick(const BenchTickOptions& o) {
   const std::string scene_path =
       !o.scene.empty() ? o.scene
@@ -269,6 +301,9 @@ int RunBenchTick(const BenchTickOptions& o) {
   std::cerr << "\n";
 
   const Samples s = Run(o, config, poses);
+  const CostTiming cost = TimeCost(*world, config.tasks.front().goal, o.waypoints);
+  const double sphere_waypoints =
+      static_cast<double>(o.waypoints) * static_cast<double>(world->robot->spheres().size());
   std::array<double, 3> load{std::nan(""), std::nan(""), std::nan("")};
   if (std::FILE* f = std::fopen("/proc/loadavg", "r")) {
     if (std::fscanf(f, "%lf %lf %lf", &load[0], &load[1], &load[2]) != 3) load.fill(std::nan(""));
@@ -309,16 +344,21 @@ int RunBenchTick(const BenchTickOptions& o) {
     << ", \"occupancy_median_ms\": " << num(common::Percentile(s.occupancy, 0.5))
     << ", \"planning_median_ms\": " << num(common::Percentile(s.planning, 0.5))
     << ", \"planning_p99_ms\": " << num(common::Percentile(s.planning, 0.99))
-    << ", \"load_average\": [" << num(load[0]) << ", " << num(load[1]) << ", " << num(load[2])
-    << "]}";
+    << ", \"rollout_cost_us\": " << num(cost.rollout_us)
+    << ", \"candidate_cost_us\": " << num(cost.candidate_us)
+    << ", \"rollout_cost_ns_per_sphere_waypoint\": "
+    << num(1e3 * cost.rollout_us / sphere_waypoints) << ", \"load_average\": [" << num(load[0])
+    << ", " << num(load[1]) << ", " << num(load[2]) << "]}";
   if (o.json) {
     std::cout << j.str() << "\n";
   } else {
     std::cout << "tick: median " << num(common::Percentile(s.wall, 0.5)) << " ms, p99 "
               << num(common::Percentile(s.wall, 0.99)) << " ms, cpu median "
               << num(common::Percentile(s.cpu, 0.5)) << " ms over " << s.wall.size()
-              << " ticks (K=" << o.tasks << ", N=" << o.iterations << ", W=" << o.waypoints
-              << ")\n";
+              << " ticks (K=" << o.tasks << ", N=" << o.iterations << ", W=" << o.waypoints << ")\n"
+              << "cost: " << num(cost.rollout_us) << " us a rollout ("
+              << num(1e3 * cost.rollout_us / sphere_waypoints) << " ns per sphere and waypoint), "
+              << num(cost.candidate_us) << " us a candidate\n";
   }
   return kExitOk;
 }
@@ -335,8 +375,9 @@ CommandRunner RegisterBenchTick(CLI::App& app) {
       "occupancy refresh, and K STOMPs of N iterations on W waypoints. The default model is "
       "trained in-process on a small SYNTHETIC library (the poses streamed come from it too); "
       "tasks beyond the scene's goals are IK variants of them (tool moved 5 cm). Progress on "
-      "stderr; with --json one JSON object (median_ms, p99_ms, cpu_*_ms, per-stage medians) on "
-      "stdout.");
+      "stderr; with --json one JSON object (median_ms, p99_ms, cpu_*_ms, per-stage medians, and "
+      "the cost of one evaluation of a W-waypoint start-to-goal line as a rollout and as a "
+      "candidate, per collision sphere too) on stdout.");
   cmd->add_option("--tasks", o->tasks, "K: tasks (STOMPs) per tick")
       ->capture_default_str()
       ->check(CLI::Range(1, 64));

@@ -2,7 +2,8 @@ foresight_add_test(NAME cli_test
   SOURCES cli_test.cc
   LIBS Threads::Threads
 )
-target_compile_definitions(cli_test PRIVATE FORESIGHT_CLI="$<TARGET_FILE:foresight>")
+target_compile_definitions(cli_test PRIVATE FORESIGHT_CLI="$<TARGET_FILE:foresight>"
+  FORESIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(cli_test foresight)
 
 # The replay report (report.cc + the embedded page); its Chromium test skips without chromium.

@@ -197,6 +197,31 @@ TEST(Cli, TrainReportsMalformedLibrary) {
 
 // robot inspect on the PR2 this repository ships: the chain, its limits and their sources, the
 // cover, and a picture of it with one circle per sphere in each of its views.
+// A short tick benchmark prints one JSON object with the tick figures and the cost of one
+// evaluation as a rollout and as a candidate, per sphere too.
+TEST(Cli, BenchTickPrintsTheTicksAndTheCostPerEvaluation) {
+  const CliRun r = Foresight("bench tick --scene " + std::string(FORESIGHT_SOURCE_DIR) +
+                             "/scenes/pr2_two_cups.json --ticks 3 --warmup 0 --tasks 1 "
+                             "--iterations 2 --waypoints 8 --threads 1 --json");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("\"ticks\": 3,"));
+  EXPECT_THAT(r.out, HasSubstr("\"spheres\": 25,"));
+  const auto figure = [&](const std::string& key) {
+    const size_t at = r.out.find("\"" + key + "\": ");
+    if (at == std::string::npos) return -1.0;
+    return std::stod(r.out.substr(at + key.size() + 4));
+  };
+  EXPECT_GT(figure("median_ms"), 0.0);
+  const double rollout = figure("rollout_cost_us");
+  const double candidate = figure("candidate_cost_us");
+  EXPECT_GT(rollout, 0.0) << r.out;
+  EXPECT_GT(candidate, 0.0) << r.out;
+  // The per-sphere figure is the rollout's over 8 waypoints of 25 spheres (both printed to 3
+  // decimals).
+  EXPECT_NEAR(figure("rollout_cost_ns_per_sphere_waypoint"), 1e3 * rollout / (8 * 25),
+              1e-3 + 1e3 * 1e-3 / (8 * 25));
+}
+
 TEST(Cli, RobotInspectPrintsTheChainLimitsAndCoverAndDrawsIt) {
   TempDir dir;
   const CliRun r = Foresight(
