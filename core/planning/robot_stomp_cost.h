@@ -37,7 +37,7 @@ class RobotStompCost final : public StompCost {
   // The TrajectoryCost is immutable (fixed scene, fixed interference field): the same trajectory
   // always costs the same.
   [[nodiscard]] bool IsStationary() const override { return true; }
-  // Breakdown of the most recent Evaluate.
+  // Breakdown of the most recent Evaluate or EvaluateRollout.
   [[nodiscard]] const CostBreakdown& last_breakdown() const { return last_; }
   [[nodiscard]] CostWorkspace& workspace() { return ws_; }
 
