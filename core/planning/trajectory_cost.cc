@@ -379,8 +379,8 @@ CostBreakdown TrajectoryCost::Evaluate(const Eigen::Ref<const Eigen::MatrixXd>& 
       occupancy += terms.occupancy;
       state_costs[t] = wo * terms.penetration + wi * terms.occupancy;
       if (t > 0) {
-        // The segment that ends here, between the waypoints (it overwrites ws.fk, which the
-        // next waypoint recomputes).
+        // The segment that ends here, between the waypoints (in ws.fk_between; ws.fk keeps
+        // this waypoint's frames).
         bool hit = false;
         const double segment =
             SegmentPenetration(trajectory.col(t - 1).data(), trajectory.col(t).data(), segments, ws,
