@@ -33,13 +33,13 @@ else
   echo "buf lint not run: npm (needed to install @bufbuild/buf) is not on this machine"
 fi
 
-echo "== Unit tests under ASan + UBSan ($asan)"
+echo "== All tests under ASan + UBSan ($asan)"
 # Warnings are errors in the Release build above; GCC 12 adds false-positive
 # -Wmaybe-uninitialized warnings inside libstdc++ under -fsanitize, so not here.
 cmake -S . -B "$asan" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFORESIGHT_BUILD_TESTS=ON \
   -DFORESIGHT_SANITIZE=ON >/dev/null
 cmake --build "$asan" -j"$jobs"
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
-  ctest --test-dir "$asan" --output-on-failure -j"$jobs" --timeout 900 -L unit
+  ctest --test-dir "$asan" --output-on-failure -j"$jobs" --timeout 900
 
 echo "== All tests passed"

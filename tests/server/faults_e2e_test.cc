@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -313,7 +314,17 @@ long RssKib(pid_t pid) {
 TEST(FaultsE2e, ClientThatNeverReadsLeavesTheServersMemoryFlat) {
   TempDir models;
   models.Write("m.fsb", Shared().bundle);
+#if defined(__SANITIZE_ADDRESS__)
+  // AddressSanitizer keeps freed memory in a quarantine (256 MiB by default), which a server that
+  // frees every tick fills: without it the server's RSS measures what the server holds.
+  const char* asan = std::getenv("ASAN_OPTIONS");
+  const std::string before = asan != nullptr ? asan : "";
+  ASSERT_EQ(setenv("ASAN_OPTIONS", (before + ":quarantine_size_mb=0").c_str(), 1), 0);
+#endif
   ServerProcess server(models.path());
+#if defined(__SANITIZE_ADDRESS__)
+  ASSERT_EQ(setenv("ASAN_OPTIONS", before.c_str(), 1), 0);  // the server has its copy
+#endif
   ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
   RawSession session(server.NewChannel());
   ASSERT_TRUE(session.Start());
