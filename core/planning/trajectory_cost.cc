@@ -264,11 +264,10 @@ double TrajectoryCost::SegmentPenetration(const double* a, const double* b, Segm
     if (g.sphere_radii.size() == 0) continue;
     // Only where a collision (d < r) could hide between the waypoints: within the margin the
     // waypoints' own cost already steers the plan.
-    const double threshold = 0.0;
     const double gaps = ws.gap_before[static_cast<size_t>(f)] + ws.gap_now[static_cast<size_t>(f)];
     double delta = 0.0;
     for (int j = 0; j < f; ++j) delta += g.lever[static_cast<size_t>(j)] * std::abs(b[j] - a[j]);
-    if (0.5 * (gaps - kFieldSlope * delta) >= threshold) continue;
+    if (gaps - kFieldSlope * delta >= 0.0) continue;
     if (check == SegmentCheck::kChords) {
       // Along the chords a sphere centre moves at most as far as the ball's centre plus the
       // ball's radius times the rotation's change (spectral norm <= Frobenius norm): often
@@ -278,7 +277,7 @@ double TrajectoryCost::SegmentPenetration(const double* a, const double* b, Segm
       delta = std::min(delta,
                        (dR * g.sphere_ball_centre + ws.fk.p_WF[i] - ws.fk_before.p_WF[i]).norm() +
                            g.sphere_ball_radius * dR.norm());
-      if (0.5 * (gaps - kFieldSlope * delta) >= threshold) continue;
+      if (gaps - kFieldSlope * delta >= 0.0) continue;
     }
     ws.sample_frame[static_cast<size_t>(f)] = true;
     largest = std::max(largest, delta);
