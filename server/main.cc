@@ -107,6 +107,12 @@ int Main(int argc, char** argv) {
       ->envname("FORESIGHT_PLANNING_THREADS")
       ->capture_default_str()
       ->check(CLI::Range(0, 1024));
+  app.add_option("--scene-threads", o.scene_threads,
+                 "Threads that build starting sessions' scenes (distance fields), apart from the "
+                 "planning workers: a costly scene delays other starts, never a tick")
+      ->envname("FORESIGHT_SCENE_THREADS")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 64));
   app.add_option("--max-tick-time", o.max_tick_time,
                  "Seconds of planning one session's tick may take at most: a session asking for "
                  "a larger planner.time_limit is refused, so no client holds a shared planning "

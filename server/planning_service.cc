@@ -82,11 +82,12 @@ void Ticker::Run() {
 // ---- PlanningServiceImpl ------------------------------------------------------------------
 
 PlanningServiceImpl::PlanningServiceImpl(ModelStore* models, SceneStore* scenes,
-                                         WorkerPool* planning_pool, WorkerPool* io_pool,
-                                         PlanningServiceOptions options)
+                                         WorkerPool* planning_pool, WorkerPool* scene_pool,
+                                         WorkerPool* io_pool, PlanningServiceOptions options)
     : models_(models),
       scenes_(scenes),
       planning_pool_(planning_pool),
+      scene_pool_(scene_pool),
       io_pool_(io_pool),
       options_(options) {
   std::random_device rd;

@@ -67,9 +67,10 @@ class Ticker {
 
 // foresight.v1.PlanningService: online planning sessions over the shared models and planning
 // worlds, and occupancy snapshots of live sessions. gRPC's threads only validate and enqueue;
-// a session's start (scene build) and ticks run on `planning_pool`, one task per session at a
-// time, so a session's ticks never overlap and the pool bounds the planning threads. GetOccupancy
-// serializes on `io_pool`. Thread-safe.
+// a session's scene is built on `scene_pool` (unless it is built already), cancelled when its
+// call ends, and its start and ticks then run on `planning_pool`, one task per session at a
+// time, so a session's ticks never overlap, the pool bounds the planning threads and no scene
+// build holds a planning worker. GetOccupancy serializes on `io_pool`. Thread-safe.
 // Every method is registered raw so that the server parses the messages itself and answers a
 // malformed one with INVALID_ARGUMENT (unary_call.h, bidi_stream.h).
 using PlanningServiceBase = v1::PlanningService::WithRawCallbackMethod_Session<
@@ -80,7 +81,7 @@ using PlanningServiceBase = v1::PlanningService::WithRawCallbackMethod_Session<
 class PlanningServiceImpl final : public PlanningServiceBase {
  public:
   PlanningServiceImpl(ModelStore* models, SceneStore* scenes, WorkerPool* planning_pool,
-                      WorkerPool* io_pool, PlanningServiceOptions options);
+                      WorkerPool* scene_pool, WorkerPool* io_pool, PlanningServiceOptions options);
   ~PlanningServiceImpl() override;
 
   // Whether the models are loaded; until then every call is UNAVAILABLE.
@@ -140,6 +141,7 @@ class PlanningServiceImpl final : public PlanningServiceBase {
   ModelStore* const models_;
   SceneStore* const scenes_;
   WorkerPool* const planning_pool_;
+  WorkerPool* const scene_pool_;
   WorkerPool* const io_pool_;
   const PlanningServiceOptions options_;
   CallCounter calls_;

@@ -81,12 +81,27 @@ std::string SceneStore::PathOf(const std::string& id) const {
   return path;
 }
 
-std::shared_ptr<const session::PlanningWorld> SceneStore::FromId(const std::string& id) {
+std::shared_ptr<const session::PlanningWorld> SceneStore::FromId(const std::string& id,
+                                                                 const std::atomic<bool>* cancel) {
   const std::string path = PathOf(id);
   // Messages name the file as the client does, not by its path on the server.
   return GetOrBuild("id:" + id, false, [&] {
-    return session::BuildPlanningWorld(planning::LoadScene(path, robots_, id + ".json"));
+    return session::BuildPlanningWorld(planning::LoadScene(path, robots_, id + ".json"), cancel);
   });
+}
+
+std::shared_ptr<const session::PlanningWorld> SceneStore::Built(
+    const std::string& scene_id, const std::string& scene_json) const {
+  const std::string key = scene_id.empty() ? "json:" + scene_json : "id:" + scene_id;
+  std::shared_ptr<Entry> entry;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = entries_.find(key);
+    if (it == entries_.end()) return nullptr;
+    entry = it->second;
+  }
+  std::unique_lock<std::mutex> build_lock(entry->build_mutex, std::try_to_lock);
+  return build_lock.owns_lock() ? entry->world : nullptr;
 }
 
 std::vector<std::string> SceneStore::ListIds() const {
@@ -119,8 +134,8 @@ SceneStore::SceneFile SceneStore::Load(const std::string& id) const {
   return file;
 }
 
-std::shared_ptr<const session::PlanningWorld> SceneStore::FromJson(const std::string& json,
-                                                                   const std::string& source) {
+std::shared_ptr<const session::PlanningWorld> SceneStore::FromJson(
+    const std::string& json, const std::string& source, const std::atomic<bool>* cancel) {
   // An inline scene's octree files resolve inside the scenes directory (none without one).
   return GetOrBuild("json:" + json, true, [&] {
     planning::Scene scene =
@@ -130,7 +145,7 @@ std::shared_ptr<const session::PlanningWorld> SceneStore::FromJson(const std::st
     field.max_nodes = std::min(field.max_nodes, kMaxInlineNodes);
     field.max_obstacles = std::min(field.max_obstacles, kMaxInlineObstacles);
     field.max_work = std::min(field.max_work, kMaxInlineWork);
-    return session::BuildPlanningWorld(std::move(scene));
+    return session::BuildPlanningWorld(std::move(scene), cancel);
   });
 }
 

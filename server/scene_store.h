@@ -1,5 +1,6 @@
 #pragma once
 
+#include <atomic>
 #include <cstddef>
 #include <map>
 #include <memory>
@@ -37,7 +38,9 @@ class SceneStore {
   // [A-Za-z0-9][A-Za-z0-9._-]{0,63}, a missing directory or file, or a file LoadScene or
   // BuildPlanningWorld rejects (the message names the file and field). A failed build is not
   // cached: a fixed file is picked up by the next call.
-  [[nodiscard]] std::shared_ptr<const session::PlanningWorld> FromId(const std::string& id);
+  // A build that reads `cancel` (may be null) true throws foresight::Cancelled and caches nothing.
+  [[nodiscard]] std::shared_ptr<const session::PlanningWorld> FromId(
+      const std::string& id, const std::atomic<bool>* cancel = nullptr);
 
   // The ids of the directory's scene files (<id>.json with a valid id), sorted; empty without a
   // directory.
@@ -54,8 +57,14 @@ class SceneStore {
 
   // The world of a whole scene file's JSON text. Throws std::invalid_argument as ParseScene and
   // BuildPlanningWorld do; `source` names the scene in messages.
-  [[nodiscard]] std::shared_ptr<const session::PlanningWorld> FromJson(const std::string& json,
-                                                                       const std::string& source);
+  [[nodiscard]] std::shared_ptr<const session::PlanningWorld> FromJson(
+      const std::string& json, const std::string& source,
+      const std::atomic<bool>* cancel = nullptr);
+
+  // The world FromId(scene_id) (scene_id not empty) or FromJson(scene_json) would return when it
+  // is built already and no build of it runs now; null otherwise. Never blocks, never builds.
+  [[nodiscard]] std::shared_ptr<const session::PlanningWorld> Built(
+      const std::string& scene_id, const std::string& scene_json) const;
 
  private:
   // One cache slot: built once under its own mutex.

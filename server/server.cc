@@ -84,6 +84,8 @@ void ServerOptions::Validate() const {
   if (max_sessions < 1) fail("--max-sessions must be >= 1, got " + std::to_string(max_sessions));
   if (planning_threads < 0)
     fail("--planning-threads must be >= 0, got " + std::to_string(planning_threads));
+  if (scene_threads < 1 || scene_threads > 64)
+    fail("--scene-threads must be in [1, 64], got " + std::to_string(scene_threads));
   if (max_trainings < 1) fail("--max-trainings must be >= 1, got " + std::to_string(max_trainings));
   if (training_threads < 1)
     fail("--training-threads must be >= 1, got " + std::to_string(training_threads));
@@ -130,6 +132,11 @@ ForesightServer::ForesightServer(ServerOptions options)
   // Every session has at most one task queued or running, plus one being requeued.
   planning_pool_ =
       std::make_unique<WorkerPool>("planning", planning_threads, 2 * options_.max_sessions);
+  // Every live session has at most one scene build queued or running; sessions that ended while
+  // theirs waited behind another build of the same scene keep their (then instant) task queued
+  // until it runs, so quick churn behind one slow build needs room beyond the session cap.
+  scene_pool_ =
+      std::make_unique<WorkerPool>("scene", options_.scene_threads, 4 * options_.max_sessions);
   PlanningServiceOptions p;
   p.max_sessions = options_.max_sessions;
   p.max_tick_time = options_.max_tick_time;
@@ -137,7 +144,7 @@ ForesightServer::ForesightServer(ServerOptions options)
   p.max_session_age = options_.max_session_age;
   p.max_tick_work = options_.max_tick_work;
   planning_service_ = std::make_unique<PlanningServiceImpl>(&store_, &scenes_, planning_pool_.get(),
-                                                            io_pool_.get(), p);
+                                                            scene_pool_.get(), io_pool_.get(), p);
 }
 
 ForesightServer::~ForesightServer() {
@@ -174,13 +181,14 @@ void ForesightServer::Start() {
   SetServing(false);
   spdlog::info(
       "event=listening address={} port={} tls={} mutual_tls={} tokens={} reflection={} "
-      "max_message_bytes={} keepalive_s={} max_sessions={} planning_threads={} max_trainings={} "
+      "max_message_bytes={} keepalive_s={} max_sessions={} planning_threads={} scene_threads={} "
+      "max_trainings={} "
       "scenes={}",
       LogValue(options_.listen), port_, !options_.security.tls_cert.empty(),
       !options_.security.tls_client_ca.empty(), !options_.security.token_file.empty(),
       options_.reflection, options_.max_message_bytes, options_.keepalive_time,
-      options_.max_sessions, planning_pool_->threads(), options_.max_trainings,
-      LogValue(options_.scenes_dir));
+      options_.max_sessions, planning_pool_->threads(), scene_pool_->threads(),
+      options_.max_trainings, LogValue(options_.scenes_dir));
   if (!options_.port_file.empty()) WritePortFile(options_.port_file, port_);
 }
 
@@ -340,12 +348,17 @@ bool ForesightServer::Wait() {
     const Clock::duration spent = Clock::now() - shutdown_start_;
     return spent < kShutdownBudget ? kShutdownBudget - spent : Clock::duration::zero();
   };
+  // Scene builds first: a finished build hands its session to the planning pool.
+  const bool scene_done = scene_pool_->Stop(left());
   const bool planning_done = planning_pool_->Stop(left());
   const bool io_done = io_pool_->Stop(left());
   const bool training_done = training_pool_->Stop(left());
-  if (!planning_done || !io_done || !training_done) {
-    spdlog::warn("event=shutdown_abandoned_work planning_tasks={} io_tasks={} trainings={}",
-                 planning_pool_->pending(), io_pool_->pending(), training_pool_->pending());
+  if (!scene_done || !planning_done || !io_done || !training_done) {
+    spdlog::warn(
+        "event=shutdown_abandoned_work scene_builds={} planning_tasks={} io_tasks={} "
+        "trainings={}",
+        scene_pool_->pending(), planning_pool_->pending(), io_pool_->pending(),
+        training_pool_->pending());
     std::lock_guard<std::mutex> lock(mutex_);
     wait_result_ = false;
     return false;

@@ -32,8 +32,11 @@ struct ServerOptions {
   std::string port_file;                   // if set, the bound port is written here once listening
   int max_sessions = 8;      // concurrent planning sessions (RESOURCE_EXHAUSTED past it)
   int planning_threads = 0;  // planning workers; 0 = one per core
-  int max_trainings = 1;     // concurrent TrainModel calls
-  int training_threads = 1;  // threads of one training run
+  // Threads building starting sessions' planning worlds (distance fields), apart from the
+  // planning workers so that no build holds up a tick, [1, 64].
+  int scene_threads = 1;
+  int max_trainings = 1;                    // concurrent TrainModel calls
+  int training_threads = 1;                 // threads of one training run
   int64_t max_training_postures = 1000000;  // postures one TrainModel call may send
   int64_t max_training_memory_mib = 1024;   // memory one TrainModel call may take, MiB
   int max_message_bytes = 64 << 20;         // largest message received or sent, bytes
@@ -110,6 +113,7 @@ class ForesightServer {
   std::unique_ptr<WorkerPool> io_pool_;
   std::unique_ptr<WorkerPool> training_pool_;
   std::unique_ptr<WorkerPool> planning_pool_;
+  std::unique_ptr<WorkerPool> scene_pool_;
   SceneStore scenes_;
   std::unique_ptr<ModelServiceImpl> model_service_;
   std::unique_ptr<PlanningServiceImpl> planning_service_;

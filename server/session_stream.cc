@@ -9,6 +9,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/common/cancel.h"
 #include "core/common/clock.h"
 #include "core/common/demand.h"
 #include "server/errors.h"
@@ -217,11 +218,14 @@ void SessionStream::OnStart(const v1::SessionStart& start) {
     max_age_ = service_->SessionAgeLimit();
     if (settings_.tick_mode == v1::TICK_MODE_TIMED) clock_.emplace(settings_.tick_period);
   }
+  // A world built already starts the session at once; any other waits for its build on the
+  // scene pool, never on a planning worker.
+  world_ = service_->scenes_->Built(settings_.scene_id, settings_.scene_json);
   started_ = true;
   SessionEvent e;
   e.kind = SessionEvent::Kind::kStart;
   e.received = Clock::now();
-  Enqueue(std::move(e));
+  Enqueue(std::move(e), /*build_scene_first=*/world_ == nullptr);
 }
 
 void SessionStream::OnReadsDone() {
@@ -249,12 +253,12 @@ void SessionStream::OnFinished() {
   call_.Release();
 }
 
-void SessionStream::Enqueue(SessionEvent event) {
+void SessionStream::Enqueue(SessionEvent event, bool build_scene_first) {
   switch (queue_.Push(std::move(event))) {
     case SessionEventQueue::PushResult::kQueued:
       return;
     case SessionEventQueue::PushResult::kStartDrain:
-      return SubmitDrain();
+      return build_scene_first ? SubmitSceneBuild() : SubmitDrain();
     case SessionEventQueue::PushResult::kFull:
       return Fail(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
                                "more than " + std::to_string(queue_.capacity()) +
@@ -268,6 +272,17 @@ void SessionStream::SubmitDrain() {
   if (!service_->planning_pool_->TrySubmit([self] { self->Drain(); })) {
     queue_.DrainNotStarted();
     Fail(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down"));
+  }
+}
+
+void SessionStream::SubmitSceneBuild() {
+  auto self = std::static_pointer_cast<SessionStream>(shared_from_this());
+  if (!service_->scene_pool_->TrySubmit([self] { self->BuildWorld(); })) {
+    queue_.DrainNotStarted();
+    const grpc::Status available = service_->Availability();
+    Fail(!available.ok() ? available
+                         : grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                                        "too many scenes are being built: retry later"));
   }
 }
 
@@ -319,6 +334,42 @@ void SessionStream::Complete() {
                  LogValue(id_or_none()), ticks_done_.load(), skipped_ticks_.load(),
                  overrun_ticks_.load());
   }
+}
+
+// ---- the scene pool ----------------------------------------------------------------------
+
+void SessionStream::BuildWorld() {
+  const SessionSettings& s = settings_;
+  const bool by_id = !s.scene_id.empty();
+  if (!finishing() && !cancel_) {
+    const Clock::time_point start = Clock::now();
+    const std::string scene = by_id ? s.scene_id : std::string("inline");
+    spdlog::debug("event=scene_build_started session_id={} scene={}", LogValue(id_or_none()),
+                  LogValue(scene));
+    try {
+      world_ = by_id ? service_->scenes_->FromId(s.scene_id, &cancel_)
+                     : service_->scenes_->FromJson(s.scene_json, "start.scene_json", &cancel_);
+      spdlog::info("event=scene_built session_id={} scene={} ms={:.0f}", LogValue(id_or_none()),
+                   LogValue(scene), common::MillisecondsSince(start));
+    } catch (const Cancelled&) {  // the call ended (or the server stops) while it was built
+      spdlog::info("event=scene_build_cancelled session_id={} scene={} ms={:.0f}",
+                   LogValue(id_or_none()), LogValue(scene), common::MillisecondsSince(start));
+      const grpc::Status available = service_->Availability();
+      world_error_ = !available.ok()
+                         ? available
+                         : grpc::Status(grpc::StatusCode::CANCELLED, "scene build cancelled");
+    } catch (const InternalError& e) {  // a bug met while building the scene, not bad input
+      spdlog::error("event=session_internal_error session_id={} stage=scene error={}",
+                    LogValue(id_or_none()), LogValue(e.what()));
+      world_error_ = grpc::Status(
+          grpc::StatusCode::INTERNAL,
+          Bounded("session " + id_or_none() + ": the scene could not be built: " + e.what()));
+    } catch (const std::exception& e) {  // LoadScene/ParseScene: invalid_argument; I/O: others
+      world_error_ = InvalidField(by_id ? "start.scene_id" : "start.scene_json", e.what());
+    }
+  }
+  // The drain task folds the start in (or ends a session that finished meanwhile).
+  SubmitDrain();
 }
 
 // ---- the planning pool (one drain task per session at a time) -----------------------------
@@ -386,19 +437,15 @@ void SessionStream::Process(const SessionEvent& e) {
 
 void SessionStream::RunStart() {
   const SessionSettings& s = settings_;
-  std::shared_ptr<const session::PlanningWorld> world;
   const bool by_id = !s.scene_id.empty();
-  try {
-    world = by_id ? service_->scenes_->FromId(s.scene_id)
-                  : service_->scenes_->FromJson(s.scene_json, "start.scene_json");
-  } catch (const InternalError& e) {  // a bug met while building the scene, not bad input
-    spdlog::error("event=session_internal_error session_id={} stage=scene error={}",
-                  LogValue(id_or_none()), LogValue(e.what()));
-    return Fail(grpc::Status(
-        grpc::StatusCode::INTERNAL,
-        Bounded("session " + id_or_none() + ": the scene could not be built: " + e.what())));
-  } catch (const std::exception& e) {  // LoadScene/ParseScene: invalid_argument; I/O: others
-    return Fail(InvalidField(by_id ? "start.scene_id" : "start.scene_json", e.what()));
+  const std::shared_ptr<const session::PlanningWorld> world = std::move(world_);
+  if (!world) {
+    // No build ran: the server began stopping (cancel_ without a finished call) before it.
+    const grpc::Status available = service_->Availability();
+    return Fail(!world_error_.ok() ? world_error_
+                : !available.ok()
+                    ? available
+                    : grpc::Status(grpc::StatusCode::CANCELLED, "scene build cancelled"));
   }
   const planning::Scene& scene = world->scene;
   FieldViolations v;
@@ -433,11 +480,11 @@ void SessionStream::RunStart() {
   config.start_velocity = s.start_velocity;
   config.planner = ToReplannerParams(s);
   config.execution = s.execution;
-  // A tick's K STOMPs take whatever planning workers are idle: a lone session plans its tasks
-  // in parallel, a busy server gives each session one worker.
-  config.task_runner = [pool = service_->planning_pool_](int count,
-                                                         const std::function<void(int)>& job) {
-    pool->RunBatch(count, job);
+  // A tick's K STOMPs take the planning workers that are idle, less one kept free for each other
+  // live session: a lone session plans its tasks in parallel, and a session's next tick never
+  // waits for a helper busy with another session's task (a STOMP run cannot be interrupted).
+  config.task_runner = [service = service_](int count, const std::function<void(int)>& job) {
+    service->planning_pool_->RunBatch(count, job, std::max(0, service->live_sessions() - 1));
   };
   try {
     session_ = std::make_unique<session::PlanningSession>(std::move(config));

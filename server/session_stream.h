@@ -32,10 +32,11 @@ inline constexpr char kDrainingMessage[] =
 // One PlanningService.Session call: the reactor. Messages are validated on gRPC's threads and
 // queued in arrival order (SessionEventQueue); a drain task on the planning pool (at most one per
 // session at a time) folds them into the PlanningSession and runs the ticks, so a tick sees
-// exactly the messages received before it. Ticks are delivered latest-wins; each tick's occupancy
-// is encoded (OccupancyStreamEncoder) against what the client last received at the moment it is
-// queued for writing (SendLatestFinalized). TICK_MODE_TIMED ticks come from the service's ticker
-// (OnTimer) on the session's TimedTickClock.
+// exactly the messages received before it. The first drain task waits for the session's scene:
+// a build on the scene pool (BuildWorld, cancelled with the call) when it is not built yet. Ticks
+// are delivered latest-wins; each tick's occupancy is encoded (OccupancyStreamEncoder) against what
+// the client last received at the moment it is queued for writing (SendLatestFinalized).
+// TICK_MODE_TIMED ticks come from the service's ticker (OnTimer) on the session's TimedTickClock.
 class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionResponse> {
  public:
   using Clock = std::chrono::steady_clock;
@@ -77,9 +78,15 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
   void OnReadsDone() override;
   void OnCancelled() override;
   void OnFinished() override;
-  // Queues an event for the drain task, starting one if none runs.
-  void Enqueue(SessionEvent event);
+  // Queues an event for the drain task, starting one if none runs (after the scene build when
+  // `build_scene_first`).
+  void Enqueue(SessionEvent event, bool build_scene_first = false);
   void SubmitDrain();
+  void SubmitSceneBuild();
+
+  // The scene pool: builds the session's world (or the error that ends it), then starts the
+  // drain task.
+  void BuildWorld();
   // A recoverable problem with message `seq`: a Diagnostic (at most kMaxDiagnostics a session).
   void Diagnose(uint64_t seq, grpc::StatusCode code, const std::string& message,
                 const std::string& field);
@@ -139,6 +146,11 @@ class SessionStream final : public BidiStream<v1::SessionRequest, v1::SessionRes
   std::optional<OccupancyExport> export_;
   const char* end_reason_ = nullptr;  // set by EndAtTickBoundary or the age limit
   std::string end_message_;
+
+  // Set by BuildWorld (or OnStart, for a world built already) before the first drain task is
+  // submitted; taken by RunStart.
+  std::shared_ptr<const session::PlanningWorld> world_;
+  grpc::Status world_error_;  // why there is no world_ (OK: the build did not run)
 
   // The drain task only (one at a time; the queue's mutex orders them).
   std::unique_ptr<session::PlanningSession> session_;

@@ -42,7 +42,7 @@ bool WorkerPool::OthersWaiting() const {
   return static_cast<int>(queue_.size()) > queued_helpers_;
 }
 
-void WorkerPool::RunBatch(int count, const std::function<void(int)>& job) {
+void WorkerPool::RunBatch(int count, const std::function<void(int)>& job, int reserve) {
   if (count <= 0) return;
   // Shared with the helpers, which may start (and find nothing left) after this call returned:
   // they touch `job` only for an index they claimed, and the caller waits for every claim.
@@ -76,7 +76,7 @@ void WorkerPool::RunBatch(int count, const std::function<void(int)>& job) {
     std::lock_guard<std::mutex> lock(mutex_);
     idle = static_cast<int>(workers_.size()) - static_cast<int>(queue_.size()) - running_;
   }
-  for (int h = 0; h < std::min(idle, count - 1); ++h) {
+  for (int h = 0; h < std::min(idle - reserve, count - 1); ++h) {
     if (!Submit([work] { work(true); }, true)) break;
   }
   work(false);

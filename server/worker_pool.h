@@ -31,8 +31,10 @@ class WorkerPool {
   // threw is then rethrown. Never waits for a busy pool: the caller runs whatever no helper has
   // taken, so it is safe to call from one of this pool's own tasks. A helper takes no further
   // job once other work is queued: it returns to the queue, so that one caller's large batch
-  // delays other tasks by at most one job. Thread-safe.
-  void RunBatch(int count, const std::function<void(int)>& job);
+  // delays other tasks by at most one job. `reserve` (>= 0) workers idle right now are left
+  // alone: they stay free for other callers' tasks, which then wait for no job at all.
+  // Thread-safe.
+  void RunBatch(int count, const std::function<void(int)>& job, int reserve = 0);
 
   // Stops accepting work and waits up to `timeout` for the queued and running tasks to end.
   // Returns true when they did (the workers are then joined); false when some still run, in which

@@ -96,8 +96,10 @@ class StompCost {
                         Eigen::Ref<Eigen::VectorXd> costs) = 0;
   // The same for a noisy rollout, whose costs only weigh the update and whose validity is not
   // used: a cost may check it more cheaply (the update's candidate is checked by Evaluate).
-  virtual void EvaluateRollout(const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
-                               Eigen::Ref<Eigen::VectorXd> costs) {
+  // A writable Ref is a view, passed by value like Evaluate's.
+  virtual void EvaluateRollout(
+      const Eigen::Ref<const Eigen::MatrixXd>& trajectory, double dt,
+      Eigen::Ref<Eigen::VectorXd> costs) {  // NOLINT(performance-unnecessary-value-param)
     Evaluate(trajectory, dt, costs);
   }
   // True when the single configuration q (size num_joints) is valid (collision-free).

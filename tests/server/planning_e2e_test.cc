@@ -7,9 +7,11 @@
 #include <octomap/AbstractOcTree.h>
 #include <octomap/OcTree.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <map>
 #include <memory>
@@ -719,7 +721,7 @@ grpc::Status GetScene(const std::shared_ptr<grpc::Channel>& channel, const std::
   v1::GetSceneRequest req;
   req.set_scene_id(id);
   v1::GetSceneResponse resp;
-  const grpc::Status s = stub->GetScene(&ctx, req, &resp);
+  grpc::Status s = stub->GetScene(&ctx, req, &resp);
   *out = resp.scene();
   return s;
 }
@@ -1071,7 +1073,7 @@ TEST(PlanningE2e, ConcurrentSessionsOneFailingOneCompleting) {
       FeedUntil(c, motion, 0.2 * i, &next);
       v1::TickUpdate t;
       if (!c.Tick(&t, 0.2 * i)) break;
-      if (t.tick() == static_cast<uint64_t>(i + 1)) ++good_ticks;
+      if (t.tick() == static_cast<uint64_t>(i) + 1) ++good_ticks;
     }
     good_status = c.Close();
   });
@@ -1310,7 +1312,7 @@ TEST(PlanningE2e, ResumeHistoryFromAnotherModelOrSceneOrOverTheCapIsRefused) {
     ASSERT_TRUE(c.Close().ok());
   }
   const motion::Trajectory& motion = Shared().library.classes[0].trajectories[0];
-  const auto refused = [&](v1::SessionStart start) {
+  const auto refused = [&](const v1::SessionStart& start) {
     SessionClient c(server.NewChannel());
     EXPECT_FALSE(c.Start(start));
     return c.Drain();
@@ -1855,6 +1857,89 @@ TEST(PlanningE2e, MalformedKeypointPosesEndTheStreamAndUnfittableOnesAreIgnored)
   ASSERT_EQ(c.diagnostics[1].field_violations_size(), 1);
   EXPECT_EQ(c.diagnostics[1].field_violations(0).field(), "pose.time");
   EXPECT_TRUE(c.Close().ok());
+  ExpectCleanExit(server);
+}
+
+// A scene costly to build but within the inline caps (2000 obstacles with the scene's own):
+// 1990 small boxes whose distances reach `reach` m (about 1e8 primitive-node evaluations at
+// 0.55 m, a second or more of one core).
+std::string CostlyScene(double reach) {
+  std::string boxes;
+  for (int i = 0; i < 1990; ++i) {
+    if (i > 0) boxes += ",";
+    const double x = 0.3 + 0.0002 * i;
+    boxes += "{\"name\": \"b" + std::to_string(i) + "\", \"type\": \"box\", \"position\": [" +
+             std::to_string(x) + ", 0.5, 1.5], \"size\": [0.01, 0.01, 0.01]}";
+  }
+  std::string scene = SceneWith(boxes);
+  const std::string field = "\"distance_field\": {\"resolution\": 0.03, \"max_distance\": 0.5}";
+  scene.replace(scene.find(field), field.size(),
+                "\"distance_field\": {\"resolution\": 0.03, \"max_distance\": " +
+                    std::to_string(reach) + "}");
+  return scene;
+}
+
+// Whether a line of the server's log holds both `event` and `detail`.
+bool LogHas(ServerProcess& server, const std::string& event, const std::string& detail) {
+  std::istringstream in(server.log());
+  for (std::string line; std::getline(in, line);) {
+    if (line.find(event) != std::string::npos && line.find(detail) != std::string::npos) {
+      return true;
+    }
+  }
+  return false;
+}
+
+// Waits (bounded) until a line of the server's log holds `event` and `detail`.
+bool WaitForLog(ServerProcess& server, const std::string& event, const std::string& detail) {
+  for (int i = 0; i < 6000; ++i) {
+    if (LogHas(server, event, detail)) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return false;
+}
+
+// Two inline scenes that took seconds to build once held both planning workers: no other
+// session ticked or started meanwhile.
+TEST(PlanningE2e, SceneBuildsHoldNoPlanningWorker) {
+  Models models;
+  // One planning worker: a build on it would stop every tick.
+  ServerProcess server(models.dir.path(), {"--planning-threads", "1", "--scene-threads", "1"});
+  ASSERT_TRUE(server.WaitServing(kPlanningService)) << server.log();
+  SessionClient ticking(server.channel());
+  ASSERT_TRUE(ticking.Start(SmallStart(v1::TICK_MODE_CLIENT))) << server.log();
+
+  v1::SessionStart costly = SmallStart(v1::TICK_MODE_CLIENT);
+  costly.set_scene_json(CostlyScene(0.55));
+  SessionClient building(server.channel());
+  ASSERT_TRUE(building.Send(StartRequest(costly)));
+  ASSERT_TRUE(WaitForLog(server, "event=scene_build_started", "scene=inline")) << server.log();
+  // The build runs; the other session ticks through it, and a session of a scene built already
+  // starts.
+  v1::TickUpdate t;
+  for (int i = 0; i < 5; ++i) ASSERT_TRUE(ticking.Tick(&t, 0.1 * i)) << server.log();
+  SessionClient another(server.channel());
+  ASSERT_TRUE(another.Start(SmallStart(v1::TICK_MODE_CLIENT))) << server.log();
+  ASSERT_TRUE(another.Tick(&t, 0.0));
+  EXPECT_TRUE(another.Close().ok());
+  EXPECT_FALSE(LogHas(server, "event=scene_built", "scene=inline"))
+      << "the build ended before the ticks: make the scene costlier\n"
+      << server.log();
+  EXPECT_FALSE(LogHas(server, "event=session_failed", "")) << "the costly scene was refused\n"
+                                                           << server.log();
+
+  // The build stops when its client gives up, and its thread takes the next scene's build.
+  building.context().TryCancel();
+  EXPECT_EQ(building.Drain().error_code(), grpc::StatusCode::CANCELLED);
+  EXPECT_TRUE(WaitForLog(server, "event=scene_build_cancelled", "scene=inline")) << server.log();
+  v1::SessionStart other = SmallStart(v1::TICK_MODE_CLIENT);
+  other.set_scene_json(SceneWith(
+      R"({"name": "small", "type": "box", "position": [0.3, 0.5, 1.5], "size": [0.01, 0.01, 0.01]})"));
+  SessionClient after(server.channel());
+  ASSERT_TRUE(after.Start(other)) << server.log();
+  ASSERT_TRUE(after.Tick(&t, 0.0)) << server.log();
+  EXPECT_TRUE(after.Close().ok());
+  EXPECT_TRUE(ticking.Close().ok());
   ExpectCleanExit(server);
 }
 

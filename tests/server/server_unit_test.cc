@@ -596,6 +596,48 @@ TEST(WorkerPool, RunBatchHelpersReturnToTheQueueWhenOthersWait) {
   EXPECT_LT(jobs_after_queued.load(), 20);
 }
 
+// A helper busy with one job of a batch cannot give its worker back before the job ends: so that
+// another session's tick never waits for a job, a batch leaves `reserve` idle workers alone.
+TEST(WorkerPool, RunBatchLeavesReservedWorkersFreeForOtherTasks) {
+  WorkerPool pool("test", 2, 4);
+  std::atomic<bool> batch_running{false};
+  std::atomic<bool> other_ran{false};
+  std::atomic<bool> done{false};
+  std::mutex mutex;
+  std::set<std::thread::id> batch_threads;
+  // The batch's caller is a worker of the pool, as a session's drain task is; the other worker
+  // is idle and reserved.
+  ASSERT_TRUE(pool.TrySubmit([&] {
+    pool.RunBatch(
+        4,
+        [&](int) {
+          {
+            std::lock_guard<std::mutex> lock(mutex);
+            batch_threads.insert(std::this_thread::get_id());
+          }
+          batch_running = true;
+          // Every job waits (bounded) for the other task: it runs during the first job only if
+          // a worker stayed free for it.
+          for (int spin = 0; spin < 20000 && !other_ran; ++spin) {
+            std::this_thread::sleep_for(std::chrono::microseconds(500));
+          }
+        },
+        /*reserve=*/1);
+    done = true;
+  }));
+  for (int i = 0; i < 60000 && !batch_running; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  ASSERT_TRUE(pool.TrySubmit([&] { other_ran = true; }));
+  for (int i = 0; i < 60000 && !done; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  EXPECT_TRUE(pool.Stop(std::chrono::seconds(60)));
+  EXPECT_TRUE(done.load());
+  EXPECT_TRUE(other_ran.load());
+  EXPECT_EQ(batch_threads.size(), 1u) << "the reserved worker must not help the batch";
+}
+
 TEST(WorkerPool, RunBatchFromABusyPoolRunsOnTheCallerAndRethrows) {
   WorkerPool pool("test", 1, 0);
   std::atomic<int> ran{0};
