@@ -20,7 +20,6 @@ import json
 import os
 import re
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -28,34 +27,9 @@ import tempfile
 import threading
 import time
 
+from benchlib import free_port, percentile, synthetic_model, wait_port
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_port(port, limit=60.0):
-    end = time.time() + limit
-    while time.time() < end:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
-                return
-        except OSError:
-            time.sleep(0.05)
-    raise RuntimeError(f"nothing listens on port {port} after {limit} s")
-
-
-def percentile(values, q):
-    v = sorted(values)
-    if not v:
-        return float("nan")
-    pos = q * (len(v) - 1)
-    lo = int(pos)
-    hi = min(lo + 1, len(v) - 1)
-    return v[lo] + (pos - lo) * (v[hi] - v[lo])
 
 
 class Cluster:
@@ -251,15 +225,7 @@ def main():
     build = os.path.abspath(args.build)
     fs = os.path.join(build, "client/foresight")
     tmp = tempfile.mkdtemp(prefix="foresight-balancer-bench-")
-    models = os.path.join(tmp, "models")
-    os.makedirs(models)
-    subprocess.run([fs, "synth", "--out", f"{tmp}/train", "--classes", "4", "--per-class", "6",
-                    "--seed", "3"], check=True, stdout=subprocess.DEVNULL)
-    subprocess.run([fs, "train", "--library", f"{tmp}/train/compound", "--out",
-                    f"{models}/bench.fsb", "--seed", "1"], check=True, stdout=subprocess.DEVNULL)
-    subprocess.run([fs, "synth", "--out", f"{tmp}/held", "--classes", "4", "--per-class", "1",
-                    "--seed", "4"], check=True, stdout=subprocess.DEVNULL)
-    motion = f"{tmp}/held/raw/motion_001.csv"
+    models, motion = synthetic_model(fs, tmp)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
     parts = set(args.parts.split(","))
     if parts & {"1", "2"}:
