@@ -21,6 +21,10 @@ target_link_libraries(foresight PRIVATE foresight::model foresight::motion fores
 target_link_libraries(foresight PRIVATE foresight::experiment)
 set_source_files_properties(experiment.cc PROPERTIES COMPILE_DEFINITIONS
   "FORESIGHT_DEFAULT_DATA_DIR=\"${FORESIGHT_DATA_DIR}\";FORESIGHT_SCENES_DIR=\"${PROJECT_SOURCE_DIR}/scenes\"")
+# `foresight bench tick`: the default scenes' directory, absolute (__FILE__ is relative to the
+# build directory under Ninja, so it names no directory at run time).
+set_source_files_properties(bench_tick.cc PROPERTIES COMPILE_DEFINITIONS
+  "FORESIGHT_SCENES_DIR=\"${PROJECT_SOURCE_DIR}/scenes\"")
 # RPC subcommands (probe, replay) when the gRPC API is built.
 if(TARGET foresight::proto)
   target_sources(foresight PRIVATE probe.cc replay.cc rpc_channel.cc)

@@ -68,13 +68,12 @@ const std::map<std::string, std::string>& RobotScenes() {
   return scenes;
 }
 
-// A scene of scenes/: the source tree's (found from this file's compile-time path, so a build run
-// where it was built needs no flag), else the installed copy.
+// A scene of scenes/: the source tree's (FORESIGHT_SCENES_DIR, so a build run where it was built
+// needs no flag), else ./scenes, else the installed copy.
 std::string DefaultScene(const std::string& name = "pr2_two_cups.json") {
-  const std::filesystem::path here(__FILE__);
   std::error_code ec;
   for (const std::filesystem::path& dir :
-       {here.parent_path().parent_path() / "scenes", std::filesystem::path("scenes"),
+       {std::filesystem::path(FORESIGHT_SCENES_DIR), std::filesystem::path("scenes"),
         std::filesystem::path("/usr/share/foresight/scenes")}) {
     if (std::filesystem::is_regular_file(dir / name, ec)) return (dir / name).string();
   }

@@ -195,14 +195,12 @@ TEST(Cli, TrainReportsMalformedLibrary) {
   EXPECT_THAT(r.out, Not(HasSubstr("wrote")));
 }
 
-// robot inspect on the PR2 this repository ships: the chain, its limits and their sources, the
-// cover, and a picture of it with one circle per sphere in each of its views.
 // A short tick benchmark prints one JSON object with the tick figures and the cost of one
-// evaluation as a rollout and as a candidate, per sphere too.
+// evaluation as a rollout and as a candidate, per sphere too. Its default scene is found from any
+// working directory (the test runs in the build tree).
 TEST(Cli, BenchTickPrintsTheTicksAndTheCostPerEvaluation) {
-  const CliRun r = Foresight("bench tick --scene " + std::string(FORESIGHT_SOURCE_DIR) +
-                             "/scenes/pr2_two_cups.json --ticks 3 --warmup 0 --tasks 1 "
-                             "--iterations 2 --waypoints 8 --threads 1 --json");
+  const CliRun r = Foresight(
+      "bench tick --ticks 3 --warmup 0 --tasks 1 --iterations 2 --waypoints 8 --threads 1 --json");
   ASSERT_EQ(r.exit_code, 0) << r.out;
   EXPECT_THAT(r.out, HasSubstr("\"ticks\": 3,"));
   EXPECT_THAT(r.out, HasSubstr("\"spheres\": 25,"));
@@ -222,6 +220,8 @@ TEST(Cli, BenchTickPrintsTheTicksAndTheCostPerEvaluation) {
               1e-3 + 1e3 * 1e-3 / (8 * 25));
 }
 
+// robot inspect on the PR2 this repository ships: the chain, its limits and their sources, the
+// cover, and a picture of it with one circle per sphere in each of its views.
 TEST(Cli, RobotInspectPrintsTheChainLimitsAndCoverAndDrawsIt) {
   TempDir dir;
   const CliRun r = Foresight(
