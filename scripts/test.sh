@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Builds Foresight from scratch and runs every test: the clang-format check, the unit tests (the
 # fuzz targets' corpus replays among them), the end-to-end tests against a real server process
-# and the Python and Node.js client tests in a Release build, buf lint of proto/, then the unit
-# tests once more under AddressSanitizer + UndefinedBehaviorSanitizer. Installs missing Debian
+# and the Python and Node.js client tests in a Release build, buf lint of proto/, then every
+# test once more under AddressSanitizer + UndefinedBehaviorSanitizer. Installs missing Debian
 # packages first. Fuzzing itself: scripts/fuzz.sh; ThreadSanitizer: scripts/tsan.sh.
 #   scripts/test.sh              # everything (what CI runs)
 #   BUILD_DIR=... JOBS=... scripts/test.sh

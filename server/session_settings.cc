@@ -281,7 +281,7 @@ grpc::Status ParseSessionStart(const v1::SessionStart& start, SessionSettings* o
 
   if (!v.empty()) return v.ToStatus();
   if (!s.tasks.empty()) {
-    const grpc::Status work = CheckTickWork(s, static_cast<int>(s.tasks.size()), max_tick_work);
+    grpc::Status work = CheckTickWork(s, static_cast<int>(s.tasks.size()), max_tick_work);
     if (!work.ok()) return work;
   }
   *out = std::move(s);

@@ -74,8 +74,13 @@ void ValidateJointSet(const JointSet& set) {
       for (const std::string& n : HumanModel::LandmarkNames()) {
         known += (known.empty() ? "" : ", ") + n;
       }
-      Invalid(field + "landmark: the human model has no landmark '" + j.landmark +
-              "' (known: " + known + ")");
+      std::string message = field;
+      message += "landmark: the human model has no landmark '";
+      message += j.landmark;
+      message += "' (known: ";
+      message += known;
+      message += ")";
+      Invalid(message);
     }
     if (!(j.weight > 0.0 && j.weight <= kMaxJointWeight)) {
       std::ostringstream msg;
@@ -195,7 +200,10 @@ JointSet ParseJointMap(const std::string& text, const std::string& source) {
     if (!j.is_object()) fail(field, "expected an object");
     for (const auto& [key, value] : j.items()) {
       if (key != "name" && key != "landmark" && key != "weight") {
-        fail(field + "." + key, "unknown key (expected name, landmark, weight)");
+        std::string path = field;
+        path += '.';
+        path += key;
+        fail(path, "unknown key (expected name, landmark, weight)");
       }
     }
     JointSet::Joint joint;

@@ -278,7 +278,9 @@ KeypointFitter::Matrix12d KeypointFitter::KeypointInformation(const HumanPosture
   auto p = p_.leftCols(used_);
   auto J = J_.topRows(3 * used_);
   model_.PointJacobian(q, scale, points_, p, J);
-  for (int i = 0; i < used_; ++i) J.middleRows<3>(3 * i) *= std::sqrt(weights_(i));
+  for (int i = 0; i < used_; ++i) {
+    J.middleRows<3>(3 * static_cast<Eigen::Index>(i)) *= std::sqrt(weights_(i));
+  }
   Matrix12d H;
   H.noalias() = J.transpose().lazyProduct(J);
   return H / (params_.keypoint_sd * params_.keypoint_sd);
@@ -322,7 +324,7 @@ KeypointFitter::Minimum KeypointFitter::Minimise(const HumanPosture& q0, double 
       for (int i = 0; i < used_; ++i) {
         const double w = weights_(i);
         const Eigen::Vector3d r = p.col(i) - targets_.col(i);
-        auto Ji = J.middleRows<3>(3 * i);
+        auto Ji = J.middleRows<3>(3 * static_cast<Eigen::Index>(i));
         Ji *= std::sqrt(w);
         g.noalias() += std::sqrt(w) * Ji.transpose() * r;
         best.data_cost += w * r.squaredNorm();

@@ -606,9 +606,13 @@ MotionLibrary LoadRawLibrary(const fs::path& dir, const LibraryLoadOptions& opti
             for (const std::string& n : BuiltinJointSetNames()) {
               known += (known.empty() ? "" : ", ") + n;
             }
-            Fail(labels_path, line_no, set_col + 1,
-                 "joint_set '" + map_file + "' is no built-in joint set (" + known +
-                     ") and no joint-map file in " + dir.string());
+            std::string message = "joint_set '";
+            message += map_file;
+            message += "' is no built-in joint set (";
+            message += known;
+            message += ") and no joint-map file in ";
+            message += dir.string();
+            Fail(labels_path, line_no, set_col + 1, message);
           }
           it = joint_maps.emplace(map_file, LoadJointMapFile((dir / map_file).string())).first;
         }

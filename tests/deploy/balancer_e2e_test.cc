@@ -259,7 +259,7 @@ class ReplayProcess {
                                      "--scene",
                                      "pr2_two_cups",
                                      "--scenes-dir",
-                                     FORESIGHT_SOURCE_DIR "/scenes",
+                                     std::string(FORESIGHT_SOURCE_DIR) + "/scenes",
                                      "--out",
                                      out,
                                      "--no-report",
@@ -361,6 +361,7 @@ TEST_F(Balanced, ASigtermedReplicaDrainsItsSessionsOntoTheOthers) {
   TempDir out;
   constexpr int kSessions = 6;
   std::vector<std::unique_ptr<ReplayProcess>> replays;
+  replays.reserve(kSessions);
   for (int i = 0; i < kSessions; ++i) {
     replays.push_back(std::make_unique<ReplayProcess>(
         nginx_->address(), out.File("r" + std::to_string(i)),

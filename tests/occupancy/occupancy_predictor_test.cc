@@ -245,6 +245,7 @@ TEST(OccupancyPredictor, UpdateDoesNotAllocate) {
   OccupancyPredictor predictor(volumes);
   std::mt19937_64 rng(15);
   std::vector<Eigen::VectorXd> posteriors;
+  posteriors.reserve(500);
   Eigen::VectorXd p = Eigen::VectorXd::Constant(24, 1.0 / 24);
   for (int k = 0; k < 500; ++k) posteriors.push_back(p = NextPosterior(p, &rng));
   g_allocations = 0;
@@ -498,6 +499,7 @@ TEST(OccupancyUnion, OnePersonIsExactlyTheirFieldAndSeveralTheirUnion) {
   const GridSpec grid = SmallGrid();
   const Volumes volumes = RandomVolumes(grid, 6, 21, 0.08);
   std::vector<std::unique_ptr<OccupancyPredictor>> people;
+  people.reserve(3);
   for (int i = 0; i < 3; ++i) people.push_back(std::make_unique<OccupancyPredictor>(volumes));
   OccupancyUnion all(grid, people[0]->support());
   EXPECT_EQ(all.version(), 0u);

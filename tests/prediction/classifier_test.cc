@@ -667,14 +667,14 @@ TEST(OutlierModelTest, PooledGaussianHasTheMixtureMomentsAndDensity) {
   }
   EXPECT_EQ(OutlierModel().weight(), 0.0);
   EXPECT_EQ(OutlierModel().dof(), 0);
-  EXPECT_THROW(OutlierModel::Pooled({&g1}, 1.0), std::invalid_argument);
-  EXPECT_THROW(OutlierModel::Pooled({&g1}, -0.1), std::invalid_argument);
-  EXPECT_THROW(OutlierModel::Pooled({}, 0.1), std::invalid_argument);
+  EXPECT_THROW((void)OutlierModel::Pooled({&g1}, 1.0), std::invalid_argument);
+  EXPECT_THROW((void)OutlierModel::Pooled({&g1}, -0.1), std::invalid_argument);
+  EXPECT_THROW((void)OutlierModel::Pooled({}, 0.1), std::invalid_argument);
   const Gmm g4 = LineJointGmm(0);  // dimension 4 as well: accepted
   EXPECT_NO_THROW((void)OutlierModel::Pooled({&g1, &g4}, 0.1));
   const Gmm g2d(Eigen::VectorXd::Ones(1), Eigen::MatrixXd::Zero(2, 1),
                 {Eigen::MatrixXd::Identity(2, 2)});
-  EXPECT_THROW(OutlierModel::Pooled({&g1, &g2d}, 0.1), std::invalid_argument);
+  EXPECT_THROW((void)OutlierModel::Pooled({&g1, &g2d}, 0.1), std::invalid_argument);
   Eigen::Matrix3d singular = Eigen::Matrix3d::Zero();
   singular(0, 0) = 1.0;
   EXPECT_THROW(OutlierModel(mean, singular, 0.1), std::invalid_argument);

@@ -228,7 +228,7 @@ std::unique_ptr<grpc::ClientContext> Context() {
 grpc::Status ListIds(const std::shared_ptr<grpc::Channel>& channel, std::vector<std::string>* ids) {
   auto stub = v1::ModelService::NewStub(channel);
   v1::ListModelsResponse resp;
-  const grpc::Status s = stub->ListModels(Context().get(), v1::ListModelsRequest{}, &resp);
+  grpc::Status s = stub->ListModels(Context().get(), v1::ListModelsRequest{}, &resp);
   ids->clear();
   for (const v1::Model& m : resp.models()) ids->push_back(m.model_id());
   return s;
@@ -240,7 +240,7 @@ grpc::Status Get(const std::shared_ptr<grpc::Channel>& channel, const std::strin
   v1::GetModelRequest req;
   req.set_model_id(id);
   v1::GetModelResponse resp;
-  const grpc::Status s = stub->GetModel(Context().get(), req, &resp);
+  grpc::Status s = stub->GetModel(Context().get(), req, &resp);
   if (out) *out = resp.model();
   return s;
 }
@@ -252,7 +252,7 @@ grpc::Status Upload(const std::shared_ptr<grpc::Channel>& channel, const std::st
   req.set_model_id(id);
   req.set_bundle(bytes);
   v1::UploadModelResponse resp;
-  const grpc::Status s = stub->UploadModel(Context().get(), req, &resp);
+  grpc::Status s = stub->UploadModel(Context().get(), req, &resp);
   if (out) *out = resp.model();
   return s;
 }
@@ -779,6 +779,7 @@ TEST(ServerE2e, ConcurrentClientsSeeAConsistentStore) {
   constexpr int kRounds = 25;
   std::atomic<int> failures{0};
   std::vector<std::thread> threads;
+  threads.reserve(kReaders);
   for (int t = 0; t < kReaders; ++t) {
     threads.emplace_back([&] {
       auto ch = server.NewChannel();
